@@ -1,0 +1,1 @@
+"""Sub-commands of the ``apfsa-mj`` command line, one module each."""

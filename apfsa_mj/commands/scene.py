@@ -1,0 +1,66 @@
+"""``apfsa-mj scene``: validate, list and export scenes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from apfsa_mj.commands.common import output_file
+from apfsa_mj.io import atomic_write_text
+from apfsa_mj.scenarios import FAMILIES, SCENARIOS, get_scene, resolve_scene
+from apfsa_mj.scene import Scene, load_scene
+
+
+def describe(scene: Scene) -> str:
+    """A one-line summary of a scene."""
+    lo, hi = scene.bounds
+    size = " x ".join(f"{b - a:g}" for a, b in zip(lo, hi, strict=True))
+    return (
+        f"{scene.name}: {size} m, {len(scene.cylinders)} trees, {len(scene.spheres)} no-fly "
+        f"zones, {len(scene.moving_spheres)} moving objects, start-goal "
+        f"{scene.straight_line_length:.1f} m"
+    )
+
+
+def _validate(args: argparse.Namespace) -> int:
+    scene = load_scene(args.file)
+    print(f"ok  {describe(scene)}")
+    return 0
+
+
+def _list(args: argparse.Namespace) -> int:
+    del args
+    for name, scenario in SCENARIOS.items():
+        print(f"{name:<28} {scenario.summary}")
+    for prefix, family in FAMILIES.items():
+        print(f"{prefix + ':SEED':<28} {family.summary}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    out = output_file(args.out)
+    scene = get_scene(args.name)
+    atomic_write_text(out, json.dumps(scene.to_dict(), indent=2) + "\n")
+    print(f"wrote {out}  ({describe(scene)})")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``scene`` command and its sub-commands."""
+    parser = sub.add_parser("scene", help="validate, list, export or render scenes")
+    scene_sub = parser.add_subparsers(dest="scene_command", metavar="ACTION")
+    parser.set_defaults(handler=lambda _args: (parser.print_help(), 2)[1])
+
+    validate = scene_sub.add_parser("validate", help="check a scene file")
+    validate.add_argument("file", help="scene JSON file")
+    validate.set_defaults(handler=_validate)
+
+    listing = scene_sub.add_parser("list", help="list the built-in scenes")
+    listing.set_defaults(handler=_list)
+
+    export = scene_sub.add_parser("export", help="write a built-in scene as JSON")
+    export.add_argument("name", help="built-in name, e.g. demo or forest:3")
+    export.add_argument("--out", required=True, help="JSON file to write")
+    export.set_defaults(handler=_export)
+
+    _ = resolve_scene  # re-exported for the render sub-command

@@ -1,0 +1,111 @@
+"""Overrides of frozen configuration dataclasses, checked by name and type.
+
+Every tunable of the project lives in a frozen dataclass with a ``default`` value and a
+unit in its docstring. Users change them with explicit overrides, from a scene file's
+``"planner"`` section or from ``--set NAME=VALUE`` on the command line; both go through
+:func:`apply_overrides`, which rejects unknown names and values of the wrong type with a
+:class:`~apfsa_mj.exceptions.ConfigError`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any, TypeVar
+
+from apfsa_mj.exceptions import ConfigError
+
+T = TypeVar("T")
+
+
+def _coerce(value: Any, current: Any, where: str) -> Any:
+    """Convert ``value`` to the type of the field's current value."""
+    if isinstance(current, bool):
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+            return value.lower() in ("true", "1")
+        raise ConfigError(f"{where}: {value!r} must be true or false")
+    if isinstance(current, int):
+        if isinstance(value, bool):
+            raise ConfigError(f"{where}: {value!r} must be an integer")
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: {value!r} must be an integer") from None
+        if not number.is_integer():
+            raise ConfigError(f"{where}: {value!r} must be an integer")
+        return int(number)
+    if isinstance(current, float):
+        if isinstance(value, bool):
+            raise ConfigError(f"{where}: {value!r} must be a number")
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: {value!r} must be a number") from None
+        if not math.isfinite(number):
+            raise ConfigError(f"{where}: {value!r} must be finite")
+        return number
+    if isinstance(current, str):
+        return str(value)
+    raise ConfigError(f"{where}: cannot be overridden")
+
+
+def apply_overrides(config: T, overrides: Mapping[str, Any], where: str = "") -> T:
+    """Return a copy of the frozen dataclass ``config`` with ``overrides`` applied.
+
+    Args:
+        config: A dataclass instance.
+        overrides: ``{field name: value}``; values are converted to the field's type.
+        where: Prefix for error messages, e.g. ``"planner.apfsa"``.
+
+    Raises:
+        ConfigError: For an unknown field or a value of the wrong type, and whatever the
+            dataclass's own ``__post_init__`` checks raise.
+    """
+    if not dataclasses.is_dataclass(config) or isinstance(config, type):
+        raise TypeError("config must be a dataclass instance")
+    fields = {f.name: f for f in dataclasses.fields(config) if f.init}
+    changes: dict[str, Any] = {}
+    for name, value in overrides.items():
+        label = f"{where}.{name}" if where else name
+        if name not in fields:
+            known = ", ".join(sorted(fields))
+            raise ConfigError(f"{label}: unknown parameter (known: {known})")
+        changes[name] = _coerce(value, getattr(config, name), label)
+    try:
+        return dataclasses.replace(config, **changes)  # type: ignore[type-var]
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{where or type(config).__name__}: {err}") from None
+
+
+def parse_assignments(items: Iterable[str], option: str = "--set") -> dict[str, str]:
+    """Parse ``NAME=VALUE`` strings from the command line into a dict.
+
+    Raises:
+        ConfigError: When an item has no ``=`` or an empty name.
+    """
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ConfigError(f"{option} {item!r}: expected NAME=VALUE")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def require(condition: bool, message: str) -> None:
+    """Raise :class:`ConfigError` with ``message`` unless ``condition`` holds.
+
+    Meant for ``__post_init__`` checks of configuration dataclasses.
+    """
+    if not condition:
+        raise ConfigError(message)
+
+
+def as_dict(config: Any) -> dict[str, Any]:
+    """A JSON-ready dict of a (possibly nested) configuration dataclass."""
+    return dataclasses.asdict(config)

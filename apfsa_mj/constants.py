@@ -1,0 +1,51 @@
+"""Paths of the shipped MJCF models and the names used inside them.
+
+Every model path and every MJCF element name that code outside the model files relies
+on is defined here once, so that a renamed body or sensor breaks in one place.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+
+def models_dir() -> Path:
+    """Directory holding the shipped MJCF files.
+
+    In a wheel install the top-level ``models/`` folder ships as the package
+    ``apfsa_mj.models``; in an editable install of a checkout it is ``models/`` beside
+    the package.
+    """
+    spec = importlib.util.find_spec("apfsa_mj.models")
+    if spec is not None and spec.submodule_search_locations:
+        for location in spec.submodule_search_locations:
+            candidate = Path(location)
+            if (candidate / "quadrotor.xml").is_file():
+                return candidate
+    return Path(__file__).resolve().parent.parent / "models"
+
+
+MODELS_DIR = models_dir()
+QUADROTOR_XML = MODELS_DIR / "quadrotor.xml"
+ARENA_XML = MODELS_DIR / "arena.xml"
+
+# --- Names inside models/quadrotor.xml (after attachment they carry UAV_PREFIX). ---
+UAV_PREFIX = "uav/"
+UAV_BODY = "uav"
+UAV_FREEJOINT = "uav_root"
+UAV_IMU_SITE = "imu"
+UAV_ROTOR_SITES = ("rotor_fl", "rotor_fr", "rotor_rl", "rotor_rr")
+UAV_MOTORS = ("motor_fl", "motor_fr", "motor_rl", "motor_rr")
+UAV_HOVER_KEY = "hover"
+UAV_GYRO = "gyro"
+UAV_ACCELEROMETER = "accelerometer"
+UAV_ORIENTATION = "orientation"
+
+# --- Names of scene elements created by apfsa_mj.world. ---
+GROUND_GEOM = "ground"
+TREE_PREFIX = "tree_"
+NO_FLY_PREFIX = "nofly_"
+MOVER_PREFIX = "mover_"
+OVERVIEW_CAMERA = "overview"
+CHASE_CAMERA = "chase"

@@ -1,0 +1,124 @@
+"""Registry of planners: every planner behind one interface, built by name.
+
+A planner is a class constructed as ``Planner(scene, params)`` whose ``plan(seed)``
+returns a :class:`~apfsa_mj.planners.base.PlanResult`; ``params`` is a frozen dataclass
+with documented defaults. Entries are imported lazily so that, for example, using APF-SA
+does not import OMPL.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from apfsa_mj.config import apply_overrides
+from apfsa_mj.exceptions import UnknownNameError
+from apfsa_mj.planners.base import Planner, PlanResult
+from apfsa_mj.scene import Scene
+
+__all__ = ["PLANNERS", "PlanResult", "Planner", "PlannerSpec", "make_planner", "planner_names"]
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """A registered planner.
+
+    Attributes:
+        name: Registry name (``--planner`` value).
+        summary: One line for ``--help`` and listings.
+        module: Module that defines it.
+        planner_class: Name of the planner class in ``module``.
+        params_class: Name of its parameter dataclass in ``module``.
+        reactive: Whether it can run as online guidance (one step at a time).
+    """
+
+    name: str
+    summary: str
+    module: str
+    planner_class: str
+    params_class: str
+    reactive: bool = False
+
+    def load(self) -> tuple[type[Any], type[Any]]:
+        """Import and return ``(planner class, params class)``."""
+        mod = importlib.import_module(self.module)
+        return getattr(mod, self.planner_class), getattr(mod, self.params_class)
+
+    def default_params(self) -> Any:
+        """The planner's default parameters."""
+        return self.load()[1]()
+
+
+PLANNERS: dict[str, PlannerSpec] = {
+    spec.name: spec
+    for spec in (
+        PlannerSpec(
+            "apf",
+            "classic artificial potential field (Khatib), the paper's baseline",
+            "apfsa_mj.planners.apf",
+            "ApfPlanner",
+            "ApfParams",
+            reactive=True,
+        ),
+        PlannerSpec(
+            "apfsa",
+            "APF-SA of Mao et al.: modified fields plus simulated-annealing escape",
+            "apfsa_mj.planners.apfsa",
+            "ApfsaPlanner",
+            "ApfsaParams",
+            reactive=True,
+        ),
+    )
+}
+
+
+def planner_names() -> list[str]:
+    """Registered planner names, in registry order."""
+    return list(PLANNERS)
+
+
+def get_spec(name: str) -> PlannerSpec:
+    """The :class:`PlannerSpec` called ``name``.
+
+    Raises:
+        UnknownNameError: Listing the known names.
+    """
+    try:
+        return PLANNERS[name]
+    except KeyError:
+        raise UnknownNameError(
+            f"unknown planner {name!r} (known: {', '.join(PLANNERS)})"
+        ) from None
+
+
+def resolve_params(
+    name: str, scene: Scene | None = None, overrides: Mapping[str, Any] | None = None
+) -> Any:
+    """Default parameters of planner ``name`` with the scene's, then the caller's, overrides."""
+    spec = get_spec(name)
+    params = spec.default_params()
+    if scene is not None and name in scene.planner_overrides:
+        params = apply_overrides(params, scene.planner_overrides[name], f"planner.{name}")
+    if overrides:
+        params = apply_overrides(params, overrides, f"planner.{name}")
+    return params
+
+
+def make_planner(
+    name: str, scene: Scene, overrides: Mapping[str, Any] | None = None
+) -> Planner:
+    """Build planner ``name`` for ``scene``.
+
+    Parameters come from the planner's defaults, then the scene file's
+    ``"planner": {name: {...}}`` section, then ``overrides``.
+
+    Raises:
+        UnknownNameError: For an unknown planner.
+        ConfigError: For an unknown parameter or a bad value.
+    """
+    planner_class, _ = get_spec(name).load()
+    params = resolve_params(name, scene, overrides)
+    planner: Planner = planner_class(scene, params)
+    return planner

@@ -1,0 +1,145 @@
+"""Registry of built-in scenes: fixed scenarios and seeded families (``forest:SEED``).
+
+``resolve_scene(text)`` turns what a user typed into a :class:`~apfsa_mj.scene.Scene`:
+a registered name, a ``family:SEED`` name, or the path of a scene file.
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from apfsa_mj.exceptions import UnknownNameError
+from apfsa_mj.scene import Scene, load_scene, validated
+
+__all__ = [
+    "FAMILIES",
+    "SCENARIOS",
+    "Family",
+    "Scenario",
+    "get_scene",
+    "resolve_scene",
+    "scenario_names",
+]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A fixed built-in scene.
+
+    Attributes:
+        name: Registry name.
+        summary: One line for ``scene list``.
+        module: Module that builds it.
+        builder: Name of a zero-argument function in ``module`` returning the Scene.
+    """
+
+    name: str
+    summary: str
+    module: str
+    builder: str
+
+    def build(self) -> Scene:
+        """Build the scene."""
+        fn: Callable[[], Scene] = getattr(importlib.import_module(self.module), self.builder)
+        return validated(fn())
+
+
+@dataclass(frozen=True)
+class Family:
+    """A seeded family of scenes, named ``prefix:SEED``.
+
+    Attributes:
+        prefix: Family name before the colon.
+        summary: One line for ``scene list``.
+        module: Module that builds it.
+        builder: Name of a function ``(seed: int) -> Scene`` in ``module``.
+    """
+
+    prefix: str
+    summary: str
+    module: str
+    builder: str
+
+    def build(self, seed: int) -> Scene:
+        """Build the member with ``seed``."""
+        fn: Callable[[int], Scene] = getattr(importlib.import_module(self.module), self.builder)
+        return validated(fn(seed))
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            "demo",
+            "a 200 x 200 x 20 m forest with no-fly zones and two moving objects (default)",
+            "apfsa_mj.scenarios.forest",
+            "demo_scene",
+        ),
+    )
+}
+
+FAMILIES: dict[str, Family] = {
+    f.prefix: f
+    for f in (
+        Family(
+            "forest",
+            "seeded 200 x 200 x 20 m forest: 120 trees, 4 no-fly zones, 255 m route",
+            "apfsa_mj.scenarios.forest",
+            "random_forest",
+        ),
+    )
+}
+
+_FAMILY_NAME = re.compile(r"^([a-z][a-z0-9-]*):(-?\d+)$")
+
+
+def scenario_names() -> list[str]:
+    """Registered fixed names plus one ``prefix:SEED`` example per family."""
+    return [*SCENARIOS, *(f"{p}:SEED" for p in FAMILIES)]
+
+
+def get_scene(name: str) -> Scene:
+    """Build the built-in scene ``name`` (fixed or ``family:SEED``).
+
+    Raises:
+        UnknownNameError: Listing what is known.
+    """
+    if name in SCENARIOS:
+        return SCENARIOS[name].build()
+    match = _FAMILY_NAME.match(name)
+    if match and match.group(1) in FAMILIES:
+        seed = int(match.group(2))
+        if seed < 0:
+            raise UnknownNameError(f"scenario {name!r}: the seed must be >= 0")
+        return FAMILIES[match.group(1)].build(seed)
+    raise UnknownNameError(
+        f"unknown scenario {name!r} (known: {', '.join(scenario_names())})"
+    )
+
+
+def is_builtin_name(text: str) -> bool:
+    """Whether ``text`` names a built-in scene (it need not build)."""
+    match = _FAMILY_NAME.match(text)
+    return text in SCENARIOS or bool(match and match.group(1) in FAMILIES)
+
+
+def resolve_scene(text: str) -> Scene:
+    """A built-in scene name, a ``family:SEED`` name, or a scene file path -> Scene.
+
+    Raises:
+        UnknownNameError: When ``text`` is neither a known name nor an existing path.
+        SceneError: When the file is not a valid scene.
+    """
+    if is_builtin_name(text):
+        return get_scene(text)
+    path = Path(text)
+    if path.exists() or text.endswith(".json") or "/" in text:
+        return load_scene(path)
+    raise UnknownNameError(
+        f"{text!r} is neither a scene file nor a built-in scenario "
+        f"(known: {', '.join(scenario_names())})"
+    )
