@@ -1,0 +1,206 @@
+"""What a closed-loop flight records: one row per control step, one per guidance tick.
+
+The runner appends rows while it flies; :meth:`FlightRecorder.finish` turns them into a
+:class:`FlightLog` of numpy arrays that the metrics, the CSV writer, the Rerun recording
+and the video replay all read. Nothing here imports MuJoCo.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from apfsa_mj.io import atomic_write_text
+
+# Column groups of trajectory.csv, in order; the first four are fixed by the format.
+CSV_COLUMNS: tuple[str, ...] = (
+    "t", "x", "y", "z",
+    "vx", "vy", "vz",
+    "qw", "qx", "qy", "qz",
+    "wx", "wy", "wz",
+    "motor1", "motor2", "motor3", "motor4",
+    "ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz", "ref_yaw",
+    "tree_contact", "ground_contact", "mover_contact", "no_fly_violation", "out_of_bounds",
+)
+
+
+@dataclass(frozen=True)
+class FlightLog:
+    """A flight, as arrays. ``N`` control steps, ``G`` guidance ticks, ``K`` movers.
+
+    Attributes:
+        t: Simulation time of each control step [s], shape (N,).
+        position: UAV position in the world frame [m], (N, 3).
+        velocity: UAV linear velocity in the world frame [m/s], (N, 3).
+        quaternion: UAV attitude ``(w, x, y, z)``, (N, 4).
+        angular_velocity: UAV body angular velocity [rad/s], (N, 3).
+        motor: The four motor commands (thrust) [N], (N, 4).
+        ref_position: Guidance reference position [m], (N, 3).
+        ref_velocity: Guidance reference velocity [m/s], (N, 3).
+        ref_yaw: Guidance reference yaw [rad], (N,).
+        tree_contact: Trees in contact (from contact sensors), (N,) int.
+        ground_contact: Ground contact flag (contact sensor), (N,) int.
+        mover_contact: Movers in contact (contact sensors), (N,) int.
+        no_fly_violation: No-fly spheres entered (distance sensors), (N,) int.
+        out_of_bounds: UAV centre outside the scene bounds, (N,) int.
+        mover_positions: Mover centres [m], (N, K, 3).
+        qpos: MuJoCo ``qpos`` of each control step, (N, nq), for the video replay.
+        guidance_t: Time of each guidance tick [s], (G,).
+        attractive: Attractive force at each tick, (G, 3).
+        repulsive: Repulsive force at each tick, (G, 3).
+        resultant: Resultant force at each tick, (G, 3).
+        temperature: SA temperature at each tick, (G,).
+        escape: Whether the tick started an SA escape, (G,) bool.
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    quaternion: np.ndarray
+    angular_velocity: np.ndarray
+    motor: np.ndarray
+    ref_position: np.ndarray
+    ref_velocity: np.ndarray
+    ref_yaw: np.ndarray
+    tree_contact: np.ndarray
+    ground_contact: np.ndarray
+    mover_contact: np.ndarray
+    no_fly_violation: np.ndarray
+    out_of_bounds: np.ndarray
+    mover_positions: np.ndarray
+    qpos: np.ndarray
+    guidance_t: np.ndarray
+    attractive: np.ndarray
+    repulsive: np.ndarray
+    resultant: np.ndarray
+    temperature: np.ndarray
+    escape: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def speed(self) -> np.ndarray:
+        """``|v|`` per control step [m/s]."""
+        return np.linalg.norm(self.velocity, axis=1)
+
+    @property
+    def flown_length(self) -> float:
+        """Length of the polyline through the logged positions [m]."""
+        if len(self.position) < 2:
+            return 0.0
+        return float(np.linalg.norm(np.diff(self.position, axis=0), axis=1).sum())
+
+    def csv_rows(self) -> np.ndarray:
+        """The trajectory table, one row per control step, columns :data:`CSV_COLUMNS`."""
+        flags = np.stack(
+            [self.tree_contact, self.ground_contact, self.mover_contact,
+             self.no_fly_violation, self.out_of_bounds],
+            axis=1,
+        )
+        return np.column_stack(
+            [self.t, self.position, self.velocity, self.quaternion, self.angular_velocity,
+             self.motor, self.ref_position, self.ref_velocity, self.ref_yaw, flags]
+        )
+
+    def write_csv(self, path: str) -> None:
+        """Write ``trajectory.csv`` (header, then one row per control step), atomically."""
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(CSV_COLUMNS)
+        n_float = len(CSV_COLUMNS) - 5
+        for row in self.csv_rows():
+            writer.writerow(
+                [f"{v:.7g}" if i else f"{v:.6f}" for i, v in enumerate(row[:n_float])]
+                + [int(v) for v in row[n_float:]]
+            )
+        atomic_write_text(path, buffer.getvalue())
+
+
+@dataclass
+class FlightRecorder:
+    """Collects rows during a flight; cheap to append to in the control loop.
+
+    Args:
+        nq: Size of MuJoCo's ``qpos``.
+        n_movers: Number of moving spheres.
+    """
+
+    nq: int
+    n_movers: int
+    _control: list[list[float]] = field(default_factory=list)
+    _qpos: list[np.ndarray] = field(default_factory=list)
+    _movers: list[np.ndarray] = field(default_factory=list)
+    _guidance: list[list[float]] = field(default_factory=list)
+
+    def control_step(
+        self,
+        t: float,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        quaternion: np.ndarray,
+        angular_velocity: np.ndarray,
+        motor: np.ndarray,
+        ref_position: np.ndarray,
+        ref_velocity: np.ndarray,
+        ref_yaw: float,
+        flags: tuple[int, int, int, int, int],
+        mover_positions: np.ndarray,
+        qpos: np.ndarray,
+    ) -> None:
+        """Append one control step (arrays are copied)."""
+        self._control.append(
+            [t, *position, *velocity, *quaternion, *angular_velocity, *motor,
+             *ref_position, *ref_velocity, ref_yaw, *flags]
+        )
+        self._qpos.append(np.array(qpos, dtype=float))
+        self._movers.append(np.array(mover_positions, dtype=float).reshape(self.n_movers, 3))
+
+    def guidance_tick(
+        self,
+        t: float,
+        attractive: np.ndarray,
+        repulsive: np.ndarray,
+        resultant: np.ndarray,
+        temperature: float,
+        escape: bool,
+    ) -> None:
+        """Append one guidance tick."""
+        self._guidance.append(
+            [t, *attractive, *repulsive, *resultant, temperature, float(escape)]
+        )
+
+    def __len__(self) -> int:
+        return len(self._control)
+
+    def finish(self) -> FlightLog:
+        """Freeze what was recorded into a :class:`FlightLog`."""
+        c = np.array(self._control, dtype=float).reshape(-1, 30)
+        g = np.array(self._guidance, dtype=float).reshape(-1, 12)
+        return FlightLog(
+            t=c[:, 0],
+            position=c[:, 1:4],
+            velocity=c[:, 4:7],
+            quaternion=c[:, 7:11],
+            angular_velocity=c[:, 11:14],
+            motor=c[:, 14:18],
+            ref_position=c[:, 18:21],
+            ref_velocity=c[:, 21:24],
+            ref_yaw=c[:, 24],
+            tree_contact=c[:, 25].astype(int),
+            ground_contact=c[:, 26].astype(int),
+            mover_contact=c[:, 27].astype(int),
+            no_fly_violation=c[:, 28].astype(int),
+            out_of_bounds=c[:, 29].astype(int),
+            mover_positions=np.array(self._movers, dtype=float).reshape(-1, self.n_movers, 3),
+            qpos=np.array(self._qpos, dtype=float).reshape(-1, self.nq),
+            guidance_t=g[:, 0],
+            attractive=g[:, 1:4],
+            repulsive=g[:, 4:7],
+            resultant=g[:, 7:10],
+            temperature=g[:, 10],
+            escape=g[:, 11].astype(bool),
+        )
