@@ -1,0 +1,331 @@
+"""Scene -> MuJoCo model, composed in code through :class:`mujoco.MjSpec`.
+
+The base spec is ``models/arena.xml`` (sky, ground, light, overview camera). To it this
+module adds, for a :class:`~apfsa_mj.scene.Scene`:
+
+* every tree as a static cylinder geom ``tree_<i>`` of the world body, centred at
+  ``(x, y, h / 2)`` with half-height ``h / 2`` so that it occupies ``z`` in ``[0, h]``;
+* every static no-fly sphere as a translucent sphere geom ``nofly_<i>`` with
+  ``contype = conaffinity = 0``: it exerts no force, it is only measured;
+* every moving sphere as a mocap body ``mover_<i>`` holding a sphere geom ``mover_<i>``
+  that collides with the UAV (and with nothing else);
+* the quadrotor of ``models/quadrotor.xml``, attached with the prefix ``uav/``;
+* the sensors that the simulation reads its collision flags from: a ``<contact>``
+  sensor (``data="found"``) between the UAV subtree and each tree, the ground and each
+  mover, and a ``<distance>`` sensor between the UAV body's geoms and each no-fly
+  sphere (negative inside).
+
+The ground plane, the overview camera, the model's extent and the clipping planes follow
+the scene's bounds. Automatic reset on divergence is disabled, so a diverged state stays
+visible to :mod:`apfsa_mj.simulation` (which reports it) instead of being replaced by
+the initial state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from apfsa_mj import constants
+from apfsa_mj.config import require
+from apfsa_mj.scene import Scene
+
+__all__ = [
+    "World",
+    "WorldConfig",
+    "build_spec",
+    "build_world",
+    "compile_spec",
+    "uav_name",
+]
+
+# Contact sensor parameters: intprm = (data bits, reduce, num); data bit 0 is "found"
+# (the number of matching contacts), reduce 0 is "none".
+_CONTACT_FOUND = 1
+_CONTACT_REDUCE_NONE = 0
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """How a scene becomes a MuJoCo model.
+
+    Attributes:
+        timestep: Physics timestep ``dt`` [s]; 0 < dt <= 0.005.
+        render_width: Offscreen framebuffer width [px] (largest image one can render).
+        render_height: Offscreen framebuffer height [px].
+        offsamples: Multisamples of the offscreen buffer (0 is fastest on CPU GL).
+        shadowsize: Shadow map size [px] (0 disables shadows, fastest on CPU GL).
+        no_fly_cutoff: Distance sensors report at most this [m]; the flag only needs
+            the sign, a small cutoff makes far spheres cheap.
+        ground_margin: The ground plane extends this far beyond ``bounds`` [m].
+        ground_tile: Edge length of one ground checker tile [m].
+        overview_fovy: Vertical field of view of the overview camera [rad].
+        overview_elevation: Angle of the overview camera above the horizon [rad].
+        near_clip: Near clipping distance of every camera [m].
+
+    """
+
+    timestep: float = 0.005
+    render_width: int = 640
+    render_height: int = 480
+    offsamples: int = 0
+    shadowsize: int = 0
+    no_fly_cutoff: float = 10.0
+    ground_margin: float = 20.0
+    ground_tile: float = 5.0
+    overview_fovy: float = math.radians(45.0)
+    overview_elevation: float = math.radians(55.0)
+    near_clip: float = 0.05
+
+    def __post_init__(self) -> None:
+        require(0.0 < self.timestep <= 0.005, f"timestep: {self.timestep} must be in (0, 0.005] s")
+        require(self.render_width >= 1, f"render_width: {self.render_width} must be >= 1")
+        require(self.render_height >= 1, f"render_height: {self.render_height} must be >= 1")
+        require(self.offsamples >= 0, f"offsamples: {self.offsamples} must be >= 0")
+        require(self.shadowsize >= 0, f"shadowsize: {self.shadowsize} must be >= 0")
+        require(self.no_fly_cutoff > 0.0, f"no_fly_cutoff: {self.no_fly_cutoff} must be > 0")
+        require(self.ground_margin >= 0.0, f"ground_margin: {self.ground_margin} must be >= 0")
+        require(self.ground_tile > 0.0, f"ground_tile: {self.ground_tile} must be > 0")
+        require(
+            0.0 < self.overview_fovy < math.pi,
+            f"overview_fovy: {self.overview_fovy} must be in (0, pi) rad",
+        )
+        require(
+            0.0 < self.overview_elevation <= math.pi / 2,
+            f"overview_elevation: {self.overview_elevation} must be in (0, pi/2] rad",
+        )
+        require(self.near_clip > 0.0, f"near_clip: {self.near_clip} must be > 0")
+
+
+@dataclass(frozen=True)
+class World:
+    """A scene compiled to MuJoCo.
+
+    Attributes:
+        scene: The scene it was built from.
+        config: The build settings.
+        spec: The spec it was compiled from (keep it to recompile after edits).
+        model: The compiled model.
+
+    """
+
+    scene: Scene
+    config: WorldConfig
+    spec: mujoco.MjSpec = field(repr=False)
+    model: mujoco.MjModel = field(repr=False)
+
+
+def uav_name(name: str) -> str:
+    """Name of a quadrotor element after attachment, e.g. ``uav/motor_fl``."""
+    return constants.UAV_PREFIX + name
+
+
+def _look_at_quat(forward: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
+    """Camera orientation (w, x, y, z) looking along ``forward`` with ``up_hint`` up.
+
+    A MuJoCo camera looks along its ``-z`` axis with ``+y`` up, so the frame is
+    ``z = -f / |f|``, ``x = (f x up) / |f x up|``, ``y = z x x``.
+    """
+    z_axis = -forward / np.linalg.norm(forward)
+    x_axis = np.cross(forward, up_hint)
+    x_axis /= np.linalg.norm(x_axis)
+    y_axis = np.cross(z_axis, x_axis)
+    mat = np.column_stack([x_axis, y_axis, z_axis])
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, mat.reshape(-1))
+    return quat
+
+
+def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
+    """Size the ground, the overview camera, the extent and the rendering settings."""
+    lo, hi = scene.lower, scene.upper
+    size = hi - lo
+    center = 0.5 * (lo + hi)
+    diagonal = float(np.linalg.norm(size))
+
+    spec.option.timestep = config.timestep
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+
+    ground = spec.geom(constants.GROUND_GEOM)
+    half_x = 0.5 * float(size[0]) + config.ground_margin
+    half_y = 0.5 * float(size[1]) + config.ground_margin
+    ground.size = [half_x, half_y, config.ground_tile]
+    ground.pos = [float(center[0]), float(center[1]), 0.0]
+    ground.contype = constants.COLLISION_STATIC_BIT
+    ground.conaffinity = constants.COLLISION_STATIC_BIT
+    spec.material(spec.geom(constants.GROUND_GEOM).material).texrepeat = [
+        1.0 / config.ground_tile,
+        1.0 / config.ground_tile,
+    ]
+
+    # Overview: from the -y side, tilted down by overview_elevation, far enough that the
+    # whole footprint fits the vertical field of view.
+    reach = 0.5 * max(float(size[0]), float(size[1]), float(size[2]))
+    distance = 1.15 * reach / math.tan(0.5 * config.overview_fovy) + reach
+    elevation = config.overview_elevation
+    forward = np.array([0.0, math.cos(elevation), -math.sin(elevation)])
+    target = np.array([center[0], center[1], 0.0])
+    camera = spec.camera(constants.OVERVIEW_CAMERA)
+    camera.pos = target - distance * forward
+    camera.quat = _look_at_quat(forward, np.array([0.0, 0.0, 1.0]))
+    camera.fovy = math.degrees(config.overview_fovy)
+
+    # MuJoCo scales znear / zfar by the model extent; fix it so both are in metres.
+    extent = max(diagonal, 1.0)
+    spec.stat.extent = extent
+    spec.stat.center = center
+    spec.visual.map.znear = config.near_clip / extent
+    spec.visual.map.zfar = (3.0 * diagonal + 2.0 * distance) / extent
+    spec.visual.quality.offsamples = config.offsamples
+    spec.visual.quality.shadowsize = config.shadowsize
+    spec.visual.global_.offwidth = config.render_width
+    spec.visual.global_.offheight = config.render_height
+
+
+def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
+    """Trees, no-fly spheres and mocap movers."""
+    world = spec.worldbody
+    for i, tree in enumerate(scene.cylinders):
+        half_h = 0.5 * tree.height
+        world.add_geom(
+            name=f"{constants.TREE_PREFIX}{i}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[tree.radius, half_h, 0.0],
+            pos=[tree.center[0], tree.center[1], half_h],
+            material=constants.TREE_MATERIAL,
+            contype=constants.COLLISION_STATIC_BIT,
+            conaffinity=constants.COLLISION_STATIC_BIT,
+        )
+    for i, sphere in enumerate(scene.spheres):
+        world.add_geom(
+            name=f"{constants.NO_FLY_PREFIX}{i}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[sphere.radius, 0.0, 0.0],
+            pos=list(sphere.center),
+            material=constants.NO_FLY_MATERIAL,
+            contype=0,
+            conaffinity=0,
+            group=1,
+        )
+    rest = scene.mover_centers(0.0)
+    for i, mover in enumerate(scene.moving_spheres):
+        body = world.add_body(name=f"{constants.MOVER_PREFIX}{i}", mocap=True, pos=rest[i].tolist())
+        body.add_geom(
+            name=f"{constants.MOVER_PREFIX}{i}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[mover.radius, 0.0, 0.0],
+            material=constants.MOVER_MATERIAL,
+            contype=constants.COLLISION_MOVER_BIT,
+            conaffinity=0,
+        )
+
+
+def _attach_uav(spec: mujoco.MjSpec, scene: Scene) -> None:
+    """Attach models/quadrotor.xml at the scene's start with the prefix ``uav/``."""
+    quad = mujoco.MjSpec.from_file(str(constants.QUADROTOR_XML))
+    frame = spec.worldbody.add_frame(name=constants.UAV_ATTACH_FRAME)
+    spec.attach(quad, prefix=constants.UAV_PREFIX, frame=frame)
+    body = spec.body(uav_name(constants.UAV_BODY))
+    body.pos = list(scene.start)
+    for geom in body.find_all(mujoco.mjtObj.mjOBJ_GEOM):
+        if geom.contype or geom.conaffinity:  # collision geoms also accept movers
+            geom.contype = constants.COLLISION_STATIC_BIT
+            geom.conaffinity = constants.COLLISION_STATIC_BIT | constants.COLLISION_MOVER_BIT
+
+
+def _add_sensors(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
+    """Contact sensors (trees, ground, movers) and no-fly distance sensors."""
+    uav = uav_name(constants.UAV_BODY)
+    contact = mujoco.mjtSensor.mjSENS_CONTACT
+    params = [_CONTACT_FOUND, _CONTACT_REDUCE_NONE, 1]
+    subtree = mujoco.mjtObj.mjOBJ_XBODY  # "subtree1" in MJCF
+    for i in range(len(scene.cylinders)):
+        spec.add_sensor(
+            name=f"{constants.TREE_CONTACT_PREFIX}{i}",
+            type=contact,
+            objtype=subtree,
+            objname=uav,
+            reftype=mujoco.mjtObj.mjOBJ_GEOM,
+            refname=f"{constants.TREE_PREFIX}{i}",
+            intprm=params,
+        )
+    spec.add_sensor(
+        name=constants.GROUND_CONTACT_SENSOR,
+        type=contact,
+        objtype=subtree,
+        objname=uav,
+        reftype=mujoco.mjtObj.mjOBJ_GEOM,
+        refname=constants.GROUND_GEOM,
+        intprm=params,
+    )
+    for i in range(len(scene.moving_spheres)):
+        spec.add_sensor(
+            name=f"{constants.MOVER_CONTACT_PREFIX}{i}",
+            type=contact,
+            objtype=subtree,
+            objname=uav,
+            reftype=mujoco.mjtObj.mjOBJ_BODY,
+            refname=f"{constants.MOVER_PREFIX}{i}",
+            intprm=params,
+        )
+    for i in range(len(scene.spheres)):
+        spec.add_sensor(
+            name=f"{constants.NO_FLY_DISTANCE_PREFIX}{i}",
+            type=mujoco.mjtSensor.mjSENS_GEOMDIST,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            objname=uav,
+            reftype=mujoco.mjtObj.mjOBJ_GEOM,
+            refname=f"{constants.NO_FLY_PREFIX}{i}",
+            cutoff=config.no_fly_cutoff,
+        )
+
+
+def build_spec(scene: Scene, config: WorldConfig | None = None) -> mujoco.MjSpec:
+    """Compose the spec of ``scene``: arena, obstacles, quadrotor and sensors.
+
+    Args:
+        scene: The scene.
+        config: Build settings (defaults: :class:`WorldConfig`).
+
+    Returns:
+        An uncompiled spec; edit it (e.g. delete a sensor) and compile it with
+        :func:`compile_spec`, or use :func:`build_world` for both steps.
+
+    """
+    config = config or WorldConfig()
+    spec = mujoco.MjSpec.from_file(str(constants.ARENA_XML))
+    spec.modelname = _model_name(scene.name)
+    _configure_arena(spec, scene, config)
+    _add_obstacles(spec, scene)
+    _attach_uav(spec, scene)
+    _add_sensors(spec, scene, config)
+    return spec
+
+
+def _model_name(name: str) -> str:
+    """Return ``name`` with unsafe characters replaced, for the model name."""
+    safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
+    return safe or "scene"
+
+
+def compile_spec(scene: Scene, spec: mujoco.MjSpec, config: WorldConfig | None = None) -> World:
+    """Compile ``spec`` (built by :func:`build_spec` for ``scene``) into a :class:`World`."""
+    return World(scene=scene, config=config or WorldConfig(), spec=spec, model=spec.compile())
+
+
+def build_world(scene: Scene, config: WorldConfig | None = None) -> World:
+    """Build and compile the MuJoCo world of ``scene``.
+
+    Args:
+        scene: The scene.
+        config: Build settings (defaults: :class:`WorldConfig`).
+
+    Returns:
+        The compiled :class:`World`.
+
+    """
+    config = config or WorldConfig()
+    return compile_spec(scene, build_spec(scene, config), config)

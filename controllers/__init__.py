@@ -1,0 +1,25 @@
+"""Flight controllers for the apfsa-mj quadrotor (pure numpy, no simulator imports).
+
+* :mod:`controllers.vehicle`: :class:`VehicleParams` (mass, inertia, rotors, limits) and
+  :class:`VehicleState` (position, velocity, quaternion, body rates).
+* :mod:`controllers.mixer`: :class:`Mixer`, allocation-matrix inverse with thrust-first
+  saturation.
+* :mod:`controllers.cascaded_pd`: :class:`CascadedPD`, position PD -> thrust vector ->
+  geometric attitude PD -> torques -> motors, with :class:`PDGains` and
+  :class:`Reference`.
+"""
+
+from controllers.cascaded_pd import CascadedPD, ControlOutput, PDGains, Reference
+from controllers.mixer import Mixer, MixResult
+from controllers.vehicle import VehicleParams, VehicleState
+
+__all__ = [
+    "CascadedPD",
+    "ControlOutput",
+    "MixResult",
+    "Mixer",
+    "PDGains",
+    "Reference",
+    "VehicleParams",
+    "VehicleState",
+]

@@ -1,0 +1,418 @@
+"""Cascaded PD flight controller: position -> acceleration -> attitude -> torque -> motors.
+
+One call of :meth:`CascadedPD.update` maps the vehicle state and a :class:`Reference`
+to four actuator commands:
+
+1. **Position/velocity PD.** With ``e_p = p - p_r`` and ``e_v = v - v_r``,
+   ``a = -K_p e_p - K_d e_v + a_r`` (per axis gains, ``x``/``y`` share one pair).
+   ``a`` is limited to ``|a_xy| <= a_xy,max`` and ``-a_down <= a_z <= a_up``.
+2. **Thrust vector.** ``F = m (a - g)``; its tilt from the world ``z`` axis is limited to
+   ``theta_max`` by shortening the horizontal part: ``|F_xy| <= F_z tan(theta_max)``.
+3. **Desired attitude with yaw hold** (Lee, Leok and McClamroch, 2010):
+   ``b3 = F / |F|``, ``b1c = (cos psi_r, sin psi_r, 0)``,
+   ``b2 = b3 x b1c / |b3 x b1c|``, ``b1 = b2 x b3``, ``R_d = [b1 b2 b3]``.
+   Collective thrust ``T = F . R e3`` (the part of ``F`` along the current body ``z``).
+4. **Attitude PD on SO(3).** ``e_R = vee(R_d^T R - R^T R_d) / 2``, ``e_W = W``
+   (body rates; the desired rate is zero), and
+   ``tau = J (-K_R e_R - K_W e_W) + W x J W``.
+5. **Mixing** with thrust-first saturation, :class:`~controllers.mixer.Mixer`.
+
+The gains of steps 1 and 4 are accelerations per unit error, so they do not depend on
+mass or inertia. All arithmetic is plain Python on floats: for 3-vectors it is several
+times faster than numpy, and the controller runs at 100-250 Hz inside a loop that must
+stay well above real time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controllers.mixer import Mixer, MixResult
+from controllers.vehicle import VehicleParams, VehicleState
+
+__all__ = ["CascadedPD", "ControlOutput", "PDGains", "Reference"]
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """Gains and limits of :class:`CascadedPD`.
+
+    Attributes:
+        kp_xy: Horizontal position gain ``K_p`` [1/s^2] (m/s^2 per m).
+        kd_xy: Horizontal velocity gain ``K_d`` [1/s] (m/s^2 per m/s).
+        kp_z: Vertical position gain [1/s^2].
+        kd_z: Vertical velocity gain [1/s].
+        k_attitude: Roll/pitch attitude gain ``K_R`` [1/s^2] (rad/s^2 per unit of
+            ``e_R``; ``|e_R| = sin(angle)`` for a rotation about one axis).
+        k_rate: Roll/pitch rate gain ``K_W`` [1/s] (rad/s^2 per rad/s).
+        k_attitude_yaw: Yaw attitude gain [1/s^2].
+        k_rate_yaw: Yaw rate gain [1/s].
+        max_accel_xy: Largest commanded horizontal acceleration [m/s^2].
+        max_accel_up: Largest commanded upward acceleration [m/s^2].
+        max_accel_down: Largest commanded downward acceleration [m/s^2]; below ``|g|``
+            so that the thrust vector always points up.
+        max_tilt: Largest angle between the thrust vector and the world ``z`` axis [rad].
+
+    """
+
+    kp_xy: float = 6.0
+    kd_xy: float = 4.6
+    kp_z: float = 10.0
+    kd_z: float = 6.0
+    k_attitude: float = 220.0
+    k_rate: float = 26.0
+    k_attitude_yaw: float = 30.0
+    k_rate_yaw: float = 10.0
+    max_accel_xy: float = 8.0
+    max_accel_up: float = 6.0
+    max_accel_down: float = 5.0
+    max_tilt: float = math.radians(40.0)
+
+    def __post_init__(self) -> None:
+        for name in (
+            "kp_xy",
+            "kd_xy",
+            "kp_z",
+            "kd_z",
+            "k_attitude",
+            "k_rate",
+            "k_attitude_yaw",
+            "k_rate_yaw",
+            "max_accel_xy",
+            "max_accel_up",
+            "max_accel_down",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name}: {value} must be a finite number > 0")
+        if not 0.0 < self.max_tilt < math.pi / 2:
+            raise ValueError(f"max_tilt: {self.max_tilt} must be in (0, pi/2) rad")
+
+
+def _zeros3() -> np.ndarray:
+    return np.zeros(3)
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """What the vehicle should do now.
+
+    Attributes:
+        position: Desired position ``p_r`` of the body origin [m], shape (3,).
+        velocity: Desired velocity ``v_r`` [m/s], shape (3,).
+        yaw: Desired heading ``psi_r`` [rad] (about world ``z``, 0 = +x).
+        acceleration: Feed-forward acceleration ``a_r`` [m/s^2], shape (3,), or None.
+
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray = field(default_factory=_zeros3)
+    yaw: float = 0.0
+    acceleration: np.ndarray | None = None
+
+    @classmethod
+    def hold(cls, position: Sequence[float], yaw: float = 0.0) -> Reference:
+        """Hover at ``position`` [m] with heading ``yaw`` [rad]."""
+        return cls(position=np.array(position, dtype=float), yaw=yaw)
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """Everything one controller update computed (for logging and tests).
+
+    Attributes:
+        ctrl: Actuator commands [ctrl units], one per rotor.
+        thrusts: Rotor thrusts [N].
+        acceleration: Commanded acceleration ``a`` after limiting [m/s^2].
+        thrust_vector: Desired force ``F`` after the tilt limit, world frame [N].
+        collective: Collective thrust demand ``T`` [N].
+        torque: Body torque demand ``tau`` [N m].
+        attitude_error: ``e_R`` (dimensionless).
+        desired_rotation: ``R_d`` as three rows.
+        mix: The mixer's result (saturation scales).
+
+    """
+
+    ctrl: tuple[float, ...]
+    thrusts: tuple[float, ...]
+    acceleration: tuple[float, float, float]
+    thrust_vector: tuple[float, float, float]
+    collective: float
+    torque: tuple[float, float, float]
+    attitude_error: tuple[float, float, float]
+    desired_rotation: tuple[tuple[float, float, float], ...]
+    mix: MixResult
+
+
+def _as_floats(value: object) -> list[float]:
+    if isinstance(value, np.ndarray):
+        out: list[float] = value.tolist()
+        return out
+    return [float(v) for v in value]  # type: ignore[attr-defined]
+
+
+class CascadedPD:
+    """Cascaded PD position and geometric attitude controller (see the module docstring).
+
+    Args:
+        vehicle: Physical parameters (mass, inertia, gravity, rotors, limits).
+        gains: Gains and limits (defaults: :class:`PDGains`).
+
+    """
+
+    def __init__(self, vehicle: VehicleParams, gains: PDGains | None = None) -> None:
+        self.vehicle = vehicle
+        self.gains = gains or PDGains()
+        self.mixer = Mixer(vehicle)
+        self._mass = vehicle.mass
+        self._gravity = vehicle.gravity.tolist()
+        self._inertia = vehicle.inertia.tolist()
+        self._tan_tilt = math.tan(self.gains.max_tilt)
+        ctrl_lo = vehicle.ctrl_min.tolist()
+        ctrl_hi = vehicle.ctrl_max.tolist()
+        self._ctrl_range = list(zip(ctrl_lo, ctrl_hi, strict=True))
+        self._per_ctrl = vehicle.thrust_per_ctrl.tolist()
+        g = self.gains
+        self._k = (
+            g.kp_xy,
+            g.kd_xy,
+            g.kp_z,
+            g.kd_z,
+            g.k_attitude,
+            g.k_rate,
+            g.k_attitude_yaw,
+            g.k_rate_yaw,
+            g.max_accel_xy,
+            g.max_accel_up,
+            g.max_accel_down,
+        )
+
+    def update(self, state: VehicleState, reference: Reference) -> np.ndarray:
+        """Actuator commands [ctrl units] for ``state`` and ``reference``, shape (4,)."""
+        return np.array(
+            self._solve(
+                _as_floats(state.position),
+                _as_floats(state.velocity),
+                _as_floats(state.quaternion),
+                _as_floats(state.angular_velocity),
+                _as_floats(reference.position),
+                _as_floats(reference.velocity),
+                float(reference.yaw),
+                None if reference.acceleration is None else _as_floats(reference.acceleration),
+            )[0]
+        )
+
+    def update_flat(
+        self,
+        state: Sequence[float],
+        ref_position: Sequence[float],
+        ref_velocity: Sequence[float],
+        ref_yaw: float,
+        ref_acceleration: Sequence[float] | None = None,
+    ) -> list[float]:
+        """Actuator commands from a flat 13-float state; the fast path of a flight loop.
+
+        Args:
+            state: Position (3), quaternion ``(w, x, y, z)`` (4), velocity (3) and body
+                rates (3), the layout of
+                :meth:`apfsa_mj.simulation.Simulation.state_flat`.
+            ref_position: Desired position [m].
+            ref_velocity: Desired velocity [m/s].
+            ref_yaw: Desired heading [rad].
+            ref_acceleration: Feed-forward acceleration [m/s^2] or None.
+
+        Returns:
+            Four actuator commands [ctrl units].
+
+        """
+        return self._solve(
+            state[0:3],
+            state[7:10],
+            state[3:7],
+            state[10:13],
+            ref_position,
+            ref_velocity,
+            ref_yaw,
+            ref_acceleration,
+        )[0]
+
+    def compute(self, state: VehicleState, reference: Reference) -> ControlOutput:
+        """Run one update and return every intermediate quantity."""
+        return self.compute_flat(
+            _as_floats(state.position),
+            _as_floats(state.velocity),
+            _as_floats(state.quaternion),
+            _as_floats(state.angular_velocity),
+            _as_floats(reference.position),
+            _as_floats(reference.velocity),
+            float(reference.yaw),
+            None if reference.acceleration is None else _as_floats(reference.acceleration),
+        )
+
+    def compute_flat(
+        self,
+        position: Sequence[float],
+        velocity: Sequence[float],
+        quaternion: Sequence[float],
+        angular_velocity: Sequence[float],
+        ref_position: Sequence[float],
+        ref_velocity: Sequence[float],
+        ref_yaw: float,
+        ref_acceleration: Sequence[float] | None = None,
+    ) -> ControlOutput:
+        """:meth:`compute` on plain float sequences (the fast path of a flight loop).
+
+        Args:
+            position: Body origin [m].
+            velocity: Linear velocity, world frame [m/s].
+            quaternion: Orientation ``(w, x, y, z)``.
+            angular_velocity: Body rates [rad/s].
+            ref_position: Desired position [m].
+            ref_velocity: Desired velocity [m/s].
+            ref_yaw: Desired heading [rad].
+            ref_acceleration: Feed-forward acceleration [m/s^2] or None.
+
+        Returns:
+            The commands and intermediates.
+
+        """
+        out = self._solve(
+            position,
+            velocity,
+            quaternion,
+            angular_velocity,
+            ref_position,
+            ref_velocity,
+            ref_yaw,
+            ref_acceleration,
+        )
+        ctrl, thrusts, kept, s_rp, s_yaw, accel, force, collective, torque, error, rot = out
+        return ControlOutput(
+            ctrl=tuple(ctrl),
+            thrusts=tuple(thrusts),
+            acceleration=accel,
+            thrust_vector=force,
+            collective=collective,
+            torque=torque,
+            attitude_error=error,
+            desired_rotation=rot,
+            mix=MixResult(tuple(thrusts), kept, s_rp, s_yaw),
+        )
+
+    def _solve(
+        self,
+        position: Sequence[float],
+        velocity: Sequence[float],
+        quaternion: Sequence[float],
+        angular_velocity: Sequence[float],
+        ref_position: Sequence[float],
+        ref_velocity: Sequence[float],
+        ref_yaw: float,
+        ref_acceleration: Sequence[float] | None,
+    ) -> tuple[Any, ...]:
+        """Run the controller's arithmetic; return commands and intermediates as a tuple."""
+        kp_xy, kd_xy, kp_z, kd_z, k_att, k_rate, k_att_yaw, k_rate_yaw, a_xy, a_up, a_down = self._k
+        # --- 1. position / velocity PD -> acceleration ---
+        ax = -kp_xy * (position[0] - ref_position[0]) - kd_xy * (velocity[0] - ref_velocity[0])
+        ay = -kp_xy * (position[1] - ref_position[1]) - kd_xy * (velocity[1] - ref_velocity[1])
+        az = -kp_z * (position[2] - ref_position[2]) - kd_z * (velocity[2] - ref_velocity[2])
+        if ref_acceleration is not None:
+            ax += ref_acceleration[0]
+            ay += ref_acceleration[1]
+            az += ref_acceleration[2]
+        horizontal = math.hypot(ax, ay)
+        if horizontal > a_xy:
+            shrink = a_xy / horizontal
+            ax *= shrink
+            ay *= shrink
+        az = min(max(az, -a_down), a_up)
+
+        # --- 2. thrust vector F = m (a - g), tilt-limited ---
+        m = self._mass
+        fx = m * (ax - self._gravity[0])
+        fy = m * (ay - self._gravity[1])
+        fz = m * (az - self._gravity[2])
+        fz = max(fz, 1e-6)
+        f_horizontal = math.hypot(fx, fy)
+        f_horizontal_max = fz * self._tan_tilt
+        if f_horizontal > f_horizontal_max:
+            shrink = f_horizontal_max / f_horizontal
+            fx *= shrink
+            fy *= shrink
+
+        # --- current rotation R from (w, x, y, z) ---
+        qw, qx, qy, qz = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
+        r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+        r01 = 2.0 * (qx * qy - qw * qz)
+        r02 = 2.0 * (qx * qz + qw * qy)
+        r10 = 2.0 * (qx * qy + qw * qz)
+        r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+        r12 = 2.0 * (qy * qz - qw * qx)
+        r20 = 2.0 * (qx * qz - qw * qy)
+        r21 = 2.0 * (qy * qz + qw * qx)
+        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+
+        # --- 3. desired attitude: b3 along F, heading from the yaw reference ---
+        f_norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        b3x, b3y, b3z = fx / f_norm, fy / f_norm, fz / f_norm
+        c1x, c1y = math.cos(ref_yaw), math.sin(ref_yaw)
+        # b2 = b3 x b1c with b1c = (c1x, c1y, 0); never degenerate since b3z > 0.
+        b2x = -b3z * c1y
+        b2y = b3z * c1x
+        b2z = b3x * c1y - b3y * c1x
+        n2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+        b2x, b2y, b2z = b2x / n2, b2y / n2, b2z / n2
+        b1x = b2y * b3z - b2z * b3y
+        b1y = b2z * b3x - b2x * b3z
+        b1z = b2x * b3y - b2y * b3x
+        collective = fx * r02 + fy * r12 + fz * r22
+
+        # --- 4. attitude error e_R = vee(M - M^T) / 2 with M = R_d^T R ---
+        # M[i][j] = b_i . R[:, j]
+        m01 = b1x * r01 + b1y * r11 + b1z * r21
+        m02 = b1x * r02 + b1y * r12 + b1z * r22
+        m10 = b2x * r00 + b2y * r10 + b2z * r20
+        m12 = b2x * r02 + b2y * r12 + b2z * r22
+        m20 = b3x * r00 + b3y * r10 + b3z * r20
+        m21 = b3x * r01 + b3y * r11 + b3z * r21
+        erx = 0.5 * (m21 - m12)
+        ery = 0.5 * (m02 - m20)
+        erz = 0.5 * (m10 - m01)
+        wx, wy, wz = angular_velocity[0], angular_velocity[1], angular_velocity[2]
+        alx = -k_att * erx - k_rate * wx
+        aly = -k_att * ery - k_rate * wy
+        alz = -k_att_yaw * erz - k_rate_yaw * wz
+        j = self._inertia
+        jwx = j[0][0] * wx + j[0][1] * wy + j[0][2] * wz
+        jwy = j[1][0] * wx + j[1][1] * wy + j[1][2] * wz
+        jwz = j[2][0] * wx + j[2][1] * wy + j[2][2] * wz
+        tx = j[0][0] * alx + j[0][1] * aly + j[0][2] * alz + (wy * jwz - wz * jwy)
+        ty = j[1][0] * alx + j[1][1] * aly + j[1][2] * alz + (wz * jwx - wx * jwz)
+        tz = j[2][0] * alx + j[2][1] * aly + j[2][2] * alz + (wx * jwy - wy * jwx)
+
+        # --- 5. mixing ---
+        thrusts, kept, s_rp, s_yaw = self.mixer.mix_flat(collective, tx, ty, tz)
+        ctrl = [
+            min(max(f / k, lo), hi)
+            for f, k, (lo, hi) in zip(thrusts, self._per_ctrl, self._ctrl_range, strict=True)
+        ]
+        return (
+            ctrl,
+            thrusts,
+            kept,
+            s_rp,
+            s_yaw,
+            (ax, ay, az),
+            (fx, fy, fz),
+            collective,
+            (tx, ty, tz),
+            (erx, ery, erz),
+            ((b1x, b2x, b3x), (b1y, b2y, b3y), (b1z, b2z, b3z)),
+        )
