@@ -70,6 +70,35 @@ PLANNERS: dict[str, PlannerSpec] = {
             "ApfsaParams",
             reactive=True,
         ),
+        PlannerSpec(
+            "rrt",
+            "RRT from OMPL (first path found, exact segment checks)",
+            "apfsa_mj.planners.ompl_planners",
+            "RrtPlanner",
+            "RrtParams",
+        ),
+        PlannerSpec(
+            "rrtstar",
+            "RRT* from OMPL minimising path length within the time budget",
+            "apfsa_mj.planners.ompl_planners",
+            "RrtStarPlanner",
+            "RrtStarParams",
+        ),
+        PlannerSpec(
+            "informed_rrtstar",
+            "Informed RRT* from OMPL minimising path length within the time budget",
+            "apfsa_mj.planners.ompl_planners",
+            "InformedRrtStarPlanner",
+            "RrtStarParams",
+        ),
+        PlannerSpec(
+            "astar",
+            "26-connected A* on the occupancy grid (eq. 2), shortcut and tightened: "
+            "near-optimal reference",
+            "apfsa_mj.planners.astar",
+            "AstarPlanner",
+            "AstarParams",
+        ),
     )
 }
 

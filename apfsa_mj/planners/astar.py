@@ -1,0 +1,589 @@
+"""Grid A*: the paper's grid method (eq. 2) as a near-optimal, deterministic reference.
+
+The flight box (:func:`apfsa_mj.geometry.flight_box`) is divided into cubic cells of
+edge ``dl``, ``N_x = floor(l_x / dl)`` and likewise for ``y`` and ``z`` (eq. 2 of the
+paper; the grid is centred in the box when ``l_x`` is not a multiple of ``dl``). Nodes
+are the cell centres; a node is free when its exact clearance (to trees and no-fly
+spheres, beyond ``uav_radius``) is at least ``margin_m``. Each node links to its 26
+neighbours. An edge is accepted without a test when both end clearances exceed
+``margin_m`` by half its length (every point of it is then within that distance of an
+end point); otherwise it is tested exactly with
+:meth:`~apfsa_mj.geometry.ClearanceIndex.segment_is_free_xyz`. The start and the goal
+join the nearest free nodes by exactly tested segments.
+
+A* runs with the 26-connected grid metric as heuristic (the octile distance generalised
+to 3D, made admissible for the final off-grid leg), which is exact in free space, so it
+expands little more than the cells along the path. The optimal grid path is then
+shortcut (each waypoint joins the farthest later one it can see, by galloping and
+bisection) and tightened: each interior vertex is dropped when its neighbours see each
+other, or else moved as far towards their chord as the exact checker allows, until a
+sweep shortens the path by less than ``tighten_tol_m``. Every segment of the result has
+passed the exact test, so the path is valid by construction and close to the shortest
+path in continuous space (``extra`` reports the grid path's length as well).
+
+Moving spheres are not planned around. The planner uses no randomness: ``seed`` is only
+recorded.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from apfsa_mj.config import require
+from apfsa_mj.geometry import (
+    ClearanceIndex,
+    check_path,
+    clearance_index,
+    cylinder_distance,
+    flight_box,
+    sphere_distance,
+)
+from apfsa_mj.planners.base import (
+    NO_PATH,
+    REACHED,
+    TIME_BUDGET,
+    PlanResult,
+    path_energy,
+    timed_path,
+)
+from apfsa_mj.scene import Scene
+
+__all__ = ["AstarParams", "AstarPlanner", "OccupancyGrid", "build_grid"]
+
+_SQRT2 = math.sqrt(2.0)
+_SQRT3 = math.sqrt(3.0)
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+@dataclass(frozen=True)
+class AstarParams:
+    """Parameters of the grid A* planner.
+
+    Attributes:
+        cell_m: Cell edge ``dl`` [m] of the occupancy grid (eq. 2), > 0 (default 1 m).
+        margin_m: Clearance required beyond ``uav_radius`` [m], >= 0.
+        time_budget_s: Wall-clock limit on the search [s], > 0; A* is complete, this
+            only stops runaway searches on very fine grids.
+        shortcut: Shortcut and tighten the grid path against the exact geometry; False
+            returns the raw grid path (start, cell centres, goal).
+        tighten_sweeps: Most tightening sweeps per refinement round [-], >= 0.
+        refine_rounds: Most rounds of halving every segment and tightening again [-],
+            >= 0 (0: tighten the shortcut path's vertices only).
+        tighten_tol_m: Stop tightening when a sweep shortens the path by less [m], > 0.
+        bisection_steps: Bisection steps when moving a vertex towards its chord [-], >= 1.
+
+    """
+
+    cell_m: float = 1.0
+    margin_m: float = 0.0
+    time_budget_s: float = 60.0
+    shortcut: bool = True
+    tighten_sweeps: int = 50
+    refine_rounds: int = 8
+    tighten_tol_m: float = 1e-4
+    bisection_steps: int = 12
+
+    def __post_init__(self) -> None:
+        require(
+            math.isfinite(self.cell_m) and self.cell_m > 0.0, f"cell_m {self.cell_m} must be > 0"
+        )
+        require(self.margin_m >= 0.0, f"margin_m {self.margin_m} must be >= 0")
+        require(
+            math.isfinite(self.time_budget_s) and self.time_budget_s > 0.0,
+            f"time_budget_s {self.time_budget_s} must be > 0",
+        )
+        require(self.tighten_sweeps >= 0, f"tighten_sweeps {self.tighten_sweeps} must be >= 0")
+        require(self.refine_rounds >= 0, f"refine_rounds {self.refine_rounds} must be >= 0")
+        require(self.tighten_tol_m > 0.0, f"tighten_tol_m {self.tighten_tol_m} must be > 0")
+        require(self.bisection_steps >= 1, f"bisection_steps {self.bisection_steps} must be >= 1")
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    """Cell-centre clearances of a scene on a grid of cubic cells.
+
+    Attributes:
+        origin: Centre of cell ``(0, 0, 0)`` [m], shape (3,).
+        cell: Cell edge ``dl`` [m].
+        shape: ``(N_x, N_y, N_z)``.
+        clearance: Clearance of each cell centre beyond ``uav_radius`` [m], shape
+            ``shape``; exact up to ``exact_up_to`` and ``inf`` where it is larger.
+        exact_up_to: Clearance [m] below which the values are exact.
+
+    """
+
+    origin: np.ndarray
+    cell: float
+    shape: tuple[int, int, int]
+    clearance: np.ndarray
+    exact_up_to: float
+
+    def center(self, i: int, j: int, k: int) -> np.ndarray:
+        """Centre of cell ``(i, j, k)`` [m]."""
+        return self.origin + self.cell * np.array([i, j, k], dtype=float)
+
+    def occupied(self, margin: float = 0.0) -> np.ndarray:
+        """Boolean grid: cell centre's clearance below ``margin`` [m]."""
+        return self.clearance < margin
+
+
+def build_grid(scene: Scene, cell: float, exact_up_to: float) -> OccupancyGrid:
+    """Grid of eq. 2 over the flight box with exact cell-centre clearances.
+
+    Args:
+        scene: The scene.
+        cell: Cell edge ``dl`` [m].
+        exact_up_to: Clearances up to this value [m] are computed exactly; larger ones
+            may be reported as ``inf`` (only obstacles within reach are evaluated).
+
+    Returns:
+        The :class:`OccupancyGrid`.
+
+    """
+    lower, upper = flight_box(scene)
+    size = upper - lower
+    counts = np.maximum(1, np.floor(size / cell + 1e-9).astype(int))
+    origin = lower + 0.5 * (size - counts * cell) + 0.5 * cell
+    nx, ny, nz = (int(v) for v in counts)
+    xs = origin[0] + cell * np.arange(nx)
+    ys = origin[1] + cell * np.arange(ny)
+    zs = origin[2] + cell * np.arange(nz)
+    dist = np.full((nx, ny, nz), np.inf)
+    reach = exact_up_to + scene.uav_radius + cell  # obstacle distance worth evaluating
+
+    def span(values: np.ndarray, lo: float, hi: float) -> slice:
+        return slice(int(np.searchsorted(values, lo)), int(np.searchsorted(values, hi, "right")))
+
+    for c in scene.cylinders:
+        sx = span(xs, c.center[0] - c.radius - reach, c.center[0] + c.radius + reach)
+        sy = span(ys, c.center[1] - c.radius - reach, c.center[1] + c.radius + reach)
+        sz = span(zs, -reach, c.height + reach)
+        if sx.start >= sx.stop or sy.start >= sy.stop or sz.start >= sz.stop:
+            continue
+        pts = np.stack(np.meshgrid(xs[sx], ys[sy], zs[sz], indexing="ij"), axis=-1)
+        d = cylinder_distance(
+            pts, np.array([c.center]), np.array([c.radius]), np.array([c.height])
+        )[..., 0]
+        dist[sx, sy, sz] = np.minimum(dist[sx, sy, sz], d)
+    for s in scene.spheres:
+        r = s.radius + reach
+        sx = span(xs, s.center[0] - r, s.center[0] + r)
+        sy = span(ys, s.center[1] - r, s.center[1] + r)
+        sz = span(zs, s.center[2] - r, s.center[2] + r)
+        if sx.start >= sx.stop or sy.start >= sy.stop or sz.start >= sz.stop:
+            continue
+        pts = np.stack(np.meshgrid(xs[sx], ys[sy], zs[sz], indexing="ij"), axis=-1)
+        d = sphere_distance(pts, np.array([s.center]), np.array([s.radius]))[..., 0]
+        dist[sx, sy, sz] = np.minimum(dist[sx, sy, sz], d)
+    return OccupancyGrid(
+        origin=origin,
+        cell=float(cell),
+        shape=(nx, ny, nz),
+        clearance=dist - scene.uav_radius,
+        exact_up_to=float(exact_up_to),
+    )
+
+
+def _octile(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> np.ndarray:
+    """26-connected grid distance (in cells) for absolute offsets, any order."""
+    a = np.stack([np.abs(d1), np.abs(d2), np.abs(d3)])
+    a.sort(axis=0)
+    small, mid, big = a[0], a[1], a[2]
+    return _SQRT3 * small + _SQRT2 * (mid - small) + (big - mid)
+
+
+class AstarPlanner:
+    """26-connected A* on the occupancy grid, then shortcut and tightened (module doc).
+
+    Args:
+        scene: The scene.
+        params: :class:`AstarParams` (defaults when None).
+
+    """
+
+    name: ClassVar[str] = "astar"
+
+    def __init__(self, scene: Scene, params: AstarParams | None = None) -> None:
+        self.scene = scene
+        self.params = params if params is not None else AstarParams()
+
+    def plan(self, seed: int = 0) -> PlanResult:
+        """Plan from the start to the goal.
+
+        Args:
+            seed: Recorded only (the planner is deterministic).
+
+        Returns:
+            The :class:`PlanResult`; on failure (goal unreachable on the grid, or time
+            budget spent) the waypoints are just the start. ``extra`` holds
+            ``grid_shape``, ``cell_m``, ``expansions``, ``grid_path_length_m``,
+            ``shortcut_length_m``, ``grid_time_s``, ``search_time_s``,
+            ``smooth_time_s``, ``verify_time_s`` (not part of ``planning_time_s``) and
+            ``min_clearance_m``.
+
+        """
+        p = self.params
+        scene = self.scene
+        t0 = time.perf_counter()
+        index = clearance_index(scene)
+        grid = build_grid(scene, p.cell_m, p.margin_m + _SQRT3 * p.cell_m)
+        t_grid = time.perf_counter() - t0
+        extra: dict[str, Any] = {
+            "grid_shape": list(grid.shape),
+            "cell_m": grid.cell,
+            "grid_time_s": t_grid,
+        }
+        t_search = time.perf_counter()
+        nodes, reason, expansions = self._search(grid, index, t0 + p.time_budget_s)
+        extra["search_time_s"] = time.perf_counter() - t_search
+        extra["expansions"] = expansions
+        start = scene.start_array
+        goal = scene.goal_array
+        if nodes is None:
+            waypoints = start[None, :].copy()
+            success = False
+        else:
+            raw = np.vstack([start, nodes, goal]) if len(nodes) else np.vstack([start, goal])
+            extra["grid_path_length_m"] = _length(raw)
+            waypoints = raw
+            t_smooth = time.perf_counter()
+            if p.shortcut:
+                waypoints = _shortcut(raw, index, p.margin_m)
+                extra["shortcut_length_m"] = _length(waypoints)
+                waypoints = _tighten(waypoints, index, p)
+            extra["smooth_time_s"] = time.perf_counter() - t_smooth
+            success = True
+        planning_time = time.perf_counter() - t0
+        t_verify = time.perf_counter()
+        check = check_path(scene, waypoints, margin=0.0)
+        extra["verify_time_s"] = time.perf_counter() - t_verify
+        extra["min_clearance_m"] = check.min_clearance
+        if success and not check.ok:
+            success, reason = False, f"path fails the exact check: {check.reason}"
+        return PlanResult(
+            planner=self.name,
+            success=success,
+            reason=reason,
+            waypoints=waypoints,
+            times=timed_path(waypoints, scene.speed.max),
+            planning_time_s=planning_time,
+            energy_j=path_energy(scene, waypoints),
+            seed=seed,
+            extra=extra,
+        )
+
+    # ------------------------------------------------------------------------------------
+
+    def _search(
+        self, grid: OccupancyGrid, index: ClearanceIndex, deadline: float
+    ) -> tuple[np.ndarray | None, str, int]:
+        """Run A* over the padded grid; return (cell centres of the path, reason, expansions)."""
+        margin = self.params.margin_m
+        nx, ny, nz = grid.shape
+        sy, sz = ny + 2, nz + 2
+        stride_i = sy * sz
+        padded = np.full((nx + 2, ny + 2, nz + 2), -np.inf)
+        padded[1:-1, 1:-1, 1:-1] = grid.clearance
+        clear: list[float] = padded.ravel().tolist()
+        cell = grid.cell
+        start = self.scene.start_array
+        goal = self.scene.goal_array
+
+        def centre(flat: int) -> tuple[float, float, float]:
+            i, rest = divmod(flat, stride_i)
+            j, k = divmod(rest, sz)
+            o = grid.origin
+            return (
+                float(o[0] + (i - 1) * cell),
+                float(o[1] + (j - 1) * cell),
+                float(o[2] + (k - 1) * cell),
+            )
+
+        def connections(point: np.ndarray) -> dict[int, float]:
+            """Free nodes near ``point`` that it sees, with the segment length."""
+            base = np.floor((point - grid.origin) / cell).astype(int)
+            px, py, pz = (float(v) for v in point)
+            for reach in (1, 2, 4):
+                found: dict[int, float] = {}
+                for di, dj, dk in itertools.product(range(-reach + 1, reach + 1), repeat=3):
+                    i, j, k = base[0] + di, base[1] + dj, base[2] + dk
+                    if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz):
+                        continue
+                    flat = ((i + 1) * sy + (j + 1)) * sz + (k + 1)
+                    if clear[flat] < margin:
+                        continue
+                    x, y, z = centre(flat)
+                    if index.segment_is_free_xyz(px, py, pz, x, y, z, margin):
+                        found[flat] = math.dist((px, py, pz), (x, y, z))
+                if found:
+                    return found
+            return {}
+
+        sources = connections(start)
+        sinks = connections(goal)
+        if not sources or not sinks:
+            return None, NO_PATH, 0
+
+        # Heuristic: grid distance to the goal point minus the largest excess of the grid
+        # metric over the straight final leg, so that it stays admissible and consistent.
+        gi = (goal - grid.origin) / cell
+        excess = 0.0
+        for flat in sinks:
+            c = (np.array(centre(flat)) - grid.origin) / cell
+            d = c - gi
+            excess = max(
+                excess, cell * float(_octile(d[0:1], d[1:2], d[2:3])[0]) - sinks[flat]
+            )
+        ii, jj, kk = np.meshgrid(
+            np.arange(-1, nx + 1), np.arange(-1, ny + 1), np.arange(-1, nz + 1), indexing="ij"
+        )
+        h_grid = cell * _octile(ii - gi[0], jj - gi[1], kk - gi[2]) - excess
+        h: list[float] = np.maximum(h_grid, 0.0).ravel().tolist()
+        del ii, jj, kk, h_grid
+
+        offsets = []
+        for di, dj, dk in itertools.product((-1, 0, 1), repeat=3):
+            if di == dj == dk == 0:
+                continue
+            length = cell * math.sqrt(di * di + dj * dj + dk * dk)
+            offsets.append(((di * sy + dj) * sz + dk, length, 0.5 * length))
+
+        n = len(clear)
+        g = [math.inf] * n
+        parent = [-1] * n
+        heap: list[tuple[float, float, float, int]] = []
+        for flat, cost in sources.items():
+            g[flat] = cost
+            heapq.heappush(heap, (cost + h[flat], h[flat], cost, flat))
+        best_total = math.inf
+        best_node = -1
+        expansions = 0
+        while heap:
+            f, _, gu, u = heapq.heappop(heap)
+            if f >= best_total:
+                break
+            if gu > g[u]:
+                continue  # stale entry
+            expansions += 1
+            if expansions % 4096 == 0 and time.perf_counter() > deadline:
+                return None, TIME_BUDGET, expansions
+            if u in sinks and gu + sinks[u] < best_total:
+                best_total = gu + sinks[u]
+                best_node = u
+            cu = clear[u]
+            pu: tuple[float, float, float] | None = None
+            for delta, length, half in offsets:
+                v = u + delta
+                cv = clear[v]
+                if cv < margin:
+                    continue
+                ng = gu + length
+                if ng >= g[v]:
+                    continue
+                if cu - half < margin or cv - half < margin:
+                    if pu is None:
+                        pu = centre(u)
+                    if not index.segment_is_free_xyz(*pu, *centre(v), margin):
+                        continue
+                g[v] = ng
+                parent[v] = u
+                heapq.heappush(heap, (ng + h[v], h[v], ng, v))
+        if best_node < 0:
+            return None, NO_PATH, expansions
+        chain = [best_node]
+        while parent[chain[-1]] >= 0:
+            chain.append(parent[chain[-1]])
+        chain.reverse()
+        return np.array([centre(flat) for flat in chain]), REACHED, expansions
+
+
+def _length(waypoints: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
+
+
+def _free(index: ClearanceIndex, a: np.ndarray, b: np.ndarray, margin: float) -> bool:
+    return index.segment_is_free_xyz(
+        float(a[0]), float(a[1]), float(a[2]), float(b[0]), float(b[1]), float(b[2]), margin
+    )
+
+
+def _shortcut(path: np.ndarray, index: ClearanceIndex, margin: float) -> np.ndarray:
+    """Join each kept waypoint to the farthest later one found visible (gallop, bisect)."""
+    out = [path[0]]
+    i = 0
+    last = len(path) - 1
+    while i < last:
+        good = i + 1  # consecutive waypoints see each other (tested during the search)
+        step = 1
+        bad = -1
+        while True:
+            j = min(good + step, last)
+            if j == good:
+                break
+            if _free(index, path[i], path[j], margin):
+                good = j
+                step *= 2
+            else:
+                bad = j
+                break
+        if bad > 0:
+            while bad - good > 1:
+                mid = (good + bad) // 2
+                if _free(index, path[i], path[mid], margin):
+                    good = mid
+                else:
+                    bad = mid
+        out.append(path[good])
+        i = good
+    return np.array(out)
+
+
+def _farthest_free(
+    index: ClearanceIndex,
+    fixed: np.ndarray,
+    other: np.ndarray,
+    v: np.ndarray,
+    target: np.ndarray,
+    p: AstarParams,
+) -> np.ndarray:
+    """Move ``v`` towards ``target`` as far as ``fixed -> x -> other`` stays free.
+
+    The target itself is tried first, then bisection on the fraction of the move.
+    """
+    margin = p.margin_m
+    if _free(index, fixed, target, margin) and _free(index, target, other, margin):
+        return target
+    lo, hi = 0.0, 1.0
+    best = v
+    for _ in range(p.bisection_steps):
+        mid = 0.5 * (lo + hi)
+        x = v + mid * (target - v)
+        if _free(index, fixed, x, margin) and _free(index, x, other, margin):
+            lo, best = mid, x
+        else:
+            hi = mid
+    return best
+
+
+def _line_minimum(a: np.ndarray, b: np.ndarray, v: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Point of segment ``v -> target`` minimising ``|a - x| + |x - b|`` (convex: golden)."""
+    e = target - v
+
+    def f(t: float) -> float:
+        x = v + t * e
+        return float(np.linalg.norm(a - x) + np.linalg.norm(x - b))
+
+    lo, hi = 0.0, 1.0
+    c, d = hi - _GOLDEN * hi, _GOLDEN * hi
+    fc, fd = f(c), f(d)
+    for _ in range(40):
+        if fc < fd:
+            hi, d, fd = d, c, fc
+            c = hi - _GOLDEN * (hi - lo)
+            fc = f(c)
+        else:
+            lo, c, fc = c, d, fd
+            d = lo + _GOLDEN * (hi - lo)
+            fd = f(d)
+    t = 0.5 * (lo + hi)
+    return v + (1.0 if f(1.0) <= f(t) else t) * e
+
+
+def _sweep(pts: list[np.ndarray], index: ClearanceIndex, p: AstarParams) -> None:
+    """Make one pass over the interior vertices, never lengthening the path.
+
+    Each vertex ``v`` between ``a`` and ``b`` is pulled towards the closest point ``c``
+    of the chord ``a b`` (``|a - x| + |x - b|`` is convex along that line and smallest
+    at ``c``), then towards ``c``'s height alone and towards its horizontal position
+    alone (so a vertex touching a trunk can still level out, and one touching a crown
+    can still move sideways), each time to the shortest point of that line. Every move
+    goes as far as the exact checker allows.
+    """
+    for k in range(1, len(pts) - 1):
+        a, v, b = pts[k - 1], pts[k], pts[k + 1]
+        ab = b - a
+        denom = float(ab @ ab)
+        t = float(np.clip((v - a) @ ab / denom, 0.0, 1.0)) if denom > 0.0 else 0.0
+        c = a + t * ab
+        v = _farthest_free(index, a, b, v, c, p)
+        for target in (np.array([v[0], v[1], c[2]]), np.array([c[0], c[1], v[2]])):
+            if np.allclose(target, v, rtol=0.0, atol=1e-12):
+                continue
+            v = _farthest_free(index, a, b, v, _line_minimum(a, b, v, target), p)
+        pts[k] = v
+
+
+def _cut_corners(pts: list[np.ndarray], index: ClearanceIndex, p: AstarParams) -> None:
+    """Replace each interior vertex ``v`` by two points on its segments (corner cutting).
+
+    The points are at the same distance ``s`` from ``v`` along ``v -> a`` and
+    ``v -> b``, with ``s`` as large as the exact checker allows for the new segment
+    between them (at most half of the shorter segment, so cuts do not cross). Only the
+    new segment needs checking, and it is shorter than the corner it replaces.
+    """
+    out = [pts[0]]
+    for k in range(1, len(pts) - 1):
+        a, v, b = out[-1], pts[k], pts[k + 1]
+        ua, ub = a - v, b - v
+        la, lb = float(np.linalg.norm(ua)), float(np.linalg.norm(ub))
+        if la == 0.0 or lb == 0.0:
+            out.append(v)
+            continue
+        ua, ub = ua / la, ub / lb
+        cap = 0.5 * min(la, lb)
+        lo, hi = 0.0, cap
+        for _ in range(p.bisection_steps):
+            mid = 0.5 * (lo + hi)
+            if _free(index, v + mid * ua, v + mid * ub, p.margin_m):
+                lo = mid
+            else:
+                hi = mid
+        if lo > 0.0:
+            out += [v + lo * ua, v + lo * ub]
+        else:
+            out.append(v)
+    out.append(pts[-1])
+    pts[:] = out
+
+
+def _drop_redundant(pts: list[np.ndarray], index: ClearanceIndex, margin: float) -> None:
+    """Remove every interior vertex whose neighbours see each other."""
+    k = 1
+    while k < len(pts) - 1:
+        if _free(index, pts[k - 1], pts[k + 1], margin):
+            del pts[k]
+        else:
+            k += 1
+
+
+def _tighten(path: np.ndarray, index: ClearanceIndex, p: AstarParams) -> np.ndarray:
+    """Tighten the shortcut path towards the taut (shortest) one in its homotopy class.
+
+    Each round sweeps (:func:`_sweep`) until a sweep gains less than ``tighten_tol_m``
+    and drops redundant vertices; the next round first cuts every corner
+    (:func:`_cut_corners`), which doubles the vertices where the path wraps an obstacle
+    (around a trunk the polyline then approaches the arc, its excess falling about
+    fourfold per round). Rounds stop when one shortens the path by less than
+    ``tighten_tol_m``.
+    """
+    pts = [np.asarray(v, dtype=float) for v in path]
+    for round_no in range(p.refine_rounds + 1):
+        round_start = _length(np.array(pts))
+        if round_no > 0:
+            _cut_corners(pts, index, p)
+        for _ in range(p.tighten_sweeps):
+            before = _length(np.array(pts))
+            _sweep(pts, index, p)
+            if before - _length(np.array(pts)) < p.tighten_tol_m:
+                break
+        _drop_redundant(pts, index, p.margin_m)
+        if round_no > 0 and round_start - _length(np.array(pts)) < p.tighten_tol_m:
+            break
+    return np.array(pts)
