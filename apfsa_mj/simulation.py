@@ -34,10 +34,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from apfsa_mj import constants
+from apfsa_mj._mujoco import mujoco
 from apfsa_mj.exceptions import SimulationError
 from apfsa_mj.scene import Scene
 from apfsa_mj.world import World, WorldConfig, build_world, uav_name

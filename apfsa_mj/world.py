@@ -26,10 +26,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from apfsa_mj import constants
+from apfsa_mj._mujoco import mujoco
 from apfsa_mj.config import require
 from apfsa_mj.scene import Scene
 
@@ -56,6 +56,7 @@ class WorldConfig:
         timestep: Physics timestep ``dt`` [s]; 0 < dt <= 0.005.
         render_width: Offscreen framebuffer width [px] (largest image one can render).
         render_height: Offscreen framebuffer height [px].
+        max_render_size: Largest width or height of a rendered image [px].
         offsamples: Multisamples of the offscreen buffer (0 is fastest on CPU GL).
         shadowsize: Shadow map size [px] (0 disables shadows, fastest on CPU GL).
         no_fly_cutoff: Distance sensors report at most this [m]; the flag only needs
@@ -65,12 +66,16 @@ class WorldConfig:
         overview_fovy: Vertical field of view of the overview camera [rad].
         overview_elevation: Angle of the overview camera above the horizon [rad].
         near_clip: Near clipping distance of every camera [m].
+        chase_offset: Position of the chase camera relative to the UAV's centre of mass,
+            world-aligned (it follows the UAV without turning with it) [m].
+        chase_fovy: Vertical field of view of the chase camera [rad].
 
     """
 
     timestep: float = 0.005
     render_width: int = 640
     render_height: int = 480
+    max_render_size: int = 8192
     offsamples: int = 0
     shadowsize: int = 0
     no_fly_cutoff: float = 10.0
@@ -79,6 +84,8 @@ class WorldConfig:
     overview_fovy: float = math.radians(45.0)
     overview_elevation: float = math.radians(55.0)
     near_clip: float = 0.05
+    chase_offset: tuple[float, float, float] = (-2.0, 0.0, 0.9)
+    chase_fovy: float = math.radians(60.0)
 
     def __post_init__(self) -> None:
         require(0.0 < self.timestep <= 0.005, f"timestep: {self.timestep} must be in (0, 0.005] s")
@@ -98,6 +105,10 @@ class WorldConfig:
             f"overview_elevation: {self.overview_elevation} must be in (0, pi/2] rad",
         )
         require(self.near_clip > 0.0, f"near_clip: {self.near_clip} must be > 0")
+        require(math.hypot(*self.chase_offset) > 0.0, "chase_offset: must not be (0, 0, 0)")
+        require(
+            0.0 < self.chase_fovy < math.pi, f"chase_fovy: {self.chase_fovy} must be in (0, pi)"
+        )
 
 
 @dataclass(frozen=True)
@@ -164,12 +175,13 @@ def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> 
     # Overview: from the -y side, tilted down by overview_elevation, far enough that the
     # whole footprint fits the vertical field of view.
     reach = 0.5 * max(float(size[0]), float(size[1]), float(size[2]))
-    distance = 1.15 * reach / math.tan(0.5 * config.overview_fovy) + reach
+    distance = reach / math.tan(0.5 * config.overview_fovy) + 0.5 * reach
     elevation = config.overview_elevation
     forward = np.array([0.0, math.cos(elevation), -math.sin(elevation)])
     target = np.array([center[0], center[1], 0.0])
     camera = spec.camera(constants.OVERVIEW_CAMERA)
     camera.pos = target - distance * forward
+    camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # ignore the XML's xyaxes
     camera.quat = _look_at_quat(forward, np.array([0.0, 0.0, 1.0]))
     camera.fovy = math.degrees(config.overview_fovy)
 
@@ -223,9 +235,14 @@ def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
         )
 
 
-def _attach_uav(spec: mujoco.MjSpec, scene: Scene) -> None:
-    """Attach models/quadrotor.xml at the scene's start with the prefix ``uav/``."""
+def _attach_uav(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
+    """Attach models/quadrotor.xml at the scene's start (prefix ``uav/``), add the chase camera.
+
+    The chase camera ``chase`` is a ``trackcom`` camera of the UAV body: it keeps its
+    offset from the UAV's centre of mass and its orientation in the world frame.
+    """
     quad = mujoco.MjSpec.from_file(str(constants.QUADROTOR_XML))
+    quad.option.timestep = spec.option.timestep  # the world's timestep wins, silently
     frame = spec.worldbody.add_frame(name=constants.UAV_ATTACH_FRAME)
     spec.attach(quad, prefix=constants.UAV_PREFIX, frame=frame)
     body = spec.body(uav_name(constants.UAV_BODY))
@@ -234,6 +251,14 @@ def _attach_uav(spec: mujoco.MjSpec, scene: Scene) -> None:
         if geom.contype or geom.conaffinity:  # collision geoms also accept movers
             geom.contype = constants.COLLISION_STATIC_BIT
             geom.conaffinity = constants.COLLISION_STATIC_BIT | constants.COLLISION_MOVER_BIT
+    offset = np.asarray(config.chase_offset, dtype=float)
+    body.add_camera(
+        name=constants.CHASE_CAMERA,
+        mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+        pos=offset.tolist(),
+        quat=_look_at_quat(-offset, np.array([0.0, 0.0, 1.0])).tolist(),
+        fovy=math.degrees(config.chase_fovy),
+    )
 
 
 def _add_sensors(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
@@ -300,7 +325,7 @@ def build_spec(scene: Scene, config: WorldConfig | None = None) -> mujoco.MjSpec
     spec.modelname = _model_name(scene.name)
     _configure_arena(spec, scene, config)
     _add_obstacles(spec, scene)
-    _attach_uav(spec, scene)
+    _attach_uav(spec, scene, config)
     _add_sensors(spec, scene, config)
     return spec
 

@@ -52,8 +52,6 @@
     <body name="uav" pos="0 0 0.5" childclass="quadrotor">
       <freejoint name="uav_root"/>
       <inertial pos="0 0 0" mass="1.325" diaginertia="0.0175 0.0175 0.0350"/>
-      <camera name="chase" mode="trackcom" pos="-3.0 0 1.2" xyaxes="0 -1 0 0.37 0 0.93"
-              fovy="60"/>
       <site name="imu" pos="0 0 0"/>
 
       <!-- collision geometry (bounding radius 0.286 m) -->

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from apfsa_mj.commands.common import output_file
+from apfsa_mj.commands.common import output_file, positive_int
+from apfsa_mj.constants import CHASE_CAMERA, OVERVIEW_CAMERA
+from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.io import atomic_write_text
 from apfsa_mj.scenarios import FAMILIES, SCENARIOS, get_scene, resolve_scene
 from apfsa_mj.scene import Scene, load_scene
@@ -45,6 +47,20 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render(args: argparse.Namespace) -> int:
+    out = output_file(args.out)
+    if out.suffix.lower() != ".png":
+        raise ConfigError(f"--out {args.out}: must be a .png file")
+    scene = resolve_scene(args.scene)
+    # Imported here so that the other scene commands never load MuJoCo or OpenGL.
+    from apfsa_mj.rendering import render_still, write_png
+
+    image = render_still(scene, args.camera, width=args.width, height=args.height)
+    write_png(out, image)
+    print(f"wrote {out}  ({args.width}x{args.height}, {args.camera} camera, {describe(scene)})")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``scene`` command and its sub-commands."""
     parser = sub.add_parser("scene", help="validate, list, export or render scenes")
@@ -63,4 +79,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     export.add_argument("--out", required=True, help="JSON file to write")
     export.set_defaults(handler=_export)
 
-    _ = resolve_scene  # re-exported for the render sub-command
+    render = scene_sub.add_parser("render", help="render a still image of a scene (PNG)")
+    render.add_argument("scene", metavar="NAME|FILE", help="built-in name or scene JSON file")
+    render.add_argument("--out", required=True, help="PNG file to write")
+    render.add_argument(
+        "--camera",
+        choices=(OVERVIEW_CAMERA, CHASE_CAMERA),
+        default=OVERVIEW_CAMERA,
+        help="overview of the whole scene, or the chase camera behind the UAV at the start",
+    )
+    render.add_argument("--width", type=positive_int, default=640, help="image width [px]")
+    render.add_argument("--height", type=positive_int, default=480, help="image height [px]")
+    render.set_defaults(handler=_render)
