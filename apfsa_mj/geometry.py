@@ -523,7 +523,9 @@ class ClearanceIndex:
         self._all = (tuple(range(n_trees)), tuple(range(len(self._spheres))))
         self._stamp_t = [0] * n_trees
         self._stamp_s = [0] * len(self._spheres)
-        self._query = 0
+        # Query numbers for de-duplicating candidates; next() on a count is atomic in
+        # CPython, so concurrent queries never share a number (at worst they re-test).
+        self._queries = itertools.count(1)
 
     # --- candidates -------------------------------------------------------------------
 
@@ -534,6 +536,13 @@ class ClearanceIndex:
 
     def _segment_cells(self, ax: float, ay: float, bx: float, by: float) -> list[int]:
         """Flat indices of the grid cells that the 2D segment ``a -> b`` touches."""
+        c = self.cell_size
+        inside_a = self._x0 <= ax < self._x1 and self._y0 <= ay < self._y1
+        if inside_a and self._x0 <= bx < self._x1 and self._y0 <= by < self._y1:
+            i = int((ax - self._x0) // c)
+            j = int((ay - self._y0) // c)
+            if i == int((bx - self._x0) // c) and j == int((by - self._y0) // c):
+                return [i * self._ny + j]  # the common case: one cell
         dx = bx - ax
         dy = by - ay
         # Clip to the grid rectangle (Liang-Barsky); outside it there are no obstacles.
@@ -555,7 +564,6 @@ class ClearanceIndex:
                     t1 = min(t1, t)
         if t0 > t1:
             return []
-        c = self.cell_size
         sx, sy = ax + t0 * dx, ay + t0 * dy
         ex, ey = ax + t1 * dx, ay + t1 * dy
         i = min(self._nx - 1, max(0, math.floor((sx - self._x0) / c)))
@@ -743,8 +751,7 @@ class ClearanceIndex:
             if len(cells) == 1:
                 tree_ids, sphere_ids = self._cells[cells[0]]
             else:
-                self._query += 1
-                q = self._query
+                q = next(self._queries)
                 stamp_t = self._stamp_t
                 stamp_s = self._stamp_s
                 tree_ids = []
@@ -766,13 +773,13 @@ class ClearanceIndex:
 
     def point_is_free(self, point: np.ndarray, margin: float = 0.0) -> bool:
         """Whether ``point`` (3,) [m] has static clearance ``>= margin`` [m]."""
-        x, y, z = (float(v) for v in point)
+        x, y, z = np.asarray(point, dtype=float).tolist()
         return self.point_is_free_xyz(x, y, z, margin)
 
     def segment_is_free(self, a: np.ndarray, b: np.ndarray, margin: float = 0.0) -> bool:
         """Whether every point of segment ``a -> b`` (3,) [m] has clearance ``>= margin``."""
-        ax, ay, az = (float(v) for v in a)
-        bx, by, bz = (float(v) for v in b)
+        ax, ay, az = np.asarray(a, dtype=float).tolist()
+        bx, by, bz = np.asarray(b, dtype=float).tolist()
         return self.segment_is_free_xyz(ax, ay, az, bx, by, bz, margin)
 
 
