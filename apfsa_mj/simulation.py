@@ -393,7 +393,7 @@ class Simulation:
         self._out_steps = self._out_events = 0
         self._steps = 0
         self._divergence = ""
-        self._warnings = int(self._warning_numbers.sum())
+        self._warnings: list[int] = self._warning_numbers.tolist()
 
     def state(self) -> VehicleState:
         """Return the state: position, velocity (world), quaternion (w, x, y, z), body rates."""
@@ -556,7 +556,12 @@ class Simulation:
             The OR of the per-step flags, with ``diverged`` set when the physics diverged
             during (or before) this call; once diverged, nothing more is stepped.
 
+        Raises:
+            ValueError: For ``n < 1``.
+
         """
+        if n < 1:
+            raise ValueError(f"n: {n} must be >= 1")
         if self._divergence:
             return _DIVERGED
         model, data = self.model, self.data
@@ -577,13 +582,11 @@ class Simulation:
                 flags |= self._contact_flags()
             elif self._in_contact:
                 self._clear_contacts()
-            if has_nofly:
-                distances = sd[nofly]
-                if self._in_nofly or distances.min() < 0.0:
-                    flags |= self._nofly_flags(distances)
+            if has_nofly and (self._in_nofly or min(sd[nofly].tolist()) < 0.0):
+                flags |= self._nofly_flags(sd[nofly])
             x, y, z = qpos[a : a + 3].tolist()
             out = not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2])
-            if out:
+            if out and math.isfinite(x + y + z):  # a non-finite state is divergence
                 flags |= _OUT
                 self._out_steps += 1
                 self._out_events += not self._out_prev
@@ -608,7 +611,7 @@ class Simulation:
         values every step and counts a warning; the position is checked here as well.
         """
         warnings = self._warning_numbers
-        if int(warnings.sum()) != self._warnings:
+        if warnings.tolist() != self._warnings:
             names = [mujoco.mjtWarning(i).name for i in range(len(warnings)) if warnings[i] > 0]
             self._divergence = f"MuJoCo warning {', '.join(names)} at t = {self.data.time:.3f} s"
             return True
