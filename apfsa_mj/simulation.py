@@ -477,6 +477,15 @@ class Simulation:
         lo, hi = self._lower, self._upper
         return not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2])
 
+    @property
+    def mover_mocap_ids(self) -> tuple[int, ...]:
+        """Mocap index of each moving sphere, in scene order (for replaying a log)."""
+        return tuple(self._mocap_ids.tolist())
+
+    def qpos(self) -> np.ndarray:
+        """Return the full generalised position ``data.qpos`` (a copy, for logging)."""
+        return self._qpos.copy()
+
     def mover_positions(self) -> np.ndarray:
         """Return the mocap positions of the movers [m], shape (K, 3)."""
         return self._mocap_pos[self._mocap_ids].copy()

@@ -158,6 +158,7 @@ def test_mover_mocap_position_follows_the_motion_law(seconds: float) -> None:
     np.testing.assert_allclose(sim.mover_positions(), expected, atol=1e-12)
     for i in range(len(movers)):
         mocap = sim.model.body(f"{constants.MOVER_PREFIX}{i}").mocapid[0]
+        assert sim.mover_mocap_ids[i] == mocap
         np.testing.assert_allclose(sim.data.mocap_pos[mocap], expected[i], atol=1e-12)
         np.testing.assert_allclose(expected[i], movers[i].center_at(sim.time), atol=1e-12)
     # What the physics saw during the last step was the law at the step's start time.
