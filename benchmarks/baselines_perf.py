@@ -45,7 +45,7 @@ def run_planners(scenes: list[str], seeds: int, budget: float, simplify: bool) -
                 (f"{name}+simplify", name, {"time_budget_s": budget, "simplify": True}, seeds)
             )
     variants.append(("astar", "astar", {}, 1))
-    header = f"{'scene':<12} {'planner':<24} {'success':>8} {'len/line':>16} {'time s':>14}"
+    header = f"{'scene':<25} {'planner':<26} {'success':>8} {'len/line':>16} {'time s':>14}"
     print(header)
     print("-" * len(header))
     for scene_name in scenes:
@@ -68,8 +68,8 @@ def run_planners(scenes: list[str], seeds: int, budget: float, simplify: bool) -
             t = f"{statistics.mean(times):.3f}" + (
                 f"±{statistics.stdev(times):.3f}" if len(times) > 1 else ""
             )
-            print(f"{scene_name:<12} {label:<24} {ok:>4}/{n:<3} {ratio:>16} {t:>14}")
-        print(f"{'':<12} (straight line {line:.1f} m, {len(scene.cylinders)} trees, "
+            print(f"{scene_name:<25} {label:<26} {ok:>4}/{n:<3} {ratio:>16} {t:>14}")
+        print(f"{'':<25} (straight line {line:.1f} m, {len(scene.cylinders)} trees, "
               f"{len(scene.spheres)} no-fly spheres)")
 
 
