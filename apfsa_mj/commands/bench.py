@@ -1,0 +1,264 @@
+"""``apfsa-mj bench``: the paper's comparison of planners over many seeded runs.
+
+Parsing, progress display and printing only; the work is :mod:`apfsa_mj.bench`. Every
+argument is checked and every scene built before the output folder is created, so a bad
+argument prints one line, exits with status 2 and writes nothing. SIGINT (Ctrl-C) and
+SIGTERM stop the bench: nothing more is started, the workers are terminated, runs.csv
+and the summaries are written for the runs that finished, one line says so, and the
+exit status is 130 (SIGINT) or 143 (SIGTERM). Running the same command again resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from types import FrameType
+from typing import Any, TextIO
+
+from apfsa_mj.bench import (
+    BenchConfig,
+    BenchOutcome,
+    BenchProgress,
+    prepare_bench,
+    run_bench,
+)
+from apfsa_mj.commands.common import output_dir, positive_float, positive_int
+from apfsa_mj.config import parse_assignments
+from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.planners import planner_names
+
+_DEFAULTS = BenchConfig()
+
+
+def _names(text: str) -> tuple[str, ...]:
+    """Argparse type: a comma-separated list of non-empty names."""
+    items = tuple(item.strip() for item in text.split(","))
+    if not items or any(not item for item in items):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a comma-separated list of names")
+    return items
+
+
+def _overrides(items: list[str]) -> dict[str, dict[str, str]]:
+    """``--set PLANNER.PARAM=VALUE`` items as ``{planner: {param: value}}``."""
+    out: dict[str, dict[str, str]] = {}
+    for name, value in parse_assignments(items).items():
+        planner, dot, param = name.partition(".")
+        if not dot or not planner or not param:
+            raise ConfigError(f"--set {name}={value}: expected PLANNER.PARAM=VALUE")
+        out.setdefault(planner, {})[param] = value
+    return out
+
+
+class _ProgressLine:
+    """A one-line progress display on stderr (redrawn in place on a terminal)."""
+
+    def __init__(self, stream: TextIO, interval_s: float = 0.1) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.interval_s = interval_s if self.tty else 10.0
+        self.last_draw = -float("inf")
+        self.started = time.perf_counter()
+        self.first_new: tuple[float, int] | None = None
+        self.width = 0
+
+    def __call__(self, p: BenchProgress) -> None:
+        now = time.perf_counter()
+        if p.last is not None and self.first_new is None:
+            self.first_new = (now, p.done - 1)
+        final = p.done == p.total
+        if not final and now - self.last_draw < self.interval_s and p.last is not None:
+            return
+        self.last_draw = now
+        width = 24
+        filled = int(width * p.done / p.total) if p.total else width
+        bar = "#" * filled + "." * (width - filled)
+        rate = ""
+        if self.first_new is not None and p.done > self.first_new[1]:
+            elapsed = now - self.first_new[0]
+            new = p.done - self.first_new[1]
+            if elapsed > 0 and new > 1:
+                per_s = (new - 1) / elapsed
+                left = (p.total - p.done) / per_s if per_s > 0 else 0.0
+                rate = f" {per_s:.1f} runs/s, {_duration(left)} left"
+        last = ""
+        if p.last is not None:
+            ok = "ok" if p.last["success"] == "1" else "failed"
+            last = f" | {p.last['scenario']} {p.last['planner']} #{p.last['seed']} {ok}"
+        errors = f", {p.errors} errors" if p.errors else ""
+        text = f"bench [{bar}] {p.done}/{p.total} ({p.reused} reused{errors}){rate}{last}"
+        if self.tty:
+            pad = max(0, self.width - len(text))
+            self.stream.write("\r" + text + " " * pad)
+            self.width = len(text)
+            if final:
+                self.stream.write("\n")
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the line (on a terminal) before other output."""
+        if self.tty and self.width:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.width = 0
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    if seconds < 90:
+        return f"{seconds:.0f}s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f}min"
+    return f"{seconds / 3600:.1f}h"
+
+
+def _config(args: argparse.Namespace) -> BenchConfig:
+    return BenchConfig(
+        scenarios=args.scenarios,
+        planners=args.planners,
+        runs=args.runs,
+        jobs=args.jobs,
+        budget_s=args.budget,
+        overrides=_overrides(args.set or []),
+        fly=args.fly,
+        fly_mode=args.fly_mode,
+        seedless_runs=args.seedless_runs,
+        figures=not args.no_figures,
+    )
+
+
+def _run(args: argparse.Namespace) -> int:
+    out = output_dir(args.out)
+    plan = prepare_bench(_config(args), out)  # everything checked; nothing written yet
+
+    received: list[int] = []
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        del frame
+        received.append(signum)
+
+    previous: dict[signal.Signals, Any] = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, on_signal)
+    progress = None if args.quiet else _ProgressLine(sys.stderr)
+    try:
+        outcome = run_bench(plan, progress=progress, stop=lambda: bool(received))
+    finally:
+        if progress is not None:
+            progress.close()
+        for restored, handler in previous.items():
+            signal.signal(restored, signal.SIG_DFL if handler is None else handler)
+    if received:
+        name = signal.Signals(received[0]).name
+        print(
+            f"apfsa-mj: bench stopped by {name}: {len(outcome.rows)} of {outcome.total} runs "
+            f"finished, runs.csv and summaries written to {plan.out} for those; run the same "
+            "command again to resume",
+            file=sys.stderr,
+        )
+        return 128 + received[0]
+    _report(outcome, plan.out, args.quiet)
+    return 1 if outcome.errors else 0
+
+
+def _report(outcome: BenchOutcome, out: Any, quiet: bool) -> None:
+    if not quiet:
+        print((out / "summary.md").read_text(encoding="utf-8"))
+    print(
+        f"bench: {outcome.total} runs ({outcome.new} new, {outcome.reused} reused) in "
+        f"{outcome.elapsed_s:.1f} s -> {out}/ (runs.csv, summary.csv, summary.md, figures/)"
+    )
+    if outcome.errors:
+        print(
+            f"apfsa-mj: {outcome.errors} runs raised an exception (reason 'error: ...' in "
+            "runs.csv); they are retried by the next bench with this --out",
+            file=sys.stderr,
+        )
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``bench`` command."""
+    parser = sub.add_parser(
+        "bench",
+        help="compare planners over many seeded runs (the paper's comparison)",
+        description=(
+            "Plan every scenario with every planner for seeds 0..runs-1 in parallel "
+            "processes, verify each path exactly, and write runs.csv, summary.csv, "
+            "summary.md, paths/ and figures/ into --out. A re-run with the same --out "
+            "skips finished runs (keyed by scenario, planner, seed and a hash of the "
+            "scene and the planner's resolved parameters); Ctrl-C or SIGTERM keeps every "
+            "finished run. planning_time_s is wall-clock, and runs that end on a time "
+            "budget (RRT*, Informed RRT*) may differ between runs."
+        ),
+    )
+    parser.add_argument(
+        "--scenarios",
+        type=_names,
+        default=_DEFAULTS.scenarios,
+        metavar="LIST",
+        help="comma-separated built-in names, scene files, family:SEED or family:A-B "
+        f"ranges (default: {','.join(_DEFAULTS.scenarios)})",
+    )
+    parser.add_argument(
+        "--planners",
+        type=_names,
+        default=_DEFAULTS.planners,
+        metavar="LIST",
+        help=f"comma-separated planners, of {','.join(planner_names())} "
+        f"(default: {','.join(_DEFAULTS.planners)})",
+    )
+    parser.add_argument(
+        "--runs",
+        type=positive_int,
+        default=_DEFAULTS.runs,
+        help=f"seeds 0..RUNS-1 per scenario and planner (default {_DEFAULTS.runs})",
+    )
+    parser.add_argument(
+        "--seedless-runs",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="run only seeds 0..N-1 for planners that use no randomness "
+        f"({','.join(_DEFAULTS.seedless_planners)}) (default: all RUNS)",
+    )
+    parser.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=0,
+        help="worker processes (default: one per CPU)",
+    )
+    parser.add_argument(
+        "--budget",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="time budget of the sampling planners "
+        f"({','.join(_DEFAULTS.budgeted_planners)}) (default: their own, 1 s)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="PLANNER.PARAM=VALUE",
+        help="override a planner parameter (repeatable; applied after --budget)",
+    )
+    parser.add_argument(
+        "--fly", action="store_true", help="also fly each plan in MuJoCo (flight columns)"
+    )
+    parser.add_argument(
+        "--fly-mode",
+        choices=("track", "auto"),
+        default=_DEFAULTS.fly_mode,
+        help="with --fly: 'track' flies each planned path (default); 'auto' lets apf and "
+        "apfsa guide online instead",
+    )
+    parser.add_argument(
+        "--out", default="recordings/bench", help="output folder (default recordings/bench)"
+    )
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument(
+        "--quiet", action="store_true", help="no progress line and no summary table"
+    )
+    parser.set_defaults(handler=_run)

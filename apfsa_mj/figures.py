@@ -1,0 +1,402 @@
+"""Figures of the planner comparison (matplotlib, Agg canvas, PNG).
+
+* :func:`path_map_figure`: the paper's path comparison map, every planner's path over
+  the scene, top view and 3D.
+* :func:`performance_figure`: the paper's performance comparison, best / mean / worst
+  path length and planning time per planner, as bar charts.
+
+Figures are built on :class:`matplotlib.figure.Figure` with an Agg canvas, never through
+``pyplot``, so no global backend or figure registry is touched. Files are written
+atomically (temporary file and rename).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
+
+from apfsa_mj.scene import Scene
+
+if TYPE_CHECKING:
+    from apfsa_mj.bench import BenchPlan
+
+__all__ = [
+    "FigureStyle",
+    "MapPath",
+    "path_map_figure",
+    "performance_figure",
+    "save_png",
+    "write_bench_figures",
+]
+
+
+@dataclass(frozen=True)
+class FigureStyle:
+    """Look of the figures.
+
+    Attributes:
+        dpi: Resolution of the PNG files [dots per inch].
+        map_size: Size of a path map ``(width, height)`` [inch].
+        performance_size: Size of a performance figure ``(width, height)`` [inch].
+        colormap: Matplotlib colormap the planner colours are drawn from.
+        z_aspect: Height of the 3D box relative to its ``x`` extent's share [-] (the
+            paper's scenes are flat: 200 x 200 x 20 m).
+
+    """
+
+    dpi: int = 120
+    map_size: tuple[float, float] = (14.0, 6.5)
+    performance_size: tuple[float, float] = (12.0, 4.8)
+    colormap: str = "tab10"
+    z_aspect: float = 0.3
+
+
+@dataclass(frozen=True)
+class MapPath:
+    """One planner's path on a map.
+
+    Attributes:
+        planner: Planner name (the line's label).
+        waypoints: Path, shape (N, 3) [m].
+        success: Whether the run succeeded (failed paths are drawn dashed).
+        seed: Seed of the run.
+
+    """
+
+    planner: str
+    waypoints: np.ndarray
+    success: bool
+    seed: int = 0
+
+
+def planner_colors(planners: Sequence[str], style: FigureStyle) -> dict[str, Any]:
+    """Return a fixed colour per planner, in the bench's planner order."""
+    from matplotlib import colormaps
+
+    cmap = colormaps[style.colormap]
+    return {p: cmap(i % cmap.N) for i, p in enumerate(planners)}
+
+
+def _sphere_mesh(center: Sequence[float], radius: float, n: int = 12) -> tuple[np.ndarray, ...]:
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2 + 1))
+    return (
+        center[0] + radius * np.cos(u) * np.sin(v),
+        center[1] + radius * np.sin(u) * np.sin(v),
+        center[2] + radius * np.cos(v),
+    )
+
+
+def path_map_figure(
+    scene: Scene,
+    paths: Sequence[MapPath],
+    title: str = "",
+    style: FigureStyle | None = None,
+    planners: Sequence[str] | None = None,
+) -> Figure:
+    """Draw the path comparison map: top view (left) and 3D view (right).
+
+    Trees, no-fly spheres and moving spheres (at ``t = 0``, with their range of motion)
+    are drawn as patches and collections; each path is exactly one line per axes,
+    labelled with its planner's name (``" (failed)"`` appended for a failed run).
+
+    Args:
+        scene: The scene.
+        paths: One path per planner.
+        title: Figure title.
+        style: Look (defaults when None).
+        planners: Planner order for the colours (that of ``paths`` when None).
+
+    Returns:
+        The figure; ``fig.axes[0]`` is the top view, ``fig.axes[1]`` the 3D view.
+
+    """
+    st = style or FigureStyle()
+    colors = planner_colors(planners or [p.planner for p in paths], st)
+    fig = Figure(figsize=st.map_size, dpi=st.dpi)
+    FigureCanvasAgg(fig)
+    top = fig.add_subplot(1, 2, 1)
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    lo, hi = scene.bounds
+
+    top.add_patch(
+        Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, edgecolor="0.5", lw=0.8)
+    )
+    for c in scene.cylinders:
+        top.add_patch(Circle(c.center, c.radius, facecolor="#3b7a2a", edgecolor="none"))
+    for s in scene.spheres:
+        top.add_patch(
+            Circle(s.center[:2], s.radius, facecolor="#d62728", alpha=0.25, edgecolor="#d62728")
+        )
+    if scene.moving_spheres:
+        ranges = []
+        for m, c0 in zip(scene.moving_spheres, scene.mover_centers(0.0), strict=True):
+            top.add_patch(
+                Circle(c0[:2], m.radius, facecolor="#ff7f0e", alpha=0.3, edgecolor="#ff7f0e")
+            )
+            unit = np.asarray(m.motion.unit_direction, dtype=float)
+            rest = np.asarray(m.center, dtype=float)
+            ranges.append(
+                [rest[:2] - m.motion.amplitude * unit[:2], rest[:2] + m.motion.amplitude * unit[:2]]
+            )
+        top.add_collection(LineCollection(ranges, colors="#ff7f0e", linestyles="dotted"))
+    for p in paths:
+        w = np.asarray(p.waypoints, dtype=float).reshape(-1, 3)
+        label = p.planner if p.success else f"{p.planner} (failed)"
+        top.plot(
+            w[:, 0],
+            w[:, 1],
+            color=colors.get(p.planner),
+            lw=1.6,
+            ls="-" if p.success else "--",
+            label=label,
+        )
+        ax3.plot(
+            w[:, 0],
+            w[:, 1],
+            w[:, 2],
+            color=colors.get(p.planner),
+            lw=1.6,
+            ls="-" if p.success else "--",
+            label=label,
+        )
+    for ax_pts in (top,):
+        ax_pts.scatter(
+            [scene.start[0]], [scene.start[1]], marker="o", s=60, c="k", zorder=5, label="start"
+        )
+        ax_pts.scatter(
+            [scene.goal[0]],
+            [scene.goal[1]],
+            marker="*",
+            s=140,
+            c="gold",
+            edgecolors="k",
+            zorder=5,
+            label="goal",
+        )
+    top.set_xlim(lo[0], hi[0])
+    top.set_ylim(lo[1], hi[1])
+    top.set_aspect("equal")
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    top.set_title("top view")
+    top.legend(loc="best", fontsize=8)
+
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    trunks = [
+        [(c.center[0], c.center[1], 0.0), (c.center[0], c.center[1], c.height)]
+        for c in scene.cylinders
+    ]
+    if trunks:
+        ax3.add_collection3d(Line3DCollection(trunks, colors="#3b7a2a", linewidths=1.2))
+    for s in scene.spheres:
+        ax3.plot_wireframe(*_sphere_mesh(s.center, s.radius), color="#d62728", lw=0.3)
+    for m, c0 in zip(scene.moving_spheres, scene.mover_centers(0.0), strict=True):
+        ax3.plot_wireframe(*_sphere_mesh(c0, m.radius), color="#ff7f0e", lw=0.3)
+    ax3.scatter([scene.start[0]], [scene.start[1]], [scene.start[2]], marker="o", s=40, c="k")
+    ax3.scatter(
+        [scene.goal[0]],
+        [scene.goal[1]],
+        [scene.goal[2]],
+        marker="*",
+        s=90,
+        c="gold",
+        edgecolors="k",
+    )
+    ax3.set_xlim(lo[0], hi[0])
+    ax3.set_ylim(lo[1], hi[1])
+    ax3.set_zlim(lo[2], hi[2])
+    ax3.set_box_aspect((1.0, (hi[1] - lo[1]) / (hi[0] - lo[0]), st.z_aspect))
+    ax3.set_xlabel("x [m]")
+    ax3.set_ylabel("y [m]")
+    ax3.set_zlabel("z [m]")
+    ax3.set_title("3D view")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def performance_figure(
+    summary: Sequence[Mapping[str, Any]],
+    title: str = "",
+    style: FigureStyle | None = None,
+) -> Figure:
+    """Draw the performance comparison of one scenario: path length and planning time.
+
+    Args:
+        summary: That scenario's rows of :func:`apfsa_mj.bench.summarize`.
+        title: Figure title.
+        style: Look (defaults when None).
+
+    Returns:
+        The figure; ``fig.axes[0]`` holds best / mean / worst length per planner (no bar
+        where a planner never succeeded), ``fig.axes[1]`` the median planning time with
+        a whisker to the 95th percentile (log scale).
+
+    """
+    st = style or FigureStyle()
+    planners = [s["planner"] for s in summary]
+    colors = planner_colors(planners, st)
+    fig = Figure(figsize=st.performance_size, dpi=st.dpi)
+    FigureCanvasAgg(fig)
+    ax_len = fig.add_subplot(1, 2, 1)
+    ax_time = fig.add_subplot(1, 2, 2)
+    x = np.arange(len(planners))
+    width = 0.26
+    keys = (
+        ("length_best_m", "best", 0.45),
+        ("length_mean_m", "mean", 0.75),
+        ("length_worst_m", "worst", 1.0),
+    )
+    for k, (key, label, alpha) in enumerate(keys):
+        values = [np.nan if s[key] is None else float(s[key]) for s in summary]
+        ax_len.bar(
+            x + (k - 1) * width,
+            values,
+            width,
+            label=label,
+            alpha=alpha,
+            color=[colors[p] for p in planners],
+            edgecolor="k",
+            linewidth=0.5,
+        )
+    for i, s in enumerate(summary):
+        top = s["length_worst_m"]
+        ax_len.annotate(
+            f"{100.0 * float(s['success_rate']):.0f}%",
+            (float(i), float(top) if top is not None else 0.0),
+            textcoords="offset points",
+            xytext=(0, 3),
+            ha="center",
+            fontsize=8,
+        )
+    ax_len.set_xticks(x, planners)
+    ax_len.set_ylabel("path length [m] (bars: best / mean / worst; text: success)")
+    ax_len.set_title("path length")
+    handles = [
+        Rectangle((0, 0), 1, 1, facecolor="0.4", alpha=alpha, edgecolor="k") for _, _, alpha in keys
+    ]
+    ax_len.legend(handles, [label for _, label, _ in keys], fontsize=8, loc="lower right")
+
+    med = np.array(
+        [np.nan if s["time_median_s"] is None else float(s["time_median_s"]) for s in summary]
+    )
+    p95 = np.array([np.nan if s["time_p95_s"] is None else float(s["time_p95_s"]) for s in summary])
+    floor = 1e-4
+    med_plot = np.maximum(med, floor)
+    err = np.vstack([np.zeros_like(med_plot), np.maximum(p95 - med_plot, 0.0)])
+    ax_time.bar(
+        x,
+        med_plot,
+        0.6,
+        color=[colors[p] for p in planners],
+        edgecolor="k",
+        linewidth=0.5,
+        yerr=err,
+        capsize=4,
+    )
+    ax_time.set_yscale("log")
+    ax_time.set_xticks(x, planners)
+    ax_time.set_ylabel("planning time [s] (median, whisker to p95)")
+    ax_time.set_title("planning time")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def save_png(fig: Figure, path: str | os.PathLike[str]) -> Path:
+    """Render ``fig`` to a PNG file atomically; return the path."""
+    target = Path(path)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=fig.dpi)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(buf.getvalue())
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def _load_path(path: Path, planner: str) -> MapPath | None:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    waypoints = np.asarray(data.get("waypoints", []), dtype=float).reshape(-1, 3)
+    if len(waypoints) == 0:
+        return None
+    success = bool(data.get("success")) and bool(data.get("path_verified", True))
+    return MapPath(planner, waypoints, success, int(data.get("seed", 0)))
+
+
+def write_bench_figures(
+    plan: BenchPlan,
+    rows: Sequence[Mapping[str, str]],
+    stop: Callable[[], bool] | None = None,
+    style: FigureStyle | None = None,
+) -> list[Path]:
+    """Write ``figures/map__<scenario>.png`` and ``figures/performance__<scenario>.png``.
+
+    Args:
+        plan: The bench (scenes, representative runs, output folder).
+        rows: The bench's rows (as read from ``runs.csv``).
+        stop: Polled between figures; True stops early.
+        style: Look (defaults when None).
+
+    Returns:
+        The files written.
+
+    """
+    from apfsa_mj.bench import summarize
+
+    folder = plan.out / "figures"
+    folder.mkdir(parents=True, exist_ok=True)
+    planners = list(dict.fromkeys(plan.config.planners))
+    summary = summarize(rows, plan.scenarios, planners)
+    finished = {(r["scenario"], r["planner"], r["seed"], r["config_hash"]) for r in rows}
+    written: list[Path] = []
+    for scenario in plan.scenarios:
+        if stop is not None and stop():
+            break
+        paths = []
+        for task in plan.tasks:
+            if task.scenario != scenario or not task.representative:
+                continue
+            if (task.scenario, task.planner, str(task.seed), task.config_hash) not in finished:
+                continue
+            loaded = _load_path(plan.path_file(task), task.planner)
+            if loaded is not None:
+                paths.append(loaded)
+        slug = plan.slugs[scenario]
+        fig = path_map_figure(
+            plan.scenes[scenario],
+            paths,
+            title=f"{scenario}: paths (seed {plan.config.representative_seed})",
+            style=style,
+            planners=planners,
+        )
+        written.append(save_png(fig, folder / f"map__{slug}.png"))
+        entries = [s for s in summary if s["scenario"] == scenario]
+        if entries:
+            fig = performance_figure(entries, title=f"{scenario}: performance", style=style)
+            written.append(save_png(fig, folder / f"performance__{slug}.png"))
+    return written
