@@ -75,7 +75,7 @@ def apply_overrides(config: T, overrides: Mapping[str, Any], where: str = "") ->
             raise ConfigError(f"{label}: unknown parameter (known: {known})")
         changes[name] = _coerce(value, getattr(config, name), label)
     try:
-        return dataclasses.replace(config, **changes)  # type: ignore[type-var]
+        return dataclasses.replace(config, **changes)
     except ConfigError:
         raise
     except (TypeError, ValueError) as err:

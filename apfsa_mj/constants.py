@@ -41,6 +41,7 @@ UAV_HOVER_KEY = "hover"
 UAV_GYRO = "gyro"
 UAV_ACCELEROMETER = "accelerometer"
 UAV_ORIENTATION = "orientation"
+UAV_PROP_GEOM = "prop_fl_visual"  # its radius is the rotor radius of the power estimate
 
 # --- Names of scene elements created by apfsa_mj.world. ---
 GROUND_GEOM = "ground"

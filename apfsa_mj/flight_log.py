@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from apfsa_mj.io import atomic_write_text
+
+Vector = Sequence[float] | np.ndarray
 
 # Column groups of trajectory.csv, in order; the first four are fixed by the format.
 CSV_COLUMNS: tuple[str, ...] = (
@@ -139,13 +142,13 @@ class FlightRecorder:
     def control_step(
         self,
         t: float,
-        position: np.ndarray,
-        velocity: np.ndarray,
-        quaternion: np.ndarray,
-        angular_velocity: np.ndarray,
-        motor: np.ndarray,
-        ref_position: np.ndarray,
-        ref_velocity: np.ndarray,
+        position: Vector,
+        velocity: Vector,
+        quaternion: Vector,
+        angular_velocity: Vector,
+        motor: Vector,
+        ref_position: Vector,
+        ref_velocity: Vector,
         ref_yaw: float,
         flags: tuple[int, int, int, int, int],
         mover_positions: np.ndarray,
@@ -195,7 +198,9 @@ class FlightRecorder:
             mover_contact=c[:, 27].astype(int),
             no_fly_violation=c[:, 28].astype(int),
             out_of_bounds=c[:, 29].astype(int),
-            mover_positions=np.array(self._movers, dtype=float).reshape(-1, self.n_movers, 3),
+            mover_positions=np.array(self._movers, dtype=float).reshape(
+                len(self._movers), self.n_movers, 3
+            ),
             qpos=np.array(self._qpos, dtype=float).reshape(-1, self.nq),
             guidance_t=g[:, 0],
             attractive=g[:, 1:4],

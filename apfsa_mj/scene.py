@@ -100,7 +100,8 @@ class SinusoidMotion:
 
     def velocity(self, t: float | np.ndarray) -> np.ndarray:
         """Velocity ``A w cos(w t + p) u / |u|`` [m/s] at time(s) ``t``."""
-        s = self.amplitude * self.omega * np.cos(self.omega * np.asarray(t, dtype=float) + self.phase)
+        angle = self.omega * np.asarray(t, dtype=float) + self.phase
+        s = self.amplitude * self.omega * np.cos(angle)
         return np.multiply.outer(s, self.unit_direction)
 
 

@@ -8,6 +8,7 @@ has no ``ffmpeg``.
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 from collections.abc import Callable, Sequence
@@ -33,17 +34,26 @@ class VideoConfig:
             this rate of simulation time, so the video plays in real time.
         layout: ``"side-by-side"`` (chase camera left, overview right), ``"chase"`` or
             ``"overview"``.
+        path_width: Radius of the flown path drawn in the overview [m] (the planned
+            path is drawn thinner, translucent).
+        marker_radius: Radius of the UAV marker drawn in the overview [m].
+        max_path_points: Each drawn path is decimated to at most this many points.
     """
 
     width: int = 640
     height: int = 480
     fps: int = 25
     layout: str = "side-by-side"
+    path_width: float = 0.6
+    marker_radius: float = 2.0
+    max_path_points: int = 80
 
     def __post_init__(self) -> None:
         require(self.width >= 16 and self.height >= 16, "video: width and height must be >= 16")
         require(1 <= self.fps <= 240, "video: fps must be in [1, 240]")
         require(self.layout in CAMERA_LAYOUTS, f"video: layout must be one of {CAMERA_LAYOUTS}")
+        require(self.path_width > 0, "video: path_width must be > 0")
+        require(self.max_path_points >= 2, "video: max_path_points must be >= 2")
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -68,6 +78,41 @@ def frame_indices(t: np.ndarray, fps: int) -> np.ndarray:
     return np.clip(np.searchsorted(t, times - 1e-9), 0, len(t) - 1)
 
 
+def _decimate(points: np.ndarray, max_points: int) -> np.ndarray:
+    """At most ``max_points`` of a polyline, first and last kept."""
+    if len(points) <= max_points:
+        return points
+    idx = np.unique(np.linspace(0, len(points) - 1, max_points).round().astype(int))
+    return points[idx]
+
+
+def _add_polyline(scene: object, points: np.ndarray, rgba: np.ndarray, width: float) -> None:
+    """Append a polyline to an ``mjvScene`` as capsule connectors (as room allows)."""
+    import mujoco
+
+    scn: mujoco.MjvScene = scene
+    for a, b in itertools.pairwise(points):
+        if scn.ngeom >= scn.maxgeom:
+            return
+        geom = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3),
+                            np.zeros(9), rgba)
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, width, a, b)
+        scn.ngeom += 1
+
+
+def _add_marker(scene: object, position: np.ndarray, rgba: np.ndarray, radius: float) -> None:
+    """Append a sphere marker to an ``mjvScene`` (if there is room)."""
+    import mujoco
+
+    scn: mujoco.MjvScene = scene
+    if scn.ngeom < scn.maxgeom:
+        mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE,
+                            np.array([radius, 0.0, 0.0]), np.asarray(position, dtype=float),
+                            np.eye(3).ravel(), rgba)
+        scn.ngeom += 1
+
+
 def configure_ffmpeg() -> None:
     """Point mediapy at an ffmpeg binary (the system's, else imageio-ffmpeg's)."""
     import mediapy
@@ -84,7 +129,9 @@ def render_video(
     path: str | os.PathLike[str],
     config: VideoConfig | None = None,
     mover_mocap_ids: Sequence[int] = (),
+    planned_path: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> Path:
     """Render ``log`` with ``model``'s cameras and write an MP4 (atomically).
 
@@ -94,7 +141,11 @@ def render_video(
         path: Target ``.mp4`` path.
         config: Video settings.
         mover_mocap_ids: Mocap index of each moving sphere, in scene order.
+        planned_path: Planned waypoints (M, 3) [m], drawn in yellow; the path flown so far
+            is drawn in blue.
         progress: Called as ``progress(done, total)`` after each frame.
+        should_stop: Polled before each frame; when it returns True the video is closed
+            with the frames rendered so far (a shorter, valid file).
 
     Returns:
         The written path.
@@ -103,24 +154,42 @@ def render_video(
     import mediapy
     import mujoco
 
+    from apfsa_mj.constants import OVERVIEW_CAMERA
+
     cfg = config or VideoConfig()
     configure_ffmpeg()
-    m: mujoco.MjModel = model  # type: ignore[assignment]
+    m: mujoco.MjModel = model
     data = mujoco.MjData(m)
     rows = frame_indices(log.t, cfg.fps)
     target = Path(path)
     tmp = target.with_name(f".{target.name}.tmp.mp4")
     renderer = mujoco.Renderer(m, height=cfg.height, width=cfg.width)
+    planned = (
+        _decimate(np.asarray(planned_path, dtype=float), cfg.max_path_points)
+        if planned_path is not None and len(planned_path) > 1
+        else None
+    )
+    yellow = np.array([1.0, 0.8, 0.0, 0.6], dtype=np.float32)
+    blue = np.array([0.1, 0.45, 1.0, 1.0], dtype=np.float32)
     try:
         with mediapy.VideoWriter(tmp, shape=cfg.frame_size, fps=cfg.fps) as writer:
             for done, row in enumerate(rows, start=1):
+                if should_stop is not None and should_stop() and done > 1:
+                    break
                 data.qpos[:] = log.qpos[row]
                 for k, mocap in enumerate(mover_mocap_ids):
                     data.mocap_pos[mocap] = log.mover_positions[row, k]
                 mujoco.mj_forward(m, data)
                 tiles = []
+                flown = _decimate(log.position[: row + 1], cfg.max_path_points)
                 for camera in cfg.cameras:
                     renderer.update_scene(data, camera=camera)
+                    if camera == OVERVIEW_CAMERA:  # the chase camera flies on the path
+                        if planned is not None:
+                            _add_polyline(renderer.scene, planned, yellow, 0.6 * cfg.path_width)
+                        if len(flown) > 1:
+                            _add_polyline(renderer.scene, flown, blue, cfg.path_width)
+                        _add_marker(renderer.scene, log.position[row], blue, cfg.marker_radius)
                     tiles.append(renderer.render())
                 writer.add_image(np.concatenate(tiles, axis=1))
                 if progress is not None:

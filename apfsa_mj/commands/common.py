@@ -55,7 +55,7 @@ def output_dir(text: str, option: str = "--out") -> Path:
 
 
 def non_negative_int(text: str) -> int:
-    """argparse type: an integer >= 0 (seeds, counts)."""
+    """Argparse type: an integer >= 0 (seeds, counts)."""
     try:
         value = int(text)
     except ValueError:
@@ -66,7 +66,7 @@ def non_negative_int(text: str) -> int:
 
 
 def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
+    """Argparse type: an integer >= 1."""
     value = non_negative_int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
@@ -74,7 +74,7 @@ def positive_int(text: str) -> int:
 
 
 def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
+    """Argparse type: a finite number > 0."""
     try:
         value = float(text)
     except ValueError:

@@ -1,0 +1,208 @@
+"""``apfsa-mj fly``: fly a planner through a scene in MuJoCo and write the evidence."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import re
+import signal
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING
+
+from apfsa_mj.commands.common import non_negative_int, output_dir, positive_float
+from apfsa_mj.config import apply_overrides, parse_assignments
+from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.planners import get_spec, planner_names
+from apfsa_mj.scenarios import resolve_scene
+
+if TYPE_CHECKING:
+    from apfsa_mj.runner import FlightConfig, Progress
+
+DEFAULT_SCENARIO = "demo"
+RECORDINGS = Path("recordings")
+
+
+class StopRequests:
+    """Counts SIGINT/SIGTERM while installed; the flight and the video poll it."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.signal_name = ""
+
+    def __call__(self) -> int:
+        """How many stop requests arrived."""
+        return self.count
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        del frame
+        self.count += 1
+        self.signal_name = signal.Signals(signum).name
+        print(f"\napfsa-mj: {self.signal_name} received, finishing and saving what ran "
+              "(again to cut the video short)", file=sys.stderr)
+
+    @contextmanager
+    def installed(self) -> Iterator[StopRequests]:
+        """Handle SIGINT and SIGTERM inside the block."""
+        previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+
+class ProgressLine:
+    """A one-line progress display on stderr (rewritten in place on a terminal)."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self._last = 0.0
+
+    def show(self, text: str, force: bool = False) -> None:
+        """Show ``text`` (at most a few times a second, or every 5 s when not a tty)."""
+        now = time.monotonic()
+        if not force and now - self._last < (0.2 if self.tty else 5.0):
+            return
+        self._last = now
+        if self.tty:
+            print(f"\r\033[K{text}", end="", file=sys.stderr, flush=True)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        """End the line."""
+        if self.tty:
+            print(file=sys.stderr)
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "scene"
+
+
+def _flight_config(args: argparse.Namespace) -> FlightConfig:
+    from apfsa_mj.runner import FlightConfig
+
+    overrides: dict[str, object] = {"mode": args.mode}
+    for name in ("control_rate_hz", "guidance_rate_hz", "time_limit_s", "timestep"):
+        value = getattr(args, name)
+        if value is not None:
+            overrides[name] = value
+    config = apply_overrides(FlightConfig(), overrides, "flight")
+    flight_fields = {f.name for f in dataclasses.fields(FlightConfig)}
+    extra = parse_assignments(args.flight_set, "--flight-set")
+    if extra:
+        unknown = sorted(set(extra) - flight_fields)
+        if unknown:
+            raise ConfigError(f"--flight-set {unknown[0]}: unknown flight setting "
+                              f"(known: {', '.join(sorted(flight_fields))})")
+        config = apply_overrides(config, extra, "flight")
+    return config
+
+
+def _run(args: argparse.Namespace) -> int:
+    from apfsa_mj.runner import check_mode, fly
+    from apfsa_mj.video import VideoConfig
+
+    if args.scene is not None and args.scenario is not None:
+        raise ConfigError("give a scene file or --scenario NAME, not both")
+    scene_text = args.scene or args.scenario or DEFAULT_SCENARIO
+    get_spec(args.planner)
+    scene = resolve_scene(scene_text)
+    config = _flight_config(args)
+    overrides = parse_assignments(args.set)
+    check_mode(args.planner, config.mode)
+    from apfsa_mj.planners import resolve_params
+
+    resolve_params(args.planner, scene, overrides)  # reject bad overrides before any work
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = output_dir(args.out) if args.out else (
+        RECORDINGS / f"{stamp}_{_slug(scene.name)}_{args.planner}_s{args.seed}"
+    )
+    if args.out is None:
+        output_dir(str(RECORDINGS))
+    print(f"flying {scene.name} with {args.planner} ({config.mode} mode, "
+          f"seed {args.seed}) -> {out}", file=sys.stderr)
+    line = ProgressLine()
+    stop = StopRequests()
+
+    def flight_progress(p: Progress) -> None:
+        line.show(
+            f"[fly] t = {p.sim_time:6.1f} s of at most {p.time_limit:.0f} s, "
+            f"{p.distance_to_goal:6.1f} m to goal, {p.speed:4.1f} m/s"
+        )
+
+    def video_progress(done: int, total: int) -> None:
+        line.show(f"[video] frame {done} / {total}", force=done == total)
+
+    with stop.installed():
+        result = fly(
+            scene,
+            args.planner,
+            seed=args.seed,
+            config=config,
+            overrides=overrides,
+            out_dir=out,
+            video=not args.no_video,
+            video_config=VideoConfig(layout=args.video_layout),
+            progress=flight_progress,
+            stop_requests=stop,
+            video_progress=video_progress,
+        )
+    line.done()
+    m = result.metrics
+    clearance = ", ".join(
+        f"{k} {v:.2f} m" for k, v in m["min_clearance_m"].items() if v is not None
+    )
+    print(
+        f"{'REACHED' if m['reached'] else 'NOT REACHED'}: {m['end_reason']}; flown "
+        f"{m['flown_length_m']:.1f} m (planned {m['planned_length_m']:.1f} m) in "
+        f"{m['flight_time_s']:.1f} s; contacts {m['contacts']['total_events']}, no-fly "
+        f"violations {m['no_fly_violations']['total_events']}; min clearance {clearance or '-'}"
+    )
+    print(f"files: {out}/ ({', '.join(sorted(m['files'].values()))})")
+    if stop.count:
+        return 130 if stop.signal_name == "SIGINT" else 143
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``fly`` command."""
+    parser = sub.add_parser(
+        "fly",
+        help="fly a planner through a scene in MuJoCo (the default command)",
+        description="Fly the quadrotor through a scene under a planner's guidance and write "
+        "metrics.json, trajectory.csv, run.rrd and video.mp4.",
+    )
+    parser.add_argument("scene", nargs="?", help="scene file or built-in name (default demo)")
+    parser.add_argument("--scenario", help="built-in scene name (alternative to SCENE)")
+    parser.add_argument("--planner", default="apfsa", choices=planner_names(),
+                        help="planner (default apfsa)")
+    parser.add_argument("--mode", choices=("guide", "track"), default=None,
+                        help="guide: online APF/APF-SA from the measured state (default for "
+                        "reactive planners); track: fly the planned path (default otherwise)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seed (default 0)")
+    parser.add_argument("--out", help="run folder (default recordings/<run-id>)")
+    parser.add_argument("--no-video", action="store_true", help="skip video.mp4")
+    parser.add_argument("--video-layout", default="side-by-side",
+                        choices=("side-by-side", "chase", "overview"))
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="planner parameter override (repeatable)")
+    parser.add_argument("--flight-set", action="append", default=[], metavar="NAME=VALUE",
+                        help="flight setting override, e.g. goal_tolerance_m=0.5")
+    parser.add_argument("--control-rate-hz", type=positive_float, default=None)
+    parser.add_argument("--guidance-rate-hz", type=positive_float, default=None)
+    parser.add_argument("--time-limit-s", type=positive_float, default=None)
+    parser.add_argument("--timestep", type=positive_float, default=None,
+                        help="physics timestep [s] (default 0.005)")
+    parser.set_defaults(handler=_dispatch)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.mode is None:
+        args.mode = "guide" if get_spec(args.planner).reactive else "track"
+    return _run(args)

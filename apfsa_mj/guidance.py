@@ -1,0 +1,186 @@
+"""Guidance: from where the UAV is to what the PD controller should track (pure numpy).
+
+Two guidance laws share one interface, :class:`Guidance`:
+
+* :class:`FieldGuidance` (``mode="guide"``) runs a potential-field planner's online
+  stepper (APF or APF-SA) from the UAV's measured position at each guidance tick. It
+  sees the moving spheres where they are at that moment, so it reacts to them.
+* :class:`TrackGuidance` (``mode="track"``) follows a precomputed path from any planner
+  with :class:`~apfsa_mj.tracking.PathTracker`.
+
+Both command a reference ``(p_r, v_r, psi_r)``: the velocity ``v_r`` along the planned
+direction at the planned speed, a position ``p_r = p + v_r T_lead`` a short lead ahead
+(the PD position loop then corrects drift, the velocity loop does the work), and the
+heading of ``v_r``. Within ``final_approach_m`` of the goal both switch to holding the
+goal, which the PD settles onto.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from apfsa_mj.config import require
+from apfsa_mj.planners.base import REACHED
+from apfsa_mj.planners.potential import StepOutput
+from apfsa_mj.tracking import PathTracker
+
+
+def _zeros3() -> np.ndarray:
+    return np.zeros(3)
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Settings shared by the guidance laws.
+
+    Attributes:
+        lead_time: The position reference leads the UAV by ``v_r * lead_time`` [s].
+        final_approach_m: Within this distance of the goal, hold the goal [m].
+        yaw_min_speed: Below this horizontal reference speed the heading is held [m/s].
+    """
+
+    lead_time: float = 0.2
+    final_approach_m: float = 2.0
+    yaw_min_speed: float = 0.3
+
+    def __post_init__(self) -> None:
+        require(self.lead_time >= 0.0, f"guidance.lead_time: {self.lead_time} must be >= 0")
+        require(
+            self.final_approach_m > 0.0,
+            f"guidance.final_approach_m: {self.final_approach_m} must be > 0",
+        )
+        require(self.yaw_min_speed >= 0.0, "guidance.yaw_min_speed must be >= 0")
+
+
+@dataclass(frozen=True)
+class GuidanceOutput:
+    """One guidance tick.
+
+    Attributes:
+        position: Reference position ``p_r`` [m], shape (3,).
+        velocity: Reference velocity ``v_r`` [m/s], shape (3,).
+        yaw: Reference heading ``psi_r`` [rad].
+        attractive: Attractive force at the UAV (zeros in track mode), shape (3,).
+        repulsive: Repulsive force at the UAV (zeros in track mode), shape (3,).
+        resultant: Resultant force at the UAV (zeros in track mode), shape (3,).
+        temperature: SA temperature (0 without SA).
+        escape: Whether this tick started an SA escape.
+        status: A terminal reason from the planner (e.g. ``"stuck in local minimum"``),
+            or None while it goes on. ``"reached goal"`` is not terminal here: the run
+            ends when the UAV itself is at the goal.
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    yaw: float
+    attractive: np.ndarray = field(default_factory=_zeros3)
+    repulsive: np.ndarray = field(default_factory=_zeros3)
+    resultant: np.ndarray = field(default_factory=_zeros3)
+    temperature: float = 0.0
+    escape: bool = False
+    status: str | None = None
+
+
+class Guidance(Protocol):
+    """Turns the measured state into a reference, once per guidance tick."""
+
+    def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
+        """Reference for the UAV at ``position`` [m] moving at ``velocity`` [m/s] at ``t`` [s]."""
+        ...
+
+
+class _Stepper(Protocol):
+    def step(self, position: np.ndarray, t: float) -> StepOutput: ...
+
+
+def _heading(velocity: np.ndarray, previous: float, min_speed: float) -> float:
+    if math.hypot(float(velocity[0]), float(velocity[1])) > min_speed:
+        return math.atan2(float(velocity[1]), float(velocity[0]))
+    return previous
+
+
+class FieldGuidance:
+    """Online potential-field guidance (APF / APF-SA stepper from the measured position).
+
+    Args:
+        stepper: ``planner.stepper(seed)`` of a potential-field planner: its
+            ``step(position, t)`` returns a step with ``waypoint``, ``direction``,
+            ``speed``, the three forces, ``temperature``, ``escape`` and ``status``.
+        goal: Goal position [m].
+        config: Settings.
+        yaw: Initial heading [rad].
+    """
+
+    def __init__(
+        self,
+        stepper: _Stepper,
+        goal: np.ndarray,
+        config: GuidanceConfig | None = None,
+        yaw: float = 0.0,
+    ) -> None:
+        self.stepper = stepper
+        self.goal = np.asarray(goal, dtype=float)
+        self.config = config or GuidanceConfig()
+        self._yaw = yaw
+        self._holding = False
+        self.escapes = 0
+
+    def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
+        """Run one stepper step from ``position`` and turn it into a reference."""
+        cfg = self.config
+        p = np.asarray(position, dtype=float)
+        step = self.stepper.step(p, t)
+        status = step.status
+        escape = step.escape and not self._holding
+        near_goal = float(np.linalg.norm(self.goal - p)) < cfg.final_approach_m
+        if near_goal or status == REACHED:
+            self._holding = True
+        if self._holding:
+            position, v_ref, status, escape = self.goal.copy(), np.zeros(3), None, False
+        elif status is not None:
+            position, v_ref, escape = p, np.zeros(3), False
+        else:
+            v_ref = step.direction * step.speed
+            self._yaw = _heading(v_ref, self._yaw, cfg.yaw_min_speed)
+            position = p + v_ref * cfg.lead_time
+        self.escapes += int(escape)
+        return GuidanceOutput(
+            position=position,
+            velocity=v_ref,
+            yaw=self._yaw,
+            attractive=step.attractive,
+            repulsive=step.repulsive,
+            resultant=step.resultant,
+            temperature=step.temperature,
+            escape=escape,
+            status=status,
+        )
+
+
+class TrackGuidance:
+    """Follow a precomputed path (``--mode track``).
+
+    Args:
+        tracker: The path tracker (its path should end at the goal).
+        goal: Goal position [m].
+        config: Settings.
+    """
+
+    def __init__(
+        self, tracker: PathTracker, goal: np.ndarray, config: GuidanceConfig | None = None
+    ) -> None:
+        self.tracker = tracker
+        self.goal = np.asarray(goal, dtype=float)
+        self.config = config or GuidanceConfig()
+
+    def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
+        """Tracking reference for the UAV at ``position``."""
+        ref = self.tracker.reference(np.asarray(position, dtype=float))
+        if ref.remaining < self.config.final_approach_m:
+            end = self.tracker.waypoints[-1]
+            return GuidanceOutput(end.copy(), np.zeros(3), ref.yaw)
+        return GuidanceOutput(ref.position, ref.velocity, ref.yaw)

@@ -1,0 +1,176 @@
+"""The numbers of a flight: what ``metrics.json`` holds, computed from the flight log.
+
+Contact and no-fly counts come from MuJoCo's sensors (through the simulation's
+per-obstacle counters); clearances are the exact geometric clearance of the logged UAV
+centre (minus ``uav_radius``) to each obstacle class, the moving spheres taken at their
+logged positions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from apfsa_mj import __version__
+from apfsa_mj.flight_log import FlightLog
+from apfsa_mj.geometry import cylinder_distance, sphere_distance
+from apfsa_mj.planners import resolve_params
+from apfsa_mj.planners.base import PlanResult
+from apfsa_mj.scene import Scene
+
+# Keys of metrics.json that depend on the wall clock (everything else is reproducible).
+WALL_CLOCK_KEYS = ("wall_time_s", "loop_wall_time_s", "real_time_factor", "planning_time_s")
+
+
+def clearance_series(scene: Scene, log: FlightLog) -> dict[str, np.ndarray]:
+    """Per-row clearance of the UAV to each obstacle class [m] (``inf`` for empty classes).
+
+    Returns:
+        ``{"trees", "no_fly", "movers"}`` -> arrays of shape (N,).
+    """
+    p = log.position
+    r = scene.uav_radius
+    n = len(p)
+    out = {name: np.full(n, math.inf) for name in ("trees", "no_fly", "movers")}
+    if n == 0:
+        return out
+    if scene.cylinders:
+        # Chunked so that long flights through big forests stay within memory.
+        for lo in range(0, n, 4096):
+            chunk = p[lo : lo + 4096]
+            d = cylinder_distance(
+                chunk, scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+            )
+            out["trees"][lo : lo + 4096] = d.min(axis=1) - r
+    if scene.spheres:
+        out["no_fly"] = sphere_distance(p, scene.sphere_centers, scene.sphere_radii).min(1) - r
+    if scene.moving_spheres:
+        d = np.linalg.norm(p[:, None, :] - log.mover_positions, axis=-1) - scene.mover_radii
+        out["movers"] = d.min(axis=1) - r
+    return out
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def _nonzero(prefix: str, values: np.ndarray) -> dict[str, int]:
+    return {f"{prefix}{i}": int(v) for i, v in enumerate(values) if v}
+
+
+def flight_metrics(
+    *,
+    scene: Scene,
+    log: FlightLog,
+    plan: PlanResult,
+    planner: str,
+    seed: int,
+    config: Any,
+    end_reason: str | None,
+    counts: Any,
+    rotor_power_w: np.ndarray,
+    divergence: str,
+    sa_escapes: int,
+    loop_wall_s: float,
+    total_wall_s: float,
+    overrides: dict[str, Any],
+) -> dict[str, Any]:
+    """Assemble ``metrics.json``.
+
+    Args:
+        scene: The scene flown.
+        log: The flight log.
+        plan: The planner's offline result.
+        planner: Planner name.
+        seed: Seed of the run.
+        config: The :class:`~apfsa_mj.runner.FlightConfig`.
+        end_reason: Why the run ended.
+        counts: The simulation's :class:`~apfsa_mj.simulation.ViolationCounts`.
+        rotor_power_w: Estimated rotor power per control row [W].
+        divergence: The simulation's divergence message ("" if none).
+        sa_escapes: SA escapes started by the online guidance.
+        loop_wall_s: Wall time of the control loop [s].
+        total_wall_s: Wall time of planning plus flight [s].
+        overrides: Planner overrides given by the caller.
+
+    Returns:
+        A JSON-ready dict.
+    """
+    clear = clearance_series(scene, log)
+    t = log.t
+    sim_time = float(t[-1] - t[0]) if len(t) else 0.0
+    flown = log.flown_length
+    rotor_energy = float(np.trapezoid(rotor_power_w, t)) if len(t) > 1 else 0.0
+    tree_events = counts.tree_events
+    mover_events = counts.mover_events
+    collided = bool(counts.collision_events > 0)
+    params = resolve_params(planner, scene, overrides)
+    return {
+        "reached": end_reason == "reached goal",
+        "end_reason": end_reason,
+        "collided": collided,
+        "contacts": {
+            "total_events": int(counts.collision_events),
+            "trees": _nonzero("tree_", tree_events),
+            "ground": int(counts.ground_events),
+            "movers": _nonzero("mover_", mover_events),
+            "tree_steps": int(counts.tree_steps.sum()),
+            "ground_steps": int(counts.ground_steps),
+            "mover_steps": int(counts.mover_steps.sum()),
+        },
+        "no_fly_violations": {
+            "total_events": int(counts.no_fly_events.sum()),
+            "spheres": _nonzero("nofly_", counts.no_fly_events),
+            "steps": int(counts.no_fly_steps.sum()),
+        },
+        "out_of_bounds_events": int(counts.out_of_bounds_events),
+        "min_clearance_m": {
+            name: _finite_or_none(float(values.min()) if len(values) else math.inf)
+            for name, values in clear.items()
+        },
+        "min_altitude_m": float(log.position[:, 2].min()) if len(t) else None,
+        "planned_length_m": plan.length_m,
+        "plan_success": bool(plan.success),
+        "plan_reason": plan.reason,
+        "planning_time_s": plan.planning_time_s,
+        "flown_length_m": flown,
+        "straight_line_m": scene.straight_line_length,
+        "flight_time_s": sim_time,
+        "final_distance_to_goal_m": (
+            float(np.linalg.norm(log.position[-1] - scene.goal_array)) if len(t) else None
+        ),
+        "energy_paper_j": flown * scene.energy.w_per_m,
+        "energy_budget_j": scene.energy.w_max,
+        "energy_rotor_j": rotor_energy,
+        "sa_escapes": int(sa_escapes),
+        "plan_sa_escapes": int(plan.sa_escapes),
+        "sim_time_s": sim_time,
+        "wall_time_s": total_wall_s,
+        "loop_wall_time_s": loop_wall_s,
+        "real_time_factor": sim_time / loop_wall_s if loop_wall_s > 0 else None,
+        "control_steps": len(t),
+        "divergence": divergence or None,
+        "seed": int(seed),
+        "scene": scene.name,
+        "planner": planner,
+        "configuration": {
+            "flight": dataclasses.asdict(config),
+            "planner_params": dataclasses.asdict(params),
+            "planner_overrides": overrides,
+        },
+        "versions": _versions(),
+    }
+
+
+def _versions() -> dict[str, str]:
+    import mujoco
+
+    return {"apfsa_mj": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__}
+
+
+def reproducible_view(metrics: dict[str, Any]) -> dict[str, Any]:
+    """``metrics`` without the wall-clock fields, for comparing two runs."""
+    return {k: v for k, v in metrics.items() if k not in WALL_CLOCK_KEYS}

@@ -1,0 +1,127 @@
+"""Write the files of a flight into its run folder.
+
+``recordings/<run-id>/`` gets, in this order (each written atomically):
+
+* ``scene.json`` and ``plan.json``: what was flown, to reproduce the run;
+* ``trajectory.csv``: one row per control step (``t,x,y,z,...``);
+* ``run.rrd``: the Rerun recording;
+* ``video.mp4``: the offscreen render (unless disabled or interrupted);
+* ``metrics.json``: last, listing the files that were written.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from apfsa_mj.io import atomic_write_text
+from apfsa_mj.metrics import clearance_series
+from apfsa_mj.recording import write_recording
+from apfsa_mj.scene import Scene
+from apfsa_mj.video import VideoConfig
+
+if TYPE_CHECKING:
+    from apfsa_mj.runner import FlightResult
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as indented JSON (atomically)."""
+    atomic_write_text(path, json.dumps(data, indent=2, default=_json_default) + "\n")
+
+
+def time_series(scene: Scene, result: FlightResult) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The plots of ``run.rrd``: speed, altitude, clearance, motors, SA temperature, energy."""
+    log = result.log
+    clear = clearance_series(scene, log)
+    step = np.linalg.norm(np.diff(log.position, axis=0), axis=1) if len(log) > 1 else np.zeros(0)
+    flown = np.concatenate([[0.0], np.cumsum(step)]) if len(log) else np.zeros(0)
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = {
+        "speed": (log.t, log.speed),
+        "altitude": (log.t, log.position[:, 2]),
+        "motors": (log.t, log.motor),
+        "energy_paper_j": (log.t, flown * scene.energy.w_per_m),
+    }
+    for name, values in clear.items():
+        if np.isfinite(values).any():
+            series[f"clearance_{name}"] = (log.t, values)
+    if len(log.guidance_t):
+        series["sa_temperature"] = (log.guidance_t, log.temperature)
+    return series
+
+
+def write_outputs(
+    result: FlightResult,
+    scene: Scene,
+    sim: Any,
+    out_dir: Path,
+    *,
+    video: bool = True,
+    video_config: VideoConfig | None = None,
+    video_progress: Callable[[int, int], None] | None = None,
+    stop_requests: Callable[[], int] | None = None,
+) -> None:
+    """Write every file of the run into ``out_dir`` and fill ``result.files``.
+
+    When ``stop_requests()`` grows while the video renders, the video is closed with the
+    frames rendered so far; ``metrics.json`` says so in ``video_note``.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = result.files
+    files["scene"] = out_dir / "scene.json"
+    write_json(files["scene"], scene.to_dict())
+    files["plan"] = out_dir / "plan.json"
+    write_json(files["plan"], result.plan.to_json_dict())
+    files["trajectory"] = out_dir / "trajectory.csv"
+    result.log.write_csv(str(files["trajectory"]))
+    files["recording"] = write_recording(
+        out_dir / "run.rrd",
+        scene,
+        result.log,
+        planned_path=result.plan.waypoints,
+        series=time_series(scene, result),
+        recording_id=out_dir.name,
+    )
+    video_note: str | None = None
+    if video:
+        from apfsa_mj.video import render_video
+
+        frames = [0, 0]
+        requests_before = stop_requests() if stop_requests is not None else 0
+
+        def stop_video() -> bool:
+            return stop_requests is not None and stop_requests() > requests_before
+
+        def count(done: int, total: int) -> None:
+            frames[:] = [done, total]
+            if video_progress is not None:
+                video_progress(done, total)
+
+        files["video"] = render_video(
+            sim.model,
+            result.log,
+            out_dir / "video.mp4",
+            config=video_config,
+            mover_mocap_ids=sim.mover_mocap_ids,
+            planned_path=result.plan.waypoints,
+            progress=count,
+            should_stop=stop_video,
+        )
+        if frames[0] < frames[1]:
+            video_note = f"video stopped early: {frames[0]} of {frames[1]} frames"
+    result.out_dir = out_dir
+    result.metrics["files"] = {kind: path.name for kind, path in files.items()}
+    result.metrics["video_note"] = video_note
+    files["metrics"] = out_dir / "metrics.json"
+    write_json(files["metrics"], result.metrics)
