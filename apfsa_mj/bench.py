@@ -763,8 +763,15 @@ _WORKER: list[_Runner] = []  # the worker process's runner (set by its initializ
 
 
 def _init_worker(scenes: Mapping[str, Scene]) -> None:
-    """Worker initializer: ignore Ctrl-C (the parent handles it), keep the scenes."""
+    """Worker initializer: keep the scenes; leave SIGINT and SIGTERM to the parent.
+
+    Ctrl-C in a terminal (or a SIGTERM to the process group) reaches the workers too;
+    they ignore it so that the parent can stop in order and keep every finished row. The
+    parent ends them with SIGKILL (:func:`_terminate`); should the parent die first,
+    they exit when their task queue breaks.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _WORKER[:] = [_Runner(scenes)]
 
 
@@ -1034,18 +1041,18 @@ class _Journal:
 
 def _terminate(executor: ProcessPoolExecutor) -> None:
     """Cancel queued runs and end the worker processes now (runs in progress are lost)."""
+    kill = getattr(executor, "kill_workers", None)  # Python >= 3.14
+    if callable(kill):
+        kill()
+    else:
+        # Before 3.14 the pool exposes its processes only as this attribute.
+        processes = dict(getattr(executor, "_processes", None) or {})
+        for process in processes.values():
+            if process.is_alive():
+                process.kill()  # SIGKILL: the workers ignore SIGTERM
+        for process in processes.values():
+            process.join(timeout=5.0)
     executor.shutdown(wait=False, cancel_futures=True)
-    terminate = getattr(executor, "terminate_workers", None)  # Python >= 3.14
-    if callable(terminate):
-        terminate()
-        return
-    # Before 3.14 the pool exposes its processes only as this attribute.
-    processes = getattr(executor, "_processes", None) or {}
-    for process in list(processes.values()):
-        if process.is_alive():
-            process.terminate()
-    for process in list(processes.values()):
-        process.join(timeout=5.0)
 
 
 def run_bench(
@@ -1181,6 +1188,8 @@ def _run_pool(
                     row, path = future.result()
                 except BrokenProcessPool:
                     _terminate(executor)
+                    if should_stop():
+                        return True, None
                     return False, (
                         f"a worker process died while planning {task.scenario} "
                         f"{task.planner} seed {task.seed}; finished runs are kept"
