@@ -273,11 +273,16 @@ def performance_figure(
             edgecolor="k",
             linewidth=0.5,
         )
+    found = [float(s["length_best_m"]) for s in summary if s["length_best_m"] is not None]
+    worst = [float(s["length_worst_m"]) for s in summary if s["length_worst_m"] is not None]
+    if found:  # lengths differ by percent: start the axis near the shortest path
+        ax_len.set_ylim(0.9 * min(found), 1.05 * max(worst))
+    bottom = ax_len.get_ylim()[0]
     for i, s in enumerate(summary):
         top = s["length_worst_m"]
         ax_len.annotate(
             f"{100.0 * float(s['success_rate']):.0f}%",
-            (float(i), float(top) if top is not None else 0.0),
+            (float(i), float(top) if top is not None else bottom),
             textcoords="offset points",
             xytext=(0, 3),
             ha="center",
@@ -289,7 +294,7 @@ def performance_figure(
     handles = [
         Rectangle((0, 0), 1, 1, facecolor="0.4", alpha=alpha, edgecolor="k") for _, _, alpha in keys
     ]
-    ax_len.legend(handles, [label for _, label, _ in keys], fontsize=8, loc="lower right")
+    ax_len.legend(handles, [label for _, label, _ in keys], fontsize=8, loc="best")
 
     med = np.array(
         [np.nan if s["time_median_s"] is None else float(s["time_median_s"]) for s in summary]
