@@ -8,11 +8,12 @@ Two guidance laws share one interface, :class:`Guidance`:
 * :class:`TrackGuidance` (``mode="track"``) follows a precomputed path from any planner
   with :class:`~apfsa_mj.tracking.PathTracker`.
 
-Both command a reference ``(p_r, v_r, psi_r)``: the velocity ``v_r`` along the planned
-direction at the planned speed, a position ``p_r = p + v_r T_lead`` a short lead ahead
-(the PD position loop then corrects drift, the velocity loop does the work), and the
-heading of ``v_r``. Within ``final_approach_m`` of the goal both switch to holding the
-goal, which the PD settles onto.
+Both command a reference ``(p_r, v_r, psi_r)`` at each tick: the velocity ``v_r`` along
+the planned direction at the planned speed, the position ``p_r`` where the UAV is (field
+guidance) or its projection on the path (tracking), and the heading of ``v_r``. Between
+ticks the runner advances ``p_r`` by ``v_r`` so the position loop does not hold the UAV
+back. Within ``final_approach_m`` of the goal both switch to holding the goal, which the
+PD settles onto.
 """
 
 from __future__ import annotations
@@ -38,17 +39,14 @@ class GuidanceConfig:
     """Settings shared by the guidance laws.
 
     Attributes:
-        lead_time: The position reference leads the UAV by ``v_r * lead_time`` [s].
         final_approach_m: Within this distance of the goal, hold the goal [m].
         yaw_min_speed: Below this horizontal reference speed the heading is held [m/s].
     """
 
-    lead_time: float = 0.2
     final_approach_m: float = 2.0
     yaw_min_speed: float = 0.3
 
     def __post_init__(self) -> None:
-        require(self.lead_time >= 0.0, f"guidance.lead_time: {self.lead_time} must be >= 0")
         require(
             self.final_approach_m > 0.0,
             f"guidance.final_approach_m: {self.final_approach_m} must be > 0",
@@ -146,7 +144,7 @@ class FieldGuidance:
         else:
             v_ref = step.direction * step.speed
             self._yaw = _heading(v_ref, self._yaw, cfg.yaw_min_speed)
-            position = p + v_ref * cfg.lead_time
+            position = p
         self.escapes += int(escape)
         return GuidanceOutput(
             position=position,

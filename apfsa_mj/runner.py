@@ -301,9 +301,10 @@ def fly(
     w_per_m, w_max = scene.energy.w_per_m, scene.energy.w_max
     flown = 0.0
     flags = (0, 0, 0, 0, 0)
-    ref_p = start
-    ref_v = np.zeros(3)
+    ref_p = ref_tick = start.tolist()
+    ref_v = [0.0, 0.0, 0.0]
     ref_yaw = yaw
+    t_tick = 0.0
     last_pos = start.tolist()
     k = 0
     sim_start = sim.time
@@ -316,10 +317,14 @@ def fly(
             g = guidance.update(np.array(pos), np.array(state[7:10]), t)
             recorder.guidance_tick(t, g.attractive, g.repulsive, g.resultant, g.temperature,
                                    g.escape)
-            ref_p, ref_v, ref_yaw = g.position, g.velocity, g.yaw
+            ref_tick, ref_v, ref_yaw = g.position.tolist(), g.velocity.tolist(), g.yaw
+            ref_p, t_tick = ref_tick, t
             if g.status is not None:
                 end_reason = f"planner: {g.status}"
-        ctrl = controller.update_flat(state, ref_p.tolist(), ref_v.tolist(), ref_yaw)
+        else:  # the reference moves on with its velocity between guidance ticks
+            lag = t - t_tick
+            ref_p = [p + v * lag for p, v in zip(ref_tick, ref_v, strict=True)]
+        ctrl = controller.update_flat(state, ref_p, ref_v, ref_yaw)
         sim.set_motors(ctrl)
         recorder.control_step(
             t, pos, state[7:10], state[3:7], state[10:13], sim.motors, ref_p, ref_v,

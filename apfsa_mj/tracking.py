@@ -4,9 +4,9 @@ This is the ``--mode track`` guidance: any planner's path, reactive or not, is f
 the same way. The tracker keeps a monotone progress ``s`` along the polyline, projects
 the UAV onto the path near ``s`` and commands
 
-* position ``p_r = P(s_p + v T_lead)``, the path point a short lead ahead of the
-  projection ``s_p`` (cross-track error is corrected by the position loop, along-track
-  error stays small);
+* position ``p_r = P(s_p)``, the projection of the UAV onto the path, so the position
+  loop corrects only the cross-track error (a reference ahead of the UAV would add a
+  steady ``K_p / K_d`` times its lead to the speed);
 * velocity ``v_r = v t(s_p)`` along the local tangent, where the speed ``v`` is the
   cruise speed limited by the braking distance to the next corner
   ``v <= sqrt(v_turn^2 + 2 a (s_corner - s_p))`` (``v_turn`` shrinks with the turn angle)
@@ -30,21 +30,18 @@ class TrackerConfig:
 
     Attributes:
         cruise_speed: Speed along straight segments [m/s].
-        lead_time: The position reference leads the projection by ``v * lead_time`` [s].
         deceleration: Braking used to plan corner and end speeds [m/s^2].
         corner_speed_fraction: Speed at a 90 degree corner as a fraction of cruise.
         window: Segments searched ahead of the current one for the projection.
     """
 
     cruise_speed: float = 5.0
-    lead_time: float = 0.3
     deceleration: float = 2.0
     corner_speed_fraction: float = 0.3
     window: int = 8
 
     def __post_init__(self) -> None:
         require(self.cruise_speed > 0, f"tracker.cruise_speed: {self.cruise_speed} must be > 0")
-        require(self.lead_time >= 0, f"tracker.lead_time: {self.lead_time} must be >= 0")
         require(self.deceleration > 0, f"tracker.deceleration: {self.deceleration} must be > 0")
         require(
             0 < self.corner_speed_fraction <= 1,
@@ -156,7 +153,7 @@ class PathTracker:
         self._segment = segment
         v = self.speed_limit(s, segment)
         tangent = self._tangent[segment]
-        target = self.point_at(s + v * self.config.lead_time)
+        target = self.point_at(s)
         if self.length - s < 1e-6:
             v = 0.0
         self._heading = math.atan2(tangent[1], tangent[0]) if math.hypot(*tangent[:2]) > 0.1 \

@@ -14,7 +14,12 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from apfsa_mj.commands.common import non_negative_int, output_dir, positive_float
+from apfsa_mj.commands.common import (
+    non_negative_int,
+    output_dir,
+    positive_float,
+    positive_int,
+)
 from apfsa_mj.config import apply_overrides, parse_assignments
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.planners import get_spec, planner_names
@@ -114,6 +119,9 @@ def _run(args: argparse.Namespace) -> int:
     get_spec(args.planner)
     scene = resolve_scene(scene_text)
     config = _flight_config(args)
+    video_config = apply_overrides(
+        VideoConfig(), {"layout": args.video_layout, "fps": args.video_fps}, "video"
+    )
     overrides = parse_assignments(args.set)
     check_mode(args.planner, config.mode)
     from apfsa_mj.planners import resolve_params
@@ -148,7 +156,7 @@ def _run(args: argparse.Namespace) -> int:
             overrides=overrides,
             out_dir=out,
             video=not args.no_video,
-            video_config=VideoConfig(layout=args.video_layout),
+            video_config=video_config,
             progress=flight_progress,
             stop_requests=stop,
             video_progress=video_progress,
@@ -190,6 +198,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-video", action="store_true", help="skip video.mp4")
     parser.add_argument("--video-layout", default="side-by-side",
                         choices=("side-by-side", "chase", "overview"))
+    parser.add_argument("--video-fps", type=positive_int, default=25,
+                        help="video frames per second of simulated time (default 25)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="planner parameter override (repeatable)")
     parser.add_argument("--flight-set", action="append", default=[], metavar="NAME=VALUE",
