@@ -41,10 +41,18 @@ class GuidanceConfig:
     Attributes:
         final_approach_m: Within this distance of the goal, hold the goal [m].
         yaw_min_speed: Below this horizontal reference speed the heading is held [m/s].
+        braking_deceleration: Field guidance caps the planner's speed so that the UAV
+            can stop within its clearance: ``v <= sqrt(2 a (c - c_safe))`` with this
+            ``a`` [m/s^2] ...
+        safe_clearance_m: ... and this clearance ``c_safe`` kept in reserve [m].
+        min_speed: ... but never below this speed [m/s], so the UAV keeps moving.
     """
 
     final_approach_m: float = 2.0
     yaw_min_speed: float = 0.3
+    braking_deceleration: float = 2.0
+    safe_clearance_m: float = 0.3
+    min_speed: float = 0.5
 
     def __post_init__(self) -> None:
         require(
@@ -52,6 +60,9 @@ class GuidanceConfig:
             f"guidance.final_approach_m: {self.final_approach_m} must be > 0",
         )
         require(self.yaw_min_speed >= 0.0, "guidance.yaw_min_speed must be >= 0")
+        require(self.braking_deceleration > 0.0, "guidance.braking_deceleration must be > 0")
+        require(self.safe_clearance_m >= 0.0, "guidance.safe_clearance_m must be >= 0")
+        require(self.min_speed >= 0.0, "guidance.min_speed must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -142,7 +153,7 @@ class FieldGuidance:
         elif status is not None:
             position, v_ref, escape = p, np.zeros(3), False
         else:
-            v_ref = step.direction * step.speed
+            v_ref = step.direction * self.speed_limit(step.speed, step.clearance)
             self._yaw = _heading(v_ref, self._yaw, cfg.yaw_min_speed)
             position = p
         self.escapes += int(escape)
@@ -157,6 +168,13 @@ class FieldGuidance:
             escape=escape,
             status=status,
         )
+
+
+    def speed_limit(self, speed: float, clearance: float) -> float:
+        """The planner's ``speed`` [m/s] capped by stopping within ``clearance`` [m]."""
+        cfg = self.config
+        room = max(clearance - cfg.safe_clearance_m, 0.0)
+        return min(speed, max(math.sqrt(2.0 * cfg.braking_deceleration * room), cfg.min_speed))
 
 
 class TrackGuidance:
