@@ -18,6 +18,7 @@ STEP_BUDGET = "step budget exhausted"
 TEMPERATURE_EXHAUSTED = "SA temperature exhausted"
 NO_PATH = "no path found"
 TIME_BUDGET = "time budget exhausted"
+BLOCKED = "next step would collide"
 
 
 @dataclass(frozen=True)

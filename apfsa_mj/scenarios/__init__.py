@@ -79,6 +79,24 @@ SCENARIOS: dict[str, Scenario] = {
             "apfsa_mj.scenarios.forest",
             "demo_scene",
         ),
+        Scenario(
+            "paper-local-minimum",
+            "paper Sec. IV: obstacles on the start-goal line where the forces cancel",
+            "apfsa_mj.scenarios.paper",
+            "local_minimum_scene",
+        ),
+        Scenario(
+            "paper-unreachable-target",
+            "paper Sec. IV: the goal within the repulsion range of a no-fly zone and trees",
+            "apfsa_mj.scenarios.paper",
+            "unreachable_target_scene",
+        ),
+        Scenario(
+            "paper-complex",
+            "paper Sec. IV: 150 trees, 6 no-fly zones and 4 moving spheres across the route",
+            "apfsa_mj.scenarios.paper",
+            "complex_scene",
+        ),
     )
 }
 

@@ -1,0 +1,604 @@
+"""The stepping logic shared by every potential-field planner (classic APF, APF-SA, ...).
+
+A :class:`PotentialFieldStepper` advances the UAV one fixed step ``ds`` along the
+resultant force (eq. 1) from wherever the UAV is, which serves both offline planning
+(:meth:`PotentialFieldPlanner.plan` is a loop over it) and online guidance in a closed
+loop (call :meth:`PotentialFieldStepper.step` at 25-50 Hz with the measured position).
+
+One step, from position ``X_u`` at time ``t``:
+
+1. Goal: when ``rho_g <= goal_tolerance`` and the straight segment to the goal is free,
+   the next waypoint is the goal and the status is ``REACHED``.
+2. Forces: ``F_s = F_att + F_rep`` of the planner's field, moving spheres at ``t``.
+3. Trap detection: the UAV counts as trapped when ``|F_s| < force_threshold |F_att|``
+   (the forces cancel), when over the last ``window`` samples of its track its net
+   displacement is below ``min_progress`` times the distance flown (no progress), when
+   the next step would reverse the previous one by more than ``reversal_angle``
+   (oscillation about a balance point), or when the next step would collide.
+4. Escape: a trapped planner with an :class:`~apfsa_mj.planners.escape.EscapeStrategy`
+   flies to the point it returns (up to its radius away); one without stops with
+   ``STUCK`` (or ``BLOCKED`` when the next step would collide).
+5. Motion: otherwise the next waypoint is ``X_u + ds F_s/|F_s|``, clamped into the
+   flight box (:func:`~apfsa_mj.geometry.flight_box`: the bounds with the floor at
+   ``uav_radius``); the speed is ``v_min + (v_max - v_min) |F_s| / (|F_s| + speed_force_half)``,
+   rising with the force within ``scene.speed``; the waypoint's time is
+   ``t + |step| / v``.
+6. Budgets: a step that would bring the energy of the flown path, eq. (5), above
+   ``scene.energy.w_max`` is refused with ``ENERGY_EXCEEDED``; after ``max_steps`` calls
+   the status is ``STEP_BUDGET``.
+
+Every accepted segment is collision-free against the exact geometry: it passes either a
+rigorous Lipschitz bound (a clearance function with slope at most ``K`` along a segment
+has minimum ``>= (c_a + c_b - K) / 2``; ``K`` is the segment length, plus the largest
+relative displacement for a moving sphere) or, when the bound is inconclusive, the exact
+checks of :mod:`apfsa_mj.geometry` that :func:`~apfsa_mj.geometry.check_path` uses.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+
+from apfsa_mj.config import require
+from apfsa_mj.fields import Evaluation, FieldEvaluator, PotentialField
+from apfsa_mj.geometry import flight_box, segment_is_free, segment_mover_clearance
+from apfsa_mj.planners.base import (
+    BLOCKED,
+    ENERGY_EXCEEDED,
+    REACHED,
+    STEP_BUDGET,
+    STUCK,
+    PlanResult,
+    StepDiagnostics,
+    path_energy,
+)
+from apfsa_mj.planners.escape import EscapeStrategy
+from apfsa_mj.scene import Scene
+
+Vec3 = tuple[float, float, float]
+
+# Numerical slack [m] of the collision checks (a rounding guard, not a tunable).
+_BOUND_SLACK = 1e-9
+
+
+@dataclass(frozen=True)
+class PotentialFieldParams:
+    """Parameters shared by potential-field planners. Units in brackets.
+
+    Attributes:
+        eta: Attractive gain ``eta`` [pu/m^2] (pu: potential units).
+        beta: Repulsive gain ``beta`` [pu m^2 for the classic field].
+        rho0: Influence distance ``rho0`` of an obstacle [m], measured from its surface
+            inflated by ``uav_radius``; > ``ds``.
+        ds: Fixed step size ``ds`` [m] (eq. 1).
+        goal_tolerance: Distance to the goal [m] from which the goal is flown to directly.
+        force_threshold: The UAV is trapped when ``|F_s| < force_threshold |F_att|``
+            (dimensionless, in [0, 1)).
+        window: Number of track samples of the progress window (>= 2).
+        min_progress: The UAV is trapped when, over the window, its net displacement is
+            below ``min_progress`` times the distance it flew (dimensionless, in (0, 1)).
+        window_spacing: A track sample is taken when the UAV has moved at least this far
+            [m] from the previous one (so online calls at 50 Hz do not fill the window).
+        reversal_angle: The UAV is trapped (oscillating) when the direction of the next
+            step turns by more than this [deg] from the previous step's, in (90, 180];
+            180 disables the test.
+        max_steps: Step budget: calls of ``step`` before ``STEP_BUDGET``.
+        speed_force_half: Resultant force [pu/m] at which the speed is halfway between
+            ``scene.speed.min`` and ``scene.speed.max``.
+        skin: Skin distance [m] of the obstacle neighbour list.
+        rho_floor: Clearances below this [m] are raised to it when computing forces (the
+            repulsion is undefined inside an obstacle).
+
+    """
+
+    eta: float = 1.0
+    beta: float = 1.0
+    rho0: float = 5.0
+    ds: float = 0.25
+    goal_tolerance: float = 0.5
+    force_threshold: float = 0.05
+    window: int = 10
+    min_progress: float = 0.25
+    window_spacing: float = 0.1
+    reversal_angle: float = 165.0
+    max_steps: int = 5000
+    speed_force_half: float = 10.0
+    skin: float = 5.0
+    rho_floor: float = 0.01
+
+    def __post_init__(self) -> None:
+        """Check every value's range."""
+        require(self.eta > 0.0, f"eta = {self.eta} must be > 0")
+        require(self.beta >= 0.0, f"beta = {self.beta} must be >= 0")
+        require(self.ds > 0.0, f"ds = {self.ds} must be > 0")
+        require(self.rho0 > self.ds, f"rho0 = {self.rho0} must be > ds = {self.ds}")
+        require(self.goal_tolerance > 0.0, f"goal_tolerance = {self.goal_tolerance} must be > 0")
+        require(
+            0.0 <= self.force_threshold < 1.0,
+            f"force_threshold = {self.force_threshold} must be in [0, 1)",
+        )
+        require(self.window >= 2, f"window = {self.window} must be >= 2")
+        require(
+            0.0 < self.min_progress < 1.0, f"min_progress = {self.min_progress} must be in (0, 1)"
+        )
+        require(self.window_spacing > 0.0, f"window_spacing = {self.window_spacing} must be > 0")
+        require(
+            90.0 < self.reversal_angle <= 180.0,
+            f"reversal_angle = {self.reversal_angle} must be in (90, 180]",
+        )
+        require(self.max_steps >= 1, f"max_steps = {self.max_steps} must be >= 1")
+        require(
+            self.speed_force_half > 0.0, f"speed_force_half = {self.speed_force_half} must be > 0"
+        )
+        require(self.skin > 0.0, f"skin = {self.skin} must be > 0")
+        require(
+            0.0 < self.rho_floor < self.rho0, f"rho_floor = {self.rho_floor} must be in (0, rho0)"
+        )
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What one call of :meth:`PotentialFieldStepper.step` returns.
+
+    Attributes:
+        waypoint: Next point to fly to [m], shape (3,); the current position when the
+            status is terminal (except ``REACHED``, where it is the goal).
+        direction: Unit vector from the position to ``waypoint`` (zeros if equal).
+        speed: Commanded speed [m/s] within ``scene.speed``.
+        attractive: ``F_att`` at the position [pu/m], shape (3,).
+        repulsive: ``F_rep`` (``F_rep1 + F_rep2``) at the position [pu/m], shape (3,).
+        resultant: ``F_s = F_att + F_rep`` [pu/m], shape (3,).
+        temperature: SA temperature after the step [pu] (0 without SA).
+        escape: Whether ``waypoint`` is an escape target (up to the escape radius away).
+        sa_accepted: Candidate moves accepted during this step.
+        sa_rejected: Candidate moves rejected during this step.
+        status: Terminal reason (``REACHED``, ``STUCK``, ...) or None to go on.
+        potential: ``U_att + U_rep`` at the position [pu].
+        clearance: Clearance of the position to every obstacle [m] (capped at the
+            neighbour-list cutoff).
+
+    """
+
+    waypoint: np.ndarray
+    direction: np.ndarray
+    speed: float
+    attractive: np.ndarray
+    repulsive: np.ndarray
+    resultant: np.ndarray
+    temperature: float
+    escape: bool
+    sa_accepted: int
+    sa_rejected: int
+    status: str | None
+    potential: float
+    clearance: float
+
+    @property
+    def done(self) -> bool:
+        """Whether the stepper has stopped (``status`` is set)."""
+        return self.status is not None
+
+
+class _Raw(NamedTuple):
+    """A step in plain floats (the planner's inner loop avoids small arrays)."""
+
+    waypoint: Vec3
+    dt: float
+    speed: float
+    f_att: Vec3
+    f_rep: Vec3
+    f_res: Vec3
+    temperature: float
+    escape: bool
+    accepted: int
+    rejected: int
+    status: str | None
+    potential: float
+    clearance: float
+
+
+def _dist(a: Vec3, b: Vec3) -> float:
+    dx = a[0] - b[0]
+    dy = a[1] - b[1]
+    dz = a[2] - b[2]
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+class _World:
+    """Exact scene queries for escape strategies (see ``EscapeWorld``)."""
+
+    def __init__(self, scene: Scene, evaluator: FieldEvaluator) -> None:
+        self.scene = scene
+        self.evaluator = evaluator
+        self.lower, self.upper = flight_box(scene)
+
+    def _inside(self, point: np.ndarray) -> bool:
+        return bool(np.all(point >= self.lower) and np.all(point <= self.upper))
+
+    def _eval(self, point: np.ndarray, t: float) -> Evaluation:
+        return self.evaluator.evaluate(float(point[0]), float(point[1]), float(point[2]), t)
+
+    def energy(self, point: np.ndarray, t: float) -> float:
+        ev = self._eval(point, t)
+        return ev.u_att + ev.u_rep
+
+    def point_clearance(self, point: np.ndarray, t: float) -> float:
+        if not self._inside(point):
+            return -math.inf
+        ev = self._eval(point, t)
+        return min(ev.static_clearance, ev.mover_clearance)
+
+    def segment_free(
+        self, a: np.ndarray, b: np.ndarray, t_a: float, t_b: float, margin: float
+    ) -> bool:
+        if not (self._inside(a) and self._inside(b)):
+            return False
+        if not segment_is_free(self.scene, a, b, margin + _BOUND_SLACK):
+            return False
+        return segment_mover_clearance(self.scene, a, b, t_a, t_b) > margin
+
+
+class PotentialFieldStepper:
+    """One-step-at-a-time potential-field guidance from wherever the UAV is.
+
+    It keeps its own state: the escape strategy (SA temperature), the random generator,
+    the progress window, the energy of the track flown so far and the step count. Build
+    one with :meth:`PotentialFieldPlanner.stepper`.
+
+    Args:
+        scene: The scene.
+        params: Shared potential-field parameters.
+        field: Classic or modified field.
+        escape: Escape strategy, or None to stop when trapped.
+        rng: Random generator (used by the escape strategy only).
+
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        params: PotentialFieldParams,
+        field: PotentialField,
+        escape: EscapeStrategy | None,
+        rng: np.random.Generator,
+    ) -> None:
+        self.scene = scene
+        self.params = params
+        self.field = field
+        self.escape_strategy = escape
+        self.rng = rng
+        self.evaluator = FieldEvaluator(scene, field, params.skin, params.ds, params.rho_floor)
+        reach = max(params.ds, getattr(escape, "radius", params.ds))
+        self._world = _World(
+            scene, FieldEvaluator(scene, field, params.skin, reach, params.rho_floor)
+        )
+        lower, upper = flight_box(scene)
+        self._lower: Vec3 = (float(lower[0]), float(lower[1]), float(lower[2]))
+        self._upper: Vec3 = (float(upper[0]), float(upper[1]), float(upper[2]))
+        self._goal: Vec3 = (float(scene.goal[0]), float(scene.goal[1]), float(scene.goal[2]))
+        self._v_min = float(scene.speed.min)
+        self._v_span = float(scene.speed.max - scene.speed.min)
+        self._w_per_m = float(scene.energy.w_per_m)
+        self._w_max = float(scene.energy.w_max)
+        self._samples: deque[tuple[float, float, float, float]] = deque(maxlen=params.window)
+        self._cache: tuple[float, float, float, float, Evaluation] | None = None
+        self._last: Vec3 | None = None
+        self._pending: Vec3 | None = None
+        self._previous: Vec3 | None = None  # unit direction of the last regular step
+        self._reversal_cos = math.cos(math.radians(params.reversal_angle))
+        self.travelled = 0.0
+        self.steps = 0
+        self.escapes = 0
+        self.sa_accepted = 0
+        self.sa_rejected = 0
+
+    # --- public API --------------------------------------------------------------------
+
+    @property
+    def temperature(self) -> float:
+        """Current SA temperature [pu] (0 without an escape strategy)."""
+        return float(self.escape_strategy.temperature) if self.escape_strategy else 0.0
+
+    @property
+    def energy_used(self) -> float:
+        """Energy of the track flown so far by eq. (5) [J]."""
+        return self.travelled * self._w_per_m
+
+    def step(self, position: np.ndarray, t: float) -> StepOutput:
+        """Advance one step from the UAV's actual ``position`` [m] at time ``t`` [s].
+
+        Returns:
+            A :class:`StepOutput`; fly to its ``waypoint`` at its ``speed``. When an escape
+            target was returned, later calls keep returning it until the UAV is within
+            ``ds`` of it.
+
+        """
+        p = np.asarray(position, dtype=float)
+        here = (float(p[0]), float(p[1]), float(p[2]))
+        raw = self._advance(here, float(t))
+        w = np.array(raw.waypoint)
+        offset = w - p
+        norm = float(np.linalg.norm(offset))
+        return StepOutput(
+            waypoint=w,
+            direction=offset / norm if norm > 0.0 else np.zeros(3),
+            speed=raw.speed,
+            attractive=np.array(raw.f_att),
+            repulsive=np.array(raw.f_rep),
+            resultant=np.array(raw.f_res),
+            temperature=raw.temperature,
+            escape=raw.escape,
+            sa_accepted=raw.accepted,
+            sa_rejected=raw.rejected,
+            status=raw.status,
+            potential=raw.potential,
+            clearance=raw.clearance,
+        )
+
+    # --- internals ---------------------------------------------------------------------
+
+    def _evaluate(self, x: float, y: float, z: float, t: float) -> Evaluation:
+        c = self._cache
+        if c is not None and c[0] == x and c[1] == y and c[2] == z and c[3] == t:
+            return c[4]
+        ev = self.evaluator.evaluate(x, y, z, t)
+        self._cache = (x, y, z, t, ev)
+        return ev
+
+    def _speed(self, force: float) -> float:
+        return self._v_min + self._v_span * force / (force + self.params.speed_force_half)
+
+    def _segment_ok(self, a: Vec3, ev_a: Evaluation, b: Vec3, t_a: float, t_b: float) -> bool:
+        """Whether ``a -> b`` (flown from ``t_a`` to ``t_b``) is collision-free and in bounds."""
+        lo, hi = self._lower, self._upper
+        if not (
+            lo[0] <= b[0] <= hi[0] and lo[1] <= b[1] <= hi[1] and lo[2] <= b[2] <= hi[2]
+        ):
+            return False
+        ev_b = self._evaluate(b[0], b[1], b[2], t_b)
+        length = _dist(a, b)
+        c_a = min(ev_a.static_clearance, ev_a.mover_clearance)
+        if c_a <= 0.0:
+            # Already inside an inflated obstacle (online tracking error): allow only steps
+            # that move out of it.
+            return min(ev_b.static_clearance, ev_b.mover_clearance) > c_a
+        if ev_b.static_clearance <= 0.0 or ev_b.mover_clearance <= 0.0:
+            return False
+        if (
+            ev_a.static_clearance + ev_b.static_clearance - length <= 2.0 * _BOUND_SLACK
+            and not segment_is_free(self.scene, np.array(a), np.array(b), _BOUND_SLACK)
+        ):
+            return False
+        ev = self.evaluator
+        for i in ev.mover_ids:
+            d_a = ev.mover_clearance(i, a[0], a[1], a[2], t_a)
+            d_b = ev.mover_clearance(i, b[0], b[1], b[2], t_b)
+            slope = length + ev.mover_speeds[i] * abs(t_b - t_a)
+            if d_a + d_b - slope <= 2.0 * _BOUND_SLACK:
+                exact = segment_mover_clearance(self.scene, np.array(a), np.array(b), t_a, t_b)
+                return exact > 0.0
+        return True
+
+    def _trapped_by_window(self) -> bool:
+        s = self._samples
+        if len(s) < self.params.window:
+            return False
+        first, last = s[0], s[-1]
+        flown = last[3] - first[3]
+        if flown <= 0.0:
+            return False
+        net = _dist((first[0], first[1], first[2]), (last[0], last[1], last[2]))
+        return net < self.params.min_progress * flown
+
+    def _record(self, here: Vec3) -> None:
+        if self._last is not None:
+            self.travelled += _dist(self._last, here)
+        self._last = here
+        s = self._samples
+        if not s or _dist((s[-1][0], s[-1][1], s[-1][2]), here) >= self.params.window_spacing:
+            s.append((here[0], here[1], here[2], self.travelled))
+
+    def _terminal(
+        self, here: Vec3, ev: Evaluation | None, status: str, speed: float = 0.0
+    ) -> _Raw:
+        zero = (0.0, 0.0, 0.0)
+        if ev is None:
+            return _Raw(here, 0.0, speed, zero, zero, zero, self.temperature, False, 0, 0,
+                        status, math.nan, math.nan)
+        f_rep = _add(ev.f_rep1, ev.f_rep2)
+        return _Raw(here, 0.0, speed, ev.f_att, f_rep, _add(ev.f_att, f_rep), self.temperature,
+                    False, 0, 0, status, ev.u_att + ev.u_rep,
+                    min(ev.static_clearance, ev.mover_clearance))
+
+    def _advance(self, here: Vec3, t: float) -> _Raw:
+        """One step from ``here`` at time ``t`` (see the module docstring)."""
+        params = self.params
+        self._record(here)
+        if self.steps >= params.max_steps:
+            return self._terminal(here, None, STEP_BUDGET)
+        self.steps += 1
+        ev = self._evaluate(here[0], here[1], here[2], t)
+        f_rep = _add(ev.f_rep1, ev.f_rep2)
+        f_res = _add(ev.f_att, f_rep)
+        force = _norm(f_res)
+        speed = self._speed(force)
+        potential = ev.u_att + ev.u_rep
+        clearance = min(ev.static_clearance, ev.mover_clearance)
+
+        def done(target: Vec3, dt: float, status: str | None, escape: bool = False,
+                 accepted: int = 0, rejected: int = 0) -> _Raw:
+            return _Raw(target, dt, speed, ev.f_att, f_rep, f_res, self.temperature, escape,
+                        accepted, rejected, status, potential, clearance)
+
+        # An escape target still being flown to (online guidance).
+        if self._pending is not None:
+            pending = self._pending
+            if _dist(here, pending) > params.ds:
+                return done(pending, _dist(here, pending) / speed, None, escape=True)
+            self._pending = None
+
+        # 1. Goal.
+        if ev.rho_g <= params.goal_tolerance:
+            dt = ev.rho_g / speed
+            if self._segment_ok(here, ev, self._goal, t, t + dt):
+                if self.energy_used + ev.rho_g * self._w_per_m > self._w_max:
+                    return done(here, 0.0, ENERGY_EXCEEDED)
+                return done(self._goal, dt, REACHED)
+
+        # 3. Trap detection, 5. motion.
+        trapped = force == 0.0 or force < params.force_threshold * _norm(ev.f_att)
+        trapped = trapped or self._trapped_by_window()
+        blocked = False
+        target = here
+        dt = 0.0
+        if not trapped and self._previous is not None:
+            q = self._previous
+            turn = (q[0] * f_res[0] + q[1] * f_res[1] + q[2] * f_res[2]) / force
+            trapped = turn < self._reversal_cos
+        if not trapped:
+            scale = params.ds / force
+            lo, hi = self._lower, self._upper
+            target = (
+                min(max(here[0] + scale * f_res[0], lo[0]), hi[0]),
+                min(max(here[1] + scale * f_res[1], lo[1]), hi[1]),
+                min(max(here[2] + scale * f_res[2], lo[2]), hi[2]),
+            )
+            length = _dist(here, target)
+            dt = length / speed
+            blocked = length == 0.0 or not self._segment_ok(here, ev, target, t, t + dt)
+
+        # 4. Escape.
+        escape = False
+        accepted = rejected = 0
+        if trapped or blocked:
+            strategy = self.escape_strategy
+            if strategy is None:
+                return done(here, 0.0, BLOCKED if blocked and not trapped else STUCK)
+            outcome = strategy.escape(self._world, np.array(here), t, speed, self.rng)
+            self.sa_accepted += outcome.accepted
+            self.sa_rejected += outcome.rejected
+            if outcome.target is None:
+                return done(here, 0.0, outcome.status or STUCK, False, 0, outcome.rejected)
+            tx, ty, tz = (float(v) for v in outcome.target)
+            target = (tx, ty, tz)
+            dt = _dist(here, target) / speed
+            escape = True
+            accepted, rejected = outcome.accepted, outcome.rejected
+            self.escapes += 1
+            self._samples.clear()
+            self._pending = target
+            self._previous = None
+        else:
+            self._previous = (f_res[0] / force, f_res[1] / force, f_res[2] / force)
+
+        # 6. Energy budget (eq. 5).
+        if self.energy_used + _dist(here, target) * self._w_per_m > self._w_max:
+            return done(here, 0.0, ENERGY_EXCEEDED, escape, accepted, rejected)
+        return done(target, dt, None, escape, accepted, rejected)
+
+
+def _add(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _norm(a: Vec3) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+class PotentialFieldPlanner:
+    """Base of the potential-field planners: ``plan(seed)`` loops over ``stepper(seed)``.
+
+    Subclasses set :attr:`name`, implement :meth:`make_field` and, to escape local minima,
+    :meth:`make_escape`.
+
+    Args:
+        scene: The scene to plan in.
+        params: The planner's parameters.
+
+    """
+
+    name: ClassVar[str] = "potential-field"
+
+    def __init__(self, scene: Scene, params: PotentialFieldParams) -> None:
+        self.scene = scene
+        self.params = params
+
+    def make_field(self) -> PotentialField:
+        """Return the potential field (classic or modified)."""
+        raise NotImplementedError
+
+    def make_escape(self) -> EscapeStrategy | None:
+        """Return a fresh escape strategy, or None to stop when trapped."""
+        return None
+
+    def stepper(self, seed: int = 0) -> PotentialFieldStepper:
+        """Return a fresh stepper for online guidance, with its own RNG seeded by ``seed``."""
+        return PotentialFieldStepper(
+            self.scene,
+            self.params,
+            self.make_field(),
+            self.make_escape(),
+            np.random.default_rng(seed),
+        )
+
+    def plan(self, seed: int = 0) -> PlanResult:
+        """Plan from the scene's start by stepping until a terminal status.
+
+        The same scene, parameters and seed give the identical path.
+        """
+        started = time.perf_counter()
+        stepper = self.stepper(seed)
+        s = self.scene.start
+        here: Vec3 = (float(s[0]), float(s[1]), float(s[2]))
+        t = 0.0
+        points: list[Vec3] = [here]
+        times = [0.0]
+        rows: list[_Raw] = []
+        while True:
+            raw = stepper._advance(here, t)
+            rows.append(raw)
+            if raw.waypoint != here:
+                t += raw.dt
+                here = raw.waypoint
+                points.append(here)
+                times.append(t)
+            if raw.status is not None:
+                break
+        if len(rows) < len(points):  # the last step moved (to the goal): describe its end
+            rows.append(stepper._terminal(here, stepper._evaluate(*here, t), raw.status or ""))
+        waypoints = np.array(points)
+        diagnostics = StepDiagnostics(
+            attractive=np.array([r.f_att for r in rows]).reshape(-1, 3),
+            repulsive=np.array([r.f_rep for r in rows]).reshape(-1, 3),
+            resultant=np.array([r.f_res for r in rows]).reshape(-1, 3),
+            temperature=np.array([r.temperature for r in rows]),
+            sa_accepted=np.array([r.accepted for r in rows], dtype=int),
+            sa_rejected=np.array([r.rejected for r in rows], dtype=int),
+            escape=np.array([r.escape for r in rows], dtype=bool),
+        )
+        status = raw.status or STUCK
+        elapsed = time.perf_counter() - started
+        return PlanResult(
+            planner=self.name,
+            success=status == REACHED,
+            reason=status,
+            waypoints=waypoints,
+            times=np.array(times),
+            planning_time_s=elapsed,
+            energy_j=path_energy(self.scene, waypoints),
+            sa_escapes=stepper.escapes,
+            seed=seed,
+            diagnostics=diagnostics,
+            extra={
+                "steps": stepper.steps,
+                "sa_accepted": stepper.sa_accepted,
+                "sa_rejected": stepper.sa_rejected,
+                "final_temperature": stepper.temperature,
+                "neighbour_rebuilds": stepper.evaluator.rebuilds,
+            },
+        )
