@@ -87,7 +87,9 @@ class PotentialFieldParams:
         reversal_angle: The UAV is trapped (oscillating) when the direction of the next
             step turns by more than this [deg] from the previous step's, in (90, 180];
             180 disables the test.
-        max_steps: Step budget: calls of ``step`` before ``STEP_BUDGET``.
+        max_steps: Step budget: calls of ``step`` before ``STEP_BUDGET`` (in planning one
+            per waypoint, 5 km of path at the default ``ds``; online guidance makes one
+            call per tick: 400 s at 50 Hz).
         speed_force_half: Resultant force [pu/m] at which the speed is halfway between
             ``scene.speed.min`` and ``scene.speed.max``.
         skin: Skin distance [m] of the obstacle neighbour list.
@@ -106,7 +108,7 @@ class PotentialFieldParams:
     min_progress: float = 0.25
     window_spacing: float = 0.1
     reversal_angle: float = 165.0
-    max_steps: int = 5000
+    max_steps: int = 20000
     speed_force_half: float = 10.0
     skin: float = 5.0
     rho_floor: float = 0.01
