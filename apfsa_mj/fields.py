@@ -482,8 +482,9 @@ class Evaluation(NamedTuple):
         f_rep1: ``F_rep1`` (away from obstacles) [pu/m].
         f_rep2: ``F_rep2`` (towards the goal) [pu/m].
         rho_g: Distance to the goal [m].
-        static_clearance: Clearance to trees and no-fly spheres [m], exact when below
-            the evaluator's ``cutoff``, else ``cutoff``.
+        static_clearance: ``min(clearance to trees and no-fly spheres, exact_below)`` [m]
+            with the evaluator's ``exact_below``: exact when smaller, and never above the
+            true clearance.
         mover_clearance: Same for the moving spheres at the query time.
 
     """
@@ -501,12 +502,13 @@ class Evaluation(NamedTuple):
 class FieldEvaluator:
     """Fast field evaluation for one scene over a neighbour list (pure Python floats).
 
-    Only obstacles whose clearance can be below ``cutoff`` near the list's centre are
-    evaluated. The list is rebuilt (vectorised over every obstacle) whenever a query is
-    more than ``skin`` from the centre it was built at, so for any query point every
-    skipped obstacle has clearance ``>= cutoff - skin``; with ``cutoff = rho0 + skin +
-    reach`` that is ``>= rho0 + reach``: skipped obstacles exert no force and no segment
-    of length ``<= reach`` from the query point comes closer than ``rho0`` to them.
+    Only obstacles whose clearance can be below ``cutoff = rho0 + skin + reach`` at the
+    list's centre are evaluated. The list is rebuilt (vectorised over every obstacle)
+    whenever a query is more than ``skin`` from the centre it was built at, so for any
+    query point every skipped obstacle has clearance ``>= exact_below = rho0 + reach``:
+    skipped obstacles exert no force, no segment of length ``<= reach`` from the query
+    point comes closer than ``rho0`` to them, and the reported clearance
+    ``min(clearance, exact_below)`` is exact.
     Moving spheres are culled by their swept ball (rest centre, radius + amplitude).
 
     Args:
@@ -525,6 +527,7 @@ class FieldEvaluator:
         self.field = field
         self.skin = skin
         self.cutoff = field.rho0 + skin + reach
+        self.exact_below = field.rho0 + reach
         self.rho_floor = rho_floor
         self.uav_radius = scene.uav_radius
         self.goal: Vec3 = (float(scene.goal[0]), float(scene.goal[1]), float(scene.goal[2]))
@@ -622,7 +625,7 @@ class FieldEvaluator:
         r_uav = self.uav_radius
         s_u = 0.0
         sgx = sgy = sgz = 0.0
-        static_min = self.cutoff
+        static_min = self.exact_below
         for cx, cy, rr, hh in self.cylinders:
             d, gx, gy, gz = cylinder_distance_scalar(x, y, z, cx, cy, rr, hh)
             rho = d - r_uav
@@ -645,7 +648,7 @@ class FieldEvaluator:
                 sgx += du * gx
                 sgy += du * gy
                 sgz += du * gz
-        mover_min = self.cutoff
+        mover_min = self.exact_below
         for i in self.mover_ids:
             cx, cy, cz = self.mover_center(i, t)
             d, gx, gy, gz = sphere_distance_scalar(x, y, z, cx, cy, cz, self._movers[i][3])

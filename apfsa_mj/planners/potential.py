@@ -161,8 +161,8 @@ class StepOutput:
         sa_rejected: Candidate moves rejected during this step.
         status: Terminal reason (``REACHED``, ``STUCK``, ...) or None to go on.
         potential: ``U_att + U_rep`` at the position [pu].
-        clearance: Clearance of the position to every obstacle [m] (capped at the
-            neighbour-list cutoff).
+        clearance: Clearance of the position to every obstacle [m], capped at
+            ``rho0 + ds`` (exact below that).
 
     """
 
@@ -437,20 +437,21 @@ class PotentialFieldStepper:
             return _Raw(target, dt, speed, ev.f_att, f_rep, f_res, self.temperature, escape,
                         accepted, rejected, status, potential, clearance)
 
-        # An escape target still being flown to (online guidance).
-        if self._pending is not None:
-            pending = self._pending
-            if _dist(here, pending) > params.ds:
-                return done(pending, _dist(here, pending) / speed, None, escape=True)
-            self._pending = None
-
         # 1. Goal.
         if ev.rho_g <= params.goal_tolerance:
             dt = ev.rho_g / speed
             if self._segment_ok(here, ev, self._goal, t, t + dt):
                 if self.energy_used + ev.rho_g * self._w_per_m > self._w_max:
                     return done(here, 0.0, ENERGY_EXCEEDED)
+                self._pending = None
                 return done(self._goal, dt, REACHED)
+
+        # An escape target still being flown to (online guidance).
+        if self._pending is not None:
+            pending = self._pending
+            if _dist(here, pending) > params.ds:
+                return done(pending, _dist(here, pending) / speed, None, escape=True)
+            self._pending = None
 
         # 3. Trap detection, 5. motion.
         trapped = force == 0.0 or force < params.force_threshold * _norm(ev.f_att)
