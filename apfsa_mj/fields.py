@@ -502,13 +502,13 @@ class Evaluation(NamedTuple):
 class FieldEvaluator:
     """Fast field evaluation for one scene over a neighbour list (pure Python floats).
 
-    Only obstacles whose clearance can be below ``cutoff = rho0 + skin + reach`` at the
-    list's centre are evaluated. The list is rebuilt (vectorised over every obstacle)
-    whenever a query is more than ``skin`` from the centre it was built at, so for any
-    query point every skipped obstacle has clearance ``>= exact_below = rho0 + reach``:
-    skipped obstacles exert no force, no segment of length ``<= reach`` from the query
-    point comes closer than ``rho0`` to them, and the reported clearance
-    ``min(clearance, exact_below)`` is exact.
+    Only obstacles whose clearance can be below ``cutoff = exact_below + skin`` at the
+    list's centre are evaluated, with ``exact_below = max(rho0, horizon) + reach``. The
+    list is rebuilt (vectorised over every obstacle) whenever a query is more than
+    ``skin`` from the centre it was built at, so for any query point every skipped
+    obstacle has clearance ``>= exact_below``: skipped obstacles exert no force, no
+    segment of length ``<= reach`` from the query point comes closer than ``rho0`` to
+    them, and the reported clearance ``min(clearance, exact_below)`` is exact.
     Moving spheres are culled by their swept ball (rest centre, radius + amplitude).
 
     Args:
@@ -517,17 +517,25 @@ class FieldEvaluator:
         skin: Skin distance [m] of the neighbour list.
         reach: Longest segment [m] checked from a query point (the step size).
         rho_floor: Clearances below this [m] are raised to it for the forces.
+        horizon: Clearances up to this distance [m] (at least ``rho0``) are reported
+            exactly.
 
     """
 
     def __init__(
-        self, scene: Scene, field: PotentialField, skin: float, reach: float, rho_floor: float
+        self,
+        scene: Scene,
+        field: PotentialField,
+        skin: float,
+        reach: float,
+        rho_floor: float,
+        horizon: float = 0.0,
     ) -> None:
         self.scene = scene
         self.field = field
         self.skin = skin
-        self.cutoff = field.rho0 + skin + reach
-        self.exact_below = field.rho0 + reach
+        self.exact_below = max(field.rho0, horizon) + reach
+        self.cutoff = self.exact_below + skin
         self.rho_floor = rho_floor
         self.uav_radius = scene.uav_radius
         self.goal: Vec3 = (float(scene.goal[0]), float(scene.goal[1]), float(scene.goal[2]))

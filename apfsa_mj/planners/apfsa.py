@@ -39,8 +39,12 @@ class ApfsaParams(PotentialFieldParams):
             repulsive potential vanishes linearly at the goal.
         eps: Step-size impact factor ``eps`` of eq. (12) (>= 0): the attraction is raised
             by ``eta exp(-(rho_g - eps ds))``, about ``eta e^(eps ds)`` at the goal.
-        t0: Initial SA temperature ``T0`` [pu], > ``t_min``.
-        t_min: Temperature [pu] below which annealing gives up.
+        t0: Initial SA temperature ``T0`` [pu], > ``t_min``. The default, 10, is about
+            ``eta sa_radius^2 / 2``, the rise of ``U_att`` for a sideways move of the SA
+            radius: such moves are often accepted, moves back towards the start (which
+            cost about ``eta rho_g`` per metre) rarely.
+        t_min: Temperature [pu] below which annealing gives up; with ``alpha = 0.95``,
+            ``t0 / t_min = 1000`` allows 135 temperature levels over the whole flight.
         alpha: Cooling factor ``alpha`` of eq. (18), in (0.85, 1).
         sa_radius: Radius [m] of the ball SA candidates are drawn in.
         sa_candidates: Candidates drawn per temperature level (>= 1).
@@ -53,8 +57,8 @@ class ApfsaParams(PotentialFieldParams):
     beta: float = 1.0
     mu: float = 1.0
     eps: float = 1.0
-    t0: float = 100.0
-    t_min: float = 0.1
+    t0: float = 10.0
+    t_min: float = 0.01
     alpha: float = 0.95
     sa_radius: float = 5.0
     sa_candidates: int = 10

@@ -95,6 +95,9 @@ class PotentialFieldParams:
         skin: Skin distance [m] of the obstacle neighbour list.
         rho_floor: Clearances below this [m] are raised to it when computing forces (the
             repulsion is undefined inside an obstacle).
+        clearance_horizon: A step reports the UAV's clearance exactly up to
+            ``max(rho0, clearance_horizon) + ds`` [m] (and that value beyond), for online
+            guidance to brake on.
 
     """
 
@@ -112,6 +115,7 @@ class PotentialFieldParams:
     speed_force_half: float = 10.0
     skin: float = 5.0
     rho_floor: float = 0.01
+    clearance_horizon: float = 10.0
 
     def __post_init__(self) -> None:
         """Check every value's range."""
@@ -141,6 +145,10 @@ class PotentialFieldParams:
         require(
             0.0 < self.rho_floor < self.rho0, f"rho_floor = {self.rho_floor} must be in (0, rho0)"
         )
+        require(
+            self.clearance_horizon >= 0.0,
+            f"clearance_horizon = {self.clearance_horizon} must be >= 0",
+        )
 
 
 @dataclass(frozen=True)
@@ -161,8 +169,8 @@ class StepOutput:
         sa_rejected: Candidate moves rejected during this step.
         status: Terminal reason (``REACHED``, ``STUCK``, ...) or None to go on.
         potential: ``U_att + U_rep`` at the position [pu].
-        clearance: Clearance of the position to every obstacle [m], capped at
-            ``rho0 + ds`` (exact below that).
+        clearance: Clearance of the position to every obstacle [m], exact up to
+            ``max(rho0, clearance_horizon) + ds`` and capped there.
 
     """
 
@@ -274,7 +282,9 @@ class PotentialFieldStepper:
         self.field = field
         self.escape_strategy = escape
         self.rng = rng
-        self.evaluator = FieldEvaluator(scene, field, params.skin, params.ds, params.rho_floor)
+        self.evaluator = FieldEvaluator(
+            scene, field, params.skin, params.ds, params.rho_floor, params.clearance_horizon
+        )
         reach = max(params.ds, getattr(escape, "radius", params.ds))
         self._world = _World(
             scene, FieldEvaluator(scene, field, params.skin, reach, params.rho_floor)
