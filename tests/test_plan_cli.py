@@ -76,6 +76,9 @@ def test_plan_same_seed_same_file(tmp_path: Path, capsys: pytest.CaptureFixture[
         docs.append(json.loads((tmp_path / name).read_text()))
     capsys.readouterr()
     assert docs[0]["waypoints"] == docs[1]["waypoints"]
+    assert docs[0]["times"] == docs[1]["times"]
+    scene = get_scene("paper-local-minimum")
+    assert check_path(scene, np.array(docs[0]["waypoints"]), np.array(docs[0]["times"])).ok
 
 
 @pytest.mark.parametrize(

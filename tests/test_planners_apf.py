@@ -196,6 +196,8 @@ def test_same_seed_same_path() -> None:
     other = make_planner("apfsa", scene).plan(seed=5)
     np.testing.assert_array_equal(first.waypoints, again.waypoints)
     np.testing.assert_array_equal(first.times, again.times)
+    for r in (first, other):  # ``again`` is ``first``
+        assert_collision_free(scene, r)
     assert first.waypoints.shape != other.waypoints.shape or not np.array_equal(
         first.waypoints, other.waypoints
     )
@@ -214,14 +216,17 @@ def test_energy_budget_stops_the_plan() -> None:
     assert not result.success
     assert result.reason == ENERGY_EXCEEDED
     assert result.energy_j <= w_max
+    assert_collision_free(scene, result)
     # It stopped within one step of the budget.
     assert result.energy_j > w_max - ApfsaParams().ds * scene.energy.w_per_m
 
 
 def test_step_budget_stops_the_plan() -> None:
-    result = make_planner("apfsa", get_scene("forest:2"), {"max_steps": 25}).plan(seed=0)
+    scene = get_scene("forest:2")
+    result = make_planner("apfsa", scene, {"max_steps": 25}).plan(seed=0)
     assert result.reason == STEP_BUDGET and not result.success
     assert len(result.waypoints) == 26
+    assert_collision_free(scene, result)
 
 
 def test_sealed_goal_exhausts_the_temperature() -> None:
@@ -244,6 +249,7 @@ def test_motion_model_steps_speed_and_times() -> None:
     params = ApfsaParams()
     result = ApfsaPlanner(scene, params).plan(seed=1)
     assert result.success
+    assert_collision_free(scene, result)
     seg = np.linalg.norm(np.diff(result.waypoints, axis=0), axis=1)
     dt = np.diff(result.times)
     escape = result.diagnostics.escape[:-1]
@@ -263,6 +269,7 @@ def test_diagnostics_describe_every_waypoint() -> None:
     scene = get_scene("paper-complex")
     params = ApfsaParams()
     result = ApfsaPlanner(scene, params).plan(seed=0)
+    assert_collision_free(scene, result)
     d = result.diagnostics
     assert d is not None
     n = len(result.waypoints)
@@ -299,6 +306,7 @@ def test_plan_is_a_loop_over_the_public_stepper() -> None:
             break
     assert out.status == plan.reason == REACHED
     np.testing.assert_allclose(np.array(points), plan.waypoints, atol=1e-12)
+    assert_collision_free(scene, plan)
 
 
 def test_stepper_steps_from_wherever_the_uav_is() -> None:

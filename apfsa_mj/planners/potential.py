@@ -431,10 +431,10 @@ class PotentialFieldStepper:
         """One step from ``here`` at time ``t`` (see the module docstring)."""
         params = self.params
         self._record(here)
-        if self.steps >= params.max_steps:
-            return self._terminal(here, None, STEP_BUDGET)
-        self.steps += 1
         ev = self._evaluate(here[0], here[1], here[2], t)
+        if self.steps >= params.max_steps:
+            return self._terminal(here, ev, STEP_BUDGET)
+        self.steps += 1
         f_rep = _add(ev.f_rep1, ev.f_rep2)
         f_res = _add(ev.f_att, f_rep)
         force = _norm(f_res)
@@ -493,7 +493,6 @@ class PotentialFieldStepper:
             if strategy is None:
                 return done(here, 0.0, BLOCKED if blocked and not trapped else STUCK)
             outcome = strategy.escape(self._world, np.array(here), t, speed, self.rng)
-            self.sa_accepted += outcome.accepted
             self.sa_rejected += outcome.rejected
             if outcome.target is None:
                 return done(here, 0.0, outcome.status or STUCK, False, 0, outcome.rejected)
@@ -502,16 +501,18 @@ class PotentialFieldStepper:
             dt = _dist(here, target) / speed
             escape = True
             accepted, rejected = outcome.accepted, outcome.rejected
+
+        # 6. Energy budget (eq. 5).
+        if self.energy_used + _dist(here, target) * self._w_per_m > self._w_max:
+            return done(here, 0.0, ENERGY_EXCEEDED, False, 0, rejected)
+        if escape:
             self.escapes += 1
+            self.sa_accepted += accepted
             self._samples.clear()
             self._pending = target
             self._previous = None
         else:
             self._previous = (f_res[0] / force, f_res[1] / force, f_res[2] / force)
-
-        # 6. Energy budget (eq. 5).
-        if self.energy_used + _dist(here, target) * self._w_per_m > self._w_max:
-            return done(here, 0.0, ENERGY_EXCEEDED, escape, accepted, rejected)
         return done(target, dt, None, escape, accepted, rejected)
 
 
