@@ -346,6 +346,135 @@ class PathCheck:
     reason: str
 
 
+def _pairwise_cylinder_distance(
+    a: np.ndarray, ab: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+    heights: np.ndarray, tol: float = 1e-7,
+) -> np.ndarray:
+    """Minimum signed distance of segment ``k`` (``a[k] + s ab[k]``) to cylinder ``k``.
+
+    Golden-section search on the convex distance along each segment, all pairs at once
+    (see :func:`segment_cylinder_distance`); accurate to ``tol`` metres.
+    """
+    m = len(radii)
+    if m == 0:
+        return np.zeros(0)
+    half_h = 0.5 * heights
+
+    def f(s: np.ndarray) -> np.ndarray:
+        pts = a + s[:, None] * ab
+        q_r = np.hypot(pts[:, 0] - centers[:, 0], pts[:, 1] - centers[:, 1]) - radii
+        q_z = np.abs(pts[:, 2] - half_h) - half_h
+        outside = np.hypot(np.maximum(q_r, 0.0), np.maximum(q_z, 0.0))
+        return np.minimum(np.maximum(q_r, q_z), 0.0) + outside
+
+    ends = np.minimum(f(np.zeros(m)), f(np.ones(m)))
+    length = float(np.linalg.norm(ab, axis=1).max())
+    if length <= tol:
+        return ends
+    lo = np.zeros(m)
+    hi = np.ones(m)
+    c = hi - _GOLDEN
+    d = lo + _GOLDEN
+    fc = f(c)
+    fd = f(d)
+    for _ in range(math.ceil(math.log(tol / length) / math.log(_GOLDEN))):
+        left = fc < fd
+        hi = np.where(left, d, hi)
+        lo = np.where(left, lo, c)
+        new_c = np.where(left, hi - _GOLDEN * (hi - lo), d)
+        new_d = np.where(left, c, lo + _GOLDEN * (hi - lo))
+        fe = f(np.where(left, new_c, new_d))
+        fc, fd = np.where(left, fe, fd), np.where(left, fc, fe)
+        c, d = new_c, new_d
+    return np.minimum(np.minimum(fc, fd), ends)
+
+
+def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
+    """Exact minimum clearance of each segment of a polyline to the static obstacles [m].
+
+    The same rule as :func:`segment_static_clearance`, vectorised over the segments: a
+    tree is searched exactly for a segment only when the gap between their bounding
+    boxes does not exceed the smaller of the segment's end-point distances.
+
+    Args:
+        scene: The scene.
+        waypoints: Shape (N, 3) [m]; one point counts as one zero-length segment.
+
+    Returns:
+        Shape (max(N - 1, 1),).
+    """
+    w = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    a = w[:-1] if len(w) > 1 else w
+    b = w[1:] if len(w) > 1 else w
+    n_seg = len(a)
+    best = np.full(n_seg, math.inf)
+    ab = b - a
+    if scene.spheres:
+        cs, rs = scene.sphere_centers, scene.sphere_radii
+        denom = np.einsum("ij,ij->i", ab, ab)
+        safe = np.where(denom > 0.0, denom, 1.0)
+        t = np.einsum("skj,sj->sk", cs[None, :, :] - a[:, None, :], ab) / safe[:, None]
+        t = np.clip(np.where(denom[:, None] > 0.0, t, 0.0), 0.0, 1.0)
+        closest = a[:, None, :] + t[..., None] * ab[:, None, :]
+        best = np.minimum(best, (np.linalg.norm(closest - cs, axis=-1) - rs).min(axis=1))
+    if scene.cylinders:
+        c, rr, hh = scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+        chunk = max(1, 2_000_000 // len(rr))
+        for start in range(0, n_seg, chunk):
+            sa, sb = a[start : start + chunk], b[start : start + chunk]
+            lo, hi = np.minimum(sa, sb), np.maximum(sa, sb)
+            gap_x = np.maximum(0.0, np.maximum(lo[:, None, 0] - (c[:, 0] + rr),
+                                               (c[:, 0] - rr) - hi[:, None, 0]))
+            gap_y = np.maximum(0.0, np.maximum(lo[:, None, 1] - (c[:, 1] + rr),
+                                               (c[:, 1] - rr) - hi[:, None, 1]))
+            gap_z = np.maximum(0.0, lo[:, None, 2] - hh)
+            lower = np.sqrt(gap_x**2 + gap_y**2 + gap_z**2)
+            upper = np.minimum(cylinder_distance(sa, c, rr, hh), cylinder_distance(sb, c, rr, hh))
+            bound = np.maximum(upper.min(axis=1), 0.0) + 1e-9
+            seg_idx, tree_idx = np.nonzero(lower <= bound[:, None])
+            exact = _pairwise_cylinder_distance(
+                sa[seg_idx], (sb - sa)[seg_idx], c[tree_idx], rr[tree_idx], hh[tree_idx]
+            )
+            part = np.full(len(sa), math.inf)
+            np.minimum.at(part, seg_idx, exact)
+            best[start : start + chunk] = np.minimum(best[start : start + chunk], part)
+    return best - scene.uav_radius
+
+
+def path_mover_clearances(
+    scene: Scene, waypoints: np.ndarray, times: np.ndarray, mover_step: float = 0.05
+) -> np.ndarray:
+    """Minimum clearance of each segment to the moving spheres, flown in time [m].
+
+    Each segment is flown linearly from its start time to its end time and sampled no
+    more than ``mover_step`` metres of relative motion apart (both ends included), as
+    :func:`segment_mover_clearance`.
+
+    Returns:
+        Shape (max(N - 1, 1),); ``inf`` without moving spheres.
+    """
+    w = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    tt = np.atleast_1d(np.asarray(times, dtype=float))
+    a, b = (w[:-1], w[1:]) if len(w) > 1 else (w, w)
+    ta, tb = (tt[:-1], tt[1:]) if len(w) > 1 else (tt, tt)
+    n_seg = len(a)
+    if not scene.moving_spheres:
+        return np.full(n_seg, math.inf)
+    span = np.linalg.norm(b - a, axis=1) + _mover_speed_bound(scene) * np.abs(tb - ta)
+    counts = np.maximum(2, np.ceil(span / mover_step).astype(int) + 1)
+    seg = np.repeat(np.arange(n_seg), counts)
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    frac = (np.arange(len(seg)) - offsets[seg]) / (counts[seg] - 1)
+    points = a[seg] + frac[:, None] * (b - a)[seg]
+    t = ta[seg] + frac * (tb - ta)[seg]
+    units, amp, omega, phase = scene._mover_laws
+    centers = scene.mover_rest_centers + (amp * np.sin(np.multiply.outer(t, omega) + phase))[
+        ..., None
+    ] * units
+    d = (np.linalg.norm(points[:, None, :] - centers, axis=-1) - scene.mover_radii).min(axis=1)
+    return np.minimum.reduceat(d, offsets) - scene.uav_radius
+
+
 def check_path(
     scene: Scene,
     waypoints: np.ndarray,
@@ -362,30 +491,33 @@ def check_path(
         margin: Required clearance [m] beyond ``uav_radius``.
 
     Returns:
-        A :class:`PathCheck`.
+        A :class:`PathCheck`; ``min_clearance`` is the smallest segment clearance up to
+        and including the first bad segment.
 
     """
     w = np.atleast_2d(np.asarray(waypoints, dtype=float))
     if w.shape[0] == 0 or w.shape[-1] != 3 or not np.all(np.isfinite(w)):
         return PathCheck(False, -math.inf, 0, "waypoints must be a non-empty finite (N, 3) array")
     inside = inside_bounds(scene, w)
-    best = math.inf
-    segments = [(w[0], w[0])] if len(w) == 1 else list(itertools.pairwise(w))
-    for i, (a, b) in enumerate(segments):
-        if not (inside[i] and inside[min(i + 1, len(w) - 1)]):
-            return PathCheck(False, best, i, "leaves bounds")
-        c = segment_static_clearance(scene, a, b)
-        best = min(best, c)
-        if c < margin:
-            return PathCheck(False, best, i, f"static clearance {c:.4f} m < {margin} m")
-        if times is not None and scene.moving_spheres:
-            t_a = float(times[i])
-            t_b = float(times[min(i + 1, len(w) - 1)])
-            cm = segment_mover_clearance(scene, a, b, t_a, t_b)
-            best = min(best, cm)
-            if cm < margin:
-                return PathCheck(False, best, i, f"moving-sphere clearance {cm:.4f} m < {margin} m")
-    return PathCheck(True, best, -1, "")
+    seg_inside = inside[:-1] & inside[1:] if len(w) > 1 else inside
+    static = path_static_clearances(scene, w)
+    movers = (
+        path_mover_clearances(scene, w, np.asarray(times, dtype=float))
+        if times is not None and scene.moving_spheres
+        else np.full(len(static), math.inf)
+    )
+    bad = ~seg_inside | (static < margin) | (movers < margin)
+    if not bad.any():
+        return PathCheck(True, float(np.minimum(static, movers).min()), -1, "")
+    i = int(np.argmax(bad))
+    best = float(np.minimum(static[: i + 1], movers[: i + 1]).min()) if i else math.inf
+    if not seg_inside[i]:
+        return PathCheck(False, float(np.minimum(static[:i], movers[:i]).min()) if i else
+                         math.inf, i, "leaves bounds")
+    best = float(min(best, static[i], movers[i]))
+    if static[i] < margin:
+        return PathCheck(False, best, i, f"static clearance {static[i]:.4f} m < {margin} m")
+    return PathCheck(False, best, i, f"moving-sphere clearance {movers[i]:.4f} m < {margin} m")
 
 
 def path_length(waypoints: np.ndarray) -> float:

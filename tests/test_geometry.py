@@ -288,3 +288,68 @@ def test_clearance_index_is_cached_per_scene(one_tree: Scene) -> None:
         g.ClearanceIndex(one_tree, pad=-1.0)
     with pytest.raises(ValueError):
         g.ClearanceIndex(one_tree, tol=0.0)
+
+
+# ----------------------------------------------------------------------------------------
+# Vectorised path checks vs the per-segment functions and a dense-sampling reference
+# ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_path_static_clearances_match_per_segment_and_sampling(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    scene = random_scene(rng)
+    segments = near_obstacle_segments(rng, scene, 60)
+    path = np.array([p for a, b in segments for p in (a, b)])
+    fast = g.path_static_clearances(scene, path)
+    slow = np.array([g.segment_static_clearance(scene, a, b) for a, b in zip(path[:-1], path[1:])])
+    np.testing.assert_allclose(fast, slow, atol=1e-6)
+    for i in range(0, len(path) - 1, 7):
+        sampled = ref_segment_clearance(scene, path[i], path[i + 1], 400)
+        length = float(np.linalg.norm(path[i + 1] - path[i]))
+        # The exact minimum lies below every sample, by at most half a sample spacing.
+        assert fast[i] <= sampled + 1e-9
+        assert fast[i] >= sampled - length / 399 / 2 - 1e-6
+
+
+def test_path_mover_clearances_match_per_segment() -> None:
+    from apfsa_mj.scene import MovingSphere, SinusoidMotion
+
+    scene = Scene(
+        bounds=((0.0, 0.0, 0.0), (40.0, 40.0, 10.0)),
+        uav_radius=0.3,
+        start=(1.0, 1.0, 1.0),
+        goal=(39.0, 39.0, 9.0),
+        moving_spheres=(
+            MovingSphere((20.0, 20.0, 5.0), 2.0, SinusoidMotion((1.0, 1.0, 0.0), 6.0, 0.7)),
+            MovingSphere((10.0, 30.0, 3.0), 1.0, SinusoidMotion((0.0, 0.0, 1.0), 2.0, 1.3, 0.4)),
+        ),
+    )
+    rng = np.random.default_rng(5)
+    path = np.cumsum(rng.uniform(-2.0, 4.0, size=(40, 3)) * [1, 1, 0.2], axis=0) + [2, 2, 4]
+    times = np.cumsum(rng.uniform(0.1, 1.0, size=40))
+    fast = g.path_mover_clearances(scene, path, times)
+    slow = [
+        g.segment_mover_clearance(scene, a, b, ta, tb)
+        for a, b, ta, tb in zip(path[:-1], path[1:], times[:-1], times[1:])
+    ]
+    np.testing.assert_allclose(fast, slow, atol=1e-12)
+
+
+def test_check_path_names_the_first_bad_segment(one_tree: Scene) -> None:
+    c = one_tree.cylinders[0]
+    x0, y0 = c.center
+    far = c.radius + 3.0
+    path = np.array([
+        [x0 - far, y0 - far, 1.0],
+        [x0 - far, y0 + far, 1.0],  # clear
+        [x0 + far, y0 + far, 1.0],  # clear
+        [x0 + far, y0, 1.0],  # clear
+        [x0 - far, y0, 1.0],  # through the trunk: segment 3
+        [x0 - far, y0 - far, 1.0],
+    ])
+    check = g.check_path(one_tree, path)
+    assert not check.ok
+    assert check.first_bad_segment == 3
+    assert check.min_clearance < 0
+    assert "static clearance" in check.reason
