@@ -83,6 +83,7 @@ def test_bad_arguments_exit_2_with_one_line_and_write_nothing(
     before = sorted(tmp_path.rglob("*"))
     status, out, err = run_cli(args, capsys)
     assert status == 2
+    assert out == ""
     assert len(err.strip().splitlines()) == 1, err
     assert message in err
     assert sorted(tmp_path.rglob("*")) == before

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -302,7 +303,7 @@ def test_path_static_clearances_match_per_segment_and_sampling(seed: int) -> Non
     segments = near_obstacle_segments(rng, scene, 60)
     path = np.array([p for a, b in segments for p in (a, b)])
     fast = g.path_static_clearances(scene, path)
-    slow = np.array([g.segment_static_clearance(scene, a, b) for a, b in zip(path[:-1], path[1:])])
+    slow = np.array([g.segment_static_clearance(scene, a, b) for a, b in itertools.pairwise(path)])
     np.testing.assert_allclose(fast, slow, atol=1e-6)
     for i in range(0, len(path) - 1, 7):
         sampled = ref_segment_clearance(scene, path[i], path[i + 1], 400)
@@ -326,12 +327,13 @@ def test_path_mover_clearances_match_per_segment() -> None:
         ),
     )
     rng = np.random.default_rng(5)
-    path = np.cumsum(rng.uniform(-2.0, 4.0, size=(40, 3)) * [1, 1, 0.2], axis=0) + [2, 2, 4]
+    path = np.cumsum(rng.uniform(-2.0, 4.0, size=(40, 3)) * [1.0, 1.0, 0.2], axis=0)
+    path += np.array([2.0, 2.0, 4.0])
     times = np.cumsum(rng.uniform(0.1, 1.0, size=40))
     fast = g.path_mover_clearances(scene, path, times)
     slow = [
         g.segment_mover_clearance(scene, a, b, ta, tb)
-        for a, b, ta, tb in zip(path[:-1], path[1:], times[:-1], times[1:])
+        for a, b, ta, tb in zip(path[:-1], path[1:], times[:-1], times[1:], strict=True)
     ]
     np.testing.assert_allclose(fast, slow, atol=1e-12)
 

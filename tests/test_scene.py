@@ -161,7 +161,7 @@ def test_non_finite_json_literals_are_rejected(tmp_path: Path, literal: str) -> 
 
 
 def test_huge_numbers_that_overflow_are_not_finite() -> None:
-    with pytest.raises(SceneError, match="cylinders\\[0\\].radius: .* must be finite"):
+    with pytest.raises(SceneError, match=r"cylinders\[0\]\.radius: .* must be finite"):
         scene_from_dict(broken("cylinders.0.radius", 1e400))
 
 
