@@ -30,7 +30,9 @@ Resuming
     (defaults, then the scene file's overrides, then ``--budget`` and ``--set``) and
     whether the run is flown. A re-run with the same folder reuses every row whose key
     it asks for and plans only the others, so a changed configuration never silently
-    reuses old rows. Rows that ended in an exception (``reason`` starting with
+    reuses old rows. The hash covers configuration, not code: after changing a
+    planner's implementation, bench into a new folder (or delete its rows). Rows that
+    ended in an exception (``reason`` starting with
     ``"error:"``) are retried, and so are representative runs whose path file is
     missing.
 

@@ -51,8 +51,8 @@ class FigureStyle:
         map_size: Size of a path map ``(width, height)`` [inch].
         performance_size: Size of a performance figure ``(width, height)`` [inch].
         colormap: Matplotlib colormap the planner colours are drawn from.
-        z_aspect: Height of the 3D box relative to its ``x`` extent's share [-] (the
-            paper's scenes are flat: 200 x 200 x 20 m).
+        z_exaggeration: Vertical exaggeration of the 3D view [-] (the paper's scenes
+            are flat: 200 x 200 x 20 m).
 
     """
 
@@ -60,7 +60,7 @@ class FigureStyle:
     map_size: tuple[float, float] = (14.0, 6.5)
     performance_size: tuple[float, float] = (12.0, 4.8)
     colormap: str = "tab10"
-    z_aspect: float = 0.3
+    z_exaggeration: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -218,11 +218,12 @@ def path_map_figure(
     ax3.set_xlim(lo[0], hi[0])
     ax3.set_ylim(lo[1], hi[1])
     ax3.set_zlim(lo[2], hi[2])
-    ax3.set_box_aspect((1.0, (hi[1] - lo[1]) / (hi[0] - lo[0]), st.z_aspect))
+    span = hi[0] - lo[0]
+    ax3.set_box_aspect((1.0, (hi[1] - lo[1]) / span, st.z_exaggeration * (hi[2] - lo[2]) / span))
     ax3.set_xlabel("x [m]")
     ax3.set_ylabel("y [m]")
     ax3.set_zlabel("z [m]")
-    ax3.set_title("3D view")
+    ax3.set_title(f"3D view (height x{st.z_exaggeration:g})")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -288,7 +289,7 @@ def performance_figure(
             ha="center",
             fontsize=8,
         )
-    ax_len.set_xticks(x, planners)
+    ax_len.set_xticks(x, planners, rotation=15)
     ax_len.set_ylabel("path length [m] (bars: best / mean / worst; text: success)")
     ax_len.set_title("path length")
     handles = [
@@ -314,7 +315,7 @@ def performance_figure(
         capsize=4,
     )
     ax_time.set_yscale("log")
-    ax_time.set_xticks(x, planners)
+    ax_time.set_xticks(x, planners, rotation=15)
     ax_time.set_ylabel("planning time [s] (median, whisker to p95)")
     ax_time.set_title("planning time")
     if title:
