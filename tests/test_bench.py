@@ -83,7 +83,8 @@ def test_tiny_bench_writes_every_row_in_order(tiny: Path) -> None:
     for row in rows:
         assert row["flown"] == "0" and all(row[c] == "" for c in FLIGHT)
         assert row["success"] in ("0", "1") and row["path_verified"] in ("0", "1")
-        assert float(row["straight_line_m"]) == pytest.approx(160.0)
+        straight = resolve_scene(row["scenario"]).straight_line_length
+        assert float(row["straight_line_m"]) == pytest.approx(straight, abs=1e-6)
         assert not row["reason"].startswith("error:")
         if row["success"] == "1":
             assert row["reason"] == "reached goal" and row["path_verified"] == "1"
