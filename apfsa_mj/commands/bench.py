@@ -6,6 +6,8 @@ argument prints one line, exits with status 2 and writes nothing. SIGINT (Ctrl-C
 SIGTERM stop the bench: nothing more is started, the workers are terminated, runs.csv
 and the summaries are written for the runs that finished, one line says so, and the
 exit status is 130 (SIGINT) or 143 (SIGTERM). Running the same command again resumes.
+When some runs raised an exception (``reason`` ``error: ...`` in runs.csv), the exit
+status is 1; the next bench with the same ``--out`` retries them.
 """
 
 from __future__ import annotations
@@ -191,7 +193,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "skips finished runs (keyed by scenario, planner, seed and a hash of the "
             "scene and the planner's resolved parameters); Ctrl-C or SIGTERM keeps every "
             "finished run. planning_time_s is wall-clock, and runs that end on a time "
-            "budget (RRT*, Informed RRT*) may differ between runs."
+            "budget (RRT*, Informed RRT*) may differ between runs. Exit status: 0, 1 when "
+            "some runs raised an exception (retried by the next bench), 2 for bad "
+            "arguments (nothing written), 130 / 143 when stopped by SIGINT / SIGTERM."
         ),
     )
     parser.add_argument(
