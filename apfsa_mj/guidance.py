@@ -25,8 +25,10 @@ from typing import Protocol
 import numpy as np
 
 from apfsa_mj.config import require
+from apfsa_mj.geometry import free_distance, static_clearance
 from apfsa_mj.planners.base import REACHED
 from apfsa_mj.planners.potential import StepOutput
+from apfsa_mj.scene import Scene
 from apfsa_mj.tracking import PathTracker
 
 
@@ -41,15 +43,21 @@ class GuidanceConfig:
     Attributes:
         final_approach_m: Within this distance of the goal, hold the goal [m].
         yaw_min_speed: Below this horizontal reference speed the heading is held [m/s].
+        max_yaw_rate: The heading reference turns at most this fast [rad/s].
         braking_deceleration: Field guidance caps the planner's speed so that the UAV
-            can stop within its clearance: ``v <= sqrt(2 a (c - c_safe))`` with this
-            ``a`` [m/s^2] ...
-        safe_clearance_m: ... and this clearance ``c_safe`` kept in reserve [m].
-        min_speed: ... but never below this speed [m/s], so the UAV keeps moving.
+            could stop within ``d``, the smaller of its clearance to the static
+            obstacles (trees, no-fly zones: the field may turn it towards any of them)
+            and the free distance straight ahead (which also sees the faces of the
+            bounds): ``v <= sqrt(2 a (d - d_safe))`` with this ``a`` [m/s^2] ...
+        safe_clearance_m: ... and this distance ``d_safe`` kept in reserve [m].
+        min_speed: ... but the cap from the clearance never goes below this speed
+            [m/s], so the UAV keeps moving past obstacles at its side (the cap from the
+            free distance ahead has no floor: it never drives into what is ahead).
     """
 
     final_approach_m: float = 2.0
     yaw_min_speed: float = 0.3
+    max_yaw_rate: float = 1.5
     braking_deceleration: float = 2.0
     safe_clearance_m: float = 0.3
     min_speed: float = 0.5
@@ -60,6 +68,7 @@ class GuidanceConfig:
             f"guidance.final_approach_m: {self.final_approach_m} must be > 0",
         )
         require(self.yaw_min_speed >= 0.0, "guidance.yaw_min_speed must be >= 0")
+        require(self.max_yaw_rate > 0.0, "guidance.max_yaw_rate must be > 0")
         require(self.braking_deceleration > 0.0, "guidance.braking_deceleration must be > 0")
         require(self.safe_clearance_m >= 0.0, "guidance.safe_clearance_m must be >= 0")
         require(self.min_speed >= 0.0, "guidance.min_speed must be >= 0")
@@ -77,7 +86,7 @@ class GuidanceOutput:
         repulsive: Repulsive force at the UAV (zeros in track mode), shape (3,).
         resultant: Resultant force at the UAV (zeros in track mode), shape (3,).
         temperature: SA temperature (0 without SA).
-        escape: Whether this tick started an SA escape.
+        escape: Whether this tick started an SA escape (not set while flying to it).
         status: A terminal reason from the planner (e.g. ``"stuck in local minimum"``),
             or None while it goes on. ``"reached goal"`` is not terminal here: the run
             ends when the UAV itself is at the goal.
@@ -103,23 +112,54 @@ class Guidance(Protocol):
 
 
 class _Stepper(Protocol):
+    escapes: int
+
     def step(self, position: np.ndarray, t: float) -> StepOutput: ...
 
 
-def _heading(velocity: np.ndarray, previous: float, min_speed: float) -> float:
-    if math.hypot(float(velocity[0]), float(velocity[1])) > min_speed:
-        return math.atan2(float(velocity[1]), float(velocity[0]))
-    return previous
+class HeadingFilter:
+    """Heading reference along the horizontal velocity, turned at a bounded rate.
+
+    ``psi_r`` follows ``atan2(v_y, v_x)`` while the horizontal reference speed exceeds
+    ``min_speed``, moving towards it by at most ``max_rate * dt`` per update, so that a
+    sudden change of direction does not ask for a fast yaw turn while the UAV also
+    accelerates.
+
+    Args:
+        yaw: Initial heading [rad].
+        min_speed: Below this horizontal speed the heading is held [m/s].
+        max_rate: Largest yaw rate of the reference [rad/s].
+    """
+
+    def __init__(self, yaw: float, min_speed: float, max_rate: float) -> None:
+        self.yaw = yaw
+        self.min_speed = min_speed
+        self.max_rate = max_rate
+        self._t: float | None = None
+
+    def update(self, velocity: np.ndarray, t: float) -> float:
+        """Advance to time ``t`` [s] with reference ``velocity`` [m/s]; return the heading."""
+        dt = 0.0 if self._t is None else max(t - self._t, 0.0)
+        self._t = t
+        vx, vy = float(velocity[0]), float(velocity[1])
+        if math.hypot(vx, vy) > self.min_speed:
+            error = math.remainder(math.atan2(vy, vx) - self.yaw, math.tau)
+            step = self.max_rate * dt
+            self.yaw = math.remainder(self.yaw + max(-step, min(step, error)), math.tau)
+        return self.yaw
 
 
 class FieldGuidance:
     """Online potential-field guidance (APF / APF-SA stepper from the measured position).
 
+    Moving spheres are left to the planner's field (braking near one would only let it
+    catch up); the speed cap uses the static obstacles and bounds of ``scene``.
+
     Args:
         stepper: ``planner.stepper(seed)`` of a potential-field planner: its
             ``step(position, t)`` returns a step with ``waypoint``, ``direction``,
             ``speed``, the three forces, ``temperature``, ``escape`` and ``status``.
-        goal: Goal position [m].
+        scene: The scene the stepper plans in (for the static clearance).
         config: Settings.
         yaw: Initial heading [rad].
     """
@@ -127,14 +167,17 @@ class FieldGuidance:
     def __init__(
         self,
         stepper: _Stepper,
-        goal: np.ndarray,
+        scene: Scene,
         config: GuidanceConfig | None = None,
         yaw: float = 0.0,
     ) -> None:
         self.stepper = stepper
-        self.goal = np.asarray(goal, dtype=float)
-        self.config = config or GuidanceConfig()
-        self._yaw = yaw
+        self.scene = scene
+        self.goal = scene.goal_array
+        self.config = cfg = config or GuidanceConfig()
+        # Beyond this free distance the speed cap cannot bind.
+        self._horizon = scene.speed.max**2 / (2 * cfg.braking_deceleration) + cfg.safe_clearance_m
+        self._heading = HeadingFilter(yaw, cfg.yaw_min_speed, cfg.max_yaw_rate)
         self._holding = False
         self.escapes = 0
 
@@ -142,9 +185,11 @@ class FieldGuidance:
         """Run one stepper step from ``position`` and turn it into a reference."""
         cfg = self.config
         p = np.asarray(position, dtype=float)
+        before = self.stepper.escapes
         step = self.stepper.step(p, t)
         status = step.status
-        escape = step.escape and not self._holding
+        # ``step.escape`` stays set while an escape target is flown to; count new ones.
+        escape = self.stepper.escapes > before and not self._holding
         near_goal = float(np.linalg.norm(self.goal - p)) < cfg.final_approach_m
         if near_goal or status == REACHED:
             self._holding = True
@@ -153,14 +198,16 @@ class FieldGuidance:
         elif status is not None:
             position, v_ref, escape = p, np.zeros(3), False
         else:
-            v_ref = step.direction * self.speed_limit(step.speed, step.clearance)
-            self._yaw = _heading(v_ref, self._yaw, cfg.yaw_min_speed)
+            near = float(static_clearance(self.scene, p)[0])
+            ahead = free_distance(self.scene, p, step.direction, self._horizon)
+            v_ref = step.direction * min(self.speed_limit(step.speed, near),
+                                         self.speed_limit(step.speed, ahead, floor=0.0))
             position = p
         self.escapes += int(escape)
         return GuidanceOutput(
             position=position,
             velocity=v_ref,
-            yaw=self._yaw,
+            yaw=self._heading.update(v_ref, t),
             attractive=step.attractive,
             repulsive=step.repulsive,
             resultant=step.resultant,
@@ -170,11 +217,15 @@ class FieldGuidance:
         )
 
 
-    def speed_limit(self, speed: float, clearance: float) -> float:
-        """The planner's ``speed`` [m/s] capped by stopping within ``clearance`` [m]."""
+    def speed_limit(self, speed: float, free: float, floor: float | None = None) -> float:
+        """The planner's ``speed`` [m/s] capped by stopping within ``free`` metres.
+
+        The cap does not go below ``floor`` (default ``min_speed``).
+        """
         cfg = self.config
-        room = max(clearance - cfg.safe_clearance_m, 0.0)
-        return min(speed, max(math.sqrt(2.0 * cfg.braking_deceleration * room), cfg.min_speed))
+        room = max(free - cfg.safe_clearance_m, 0.0)
+        low = cfg.min_speed if floor is None else floor
+        return min(speed, max(math.sqrt(2.0 * cfg.braking_deceleration * room), low))
 
 
 class TrackGuidance:

@@ -29,6 +29,7 @@ folder it also writes ``metrics.json``, ``trajectory.csv``, ``run.rrd``, ``video
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -43,7 +44,7 @@ from apfsa_mj.flight_log import FlightLog, FlightRecorder
 from apfsa_mj.guidance import FieldGuidance, Guidance, GuidanceConfig, TrackGuidance
 from apfsa_mj.planners import get_spec, make_planner
 from apfsa_mj.planners.base import PlanResult
-from apfsa_mj.scene import Scene
+from apfsa_mj.scene import Scene, with_margin
 from apfsa_mj.tracking import PathTracker, TrackerConfig
 from apfsa_mj.video import VideoConfig
 from controllers import CascadedPD, PDGains
@@ -77,6 +78,15 @@ class FlightConfig:
             ``60 + 3 L / ((v_min + v_max) / 2)`` for the straight-line length ``L``.
         rotor_radius_m: Rotor radius for the momentum-theory power estimate [m]; 0 reads
             it from the model's propeller geom.
+        safety_margin_m: Clearance [m] that planning and guidance keep beyond the UAV's
+            bounding radius (they plan against obstacles inflated by ``uav_radius`` plus
+            this); ``metrics.json`` reports the clearance actually flown.
+        mover_horizon_s: Planning and guidance see each moving sphere inflated by the
+            distance it can travel in this time, ``A |w| tau`` [s]: the inflated sphere
+            holds the mover for the next ``tau`` seconds wherever its motion takes it.
+        ignore_movers: Plan and guide as if there were no moving spheres (they still fly
+            and collide in the simulation): an ablation that shows what reacting to them
+            is worth.
         air_density: Air density for the power estimate [kg/m^3].
         figure_of_merit: Rotor figure of merit for the power estimate (0, 1].
         guidance: Guidance settings.
@@ -93,6 +103,9 @@ class FlightConfig:
     goal_speed_mps: float = 0.5
     time_limit_s: float = 0.0
     rotor_radius_m: float = 0.0
+    safety_margin_m: float = 0.3
+    mover_horizon_s: float = 0.5
+    ignore_movers: bool = False
     air_density: float = 1.225
     figure_of_merit: float = 0.6
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
@@ -121,6 +134,8 @@ class FlightConfig:
         require(self.goal_speed_mps > 0, "goal_speed_mps must be > 0")
         require(self.time_limit_s >= 0, f"time_limit_s: {self.time_limit_s} must be >= 0")
         require(self.rotor_radius_m >= 0, "rotor_radius_m must be >= 0")
+        require(self.safety_margin_m >= 0, f"safety_margin_m: {self.safety_margin_m} must be >= 0")
+        require(self.mover_horizon_s >= 0, f"mover_horizon_s: {self.mover_horizon_s} must be >= 0")
         require(self.air_density > 0, "air_density must be > 0")
         require(0 < self.figure_of_merit <= 1, "figure_of_merit must be in (0, 1]")
 
@@ -209,7 +224,7 @@ def _make_guidance(
     if config.mode == "guide":
         planner = make_planner(planner_name, scene, overrides)
         stepper = planner.stepper(seed)  # type: ignore[attr-defined]
-        return FieldGuidance(stepper, scene.goal_array, config.guidance, yaw=yaw)
+        return FieldGuidance(stepper, scene, config.guidance, yaw=yaw)
     tracker_cfg = config.tracker
     if tracker_cfg.cruise_speed > scene.speed.max:
         from dataclasses import replace
@@ -217,6 +232,35 @@ def _make_guidance(
         tracker_cfg = replace(tracker_cfg, cruise_speed=scene.speed.max)
     return TrackGuidance(PathTracker(plan.waypoints, tracker_cfg), scene.goal_array,
                          config.guidance)
+
+
+def planning_view(scene: Scene, config: FlightConfig) -> Scene:
+    """The scene as planning and guidance see it.
+
+    Obstacles are inflated, and the bounds shrunk, by the safety margin; moving spheres
+    are inflated by their reach over ``mover_horizon_s`` (or dropped when
+    ``ignore_movers``).
+    """
+    view = with_margin(scene, config.safety_margin_m)
+    if config.safety_margin_m > 0:
+        # Keep the margin from the faces of the bounds too, but never cut off the start
+        # or the goal.
+        m = config.safety_margin_m
+        ends = np.stack([scene.start_array, scene.goal_array])
+        lo = np.minimum(scene.lower + m, ends.min(axis=0))
+        hi = np.maximum(scene.upper - m, ends.max(axis=0))
+        view = dataclasses.replace(view, bounds=(tuple(lo.tolist()), tuple(hi.tolist())))
+    if config.ignore_movers:
+        return dataclasses.replace(view, moving_spheres=())
+    if config.mover_horizon_s > 0 and view.moving_spheres:
+        movers = tuple(
+            dataclasses.replace(
+                m, radius=m.radius + abs(m.motion.amplitude * m.motion.omega) * config.mover_horizon_s
+            )
+            for m in view.moving_spheres
+        )
+        view = dataclasses.replace(view, moving_spheres=movers)
+    return view
 
 
 def check_mode(planner_name: str, mode: str) -> None:
@@ -252,7 +296,8 @@ def fly(
         seed: Seed of the planner (and of everything random in the run).
         config: Flight settings (``FlightConfig()`` by default).
         overrides: Planner parameter overrides.
-        plan: A plan computed earlier (skips planning); must be for this scene.
+        plan: A plan computed earlier (skips planning); must be for this scene (and
+            its safety margin).
         out_dir: Folder to write the run's files into (created); None writes nothing.
         video: Render ``video.mp4`` (needs ``out_dir``).
         video_config: Video settings (camera layout, size, fps).
@@ -278,8 +323,9 @@ def fly(
     cfg = config or FlightConfig()
     check_mode(planner, cfg.mode)
     wall_start = time.perf_counter()
+    planning_scene = planning_view(scene, cfg)
     if plan is None:
-        plan = make_planner(planner, scene, overrides).plan(seed)
+        plan = make_planner(planner, planning_scene, overrides).plan(seed)
     sim = Simulation.from_scene(scene, WorldConfig(timestep=cfg.timestep))
     start = scene.start_array
     to_goal = scene.goal_array - start
@@ -291,7 +337,7 @@ def fly(
     end_reason: str | None = None
     if cfg.mode == "track" and not plan.success:
         end_reason = f"no plan: {plan.reason}"
-    guidance = _make_guidance(scene, planner, plan, cfg, seed, overrides, yaw)
+    guidance = _make_guidance(planning_scene, planner, plan, cfg, seed, overrides, yaw)
 
     n_phys = cfg.physics_per_control
     n_guid = cfg.control_per_guidance

@@ -24,6 +24,7 @@ Unknown top-level keys are ignored. apfsa-mj adds optional sections of its own:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -537,6 +538,18 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
     _check_free(scene, scene.start_array, "start")
     _check_free(scene, scene.goal_array, "goal")
     return scene
+
+
+def with_margin(scene: Scene, margin: float) -> Scene:
+    """``scene`` with obstacles inflated by a further safety ``margin`` [m].
+
+    Planners and guidance that plan against the returned scene keep at least ``margin``
+    more clearance than the UAV's bounding radius. The result is not re-validated: a
+    start or goal within ``margin`` of an obstacle is the planner's problem to report.
+    """
+    if margin == 0.0:
+        return scene
+    return dataclasses.replace(scene, uav_radius=scene.uav_radius + margin)
 
 
 def validated(scene: Scene) -> Scene:
