@@ -253,10 +253,9 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
     if config.ignore_movers:
         return dataclasses.replace(view, moving_spheres=())
     if config.mover_horizon_s > 0 and view.moving_spheres:
+        tau = config.mover_horizon_s
         movers = tuple(
-            dataclasses.replace(
-                m, radius=m.radius + abs(m.motion.amplitude * m.motion.omega) * config.mover_horizon_s
-            )
+            dataclasses.replace(m, radius=m.radius + abs(m.motion.amplitude * m.motion.omega) * tau)
             for m in view.moving_spheres
         )
         view = dataclasses.replace(view, moving_spheres=movers)
