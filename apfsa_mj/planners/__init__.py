@@ -71,6 +71,15 @@ PLANNERS: dict[str, PlannerSpec] = {
             reactive=True,
         ),
         PlannerSpec(
+            "apfsa-plus",
+            "APF-SA+ (beyond the paper): APF-SA whose escape also leaves wide traps "
+            "(annealing with a tabu list of minima, then grid-route sub-goals)",
+            "apfsa_mj.planners.apfsa_plus",
+            "ApfsaPlusPlanner",
+            "ApfsaPlusParams",
+            reactive=True,
+        ),
+        PlannerSpec(
             "rrt",
             "RRT from OMPL (first path found, exact segment checks)",
             "apfsa_mj.planners.ompl_planners",

@@ -109,6 +109,36 @@ FAMILIES: dict[str, Family] = {
             "apfsa_mj.scenarios.forest",
             "random_forest",
         ),
+        Family(
+            "wall",
+            "trap: a 40-90 m wall of touching full-height trees across the route, open ends",
+            "apfsa_mj.scenarios.traps",
+            "wall_scene",
+        ),
+        Family(
+            "wall-gap",
+            "trap: a wall of touching full-height trees across the whole box, 1-3 gaps",
+            "apfsa_mj.scenarios.traps",
+            "wall_gap_scene",
+        ),
+        Family(
+            "cup",
+            "trap: a concave cup of no-fly spheres on the route, opening towards the start",
+            "apfsa_mj.scenarios.traps",
+            "cup_scene",
+        ),
+        Family(
+            "gauntlet",
+            "trap: 3-4 staggered full-width walls of full-height trees, one gap each",
+            "apfsa_mj.scenarios.traps",
+            "gauntlet_scene",
+        ),
+        Family(
+            "dense",
+            "trap: a dense forest of 700 full-height trunks, a third in touching clumps",
+            "apfsa_mj.scenarios.traps",
+            "dense_scene",
+        ),
     )
 }
 

@@ -1,0 +1,606 @@
+"""APF-SA+: the paper's APF-SA with an escape that also leaves *wide* traps (beyond the paper).
+
+The fields are the paper's modified fields (eqs. 12-16) and the stepping is that of the
+shared :class:`~apfsa_mj.planners.potential.PotentialFieldStepper`; only what happens
+when the UAV is trapped changes. Trap detection is the shared one (``|F_s| <
+force_threshold |F_att|``, no progress over the window, a reversal, or a blocked step).
+Each trap climbs an escape ladder (:mod:`apfsa_mj.planners.escape_plus`):
+
+1. **Annealing with memory.** The trap point joins a tabu list of visited minima. In a new
+   basin the paper's simulated annealing runs (Metropolis rule, eq. 17; cooling, eq. 18),
+   reheated to ``T0``, with a virtual repulsive hill ``A exp(-|X - m|^2 / (2 sigma^2))``
+   added to the energy at every visited minimum ``m``; for the ``k``-th trap in the same
+   basin the candidate ball has radius ``min(r_0 g^k, r_max)``. This leaves small minima
+   exactly as the paper does (and as cheaply).
+2. **Global hint.** After ``local_escapes`` annealing escapes in one basin (the UAV fell
+   back into it), the escape asks the scene grid (eq. 2) for a route to the goal: A* on
+   a coarse grid of exact cell-centre clearances, first in the horizontal slice at the
+   UAV's altitude, then at the goal's, then in 3D (:func:`escape_plus.grid_route`). No
+   route ends the plan with the reason :data:`escape_plus.NO_ROUTE` (honest failure, for
+   instance a goal sealed off), after a bounded number of grid searches.
+3. **Moving sub-goals.** While a route is held the potential field attracts the UAV to
+   a carrot ``lookahead`` metres along the route beyond its projection on it (eqs.
+   12-16 with the carrot as ``X_g``, the repulsion unchanged), so the UAV still flies
+   the field, around obstacles, at the speed the field gives. When the field is trapped
+   or blocked on the way, the escape target is the farthest point up to ``lookahead``
+   along the route that the UAV can reach in a straight, exactly checked segment; if
+   none, the route is planned again from there (at most ``max_hints`` routes).
+
+Every move (field step or escape) is a segment checked against the exact geometry,
+moving spheres included (the shared stepper's ``_segment_ok`` or the escape world's
+``segment_free``). Online guidance uses :meth:`ApfsaPlusPlanner.stepper` exactly as
+for APF-SA.
+
+:meth:`ApfsaPlusPlanner.plan` loops over the stepper as APF-SA does and then, with
+``smooth``, shortens the flown track: greedy shortcuts (each kept waypoint joins the
+farthest later one it sees) and pulls of each vertex towards the chord of its
+neighbours, every new segment tested exactly with clearance ``smooth_margin``; the
+result is re-timed with the field's speed law and verified with
+:func:`~apfsa_mj.geometry.check_path` (moving spheres at the new times), else the flown
+track is returned. ``extra["flown_length_m"]`` keeps the length of the flown track.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import ClassVar
+
+import numpy as np
+
+from apfsa_mj.config import require
+from apfsa_mj.fields import Evaluation, PotentialField
+from apfsa_mj.geometry import ClearanceIndex, check_path, clearance_index
+from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
+from apfsa_mj.planners.base import (
+    ENERGY_EXCEEDED,
+    REACHED,
+    STEP_BUDGET,
+    STUCK,
+    PlanResult,
+    path_energy,
+)
+from apfsa_mj.planners.escape_plus import (
+    HINT_BUDGET,
+    NO_ROUTE,
+    AdaptiveAnnealingEscape,
+    ClearanceGrid,
+    Route,
+    build_clearance_grid,
+    grid_route,
+)
+from apfsa_mj.planners.potential import PotentialFieldStepper, Vec3, _Raw
+from apfsa_mj.scene import Scene
+
+__all__ = ["ApfsaPlusParams", "ApfsaPlusPlanner", "ApfsaPlusStepper", "smooth_path"]
+
+HINTS_EXHAUSTED = "no path found: hint budget exhausted"
+
+
+@dataclass(frozen=True)
+class ApfsaPlusParams(ApfsaParams):
+    """Parameters of APF-SA+: those of :class:`ApfsaParams` plus the escape ladder's.
+
+    Attributes:
+        sa_growth: Growth ``g`` of the SA radius per repeated trap in a basin (>= 1).
+        sa_radius_max: Largest SA radius ``r_max`` [m] (>= ``sa_radius``).
+        sa_levels: Most temperature levels per annealing escape (>= 1).
+        basin_radius: A trap closer than this [m] to an earlier one is in the same basin.
+        local_escapes: Annealing escapes per basin before the global hint (>= 0).
+        tabu_height: Height ``A`` [pu] of the virtual hill at each visited minimum (>= 0).
+        tabu_width: Width ``sigma`` [m] of that hill (> 0).
+        hint_cell: Cell edge [m] of the hint grid (> 0).
+        hint_fine_cell: Cell edge [m] of a second, finer search when the coarse grid has
+            no route (e.g. a gap narrower than its cells); 0 disables it.
+        hint_margin: Clearance [m] of free hint cells and of every hint edge (>= 0).
+        hint_clearance: Clearance [m] from which a hint edge costs only its length (> 0).
+        hint_weight: Extra cost factor of a hint edge with no clearance (>= 0).
+        hint_expansions: A* expansions per grid search (>= 1).
+        hint_3d: Search the whole 3D box when the slices have no route.
+        lookahead: Distance [m] of the carrot ahead of the UAV along the route (> ds).
+        route_deviation: Farther than this [m] from its route the UAV plans a new one.
+        max_hints: Most routes planned in one flight (>= 1).
+        smooth: Shorten the flown track in :meth:`ApfsaPlusPlanner.plan`.
+        smooth_margin: Clearance [m] every shortened segment keeps (>= 0).
+        smooth_sweeps: Sweeps pulling vertices towards their neighbours' chord (>= 0).
+        smooth_bisections: Bisection steps of one pull (>= 1).
+
+    """
+
+    sa_growth: float = 1.6
+    sa_radius_max: float = 20.0
+    sa_levels: int = 10
+    basin_radius: float = 10.0
+    local_escapes: int = 1
+    tabu_height: float = 20.0
+    tabu_width: float = 3.0
+    hint_cell: float = 2.0
+    hint_fine_cell: float = 1.0
+    hint_margin: float = 0.1
+    hint_clearance: float = 2.0
+    hint_weight: float = 0.5
+    hint_expansions: int = 200_000
+    hint_3d: bool = True
+    lookahead: float = 6.0
+    route_deviation: float = 8.0
+    max_hints: int = 20
+    smooth: bool = True
+    smooth_margin: float = 0.05
+    smooth_sweeps: int = 3
+    smooth_bisections: int = 8
+
+    def __post_init__(self) -> None:
+        """Check every value's range (APF-SA's first)."""
+        super().__post_init__()
+        require(self.sa_growth >= 1.0, f"sa_growth = {self.sa_growth} must be >= 1")
+        require(
+            self.sa_radius_max >= self.sa_radius,
+            f"sa_radius_max = {self.sa_radius_max} must be >= sa_radius = {self.sa_radius}",
+        )
+        require(self.sa_levels >= 1, f"sa_levels = {self.sa_levels} must be >= 1")
+        require(self.basin_radius > 0.0, f"basin_radius = {self.basin_radius} must be > 0")
+        require(self.local_escapes >= 0, f"local_escapes = {self.local_escapes} must be >= 0")
+        require(self.tabu_height >= 0.0, f"tabu_height = {self.tabu_height} must be >= 0")
+        require(self.tabu_width > 0.0, f"tabu_width = {self.tabu_width} must be > 0")
+        require(self.hint_cell > 0.0, f"hint_cell = {self.hint_cell} must be > 0")
+        require(self.hint_fine_cell >= 0.0, f"hint_fine_cell = {self.hint_fine_cell} must be >= 0")
+        require(self.hint_margin >= 0.0, f"hint_margin = {self.hint_margin} must be >= 0")
+        require(self.hint_clearance > 0.0, f"hint_clearance = {self.hint_clearance} must be > 0")
+        require(self.hint_weight >= 0.0, f"hint_weight = {self.hint_weight} must be >= 0")
+        require(self.hint_expansions >= 1, f"hint_expansions = {self.hint_expansions} must be >= 1")
+        require(
+            self.lookahead > self.ds, f"lookahead = {self.lookahead} must be > ds = {self.ds}"
+        )
+        require(self.route_deviation > 0.0, f"route_deviation = {self.route_deviation} must be > 0")
+        require(self.max_hints >= 1, f"max_hints = {self.max_hints} must be >= 1")
+        require(self.smooth_margin >= 0.0, f"smooth_margin = {self.smooth_margin} must be >= 0")
+        require(self.smooth_sweeps >= 0, f"smooth_sweeps = {self.smooth_sweeps} must be >= 0")
+        require(
+            self.smooth_bisections >= 1,
+            f"smooth_bisections = {self.smooth_bisections} must be >= 1",
+        )
+
+
+def _scale(v: Vec3, k: float) -> Vec3:
+    return (v[0] * k, v[1] * k, v[2] * k)
+
+
+def _add(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _norm(a: Vec3) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+class ApfsaPlusStepper(PotentialFieldStepper):
+    """The shared stepper with the APF-SA+ escape ladder (see the module docstring).
+
+    Args:
+        scene: The scene.
+        params: APF-SA+ parameters.
+        field: The paper's modified field.
+        escape: The annealing escape with memory.
+        rng: Random generator (used by the annealing only).
+
+    """
+
+    params: ApfsaPlusParams
+    escape_strategy: AdaptiveAnnealingEscape
+
+    def __init__(
+        self,
+        scene: Scene,
+        params: ApfsaPlusParams,
+        field: PotentialField,
+        escape: AdaptiveAnnealingEscape,
+        rng: np.random.Generator,
+    ) -> None:
+        super().__init__(scene, params, field, escape, rng)
+        self.index: ClearanceIndex = clearance_index(scene)
+        self.route: Route | None = None
+        self.hints = 0
+        self.hint_expansions = 0
+        self.hint_searches = 0
+        self.failure: str | None = None
+        self._grids: dict[tuple[float, float | None], ClearanceGrid] = {}
+
+    # --- sub-goal field -----------------------------------------------------------------
+
+    def _towards(self, ev: Evaluation, here: Vec3, carrot: Vec3) -> tuple[Vec3, Vec3, float]:
+        """``(F_att, F_rep)`` of the field with ``carrot`` as the attractor, and its ``rho``.
+
+        The repulsion's obstacle sums do not depend on the attractor, so they are read
+        back from the goal's evaluation: ``F_rep1 = -c1(rho_g) S_g`` and
+        ``U_rep = k_u(rho_g) S_u`` with ``(k_u, c1, _) = repulsion_factors(1, rho_g)``.
+        """
+        field = self.field
+        vx, vy, vz = carrot[0] - here[0], carrot[1] - here[1], carrot[2] - here[2]
+        rho_c = math.sqrt(vx * vx + vy * vy + vz * vz)
+        unit = (vx / rho_c, vy / rho_c, vz / rho_c) if rho_c > 0.0 else (0.0, 0.0, 0.0)
+        k_u, c1, _ = field.repulsion_factors(1.0, ev.rho_g)
+        s_u = ev.u_rep / k_u if k_u > 0.0 else 0.0
+        s_g = _scale(ev.f_rep1, -1.0 / c1) if c1 > 0.0 else (0.0, 0.0, 0.0)
+        _, du = field.attraction(rho_c)
+        _, c1c, c2c = field.repulsion_factors(s_u, rho_c)
+        f_att = _scale(unit, du)
+        f_rep = _add(_scale(s_g, -c1c), _scale(unit, c2c))
+        return f_att, f_rep, rho_c
+
+    # --- global hint --------------------------------------------------------------------
+
+    def _grid(self, cell: float, z: float | None) -> ClearanceGrid:
+        key = (cell, None if z is None else round(z / cell) * cell)
+        grid = self._grids.get(key)
+        if grid is None:
+            cap = max(self.params.hint_clearance, self.params.hint_margin) + cell
+            grid = build_clearance_grid(self.scene, cell, cap, key[1])
+            self._grids[key] = grid
+        return grid
+
+    def _plan_route(self, here: Vec3) -> Route | None:
+        """Search the hint grids for a route from ``here`` to the goal (module doc).
+
+        The search runs from the goal towards the UAV, so that a goal sealed off is
+        found after exploring its own pocket only. Sets :attr:`failure` when none.
+        """
+        p = self.params
+        self.hints += 1
+        if self.hints > p.max_hints:
+            self.failure = HINTS_EXHAUSTED
+            return None
+        goal = np.array(self._goal)
+        start = np.array(here)
+        cells = [p.hint_cell] + ([p.hint_fine_cell] if 0.0 < p.hint_fine_cell < p.hint_cell
+                                 else [])
+        layers: list[float | None] = [here[2]]
+        if abs(self._goal[2] - here[2]) >= 0.5 * p.hint_cell:
+            layers.append(self._goal[2])
+        if p.hint_3d:
+            layers.append(None)
+        reason = NO_ROUTE
+        for z in layers:
+            for cell in cells:
+                if z is None and cell != p.hint_cell:
+                    continue  # the 3D search runs on the coarse grid only
+                search = grid_route(
+                    self.scene, self.index, self._grid(cell, z), goal, start, p.hint_margin,
+                    p.hint_clearance, p.hint_weight, p.hint_expansions,
+                )
+                self.hint_searches += 1
+                self.hint_expansions += search.expansions
+                if search.points is not None:
+                    return Route(search.points[::-1])
+                if search.reason == HINT_BUDGET:
+                    reason = HINT_BUDGET
+        self.failure = reason
+        return None
+
+    def _along_route(
+        self, route: Route, here: Vec3, ev: Evaluation, t: float, speed: float
+    ) -> Vec3 | None:
+        """Farthest point up to ``lookahead`` along ``route`` reachable in a free segment."""
+        s, _ = route.project(here)
+        reach = self.params.lookahead
+        while reach >= 0.5 * self.params.ds:
+            target = route.point_at(s + reach)
+            length = math.dist(here, target)
+            if length > 0.0 and self._segment_ok(here, ev, target, t, t + length / speed):
+                return target
+            reach *= 0.5
+        return None
+
+    # --- one step -------------------------------------------------------------------------
+
+    def _advance(self, here: Vec3, t: float) -> _Raw:
+        """One step from ``here`` at time ``t`` (module docstring)."""
+        params = self.params
+        self._record(here)
+        ev = self._evaluate(here[0], here[1], here[2], t)
+        if self.failure is not None:
+            return self._terminal(here, ev, self.failure)
+        if self.steps >= params.max_steps:
+            return self._terminal(here, ev, STEP_BUDGET)
+        self.steps += 1
+        f_rep = _add(ev.f_rep1, ev.f_rep2)
+        f_res = _add(ev.f_att, f_rep)
+        speed = self._speed(_norm(f_res))
+        potential = ev.u_att + ev.u_rep
+        clearance = min(ev.static_clearance, ev.mover_clearance)
+        f_att_used = ev.f_att
+
+        def done(target: Vec3, dt: float, status: str | None, escape: bool = False,
+                 accepted: int = 0, rejected: int = 0) -> _Raw:
+            return _Raw(target, dt, speed, f_att_used, f_rep, f_res, self.temperature, escape,
+                        accepted, rejected, status, potential, clearance)
+
+        # 1. Goal.
+        if ev.rho_g <= params.goal_tolerance:
+            dt = ev.rho_g / speed
+            if self._segment_ok(here, ev, self._goal, t, t + dt):
+                if self.energy_used + ev.rho_g * self._w_per_m > self._w_max:
+                    return done(here, 0.0, ENERGY_EXCEEDED)
+                self._pending = None
+                return done(self._goal, dt, REACHED)
+
+        # An escape target still being flown to (online guidance).
+        if self._pending is not None:
+            pending = self._pending
+            if math.dist(here, pending) > params.ds:
+                return done(pending, math.dist(here, pending) / speed, None, escape=True)
+            self._pending = None
+
+        # Sub-goal: the carrot along the route replaces the goal as the attractor.
+        route = self.route
+        if route is not None:
+            s, deviation = route.project(here)
+            if s + params.lookahead >= route.length:
+                self.route = route = None  # the goal is within reach of the field again
+            elif deviation > params.route_deviation:
+                route = self.route = self._plan_route(here)
+                if route is None:
+                    return done(here, 0.0, self.failure or STUCK)
+                self._samples.clear()
+                self._previous = None
+            if route is not None:
+                carrot = route.point_at(route.progress + params.lookahead)
+                f_att_used, f_rep, rho_c = self._towards(ev, here, carrot)
+                f_res = _add(f_att_used, f_rep)
+                # The speed law sees the force the field would have at the goal's range.
+                speed = self._speed(_norm(f_res) * (ev.rho_g / rho_c if rho_c > 0.0 else 1.0))
+        force = _norm(f_res)
+
+        # Trap detection and motion (as the shared stepper).
+        trapped = force == 0.0 or force < params.force_threshold * _norm(f_att_used)
+        trapped = trapped or self._trapped_by_window()
+        blocked = False
+        target = here
+        dt = 0.0
+        if not trapped and self._previous is not None:
+            q3 = self._previous
+            turn = (q3[0] * f_res[0] + q3[1] * f_res[1] + q3[2] * f_res[2]) / force
+            trapped = turn < self._reversal_cos
+        if not trapped:
+            scale = params.ds / force
+            lo, hi = self._lower, self._upper
+            target = (
+                min(max(here[0] + scale * f_res[0], lo[0]), hi[0]),
+                min(max(here[1] + scale * f_res[1], lo[1]), hi[1]),
+                min(max(here[2] + scale * f_res[2], lo[2]), hi[2]),
+            )
+            length = math.dist(here, target)
+            dt = length / speed
+            blocked = length == 0.0 or not self._segment_ok(here, ev, target, t, t + dt)
+
+        # Escape ladder.
+        escape = False
+        accepted = rejected = 0
+        if trapped or blocked:
+            found: Vec3 | None = None
+            if route is not None:
+                found = self._along_route(route, here, ev, t, speed)
+                if found is None:
+                    route = self.route = None  # plan a new route from here, below
+            if found is None and route is None:
+                strategy = self.escape_strategy
+                in_basin = strategy.note_trap(np.array(here))
+                if in_basin < params.local_escapes:
+                    outcome = strategy.escape(self._world, np.array(here), t, speed, self.rng)
+                    self.sa_rejected += outcome.rejected
+                    rejected = outcome.rejected
+                    if outcome.target is not None:
+                        found = (float(outcome.target[0]), float(outcome.target[1]),
+                                 float(outcome.target[2]))
+                        accepted = outcome.accepted
+                if found is None:
+                    new = self._plan_route(here)
+                    if new is None:
+                        return done(here, 0.0, self.failure or STUCK, False, 0, rejected)
+                    self.route = new
+                    found = self._along_route(new, here, ev, t, speed)
+            if found is None:  # not even the start of a fresh route is reachable
+                self.failure = STUCK
+                return done(here, 0.0, STUCK, False, 0, rejected)
+            target = found
+            dt = math.dist(here, target) / speed
+            escape = True
+
+        # Energy budget (eq. 5).
+        if self.energy_used + math.dist(here, target) * self._w_per_m > self._w_max:
+            return done(here, 0.0, ENERGY_EXCEEDED, False, 0, rejected)
+        if escape:
+            self.escapes += 1
+            self.sa_accepted += accepted
+            self._samples.clear()
+            self._pending = target
+            self._previous = None
+        else:
+            self._previous = (f_res[0] / force, f_res[1] / force, f_res[2] / force)
+        return done(target, dt, None, escape, accepted, rejected)
+
+
+# ----------------------------------------------------------------------------------------
+# Shortening the flown track
+# ----------------------------------------------------------------------------------------
+
+
+def _free(index: ClearanceIndex, a: np.ndarray, b: np.ndarray, margin: float) -> bool:
+    return index.segment_is_free_xyz(
+        float(a[0]), float(a[1]), float(a[2]), float(b[0]), float(b[1]), float(b[2]), margin
+    )
+
+
+def _shortcut(path: np.ndarray, index: ClearanceIndex, margin: float) -> list[np.ndarray]:
+    """Join each kept waypoint to the farthest later one found visible (gallop, bisect)."""
+    out = [path[0]]
+    i = 0
+    last = len(path) - 1
+    while i < last:
+        good = i + 1  # consecutive waypoints are a checked step of the flight
+        step = 1
+        bad = -1
+        while True:
+            j = min(good + step, last)
+            if j == good:
+                break
+            if _free(index, path[i], path[j], margin):
+                good = j
+                step *= 2
+            else:
+                bad = j
+                break
+        if bad > 0:
+            while bad - good > 1:
+                mid = (good + bad) // 2
+                if _free(index, path[i], path[mid], margin):
+                    good = mid
+                else:
+                    bad = mid
+        out.append(path[good])
+        i = good
+    return out
+
+
+def _pull(
+    pts: list[np.ndarray], index: ClearanceIndex, margin: float, bisections: int
+) -> float:
+    """Pull each interior vertex towards its neighbours' chord; return the length gained.
+
+    Vertex ``v`` between ``a`` and ``b`` moves to ``v + s (c - v)``, ``c`` the closest
+    point of the chord ``a b``, with ``s`` in ``[0, 1]`` the largest found by bisection
+    that keeps both new segments free; ``|a - x| + |x - b|`` is convex along the move,
+    so it never grows.
+    """
+    gained = 0.0
+    for k in range(1, len(pts) - 1):
+        a, v, b = pts[k - 1], pts[k], pts[k + 1]
+        ab = b - a
+        denom = float(ab @ ab)
+        u = float(np.clip((v - a) @ ab / denom, 0.0, 1.0)) if denom > 0.0 else 0.0
+        c = a + u * ab
+        before = float(np.linalg.norm(v - a) + np.linalg.norm(b - v))
+        if _free(index, a, c, margin) and _free(index, c, b, margin):
+            best = c
+        else:
+            lo, hi = 0.0, 1.0
+            best = v
+            for _ in range(bisections):
+                mid = 0.5 * (lo + hi)
+                x = v + mid * (c - v)
+                if _free(index, a, x, margin) and _free(index, x, b, margin):
+                    lo, best = mid, x
+                else:
+                    hi = mid
+        pts[k] = best
+        gained += before - float(np.linalg.norm(best - a) + np.linalg.norm(b - best))
+    # Drop vertices whose neighbours see each other.
+    k = 1
+    while k < len(pts) - 1:
+        if _free(index, pts[k - 1], pts[k + 1], margin):
+            del pts[k]
+        else:
+            k += 1
+    return gained
+
+
+def smooth_path(
+    scene: Scene, waypoints: np.ndarray, margin: float, sweeps: int, bisections: int
+) -> np.ndarray:
+    """Shorten a collision-free polyline against the static obstacles (module docstring).
+
+    Args:
+        scene: The scene.
+        waypoints: The flown track [m], shape (N, 3); its own segments must be free.
+        margin: Clearance [m] every new segment keeps.
+        sweeps: Most pull sweeps (stopping early when one gains less than 1 mm).
+        bisections: Bisection steps of one pull.
+
+    Returns:
+        The shortened polyline, same first and last point, shape (M, 3), M <= N.
+
+    """
+    index = clearance_index(scene)
+    w = np.asarray(waypoints, dtype=float)
+    if len(w) < 3:
+        return w.copy()
+    pts = _shortcut(w, index, margin)
+    for _ in range(sweeps):
+        if _pull(pts, index, margin, bisections) < 1e-3:
+            break
+    return np.array(pts)
+
+
+class ApfsaPlusPlanner(ApfsaPlanner):
+    """APF-SA+: APF-SA whose escape also leaves wide traps (module docstring).
+
+    Args:
+        scene: The scene.
+        params: Its parameters (defaults when omitted).
+
+    """
+
+    name: ClassVar[str] = "apfsa-plus"
+    params: ApfsaPlusParams
+
+    def __init__(self, scene: Scene, params: ApfsaPlusParams | None = None) -> None:
+        super().__init__(scene, params if params is not None else ApfsaPlusParams())
+
+    def make_escape(self) -> AdaptiveAnnealingEscape:
+        """Return a fresh annealing escape with an empty tabu list."""
+        p = self.params
+        return AdaptiveAnnealingEscape(
+            t0=p.t0, t_min=p.t_min, alpha=p.alpha, radius=p.sa_radius, growth=p.sa_growth,
+            radius_max=p.sa_radius_max, candidates=p.sa_candidates, levels=p.sa_levels,
+            min_clearance=p.sa_clearance, basin_radius=p.basin_radius,
+            tabu_height=p.tabu_height, tabu_width=p.tabu_width,
+        )
+
+    def stepper(self, seed: int = 0) -> ApfsaPlusStepper:
+        """Return a fresh APF-SA+ stepper for online guidance, its RNG seeded by ``seed``."""
+        return ApfsaPlusStepper(
+            self.scene, self.params, self.make_field(), self.make_escape(),
+            np.random.default_rng(seed),
+        )
+
+    def plan(self, seed: int = 0) -> PlanResult:
+        """Step until a terminal status, then (with ``smooth``) shorten the flown track.
+
+        The same scene, parameters and seed give the identical path.
+        """
+        started = time.perf_counter()
+        result = super().plan(seed)
+        extra = dict(result.extra)
+        extra["flown_length_m"] = result.length_m
+        if not (self.params.smooth and result.success and len(result.waypoints) > 2):
+            return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
+        p = self.params
+        short = smooth_path(self.scene, result.waypoints, p.smooth_margin, p.smooth_sweeps,
+                            p.smooth_bisections)
+        times = self._retime(short)
+        check = check_path(self.scene, short, times)
+        extra["smoothed"] = bool(check.ok)
+        if not check.ok:  # keep the flown track, verified step by step
+            return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
+        return replace(
+            result,
+            waypoints=short,
+            times=times,
+            energy_j=path_energy(self.scene, short),
+            diagnostics=None,
+            extra=extra,
+            planning_time_s=time.perf_counter() - started,
+        )
+
+    def _retime(self, waypoints: np.ndarray) -> np.ndarray:
+        """Waypoint times [s] with each segment flown at the field's speed at its start."""
+        stepper = PotentialFieldStepper(
+            self.scene, self.params, self.make_field(), None, np.random.default_rng(0)
+        )
+        times = [0.0]
+        for a, b in itertools.pairwise(waypoints):
+            ev = stepper.evaluator.evaluate(float(a[0]), float(a[1]), float(a[2]), times[-1])
+            force = _norm(_add(ev.f_att, _add(ev.f_rep1, ev.f_rep2)))
+            times.append(times[-1] + float(np.linalg.norm(b - a)) / stepper._speed(force))
+        return np.array(times)
