@@ -34,8 +34,8 @@ class VideoConfig:
             this rate of simulation time, so the video plays in real time.
         layout: ``"side-by-side"`` (chase camera left, overview right), ``"chase"`` or
             ``"overview"``.
-        path_width: Radius of the flown path drawn in the overview [m] (the planned
-            path is drawn thinner, translucent).
+        path_px: Width of the flown path drawn in the overview [px] (the planned path
+            is drawn thinner, translucent).
         marker_radius: Radius of the UAV marker drawn in the overview [m].
         max_path_points: Each drawn path is decimated to at most this many points.
     """
@@ -44,7 +44,7 @@ class VideoConfig:
     height: int = 480
     fps: int = 25
     layout: str = "side-by-side"
-    path_width: float = 0.6
+    path_px: float = 5.0
     marker_radius: float = 2.0
     max_path_points: int = 80
 
@@ -52,7 +52,7 @@ class VideoConfig:
         require(self.width >= 16 and self.height >= 16, "video: width and height must be >= 16")
         require(1 <= self.fps <= 240, "video: fps must be in [1, 240]")
         require(self.layout in CAMERA_LAYOUTS, f"video: layout must be one of {CAMERA_LAYOUTS}")
-        require(self.path_width > 0, "video: path_width must be > 0")
+        require(self.path_px > 0, "video: path_px must be > 0")
         require(self.max_path_points >= 2, "video: max_path_points must be >= 2")
 
     @property
@@ -87,7 +87,10 @@ def _decimate(points: np.ndarray, max_points: int) -> np.ndarray:
 
 
 def _add_polyline(scene: object, points: np.ndarray, rgba: np.ndarray, width: float) -> None:
-    """Append a polyline to an ``mjvScene`` as capsule connectors (as room allows)."""
+    """Append a polyline to an ``mjvScene`` as line connectors ``width`` pixels wide.
+
+    Lines render about twice as fast as capsules on Mesa's software rasteriser.
+    """
     import mujoco
 
     scn: mujoco.MjvScene = scene
@@ -95,9 +98,9 @@ def _add_polyline(scene: object, points: np.ndarray, rgba: np.ndarray, width: fl
         if scn.ngeom >= scn.maxgeom:
             return
         geom = scn.geoms[scn.ngeom]
-        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3),
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3),
                             np.zeros(9), rgba)
-        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, width, a, b)
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, width, a, b)
         scn.ngeom += 1
 
 
@@ -169,7 +172,7 @@ def render_video(
         if planned_path is not None and len(planned_path) > 1
         else None
     )
-    yellow = np.array([1.0, 0.8, 0.0, 0.6], dtype=np.float32)
+    yellow = np.array([1.0, 0.8, 0.0, 0.8], dtype=np.float32)
     blue = np.array([0.1, 0.45, 1.0, 1.0], dtype=np.float32)
     try:
         with mediapy.VideoWriter(tmp, shape=cfg.frame_size, fps=cfg.fps) as writer:
@@ -186,9 +189,9 @@ def render_video(
                     renderer.update_scene(data, camera=camera)
                     if camera == OVERVIEW_CAMERA:  # the chase camera flies on the path
                         if planned is not None:
-                            _add_polyline(renderer.scene, planned, yellow, 0.6 * cfg.path_width)
+                            _add_polyline(renderer.scene, planned, yellow, 0.6 * cfg.path_px)
                         if len(flown) > 1:
-                            _add_polyline(renderer.scene, flown, blue, cfg.path_width)
+                            _add_polyline(renderer.scene, flown, blue, cfg.path_px)
                         _add_marker(renderer.scene, log.position[row], blue, cfg.marker_radius)
                     tiles.append(renderer.render())
                 writer.add_image(np.concatenate(tiles, axis=1))

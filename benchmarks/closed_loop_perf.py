@@ -1,0 +1,108 @@
+"""Speed of the whole closed loop and of the offscreen video, on one core.
+
+1. Real-time factor of physics + PD + online APF-SA guidance (no rendering, no files):
+   ``apfsa_mj.runner.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` on the
+   120-tree forests and the paper's complex scenario; the figure is simulated flight
+   time over the wall time of the control loop (``metrics["real_time_factor"]``).
+2. Rendering speed of ``apfsa_mj.video.render_video`` at 640x480 per camera, for the
+   chase camera alone and for the default side-by-side layout (two renders a frame).
+3. The default ``apfsa-mj fly`` (demo scene, video included), end to end, in a
+   subprocess.
+
+Usage::
+
+    python benchmarks/closed_loop_perf.py [--scenes forest:0,forest:1,paper-complex]
+        [--skip-default]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from apfsa_mj.runner import FlightConfig, fly
+from apfsa_mj.scenarios import get_scene
+from apfsa_mj.simulation import Simulation
+from apfsa_mj.video import VideoConfig, render_video
+
+
+def pin_to_one_core() -> str:
+    """Run on a single CPU; return which one."""
+    if hasattr(os, "sched_setaffinity"):
+        cpu = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+        return f"cpu {cpu}"
+    return "unpinned"
+
+
+def loop_speed(names: list[str]) -> None:
+    print("closed loop (physics 200 Hz + PD 100 Hz + APF-SA guidance 25 Hz, no rendering)")
+    print(f"{'scene':<16} {'reached':>7} {'sim s':>7} {'loop wall s':>11} {'RTF':>7}")
+    rtfs = []
+    for name in names:
+        m = fly(get_scene(name), "apfsa", config=FlightConfig(mode="guide"), video=False).metrics
+        rtfs.append(m["real_time_factor"])
+        print(f"{name:<16} {m['reached']!s:>7} {m['sim_time_s']:7.1f} "
+              f"{m['loop_wall_time_s']:11.3f} {m['real_time_factor']:7.0f}")
+    print(f"median real-time factor: {float(np.median(rtfs)):.0f}x\n")
+
+
+def render_speed() -> None:
+    scene = get_scene("forest:0")
+    result = fly(scene, "apfsa", config=FlightConfig(mode="guide"), video=False)
+    sim = Simulation.from_scene(scene)
+    print("video rendering (120-tree forest:0, 640x480 per camera, offsamples=0, shadowsize=0)")
+    with tempfile.TemporaryDirectory() as tmp:
+        for layout in ("chase", "overview", "side-by-side"):
+            cfg = VideoConfig(layout=layout)
+            t0 = time.perf_counter()
+            frames = [0]
+
+            def count(done: int, total: int) -> None:
+                frames[0] = done
+
+            render_video(sim.model, result.log, Path(tmp) / f"{layout}.mp4", cfg,
+                         mover_mocap_ids=sim.mover_mocap_ids,
+                         planned_path=result.plan.waypoints, progress=count)
+            wall = time.perf_counter() - t0
+            size = f"{cfg.frame_size[1]}x{cfg.frame_size[0]}"
+            print(f"{layout:<13} {size:>9}: {frames[0]} frames in {wall:5.1f} s = "
+                  f"{frames[0] / wall:5.1f} frames/s (encoding included)")
+    print()
+
+
+def default_fly() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-m", "apfsa_mj", "fly", "--out", str(Path(tmp) / "run")],
+            capture_output=True, text=True, check=False,
+        )
+        wall = time.perf_counter() - t0
+    print("default `apfsa-mj fly` (demo scene, side-by-side video):")
+    print(proc.stdout.strip())
+    print(f"exit {proc.returncode}, {wall:.1f} s wall in all")
+
+
+def main() -> None:
+    """Print the figures."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", default="forest:0,forest:1,forest:2,paper-complex,demo")
+    parser.add_argument("--skip-default", action="store_true")
+    args = parser.parse_args()
+    print(f"pinned to {pin_to_one_core()}\n")
+    loop_speed(args.scenes.split(","))
+    render_speed()
+    if not args.skip_default:
+        default_fly()
+
+
+if __name__ == "__main__":
+    main()
