@@ -30,7 +30,7 @@ import numpy as np
 from apfsa_mj.runner import FlightConfig, fly
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.simulation import Simulation
-from apfsa_mj.video import VideoConfig, render_video
+from apfsa_mj.video import VideoConfig, frame_indices, render_video
 
 
 def pin_to_one_core() -> str:
@@ -63,15 +63,12 @@ def render_speed() -> None:
         for layout in ("chase", "overview", "side-by-side"):
             cfg = VideoConfig(layout=layout)
             t0 = time.perf_counter()
-            frames = [0]
-
-            def count(done: int, total: int) -> None:
-                frames[0] = done
-
-            render_video(sim.model, result.log, Path(tmp) / f"{layout}.mp4", cfg,
-                         mover_mocap_ids=sim.mover_mocap_ids,
-                         planned_path=result.plan.waypoints, progress=count)
+            path = render_video(sim.model, result.log, Path(tmp) / f"{layout}.mp4", cfg,
+                                mover_mocap_ids=sim.mover_mocap_ids,
+                                planned_path=result.plan.waypoints)
             wall = time.perf_counter() - t0
+            frames = [len(frame_indices(result.log.t, cfg.fps))]
+            del path
             size = f"{cfg.frame_size[1]}x{cfg.frame_size[0]}"
             print(f"{layout:<13} {size:>9}: {frames[0]} frames in {wall:5.1f} s = "
                   f"{frames[0] / wall:5.1f} frames/s (encoding included)")
