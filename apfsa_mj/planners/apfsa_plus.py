@@ -546,6 +546,7 @@ class ApfsaPlusPlanner(ApfsaPlanner):
 
     def __init__(self, scene: Scene, params: ApfsaPlusParams | None = None) -> None:
         super().__init__(scene, params if params is not None else ApfsaPlusParams())
+        self._last_stepper: ApfsaPlusStepper | None = None
 
     def make_escape(self) -> AdaptiveAnnealingEscape:
         """Return a fresh annealing escape with an empty tabu list."""
@@ -559,20 +560,35 @@ class ApfsaPlusPlanner(ApfsaPlanner):
 
     def stepper(self, seed: int = 0) -> ApfsaPlusStepper:
         """Return a fresh APF-SA+ stepper for online guidance, its RNG seeded by ``seed``."""
-        return ApfsaPlusStepper(
+        stepper = ApfsaPlusStepper(
             self.scene, self.params, self.make_field(), self.make_escape(),
             np.random.default_rng(seed),
         )
+        self._last_stepper = stepper
+        return stepper
 
     def plan(self, seed: int = 0) -> PlanResult:
         """Step until a terminal status, then (with ``smooth``) shorten the flown track.
 
-        The same scene, parameters and seed give the identical path.
+        The same scene, parameters and seed give the identical path. ``extra`` adds to
+        APF-SA's: ``flown_length_m`` (the track before shortening), ``hints`` (routes
+        planned), ``hint_searches`` and ``hint_expansions`` (grid A* runs and their
+        expansions), ``traps`` (trap points in the tabu list) and, after a success,
+        ``smoothed`` (whether the shortened path passed the exact check and is returned).
         """
         started = time.perf_counter()
         result = super().plan(seed)
+        stepper = self._last_stepper
+        if stepper is None:  # pragma: no cover - plan() builds it through stepper()
+            raise RuntimeError("the planner's stepper was not built")
         extra = dict(result.extra)
-        extra["flown_length_m"] = result.length_m
+        extra.update(
+            flown_length_m=result.length_m,
+            hints=stepper.hints,
+            hint_searches=stepper.hint_searches,
+            hint_expansions=stepper.hint_expansions,
+            traps=len(stepper.escape_strategy.minima),
+        )
         if not (self.params.smooth and result.success and len(result.waypoints) > 2):
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         p = self.params
