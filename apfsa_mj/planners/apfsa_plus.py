@@ -100,12 +100,18 @@ class ApfsaPlusParams(ApfsaParams):
         hint_expansions: A* expansions per grid search (>= 1).
         hint_3d: Search the whole 3D box when the slices have no route.
         lookahead: Distance [m] of the carrot ahead of the UAV along the route (> ds).
+        join_candidates: Route vertices tried when joining the first route of a plan
+            (the whole path's, from the start) from the trap point (>= 1).
         route_deviation: Farther than this [m] from its route the UAV plans a new one.
         max_hints: Most routes planned in one flight (>= 1).
         smooth: Shorten the flown track in :meth:`ApfsaPlusPlanner.plan`.
         smooth_margin: Clearance [m] every shortened segment keeps (>= 0).
         smooth_sweeps: Sweeps pulling vertices towards their neighbours' chord (>= 0).
         smooth_bisections: Bisection steps of one pull (>= 1).
+        smooth_probes: Later waypoints probed, from the end back, for each kept one
+            before the greedy shortcut gallops on (>= 1).
+        smooth_rounds: Rounds of corner cutting (each vertex replaced by two points on
+            its segments), each followed by pull sweeps (>= 0).
 
     """
 
@@ -124,12 +130,15 @@ class ApfsaPlusParams(ApfsaParams):
     hint_expansions: int = 200_000
     hint_3d: bool = True
     lookahead: float = 6.0
+    join_candidates: int = 400
     route_deviation: float = 8.0
     max_hints: int = 20
     smooth: bool = True
     smooth_margin: float = 0.05
     smooth_sweeps: int = 3
     smooth_bisections: int = 8
+    smooth_probes: int = 32
+    smooth_rounds: int = 2
 
     def __post_init__(self) -> None:
         """Check every value's range (APF-SA's first)."""
@@ -153,10 +162,13 @@ class ApfsaPlusParams(ApfsaParams):
         require(
             self.lookahead > self.ds, f"lookahead = {self.lookahead} must be > ds = {self.ds}"
         )
+        require(self.join_candidates >= 1, f"join_candidates = {self.join_candidates} must be >= 1")
         require(self.route_deviation > 0.0, f"route_deviation = {self.route_deviation} must be > 0")
         require(self.max_hints >= 1, f"max_hints = {self.max_hints} must be >= 1")
         require(self.smooth_margin >= 0.0, f"smooth_margin = {self.smooth_margin} must be >= 0")
         require(self.smooth_sweeps >= 0, f"smooth_sweeps = {self.smooth_sweeps} must be >= 0")
+        require(self.smooth_rounds >= 0, f"smooth_rounds = {self.smooth_rounds} must be >= 0")
+        require(self.smooth_probes >= 1, f"smooth_probes = {self.smooth_probes} must be >= 1")
         require(
             self.smooth_bisections >= 1,
             f"smooth_bisections = {self.smooth_bisections} must be >= 1",
@@ -184,6 +196,11 @@ class ApfsaPlusStepper(PotentialFieldStepper):
         field: The paper's modified field.
         escape: The annealing escape with memory.
         rng: Random generator (used by the annealing only).
+        origin: Where the path began [m], for offline planning: the first route is then
+            the grid's best route from ``origin`` (the homotopy class of the whole path,
+            which the shortening in :meth:`ApfsaPlusPlanner.plan` keeps), joined from
+            the UAV. None (online guidance): routes start at the UAV (the shortest way
+            on from where it is).
 
     """
 
@@ -197,8 +214,10 @@ class ApfsaPlusStepper(PotentialFieldStepper):
         field: PotentialField,
         escape: AdaptiveAnnealingEscape,
         rng: np.random.Generator,
+        origin: Vec3 | None = None,
     ) -> None:
         super().__init__(scene, params, field, escape, rng)
+        self.origin = origin
         self.index: ClearanceIndex = clearance_index(scene)
         self.route: Route | None = None
         self.hints = 0
@@ -265,8 +284,23 @@ class ApfsaPlusStepper(PotentialFieldStepper):
             for cell in cells:
                 if z is None and cell != p.hint_cell:
                     continue  # the 3D search runs on the coarse grid only
+                grid = self._grid(cell, z)
+                if self.origin is not None and self.hints == 1:
+                    whole = grid_route(
+                        self.scene, self.index, grid, goal, np.array(self.origin),
+                        p.hint_margin, p.hint_clearance, p.hint_weight, p.hint_expansions,
+                    )
+                    self.hint_searches += 1
+                    self.hint_expansions += whole.expansions
+                    if whole.points is None:
+                        if whole.reason == HINT_BUDGET:
+                            reason = HINT_BUDGET
+                        continue  # the UAV came from the origin: no route from it either
+                    joined = self._join(whole.points[::-1], here)
+                    if joined is not None:
+                        return joined
                 search = grid_route(
-                    self.scene, self.index, self._grid(cell, z), goal, start, p.hint_margin,
+                    self.scene, self.index, grid, goal, start, p.hint_margin,
                     p.hint_clearance, p.hint_weight, p.hint_expansions,
                 )
                 self.hint_searches += 1
@@ -276,6 +310,24 @@ class ApfsaPlusStepper(PotentialFieldStepper):
                 if search.reason == HINT_BUDGET:
                     reason = HINT_BUDGET
         self.failure = reason
+        return None
+
+    def _join(self, points: np.ndarray, here: Vec3) -> Route | None:
+        """The UAV's way onto a route from the origin: ``[here, p_i, ..., goal]``.
+
+        ``p_i`` is the route vertex minimising ``|here - p_i|`` plus the route length
+        from ``p_i`` on, among the ``join_candidates`` cheapest ones that ``here`` sees
+        in a straight segment with clearance ``hint_margin``; None when it sees none.
+        """
+        p = self.params
+        seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        remaining = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
+        cost = np.linalg.norm(points - np.array(here), axis=1) + remaining
+        for i in np.argsort(cost, kind="stable")[: p.join_candidates]:
+            q = points[i]
+            if self.index.segment_is_free_xyz(*here, float(q[0]), float(q[1]), float(q[2]),
+                                              p.hint_margin):
+                return Route(np.vstack([np.array(here), points[i:]]))
         return None
 
     def _along_route(
@@ -432,13 +484,26 @@ def _free(index: ClearanceIndex, a: np.ndarray, b: np.ndarray, margin: float) ->
     )
 
 
-def _shortcut(path: np.ndarray, index: ClearanceIndex, margin: float) -> list[np.ndarray]:
-    """Join each kept waypoint to the farthest later one found visible (gallop, bisect)."""
+def _shortcut(
+    path: np.ndarray, index: ClearanceIndex, margin: float, probes: int
+) -> list[np.ndarray]:
+    """Join each kept waypoint to the farthest later one found visible.
+
+    From waypoint ``i`` the search first probes up to ``probes`` later waypoints evenly
+    spread from the last one back (a track that doubles back, as after an escape, is
+    not visible in order), then gallops and bisects from the farther of the probe found
+    and ``i + 1`` (consecutive waypoints are a checked step of the flight).
+    """
     out = [path[0]]
     i = 0
     last = len(path) - 1
     while i < last:
-        good = i + 1  # consecutive waypoints are a checked step of the flight
+        good = i + 1
+        stride = max(1, (last - good) // probes)
+        for j in range(last, good, -stride):
+            if _free(index, path[i], path[j], margin):
+                good = j
+                break
         step = 1
         bad = -1
         while True:
@@ -505,8 +570,52 @@ def _pull(
     return gained
 
 
+def _cut_corners(
+    pts: list[np.ndarray], index: ClearanceIndex, margin: float, bisections: int
+) -> None:
+    """Replace each interior vertex ``v`` by two points on its segments (corner cutting).
+
+    The points are at the same distance ``s`` from ``v`` along ``v -> a`` and
+    ``v -> b``, ``s`` the largest found by bisection (at most half the shorter segment)
+    for which the segment between them is free; it is shorter than the corner.
+    """
+    out = [pts[0]]
+    for k in range(1, len(pts) - 1):
+        a, v, b = out[-1], pts[k], pts[k + 1]
+        ua, ub = a - v, b - v
+        la, lb = float(np.linalg.norm(ua)), float(np.linalg.norm(ub))
+        if la == 0.0 or lb == 0.0:
+            out.append(v)
+            continue
+        ua, ub = ua / la, ub / lb
+        cap = 0.5 * min(la, lb)
+        if _free(index, v + cap * ua, v + cap * ub, margin):
+            out += [v + cap * ua, v + cap * ub]
+            continue
+        lo, hi = 0.0, cap
+        for _ in range(bisections):
+            mid = 0.5 * (lo + hi)
+            if _free(index, v + mid * ua, v + mid * ub, margin):
+                lo = mid
+            else:
+                hi = mid
+        out += [v + lo * ua, v + lo * ub] if lo > 0.0 else [v]
+    out.append(pts[-1])
+    pts[:] = out
+
+
+def _length(pts: list[np.ndarray]) -> float:
+    return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(pts)))
+
+
 def smooth_path(
-    scene: Scene, waypoints: np.ndarray, margin: float, sweeps: int, bisections: int
+    scene: Scene,
+    waypoints: np.ndarray,
+    margin: float,
+    sweeps: int,
+    bisections: int,
+    probes: int = 32,
+    rounds: int = 2,
 ) -> np.ndarray:
     """Shorten a collision-free polyline against the static obstacles (module docstring).
 
@@ -516,6 +625,9 @@ def smooth_path(
         margin: Clearance [m] every new segment keeps.
         sweeps: Most pull sweeps (stopping early when one gains less than 1 mm).
         bisections: Bisection steps of one pull.
+        probes: Later waypoints probed from each kept one before galloping (>= 1).
+        rounds: Rounds of corner cutting, each followed by pull sweeps (>= 0); a round
+            that gains less than 1 mm ends them.
 
     Returns:
         The shortened polyline, same first and last point, shape (M, 3), M <= N.
@@ -525,9 +637,15 @@ def smooth_path(
     w = np.asarray(waypoints, dtype=float)
     if len(w) < 3:
         return w.copy()
-    pts = _shortcut(w, index, margin)
-    for _ in range(sweeps):
-        if _pull(pts, index, margin, bisections) < 1e-3:
+    pts = _shortcut(w, index, margin, probes)
+    for round_no in range(rounds + 1):
+        before = _length(pts)
+        if round_no > 0:
+            _cut_corners(pts, index, margin, bisections)
+        for _ in range(sweeps):
+            if _pull(pts, index, margin, bisections) < 1e-3:
+                break
+        if round_no > 0 and before - _length(pts) < 1e-3:
             break
     return np.array(pts)
 
@@ -547,6 +665,7 @@ class ApfsaPlusPlanner(ApfsaPlanner):
     def __init__(self, scene: Scene, params: ApfsaPlusParams | None = None) -> None:
         super().__init__(scene, params if params is not None else ApfsaPlusParams())
         self._last_stepper: ApfsaPlusStepper | None = None
+        self._planning = False
 
     def make_escape(self) -> AdaptiveAnnealingEscape:
         """Return a fresh annealing escape with an empty tabu list."""
@@ -559,10 +678,16 @@ class ApfsaPlusPlanner(ApfsaPlanner):
         )
 
     def stepper(self, seed: int = 0) -> ApfsaPlusStepper:
-        """Return a fresh APF-SA+ stepper for online guidance, its RNG seeded by ``seed``."""
+        """Return a fresh APF-SA+ stepper for online guidance, its RNG seeded by ``seed``.
+
+        Inside :meth:`plan` the stepper plans its first route for the whole path from
+        the scene's start (see :class:`ApfsaPlusStepper`'s ``origin``).
+        """
+        s = self.scene.start
+        origin = (float(s[0]), float(s[1]), float(s[2])) if self._planning else None
         stepper = ApfsaPlusStepper(
             self.scene, self.params, self.make_field(), self.make_escape(),
-            np.random.default_rng(seed),
+            np.random.default_rng(seed), origin,
         )
         self._last_stepper = stepper
         return stepper
@@ -577,7 +702,11 @@ class ApfsaPlusPlanner(ApfsaPlanner):
         ``smoothed`` (whether the shortened path passed the exact check and is returned).
         """
         started = time.perf_counter()
-        result = super().plan(seed)
+        self._planning = True
+        try:
+            result = super().plan(seed)
+        finally:
+            self._planning = False
         stepper = self._last_stepper
         if stepper is None:  # pragma: no cover - plan() builds it through stepper()
             raise RuntimeError("the planner's stepper was not built")
@@ -593,7 +722,7 @@ class ApfsaPlusPlanner(ApfsaPlanner):
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         p = self.params
         short = smooth_path(self.scene, result.waypoints, p.smooth_margin, p.smooth_sweeps,
-                            p.smooth_bisections)
+                            p.smooth_bisections, p.smooth_probes, p.smooth_rounds)
         times = self._retime(short)
         check = check_path(self.scene, short, times)
         extra["smoothed"] = bool(check.ok)
