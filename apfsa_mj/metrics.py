@@ -77,6 +77,7 @@ def flight_metrics(
     loop_wall_s: float,
     total_wall_s: float,
     overrides: dict[str, Any],
+    disturbance_effects: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Assemble ``metrics.json``.
 
@@ -95,6 +96,10 @@ def flight_metrics(
         loop_wall_s: Wall time of the control loop [s].
         total_wall_s: Wall time of planning plus flight [s].
         overrides: Planner overrides given by the caller.
+        disturbance_effects: What the disturbances did (largest wind force, mean air
+            speed, RMS position error seen, nominal and true mass), reported as
+            ``disturbances``; the configured disturbances (``scene.disturbances``) are
+            reported in ``configuration.disturbances``.
 
     Returns:
         A JSON-ready dict.
@@ -153,6 +158,10 @@ def flight_metrics(
         "real_time_factor": sim_time / loop_wall_s if loop_wall_s > 0 else None,
         "control_steps": len(t),
         "divergence": divergence or None,
+        "disturbances": {
+            "summary": scene.disturbances.describe(),
+            **(disturbance_effects or {}),
+        },
         "seed": int(seed),
         "scene": scene.name,
         "planner": planner,
@@ -160,6 +169,7 @@ def flight_metrics(
             "flight": dataclasses.asdict(config),
             "planner_params": dataclasses.asdict(params),
             "planner_overrides": overrides,
+            "disturbances": scene.disturbances.to_dict(),
         },
         "versions": _versions(),
     }

@@ -25,6 +25,12 @@ diverged``             a MuJoCo warning or a non-finite state
 Every run returns a :class:`FlightResult` with the log and the metrics; with an output
 folder it also writes ``metrics.json``, ``trajectory.csv``, ``run.rrd``, ``video.mp4``,
 ``plan.json`` and ``scene.json`` (see :func:`write_outputs`).
+
+The scene's disturbances (:mod:`apfsa_mj.disturbances`) are part of the flight: the
+vehicle faults are built into the simulated vehicle, the wind's drag is applied every
+control step from the UAV's true velocity, and the guidance and the controller see only
+the noisy state. The end reasons, the contact and no-fly flags, the log and the metrics'
+clearances use the true state. Everything random is seeded by ``seed``.
 """
 
 from __future__ import annotations
@@ -39,7 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from apfsa_mj.config import require
+from apfsa_mj.config import apply_overrides, require
+from apfsa_mj.disturbances import DisturbanceGenerator
 from apfsa_mj.flight_log import FlightLog, FlightRecorder
 from apfsa_mj.guidance import FieldGuidance, Guidance, GuidanceConfig, TrackGuidance
 from apfsa_mj.planners import get_spec, make_planner
@@ -262,6 +269,18 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
     return view
 
 
+def scene_flight_config(scene: Scene, base: FlightConfig | None = None) -> FlightConfig:
+    """``base`` (default ``FlightConfig()``) with the scene's ``"flight"`` section applied.
+
+    Raises:
+        ConfigError: For a setting the flight does not have or a value it rejects.
+    """
+    config = base or FlightConfig()
+    if not scene.flight_overrides:
+        return config
+    return apply_overrides(config, scene.flight_overrides, "flight")
+
+
 def check_mode(planner_name: str, mode: str) -> None:
     """Raise ConfigError when ``mode="guide"`` is asked of a non-reactive planner."""
     spec = get_spec(planner_name)
@@ -292,8 +311,11 @@ def fly(
     Args:
         scene: The scene.
         planner: Registered planner name.
-        seed: Seed of the planner (and of everything random in the run).
-        config: Flight settings (``FlightConfig()`` by default).
+        seed: Seed of the planner and of everything random in the run (the gusts and
+            the sensor noise of ``scene.disturbances``).
+        config: Flight settings; None is ``FlightConfig()`` with the scene's
+            ``"flight"`` section applied (:func:`scene_flight_config`). A given config is
+            used as it is.
         overrides: Planner parameter overrides.
         plan: A plan computed earlier (skips planning); must be for this scene (and
             its safety margin).
@@ -315,17 +337,47 @@ def fly(
         ConfigError: For bad settings or overrides, or ``mode="guide"`` with a planner
             that cannot guide online.
     """
+    from apfsa_mj.simulation import captured_warnings
+
+    with captured_warnings() as warnings:
+        return _fly(scene, planner, seed=seed, config=config, overrides=overrides, plan=plan,
+                    out_dir=out_dir, video=video, video_config=video_config,
+                    progress=progress, stop_requests=stop_requests,
+                    video_progress=video_progress, warnings=warnings)
+
+
+def _fly(
+    scene: Scene,
+    planner: str,
+    *,
+    seed: int,
+    config: FlightConfig | None,
+    overrides: Mapping[str, Any] | None,
+    plan: PlanResult | None,
+    out_dir: str | Path | None,
+    video: bool,
+    video_config: VideoConfig | None,
+    progress: Callable[[Progress], None] | None,
+    stop_requests: Callable[[], int] | None,
+    video_progress: Callable[[int, int], None] | None,
+    warnings: list[str],
+) -> FlightResult:
+    """:func:`fly`, with MuJoCo's warning texts collected in ``warnings``."""
     from apfsa_mj.metrics import flight_metrics
     from apfsa_mj.simulation import Simulation
     from apfsa_mj.world import WorldConfig
 
-    cfg = config or FlightConfig()
+    cfg = config if config is not None else scene_flight_config(scene)
     check_mode(planner, cfg.mode)
     wall_start = time.perf_counter()
     planning_scene = planning_view(scene, cfg)
     if plan is None:
         plan = make_planner(planner, planning_scene, overrides).plan(seed)
-    sim = Simulation.from_scene(scene, WorldConfig(timestep=cfg.timestep))
+    disturbances = scene.disturbances
+    sim = Simulation.from_scene(scene, WorldConfig(timestep=cfg.timestep), disturbances)
+    generator = DisturbanceGenerator(disturbances, seed, dt=1.0 / cfg.control_rate_hz)
+    noisy = generator.noise_active
+    windy = generator.wind_active
     start = scene.start_array
     to_goal = scene.goal_array - start
     yaw = math.atan2(float(to_goal[1]), float(to_goal[0]))
@@ -355,11 +407,13 @@ def fly(
     sim_start = sim.time
     loop_start = time.perf_counter()
     state = sim.state_flat()
+    control_fault = ""
     while end_reason is None:
         pos = state[0:3]
         t = sim.time
+        seen = generator.measure(state) if noisy else state  # what guidance and PD see
         if k % n_guid == 0:
-            g = guidance.update(np.array(pos), np.array(state[7:10]), t)
+            g = guidance.update(np.array(seen[0:3]), np.array(seen[7:10]), t)
             recorder.guidance_tick(t, g.attractive, g.repulsive, g.resultant, g.temperature,
                                    g.escape)
             ref_tick, ref_v, ref_yaw = g.position.tolist(), g.velocity.tolist(), g.yaw
@@ -369,8 +423,14 @@ def fly(
         else:  # the reference moves on with its velocity between guidance ticks
             lag = t - t_tick
             ref_p = [p + v * lag for p, v in zip(ref_tick, ref_v, strict=True)]
-        ctrl = controller.update_flat(state, ref_p, ref_v, ref_yaw)
-        sim.set_motors(ctrl)
+        ctrl = controller.update_flat(seen, ref_p, ref_v, ref_yaw)
+        try:
+            sim.set_motors(ctrl)
+        except ValueError:  # a non-finite command: the loop has come apart
+            control_fault = f"non-finite motor command at t = {t:.3f} s"
+            end_reason = DIVERGED
+        if windy:
+            sim.set_wind_force(generator.wind_force(state[7:10]))
         recorder.control_step(
             t, pos, state[7:10], state[3:7], state[10:13], sim.motors, ref_p, ref_v,
             ref_yaw, flags, sim.mover_positions(), sim.qpos(),
@@ -410,8 +470,9 @@ def fly(
             progress(Progress(sim.time, time_limit, math.dist(p3, goal),
                               math.sqrt(sum(v * v for v in new_pos[7:10]))))
         state = new_pos
-        if end_reason is not None:
-            # Record the final state so the log ends where the run ended.
+        if end_reason is not None and math.isfinite(sum(state)):
+            # Record the final state so the log ends where the run ended (a non-finite
+            # state of a diverged run is left out: the log ends at the last finite one).
             recorder.control_step(
                 sim.time, state[0:3], state[7:10], state[3:7], state[10:13], sim.motors,
                 ref_p, ref_v, ref_yaw, flags, sim.mover_positions(), sim.qpos(),
@@ -432,11 +493,16 @@ def fly(
         end_reason=end_reason,
         counts=counts,
         rotor_power_w=power,
-        divergence=sim.divergence,
+        divergence=_divergence_text(sim.divergence or control_fault, warnings),
         sa_escapes=getattr(guidance, "escapes", 0),
         loop_wall_s=loop_wall,
         total_wall_s=time.perf_counter() - wall_start,
         overrides=dict(overrides or {}),
+        disturbance_effects={
+            **generator.stats(),
+            "nominal_mass_kg": sim.vehicle.mass,
+            "true_mass_kg": sim.true_mass,
+        },
     )
     result = FlightResult(metrics=metrics, log=log, plan=plan)
     if out_dir is not None:
@@ -446,6 +512,13 @@ def fly(
                       video_config=video_config, video_progress=video_progress,
                       stop_requests=stop_requests)
     return result
+
+
+def _divergence_text(reason: str, warnings: list[str]) -> str:
+    """The simulation's divergence reason with MuJoCo's first warning text, if any."""
+    if not reason or not warnings:
+        return reason
+    return f"{reason}: {warnings[0].strip()}"
 
 
 def _prop_radius(sim: Any) -> float:

@@ -19,7 +19,18 @@ The JSON format is shared with other tools, so its fields are read exactly as wr
 
 Unknown top-level keys are ignored. apfsa-mj adds optional sections of its own:
 ``"energy": {"w_per_m", "w_max"}`` (J/m, J; eq. 5 of the paper), ``"speed": {"min", "max"}``
-(m/s) and ``"planner": {NAME: {PARAM: value}}`` (overrides of planner parameters).
+(m/s), ``"planner": {NAME: {PARAM: value}}`` (overrides of planner parameters),
+``"flight": {"safety_margin_m": m}`` (flight settings; the clearance [m] that planning
+and guidance keep beyond ``uav_radius``) and the disturbances of a flight
+(:mod:`apfsa_mj.disturbances`; every field optional)::
+
+    "disturbances": {
+        "wind": {"mean": [wx, wy, wz], "gust": m/s, "correlation_time": s,
+                 "vertical_ratio": r, "drag_area": m^2, "air_density": kg/m^3},
+        "noise": {"position": m, "velocity": m/s, "attitude": rad, "rate": rad/s,
+                  "correlation_time": s},
+        "motor_faults": [{"motor": 0, "thrust_scale": 0.7}],
+        "payload": 0.2}
 """
 
 from __future__ import annotations
@@ -36,12 +47,20 @@ from typing import Any
 
 import numpy as np
 
-from apfsa_mj.exceptions import SceneError
+from apfsa_mj.constants import UAV_MOTORS
+from apfsa_mj.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
+from apfsa_mj.exceptions import ConfigError, SceneError
 from apfsa_mj.io import atomic_write_text
 
 Vec3 = tuple[float, float, float]
 
 MOTION_TYPES = ("sinusoid",)
+# Field names of apfsa-mj's own sections (the file format, not tunables).
+FLIGHT_FIELDS = ("safety_margin_m",)
+DISTURBANCE_FIELDS = ("wind", "noise", "motor_faults", "payload")
+WIND_FIELDS = ("mean", "gust", "correlation_time", "vertical_ratio", "drag_area", "air_density")
+NOISE_FIELDS = ("position", "velocity", "attitude", "rate", "correlation_time")
+MOTOR_FAULT_FIELDS = ("motor", "thrust_scale")
 
 
 @dataclass(frozen=True)
@@ -164,6 +183,9 @@ class Scene:
         energy: Energy model (eq. 5).
         speed: Speed limits.
         planner_overrides: ``{planner: {parameter: value}}`` from the scene file.
+        flight_overrides: ``{setting: value}`` of the flight (``"flight"`` section), e.g.
+            ``{"safety_margin_m": 0.5}``.
+        disturbances: Wind, sensor noise and vehicle faults of a flight.
     """
 
     bounds: tuple[Vec3, Vec3]
@@ -177,6 +199,8 @@ class Scene:
     energy: EnergyModel = field(default_factory=EnergyModel)
     speed: SpeedLimits = field(default_factory=SpeedLimits)
     planner_overrides: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    flight_overrides: Mapping[str, float] = field(default_factory=dict)
+    disturbances: Disturbances = field(default_factory=Disturbances.none)
 
     # --- numpy views for vectorised geometry (computed once) ---
     @cached_property
@@ -301,6 +325,10 @@ class Scene:
         }
         if self.planner_overrides:
             out["planner"] = {k: dict(v) for k, v in self.planner_overrides.items()}
+        if self.flight_overrides:
+            out["flight"] = dict(self.flight_overrides)
+        if self.disturbances != Disturbances.none():
+            out["disturbances"] = self.disturbances.to_dict()
         return out
 
 
@@ -380,6 +408,100 @@ def _own_section(
         if name not in allowed:
             raise SceneError(f"{key}.{name}", f"unknown field (allowed: {', '.join(allowed)})")
     return section
+
+
+def _non_negative(value: Any, path: str) -> float:
+    number = _number(value, path)
+    if number < 0.0:
+        raise SceneError(path, f"{_fmt(value)} must be >= 0")
+    return number
+
+
+def _fields(value: Any, path: str, allowed: Sequence[str]) -> Mapping[str, Any]:
+    """``value`` as an object whose keys are all in ``allowed``."""
+    obj = _object(value, path)
+    for name in obj:
+        if name not in allowed:
+            raise SceneError(f"{path}.{name}", f"unknown field (allowed: {', '.join(allowed)})")
+    return obj
+
+
+def _parse_wind(raw: Any, path: str) -> WindConfig:
+    obj = _fields(raw, path, WIND_FIELDS)
+    d = WindConfig()
+    return WindConfig(
+        mean=_vec3(obj["mean"], f"{path}.mean") if "mean" in obj else d.mean,
+        gust=_non_negative(obj.get("gust", d.gust), f"{path}.gust"),
+        correlation_time=_positive(
+            obj.get("correlation_time", d.correlation_time), f"{path}.correlation_time"
+        ),
+        vertical_ratio=_non_negative(
+            obj.get("vertical_ratio", d.vertical_ratio), f"{path}.vertical_ratio"
+        ),
+        drag_area=_positive(obj.get("drag_area", d.drag_area), f"{path}.drag_area"),
+        air_density=_positive(obj.get("air_density", d.air_density), f"{path}.air_density"),
+    )
+
+
+def _parse_noise(raw: Any, path: str) -> SensorNoiseConfig:
+    obj = _fields(raw, path, NOISE_FIELDS)
+    return SensorNoiseConfig(
+        **{name: _non_negative(obj.get(name, 0.0), f"{path}.{name}") for name in NOISE_FIELDS}
+    )
+
+
+def _parse_motor_faults(raw: Any, path: str) -> tuple[MotorFault, ...]:
+    if not isinstance(raw, list):
+        raise SceneError(path, f"{_fmt(raw)} must be a list")
+    faults: list[MotorFault] = []
+    for i, item in enumerate(raw):
+        ipath = f"{path}[{i}]"
+        obj = _fields(item, ipath, MOTOR_FAULT_FIELDS)
+        raw_motor = _require(obj, "motor", ipath)
+        motor = _number(raw_motor, f"{ipath}.motor")
+        if not motor.is_integer() or not 0 <= motor < len(UAV_MOTORS):
+            raise SceneError(
+                f"{ipath}.motor",
+                f"{_fmt(raw_motor)} must be a motor index 0..{len(UAV_MOTORS) - 1}",
+            )
+        if any(f.motor == int(motor) for f in faults):
+            raise SceneError(f"{ipath}.motor", f"motor {int(motor)} has a fault already")
+        scale = _number(_require(obj, "thrust_scale", ipath), f"{ipath}.thrust_scale")
+        if not 0.0 <= scale <= 1.0:
+            raise SceneError(f"{ipath}.thrust_scale", f"{_fmt(obj['thrust_scale'])} must be "
+                             "in [0, 1]")
+        faults.append(MotorFault(motor=int(motor), thrust_scale=scale))
+    return tuple(faults)
+
+
+def _parse_disturbances(raw: Any, path: str = "disturbances") -> Disturbances:
+    """Validate the ``"disturbances"`` section (every part optional)."""
+    obj = _fields(raw, path, DISTURBANCE_FIELDS)
+    wind = _parse_wind(obj["wind"], f"{path}.wind") if "wind" in obj else WindConfig()
+    noise = _parse_noise(obj["noise"], f"{path}.noise") if "noise" in obj else SensorNoiseConfig()
+    faults = (
+        _parse_motor_faults(obj["motor_faults"], f"{path}.motor_faults")
+        if "motor_faults" in obj
+        else ()
+    )
+    payload = _number(obj.get("payload", 0.0), f"{path}.payload")
+    if payload <= -1.0:
+        raise SceneError(f"{path}.payload", f"{_fmt(obj['payload'])} must be > -1 "
+                         "(a fraction of the mass; the mass stays positive)")
+    try:
+        return Disturbances(wind=wind, noise=noise, motor_faults=faults,
+                            payload_mass_error=payload)
+    except ConfigError as err:  # pragma: no cover - the checks above come first
+        raise SceneError(path, str(err)) from None
+
+
+def disturbances_from_dict(data: Any) -> Disturbances:
+    """Validate a ``"disturbances"`` section on its own (e.g. from a separate file).
+
+    Raises:
+        SceneError: Naming the field path, e.g. ``disturbances.wind.gust: -1.0 must be >= 0``.
+    """
+    return _parse_disturbances(data)
 
 
 def _parse_cylinder(raw: Any, path: str) -> Cylinder:
@@ -522,6 +644,15 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
                 for key, value in _object(params, ppath).items()
             }
 
+    flight: dict[str, float] = {}
+    section = _own_section(data, "flight", FLIGHT_FIELDS)
+    if section is not None:
+        flight = {key: _non_negative(value, f"flight.{key}") for key, value in section.items()}
+    disturbances = (
+        _parse_disturbances(data["disturbances"]) if "disturbances" in data
+        else Disturbances.none()
+    )
+
     scene = Scene(
         bounds=(lo, hi),
         uav_radius=uav_radius,
@@ -534,6 +665,8 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
         energy=energy,
         speed=speed,
         planner_overrides=overrides,
+        flight_overrides=flight,
+        disturbances=disturbances,
     )
     _check_free(scene, scene.start_array, "start")
     _check_free(scene, scene.goal_array, "goal")

@@ -26,19 +26,29 @@ A simulation *diverges* when a MuJoCo warning counter (``data.warning[i].number`
 increases or the state becomes non-finite. :meth:`Simulation.step` then reports
 ``diverged`` and does nothing more: the state is kept as it was (the world disables
 MuJoCo's automatic reset), so that a caller can end the run and save what ran.
+
+Disturbances (:mod:`apfsa_mj.disturbances`) act inside the simulation, unknown to the
+controller: :attr:`Simulation.vehicle` holds the *nominal* parameters read from the
+model before the faults are applied to a private copy of it (a weakened motor's gear
+scaled by its ``thrust_scale``; the UAV's mass and inertia scaled by
+``1 + payload_mass_error``), and :meth:`Simulation.set_wind_force` applies the wind's
+drag through ``data.xfrc_applied`` at the UAV's centre of mass.
 """
 
 from __future__ import annotations
 
+import copy
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
 from apfsa_mj import constants
 from apfsa_mj._mujoco import mujoco
-from apfsa_mj.exceptions import SimulationError
+from apfsa_mj.disturbances import Disturbances
+from apfsa_mj.exceptions import ConfigError, SimulationError
 from apfsa_mj.scene import Scene
 from apfsa_mj.world import World, WorldConfig, build_world, uav_name
 from controllers.vehicle import VehicleParams, VehicleState
@@ -47,8 +57,27 @@ __all__ = [
     "Simulation",
     "StepStatus",
     "ViolationCounts",
+    "captured_warnings",
     "vehicle_params",
 ]
+
+
+@contextmanager
+def captured_warnings() -> Iterator[list[str]]:
+    """Collect MuJoCo's warning texts in a list instead of printing and logging them.
+
+    By default MuJoCo prints a warning (e.g. ``Nan, Inf or huge value in QACC``) to the
+    terminal and appends it to ``MUJOCO_LOG.TXT`` in the working directory. Inside this
+    block it is only appended to the yielded list; the previous handler comes back at
+    the end. The handler is process-wide: use it around one flight at a time.
+    """
+    texts: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(texts.append)
+    try:
+        yield texts
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 @dataclass(frozen=True)
@@ -166,6 +195,34 @@ def _subtree_bodies(model: mujoco.MjModel, root: int) -> list[int]:
     return out
 
 
+def _apply_faults(model: mujoco.MjModel, disturbances: Disturbances) -> None:
+    """Build motor faults and the payload mass error into ``model`` (in place).
+
+    A weakened motor's gear (thrust and reaction torque per unit of command) is scaled
+    by its ``thrust_scale``; every body of the UAV gets ``1 + payload_mass_error`` times
+    its mass and inertia, and the derived constants (subtree masses) are recomputed.
+
+    Raises:
+        ConfigError: When a fault names a motor the vehicle does not have.
+    """
+    motors = constants.UAV_MOTORS
+    for fault in disturbances.motor_faults:
+        if fault.motor >= len(motors):
+            raise ConfigError(
+                f"disturbances.motor_faults: motor {fault.motor} does not exist "
+                f"(the vehicle has motors 0..{len(motors) - 1})"
+            )
+        act = model.actuator(uav_name(motors[fault.motor])).id
+        model.actuator_gear[act, :] *= fault.thrust_scale
+    factor = 1.0 + disturbances.payload_mass_error
+    if factor != 1.0:
+        root = model.body(uav_name(constants.UAV_BODY)).id
+        for body in _subtree_bodies(model, root):
+            model.body_mass[body] *= factor
+            model.body_inertia[body] *= factor
+        mujoco.mj_setConst(model, mujoco.MjData(model))
+
+
 def vehicle_params(model: mujoco.MjModel) -> VehicleParams:
     """Read the quadrotor's physical parameters from a compiled world model.
 
@@ -247,19 +304,32 @@ class Simulation:
     Args:
         world: The compiled world; its sensors must be the ones :mod:`apfsa_mj.world`
             creates (one per obstacle, named by :mod:`apfsa_mj.constants`).
+        disturbances: Vehicle faults to build into the simulated vehicle (motor
+            faults, payload mass error); the wind is applied by the caller through
+            :meth:`set_wind_force` and the noise never reaches the simulation. None:
+            the scene's.
 
     Raises:
         ValueError: When a sensor, actuator or quadrotor element is missing.
+        ConfigError: When a motor fault names a motor the vehicle does not have.
 
     """
 
-    def __init__(self, world: World) -> None:
+    def __init__(self, world: World, disturbances: Disturbances | None = None) -> None:
         self.world = world
         self.scene: Scene = world.scene
+        self.disturbances = (
+            world.scene.disturbances if disturbances is None else disturbances
+        )
         self.model: mujoco.MjModel = world.model
+        # The controller's vehicle: nominal, read before any fault is applied.
+        self.vehicle: VehicleParams = vehicle_params(self.model)
+        if self.disturbances.faults_active:
+            self.model = copy.deepcopy(world.model)  # the world's model stays nominal
+            _apply_faults(self.model, self.disturbances)
         self.data: mujoco.MjData = mujoco.MjData(self.model)
         model, scene = self.model, self.scene
-        self.vehicle: VehicleParams = vehicle_params(model)
+        self._body_id = int(model.body(uav_name(constants.UAV_BODY)).id)
 
         joint = model.joint(uav_name(constants.UAV_FREEJOINT))
         self._qadr = int(joint.qposadr[0])
@@ -307,6 +377,7 @@ class Simulation:
         self._qvel = data.qvel
         self._ctrl = data.ctrl
         self._mocap_pos = data.mocap_pos
+        self._xfrc = data.xfrc_applied
         self._warning_numbers = data.warning.number  # a live view
 
         self._tree_steps = np.zeros(n_tree, dtype=np.int64)
@@ -329,9 +400,27 @@ class Simulation:
         self.reset()
 
     @classmethod
-    def from_scene(cls, scene: Scene, config: WorldConfig | None = None) -> Simulation:
-        """Build the world of ``scene`` and wrap it."""
-        return cls(build_world(scene, config))
+    def from_scene(
+        cls,
+        scene: Scene,
+        config: WorldConfig | None = None,
+        disturbances: Disturbances | None = None,
+    ) -> Simulation:
+        """Build the world of ``scene`` and wrap it (faults: ``disturbances`` or the scene's)."""
+        return cls(build_world(scene, config), disturbances)
+
+    @property
+    def true_mass(self) -> float:
+        """Mass of the simulated vehicle [kg] (the nominal one times ``1 + payload error``)."""
+        return float(self.model.body_subtreemass[self._body_id])
+
+    def set_wind_force(self, force: Sequence[float]) -> None:
+        """Apply ``force`` [N] (world frame) at the UAV's centre of mass until changed.
+
+        It goes through ``data.xfrc_applied``; :meth:`reset` clears it. A non-finite
+        force is applied as given: the physics then diverges and :meth:`step` says so.
+        """
+        self._xfrc[self._body_id, 0:3] = force
 
     # ------------------------------------------------------------------ basic access
     @property

@@ -1,12 +1,21 @@
-"""``apfsa-mj fly``: fly a planner through a scene in MuJoCo and write the evidence."""
+"""``apfsa-mj fly``: fly a planner through a scene in MuJoCo and write the evidence.
+
+Every argument is checked, the scene built and the output folder created (and probed
+with a test write) before the flight starts, so a bad argument prints one line, exits
+with status 2 and leaves nothing behind. SIGINT (Ctrl-C) or SIGTERM ends the flight as
+``interrupted`` and writes the files of what ran (a second signal cuts the video short);
+the exit status is then 130 or 143.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import re
 import signal
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -20,6 +29,11 @@ from apfsa_mj.commands.common import (
     positive_float,
     positive_int,
 )
+from apfsa_mj.commands.disturbance_args import (
+    add_disturbance_arguments,
+    disturbances_from_args,
+    non_negative_float,
+)
 from apfsa_mj.config import apply_overrides, parse_assignments
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.planners import get_spec, planner_names
@@ -27,6 +41,7 @@ from apfsa_mj.scenarios import resolve_scene
 
 if TYPE_CHECKING:
     from apfsa_mj.runner import FlightConfig, Progress
+    from apfsa_mj.scene import Scene
 
 DEFAULT_SCENARIO = "demo"
 RECORDINGS = Path("recordings")
@@ -89,15 +104,18 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "scene"
 
 
-def _flight_config(args: argparse.Namespace) -> FlightConfig:
-    from apfsa_mj.runner import FlightConfig
+def _flight_config(args: argparse.Namespace, scene: Scene) -> FlightConfig:
+    """FlightConfig(), then the scene's "flight" section, then the flags."""
+    from apfsa_mj.runner import FlightConfig, scene_flight_config
 
     overrides: dict[str, object] = {"mode": args.mode}
     for name in ("control_rate_hz", "guidance_rate_hz", "time_limit_s", "timestep"):
         value = getattr(args, name)
         if value is not None:
             overrides[name] = value
-    config = apply_overrides(FlightConfig(), overrides, "flight")
+    if args.safety_margin is not None:
+        overrides["safety_margin_m"] = args.safety_margin
+    config = apply_overrides(scene_flight_config(scene), overrides, "flight")
     flight_fields = {f.name for f in dataclasses.fields(FlightConfig)}
     extra = parse_assignments(args.flight_set, "--flight-set")
     if extra:
@@ -109,6 +127,33 @@ def _flight_config(args: argparse.Namespace) -> FlightConfig:
     return config
 
 
+def prepare_output_dir(out: Path, option: str = "--out") -> None:
+    """Create ``out`` (and missing parents) and prove it writable with a test file.
+
+    Raises:
+        ConfigError: When it cannot be created or written; whatever this call created
+            is removed again.
+    """
+    created: list[Path] = []
+    probe = out
+    while not probe.exists() and probe.parent != probe:
+        created.append(probe)
+        probe = probe.parent
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=".write-test.", dir=out)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as err:
+        for folder in created:  # deepest first
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        reason = err.strerror or type(err).__name__
+        raise ConfigError(f"{option} {out}: cannot write there ({reason})") from None
+
+
 def _run(args: argparse.Namespace) -> int:
     from apfsa_mj.runner import check_mode, fly
     from apfsa_mj.video import VideoConfig
@@ -118,7 +163,10 @@ def _run(args: argparse.Namespace) -> int:
     scene_text = args.scene or args.scenario or DEFAULT_SCENARIO
     get_spec(args.planner)
     scene = resolve_scene(scene_text)
-    config = _flight_config(args)
+    scene = dataclasses.replace(
+        scene, disturbances=disturbances_from_args(scene.disturbances, args)
+    )
+    config = _flight_config(args, scene)
     video_config = apply_overrides(
         VideoConfig(), {"layout": args.video_layout, "fps": args.video_fps}, "video"
     )
@@ -133,8 +181,11 @@ def _run(args: argparse.Namespace) -> int:
     )
     if args.out is None:
         output_dir(str(RECORDINGS))
+    prepare_output_dir(out)  # everything is checked: the only thing left is to fly
+    disturbed = scene.disturbances.describe()
     print(f"flying {scene.name} with {args.planner} ({config.mode} mode, "
-          f"seed {args.seed}) -> {out}", file=sys.stderr)
+          f"seed {args.seed}, safety margin {config.safety_margin_m:g} m, disturbances: "
+          f"{disturbed}) -> {out}", file=sys.stderr)
     line = ProgressLine()
     stop = StopRequests()
 
@@ -209,6 +260,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--time-limit-s", type=positive_float, default=None)
     parser.add_argument("--timestep", type=positive_float, default=None,
                         help="physics timestep [s] (default 0.005)")
+    parser.add_argument("--safety-margin", type=non_negative_float, default=None, metavar="M",
+                        help="clearance [m] planning and guidance keep beyond the UAV's "
+                        "radius (default: the scene's flight.safety_margin_m, else 0.3)")
+    add_disturbance_arguments(parser)
     parser.set_defaults(handler=_dispatch)
 
 

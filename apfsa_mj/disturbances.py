@@ -1,0 +1,469 @@
+"""Disturbances and vehicle faults of a flight: wind, sensor noise, motor faults, payload.
+
+Pure numpy: the models here only produce numbers; :mod:`apfsa_mj.simulation` applies
+them to MuJoCo and :mod:`apfsa_mj.runner` feeds the noisy state to the guidance and the
+controller. Units are SI: m, s, m/s, rad, N, kg.
+
+Wind
+    The air moves with velocity ``w(t) = w_mean + g(t)`` in the world frame. Each
+    component of the gust ``g`` is a first-order Gauss-Markov process (the first-order
+    form of the Dryden spectrum, with correlation time ``tau = L / V``),
+
+    ``g[k+1] = a g[k] + sigma sqrt(1 - a^2) n[k]``, ``a = exp(-dt / tau)``,
+    ``n[k] ~ N(0, 1)``,
+
+    stationary with standard deviation ``sigma = gust`` horizontally and
+    ``vertical_ratio * gust`` vertically (Dryden at low altitude: about half), and drawn
+    from that stationary distribution at ``t = 0``. The UAV feels the drag of the air
+    moving past it, ``F = 0.5 rho CdA |v_rel| v_rel`` with ``v_rel = w - v_uav``, applied
+    at its centre of mass. The default ``CdA = 0.05 m^2`` (drag coefficient times frontal
+    area of a 1.3 kg quadrotor, about 1.0 x 0.05 m^2) and ``rho = 1.225 kg/m^3`` give
+    0.0306 N per (m/s)^2: 0.28 N in a 3 m/s wind (2 % of the 13 N weight), 1.1 N at
+    6 m/s, 2.5 N in a 9 m/s gust. The drag is applied only while a wind is configured
+    (``mean != 0`` or ``gust > 0``); the nominal vehicle has no aerodynamic drag.
+Sensor noise
+    The guidance and the controller see the true state plus zero-mean Gaussian noise:
+    position [m], velocity [m/s], body rates [rad/s] added per component, and the
+    attitude turned by a random rotation vector with the given standard deviation per
+    axis [rad]. With ``correlation_time = 0`` the noise is white (independent every
+    control step); with ``correlation_time > 0`` it is a first-order Gauss-Markov
+    process with the same standard deviation (a slowly wandering bias, as a GNSS
+    position error is).
+Motor faults
+    Motor ``i`` produces ``thrust_scale`` times the thrust (and reaction torque) it is
+    commanded; the controller does not know and commands as usual.
+Payload mass error
+    The vehicle's mass and inertia are ``1 + payload_mass_error`` times what the
+    controller believes (``0.2``: an unmodelled payload of 20 % of the mass).
+
+Everything random comes from one :class:`numpy.random.SeedSequence` of the run's seed,
+split into independent streams for the wind and for the noise, so a seeded run is
+reproducible and turning the noise on or off does not change the wind.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from apfsa_mj.config import require
+
+__all__ = [
+    "DisturbanceGenerator",
+    "Disturbances",
+    "MotorFault",
+    "SensorNoiseConfig",
+    "WindConfig",
+]
+
+Vec3 = tuple[float, float, float]
+
+
+def _finite(value: float) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(
+        value
+    )
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """Mean wind plus Gauss-Markov gusts, felt as drag (see the module docstring).
+
+    Attributes:
+        mean: Mean air velocity in the world frame [m/s].
+        gust: Standard deviation of each horizontal gust component [m/s], >= 0.
+        correlation_time: Correlation time ``tau`` of the gusts [s], > 0.
+        vertical_ratio: Vertical gust standard deviation over ``gust``, >= 0.
+        drag_area: Drag coefficient times reference area ``CdA`` [m^2], > 0.
+        air_density: Air density ``rho`` [kg/m^3], > 0.
+    """
+
+    mean: Vec3 = (0.0, 0.0, 0.0)
+    gust: float = 0.0
+    correlation_time: float = 2.0
+    vertical_ratio: float = 0.5
+    drag_area: float = 0.05
+    air_density: float = 1.225
+
+    def __post_init__(self) -> None:
+        require(
+            len(self.mean) == 3 and all(_finite(v) for v in self.mean),
+            f"wind.mean: {list(self.mean)!r} must be 3 finite numbers",
+        )
+        object.__setattr__(self, "mean", tuple(float(v) for v in self.mean))
+        require(_finite(self.gust) and self.gust >= 0.0, f"wind.gust: {self.gust} must be >= 0")
+        require(
+            _finite(self.correlation_time) and self.correlation_time > 0.0,
+            f"wind.correlation_time: {self.correlation_time} must be > 0",
+        )
+        require(
+            _finite(self.vertical_ratio) and self.vertical_ratio >= 0.0,
+            f"wind.vertical_ratio: {self.vertical_ratio} must be >= 0",
+        )
+        require(
+            _finite(self.drag_area) and self.drag_area > 0.0,
+            f"wind.drag_area: {self.drag_area} must be > 0",
+        )
+        require(
+            _finite(self.air_density) and self.air_density > 0.0,
+            f"wind.air_density: {self.air_density} must be > 0",
+        )
+
+    @property
+    def active(self) -> bool:
+        """Whether any wind blows (a mean or gusts)."""
+        return self.gust > 0.0 or any(v != 0.0 for v in self.mean)
+
+    @property
+    def drag_constant(self) -> float:
+        """``0.5 rho CdA`` [N / (m/s)^2]: the drag is this times ``|v_rel|^2``."""
+        return 0.5 * self.air_density * self.drag_area
+
+    @property
+    def mean_speed(self) -> float:
+        """``|w_mean|`` [m/s]."""
+        return math.hypot(*self.mean)
+
+
+@dataclass(frozen=True)
+class SensorNoiseConfig:
+    """Noise on the state the guidance and the controller see (standard deviations).
+
+    Attributes:
+        position: Position noise per axis [m], >= 0.
+        velocity: Velocity noise per axis [m/s], >= 0.
+        attitude: Attitude noise, a rotation vector per axis [rad], >= 0.
+        rate: Body-rate noise per axis [rad/s], >= 0.
+        correlation_time: 0 for white noise, else the correlation time of a
+            Gauss-Markov noise with the same standard deviation [s], >= 0.
+    """
+
+    position: float = 0.0
+    velocity: float = 0.0
+    attitude: float = 0.0
+    rate: float = 0.0
+    correlation_time: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("position", "velocity", "attitude", "rate", "correlation_time"):
+            value = getattr(self, name)
+            require(_finite(value) and value >= 0.0, f"noise.{name}: {value} must be >= 0")
+
+    @property
+    def active(self) -> bool:
+        """Whether any noise is added."""
+        return any(v > 0.0 for v in (self.position, self.velocity, self.attitude, self.rate))
+
+
+@dataclass(frozen=True)
+class MotorFault:
+    """A weakened motor.
+
+    Attributes:
+        motor: Motor index in the model's order (0 front-left, 1 front-right, 2 rear-left,
+            3 rear-right).
+        thrust_scale: Fraction of the commanded thrust it produces, in ``[0, 1]``
+            (0.7: a motor at 70 %).
+    """
+
+    motor: int
+    thrust_scale: float
+
+    def __post_init__(self) -> None:
+        require(
+            isinstance(self.motor, int) and not isinstance(self.motor, bool) and self.motor >= 0,
+            f"motor_faults.motor: {self.motor!r} must be an integer >= 0",
+        )
+        require(
+            _finite(self.thrust_scale) and 0.0 <= self.thrust_scale <= 1.0,
+            f"motor_faults.thrust_scale: {self.thrust_scale} must be in [0, 1]",
+        )
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """Everything that makes a flight harder than the nominal one.
+
+    Attributes:
+        wind: Wind and gusts.
+        noise: Sensor noise on the state the guidance and the controller see.
+        motor_faults: Weakened motors (at most one entry per motor).
+        payload_mass_error: Fractional error of the mass (and inertia) the controller
+            believes, > -1: the true mass is ``(1 + e)`` times the nominal one.
+    """
+
+    wind: WindConfig = field(default_factory=WindConfig)
+    noise: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
+    motor_faults: tuple[MotorFault, ...] = ()
+    payload_mass_error: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "motor_faults", tuple(self.motor_faults))
+        motors = [f.motor for f in self.motor_faults]
+        twice = [m for m in motors if motors.count(m) > 1]
+        require(not twice, f"motor_faults: motor {twice[0] if twice else ''} appears twice")
+        require(
+            _finite(self.payload_mass_error) and self.payload_mass_error > -1.0,
+            f"payload: {self.payload_mass_error} must be > -1 (the mass stays positive)",
+        )
+
+    @classmethod
+    def none(cls) -> Disturbances:
+        """No wind, no noise, no faults: the nominal flight."""
+        return cls()
+
+    @property
+    def active(self) -> bool:
+        """Whether anything differs from the nominal flight."""
+        return (
+            self.wind.active
+            or self.noise.active
+            or any(f.thrust_scale != 1.0 for f in self.motor_faults)
+            or self.payload_mass_error != 0.0
+        )
+
+    @property
+    def faults_active(self) -> bool:
+        """Whether the vehicle itself differs from the nominal one (motors, mass)."""
+        return self.payload_mass_error != 0.0 or any(
+            f.thrust_scale != 1.0 for f in self.motor_faults
+        )
+
+    def thrust_scales(self, motors: int) -> list[float]:
+        """Thrust scale of each of ``motors`` motors (1.0 where there is no fault)."""
+        scales = [1.0] * motors
+        for fault in self.motor_faults:
+            scales[fault.motor] = fault.thrust_scale
+        return scales
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``"disturbances"`` section of the scene format."""
+        w, n = self.wind, self.noise
+        return {
+            "wind": {
+                "mean": list(w.mean),
+                "gust": w.gust,
+                "correlation_time": w.correlation_time,
+                "vertical_ratio": w.vertical_ratio,
+                "drag_area": w.drag_area,
+                "air_density": w.air_density,
+            },
+            "noise": {
+                "position": n.position,
+                "velocity": n.velocity,
+                "attitude": n.attitude,
+                "rate": n.rate,
+                "correlation_time": n.correlation_time,
+            },
+            "motor_faults": [
+                {"motor": f.motor, "thrust_scale": f.thrust_scale} for f in self.motor_faults
+            ],
+            "payload": self.payload_mass_error,
+        }
+
+    def describe(self) -> str:
+        """A short human-readable summary, e.g. ``wind 3.0 m/s + gusts 3.0 m/s``."""
+        parts = []
+        if self.wind.active:
+            text = f"wind {self.wind.mean_speed:g} m/s"
+            if self.wind.gust > 0:
+                text += f" + gusts {self.wind.gust:g} m/s"
+            parts.append(text)
+        n = self.noise
+        for label, value, unit in (
+            ("position", n.position, "m"),
+            ("velocity", n.velocity, "m/s"),
+            ("attitude", n.attitude, "rad"),
+            ("rate", n.rate, "rad/s"),
+        ):
+            if value > 0:
+                parts.append(f"{label} noise {value:g} {unit}")
+        parts += [
+            f"motor {f.motor} at {100 * f.thrust_scale:g} %"
+            for f in self.motor_faults
+            if f.thrust_scale != 1.0
+        ]
+        if self.payload_mass_error:
+            parts.append(f"payload {100 * self.payload_mass_error:+g} % mass")
+        return ", ".join(parts) if parts else "none"
+
+
+def _gauss_markov(dt: float, tau: float) -> tuple[float, float]:
+    """``(a, sqrt(1 - a^2))`` of a first-order Gauss-Markov step of ``dt`` [s]."""
+    a = math.exp(-dt / tau)
+    return a, math.sqrt(max(1.0 - a * a, 0.0))
+
+
+class DisturbanceGenerator:
+    """The seeded random processes of one flight, advanced once per control step.
+
+    Args:
+        disturbances: What to generate.
+        seed: The run's seed; the wind and the noise use independent streams of it.
+        dt: Control period [s]: :meth:`wind_force` and :meth:`measure` are each meant
+            to be called once per control step.
+        block: Normal variates drawn at a time (a speed knob; it does not change the
+            numbers drawn).
+    """
+
+    def __init__(
+        self, disturbances: Disturbances, seed: int, dt: float, block: int = 1024
+    ) -> None:
+        require(dt > 0.0, f"dt: {dt} must be > 0")
+        require(block >= 1, f"block: {block} must be >= 1")
+        self.disturbances = disturbances
+        self.dt = dt
+        self._block = block
+        wind_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
+        self._wind_rng = np.random.default_rng(wind_seq)
+        self._noise_rng = np.random.default_rng(noise_seq)
+        self._wind_buf: list[list[float]] = []
+        self._noise_buf: list[list[float]] = []
+
+        w = disturbances.wind
+        self.wind_active = w.active
+        self._mean = list(w.mean)
+        self._k_drag = w.drag_constant
+        self._sigma_w = [w.gust, w.gust, w.gust * w.vertical_ratio]
+        self._a_w, self._b_w = _gauss_markov(dt, w.correlation_time)
+        self._gust_on = w.gust > 0.0
+        self._gust = (
+            [s * g for s, g in zip(self._sigma_w, self._wind_normals(), strict=True)]
+            if self._gust_on
+            else [0.0, 0.0, 0.0]
+        )
+
+        n = disturbances.noise
+        self.noise_active = n.active
+        self._sigma_n = [n.position] * 3 + [n.velocity] * 3 + [n.attitude] * 3 + [n.rate] * 3
+        self._white = n.correlation_time == 0.0
+        if self._white:
+            self._a_n, self._b_n = 0.0, 1.0
+        else:
+            self._a_n, self._b_n = _gauss_markov(dt, n.correlation_time)
+        self._noise = (
+            [s * g for s, g in zip(self._sigma_n, self._noise_normals(), strict=True)]
+            if self.noise_active and not self._white
+            else [0.0] * 12
+        )
+        self.wind_force_max = 0.0
+        self.wind_speed_sum = 0.0
+        self.wind_samples = 0
+        self.position_error_sq_sum = 0.0
+        self.measurements = 0
+
+    # ------------------------------------------------------------------ random numbers
+    def _wind_normals(self) -> list[float]:
+        if not self._wind_buf:
+            self._wind_buf = self._wind_rng.standard_normal((self._block, 3)).tolist()
+            self._wind_buf.reverse()
+        return self._wind_buf.pop()
+
+    def _noise_normals(self) -> list[float]:
+        if not self._noise_buf:
+            self._noise_buf = self._noise_rng.standard_normal((self._block, 12)).tolist()
+            self._noise_buf.reverse()
+        return self._noise_buf.pop()
+
+    # ------------------------------------------------------------------ wind
+    def wind_velocity(self) -> list[float]:
+        """The air velocity now, ``w_mean + g`` [m/s] (world frame)."""
+        return [m + g for m, g in zip(self._mean, self._gust, strict=True)]
+
+    def wind_force(self, velocity: Sequence[float]) -> list[float]:
+        """Drag force on the UAV now [N] (world frame), then advance the gusts by ``dt``.
+
+        Args:
+            velocity: The UAV's true velocity [m/s] (world frame).
+
+        Returns:
+            ``0.5 rho CdA |v_rel| v_rel`` with ``v_rel = w - velocity``; zeros when no
+            wind is configured.
+        """
+        if not self.wind_active:
+            return [0.0, 0.0, 0.0]
+        m, g = self._mean, self._gust
+        rx = m[0] + g[0] - velocity[0]
+        ry = m[1] + g[1] - velocity[1]
+        rz = m[2] + g[2] - velocity[2]
+        speed = math.sqrt(rx * rx + ry * ry + rz * rz)
+        k = self._k_drag * speed
+        force = [k * rx, k * ry, k * rz]
+        magnitude = k * speed
+        if magnitude > self.wind_force_max or not math.isfinite(magnitude):
+            self.wind_force_max = magnitude
+        wx, wy, wz = m[0] + g[0], m[1] + g[1], m[2] + g[2]
+        self.wind_speed_sum += math.sqrt(wx * wx + wy * wy + wz * wz)
+        self.wind_samples += 1
+        if self._gust_on:
+            a, b = self._a_w, self._b_w
+            n = self._wind_normals()
+            s = self._sigma_w
+            self._gust = [a * g[0] + b * s[0] * n[0], a * g[1] + b * s[1] * n[1],
+                          a * g[2] + b * s[2] * n[2]]
+        return force
+
+    # ------------------------------------------------------------------ noise
+    def measure(self, state: list[float]) -> list[float]:
+        """The state the guidance and the controller see, then advance the noise by ``dt``.
+
+        Args:
+            state: True state, 13 floats: position (3), quaternion ``(w, x, y, z)`` (4),
+                velocity (3), body rates (3) (:meth:`Simulation.state_flat` layout).
+
+        Returns:
+            A new list in the same layout with the noise added (the quaternion turned
+            by the attitude noise and kept of unit length); ``state`` itself when no
+            noise is configured.
+        """
+        if not self.noise_active:
+            return state
+        n = self._noise_normals()
+        s = self._sigma_n
+        if self._white:
+            e = [s[i] * n[i] for i in range(12)]
+        else:
+            a, b, e0 = self._a_n, self._b_n, self._noise
+            e = [a * e0[i] + b * s[i] * n[i] for i in range(12)]
+            self._noise = e
+        self.position_error_sq_sum += e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        self.measurements += 1
+        out = [
+            state[0] + e[0], state[1] + e[1], state[2] + e[2],
+            *state[3:7],
+            state[7] + e[3], state[8] + e[4], state[9] + e[5],
+            state[10] + e[9], state[11] + e[10], state[12] + e[11],
+        ]  # fmt: skip
+        if s[6] > 0.0:
+            # q_seen = q (x) exp(theta / 2), theta the body-frame rotation-vector error.
+            hx, hy, hz = 0.5 * e[6], 0.5 * e[7], 0.5 * e[8]
+            half = math.sqrt(hx * hx + hy * hy + hz * hz)
+            c = math.cos(half)
+            k = math.sin(half) / half if half > 1e-12 else 1.0
+            dw, dx, dy, dz = c, k * hx, k * hy, k * hz
+            w, x, y, z = state[3], state[4], state[5], state[6]
+            out[3] = w * dw - x * dx - y * dy - z * dz
+            out[4] = w * dx + x * dw + y * dz - z * dy
+            out[5] = w * dy - x * dz + y * dw + z * dx
+            out[6] = w * dz + x * dy - y * dx + z * dw
+        return out
+
+    def stats(self) -> dict[str, float | None]:
+        """What the disturbances did so far (None for what is not configured).
+
+        Returns:
+            ``wind_force_max_n``: the largest drag force [N]; ``wind_speed_mean_mps``:
+            the mean air speed ``|w|`` [m/s]; ``position_error_rms_m``: the RMS of the
+            position error the guidance and the controller saw [m].
+        """
+        wind = self.wind_samples
+        seen = self.measurements
+        return {
+            "wind_force_max_n": self.wind_force_max if wind else None,
+            "wind_speed_mean_mps": self.wind_speed_sum / wind if wind else None,
+            "position_error_rms_m": math.sqrt(self.position_error_sq_sum / seen) if seen else None,
+        }
