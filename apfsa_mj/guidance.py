@@ -53,6 +53,12 @@ class GuidanceConfig:
         min_speed: ... but the cap from the clearance never goes below this speed
             [m/s], so the UAV keeps moving past obstacles at its side (the cap from the
             free distance ahead has no floor: it never drives into what is ahead).
+        reference_leash_m: Field guidance moves its reference position on with the
+            reference velocity from tick to tick instead of resetting it to the measured
+            position, keeping it within this distance [m] of the UAV. The PD's position
+            term then corrects a steady drift that the velocity term alone would leave
+            (an unmodelled payload or a weak motor sinking the UAV, a steady wind, a
+            sensor bias). 0 resets the reference to the measured position every tick.
     """
 
     final_approach_m: float = 2.0
@@ -61,6 +67,7 @@ class GuidanceConfig:
     braking_deceleration: float = 2.0
     safe_clearance_m: float = 0.3
     min_speed: float = 0.5
+    reference_leash_m: float = 0.5
 
     def __post_init__(self) -> None:
         require(
@@ -72,6 +79,7 @@ class GuidanceConfig:
         require(self.braking_deceleration > 0.0, "guidance.braking_deceleration must be > 0")
         require(self.safe_clearance_m >= 0.0, "guidance.safe_clearance_m must be >= 0")
         require(self.min_speed >= 0.0, "guidance.min_speed must be >= 0")
+        require(self.reference_leash_m >= 0.0, "guidance.reference_leash_m must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -180,6 +188,21 @@ class FieldGuidance:
         self._heading = HeadingFilter(yaw, cfg.yaw_min_speed, cfg.max_yaw_rate)
         self._holding = False
         self.escapes = 0
+        self._ref: np.ndarray | None = None  # reference position of the last tick [m]
+        self._ref_v = np.zeros(3)  # and its velocity [m/s]
+        self._ref_t = 0.0  # and its time [s]
+
+    def _reference(self, p: np.ndarray, t: float) -> np.ndarray:
+        """Last tick's reference moved on with its velocity, within the leash of ``p``."""
+        leash = self.config.reference_leash_m
+        if self._ref is None or leash <= 0.0:
+            return p
+        ref = self._ref + self._ref_v * max(t - self._ref_t, 0.0)
+        gap = ref - p
+        distance = float(np.linalg.norm(gap))
+        if distance > leash:
+            ref = p + gap * (leash / distance)
+        return ref
 
     def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
         """Run one stepper step from ``position`` and turn it into a reference."""
@@ -202,7 +225,11 @@ class FieldGuidance:
             ahead = free_distance(self.scene, p, step.direction, self._horizon)
             v_ref = step.direction * min(self.speed_limit(step.speed, near),
                                          self.speed_limit(step.speed, ahead, floor=0.0))
-            position = p
+            position = self._reference(p, t)
+        if self._holding or status is not None:
+            self._ref = None
+        else:
+            self._ref, self._ref_v, self._ref_t = position, v_ref, t
         self.escapes += int(escape)
         return GuidanceOutput(
             position=position,
