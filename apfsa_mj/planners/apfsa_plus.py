@@ -55,6 +55,7 @@ from apfsa_mj.fields import Evaluation, PotentialField
 from apfsa_mj.geometry import ClearanceIndex, check_path, clearance_index
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
 from apfsa_mj.planners.base import (
+    BLOCKED,
     ENERGY_EXCEEDED,
     REACHED,
     STEP_BUDGET,
@@ -76,7 +77,7 @@ from apfsa_mj.scene import Scene
 
 __all__ = ["ApfsaPlusParams", "ApfsaPlusPlanner", "ApfsaPlusStepper", "smooth_path"]
 
-HINTS_EXHAUSTED = "no path found: hint budget exhausted"
+HINTS_EXHAUSTED = "gave up: route budget (max_hints) exhausted"
 
 
 @dataclass(frozen=True)
@@ -452,9 +453,8 @@ class ApfsaPlusStepper(PotentialFieldStepper):
                         return done(here, 0.0, self.failure or STUCK, False, 0, rejected)
                     self.route = new
                     found = self._along_route(new, here, ev, t, speed)
-            if found is None:  # not even the start of a fresh route is reachable
-                self.failure = STUCK
-                return done(here, 0.0, STUCK, False, 0, rejected)
+            if found is None:  # not even the start of a fresh route (a mover in the way?)
+                return done(here, 0.0, BLOCKED, False, 0, rejected)
             target = found
             dt = math.dist(here, target) / speed
             escape = True

@@ -24,7 +24,8 @@ Three pieces, used in this order when the potential-field stepper is trapped:
    Its cost is ``length (1 + w max(0, 1 - c / c_pref))`` with ``c`` the smaller end
    clearance, so the route keeps to the middle of gaps where it can; the heuristic is the
    grid's octile distance, admissible for that cost. No route on the grid ends the plan
-   honestly with :data:`NO_ROUTE` (for instance a goal sealed off by trees).
+   honestly with :data:`NO_ROUTE` (for instance a goal sealed off by trees); a search
+   that runs out of its expansion budget ends it with :data:`HINT_BUDGET`.
 3. :class:`Route`, the hint as moving sub-goals: the attractor of the potential field is
    the point ``lookahead`` metres along the route beyond the UAV's projection on it.
 
@@ -57,7 +58,7 @@ __all__ = [
 ]
 
 NO_ROUTE = "no path found: the goal is unreachable on the hint grid"
-HINT_BUDGET = "no path found: hint search budget exhausted"
+HINT_BUDGET = "gave up: hint search budget (hint_expansions) exhausted"
 
 _SQRT2 = math.sqrt(2.0)
 _SQRT3 = math.sqrt(3.0)
