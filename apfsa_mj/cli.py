@@ -15,7 +15,7 @@ from typing import NoReturn
 from apfsa_mj.exceptions import ApfsaError, ConfigError
 
 # Sub-command modules under apfsa_mj.commands; each defines register(subparsers).
-COMMAND_MODULES = ("scene", "plan", "fly", "bench")
+COMMAND_MODULES = ("scene", "plan", "fly", "bench", "robustness")
 
 
 class UsageError(ConfigError):
