@@ -2,15 +2,17 @@
 
 Usage::
 
-    python benchmarks/traps_perf.py [--seeds 20] [--families wall,cup,...] [--repeats 3]
-                                    [--jobs 2] [--reference-cache /tmp/traps-astar.json]
+    python benchmarks/traps_perf.py [--seeds 20] [--first 0] [--families wall,cup,...]
+                                    [--repeats 3] [--jobs 2]
+                                    [--reference-cache /tmp/traps-astar.json]
 
-For every ``family:SEED`` scene it plans with ``apfsa`` and ``apfsa-plus`` (seed 0),
-verifies every path with :func:`apfsa_mj.geometry.check_path` (times included), and
-plans once with grid A* (``astar``: shortcut and tightened, the shortest path known
-here; deterministic, so its lengths can be cached with ``--reference-cache``). Each
-worker process is pinned to one CPU core (Linux); a planning time is the fastest of
-``--repeats`` runs of ``plan()`` (the path is the same every run).
+For every ``family:SEED`` scene (``SEED`` from ``--first`` on) it plans with ``apfsa``
+and ``apfsa-plus`` (seed 0), verifies every path with
+:func:`apfsa_mj.geometry.check_path` (times included), and plans once with grid A*
+(``astar``: shortcut and tightened, the shortest path known here; deterministic, so its
+lengths can be cached with ``--reference-cache``). Each worker process is pinned to one
+CPU core (Linux); a planning time is the fastest of ``--repeats`` runs of ``plan()``
+(the path is the same every run).
 
 It prints, per family and planner:
 
@@ -98,7 +100,8 @@ def _astar_job(name: str) -> tuple[str, float | None]:
 def main() -> None:
     """Run the benchmark and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per family")
+    parser.add_argument("--seeds", type=int, default=20, help="seeds per family")
+    parser.add_argument("--first", type=int, default=0, help="first seed (default 0)")
     parser.add_argument("--families", default=",".join(FAMILIES), help="comma-separated")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per plan")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes")
@@ -106,7 +109,8 @@ def main() -> None:
                         help="JSON file of A* lengths, read and extended")
     args = parser.parse_args()
     families = [f for f in args.families.split(",") if f]
-    names = [f"{f}:{s}" for f in families for s in range(args.seeds)]
+    seeds = range(args.first, args.first + args.seeds)
+    names = [f"{f}:{s}" for f in families for s in seeds]
 
     cache: dict[str, float | None] = {}
     if args.reference_cache and args.reference_cache.exists():
@@ -123,7 +127,8 @@ def main() -> None:
     if args.reference_cache:
         args.reference_cache.write_text(json.dumps(cache, indent=1, sort_keys=True) + "\n")
 
-    print(f"trap benchmark: {args.seeds} seeds per family, one core per process, "
+    print(f"trap benchmark: seeds {seeds.start}..{seeds.stop - 1} per family, one core per "
+          "process, "
           f"best of {args.repeats} plans; length ratio to the shortest verified path "
           "(A*, APF-SA, APF-SA+)")
     header = (f"{'family':<10} {'planner':<11} {'success':>8} {'len med':>8} {'len mean':>9} "

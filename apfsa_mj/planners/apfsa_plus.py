@@ -15,9 +15,16 @@ Each trap climbs an escape ladder (:mod:`apfsa_mj.planners.escape_plus`):
 2. **Global hint.** After ``local_escapes`` annealing escapes in one basin (the UAV fell
    back into it), the escape asks the scene grid (eq. 2) for a route to the goal: A* on
    a coarse grid of exact cell-centre clearances, first in the horizontal slice at the
-   UAV's altitude, then at the goal's, then in 3D (:func:`escape_plus.grid_route`). No
-   route ends the plan with the reason :data:`escape_plus.NO_ROUTE` (honest failure, for
-   instance a goal sealed off), after a bounded number of grid searches.
+   UAV's altitude, then at the goal's, then in 3D (:func:`escape_plus.grid_route`),
+   each on the ``hint_cell`` grid and then on the finer ``hint_fine_cell`` one. The
+   search runs from the goal, so a goal sealed off is told after exploring its own
+   pocket. No route ends the plan with :data:`escape_plus.NO_ROUTE` (honest failure)
+   after at most five grid searches (two slices and 3D; ten for the first route of a
+   plan, below). Online, the route starts at the UAV (the shortest
+   way on from where it is). In :meth:`ApfsaPlusPlanner.plan` the first route is the
+   grid's best route from the *start* (its homotopy class is the one the shortened path
+   keeps), joined from the trap point at the route vertex ``p`` minimising
+   ``|X_u - p|`` plus the route length beyond ``p`` among those ``X_u`` sees.
 3. **Moving sub-goals.** While a route is held the potential field attracts the UAV to
    a carrot ``lookahead`` metres along the route beyond its projection on it (eqs.
    12-16 with the carrot as ``X_g``, the repulsion unchanged), so the UAV still flies
@@ -32,12 +39,13 @@ moving spheres included (the shared stepper's ``_segment_ok`` or the escape worl
 for APF-SA.
 
 :meth:`ApfsaPlusPlanner.plan` loops over the stepper as APF-SA does and then, with
-``smooth``, shortens the flown track: greedy shortcuts (each kept waypoint joins the
-farthest later one it sees) and pulls of each vertex towards the chord of its
-neighbours, every new segment tested exactly with clearance ``smooth_margin``; the
-result is re-timed with the field's speed law and verified with
-:func:`~apfsa_mj.geometry.check_path` (moving spheres at the new times), else the flown
-track is returned. ``extra["flown_length_m"]`` keeps the length of the flown track.
+``smooth``, shortens the flown track (:func:`smooth_path`): greedy shortcuts (each kept
+waypoint joins the farthest later one it sees, probing from the end of the track back,
+since a track doubles back after an escape), pulls of each vertex towards the chord of
+its neighbours, and rounds of corner cutting, every new segment tested exactly with
+clearance ``smooth_margin``; the result is re-timed with the field's speed law and
+verified with :func:`~apfsa_mj.geometry.check_path` (moving spheres at the new times),
+else the flown track is returned. ``extra["flown_length_m"]`` keeps the flown length.
 """
 
 from __future__ import annotations
