@@ -122,7 +122,8 @@ class RobustnessConfig:
         planners: Planners compared (reactive ones guide online).
         runs: Seeds ``0 .. runs - 1`` per scenario, condition and planner, >= 1.
         jobs: Worker processes, >= 1; 0 means one per CPU.
-        wind_levels: Mean crosswind speeds [m/s], >= 0.
+        wind_levels: Mean crosswind speeds [m/s], >= 0 (empty: no wind factor; the
+            same for the other factors' levels).
         gust_ratio: Gust intensity over the mean wind speed, >= 0.
         gust_correlation_s: Gust correlation time [s], > 0.
         noise_levels: Position noise standard deviations [m], >= 0.
@@ -164,9 +165,12 @@ class RobustnessConfig:
         require(len(self.planners) > 0, "at least one planner is needed")
         require(self.runs >= 1, f"runs {self.runs} must be >= 1")
         require(self.jobs >= 0, f"jobs {self.jobs} must be >= 1 (0: one per CPU)")
+        require(
+            bool(self.wind_levels or self.noise_levels or self.motor_levels or self.combined),
+            "nothing to fly: give levels of wind, noise or motor, or the combined condition",
+        )
         for name in ("wind_levels", "noise_levels", "motor_levels"):
             levels = getattr(self, name)
-            require(len(levels) > 0, f"{name}: at least one level is needed")
             require(
                 all(math.isfinite(v) and v >= 0.0 for v in levels),
                 f"{name}: {list(levels)} must be finite numbers >= 0",
@@ -215,8 +219,14 @@ def _num(value: float) -> str:
 
 
 def conditions(config: RobustnessConfig) -> tuple[Condition, ...]:
-    """The nominal condition, then every non-nominal level of every factor, in order."""
-    out = [Condition(_NOMINAL, _NOMINAL, 0.0, "no disturbance")]
+    """The nominal condition, then every non-nominal level of every factor, in order.
+
+    The nominal condition is there when some factor's levels include it (wind 0, noise
+    0 or thrust scale 1).
+    """
+    out: list[Condition] = []
+    if 0.0 in config.wind_levels or 0.0 in config.noise_levels or 1.0 in config.motor_levels:
+        out.append(Condition(_NOMINAL, _NOMINAL, 0.0, "no disturbance"))
     seen = {_NOMINAL}
 
     def add(cond: Condition) -> None:
@@ -503,7 +513,6 @@ def robustness_table(
     cfg = plan.config
     planners = list(dict.fromkeys(cfg.planners))
     by_cond = {c.key: c for c in plan.conditions}
-    nominal = by_cond[_NOMINAL]
     levels: list[tuple[str, float, Condition]] = []
     for factor in FACTORS:
         if factor == "combined":
@@ -514,7 +523,8 @@ def robustness_table(
                          "motor": cfg.motor_levels}[factor]
         nominal_level = 1.0 if factor == "motor" else 0.0
         for level in dict.fromkeys(factor_levels):
-            cond = nominal if level == nominal_level else by_cond[f"{factor}={_num(level)}"]
+            name = _NOMINAL if level == nominal_level else f"{factor}={_num(level)}"
+            cond = by_cond[name]
             levels.append((factor, level, cond))
     out: list[dict[str, Any]] = []
     for factor, level, cond in levels:

@@ -36,6 +36,9 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def _levels(text: str, upper: float | None = None) -> tuple[float, ...]:
+    """Comma-separated finite numbers >= 0 (and <= ``upper``); ``none`` for no levels."""
+    if text.strip().lower() == "none":
+        return ()
     items = [item.strip() for item in text.split(",")]
     out: list[float] = []
     for item in items:
@@ -64,7 +67,7 @@ def _scale_levels(text: str) -> tuple[float, ...]:
 
 def _non_negative(text: str) -> float:
     """Argparse type: one finite number >= 0."""
-    values = _levels(text)
+    values = _levels(text) if text.strip().lower() != "none" else ()
     if len(values) != 1:
         raise argparse.ArgumentTypeError(f"{text!r}: expected one number")
     return values[0]
@@ -196,7 +199,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--jobs", type=positive_int, default=0,
                         help="worker processes (default: one per CPU)")
     parser.add_argument("--wind", type=_non_negative_levels, default=d.wind_levels,
-                        metavar="LIST", help="mean crosswind speeds [m/s] (default: "
+                        metavar="LIST", help="mean crosswind speeds [m/s], or none (default: "
                         f"{','.join(f'{v:g}' for v in d.wind_levels)})")
     parser.add_argument("--gust-ratio", type=_non_negative, default=d.gust_ratio,
                         metavar="R", help=f"gust intensity / mean wind (default {d.gust_ratio:g})")

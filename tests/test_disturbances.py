@@ -1,0 +1,147 @@
+"""Disturbance models (pure numpy): gust statistics, drag, noise, seeding, validation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from apfsa_mj.disturbances import (
+    DisturbanceGenerator,
+    Disturbances,
+    MotorFault,
+    SensorNoiseConfig,
+    WindConfig,
+)
+from apfsa_mj.exceptions import ConfigError
+
+DT = 0.01
+STATE = [1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0, 0.5, -0.5, 0.25, 0.1, 0.2, 0.3]
+
+
+def gusts(wind: WindConfig, seed: int, steps: int) -> np.ndarray:
+    """Air velocity seen by a UAV at rest, one row per control step."""
+    gen = DisturbanceGenerator(Disturbances(wind=wind), seed, DT)
+    rows = []
+    for _ in range(steps):
+        rows.append(gen.wind_velocity())
+        gen.wind_force([0.0, 0.0, 0.0])
+    return np.array(rows)
+
+
+def test_gusts_are_gauss_markov_with_the_configured_spread_and_correlation() -> None:
+    wind = WindConfig(mean=(2.0, -1.0, 0.0), gust=3.0, correlation_time=0.5)
+    w = gusts(wind, seed=1, steps=200_000)  # 2000 s = 4000 correlation times
+    g = w - np.array(wind.mean)
+    # The mean of T = 2000 s of a process with tau = 0.5 s has a standard error of
+    # sigma sqrt(2 tau / T) = 0.067 m/s; allow 4 of them.
+    assert g.mean(axis=0) == pytest.approx([0, 0, 0], abs=0.27)
+    assert g.std(axis=0) == pytest.approx([3.0, 3.0, 1.5], rel=0.05)  # vertical half
+    lag = round(wind.correlation_time / DT)
+    rho = [np.corrcoef(g[:-lag, i], g[lag:, i])[0, 1] for i in range(3)]
+    assert rho == pytest.approx([math.exp(-1)] * 3, abs=0.04)
+
+
+def test_drag_is_half_rho_cda_v_squared_along_the_relative_air_velocity() -> None:
+    wind = WindConfig(mean=(3.0, 0.0, 0.0))
+    gen = DisturbanceGenerator(Disturbances(wind=wind), 0, DT)
+    at_rest = gen.wind_force([0.0, 0.0, 0.0])
+    # 0.5 * 1.225 kg/m^3 * 0.05 m^2 * (3 m/s)^2 = 0.2756 N along the wind.
+    assert at_rest == pytest.approx([0.5 * 1.225 * 0.05 * 9.0, 0.0, 0.0])
+    assert at_rest[0] == pytest.approx(0.276, abs=1e-3)
+    assert gen.wind_force([3.0, 0.0, 0.0]) == pytest.approx([0.0, 0.0, 0.0])  # drifting along
+    headwind = gen.wind_force([-2.0, 0.0, 4.0])  # v_rel = (5, 0, -4)
+    speed = math.hypot(5.0, 4.0)
+    k = wind.drag_constant
+    assert headwind == pytest.approx([k * speed * 5.0, 0.0, -k * speed * 4.0])
+    assert gen.stats()["wind_force_max_n"] == pytest.approx(k * speed**2)
+
+
+def test_no_disturbance_changes_nothing() -> None:
+    gen = DisturbanceGenerator(Disturbances.none(), 0, DT)
+    assert not gen.wind_active and not gen.noise_active
+    assert gen.wind_force([1.0, 2.0, 3.0]) == [0.0, 0.0, 0.0]
+    assert gen.measure(STATE) is STATE
+    assert not Disturbances.none().active
+    assert Disturbances.none().describe() == "none"
+
+
+def test_white_noise_has_the_configured_spread_and_keeps_a_unit_quaternion() -> None:
+    noise = SensorNoiseConfig(position=0.05, velocity=0.1, attitude=0.02, rate=0.3)
+    gen = DisturbanceGenerator(Disturbances(noise=noise), 3, DT)
+    seen = np.array([gen.measure(STATE) for _ in range(20_000)])
+    err = seen - np.array(STATE)
+    assert err[:, 0:3].std(axis=0) == pytest.approx([0.05] * 3, rel=0.05)
+    assert err[:, 7:10].std(axis=0) == pytest.approx([0.1] * 3, rel=0.05)
+    assert err[:, 10:13].std(axis=0) == pytest.approx([0.3] * 3, rel=0.05)
+    assert np.linalg.norm(seen[:, 3:7], axis=1) == pytest.approx(1.0, abs=1e-12)
+    # From the identity, the seen quaternion is exp(theta / 2): x, y, z = theta / 2.
+    assert (2 * seen[:, 4:7]).std(axis=0) == pytest.approx([0.02] * 3, rel=0.05)
+    lag1 = [np.corrcoef(err[:-1, i], err[1:, i])[0, 1] for i in (0, 7)]
+    assert np.abs(lag1).max() < 0.05  # white: independent from step to step
+    assert gen.stats()["position_error_rms_m"] == pytest.approx(0.05 * math.sqrt(3), rel=0.05)
+
+
+def test_correlated_noise_wanders_slowly_with_the_same_spread() -> None:
+    noise = SensorNoiseConfig(position=0.05, correlation_time=1.0)
+    gen = DisturbanceGenerator(Disturbances(noise=noise), 4, DT)
+    err = np.array([gen.measure(STATE)[0] - STATE[0] for _ in range(200_000)])
+    assert err.std() == pytest.approx(0.05, rel=0.1)
+    assert np.corrcoef(err[:-100], err[100:])[0, 1] == pytest.approx(math.exp(-1), abs=0.05)
+
+
+def test_same_seed_same_numbers_and_streams_are_independent() -> None:
+    wind = WindConfig(mean=(1.0, 0.0, 0.0), gust=2.0)
+    noise = SensorNoiseConfig(position=0.1)
+    a = gusts(wind, seed=7, steps=500)
+    assert np.array_equal(a, gusts(wind, seed=7, steps=500))
+    assert not np.array_equal(a, gusts(wind, seed=8, steps=500))
+    # Adding noise does not change the wind sequence of the same seed.
+    gen = DisturbanceGenerator(Disturbances(wind=wind, noise=noise), 7, DT)
+    rows = []
+    for _ in range(500):
+        rows.append(gen.wind_velocity())
+        gen.measure(STATE)
+        gen.wind_force([0.0, 0.0, 0.0])
+    assert np.array_equal(a, np.array(rows))
+    # The draw block size is a speed knob, not part of the numbers.
+    small = DisturbanceGenerator(Disturbances(noise=noise), 5, DT, block=3)
+    large = DisturbanceGenerator(Disturbances(noise=noise), 5, DT)
+    assert [small.measure(STATE) for _ in range(10)] == [large.measure(STATE) for _ in range(10)]
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (lambda: WindConfig(gust=-1.0), "wind.gust: -1.0 must be >= 0"),
+        (lambda: WindConfig(mean=(1.0, math.nan, 0.0)), "wind.mean"),
+        (lambda: WindConfig(correlation_time=0.0), "must be > 0"),
+        (lambda: WindConfig(drag_area=-0.1), "wind.drag_area"),
+        (lambda: SensorNoiseConfig(position=-0.1), "noise.position"),
+        (lambda: SensorNoiseConfig(attitude=math.inf), "noise.attitude"),
+        (lambda: MotorFault(0, 1.5), "must be in [0, 1]"),
+        (lambda: MotorFault(-1, 0.5), "must be an integer >= 0"),
+        (lambda: Disturbances(payload_mass_error=-1.0), "must be > -1"),
+        (lambda: Disturbances(motor_faults=(MotorFault(1, 0.5), MotorFault(1, 0.6))),
+         "motor 1 appears twice"),
+    ],
+)
+def test_bad_settings_are_config_errors(build: object, message: str) -> None:
+    with pytest.raises(ConfigError, match=None) as err:
+        build()  # type: ignore[operator]
+    assert message in str(err.value)
+
+
+def test_describe_and_thrust_scales() -> None:
+    d = Disturbances(
+        wind=WindConfig(mean=(0.0, 3.0, 0.0), gust=3.0),
+        noise=SensorNoiseConfig(position=0.05),
+        motor_faults=(MotorFault(2, 0.7),),
+        payload_mass_error=0.2,
+    )
+    assert d.active and d.faults_active
+    assert d.thrust_scales(4) == [1.0, 1.0, 0.7, 1.0]
+    assert d.describe() == (
+        "wind 3 m/s + gusts 3 m/s, position noise 0.05 m, motor 2 at 70 %, payload +20 % mass"
+    )
