@@ -497,6 +497,32 @@ def test_an_unreachable_goal_is_a_planner_failure_not_an_error(
                  "--out", str(tmp_path / "run")]) == 0
     out, _ = capsys.readouterr()
     assert out.startswith("NOT REACHED: no plan: ")
+    # Guided online, APF-SA never gets in: a normal end, the planner's reason recorded.
+    assert main(["fly", str(scene_file), "--planner", "apfsa", "--no-video",
+                 "--out", str(tmp_path / "guided")]) == 0
+    out, _ = capsys.readouterr()
+    assert out.startswith("NOT REACHED: ")
+    metrics = json.loads((tmp_path / "guided" / "metrics.json").read_text())
+    assert not metrics["plan_success"] and metrics["plan_reason"]
+    assert not metrics["collided"]
+
+
+def test_overrides_in_a_scene_file_are_checked_before_flying(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for section, message in (
+        ({"planner": {"apfsa": {"bogus": 1}}}, "unknown parameter"),
+        ({"planner": {"apfsa": {"eta": -1}}}, "eta"),
+        ({"flight": {"warp": 9}}, "flight.warp: unknown field"),
+        ({"flight": {"safety_margin_m": -0.5}}, "flight.safety_margin_m: -0.5 must be >= 0"),
+    ):
+        scene_file = tmp_path / "scene.json"
+        scene_file.write_text(json.dumps({**VALID, **section}))
+        with unchanged(tmp_path):
+            status = main(["fly", str(scene_file), "--out", str(tmp_path / "run")])
+        _, err = capsys.readouterr()
+        assert status == 2
+        assert message in one_line(err)
 
 
 @pytest.mark.parametrize(
