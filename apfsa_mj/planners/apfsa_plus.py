@@ -28,7 +28,9 @@ Each trap climbs an escape ladder (:mod:`apfsa_mj.planners.escape_plus`):
 3. **Moving sub-goals.** While a route is held the potential field attracts the UAV to
    a carrot ``lookahead`` metres along the route beyond its projection on it (eqs.
    12-16 with the carrot as ``X_g``, the repulsion unchanged), so the UAV still flies
-   the field, around obstacles, at the speed the field gives. When the field is trapped
+   the field, around obstacles, at the speed the field gives. The route is dropped
+   (the goal is the attractor again) once its end is within ``lookahead`` and the goal
+   is in sight. When the field is trapped
    or blocked on the way, the escape target is the farthest point up to ``lookahead``
    along the route that the UAV can reach in a straight, exactly checked segment; if
    none, the route is planned again from there (at most ``max_hints`` routes).
@@ -397,8 +399,10 @@ class ApfsaPlusStepper(PotentialFieldStepper):
         route = self.route
         if route is not None:
             s, deviation = route.project(here)
-            if s + params.lookahead >= route.length:
-                self.route = route = None  # the goal is within reach of the field again
+            if s + params.lookahead >= route.length and self.index.segment_is_free_xyz(
+                *here, *self._goal
+            ):
+                self.route = route = None  # the field takes over: the goal is in sight
             elif deviation > params.route_deviation:
                 route = self.route = self._plan_route(here)
                 if route is None:
