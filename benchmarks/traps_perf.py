@@ -5,6 +5,7 @@ Usage::
     python benchmarks/traps_perf.py [--seeds 20] [--first 0] [--families wall,cup,...]
                                     [--repeats 3] [--jobs 2]
                                     [--reference-cache /tmp/traps-astar.json]
+    python benchmarks/traps_perf.py --from-bench /tmp/bench-traps/runs.csv
 
 For every ``family:SEED`` scene (``SEED`` from ``--first`` on) it plans with ``apfsa``
 and ``apfsa-plus`` (seed 0), verifies every path with
@@ -22,12 +23,18 @@ It prints, per family and planner:
   its clearance is above -1e-9 m: A* tightens paths onto the obstacle surfaces);
 * planning time: median and 90th percentile [ms].
 
+With ``--from-bench RUNS.csv`` it instead reads the ``runs.csv`` of an ``apfsa-mj bench``
+run and prints the same figures per family for every planner in it (the reference being
+the shortest verified path of any planner on the scene; times as bench measured them).
+
 It prints figures and asserts nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import csv
 import json
 import multiprocessing
 import multiprocessing.queues
@@ -97,6 +104,49 @@ def _astar_job(name: str) -> tuple[str, float | None]:
     return name, run_astar(name)
 
 
+def summarize_bench(path: Path) -> None:
+    """Print per-family figures of an ``apfsa-mj bench`` ``runs.csv``."""
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    scenes: dict[str, dict[str, list[dict[str, str]]]] = collections.defaultdict(
+        lambda: collections.defaultdict(list)
+    )
+    for row in rows:
+        scenes[row["scenario"]][row["planner"]].append(row)
+    planners = list(dict.fromkeys(row["planner"] for row in rows))
+    families = list(dict.fromkeys(name.split(":")[0] for name in scenes))
+
+    def good(row: dict[str, str]) -> bool:
+        return row["success"] == "1" and row["path_verified"] == "1"
+
+    best = {
+        name: min((float(r["length_m"]) for rs in by.values() for r in rs if good(r)),
+                  default=float("nan"))
+        for name, by in scenes.items()
+    }
+    print(f"{path}: length ratio to the shortest verified path of any planner on the scene")
+    header = (f"{'family':<10} {'planner':<17} {'success':>9} {'len med':>8} {'len mean':>9} "
+              f"{'len max':>8} {'t med ms':>9}  failures")
+    print(header)
+    print("-" * len(header))
+    for family in [*families, "all"]:
+        for planner in planners:
+            runs = [r for name, by in scenes.items() for r in by.get(planner, [])
+                    if family == "all" or name.split(":")[0] == family]
+            if not runs:
+                continue
+            ratios = [float(r["length_m"]) / best[r["scenario"]] for r in runs if good(r)]
+            times = [float(r["planning_time_s"]) * 1e3 for r in runs]
+            fails = collections.Counter(r["reason"] for r in runs if not good(r))
+            med = f"{statistics.median(ratios):.4f}" if ratios else "n/a"
+            mean = f"{np.mean(ratios):.4f}" if ratios else "n/a"
+            top = f"{np.max(ratios):.4f}" if ratios else "n/a"
+            print(f"{family:<10} {planner:<17} {len(ratios):>4}/{len(runs):<4} {med:>8} "
+                  f"{mean:>9} {top:>8} {statistics.median(times):>9.1f}  "
+                  + ", ".join(f"{k} x{v}" for k, v in sorted(fails.items())))
+        print()
+
+
 def main() -> None:
     """Run the benchmark and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -107,7 +157,12 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1, help="worker processes")
     parser.add_argument("--reference-cache", type=Path, default=None,
                         help="JSON file of A* lengths, read and extended")
+    parser.add_argument("--from-bench", type=Path, default=None, metavar="RUNS.csv",
+                        help="summarise an apfsa-mj bench runs.csv per family instead")
     args = parser.parse_args()
+    if args.from_bench is not None:
+        summarize_bench(args.from_bench)
+        return
     families = [f for f in args.families.split(",") if f]
     seeds = range(args.first, args.first + args.seeds)
     names = [f"{f}:{s}" for f in families for s in seeds]
