@@ -408,9 +408,16 @@ def _length(waypoints: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
 
 
+# Shortcuts and tightening keep this much clearance beyond the margin: they slide
+# points until a segment touches an obstacle, and without the slack the exact checker's
+# rounding (about 1e-15 m) decides whether a touching path counts as free.
+_TOUCH_SLACK_M = 1e-6
+
+
 def _free(index: ClearanceIndex, a: np.ndarray, b: np.ndarray, margin: float) -> bool:
     return index.segment_is_free_xyz(
-        float(a[0]), float(a[1]), float(a[2]), float(b[0]), float(b[1]), float(b[2]), margin
+        float(a[0]), float(a[1]), float(a[2]), float(b[0]), float(b[1]), float(b[2]),
+        margin + _TOUCH_SLACK_M,
     )
 
 
