@@ -59,18 +59,6 @@ class GuidanceConfig:
             term then corrects a steady drift that the velocity term alone would leave
             (an unmodelled payload or a weak motor sinking the UAV, a steady wind, a
             sensor bias). 0 resets the reference to the measured position every tick.
-        floor_clearance_m: The ground is no part of the potential field; field guidance
-            limits the descent so that the UAV could stop this high above the floor of
-            the bounds [m] ...
-        floor_deceleration: ... braking at this vertical deceleration [m/s^2]:
-            ``v_down <= sqrt(2 a (z - z_floor - clearance))``. Kept small: braking a
-            descent takes thrust above hover, which a heavier than believed vehicle or
-            a weak motor lacks. 0 disables the limit.
-        max_reference_accel: Field guidance turns and speeds up its reference velocity
-            by at most this much per second [m/s^2] (below the PD's ``max_accel_xy``),
-            so that a sudden reversal of the field does not ask for a full-tilt manoeuvre
-            that leaves no thrust to hold altitude; slowing down to the speed cap is
-            never delayed. 0 disables the limit.
     """
 
     final_approach_m: float = 2.0
@@ -80,9 +68,6 @@ class GuidanceConfig:
     safe_clearance_m: float = 0.3
     min_speed: float = 0.5
     reference_leash_m: float = 0.5
-    floor_clearance_m: float = 0.5
-    floor_deceleration: float = 1.0
-    max_reference_accel: float = 6.0
 
     def __post_init__(self) -> None:
         require(
@@ -95,9 +80,6 @@ class GuidanceConfig:
         require(self.safe_clearance_m >= 0.0, "guidance.safe_clearance_m must be >= 0")
         require(self.min_speed >= 0.0, "guidance.min_speed must be >= 0")
         require(self.reference_leash_m >= 0.0, "guidance.reference_leash_m must be >= 0")
-        require(self.floor_clearance_m >= 0.0, "guidance.floor_clearance_m must be >= 0")
-        require(self.floor_deceleration >= 0.0, "guidance.floor_deceleration must be >= 0")
-        require(self.max_reference_accel >= 0.0, "guidance.max_reference_accel must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -206,37 +188,9 @@ class FieldGuidance:
         self._heading = HeadingFilter(yaw, cfg.yaw_min_speed, cfg.max_yaw_rate)
         self._holding = False
         self.escapes = 0
-        self._floor = float(scene.lower[2])  # floor of the bounds [m]
         self._ref: np.ndarray | None = None  # reference position of the last tick [m]
         self._ref_v = np.zeros(3)  # and its velocity [m/s]
         self._ref_t = 0.0  # and its time [s]
-
-    def _feasible(self, v_ref: np.ndarray, speed: float, p: np.ndarray, t: float) -> np.ndarray:
-        """The reference velocity ``v_ref`` [m/s] made one the vehicle can follow.
-
-        It changes by at most ``max_reference_accel`` since the last tick, is never
-        faster than the capped ``speed`` [m/s] nor than the free distance along its own
-        direction allows (so braking is never delayed), and descends no faster than the
-        floor allows from the position ``p`` [m].
-        """
-        cfg = self.config
-        if self._ref is not None and cfg.max_reference_accel > 0.0:
-            change = v_ref - self._ref_v
-            most = cfg.max_reference_accel * max(t - self._ref_t, 0.0)
-            size = float(np.linalg.norm(change))
-            if size > most:
-                v_ref = self._ref_v + change * (most / size)
-                norm = float(np.linalg.norm(v_ref))
-                if norm > 0.0:
-                    ahead = free_distance(self.scene, p, v_ref, self._horizon)
-                    cap = min(speed, self.speed_limit(norm, ahead, floor=0.0))
-                    if norm > cap:
-                        v_ref = v_ref * (cap / norm)
-        if v_ref[2] < 0.0 and cfg.floor_deceleration > 0.0:
-            room = max(float(p[2]) - self._floor - cfg.floor_clearance_m, 0.0)
-            v_ref = v_ref.copy()
-            v_ref[2] = max(float(v_ref[2]), -math.sqrt(2.0 * cfg.floor_deceleration * room))
-        return v_ref
 
     def _reference(self, p: np.ndarray, t: float) -> np.ndarray:
         """Last tick's reference moved on with its velocity, within the leash of ``p``."""
@@ -269,9 +223,8 @@ class FieldGuidance:
         else:
             near = float(static_clearance(self.scene, p)[0])
             ahead = free_distance(self.scene, p, step.direction, self._horizon)
-            speed = min(self.speed_limit(step.speed, near),
-                        self.speed_limit(step.speed, ahead, floor=0.0))
-            v_ref = self._feasible(step.direction * speed, speed, p, t)
+            v_ref = step.direction * min(self.speed_limit(step.speed, near),
+                                         self.speed_limit(step.speed, ahead, floor=0.0))
             position = self._reference(p, t)
         if self._holding or status is not None:
             self._ref = None
