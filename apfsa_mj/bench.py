@@ -774,7 +774,30 @@ def _init_worker(scenes: Mapping[str, Scene]) -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # The parent spawned this process with the signals blocked (:func:`_submit`), so
+    # none could arrive before they were ignored; a pending one is dropped here.
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     _WORKER[:] = [_Runner(scenes)]
+
+
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _submit(
+    executor: ProcessPoolExecutor, task: Task
+) -> Future[tuple[dict[str, str], dict[str, Any] | None]]:
+    """Submit ``task`` with SIGINT and SIGTERM blocked in this thread.
+
+    ``submit`` may spawn a worker; a spawned process inherits the signal mask, so a
+    Ctrl-C that reaches the process group while the worker is still starting waits
+    until its initializer ignores it instead of killing it with a traceback. The
+    parent's own signal is delivered as soon as the mask is restored.
+    """
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        return executor.submit(_worker_run, task)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _worker_run(task: Task) -> tuple[dict[str, str], dict[str, Any] | None]:
@@ -1182,7 +1205,7 @@ def _run_pool(
                 return True, None
             while pending and len(inflight) < window:
                 task = pending.pop()
-                inflight[executor.submit(_worker_run, task)] = task
+                inflight[_submit(executor, task)] = task
             done, _ = wait(inflight, timeout=0.2, return_when=FIRST_COMPLETED)
             for future in sorted(done, key=lambda f: order[inflight[f].key]):
                 task = inflight.pop(future)
