@@ -62,7 +62,7 @@ import numpy as np
 
 from apfsa_mj.config import require
 from apfsa_mj.fields import Evaluation, PotentialField
-from apfsa_mj.geometry import ClearanceIndex, check_path, clearance_index
+from apfsa_mj.geometry import ClearanceIndex, check_path, clearance_index, path_length
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
 from apfsa_mj.planners.base import (
     BLOCKED,
@@ -83,6 +83,13 @@ from apfsa_mj.planners.escape_plus import (
     grid_route,
 )
 from apfsa_mj.planners.potential import PotentialFieldStepper, Vec3, _Raw
+from apfsa_mj.planners.shortening import (
+    chord_point,
+    cut_corners,
+    drop_redundant,
+    move_towards,
+    shortcut,
+)
 from apfsa_mj.scene import Scene
 
 __all__ = ["ApfsaPlusParams", "ApfsaPlusPlanner", "ApfsaPlusStepper", "smooth_path"]
@@ -490,134 +497,26 @@ class ApfsaPlusStepper(PotentialFieldStepper):
 # ----------------------------------------------------------------------------------------
 
 
-def _free(index: ClearanceIndex, a: np.ndarray, b: np.ndarray, margin: float) -> bool:
-    return index.segment_is_free_xyz(
-        float(a[0]), float(a[1]), float(a[2]), float(b[0]), float(b[1]), float(b[2]), margin
-    )
-
-
-def _shortcut(
-    path: np.ndarray, index: ClearanceIndex, margin: float, probes: int
-) -> list[np.ndarray]:
-    """Join each kept waypoint to the farthest later one found visible.
-
-    From waypoint ``i`` the search first probes up to ``probes`` later waypoints evenly
-    spread from the last one back (a track that doubles back, as after an escape, is
-    not visible in order), then gallops and bisects from the farther of the probe found
-    and ``i + 1`` (consecutive waypoints are a checked step of the flight).
-    """
-    out = [path[0]]
-    i = 0
-    last = len(path) - 1
-    while i < last:
-        good = i + 1
-        stride = max(1, (last - good) // probes)
-        for j in range(last, good, -stride):
-            if _free(index, path[i], path[j], margin):
-                good = j
-                break
-        step = 1
-        bad = -1
-        while True:
-            j = min(good + step, last)
-            if j == good:
-                break
-            if _free(index, path[i], path[j], margin):
-                good = j
-                step *= 2
-            else:
-                bad = j
-                break
-        if bad > 0:
-            while bad - good > 1:
-                mid = (good + bad) // 2
-                if _free(index, path[i], path[mid], margin):
-                    good = mid
-                else:
-                    bad = mid
-        out.append(path[good])
-        i = good
-    return out
-
-
 def _pull(
     pts: list[np.ndarray], index: ClearanceIndex, margin: float, bisections: int
 ) -> float:
     """Pull each interior vertex towards its neighbours' chord; return the length gained.
 
-    Vertex ``v`` between ``a`` and ``b`` moves to ``v + s (c - v)``, ``c`` the closest
-    point of the chord ``a b``, with ``s`` in ``[0, 1]`` the largest found by bisection
-    that keeps both new segments free; ``|a - x| + |x - b|`` is convex along the move,
-    so it never grows.
+    Vertex ``v`` between ``a`` and ``b`` moves towards ``c``, the closest point of the
+    chord ``a b``, as far as both new segments stay free
+    (:func:`~apfsa_mj.planners.shortening.move_towards`); ``|a - x| + |x - b|`` is
+    convex along the move, so it never grows. Vertices whose neighbours see each other
+    are then dropped.
     """
     gained = 0.0
     for k in range(1, len(pts) - 1):
         a, v, b = pts[k - 1], pts[k], pts[k + 1]
-        ab = b - a
-        denom = float(ab @ ab)
-        u = float(np.clip((v - a) @ ab / denom, 0.0, 1.0)) if denom > 0.0 else 0.0
-        c = a + u * ab
         before = float(np.linalg.norm(v - a) + np.linalg.norm(b - v))
-        if _free(index, a, c, margin) and _free(index, c, b, margin):
-            best = c
-        else:
-            lo, hi = 0.0, 1.0
-            best = v
-            for _ in range(bisections):
-                mid = 0.5 * (lo + hi)
-                x = v + mid * (c - v)
-                if _free(index, a, x, margin) and _free(index, x, b, margin):
-                    lo, best = mid, x
-                else:
-                    hi = mid
+        best = move_towards(index, a, b, v, chord_point(a, v, b), margin, bisections)
         pts[k] = best
         gained += before - float(np.linalg.norm(best - a) + np.linalg.norm(b - best))
-    # Drop vertices whose neighbours see each other.
-    k = 1
-    while k < len(pts) - 1:
-        if _free(index, pts[k - 1], pts[k + 1], margin):
-            del pts[k]
-        else:
-            k += 1
+    drop_redundant(pts, index, margin)
     return gained
-
-
-def _cut_corners(
-    pts: list[np.ndarray], index: ClearanceIndex, margin: float, bisections: int
-) -> None:
-    """Replace each interior vertex ``v`` by two points on its segments (corner cutting).
-
-    The points are at the same distance ``s`` from ``v`` along ``v -> a`` and
-    ``v -> b``, ``s`` the largest found by bisection (at most half the shorter segment)
-    for which the segment between them is free; it is shorter than the corner.
-    """
-    out = [pts[0]]
-    for k in range(1, len(pts) - 1):
-        a, v, b = out[-1], pts[k], pts[k + 1]
-        ua, ub = a - v, b - v
-        la, lb = float(np.linalg.norm(ua)), float(np.linalg.norm(ub))
-        if la == 0.0 or lb == 0.0:
-            out.append(v)
-            continue
-        ua, ub = ua / la, ub / lb
-        cap = 0.5 * min(la, lb)
-        if _free(index, v + cap * ua, v + cap * ub, margin):
-            out += [v + cap * ua, v + cap * ub]
-            continue
-        lo, hi = 0.0, cap
-        for _ in range(bisections):
-            mid = 0.5 * (lo + hi)
-            if _free(index, v + mid * ua, v + mid * ub, margin):
-                lo = mid
-            else:
-                hi = mid
-        out += [v + lo * ua, v + lo * ub] if lo > 0.0 else [v]
-    out.append(pts[-1])
-    pts[:] = out
-
-
-def _length(pts: list[np.ndarray]) -> float:
-    return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(pts)))
 
 
 def smooth_path(
@@ -649,15 +548,15 @@ def smooth_path(
     w = np.asarray(waypoints, dtype=float)
     if len(w) < 3:
         return w.copy()
-    pts = _shortcut(w, index, margin, probes)
+    pts = shortcut(w, index, margin, probes)
     for round_no in range(rounds + 1):
-        before = _length(pts)
+        before = path_length(np.array(pts))
         if round_no > 0:
-            _cut_corners(pts, index, margin, bisections)
+            cut_corners(pts, index, margin, bisections)
         for _ in range(sweeps):
             if _pull(pts, index, margin, bisections) < 1e-3:
                 break
-        if round_no > 0 and before - _length(pts) < 1e-3:
+        if round_no > 0 and before - path_length(np.array(pts)) < 1e-3:
             break
     return np.array(pts)
 

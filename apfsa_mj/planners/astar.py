@@ -43,6 +43,7 @@ from apfsa_mj.geometry import (
     clearance_index,
     cylinder_distance,
     flight_box,
+    path_length,
     sphere_distance,
 )
 from apfsa_mj.planners.base import (
@@ -52,6 +53,13 @@ from apfsa_mj.planners.base import (
     PlanResult,
     path_energy,
     timed_path,
+)
+from apfsa_mj.planners.shortening import (
+    chord_point,
+    cut_corners,
+    drop_redundant,
+    move_towards,
+    shortcut,
 )
 from apfsa_mj.scene import Scene
 
@@ -251,12 +259,12 @@ class AstarPlanner:
             success = False
         else:
             raw = np.vstack([start, nodes, goal]) if len(nodes) else np.vstack([start, goal])
-            extra["grid_path_length_m"] = _length(raw)
+            extra["grid_path_length_m"] = path_length(raw)
             waypoints = raw
             t_smooth = time.perf_counter()
             if p.shortcut:
-                waypoints = _shortcut(raw, index, p.margin_m)
-                extra["shortcut_length_m"] = _length(waypoints)
+                waypoints = np.array(shortcut(raw, index, p.margin_m))
+                extra["shortcut_length_m"] = path_length(waypoints)
                 waypoints = _tighten(waypoints, index, p)
             extra["smooth_time_s"] = time.perf_counter() - t_smooth
             success = True
@@ -404,81 +412,6 @@ class AstarPlanner:
         return np.array([centre(flat) for flat in chain]), REACHED, expansions
 
 
-def _length(waypoints: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
-
-
-# Shortcuts and tightening keep this much clearance beyond the margin: they slide
-# points until a segment touches an obstacle, and without the slack the exact checker's
-# rounding (about 1e-15 m) decides whether a touching path counts as free.
-_TOUCH_SLACK_M = 1e-6
-
-
-def _free(index: ClearanceIndex, a: np.ndarray, b: np.ndarray, margin: float) -> bool:
-    return index.segment_is_free_xyz(
-        float(a[0]), float(a[1]), float(a[2]), float(b[0]), float(b[1]), float(b[2]),
-        margin + _TOUCH_SLACK_M,
-    )
-
-
-def _shortcut(path: np.ndarray, index: ClearanceIndex, margin: float) -> np.ndarray:
-    """Join each kept waypoint to the farthest later one found visible (gallop, bisect)."""
-    out = [path[0]]
-    i = 0
-    last = len(path) - 1
-    while i < last:
-        good = i + 1  # consecutive waypoints see each other (tested during the search)
-        step = 1
-        bad = -1
-        while True:
-            j = min(good + step, last)
-            if j == good:
-                break
-            if _free(index, path[i], path[j], margin):
-                good = j
-                step *= 2
-            else:
-                bad = j
-                break
-        if bad > 0:
-            while bad - good > 1:
-                mid = (good + bad) // 2
-                if _free(index, path[i], path[mid], margin):
-                    good = mid
-                else:
-                    bad = mid
-        out.append(path[good])
-        i = good
-    return np.array(out)
-
-
-def _farthest_free(
-    index: ClearanceIndex,
-    fixed: np.ndarray,
-    other: np.ndarray,
-    v: np.ndarray,
-    target: np.ndarray,
-    p: AstarParams,
-) -> np.ndarray:
-    """Move ``v`` towards ``target`` as far as ``fixed -> x -> other`` stays free.
-
-    The target itself is tried first, then bisection on the fraction of the move.
-    """
-    margin = p.margin_m
-    if _free(index, fixed, target, margin) and _free(index, target, other, margin):
-        return target
-    lo, hi = 0.0, 1.0
-    best = v
-    for _ in range(p.bisection_steps):
-        mid = 0.5 * (lo + hi)
-        x = v + mid * (target - v)
-        if _free(index, fixed, x, margin) and _free(index, x, other, margin):
-            lo, best = mid, x
-        else:
-            hi = mid
-    return best
-
-
 def _line_minimum(a: np.ndarray, b: np.ndarray, v: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Point of segment ``v -> target`` minimising ``|a - x| + |x - b|`` (convex: golden)."""
     e = target - v
@@ -515,59 +448,14 @@ def _sweep(pts: list[np.ndarray], index: ClearanceIndex, p: AstarParams) -> None
     """
     for k in range(1, len(pts) - 1):
         a, v, b = pts[k - 1], pts[k], pts[k + 1]
-        ab = b - a
-        denom = float(ab @ ab)
-        t = float(np.clip((v - a) @ ab / denom, 0.0, 1.0)) if denom > 0.0 else 0.0
-        c = a + t * ab
-        v = _farthest_free(index, a, b, v, c, p)
+        c = chord_point(a, v, b)
+        v = move_towards(index, a, b, v, c, p.margin_m, p.bisection_steps)
         for target in (np.array([v[0], v[1], c[2]]), np.array([c[0], c[1], v[2]])):
             if np.allclose(target, v, rtol=0.0, atol=1e-12):
                 continue
-            v = _farthest_free(index, a, b, v, _line_minimum(a, b, v, target), p)
+            v = move_towards(index, a, b, v, _line_minimum(a, b, v, target), p.margin_m,
+                             p.bisection_steps)
         pts[k] = v
-
-
-def _cut_corners(pts: list[np.ndarray], index: ClearanceIndex, p: AstarParams) -> None:
-    """Replace each interior vertex ``v`` by two points on its segments (corner cutting).
-
-    The points are at the same distance ``s`` from ``v`` along ``v -> a`` and
-    ``v -> b``, with ``s`` as large as the exact checker allows for the new segment
-    between them (at most half of the shorter segment, so cuts do not cross). Only the
-    new segment needs checking, and it is shorter than the corner it replaces.
-    """
-    out = [pts[0]]
-    for k in range(1, len(pts) - 1):
-        a, v, b = out[-1], pts[k], pts[k + 1]
-        ua, ub = a - v, b - v
-        la, lb = float(np.linalg.norm(ua)), float(np.linalg.norm(ub))
-        if la == 0.0 or lb == 0.0:
-            out.append(v)
-            continue
-        ua, ub = ua / la, ub / lb
-        cap = 0.5 * min(la, lb)
-        lo, hi = 0.0, cap
-        for _ in range(p.bisection_steps):
-            mid = 0.5 * (lo + hi)
-            if _free(index, v + mid * ua, v + mid * ub, p.margin_m):
-                lo = mid
-            else:
-                hi = mid
-        if lo > 0.0:
-            out += [v + lo * ua, v + lo * ub]
-        else:
-            out.append(v)
-    out.append(pts[-1])
-    pts[:] = out
-
-
-def _drop_redundant(pts: list[np.ndarray], index: ClearanceIndex, margin: float) -> None:
-    """Remove every interior vertex whose neighbours see each other."""
-    k = 1
-    while k < len(pts) - 1:
-        if _free(index, pts[k - 1], pts[k + 1], margin):
-            del pts[k]
-        else:
-            k += 1
 
 
 def _tighten(path: np.ndarray, index: ClearanceIndex, p: AstarParams) -> np.ndarray:
@@ -575,22 +463,22 @@ def _tighten(path: np.ndarray, index: ClearanceIndex, p: AstarParams) -> np.ndar
 
     Each round sweeps (:func:`_sweep`) until a sweep gains less than ``tighten_tol_m``
     and drops redundant vertices; the next round first cuts every corner
-    (:func:`_cut_corners`), which doubles the vertices where the path wraps an obstacle
-    (around a trunk the polyline then approaches the arc, its excess falling about
-    fourfold per round). Rounds stop when one shortens the path by less than
-    ``tighten_tol_m``.
+    (:func:`~apfsa_mj.planners.shortening.cut_corners`), which doubles the vertices
+    where the path wraps an obstacle (around a trunk the polyline then approaches the
+    arc, its excess falling about fourfold per round). Rounds stop when one shortens the
+    path by less than ``tighten_tol_m``.
     """
     pts = [np.asarray(v, dtype=float) for v in path]
     for round_no in range(p.refine_rounds + 1):
-        round_start = _length(np.array(pts))
+        round_start = path_length(np.array(pts))
         if round_no > 0:
-            _cut_corners(pts, index, p)
+            cut_corners(pts, index, p.margin_m, p.bisection_steps)
         for _ in range(p.tighten_sweeps):
-            before = _length(np.array(pts))
+            before = path_length(np.array(pts))
             _sweep(pts, index, p)
-            if before - _length(np.array(pts)) < p.tighten_tol_m:
+            if before - path_length(np.array(pts)) < p.tighten_tol_m:
                 break
-        _drop_redundant(pts, index, p.margin_m)
-        if round_no > 0 and round_start - _length(np.array(pts)) < p.tighten_tol_m:
+        drop_redundant(pts, index, p.margin_m)
+        if round_no > 0 and round_start - path_length(np.array(pts)) < p.tighten_tol_m:
             break
     return np.array(pts)
