@@ -13,11 +13,9 @@ status is 1; the next bench with the same ``--out`` retries them.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
-from types import FrameType
-from typing import Any, TextIO
+from typing import Any
 
 from apfsa_mj.bench import (
     BenchConfig,
@@ -26,7 +24,13 @@ from apfsa_mj.bench import (
     prepare_bench,
     run_bench,
 )
-from apfsa_mj.commands.common import output_dir, positive_float, positive_int
+from apfsa_mj.commands.common import (
+    ProgressLine,
+    StopSignals,
+    output_dir,
+    positive_float,
+    positive_int,
+)
 from apfsa_mj.config import parse_assignments
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.planners import planner_names
@@ -53,26 +57,17 @@ def _overrides(items: list[str]) -> dict[str, dict[str, str]]:
     return out
 
 
-class _ProgressLine:
-    """A one-line progress display on stderr (redrawn in place on a terminal)."""
+class _BenchProgress:
+    """Formats :class:`BenchProgress` for a :class:`ProgressLine` (bar, rate, last run)."""
 
-    def __init__(self, stream: TextIO, interval_s: float = 0.1) -> None:
-        self.stream = stream
-        self.tty = stream.isatty()
-        self.interval_s = interval_s if self.tty else 10.0
-        self.last_draw = -float("inf")
-        self.started = time.perf_counter()
+    def __init__(self, line: ProgressLine) -> None:
+        self.line = line
         self.first_new: tuple[float, int] | None = None
-        self.width = 0
 
     def __call__(self, p: BenchProgress) -> None:
         now = time.perf_counter()
         if p.last is not None and self.first_new is None:
             self.first_new = (now, p.done - 1)
-        final = p.done == p.total
-        if not final and now - self.last_draw < self.interval_s and p.last is not None:
-            return
-        self.last_draw = now
         width = 24
         filled = int(width * p.done / p.total) if p.total else width
         bar = "#" * filled + "." * (width - filled)
@@ -90,22 +85,11 @@ class _ProgressLine:
             last = f" | {p.last['scenario']} {p.last['planner']} #{p.last['seed']} {ok}"
         errors = f", {p.errors} errors" if p.errors else ""
         text = f"bench [{bar}] {p.done}/{p.total} ({p.reused} reused{errors}){rate}{last}"
-        if self.tty:
-            pad = max(0, self.width - len(text))
-            self.stream.write("\r" + text + " " * pad)
-            self.width = len(text)
-            if final:
-                self.stream.write("\n")
-        else:
-            self.stream.write(text + "\n")
-        self.stream.flush()
+        self.line.show(text, final=p.done == p.total or p.last is None)
 
     def close(self) -> None:
-        """End the line (on a terminal) before other output."""
-        if self.tty and self.width:
-            self.stream.write("\n")
-            self.stream.flush()
-            self.width = 0
+        """End the line."""
+        self.line.close()
 
 
 def _duration(seconds: float) -> str:
@@ -136,32 +120,22 @@ def _run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
     plan = prepare_bench(_config(args), out)  # everything checked; nothing written yet
 
-    received: list[int] = []
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        del frame
-        received.append(signum)
-
-    previous: dict[signal.Signals, Any] = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, on_signal)
-    progress = None if args.quiet else _ProgressLine(sys.stderr)
-    try:
-        outcome = run_bench(plan, progress=progress, stop=lambda: bool(received))
-    finally:
-        if progress is not None:
-            progress.close()
-        for restored, handler in previous.items():
-            signal.signal(restored, signal.SIG_DFL if handler is None else handler)
-    if received:
-        name = signal.Signals(received[0]).name
+    stop = StopSignals()
+    progress = None if args.quiet else _BenchProgress(ProgressLine())
+    with stop.installed():
+        try:
+            outcome = run_bench(plan, progress=progress, stop=lambda: stop() > 0)
+        finally:
+            if progress is not None:
+                progress.close()
+    if stop():
         print(
-            f"apfsa-mj: bench stopped by {name}: {len(outcome.rows)} of {outcome.total} runs "
-            f"finished, runs.csv and summaries written to {plan.out} for those; run the same "
-            "command again to resume",
+            f"apfsa-mj: bench stopped by {stop.name}: {len(outcome.rows)} of {outcome.total} "
+            f"runs finished, runs.csv and summaries written to {plan.out} for those; run the "
+            "same command again to resume",
             file=sys.stderr,
         )
-        return 128 + received[0]
+        return stop.exit_status
     _report(outcome, plan.out, args.quiet)
     return 1 if outcome.errors else 0
 

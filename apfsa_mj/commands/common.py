@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import signal
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
+from typing import TextIO
 
 from apfsa_mj.exceptions import ConfigError
 
@@ -82,3 +90,88 @@ def positive_float(text: str) -> float:
     if not (value > 0.0 and value < float("inf")):
         raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
     return value
+
+
+class ProgressLine:
+    """A one-line progress display on a stream (stderr by default).
+
+    On a terminal the line is redrawn in place at most every ``interval_s``; elsewhere
+    (a log file, a pipe) a line is written at most every ``log_interval_s``. The first
+    and the final update are always shown.
+    """
+
+    def __init__(
+        self,
+        stream: TextIO | None = None,
+        interval_s: float = 0.1,
+        log_interval_s: float = 5.0,
+    ) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = self.stream.isatty()
+        self.interval_s = interval_s if self.tty else log_interval_s
+        self._last = -math.inf
+        self._width = 0
+
+    def show(self, text: str, final: bool = False) -> None:
+        """Show ``text`` (throttled unless ``final``)."""
+        now = time.monotonic()
+        if not final and now - self._last < self.interval_s:
+            return
+        self._last = now
+        if self.tty:
+            self.stream.write("\r" + text + " " * max(0, self._width - len(text)))
+            self._width = len(text)
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the line (on a terminal)."""
+        if self.tty and self._width:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._width = 0
+
+
+class StopSignals:
+    """Counts SIGINT and SIGTERM while installed, for long work that stops in order.
+
+    Long commands poll it (``stop()`` is the number of requests) and finish what they
+    can: the flight ends and its files are written, a benchmark keeps its finished
+    rows. ``message``, when given, is printed on stderr at each signal.
+    """
+
+    def __init__(self, message: str | None = None) -> None:
+        self.message = message
+        self.received: list[int] = []
+
+    def __call__(self) -> int:
+        """How many stop requests arrived."""
+        return len(self.received)
+
+    @property
+    def exit_status(self) -> int:
+        """``128 + signal number`` of the first request (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.received[0]
+
+    @property
+    def name(self) -> str:
+        """Name of the first signal received (``""`` if none)."""
+        return signal.Signals(self.received[0]).name if self.received else ""
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        del frame
+        self.received.append(signum)
+        if self.message:
+            print(f"\napfsa-mj: {signal.Signals(signum).name} received, {self.message}",
+                  file=sys.stderr)
+
+    @contextmanager
+    def installed(self) -> Iterator[StopSignals]:
+        """Handle SIGINT and SIGTERM inside the block, then restore the old handlers."""
+        previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, signal.SIG_DFL if handler is None else handler)

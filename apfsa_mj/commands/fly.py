@@ -13,17 +13,15 @@ import argparse
 import dataclasses
 import os
 import re
-import signal
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING
 
 from apfsa_mj.commands.common import (
+    ProgressLine,
+    StopSignals,
     non_negative_int,
     output_dir,
     positive_float,
@@ -45,59 +43,6 @@ if TYPE_CHECKING:
 
 DEFAULT_SCENARIO = "demo"
 RECORDINGS = Path("recordings")
-
-
-class StopRequests:
-    """Counts SIGINT/SIGTERM while installed; the flight and the video poll it."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.signal_name = ""
-
-    def __call__(self) -> int:
-        """How many stop requests arrived."""
-        return self.count
-
-    def _handle(self, signum: int, frame: FrameType | None) -> None:
-        del frame
-        self.count += 1
-        self.signal_name = signal.Signals(signum).name
-        print(f"\napfsa-mj: {self.signal_name} received, finishing and saving what ran "
-              "(again to cut the video short)", file=sys.stderr)
-
-    @contextmanager
-    def installed(self) -> Iterator[StopRequests]:
-        """Handle SIGINT and SIGTERM inside the block."""
-        previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield self
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-
-
-class ProgressLine:
-    """A one-line progress display on stderr (rewritten in place on a terminal)."""
-
-    def __init__(self) -> None:
-        self.tty = sys.stderr.isatty()
-        self._last = 0.0
-
-    def show(self, text: str, force: bool = False) -> None:
-        """Show ``text`` (at most a few times a second, or every 5 s when not a tty)."""
-        now = time.monotonic()
-        if not force and now - self._last < (0.2 if self.tty else 5.0):
-            return
-        self._last = now
-        if self.tty:
-            print(f"\r\033[K{text}", end="", file=sys.stderr, flush=True)
-        else:
-            print(text, file=sys.stderr, flush=True)
-
-    def done(self) -> None:
-        """End the line."""
-        if self.tty:
-            print(file=sys.stderr)
 
 
 def _slug(text: str) -> str:
@@ -187,7 +132,7 @@ def _run(args: argparse.Namespace) -> int:
           f"seed {args.seed}, safety margin {config.safety_margin_m:g} m, disturbances: "
           f"{disturbed}) -> {out}", file=sys.stderr)
     line = ProgressLine()
-    stop = StopRequests()
+    stop = StopSignals("finishing and saving what ran (again to cut the video short)")
 
     def flight_progress(p: Progress) -> None:
         line.show(
@@ -196,7 +141,7 @@ def _run(args: argparse.Namespace) -> int:
         )
 
     def video_progress(done: int, total: int) -> None:
-        line.show(f"[video] frame {done} / {total}", force=done == total)
+        line.show(f"[video] frame {done} / {total}", final=done in (1, total))
 
     with stop.installed():
         result = fly(
@@ -212,7 +157,7 @@ def _run(args: argparse.Namespace) -> int:
             stop_requests=stop,
             video_progress=video_progress,
         )
-    line.done()
+    line.close()
     m = result.metrics
     clearance = ", ".join(
         f"{k} {v:.2f} m" for k, v in m["min_clearance_m"].items() if v is not None
@@ -224,8 +169,8 @@ def _run(args: argparse.Namespace) -> int:
         f"violations {m['no_fly_violations']['total_events']}; min clearance {clearance or '-'}"
     )
     print(f"files: {out}/ ({', '.join(sorted(m['files'].values()))})")
-    if stop.count:
-        return 130 if stop.signal_name == "SIGINT" else 143
+    if stop():
+        return stop.exit_status
     return 0
 
 

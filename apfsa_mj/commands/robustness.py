@@ -14,14 +14,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
-import time
-from types import FrameType
-from typing import Any, TextIO
 
 from apfsa_mj.bench import BenchProgress
-from apfsa_mj.commands.common import non_negative_int, output_dir, positive_int
+from apfsa_mj.commands.common import (
+    ProgressLine,
+    StopSignals,
+    non_negative_int,
+    output_dir,
+    positive_int,
+)
 from apfsa_mj.robustness import RobustnessConfig, prepare_robustness, run_robustness
 
 _DEFAULTS = RobustnessConfig()
@@ -73,21 +75,13 @@ def _non_negative(text: str) -> float:
     return values[0]
 
 
-class _ProgressLine:
-    """A one-line progress display on stderr (redrawn in place on a terminal)."""
+class _SweepProgress:
+    """Formats :class:`BenchProgress` of the sweep for a :class:`ProgressLine`."""
 
-    def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.tty = stream.isatty()
-        self.interval_s = 0.1 if self.tty else 10.0
-        self.last_draw = -math.inf
-        self.width = 0
+    def __init__(self, line: ProgressLine) -> None:
+        self.line = line
 
     def __call__(self, p: BenchProgress) -> None:
-        now = time.perf_counter()
-        if p.done != p.total and now - self.last_draw < self.interval_s and p.last is not None:
-            return
-        self.last_draw = now
         last = ""
         if p.last is not None:
             last = (f" | {p.last['scenario']} {p.last['planner']} #{p.last['seed']} "
@@ -95,19 +89,11 @@ class _ProgressLine:
         errors = f", {p.errors} errors" if p.errors else ""
         text = (f"robustness {p.done}/{p.total} runs ({p.reused} reused{errors}) "
                 f"{p.elapsed_s:.0f} s{last}")
-        if self.tty:
-            self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
-            self.width = len(text)
-        else:
-            self.stream.write(text + "\n")
-        self.stream.flush()
+        self.line.show(text, final=p.done == p.total or p.last is None)
 
     def close(self) -> None:
-        """End the line (on a terminal)."""
-        if self.tty and self.width:
-            self.stream.write("\n")
-            self.stream.flush()
-            self.width = 0
+        """End the line."""
+        self.line.close()
 
 
 def _config(args: argparse.Namespace) -> RobustnessConfig:
@@ -128,33 +114,23 @@ def _config(args: argparse.Namespace) -> RobustnessConfig:
 def _run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
     plan = prepare_robustness(_config(args), out)  # everything checked; nothing written
-    received: list[int] = []
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        del frame
-        received.append(signum)
-
-    previous: dict[signal.Signals, Any] = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, on_signal)
-    progress = None if args.quiet else _ProgressLine(sys.stderr)
-    try:
-        outcome = run_robustness(plan, progress=progress, stop=lambda: bool(received))
-    finally:
-        if progress is not None:
-            progress.close()
-        for restored, handler in previous.items():
-            signal.signal(restored, signal.SIG_DFL if handler is None else handler)
+    stop = StopSignals()
+    progress = None if args.quiet else _SweepProgress(ProgressLine())
+    with stop.installed():
+        try:
+            outcome = run_robustness(plan, progress=progress, stop=lambda: stop() > 0)
+        finally:
+            if progress is not None:
+                progress.close()
     bench = outcome.bench
-    if received:
-        name = signal.Signals(received[0]).name
+    if stop():
         print(
-            f"apfsa-mj: robustness stopped by {name}: {len(bench.rows)} of {bench.total} runs "
-            f"finished, runs.csv and robustness.csv/.md written to {plan.out} for those; run "
-            "the same command again to resume",
+            f"apfsa-mj: robustness stopped by {stop.name}: {len(bench.rows)} of {bench.total} "
+            f"runs finished, runs.csv and robustness.csv/.md written to {plan.out} for those; "
+            "run the same command again to resume",
             file=sys.stderr,
         )
-        return 128 + received[0]
+        return stop.exit_status
     if not args.quiet:
         print((plan.out / "robustness.md").read_text(encoding="utf-8"))
     print(
