@@ -425,26 +425,7 @@ class ApfsaPlusStepper(PotentialFieldStepper):
         force = _norm(f_res)
 
         # Trap detection and motion (as the shared stepper).
-        trapped = force == 0.0 or force < params.force_threshold * _norm(f_att_used)
-        trapped = trapped or self._trapped_by_window()
-        blocked = False
-        target = here
-        dt = 0.0
-        if not trapped and self._previous is not None:
-            q3 = self._previous
-            turn = (q3[0] * f_res[0] + q3[1] * f_res[1] + q3[2] * f_res[2]) / force
-            trapped = turn < self._reversal_cos
-        if not trapped:
-            scale = params.ds / force
-            lo, hi = self._lower, self._upper
-            target = (
-                min(max(here[0] + scale * f_res[0], lo[0]), hi[0]),
-                min(max(here[1] + scale * f_res[1], lo[1]), hi[1]),
-                min(max(here[2] + scale * f_res[2], lo[2]), hi[2]),
-            )
-            length = math.dist(here, target)
-            dt = length / speed
-            blocked = length == 0.0 or not self._segment_ok(here, ev, target, t, t + dt)
+        trapped, blocked, target, dt = self._trap_or_step(here, ev, f_res, f_att_used, speed, t)
 
         # Escape ladder.
         escape = False

@@ -415,6 +415,40 @@ class PotentialFieldStepper:
         if not s or _dist((s[-1][0], s[-1][1], s[-1][2]), here) >= self.params.window_spacing:
             s.append((here[0], here[1], here[2], self.travelled))
 
+    def _trap_or_step(
+        self, here: Vec3, ev: Evaluation, f_res: Vec3, f_att: Vec3, speed: float, t: float
+    ) -> tuple[bool, bool, Vec3, float]:
+        """Trap detection and the fixed-step motion (steps 3 and 5 of the module docstring).
+
+        Trapped: the resultant is below ``force_threshold`` times the attraction
+        ``f_att``, the progress window shows no progress, or the direction nearly
+        reverses. Otherwise the step of length ``ds`` along ``f_res`` (clamped to the
+        flight box) is taken unless its segment is not free (blocked).
+
+        Returns:
+            ``(trapped, blocked, target, dt)``: ``target`` is ``here`` when trapped.
+        """
+        force = _norm(f_res)
+        trapped = force == 0.0 or force < self.params.force_threshold * _norm(f_att)
+        trapped = trapped or self._trapped_by_window()
+        if not trapped and self._previous is not None:
+            q = self._previous
+            turn = (q[0] * f_res[0] + q[1] * f_res[1] + q[2] * f_res[2]) / force
+            trapped = turn < self._reversal_cos
+        if trapped:
+            return True, False, here, 0.0
+        scale = self.params.ds / force
+        lo, hi = self._lower, self._upper
+        target = (
+            min(max(here[0] + scale * f_res[0], lo[0]), hi[0]),
+            min(max(here[1] + scale * f_res[1], lo[1]), hi[1]),
+            min(max(here[2] + scale * f_res[2], lo[2]), hi[2]),
+        )
+        length = _dist(here, target)
+        dt = length / speed
+        blocked = length == 0.0 or not self._segment_ok(here, ev, target, t, t + dt)
+        return False, blocked, target, dt
+
     def _terminal(
         self, here: Vec3, ev: Evaluation | None, status: str, speed: float = 0.0
     ) -> _Raw:
@@ -464,26 +498,7 @@ class PotentialFieldStepper:
             self._pending = None
 
         # 3. Trap detection, 5. motion.
-        trapped = force == 0.0 or force < params.force_threshold * _norm(ev.f_att)
-        trapped = trapped or self._trapped_by_window()
-        blocked = False
-        target = here
-        dt = 0.0
-        if not trapped and self._previous is not None:
-            q = self._previous
-            turn = (q[0] * f_res[0] + q[1] * f_res[1] + q[2] * f_res[2]) / force
-            trapped = turn < self._reversal_cos
-        if not trapped:
-            scale = params.ds / force
-            lo, hi = self._lower, self._upper
-            target = (
-                min(max(here[0] + scale * f_res[0], lo[0]), hi[0]),
-                min(max(here[1] + scale * f_res[1], lo[1]), hi[1]),
-                min(max(here[2] + scale * f_res[2], lo[2]), hi[2]),
-            )
-            length = _dist(here, target)
-            dt = length / speed
-            blocked = length == 0.0 or not self._segment_ok(here, ev, target, t, t + dt)
+        trapped, blocked, target, dt = self._trap_or_step(here, ev, f_res, ev.f_att, speed, t)
 
         # 4. Escape.
         escape = False
