@@ -374,7 +374,13 @@ def _fly(
     if plan is None:
         plan = make_planner(planner, planning_scene, overrides).plan(seed)
     disturbances = scene.disturbances
-    sim = Simulation.from_scene(scene, WorldConfig(timestep=cfg.timestep), disturbances)
+    frame = video_config or VideoConfig()
+    world_config = WorldConfig(
+        timestep=cfg.timestep,
+        render_width=max(WorldConfig.render_width, frame.width),
+        render_height=max(WorldConfig.render_height, frame.height),
+    )
+    sim = Simulation.from_scene(scene, world_config, disturbances)
     generator = DisturbanceGenerator(disturbances, seed, dt=1.0 / cfg.control_rate_hz)
     noisy = generator.noise_active
     windy = generator.wind_active
