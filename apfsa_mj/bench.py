@@ -132,6 +132,7 @@ RUN_COLUMNS: tuple[str, ...] = (
     "waypoints",
     "path_verified",
     "path_clearance_m",
+    "movers_clear",
     "reproducible",
     *FLIGHT_COLUMNS,
 )
@@ -153,13 +154,14 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "time_median_s",
     "time_p95_s",
     "sa_escapes_mean",
+    "movers_clear_rate",
     "errors",
     "flown",
     "collision_free_rate",
     "flight_success_rate",
 )
 # Version of the row semantics, part of every config hash.
-_ROW_FORMAT = 1
+_ROW_FORMAT = 2
 _ERROR_PREFIX = "error:"
 _RANGE = re.compile(r"^([a-z][a-z0-9-]*):(\d+)-(\d+)$")
 
@@ -708,6 +710,11 @@ class _Runner:
             self.planners[key] = planner
         result: PlanResult = planner.plan(seed=task.seed)
         check = check_path(scene, result.waypoints)
+        movers = (
+            check_path(scene, result.waypoints, result.times)
+            if scene.moving_spheres and result.success
+            else None
+        )
         row = _empty_row(task, scene)
         row.update(
             success=_flag(result.success),
@@ -719,6 +726,7 @@ class _Runner:
             waypoints=str(len(result.waypoints)),
             path_verified=_flag(check.ok),
             path_clearance_m=_fmt(check.min_clearance),
+            movers_clear="" if movers is None else _flag(movers.ok),
             reproducible=_flag(bool(result.extra.get("reproducible", True))),
         )
         flight = fly_plan(scene, task, result) if task.fly else None
@@ -911,6 +919,10 @@ def summarize(
       scenario.
     * ``time_median_s``, ``time_p95_s``: median and 95th percentile (linear
       interpolation) of ``planning_time_s`` over all runs without an error.
+    * ``movers_clear_rate``: on a scene with moving spheres, successful runs whose path,
+      flown at its own waypoint times, stays clear of them (``movers_clear``), over
+      successful runs. The static baselines (RRT, RRT*, A*) do not see moving spheres;
+      their times are those of flying the path at the scene's top speed.
     * ``collision_free_rate``: flown runs without a collision, over flown runs;
       ``flight_success_rate``: flown runs that reached the goal without a collision.
 
@@ -938,6 +950,7 @@ def summarize(
             errors = [r for r in group if r["reason"].startswith(_ERROR_PREFIX)]
             times = [float(r["planning_time_s"]) for r in group if r not in errors]
             flown = [r for r in group if r["flown"] == "1"]
+            timed = [r for r in ok if r["movers_clear"] != ""]
             out.append(
                 {
                     "scenario": scenario,
@@ -955,6 +968,11 @@ def summarize(
                     "time_median_s": statistics.median(times) if times else None,
                     "time_p95_s": quantile(times, 0.95) if times else None,
                     "sa_escapes_mean": statistics.fmean(int(r["sa_escapes"]) for r in group),
+                    "movers_clear_rate": (
+                        sum(r["movers_clear"] == "1" for r in timed) / len(timed)
+                        if timed
+                        else None
+                    ),
                     "errors": len(errors),
                     "flown": len(flown),
                     "collision_free_rate": (
@@ -1010,8 +1028,8 @@ def summary_markdown(plan: BenchPlan, summary: Sequence[Mapping[str, Any]]) -> s
             "",
             "| planner | runs | success | length best / mean / worst [m] | length / straight "
             "| vs best of all: best / mean / worst | time median / p95 [s] | SA escapes "
-            "| flight collision-free |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "| clear of movers | flight collision-free |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for s in entries:
             lengths = " / ".join(
@@ -1029,12 +1047,16 @@ def summary_markdown(plan: BenchPlan, summary: Sequence[Mapping[str, Any]]) -> s
             lines.append(
                 f"| {s['planner']} | {s['runs']} | {_md(s['success_rate'], pct=True)}{errors} "
                 f"| {lengths} | {_md(s['length_over_straight_mean'], 3)} | {ratios} | {times} "
-                f"| {_md(s['sa_escapes_mean'], 2)} | {flight} |"
+                f"| {_md(s['sa_escapes_mean'], 2)} | {_md(s['movers_clear_rate'], pct=True)} "
+                f"| {flight} |"
             )
         lines.append("")
     lines += [
         "Success: the planner reached the goal and its path passed the exact check "
-        "(`geometry.check_path`, static obstacles). Lengths and ratios are over "
+        "(`geometry.check_path`, static obstacles). Clear of movers (scenes with moving "
+        "spheres): successful paths that, flown at their own waypoint times, stay clear "
+        "of the moving spheres; RRT, RRT* and A* plan without them, timed at the top "
+        "speed. Lengths and ratios are over "
         'successful runs; "vs best of all" divides by the shortest successful path any '
         "planner found on the scenario. Planning times are wall-clock over all runs "
         "(they depend on the machine and its load); budgeted runs that ended on the "

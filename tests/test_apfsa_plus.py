@@ -9,10 +9,22 @@ import pytest
 
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.fields import total_potential
-from apfsa_mj.geometry import check_path, clearance_index, flight_box, segment_is_free
+from apfsa_mj.geometry import (
+    check_path,
+    clearance_index,
+    flight_box,
+    path_length,
+    path_mover_clearances,
+    segment_is_free,
+)
 from apfsa_mj.planners import PLANNERS, make_planner
 from apfsa_mj.planners.apfsa import ApfsaPlanner, SimulatedAnnealingEscape
-from apfsa_mj.planners.apfsa_plus import ApfsaPlusParams, ApfsaPlusPlanner, ApfsaPlusStepper
+from apfsa_mj.planners.apfsa_plus import (
+    ApfsaPlusParams,
+    ApfsaPlusPlanner,
+    ApfsaPlusStepper,
+    MoverClock,
+)
 from apfsa_mj.planners.base import REACHED, PlanResult
 from apfsa_mj.planners.escape_plus import (
     NO_ROUTE,
@@ -22,9 +34,10 @@ from apfsa_mj.planners.escape_plus import (
     grid_route,
 )
 from apfsa_mj.planners.potential import StepOutput
+from apfsa_mj.planners.shortening import shortcut
 from apfsa_mj.runner import FlightConfig, fly
 from apfsa_mj.scenarios import get_scene
-from apfsa_mj.scene import Cylinder, Scene, Sphere, validated
+from apfsa_mj.scene import Cylinder, MovingSphere, Scene, SinusoidMotion, Sphere, validated
 
 TRAPS = ("wall", "wall-gap", "cup", "gauntlet", "dense")
 
@@ -169,6 +182,68 @@ def test_shortening_keeps_forests_near_the_grid_reference() -> None:
     assert_verified(scene, plus)
     assert plus.length_m <= paper.length_m
     assert plus.length_m < 1.005 * scene.straight_line_length
+
+
+def test_shortening_with_moving_spheres_is_verified_at_the_new_times() -> None:
+    """paper-complex has moving spheres: the shortened path arrives earlier than the
+    flown track, so its shortcuts are tested in time, and it is kept only if it is free
+    of the movers at its own (new) waypoint times."""
+    scene = get_scene("paper-complex")
+    assert scene.moving_spheres
+    plus = make_planner("apfsa-plus", scene).plan(seed=0)
+    assert plus.success and plus.extra["smoothed"]
+    assert_verified(scene, plus)
+    assert plus.length_m < plus.extra["flown_length_m"] - 1.0
+    assert plus.length_m < 1.01 * scene.straight_line_length
+
+
+def crossing_scene(phase: float) -> Scene:
+    """One sphere sweeping across the straight line x = 50 (period 2 pi / 0.5 s)."""
+    mover = MovingSphere(center=(50.0, 20.0, 5.0), radius=2.0, motion=SinusoidMotion(
+        direction=(0.0, 1.0, 0.0), amplitude=4.0, omega=0.5, phase=phase))
+    return validated(Scene(name="crossing", bounds=((0.0, 0.0, 0.0), (100.0, 40.0, 20.0)),
+                           uav_radius=0.3, start=(2.0, 20.0, 5.0), goal=(98.0, 20.0, 5.0),
+                           moving_spheres=(mover,)))
+
+
+def test_mover_clock_tells_a_crossing_sphere_by_the_time_the_uav_gets_there() -> None:
+    a, b = np.array([2.0, 20.0, 5.0]), np.array([98.0, 20.0, 5.0])
+    verdicts = set()
+    for phase in np.linspace(0.0, 2.0 * math.pi, 9):
+        scene = crossing_scene(float(phase))
+        clock = MoverClock(scene, ApfsaPlusParams(), ApfsaPlusPlanner(scene).make_field(), 0.05)
+        t_b = clock.duration(a, b, 0.0)
+        assert 96.0 / scene.speed.max <= t_b <= 96.0 / scene.speed.min
+        flown = check_path(scene, np.array([a, b]), np.array([0.0, t_b]), margin=0.05)
+        assert clock.free(a, b) == flown.ok
+        verdicts.add(flown.ok)
+        clock.advance(a, b)
+        assert clock.t == pytest.approx(t_b)
+    assert verdicts == {True, False}  # the phase decides, not the geometry alone
+
+
+def test_timed_shortcut_keeps_only_segments_free_of_the_mover_in_time() -> None:
+    """A track that hops over the sphere's plane: the static shortcut is the straight
+    line whatever the phase; the timed one keeps it only when the sphere is elsewhere
+    at the time, and every segment it adds is free of the sphere when it is flown."""
+    differed = False
+    for phase in np.linspace(0.0, 2.0 * math.pi, 9):
+        scene = crossing_scene(float(phase))
+        track = np.linspace(scene.start_array, scene.goal_array, 97)
+        track[40:57, 2] += np.concatenate([np.linspace(0, 8, 9), np.linspace(8, 0, 9)[1:]])
+        clock = MoverClock(scene, ApfsaPlusParams(), ApfsaPlusPlanner(scene).make_field(), 0.05)
+        index = clearance_index(scene)
+        assert len(shortcut(track, index, 0.05, 32)) == 2
+        timed = np.array(shortcut(track, index, 0.05, 32, clock))
+        times = clock.retime(timed)
+        rows = [int(np.flatnonzero((track == p).all(axis=1))[0]) for p in timed]
+        for k in range(len(timed) - 1):
+            if rows[k + 1] - rows[k] > 1:  # a new segment, not a step of the track
+                gap = path_mover_clearances(scene, timed[k : k + 2], times[k : k + 2])
+                assert gap[0] > 0.05
+        differed |= len(timed) > 2
+        assert path_length(timed) <= path_length(track)
+    assert differed  # some phase puts the sphere on the straight line in time
 
 
 # ----------------------------------------------------------------------------------------

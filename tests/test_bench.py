@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 import apfsa_mj.bench as bench
@@ -28,8 +29,8 @@ RUNS = 3
 EXPECTED_COLUMNS = [
     "scenario", "planner", "seed", "config_hash", "success", "reason", "length_m",
     "straight_line_m", "planning_time_s", "energy_j", "sa_escapes", "waypoints",
-    "path_verified", "path_clearance_m", "reproducible", "flown", "reached", "collided",
-    "contacts", "no_fly_violations", "end_reason", "min_clearance_m",
+    "path_verified", "path_clearance_m", "movers_clear", "reproducible", "flown", "reached",
+    "collided", "contacts", "no_fly_violations", "end_reason", "min_clearance_m",
 ]  # fmt: skip
 FLIGHT = ["reached", "collided", "contacts", "no_fly_violations", "end_reason",
           "min_clearance_m"]  # fmt: skip
@@ -268,6 +269,7 @@ def test_summary_equals_numbers_recomputed_from_runs_csv(tiny: Path) -> None:
                 "errors": 0,
                 "flown": 0,
                 "collision_free_rate": None,
+                "movers_clear_rate": None,  # these scenes have no moving spheres
             }
             if lengths:
                 want |= {
@@ -291,6 +293,40 @@ def test_summary_equals_numbers_recomputed_from_runs_csv(tiny: Path) -> None:
                     assert float(got[key]) == pytest.approx(value, abs=2e-6), (
                         scenario, planner, key,
                     )  # fmt: skip
+
+
+def test_movers_clear_tells_which_paths_a_moving_sphere_crosses_in_time(
+    tmp_path: Path,
+) -> None:
+    """A sphere crosses the straight line just when a path flown at top speed passes:
+    grid A* (blind to movers) flies into it, APF-SA (which sees it) does not."""
+    from apfsa_mj.geometry import check_path
+    from apfsa_mj.planners.base import timed_path
+
+    scene_file = tmp_path / "crossing.json"
+    scene_file.write_text(json.dumps({
+        "name": "crossing", "bounds": [[0, 0, 0], [100, 40, 20]], "uav_radius": 0.3,
+        "start": [2, 20, 5], "goal": [98, 20, 5], "cylinders": [], "spheres": [],
+        "moving_spheres": [{"center": [50, 20, 5], "radius": 2.0, "motion": {
+            "type": "sinusoid", "direction": [0, 1, 0], "amplitude": 4.0, "omega": 0.5,
+            "phase": math.pi / 2}}],
+    }))  # fmt: skip
+    out = tmp_path / "out"
+    assert main(["bench", "--scenarios", str(scene_file), "--planners", "apfsa,astar",
+                 "--runs", "1", "--jobs", "1", "--out", str(out), "--quiet"]) == 0
+    rows = {r["planner"]: r for r in read_csv(out / "runs.csv")}
+    assert rows["apfsa"]["success"] == "1" and rows["astar"]["success"] == "1"
+    scene = resolve_scene(str(scene_file))
+    (astar_path,) = (out / "paths").glob("*__astar__0.json")
+    path = json.loads(astar_path.read_text())
+    waypoints = np.array(path["waypoints"])
+    flown = check_path(scene, waypoints, timed_path(waypoints, scene.speed.max))
+    assert not flown.ok and rows["astar"]["movers_clear"] == "0"
+    assert rows["apfsa"]["movers_clear"] == "1"
+    summary = {s["planner"]: s for s in read_csv(out / "summary.csv")}
+    assert float(summary["apfsa"]["movers_clear_rate"]) == 1.0
+    assert float(summary["astar"]["movers_clear_rate"]) == 0.0
+    assert "| astar | 1 | 100% |" in (out / "summary.md").read_text()
 
 
 def test_summary_markdown_shows_the_summary(tiny: Path) -> None:

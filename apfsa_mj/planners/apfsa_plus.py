@@ -46,8 +46,12 @@ waypoint joins the farthest later one it sees, probing from the end of the track
 since a track doubles back after an escape), pulls of each vertex towards the chord of
 its neighbours, and rounds of corner cutting, every new segment tested exactly with
 clearance ``smooth_margin``; the result is re-timed with the field's speed law and
-verified with :func:`~apfsa_mj.geometry.check_path` (moving spheres at the new times),
-else the flown track is returned. ``extra["flown_length_m"]`` keeps the flown length.
+verified with :func:`~apfsa_mj.geometry.check_path` (moving spheres at the new times).
+A shortened path arrives earlier than the flown track, so a moving sphere the field
+dodged may be in its way: with moving spheres, a path that fails is shortened again
+with every shortcut also tested in time (:class:`MoverClock`), then with those
+shortcuts alone; if none passes, the flown track is returned.
+``extra["flown_length_m"]`` keeps the flown length.
 """
 
 from __future__ import annotations
@@ -62,7 +66,13 @@ import numpy as np
 
 from apfsa_mj.config import require
 from apfsa_mj.fields import Evaluation, PotentialField
-from apfsa_mj.geometry import ClearanceIndex, check_path, clearance_index, path_length
+from apfsa_mj.geometry import (
+    ClearanceIndex,
+    check_path,
+    clearance_index,
+    path_length,
+    path_mover_clearances,
+)
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
 from apfsa_mj.planners.base import (
     BLOCKED,
@@ -84,6 +94,7 @@ from apfsa_mj.planners.escape_plus import (
 )
 from apfsa_mj.planners.potential import PotentialFieldStepper, Vec3, _Raw
 from apfsa_mj.planners.shortening import (
+    TimedSegmentTest,
     chord_point,
     cut_corners,
     drop_redundant,
@@ -92,7 +103,13 @@ from apfsa_mj.planners.shortening import (
 )
 from apfsa_mj.scene import Scene
 
-__all__ = ["ApfsaPlusParams", "ApfsaPlusPlanner", "ApfsaPlusStepper", "smooth_path"]
+__all__ = [
+    "ApfsaPlusParams",
+    "ApfsaPlusPlanner",
+    "ApfsaPlusStepper",
+    "MoverClock",
+    "smooth_path",
+]
 
 HINTS_EXHAUSTED = "gave up: route budget (max_hints) exhausted"
 
@@ -508,6 +525,7 @@ def smooth_path(
     bisections: int,
     probes: int = 32,
     rounds: int = 2,
+    timed: TimedSegmentTest | None = None,
 ) -> np.ndarray:
     """Shorten a collision-free polyline against the static obstacles (module docstring).
 
@@ -520,6 +538,9 @@ def smooth_path(
         probes: Later waypoints probed from each kept one before galloping (>= 1).
         rounds: Rounds of corner cutting, each followed by pull sweeps (>= 0); a round
             that gains less than 1 mm ends them.
+        timed: A test in time the shortcuts must also pass (the moving spheres, see
+            :class:`MoverClock`); the pulls and corner cuts after them test the static
+            obstacles only, so the caller verifies the result in time.
 
     Returns:
         The shortened polyline, same first and last point, shape (M, 3), M <= N.
@@ -529,7 +550,7 @@ def smooth_path(
     w = np.asarray(waypoints, dtype=float)
     if len(w) < 3:
         return w.copy()
-    pts = shortcut(w, index, margin, probes)
+    pts = shortcut(w, index, margin, probes, timed)
     for round_no in range(rounds + 1):
         before = path_length(np.array(pts))
         if round_no > 0:
@@ -612,13 +633,9 @@ class ApfsaPlusPlanner(ApfsaPlanner):
         )
         if not (self.params.smooth and result.success and len(result.waypoints) > 2):
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
-        p = self.params
-        short = smooth_path(self.scene, result.waypoints, p.smooth_margin, p.smooth_sweeps,
-                            p.smooth_bisections, p.smooth_probes, p.smooth_rounds)
-        times = self._retime(short)
-        check = check_path(self.scene, short, times)
-        extra["smoothed"] = bool(check.ok)
-        if not check.ok:  # keep the flown track, verified step by step
+        short, times = self._shorten(result.waypoints)
+        extra["smoothed"] = short is not None
+        if short is None or times is None:  # keep the flown track, verified step by step
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         return replace(
             result,
@@ -630,14 +647,81 @@ class ApfsaPlusPlanner(ApfsaPlanner):
             planning_time_s=time.perf_counter() - started,
         )
 
-    def _retime(self, waypoints: np.ndarray) -> np.ndarray:
-        """Waypoint times [s] with each segment flown at the field's speed at its start."""
-        stepper = PotentialFieldStepper(
-            self.scene, self.params, self.make_field(), None, np.random.default_rng(0)
-        )
+    def _shorten(self, track: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The shortened track and its times, or ``(None, None)`` when none passes.
+
+        Tried in order, each re-timed with :meth:`MoverClock.retime` and kept only if
+        :func:`check_path` passes it with the moving spheres at the new times: the full
+        shortening against the static obstacles; with moving spheres, the same with the
+        shortcuts also tested in time (:class:`MoverClock`); then those shortcuts alone.
+        """
+        p = self.params
+        clock = MoverClock(self.scene, self.params, self.make_field(), p.smooth_margin)
+        candidates: list[tuple[MoverClock | None, int, int]] = [
+            (None, p.smooth_rounds, p.smooth_sweeps)
+        ]
+        if self.scene.moving_spheres:
+            candidates += [(clock, p.smooth_rounds, p.smooth_sweeps), (clock, 0, 0)]
+        for timed, rounds, sweeps in candidates:
+            if timed is not None:
+                timed.reset()
+            short = smooth_path(self.scene, track, p.smooth_margin, sweeps,
+                                p.smooth_bisections, p.smooth_probes, rounds, timed)
+            times = clock.retime(short)
+            if check_path(self.scene, short, times).ok:
+                return short, times
+        return None, None
+
+
+class MoverClock:
+    """The moving spheres as a :class:`~apfsa_mj.planners.shortening.TimedSegmentTest`.
+
+    A shortened path is flown with each segment at the field's speed at its start (eq.
+    of the motion model, moving spheres at the current time), so the clock advances by
+    ``|b - a| / v(a, t)`` per kept segment; a segment is free when its clearance to the
+    moving spheres, flown linearly in that time (:func:`path_mover_clearances`), exceeds
+    ``margin``.
+
+    Args:
+        scene: The scene.
+        params: The planner's parameters (speed law).
+        field: The planner's potential field.
+        margin: Clearance [m] to the moving spheres beyond ``uav_radius``.
+
+    """
+
+    def __init__(
+        self, scene: Scene, params: ApfsaParams, field: PotentialField, margin: float
+    ) -> None:
+        self.scene = scene
+        self.margin = margin
+        self.t = 0.0
+        self._stepper = PotentialFieldStepper(scene, params, field, None,
+                                              np.random.default_rng(0))
+
+    def reset(self) -> None:
+        """Set the clock back to the start (t = 0)."""
+        self.t = 0.0
+
+    def duration(self, a: np.ndarray, b: np.ndarray, t: float) -> float:
+        """Time [s] to fly ``a -> b`` at the field's speed at ``a`` and time ``t``."""
+        ev = self._stepper.evaluator.evaluate(float(a[0]), float(a[1]), float(a[2]), t)
+        force = _norm(_add(ev.f_att, _add(ev.f_rep1, ev.f_rep2)))
+        return float(np.linalg.norm(b - a)) / self._stepper._speed(force)
+
+    def free(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether ``a -> b`` flown from the clock's time keeps ``margin`` to every mover."""
+        t_b = self.t + self.duration(a, b, self.t)
+        clearance = path_mover_clearances(self.scene, np.array([a, b]), np.array([self.t, t_b]))
+        return bool(clearance[0] > self.margin)
+
+    def advance(self, a: np.ndarray, b: np.ndarray) -> None:
+        """Move the clock on by the time ``a -> b`` takes."""
+        self.t += self.duration(a, b, self.t)
+
+    def retime(self, waypoints: np.ndarray) -> np.ndarray:
+        """Waypoint times [s], from 0, with each segment flown as :meth:`duration` says."""
         times = [0.0]
         for a, b in itertools.pairwise(waypoints):
-            ev = stepper.evaluator.evaluate(float(a[0]), float(a[1]), float(a[2]), times[-1])
-            force = _norm(_add(ev.f_att, _add(ev.f_rep1, ev.f_rep2)))
-            times.append(times[-1] + float(np.linalg.norm(b - a)) / stepper._speed(force))
+            times.append(times[-1] + self.duration(a, b, times[-1]))
         return np.array(times)

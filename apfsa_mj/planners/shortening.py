@@ -18,11 +18,30 @@ counts as free.
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 from apfsa_mj.geometry import ClearanceIndex
 
 TOUCH_SLACK_M = 1e-6
+
+
+class TimedSegmentTest(Protocol):
+    """A test of each new segment in time, beside the static one (e.g. moving spheres).
+
+    :func:`shortcut` asks :meth:`free` about a segment from the last kept waypoint and,
+    once it keeps a segment, calls :meth:`advance` so the test's clock moves on to the
+    new kept waypoint.
+    """
+
+    def free(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether ``a -> b``, flown from the current time, keeps its clearance."""
+        ...
+
+    def advance(self, a: np.ndarray, b: np.ndarray) -> None:
+        """Move the clock on by the time ``a -> b`` takes."""
+        ...
 
 
 def segment_free(index: ClearanceIndex, a: np.ndarray, b: np.ndarray, margin: float) -> bool:
@@ -34,7 +53,11 @@ def segment_free(index: ClearanceIndex, a: np.ndarray, b: np.ndarray, margin: fl
 
 
 def shortcut(
-    path: np.ndarray, index: ClearanceIndex, margin: float, probes: int = 0
+    path: np.ndarray,
+    index: ClearanceIndex,
+    margin: float,
+    probes: int = 0,
+    timed: TimedSegmentTest | None = None,
 ) -> list[np.ndarray]:
     """Join each kept waypoint to the farthest later one found visible.
 
@@ -49,10 +72,17 @@ def shortcut(
         index: The scene's clearance index.
         margin: Clearance [m] every new segment keeps.
         probes: Later waypoints probed before galloping.
+        timed: A test in time every new segment must also pass (None: static only).
+            Consecutive waypoints are kept without asking it, so it should accept the
+            track's own steps at their times (as the track was flown).
 
     Returns:
         The kept waypoints, first and last included.
     """
+
+    def visible(a: np.ndarray, b: np.ndarray) -> bool:
+        return segment_free(index, a, b, margin) and (timed is None or timed.free(a, b))
+
     out = [path[0]]
     i = 0
     last = len(path) - 1
@@ -61,7 +91,7 @@ def shortcut(
         if probes > 0:
             stride = max(1, (last - good) // probes)
             for j in range(last, good, -stride):
-                if segment_free(index, path[i], path[j], margin):
+                if visible(path[i], path[j]):
                     good = j
                     break
         step = 1
@@ -70,7 +100,7 @@ def shortcut(
             j = min(good + step, last)
             if j == good:
                 break
-            if segment_free(index, path[i], path[j], margin):
+            if visible(path[i], path[j]):
                 good = j
                 step *= 2
             else:
@@ -79,10 +109,12 @@ def shortcut(
         if bad > 0:
             while bad - good > 1:
                 mid = (good + bad) // 2
-                if segment_free(index, path[i], path[mid], margin):
+                if visible(path[i], path[mid]):
                     good = mid
                 else:
                     bad = mid
+        if timed is not None:
+            timed.advance(path[i], path[good])
         out.append(path[good])
         i = good
     return out
