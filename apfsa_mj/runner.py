@@ -388,7 +388,7 @@ def _fly(
     to_goal = scene.goal_array - start
     yaw = math.atan2(float(to_goal[1]), float(to_goal[0]))
     sim.reset(start.tolist(), yaw=yaw)
-    controller = CascadedPD(sim.vehicle, cfg.gains)
+    controller = CascadedPD(sim.vehicle, cfg.gains, period_s=1.0 / cfg.control_rate_hz)
     recorder = FlightRecorder(nq=sim.model.nq, n_movers=len(scene.moving_spheres))
     time_limit = cfg.time_limit(scene)
     end_reason: str | None = None

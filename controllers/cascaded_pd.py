@@ -5,7 +5,13 @@ to four actuator commands:
 
 1. **Position/velocity PD.** With ``e_p = p - p_r`` and ``e_v = v - v_r``,
    ``a = -K_p e_p - K_d e_v + a_r`` (per axis gains, ``x``/``y`` share one pair).
-   ``a`` is limited to ``|a_xy| <= a_xy,max`` and ``-a_down <= a_z <= a_up``.
+   ``a`` is limited to ``|a_xy| <= a_xy,max`` and ``-a_down <= a_z <= a_up``; then the
+   vertical integral ``a_i = K_i int (z_r - z) dt`` (bounded, and running only while
+   ``|z_r - z|`` is small) is added to ``a_z``. It learns the weight the model lacks
+   (an unknown payload, a weak motor), which a PD alone leaves as an offset of
+   ``Delta g / K_p`` and as lost climb authority. ``K_i = 0`` gives a pure PD; with
+   ``K_i > 0`` the controller has state: one call of :meth:`CascadedPD.update` is one
+   control period ``period_s``, and :meth:`CascadedPD.reset` starts a new flight.
 2. **Thrust vector.** ``F = m (a - g)``; its tilt from the world ``z`` axis is limited to
    ``theta_max`` by shortening the horizontal part: ``|F_xy| <= F_z tan(theta_max)``.
 3. **Desired attitude with yaw hold** (Lee, Leok and McClamroch, 2010):
@@ -57,6 +63,13 @@ class PDGains:
         max_accel_down: Largest commanded downward acceleration [m/s^2]; below ``|g|``
             so that the thrust vector always points up.
         max_tilt: Largest angle between the thrust vector and the world ``z`` axis [rad].
+        ki_z: Vertical integral gain ``K_i`` [1/s^3] (m/s^2 per m s); 0 is a pure PD.
+            The integral ``a_i = K_i int (z_r - z) dt`` estimates a vertical
+            acceleration the model lacks (an unknown payload, a weak motor) and is added
+            after the limits, so the PD keeps its full authority ``a_up`` on top of it.
+        max_integral_accel: Bound on ``|a_i|`` [m/s^2] (anti-windup; > 0).
+        integral_zone_m: The integral only runs while ``|z_r - z|`` is below this [m]
+            (> 0), so a large step does not wind it up; a steady offset is small.
 
     """
 
@@ -72,6 +85,9 @@ class PDGains:
     max_accel_up: float = 6.0
     max_accel_down: float = 5.0
     max_tilt: float = math.radians(40.0)
+    ki_z: float = 4.0
+    max_integral_accel: float = 4.0
+    integral_zone_m: float = 0.5
 
     def __post_init__(self) -> None:
         for name in (
@@ -86,10 +102,14 @@ class PDGains:
             "max_accel_xy",
             "max_accel_up",
             "max_accel_down",
+            "max_integral_accel",
+            "integral_zone_m",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: {value} must be a finite number > 0")
+        if not (math.isfinite(self.ki_z) and self.ki_z >= 0.0):
+            raise ValueError(f"ki_z: {self.ki_z} must be a finite number >= 0")
         if not 0.0 < self.max_tilt < math.pi / 2:
             raise ValueError(f"max_tilt: {self.max_tilt} must be in (0, pi/2) rad")
 
@@ -162,12 +182,19 @@ class CascadedPD:
     Args:
         vehicle: Physical parameters (mass, inertia, gravity, rotors, limits).
         gains: Gains and limits (defaults: :class:`PDGains`).
+        period_s: Time between two calls [s] (the control period), for the integral.
 
     """
 
-    def __init__(self, vehicle: VehicleParams, gains: PDGains | None = None) -> None:
+    def __init__(
+        self, vehicle: VehicleParams, gains: PDGains | None = None, period_s: float = 0.01
+    ) -> None:
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f"period_s: {period_s} must be a finite number > 0")
         self.vehicle = vehicle
         self.gains = gains or PDGains()
+        self.period_s = period_s
+        self.integral_accel_z = 0.0
         self.mixer = Mixer(vehicle)
         self._mass = vehicle.mass
         self._gravity = vehicle.gravity.tolist()
@@ -191,6 +218,10 @@ class CascadedPD:
             g.max_accel_up,
             g.max_accel_down,
         )
+
+    def reset(self) -> None:
+        """Forget the vertical integral (a new flight)."""
+        self.integral_accel_z = 0.0
 
     def update(self, state: VehicleState, reference: Reference) -> np.ndarray:
         """Actuator commands [ctrl units] for ``state`` and ``reference``, shape (4,)."""
@@ -331,6 +362,14 @@ class CascadedPD:
             ax *= shrink
             ay *= shrink
         az = min(max(az, -a_down), a_up)
+        ki_z = self.gains.ki_z
+        if ki_z > 0.0:
+            e_z = ref_position[2] - position[2]
+            if abs(e_z) < self.gains.integral_zone_m:
+                bound = self.gains.max_integral_accel
+                bias = self.integral_accel_z + ki_z * e_z * self.period_s
+                self.integral_accel_z = min(max(bias, -bound), bound)
+            az += self.integral_accel_z
 
         # --- 2. thrust vector F = m (a - g), tilt-limited ---
         m = self._mass

@@ -55,7 +55,7 @@ def fly(
     controller: CascadedPD | None = None,
 ) -> FlightRecord:
     """Fly the PD controller for ``duration`` seconds from the current state."""
-    ctl = controller or CascadedPD(sim.vehicle)
+    ctl = controller or CascadedPD(sim.vehicle, period_s=STEPS_PER_CONTROL * sim.timestep)
     rows = round(duration / (STEPS_PER_CONTROL * sim.timestep))
     t, pos, ref, ctrl, applied, status = [], [], [], [], [], []
     for _ in range(rows):

@@ -174,10 +174,12 @@ def test_attitude_law_matches_a_numpy_reference(seed: int) -> None:
     ref = Reference(position=rng.uniform(-0.25, 0.25, 3), yaw=rng.uniform(-3, 3))
     out = ctl.compute(state, ref)
 
-    # Position PD (no limit is active for errors this small).
+    # Position PD (no limit is active for errors this small), plus the first step of the
+    # vertical integral (the error is inside its zone).
     a = -np.array([gains.kp_xy, gains.kp_xy, gains.kp_z]) * (state.position - ref.position) - (
         np.array([gains.kd_xy, gains.kd_xy, gains.kd_z]) * state.velocity
     )
+    a[2] += gains.ki_z * (ref.position[2] - state.position[2]) * ctl.period_s
     np.testing.assert_allclose(out.acceleration, a, rtol=1e-12)
     force = MASS * (a - vehicle.gravity)
     np.testing.assert_allclose(out.thrust_vector, force, rtol=1e-12)
@@ -262,11 +264,37 @@ def test_flat_fast_path_equals_the_array_path() -> None:
     )
     ref = Reference(position=np.array([1.0, 1.0, 5.0]), velocity=np.array([2.0, 0, 0]), yaw=0.4)
     flat = [*state.position, *state.quaternion, *state.velocity, *state.angular_velocity]
-    np.testing.assert_allclose(
-        ctl.update_flat(flat, ref.position.tolist(), ref.velocity.tolist(), 0.4),
-        ctl.update(state, ref),
-        rtol=1e-15,
-    )
+    twin = CascadedPD(x_quad())  # the integral is state: one controller per path
+    for _ in range(3):
+        np.testing.assert_allclose(
+            ctl.update_flat(flat, ref.position.tolist(), ref.velocity.tolist(), 0.4),
+            twin.update(state, ref),
+            rtol=1e-15,
+        )
+
+
+def test_vertical_integral_accumulates_within_its_zone_and_is_bounded() -> None:
+    gains = PDGains(ki_z=3.0, max_integral_accel=0.5, integral_zone_m=0.4)
+    ctl = CascadedPD(x_quad(), gains, period_s=0.02)
+    low = VehicleState.at_rest((0, 0, 4.8))  # 0.2 m below the reference: inside the zone
+    ref = Reference.hold((0, 0, 5.0))
+    pd = -gains.kp_z * (4.8 - 5.0)
+    for k in range(1, 4):
+        out = ctl.compute(low, ref)
+        assert ctl.integral_accel_z == pytest.approx(k * 3.0 * 0.2 * 0.02, rel=1e-12)
+        assert out.acceleration[2] == pytest.approx(pd + ctl.integral_accel_z, rel=1e-12)
+    for _ in range(200):
+        ctl.compute(low, ref)
+    assert ctl.integral_accel_z == pytest.approx(0.5)  # anti-windup bound
+    before = ctl.integral_accel_z
+    ctl.compute(VehicleState.at_rest((0, 0, 4.0)), ref)  # 1 m off: outside the zone
+    assert ctl.integral_accel_z == before
+    ctl.reset()
+    assert ctl.integral_accel_z == 0.0
+    # A pure PD keeps no state.
+    pure = CascadedPD(x_quad(), PDGains(ki_z=0.0))
+    first = pure.compute(low, ref).acceleration
+    assert pure.compute(low, ref).acceleration == first and pure.integral_accel_z == 0.0
 
 
 def test_gains_and_params_are_checked() -> None:
@@ -274,6 +302,12 @@ def test_gains_and_params_are_checked() -> None:
         PDGains(kp_xy=-1.0)
     with pytest.raises(ValueError, match="max_tilt"):
         PDGains(max_tilt=2.0)
+    with pytest.raises(ValueError, match="ki_z"):
+        PDGains(ki_z=-1.0)
+    with pytest.raises(ValueError, match="integral_zone_m"):
+        PDGains(integral_zone_m=0.0)
+    with pytest.raises(ValueError, match="period_s"):
+        CascadedPD(x_quad(), period_s=0.0)
     with pytest.raises(ConfigError, match="k_rate"):
         apply_overrides(PDGains(), {"k_rate": 0.0})
     assert apply_overrides(PDGains(), {"kp_z": "3"}).kp_z == 3.0

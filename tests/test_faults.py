@@ -31,7 +31,7 @@ from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, EnergyModel, Scene, load_scene, validated
 from apfsa_mj.simulation import Simulation
 from apfsa_mj.video import VideoConfig, configure_ffmpeg, frame_indices
-from controllers import CascadedPD
+from controllers import CascadedPD, Reference
 
 GUIDE = FlightConfig(mode="guide")
 RERUN = Path(sys.executable).with_name("rerun")
@@ -100,6 +100,27 @@ def test_a_payload_makes_the_vehicle_heavier_than_the_controller_believes() -> N
     # Nominal hover thrust holds 1/1.2 of the weight: it sinks at g (1 - 1/1.2).
     assert acc[2] == pytest.approx(-9.81 * (1 - 1 / 1.2), rel=1e-3)
     assert np.abs(acc[3:]).max() < 1e-9
+
+
+def test_the_vertical_integral_removes_the_offset_a_payload_leaves_a_pure_pd() -> None:
+    """+20 % unknown payload: a pure PD settles ``0.2 g / K_p`` low; the integral of the
+    default gains brings the UAV back to its reference."""
+    from controllers import PDGains
+    from tests.flight import STEPS_PER_CONTROL
+    from tests.flight import fly as fly_controller
+
+    hold = (5.0, 10.0, 3.0)
+    settled = {}
+    for ki_z in (0.0, PDGains().ki_z):
+        sim = Simulation.from_scene(corridor(), disturbances=Disturbances(payload_mass_error=0.2))
+        sim.reset(list(hold), yaw=0.0)
+        gains = PDGains(ki_z=ki_z)
+        ctl = CascadedPD(sim.vehicle, gains, period_s=STEPS_PER_CONTROL * sim.timestep)
+        record = fly_controller(sim, lambda t: Reference.hold(hold), 12.0, ctl)
+        settled[ki_z] = float(np.mean(record.position[record.t > 10.0, 2]))
+        assert not any(st.violation or st.diverged for st in record.status)
+    assert 3.0 - settled[0.0] == pytest.approx(0.2 * 9.81 / PDGains().kp_z, rel=0.05)
+    assert abs(3.0 - settled[PDGains().ki_z]) < 0.01
 
 
 def test_wind_force_goes_through_xfrc_applied_until_reset() -> None:
