@@ -98,6 +98,7 @@ __all__ = [
     "BenchProgress",
     "FlightOutcome",
     "Task",
+    "checked_out_and_planners",
     "expand_scenarios",
     "flight_available",
     "fly_plan",
@@ -510,6 +511,24 @@ def _row_key(row: Mapping[str, str]) -> tuple[str, str, int, str] | None:
         return None
 
 
+def checked_out_and_planners(
+    out: str | os.PathLike[str], planners: Sequence[str]
+) -> tuple[Path, list[str]]:
+    """The output folder and the planners without repeats, both checked; writes nothing.
+
+    Raises:
+        ConfigError: For an output path that is a file.
+        UnknownNameError: For an unknown planner.
+    """
+    out_path = Path(out)
+    if out_path.exists() and not out_path.is_dir():
+        raise ConfigError(f"--out {out}: is a file, expected a folder")
+    unique = list(dict.fromkeys(planners))
+    for name in unique:
+        get_spec(name)
+    return out_path, unique
+
+
 def prepare_bench(config: BenchConfig, out: str | os.PathLike[str]) -> BenchPlan:
     """Validate everything and build every scene; write nothing.
 
@@ -528,12 +547,7 @@ def prepare_bench(config: BenchConfig, out: str | os.PathLike[str]) -> BenchPlan
         SceneError: For an invalid scene file.
 
     """
-    out_path = Path(out)
-    if out_path.exists() and not out_path.is_dir():
-        raise ConfigError(f"--out {out}: is a file, expected a folder")
-    planners = list(dict.fromkeys(config.planners))
-    for name in planners:
-        get_spec(name)
+    out_path, planners = checked_out_and_planners(out, config.planners)
     for name in config.overrides:
         if name not in planners:
             raise ConfigError(

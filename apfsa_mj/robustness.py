@@ -63,6 +63,7 @@ from apfsa_mj.bench import (
     BenchPlan,
     BenchProgress,
     Task,
+    checked_out_and_planners,
     config_hash,
     expand_scenarios,
     read_runs,
@@ -71,9 +72,8 @@ from apfsa_mj.bench import (
 from apfsa_mj.config import require
 from apfsa_mj.constants import UAV_MOTORS
 from apfsa_mj.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
-from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.io import atomic_write_text
-from apfsa_mj.planners import get_spec, resolve_params
+from apfsa_mj.planners import resolve_params
 from apfsa_mj.scenarios import resolve_scene
 from apfsa_mj.scene import Scene
 
@@ -360,12 +360,7 @@ def prepare_robustness(config: RobustnessConfig, out: str | os.PathLike[str]) ->
         UnknownNameError: For an unknown scenario.
         SceneError: For an invalid scene file.
     """
-    out_path = Path(out)
-    if out_path.exists() and not out_path.is_dir():
-        raise ConfigError(f"--out {out}: is a file, expected a folder")
-    planners = list(dict.fromkeys(config.planners))
-    for name in planners:
-        get_spec(name)
+    out_path, planners = checked_out_and_planners(out, config.planners)
     bases = expand_scenarios(config.scenarios)
     base_scenes = {label: resolve_scene(label) for label in bases}
     conds = conditions(config)

@@ -77,7 +77,6 @@ from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
 from apfsa_mj.planners.base import (
     BLOCKED,
     ENERGY_EXCEEDED,
-    REACHED,
     STEP_BUDGET,
     STUCK,
     PlanResult,
@@ -403,21 +402,10 @@ class ApfsaPlusStepper(PotentialFieldStepper):
             return _Raw(target, dt, speed, f_att_used, f_rep, f_res, self.temperature, escape,
                         accepted, rejected, status, potential, clearance)
 
-        # 1. Goal.
-        if ev.rho_g <= params.goal_tolerance:
-            dt = ev.rho_g / speed
-            if self._segment_ok(here, ev, self._goal, t, t + dt):
-                if self.energy_used + ev.rho_g * self._w_per_m > self._w_max:
-                    return done(here, 0.0, ENERGY_EXCEEDED)
-                self._pending = None
-                return done(self._goal, dt, REACHED)
-
-        # An escape target still being flown to (online guidance).
-        if self._pending is not None:
-            pending = self._pending
-            if math.dist(here, pending) > params.ds:
-                return done(pending, math.dist(here, pending) / speed, None, escape=True)
-            self._pending = None
+        # 1. Goal, or an escape target still being flown to.
+        early = self._arrive_or_hold(here, ev, speed, t)
+        if early is not None:
+            return done(*early)
 
         # Sub-goal: the carrot along the route replaces the goal as the attractor.
         route = self.route

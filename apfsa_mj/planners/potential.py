@@ -461,6 +461,31 @@ class PotentialFieldStepper:
                     False, 0, 0, status, ev.u_att + ev.u_rep,
                     min(ev.static_clearance, ev.mover_clearance))
 
+    def _arrive_or_hold(
+        self, here: Vec3, ev: Evaluation, speed: float, t: float
+    ) -> tuple[Vec3, float, str | None, bool] | None:
+        """The step's target when it ends at the goal or holds an escape target, else None.
+
+        Within ``goal_tolerance`` of the goal, with the last segment free, the step goes
+        to the goal (``REACHED``), or stays (``ENERGY_EXCEEDED``) when that segment
+        would break the budget of eq. (5). Otherwise, while an escape target is still
+        more than ``ds`` away (online guidance flies to it over several ticks), the
+        step holds it. Returns ``(target, dt, status, escape)``.
+        """
+        if ev.rho_g <= self.params.goal_tolerance:
+            dt = ev.rho_g / speed
+            if self._segment_ok(here, ev, self._goal, t, t + dt):
+                if self.energy_used + ev.rho_g * self._w_per_m > self._w_max:
+                    return here, 0.0, ENERGY_EXCEEDED, False
+                self._pending = None
+                return self._goal, dt, REACHED, False
+        if self._pending is not None:
+            pending = self._pending
+            if _dist(here, pending) > self.params.ds:
+                return pending, _dist(here, pending) / speed, None, True
+            self._pending = None
+        return None
+
     def _advance(self, here: Vec3, t: float) -> _Raw:
         """One step from ``here`` at time ``t`` (see the module docstring)."""
         params = self.params
@@ -481,21 +506,10 @@ class PotentialFieldStepper:
             return _Raw(target, dt, speed, ev.f_att, f_rep, f_res, self.temperature, escape,
                         accepted, rejected, status, potential, clearance)
 
-        # 1. Goal.
-        if ev.rho_g <= params.goal_tolerance:
-            dt = ev.rho_g / speed
-            if self._segment_ok(here, ev, self._goal, t, t + dt):
-                if self.energy_used + ev.rho_g * self._w_per_m > self._w_max:
-                    return done(here, 0.0, ENERGY_EXCEEDED)
-                self._pending = None
-                return done(self._goal, dt, REACHED)
-
-        # An escape target still being flown to (online guidance).
-        if self._pending is not None:
-            pending = self._pending
-            if _dist(here, pending) > params.ds:
-                return done(pending, _dist(here, pending) / speed, None, escape=True)
-            self._pending = None
+        # 1. Goal, or an escape target still being flown to.
+        early = self._arrive_or_hold(here, ev, speed, t)
+        if early is not None:
+            return done(*early)
 
         # 3. Trap detection, 5. motion.
         trapped, blocked, target, dt = self._trap_or_step(here, ev, f_res, ev.f_att, speed, t)
