@@ -76,7 +76,6 @@ from apfsa_mj.geometry import (
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
 from apfsa_mj.planners.base import (
     BLOCKED,
-    ENERGY_EXCEEDED,
     STEP_BUDGET,
     STUCK,
     PlanResult,
@@ -465,17 +464,7 @@ class ApfsaPlusStepper(PotentialFieldStepper):
             escape = True
 
         # Energy budget (eq. 5).
-        if self.energy_used + math.dist(here, target) * self._w_per_m > self._w_max:
-            return done(here, 0.0, ENERGY_EXCEEDED, False, 0, rejected)
-        if escape:
-            self.escapes += 1
-            self.sa_accepted += accepted
-            self._samples.clear()
-            self._pending = target
-            self._previous = None
-        else:
-            self._previous = (f_res[0] / force, f_res[1] / force, f_res[2] / force)
-        return done(target, dt, None, escape, accepted, rejected)
+        return self._commit(done, here, target, dt, f_res, force, escape, accepted, rejected)
 
 
 # ----------------------------------------------------------------------------------------

@@ -51,8 +51,7 @@ from apfsa_mj.planners.base import (
     REACHED,
     TIME_BUDGET,
     PlanResult,
-    path_energy,
-    timed_path,
+    static_plan_result,
 )
 from apfsa_mj.planners.shortening import (
     chord_point,
@@ -275,16 +274,8 @@ class AstarPlanner:
         extra["min_clearance_m"] = check.min_clearance
         if success and not check.ok:
             success, reason = False, f"path fails the exact check: {check.reason}"
-        return PlanResult(
-            planner=self.name,
-            success=success,
-            reason=reason,
-            waypoints=waypoints,
-            times=timed_path(waypoints, scene.speed.max),
-            planning_time_s=planning_time,
-            energy_j=path_energy(scene, waypoints),
-            seed=seed,
-            extra=extra,
+        return static_plan_result(
+            self.name, scene, success, reason, waypoints, planning_time, seed, extra
         )
 
     # ------------------------------------------------------------------------------------

@@ -118,6 +118,34 @@ def timed_path(waypoints: np.ndarray, speed: float, t0: float = 0.0) -> np.ndarr
     return t0 + np.concatenate([[0.0], np.cumsum(seg)]) / speed
 
 
+def static_plan_result(
+    planner: str,
+    scene: Scene,
+    success: bool,
+    reason: str,
+    waypoints: np.ndarray,
+    planning_time_s: float,
+    seed: int,
+    extra: dict[str, Any],
+) -> PlanResult:
+    """The result of a planner that does not time its path (grid A*, OMPL's).
+
+    The path is timed as flown at the scene's top speed (:func:`timed_path`) and its
+    energy is that of eq. (5).
+    """
+    return PlanResult(
+        planner=planner,
+        success=success,
+        reason=reason,
+        waypoints=waypoints,
+        times=timed_path(waypoints, scene.speed.max),
+        planning_time_s=planning_time_s,
+        energy_j=path_energy(scene, waypoints),
+        seed=seed,
+        extra=extra,
+    )
+
+
 def path_energy(scene: Scene, waypoints: np.ndarray) -> float:
     """Energy of a path by eq. (5): ``sum(ds * dw)`` [J]."""
     return path_length(waypoints) * scene.energy.w_per_m

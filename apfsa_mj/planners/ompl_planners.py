@@ -47,7 +47,7 @@ import numpy as np
 
 from apfsa_mj.config import require
 from apfsa_mj.geometry import ClearanceIndex, check_path, clearance_index, flight_box
-from apfsa_mj.planners.base import NO_PATH, REACHED, PlanResult, path_energy, timed_path
+from apfsa_mj.planners.base import NO_PATH, REACHED, PlanResult, static_plan_result
 from apfsa_mj.scene import Scene
 
 __all__ = [
@@ -308,16 +308,8 @@ class _OmplPlanner:
             success, reason = False, f"path fails the exact check: {check.reason}"
         else:
             success, reason = False, NO_PATH
-        return PlanResult(
-            planner=self.name,
-            success=success,
-            reason=reason,
-            waypoints=waypoints,
-            times=timed_path(waypoints, scene.speed.max),
-            planning_time_s=planning_time,
-            energy_j=path_energy(scene, waypoints),
-            seed=seed,
-            extra=extra,
+        return static_plan_result(
+            self.name, scene, success, reason, waypoints, planning_time, seed, extra
         )
 
 

@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
@@ -532,6 +533,26 @@ class PotentialFieldStepper:
             accepted, rejected = outcome.accepted, outcome.rejected
 
         # 6. Energy budget (eq. 5).
+        return self._commit(done, here, target, dt, f_res, force, escape, accepted, rejected)
+
+    def _commit(
+        self,
+        done: Callable[..., _Raw],
+        here: Vec3,
+        target: Vec3,
+        dt: float,
+        f_res: Vec3,
+        force: float,
+        escape: bool,
+        accepted: int,
+        rejected: int,
+    ) -> _Raw:
+        """End a step at ``target``, or stay when the move would break the budget (eq. 5).
+
+        An escape move becomes the held target (:meth:`_arrive_or_hold`) and clears the
+        trap detector's window; a field move remembers its direction ``f_res / force``
+        for the reversal test.
+        """
         if self.energy_used + _dist(here, target) * self._w_per_m > self._w_max:
             return done(here, 0.0, ENERGY_EXCEEDED, False, 0, rejected)
         if escape:
