@@ -59,6 +59,12 @@ class GuidanceConfig:
             term then corrects a steady drift that the velocity term alone would leave
             (an unmodelled payload or a weak motor sinking the UAV, a steady wind, a
             sensor bias). 0 resets the reference to the measured position every tick.
+        position_filter_gain: Field guidance steps from a filtered position ``p_f``:
+            each tick predicts ``p_f + v dt`` with the measured velocity and moves the
+            prediction by this fraction ``k`` of its gap to the measured position
+            (an alpha filter; in (0, 1], 1 uses the measured position as it is). With
+            white position noise of standard deviation ``s`` the filtered position's
+            is about ``s sqrt(k / (2 - k))``, so noise stops tripping the trap test.
     """
 
     final_approach_m: float = 2.0
@@ -68,6 +74,7 @@ class GuidanceConfig:
     safe_clearance_m: float = 0.3
     min_speed: float = 0.5
     reference_leash_m: float = 0.5
+    position_filter_gain: float = 0.3
 
     def __post_init__(self) -> None:
         require(
@@ -80,6 +87,10 @@ class GuidanceConfig:
         require(self.safe_clearance_m >= 0.0, "guidance.safe_clearance_m must be >= 0")
         require(self.min_speed >= 0.0, "guidance.min_speed must be >= 0")
         require(self.reference_leash_m >= 0.0, "guidance.reference_leash_m must be >= 0")
+        require(
+            0.0 < self.position_filter_gain <= 1.0,
+            f"guidance.position_filter_gain: {self.position_filter_gain} must be in (0, 1]",
+        )
 
 
 @dataclass(frozen=True)
@@ -191,6 +202,18 @@ class FieldGuidance:
         self._ref: np.ndarray | None = None  # reference position of the last tick [m]
         self._ref_v = np.zeros(3)  # and its velocity [m/s]
         self._ref_t = 0.0  # and its time [s]
+        self._estimate: tuple[np.ndarray, float] | None = None  # filtered position, time
+
+    def filtered_position(self, position: np.ndarray, velocity: np.ndarray, t: float) -> np.ndarray:
+        """The alpha filter's position [m] after the measurement ``position`` at ``t``."""
+        k = self.config.position_filter_gain
+        p = np.asarray(position, dtype=float)
+        if k < 1.0 and self._estimate is not None:
+            last, t_last = self._estimate
+            predicted = last + np.asarray(velocity, dtype=float) * max(t - t_last, 0.0)
+            p = predicted + k * (p - predicted)
+        self._estimate = (p, t)
+        return p
 
     def _reference(self, p: np.ndarray, t: float) -> np.ndarray:
         """Last tick's reference moved on with its velocity, within the leash of ``p``."""
@@ -207,7 +230,7 @@ class FieldGuidance:
     def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
         """Run one stepper step from ``position`` and turn it into a reference."""
         cfg = self.config
-        p = np.asarray(position, dtype=float)
+        p = self.filtered_position(position, velocity, t)
         before = self.stepper.escapes
         step = self.stepper.step(p, t)
         status = step.status
