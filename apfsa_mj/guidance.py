@@ -74,7 +74,7 @@ class GuidanceConfig:
     safe_clearance_m: float = 0.3
     min_speed: float = 0.5
     reference_leash_m: float = 0.5
-    position_filter_gain: float = 0.3
+    position_filter_gain: float = 0.5
 
     def __post_init__(self) -> None:
         require(

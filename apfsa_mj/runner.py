@@ -111,7 +111,7 @@ class FlightConfig:
     time_limit_s: float = 0.0
     rotor_radius_m: float = 0.0
     safety_margin_m: float = 0.3
-    mover_horizon_s: float = 0.5
+    mover_horizon_s: float = 1.0
     ignore_movers: bool = False
     air_density: float = 1.225
     figure_of_merit: float = 0.6

@@ -11,8 +11,8 @@ from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import MovingSphere, Scene, SinusoidMotion, validated
 
 GUIDE = FlightConfig(mode="guide")
-SCENES = ["paper-local-minimum", "paper-unreachable-target", "paper-complex",
-          *(f"forest:{seed}" for seed in range(10))]
+SCENES = ["demo", "paper-local-minimum", "paper-unreachable-target", "paper-complex",
+          *(f"forest:{seed}" for seed in range(10))]  # demo: the README's main job
 
 
 @pytest.mark.parametrize("name", SCENES)
@@ -28,6 +28,18 @@ def test_apfsa_guidance_reaches_the_goal_without_contacts(name: str) -> None:
     # Flown no shorter than the straight line, and not wildly longer than the plan.
     assert m["flown_length_m"] >= scene.straight_line_length - GUIDE.goal_tolerance_m
     assert m["flown_length_m"] < 1.2 * m["planned_length_m"]
+
+
+@pytest.mark.parametrize("name", ["demo", "paper-complex"])
+def test_scenes_with_movers_are_flown_without_contacts_for_every_seed(name: str) -> None:
+    """The seed moves the SA draws, and so the track that meets the movers."""
+    scene = get_scene(name)
+    assert scene.moving_spheres
+    for seed in range(1, 6):
+        m = fly(scene, "apfsa", seed=seed, config=GUIDE, video=False).metrics
+        assert m["reached"], (seed, m["end_reason"])
+        assert m["contacts"]["total_events"] == 0, seed
+        assert m["min_clearance_m"]["movers"] > 0.0, seed
 
 
 def crossing_scene() -> Scene:
