@@ -11,6 +11,7 @@ temperature) across escapes and draws only from the generator it is given.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -117,6 +118,51 @@ def random_in_ball(rng: np.random.Generator, radius: float) -> np.ndarray:
     return direction * (radius * float(rng.random()) ** (1.0 / 3.0) / norm)
 
 
+def anneal_level(
+    world: EscapeWorld,
+    position: np.ndarray,
+    t: float,
+    speed: float,
+    rng: np.random.Generator,
+    temperature: float,
+    radius: float,
+    candidates: int,
+    min_clearance: float,
+    energy: Callable[[np.ndarray, float], float],
+    e0: float,
+) -> tuple[np.ndarray | None, int, int]:
+    """One temperature level of Algorithm 1 from ``position`` at time ``t``.
+
+    Draws up to ``candidates`` points uniformly in the ball of ``radius`` [m] around
+    ``position``. A candidate closer than ``min_clearance`` to an obstacle (at the time
+    it is reached flying at ``speed``) or whose straight segment from ``position`` is
+    not free is invalid; the others are accepted by :func:`metropolis_accept` with
+    ``dE = energy(X') - e0``, ``e0 = energy(X_u, t)``. The segment test runs only for a
+    candidate the Metropolis rule accepts (it is the dearest test).
+
+    Returns:
+        ``(accepted candidate or None, rejected, invalid)``; invalid ones count as
+        rejected too.
+    """
+    rejected = invalid = 0
+    for _ in range(candidates):
+        candidate = position + random_in_ball(rng, radius)
+        t_c = t + float(np.linalg.norm(candidate - position)) / speed
+        if world.point_clearance(candidate, t_c) <= min_clearance:
+            rejected += 1
+            invalid += 1
+            continue
+        if not metropolis_accept(energy(candidate, t_c) - e0, temperature, rng):
+            rejected += 1
+            continue
+        if not world.segment_free(position, candidate, t, t_c, min_clearance):
+            rejected += 1
+            invalid += 1
+            continue
+        return candidate, rejected, invalid
+    return None, rejected, invalid
+
+
 class SimulatedAnnealingEscape:
     """Algorithm 1 of the paper: random points near ``X_u``, Metropolis acceptance, cooling.
 
@@ -176,26 +222,15 @@ class SimulatedAnnealingEscape:
         """Run temperature levels until a candidate is accepted or ``T < t_min``."""
         p = np.asarray(position, dtype=float)
         e0 = world.energy(p, t)
-        rejected = 0
-        invalid = 0
+        rejected = invalid = 0
         while self._temperature >= self.t_min:
             temperature = self._temperature
-            for _ in range(self.candidates):
-                candidate = p + random_in_ball(rng, self.radius)
-                t_c = t + float(np.linalg.norm(candidate - p)) / speed
-                if world.point_clearance(candidate, t_c) <= self.min_clearance:
-                    rejected += 1
-                    invalid += 1
-                    continue
-                delta = world.energy(candidate, t_c) - e0
-                if not metropolis_accept(delta, temperature, rng):
-                    rejected += 1
-                    continue
-                if not world.segment_free(p, candidate, t, t_c, self.min_clearance):
-                    rejected += 1
-                    invalid += 1
-                    continue
-                self._temperature = self.alpha * temperature
-                return EscapeOutcome(candidate, 1, rejected, invalid)
             self._temperature = self.alpha * temperature
+            candidate, r, i = anneal_level(world, p, t, speed, rng, temperature, self.radius,
+                                           self.candidates, self.min_clearance, world.energy,
+                                           e0)
+            rejected += r
+            invalid += i
+            if candidate is not None:
+                return EscapeOutcome(candidate, 1, rejected, invalid)
         return EscapeOutcome(None, 0, rejected, invalid, TEMPERATURE_EXHAUSTED)

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from apfsa_mj.geometry import ClearanceIndex, flight_box
-from apfsa_mj.planners.escape import EscapeOutcome, EscapeWorld, metropolis_accept, random_in_ball
+from apfsa_mj.planners.escape import EscapeOutcome, EscapeWorld, anneal_level
 from apfsa_mj.scene import Scene
 
 __all__ = [
@@ -172,28 +172,22 @@ class AdaptiveAnnealingEscape:
         ``dE = E(X') + U_tabu(X') - E(X_u) - U_tabu(X_u)``.
         """
         p = np.asarray(position, dtype=float)
-        e0 = world.energy(p, t) + self.tabu(p)
+
+        def energy(point: np.ndarray, at: float) -> float:
+            return world.energy(point, at) + self.tabu(point)
+
+        e0 = energy(p, t)
         rejected = invalid = 0
         for _ in range(self.levels):
             if self._temperature < self.t_min:
                 break
             temperature = self._temperature
             self._temperature = self.alpha * temperature
-            for _ in range(self.candidates):
-                candidate = p + random_in_ball(rng, self._current)
-                t_c = t + float(np.linalg.norm(candidate - p)) / speed
-                if world.point_clearance(candidate, t_c) <= self.min_clearance:
-                    rejected += 1
-                    invalid += 1
-                    continue
-                delta = world.energy(candidate, t_c) + self.tabu(candidate) - e0
-                if not metropolis_accept(delta, temperature, rng):
-                    rejected += 1
-                    continue
-                if not world.segment_free(p, candidate, t, t_c, self.min_clearance):
-                    rejected += 1
-                    invalid += 1
-                    continue
+            candidate, r, i = anneal_level(world, p, t, speed, rng, temperature, self._current,
+                                           self.candidates, self.min_clearance, energy, e0)
+            rejected += r
+            invalid += i
+            if candidate is not None:
                 return EscapeOutcome(candidate, 1, rejected, invalid)
         return EscapeOutcome(None, 0, rejected, invalid, None)
 
