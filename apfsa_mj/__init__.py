@@ -11,8 +11,7 @@ from apfsa_mj.exceptions import ApfsaError, ConfigError, SceneError, SimulationE
 from apfsa_mj.planners import PlanResult, make_planner, planner_names
 from apfsa_mj.scenarios import get_scene, resolve_scene, scenario_names
 from apfsa_mj.scene import Scene, load_scene, save_scene, scene_from_dict
-
-__version__ = "0.1.0"
+from apfsa_mj.version import __version__ as __version__
 
 __all__ = [
     "ApfsaError",

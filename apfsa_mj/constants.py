@@ -43,7 +43,7 @@ UAV_ACCELEROMETER = "accelerometer"
 UAV_ORIENTATION = "orientation"
 UAV_PROP_GEOM = "prop_fl_visual"  # its radius is the rotor radius of the power estimate
 
-# --- Names of scene elements created by apfsa_mj.world. ---
+# --- Names of scene elements created by apfsa_mj.sim.world. ---
 GROUND_GEOM = "ground"
 TREE_PREFIX = "tree_"
 NO_FLY_PREFIX = "nofly_"
@@ -51,19 +51,19 @@ MOVER_PREFIX = "mover_"
 OVERVIEW_CAMERA = "overview"
 CHASE_CAMERA = "chase"
 
-# --- Sensors created by apfsa_mj.world (one per obstacle; the index follows the scene). ---
+# --- Sensors created by apfsa_mj.sim.world (one per obstacle; the index follows the scene). ---
 TREE_CONTACT_PREFIX = "contact_tree_"
 GROUND_CONTACT_SENSOR = "contact_ground"
 MOVER_CONTACT_PREFIX = "contact_mover_"
 NO_FLY_DISTANCE_PREFIX = "distance_nofly_"
 
-# --- Names of arena assets used by apfsa_mj.world (defined in models/arena.xml). ---
+# --- Names of arena assets used by apfsa_mj.sim.world (defined in models/arena.xml). ---
 TREE_MATERIAL = "tree_material"
 NO_FLY_MATERIAL = "nofly_material"
 MOVER_MATERIAL = "mover_material"
 UAV_ATTACH_FRAME = "uav_frame"
 
-# --- Collision bits (contype / conaffinity) set by apfsa_mj.world. A pair of geoms
+# --- Collision bits (contype / conaffinity) set by apfsa_mj.sim.world. A pair of geoms
 # collides when (contype1 & conaffinity2) or (contype2 & conaffinity1) is non-zero:
 # trees, ground and UAV share the static bit; movers carry only the mover bit, which
 # the UAV's geoms accept, so movers hit the UAV but pass through trees and the ground.

@@ -209,21 +209,28 @@ def main() -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--compare", type=Path, help="an earlier --out folder")
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--skip-sweeps", action="store_true", help="no bench/robustness")
+    parser.add_argument("--only", choices=("plan", "fly", "sweeps"), action="append",
+                        help="compute only these parts (repeatable; default all); "
+                        "--compare then checks only the items computed")
     args = parser.parse_args()
     work = args.out.resolve()
     work.mkdir(parents=True, exist_ok=True)
     (work / "raw").mkdir(exist_ok=True)
     items: dict[str, str] = {}
+    parts = set(args.only) if args.only else None
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-        futures = [pool.submit(plan_item, s, p, seed, work / "raw")
-                   for s in SCENES for p in PLANNERS for seed in (0, 1)]
-        futures += [pool.submit(fly_item, s, p, work / "raw") for s in SCENES for p in PLANNERS]
+        futures = []
+        if parts is None or "plan" in parts:
+            futures += [pool.submit(plan_item, s, p, seed, work / "raw")
+                        for s in SCENES for p in PLANNERS for seed in (0, 1)]
+        if parts is None or "fly" in parts:
+            futures += [pool.submit(fly_item, s, p, work / "raw")
+                        for s in SCENES for p in PLANNERS]
         for done, future in enumerate(concurrent.futures.as_completed(futures), 1):
             items.update(future.result())
             print(f"\r{done}/{len(futures)} plans and flights", end="", flush=True)
     print()
-    if not args.skip_sweeps:
+    if parts is None or "sweeps" in parts:
         items.update(bench_items(work / "raw"))
     hashes = {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(items.items())}
     normalised = work / "normalised"
@@ -236,10 +243,11 @@ def main() -> int:
     if args.compare is None:
         return 0
     before = json.loads((args.compare / "fingerprint.json").read_text())
-    differ = sorted(k for k in set(before) | set(hashes) if before.get(k) != hashes.get(k))
+    keys = set(hashes) if parts is not None else set(before) | set(hashes)
+    differ = sorted(k for k in keys if before.get(k) != hashes.get(k))
     for key in differ:
         print(f"DIFFERS: {key}")
-    print(f"{len(hashes) - len(differ)} of {len(set(before) | set(hashes))} items identical")
+    print(f"{len(keys) - len(differ)} of {len(keys)} items identical")
     return 1 if differ else 0
 
 

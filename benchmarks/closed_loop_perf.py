@@ -1,10 +1,10 @@
 """Speed of the whole closed loop and of the offscreen video, on one core.
 
 1. Real-time factor of physics + PD + online APF-SA guidance (no rendering, no files):
-   ``apfsa_mj.runner.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` on the
+   ``apfsa_mj.flight.runner.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` on the
    120-tree forests and the paper's complex scenario; the figure is simulated flight
    time over the wall time of the control loop (``metrics["real_time_factor"]``).
-2. Rendering speed of ``apfsa_mj.video.render_video`` at 640x480 per camera, for the
+2. Rendering speed of ``apfsa_mj.outputs.video.render_video`` at 640x480 per camera, for the
    chase camera alone and for the default side-by-side layout (two renders a frame).
 3. The default ``apfsa-mj fly`` (demo scene, video included), end to end, in a
    subprocess.
@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from apfsa_mj.runner import FlightConfig, fly
+from apfsa_mj.flight.runner import FlightConfig, fly
+from apfsa_mj.outputs.video import VideoConfig, frame_indices, render_video
 from apfsa_mj.scenarios import get_scene
-from apfsa_mj.simulation import Simulation
-from apfsa_mj.video import VideoConfig, frame_indices, render_video
+from apfsa_mj.sim.simulation import Simulation
 
 
 def pin_to_one_core() -> str:

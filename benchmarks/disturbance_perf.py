@@ -1,6 +1,6 @@
 """Real-time factor of the closed loop with and without disturbances, on one core.
 
-``apfsa_mj.runner.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` (physics
+``apfsa_mj.flight.runner.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` (physics
 200 Hz, PD 100 Hz, APF-SA guidance 25 Hz, no rendering, no files) on each scene, first
 nominal, then with each disturbance alone and with all of them together. The figure is
 simulated flight time over the wall time of the control loop
@@ -19,9 +19,9 @@ import os
 
 import numpy as np
 
-from apfsa_mj.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
-from apfsa_mj.runner import FlightConfig, fly
+from apfsa_mj.flight.runner import FlightConfig, fly
 from apfsa_mj.scenarios import get_scene
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 
 CONDITIONS: dict[str, Disturbances] = {
     "none": Disturbances.none(),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import statistics
 
-from apfsa_mj.grid import build_grid
+from apfsa_mj.geometry.grid import build_grid
 from apfsa_mj.scenarios import get_scene
 
 

@@ -22,12 +22,12 @@ import time
 
 import numpy as np
 
-from apfsa_mj._mujoco import mujoco
 from apfsa_mj.geometry import segment_static_clearance
 from apfsa_mj.scenarios import resolve_scene
 from apfsa_mj.scene import Scene
-from apfsa_mj.simulation import Simulation
-from apfsa_mj.world import WorldConfig
+from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.simulation import Simulation
+from apfsa_mj.sim.world import WorldConfig
 from controllers.cascaded_pd import CascadedPD, Reference
 
 

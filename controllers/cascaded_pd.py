@@ -251,7 +251,7 @@ class CascadedPD:
         Args:
             state: Position (3), quaternion ``(w, x, y, z)`` (4), velocity (3) and body
                 rates (3), the layout of
-                :meth:`apfsa_mj.simulation.Simulation.state_flat`.
+                :meth:`apfsa_mj.sim.simulation.Simulation.state_flat`.
             ref_position: Desired position [m].
             ref_velocity: Desired velocity [m/s].
             ref_yaw: Desired heading [rad].

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.fields import total_potential
+from apfsa_mj.flight.runner import FlightConfig, fly
 from apfsa_mj.geometry import (
     check_path,
     clearance_index,
@@ -33,9 +33,9 @@ from apfsa_mj.planners.escape_plus import (
     build_clearance_grid,
     grid_route,
 )
+from apfsa_mj.planners.fields import total_potential
 from apfsa_mj.planners.potential import StepOutput
 from apfsa_mj.planners.shortening import shortcut
-from apfsa_mj.runner import FlightConfig, fly
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, SinusoidMotion, Sphere, validated
 

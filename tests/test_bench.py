@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-import apfsa_mj.bench as bench
+import apfsa_mj.experiments.bench as bench
 from apfsa_mj.cli import main
-from apfsa_mj.figures import MapPath, path_map_figure, performance_figure
+from apfsa_mj.outputs.figures import MapPath, path_map_figure, performance_figure
 from apfsa_mj.scenarios import resolve_scene
 
 SCENES = ("paper-local-minimum", "paper-unreachable-target")
@@ -443,7 +443,7 @@ def test_performance_figure_has_three_length_bars_per_planner(tiny: Path) -> Non
 
 
 def test_fly_fills_the_flight_columns(tmp_path: Path) -> None:
-    pytest.importorskip("apfsa_mj.runner")
+    pytest.importorskip("apfsa_mj.flight.runner")
     if not bench.flight_available():
         pytest.skip("closed-loop runner not available")
     out = tmp_path / "flown"

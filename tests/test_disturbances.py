@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from apfsa_mj.disturbances import (
+from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.scene.disturbances import (
     DisturbanceGenerator,
     Disturbances,
     MotorFault,
     SensorNoiseConfig,
     WindConfig,
 )
-from apfsa_mj.exceptions import ConfigError
 
 DT = 0.01
 STATE = [1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0, 0.5, -0.5, 0.25, 0.1, 0.2, 0.3]

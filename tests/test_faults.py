@@ -22,15 +22,15 @@ import numpy as np
 import pytest
 
 from apfsa_mj.cli import main
-from apfsa_mj.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.guidance import FieldGuidance
-from apfsa_mj.metrics import reproducible_view
-from apfsa_mj.runner import DIVERGED, FlightConfig, fly, scene_flight_config
+from apfsa_mj.flight.guidance import FieldGuidance
+from apfsa_mj.flight.metrics import reproducible_view
+from apfsa_mj.flight.runner import DIVERGED, FlightConfig, fly, scene_flight_config
+from apfsa_mj.outputs.video import VideoConfig, configure_ffmpeg, frame_indices
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, EnergyModel, Scene, load_scene, validated
-from apfsa_mj.simulation import Simulation
-from apfsa_mj.video import VideoConfig, configure_ffmpeg, frame_indices
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
+from apfsa_mj.sim.simulation import Simulation
 from controllers import CascadedPD, Reference
 
 GUIDE = FlightConfig(mode="guide")
@@ -159,7 +159,7 @@ def test_guidance_and_controller_see_the_noisy_state_and_the_log_the_true_one(
         guidance_seen.append(np.array(position))
         return original(self, position, *args)
 
-    monkeypatch.setattr("apfsa_mj.runner.CascadedPD", RecordingPD)
+    monkeypatch.setattr("apfsa_mj.flight.runner.CascadedPD", RecordingPD)
     monkeypatch.setattr(FieldGuidance, "update", recording_update)
     noise = SensorNoiseConfig(position=0.05, velocity=0.1)
     scene = corridor(disturbances=Disturbances(noise=noise))

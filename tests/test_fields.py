@@ -8,7 +8,14 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from apfsa_mj.fields import (
+from apfsa_mj.geometry import (
+    cylinder_distance_gradient,
+    point_clearances,
+    sphere_distance_gradient,
+)
+from apfsa_mj.planners.apf import ApfParams
+from apfsa_mj.planners.apfsa import ApfsaParams
+from apfsa_mj.planners.fields import (
     ClassicField,
     FieldEvaluator,
     ModifiedField,
@@ -21,13 +28,6 @@ from apfsa_mj.fields import (
     sphere_distance_scalar,
     total_potential,
 )
-from apfsa_mj.geometry import (
-    cylinder_distance_gradient,
-    point_clearances,
-    sphere_distance_gradient,
-)
-from apfsa_mj.planners.apf import ApfParams
-from apfsa_mj.planners.apfsa import ApfsaParams
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, SinusoidMotion, Sphere, validated
 

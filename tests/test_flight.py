@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from apfsa_mj.simulation import Simulation
+from apfsa_mj.sim.simulation import Simulation
 from controllers.cascaded_pd import Reference
 from tests.flight import FlightRecord, fly, open_scene
 

@@ -18,12 +18,12 @@ import pytest
 import rerun.chunk
 
 from apfsa_mj.cli import main
+from apfsa_mj.flight.metrics import reproducible_view
+from apfsa_mj.flight.runner import FlightConfig, fly
 from apfsa_mj.geometry import cylinder_distance, sphere_distance
-from apfsa_mj.metrics import reproducible_view
+from apfsa_mj.outputs.video import VideoConfig, configure_ffmpeg, frame_indices
 from apfsa_mj.planners.base import PlanResult, timed_path
-from apfsa_mj.runner import FlightConfig, fly
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, SinusoidMotion, Sphere, validated
-from apfsa_mj.video import VideoConfig, configure_ffmpeg, frame_indices
 
 TRACK = FlightConfig(mode="track")
 

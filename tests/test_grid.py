@@ -9,7 +9,7 @@ import pytest
 
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.geometry import sphere_distance, static_clearance
-from apfsa_mj.grid import build_grid
+from apfsa_mj.geometry.grid import build_grid
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, Scene, Sphere, validated
 

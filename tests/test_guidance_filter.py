@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.guidance import FieldGuidance, GuidanceConfig
+from apfsa_mj.flight.guidance import FieldGuidance, GuidanceConfig
 from apfsa_mj.planners import make_planner
 from apfsa_mj.scenarios import get_scene
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from apfsa_mj.runner import FlightConfig, fly
+from apfsa_mj.flight.runner import FlightConfig, fly
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import MovingSphere, Scene, SinusoidMotion, validated
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.fields import modified_attraction, modified_repulsion
 from apfsa_mj.geometry import check_path, flight_box
 from apfsa_mj.planners import make_planner
 from apfsa_mj.planners.apf import ApfParams, ApfPlanner
@@ -23,6 +22,7 @@ from apfsa_mj.planners.base import (
     PlanResult,
 )
 from apfsa_mj.planners.escape import EscapeOutcome, SimulatedAnnealingEscape, metropolis_accept
+from apfsa_mj.planners.fields import modified_attraction, modified_repulsion
 from apfsa_mj.planners.potential import StepOutput
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, EnergyModel, Scene, validated

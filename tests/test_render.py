@@ -95,7 +95,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
 
 
 def test_render_still_returns_rgb_of_the_scene() -> None:
-    from apfsa_mj.rendering import render_still
+    from apfsa_mj.sim.rendering import render_still
 
     image = render_still(get_scene("forest:0"), "overview", width=96, height=64)
     assert image.shape == (64, 96, 3) and image.dtype == np.uint8

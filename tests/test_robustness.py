@@ -14,8 +14,7 @@ from pathlib import Path
 import pytest
 
 from apfsa_mj.cli import main
-from apfsa_mj.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
-from apfsa_mj.robustness import (
+from apfsa_mj.experiments.robustness import (
     RobustnessConfig,
     conditions,
     disturbances_for,
@@ -23,6 +22,7 @@ from apfsa_mj.robustness import (
     run_robustness,
 )
 from apfsa_mj.scenarios import get_scene
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 
 PAPER_AND_FORESTS = ("paper-local-minimum", "paper-unreachable-target", "paper-complex",
                      "forest:0-9")

@@ -12,8 +12,8 @@ import pytest
 from apfsa_mj import constants
 from apfsa_mj.exceptions import SimulationError
 from apfsa_mj.scene import Cylinder, MovingSphere, SinusoidMotion, Sphere
-from apfsa_mj.simulation import Simulation
-from apfsa_mj.world import build_spec, build_world, compile_spec
+from apfsa_mj.sim.simulation import Simulation
+from apfsa_mj.sim.world import build_spec, build_world, compile_spec
 from controllers.cascaded_pd import CascadedPD, Reference
 from tests.flight import STEPS_PER_CONTROL, fly, open_scene
 

@@ -1,6 +1,6 @@
 """``apfsa-mj bench``: the paper's comparison of planners over many seeded runs.
 
-Parsing, progress display and printing only; the work is :mod:`apfsa_mj.bench`. Every
+Parsing, progress display and printing only; the work is :mod:`apfsa_mj.experiments.bench`. Every
 argument is checked and every scene built before the output folder is created, so a bad
 argument prints one line, exits with status 2 and writes nothing. SIGINT (Ctrl-C) and
 SIGTERM stop the bench: nothing more is started, the workers are terminated, runs.csv
@@ -17,13 +17,6 @@ import sys
 import time
 from typing import Any
 
-from apfsa_mj.bench import (
-    BenchConfig,
-    BenchOutcome,
-    BenchProgress,
-    prepare_bench,
-    run_bench,
-)
 from apfsa_mj.commands.common import (
     ProgressLine,
     StopSignals,
@@ -33,6 +26,13 @@ from apfsa_mj.commands.common import (
 )
 from apfsa_mj.config import parse_assignments
 from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.experiments.bench import (
+    BenchConfig,
+    BenchOutcome,
+    BenchProgress,
+    prepare_bench,
+    run_bench,
+)
 from apfsa_mj.planners import planner_names
 
 _DEFAULTS = BenchConfig()

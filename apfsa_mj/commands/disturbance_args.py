@@ -24,7 +24,7 @@ import math
 
 from apfsa_mj.commands.common import positive_float
 from apfsa_mj.constants import UAV_MOTORS
-from apfsa_mj.disturbances import Disturbances, MotorFault
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault
 
 __all__ = [
     "add_disturbance_arguments",

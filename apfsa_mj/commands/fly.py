@@ -38,7 +38,7 @@ from apfsa_mj.planners import get_spec, planner_names
 from apfsa_mj.scenarios import resolve_scene
 
 if TYPE_CHECKING:
-    from apfsa_mj.runner import FlightConfig, Progress
+    from apfsa_mj.flight.runner import FlightConfig, Progress
     from apfsa_mj.scene import Scene
 
 DEFAULT_SCENARIO = "demo"
@@ -51,7 +51,7 @@ def _slug(text: str) -> str:
 
 def _flight_config(args: argparse.Namespace, scene: Scene) -> FlightConfig:
     """FlightConfig(), then the scene's "flight" section, then the flags."""
-    from apfsa_mj.runner import FlightConfig, scene_flight_config
+    from apfsa_mj.flight.runner import FlightConfig, scene_flight_config
 
     overrides: dict[str, object] = {"mode": args.mode}
     for name in ("control_rate_hz", "guidance_rate_hz", "time_limit_s", "timestep"):
@@ -100,8 +100,8 @@ def prepare_output_dir(out: Path, option: str = "--out") -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from apfsa_mj.runner import check_mode, fly
-    from apfsa_mj.video import VideoConfig
+    from apfsa_mj.flight.runner import check_mode, fly
+    from apfsa_mj.outputs.video import VideoConfig
 
     if args.scene is not None and args.scenario is not None:
         raise ConfigError("give a scene file or --scenario NAME, not both")

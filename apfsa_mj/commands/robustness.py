@@ -1,6 +1,6 @@
 """``apfsa-mj robustness``: success and collision-free rates as disturbances grow.
 
-Parsing, progress display and printing only; the work is :mod:`apfsa_mj.robustness`.
+Parsing, progress display and printing only; the work is :mod:`apfsa_mj.experiments.robustness`.
 Every argument is checked and every scene built before the output folder is created, so
 a bad argument prints one line, exits with status 2 and writes nothing. SIGINT (Ctrl-C)
 and SIGTERM stop the sweep: nothing more is started, the workers are terminated,
@@ -16,7 +16,6 @@ import argparse
 import math
 import sys
 
-from apfsa_mj.bench import BenchProgress
 from apfsa_mj.commands.common import (
     ProgressLine,
     StopSignals,
@@ -24,7 +23,8 @@ from apfsa_mj.commands.common import (
     output_dir,
     positive_int,
 )
-from apfsa_mj.robustness import RobustnessConfig, prepare_robustness, run_robustness
+from apfsa_mj.experiments.bench import BenchProgress
+from apfsa_mj.experiments.robustness import RobustnessConfig, prepare_robustness, run_robustness
 
 _DEFAULTS = RobustnessConfig()
 

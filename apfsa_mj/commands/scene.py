@@ -53,7 +53,8 @@ def _render(args: argparse.Namespace) -> int:
         raise ConfigError(f"--out {args.out}: must be a .png file")
     scene = resolve_scene(args.scene)
     # Imported here so that the other scene commands never load MuJoCo or OpenGL.
-    from apfsa_mj.rendering import render_still, write_png
+    from apfsa_mj.outputs.images import write_png
+    from apfsa_mj.sim.rendering import render_still
 
     image = render_still(scene, args.camera, width=args.width, height=args.height)
     write_png(out, image)

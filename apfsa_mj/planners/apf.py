@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from apfsa_mj.fields import ClassicField, PotentialField
+from apfsa_mj.planners.fields import ClassicField, PotentialField
 from apfsa_mj.planners.potential import PotentialFieldParams, PotentialFieldPlanner
 from apfsa_mj.scene import Scene
 

@@ -15,12 +15,12 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from apfsa_mj.config import require
-from apfsa_mj.fields import ModifiedField, PotentialField
 from apfsa_mj.planners.escape import (
     EscapeStrategy,
     SimulatedAnnealingEscape,
     metropolis_accept,
 )
+from apfsa_mj.planners.fields import ModifiedField, PotentialField
 from apfsa_mj.planners.potential import PotentialFieldParams, PotentialFieldPlanner
 from apfsa_mj.scene import Scene
 

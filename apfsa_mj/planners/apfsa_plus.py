@@ -65,7 +65,6 @@ from typing import ClassVar
 import numpy as np
 
 from apfsa_mj.config import require
-from apfsa_mj.fields import Evaluation, PotentialField
 from apfsa_mj.geometry import (
     ClearanceIndex,
     check_path,
@@ -90,6 +89,7 @@ from apfsa_mj.planners.escape_plus import (
     build_clearance_grid,
     grid_route,
 )
+from apfsa_mj.planners.fields import Evaluation, PotentialField
 from apfsa_mj.planners.potential import PotentialFieldStepper, Vec3, _Raw
 from apfsa_mj.planners.shortening import (
     TimedSegmentTest,

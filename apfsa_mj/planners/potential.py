@@ -46,7 +46,6 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 
 from apfsa_mj.config import require
-from apfsa_mj.fields import Evaluation, FieldEvaluator, PotentialField
 from apfsa_mj.geometry import flight_box, segment_is_free, segment_mover_clearance
 from apfsa_mj.planners.base import (
     BLOCKED,
@@ -59,6 +58,7 @@ from apfsa_mj.planners.base import (
     path_energy,
 )
 from apfsa_mj.planners.escape import EscapeStrategy
+from apfsa_mj.planners.fields import Evaluation, FieldEvaluator, PotentialField
 from apfsa_mj.scene import Scene
 
 Vec3 = tuple[float, float, float]

@@ -1,7 +1,7 @@
 """Disturbances and vehicle faults of a flight: wind, sensor noise, motor faults, payload.
 
-Pure numpy: the models here only produce numbers; :mod:`apfsa_mj.simulation` applies
-them to MuJoCo and :mod:`apfsa_mj.runner` feeds the noisy state to the guidance and the
+Pure numpy: the models here only produce numbers; :mod:`apfsa_mj.sim.simulation` applies
+them to MuJoCo and :mod:`apfsa_mj.flight.runner` feeds the noisy state to the guidance and the
 controller. Units are SI: m, s, m/s, rad, N, kg.
 
 Wind

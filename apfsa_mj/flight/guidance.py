@@ -6,7 +6,7 @@ Two guidance laws share one interface, :class:`Guidance`:
   stepper (APF or APF-SA) from the UAV's measured position at each guidance tick. It
   sees the moving spheres where they are at that moment, so it reacts to them.
 * :class:`TrackGuidance` (``mode="track"``) follows a precomputed path from any planner
-  with :class:`~apfsa_mj.tracking.PathTracker`.
+  with :class:`~apfsa_mj.flight.tracking.PathTracker`.
 
 Both command a reference ``(p_r, v_r, psi_r)`` at each tick: the velocity ``v_r`` along
 the planned direction at the planned speed, the position ``p_r`` where the UAV is (field
@@ -25,11 +25,11 @@ from typing import Protocol
 import numpy as np
 
 from apfsa_mj.config import require
+from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.geometry import free_distance, static_clearance
 from apfsa_mj.planners.base import REACHED
 from apfsa_mj.planners.potential import StepOutput
 from apfsa_mj.scene import Scene
-from apfsa_mj.tracking import PathTracker
 
 
 def _zeros3() -> np.ndarray:

@@ -1,26 +1,23 @@
 """Offscreen stills of a scene's MuJoCo world (``mujoco.Renderer``, EGL by default).
 
 The UAV is shown hovering at the scene's start and every mover at its position at
-``t = 0``. MuJoCo is imported through :mod:`apfsa_mj._mujoco`, which selects EGL unless
+``t = 0``. MuJoCo is imported through :mod:`apfsa_mj.sim._mujoco`, which selects EGL unless
 ``MUJOCO_GL`` is already set.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
 from apfsa_mj import constants
-from apfsa_mj._mujoco import mujoco
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.scene import Scene
-from apfsa_mj.world import WorldConfig, build_world
+from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.world import WorldConfig, build_world
 
-__all__ = ["CAMERAS", "render_still", "write_png"]
+__all__ = ["CAMERAS", "render_still"]
 
 CAMERAS = (constants.OVERVIEW_CAMERA, constants.CHASE_CAMERA)
 
@@ -80,24 +77,3 @@ def render_still(
     finally:
         renderer.close()
     return image
-
-
-def write_png(path: str | os.PathLike[str], image: np.ndarray) -> Path:
-    """Write ``image`` as a PNG through a temporary file and a rename.
-
-    Returns:
-        The written path.
-
-    """
-    import mediapy
-
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=target.parent)
-    os.close(fd)
-    try:
-        mediapy.write_image(tmp, image, fmt="png")
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target

@@ -1,6 +1,6 @@
 """Stepping the MuJoCo world: vehicle state, motor commands, movers and collision flags.
 
-:class:`Simulation` wraps the compiled model of :mod:`apfsa_mj.world` and its data. It
+:class:`Simulation` wraps the compiled model of :mod:`apfsa_mj.sim.world` and its data. It
 is, with ``world.py`` and the renderer, the only runtime code that imports MuJoCo; the
 controllers get plain arrays (:class:`~controllers.vehicle.VehicleState`) and the
 vehicle's parameters as read from the compiled model
@@ -27,7 +27,7 @@ increases or the state becomes non-finite. :meth:`Simulation.step` then reports
 ``diverged`` and does nothing more: the state is kept as it was (the world disables
 MuJoCo's automatic reset), so that a caller can end the run and save what ran.
 
-Disturbances (:mod:`apfsa_mj.disturbances`) act inside the simulation, unknown to the
+Disturbances (:mod:`apfsa_mj.scene.disturbances`) act inside the simulation, unknown to the
 controller: :attr:`Simulation.vehicle` holds the *nominal* parameters read from the
 model before the faults are applied to a private copy of it (a weakened motor's gear
 scaled by its ``thrust_scale``; the UAV's mass and inertia scaled by
@@ -46,11 +46,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from apfsa_mj import constants
-from apfsa_mj._mujoco import mujoco
-from apfsa_mj.disturbances import Disturbances
 from apfsa_mj.exceptions import ConfigError, SimulationError
 from apfsa_mj.scene import Scene
-from apfsa_mj.world import World, WorldConfig, build_world, uav_name
+from apfsa_mj.scene.disturbances import Disturbances
+from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.world import World, WorldConfig, build_world, uav_name
 from controllers.vehicle import VehicleParams, VehicleState
 
 __all__ = [
@@ -299,10 +299,10 @@ def vehicle_params(model: mujoco.MjModel) -> VehicleParams:
 
 
 class Simulation:
-    """The quadrotor flying through a compiled :class:`~apfsa_mj.world.World`.
+    """The quadrotor flying through a compiled :class:`~apfsa_mj.sim.world.World`.
 
     Args:
-        world: The compiled world; its sensors must be the ones :mod:`apfsa_mj.world`
+        world: The compiled world; its sensors must be the ones :mod:`apfsa_mj.sim.world`
             creates (one per obstacle, named by :mod:`apfsa_mj.constants`).
         disturbances: Vehicle faults to build into the simulated vehicle (motor
             faults, payload mass error); the wind is applied by the caller through

@@ -26,7 +26,7 @@ Every run returns a :class:`FlightResult` with the log and the metrics; with an 
 folder it also writes ``metrics.json``, ``trajectory.csv``, ``run.rrd``, ``video.mp4``,
 ``plan.json`` and ``scene.json`` (see :func:`write_outputs`).
 
-The scene's disturbances (:mod:`apfsa_mj.disturbances`) are part of the flight: the
+The scene's disturbances (:mod:`apfsa_mj.scene.disturbances`) are part of the flight: the
 vehicle faults are built into the simulated vehicle, the wind's drag is applied every
 control step from the UAV's true velocity, and the guidance and the controller see only
 the noisy state. The end reasons, the contact and no-fly flags, the log and the metrics'
@@ -46,14 +46,14 @@ from typing import Any
 import numpy as np
 
 from apfsa_mj.config import apply_overrides, require
-from apfsa_mj.disturbances import DisturbanceGenerator
-from apfsa_mj.flight_log import FlightLog, FlightRecorder
-from apfsa_mj.guidance import FieldGuidance, Guidance, GuidanceConfig, TrackGuidance
+from apfsa_mj.flight.guidance import FieldGuidance, Guidance, GuidanceConfig, TrackGuidance
+from apfsa_mj.flight.log import FlightLog, FlightRecorder
+from apfsa_mj.flight.tracking import PathTracker, TrackerConfig
+from apfsa_mj.outputs.video import VideoConfig
 from apfsa_mj.planners import get_spec, make_planner
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene, with_margin
-from apfsa_mj.tracking import PathTracker, TrackerConfig
-from apfsa_mj.video import VideoConfig
+from apfsa_mj.scene.disturbances import DisturbanceGenerator
 from controllers import CascadedPD, PDGains
 
 MODES = ("guide", "track")
@@ -209,7 +209,7 @@ class FlightResult:
         """Display the video in a notebook (mediapy)."""
         import mediapy
 
-        from apfsa_mj.video import configure_ffmpeg
+        from apfsa_mj.outputs.video import configure_ffmpeg
 
         if "video" not in self.files:
             raise FileNotFoundError("this run has no video (fly with video=True and out_dir)")
@@ -337,7 +337,7 @@ def fly(
         ConfigError: For bad settings or overrides, or ``mode="guide"`` with a planner
             that cannot guide online.
     """
-    from apfsa_mj.simulation import captured_warnings
+    from apfsa_mj.sim.simulation import captured_warnings
 
     with captured_warnings() as warnings:
         return _fly(scene, planner, seed=seed, config=config, overrides=overrides, plan=plan,
@@ -363,9 +363,9 @@ def _fly(
     warnings: list[str],
 ) -> FlightResult:
     """:func:`fly`, with MuJoCo's warning texts collected in ``warnings``."""
-    from apfsa_mj.metrics import flight_metrics
-    from apfsa_mj.simulation import Simulation
-    from apfsa_mj.world import WorldConfig
+    from apfsa_mj.flight.metrics import flight_metrics
+    from apfsa_mj.sim.simulation import Simulation
+    from apfsa_mj.sim.world import WorldConfig
 
     cfg = config if config is not None else scene_flight_config(scene)
     check_mode(planner, cfg.mode)
@@ -512,7 +512,7 @@ def _fly(
     )
     result = FlightResult(metrics=metrics, log=log, plan=plan)
     if out_dir is not None:
-        from apfsa_mj.outputs import write_outputs
+        from apfsa_mj.outputs.run_folder import write_outputs
 
         write_outputs(result, scene, sim, Path(out_dir), video=video,
                       video_config=video_config, video_progress=video_progress,
@@ -530,6 +530,6 @@ def _divergence_text(reason: str, warnings: list[str]) -> str:
 def _prop_radius(sim: Any) -> float:
     """Radius of the quadrotor's propeller disc, read from the model [m]."""
     from apfsa_mj import constants
-    from apfsa_mj.world import uav_name
+    from apfsa_mj.sim.world import uav_name
 
     return float(sim.model.geom(uav_name(constants.UAV_PROP_GEOM)).size[0])

@@ -16,7 +16,7 @@ MuJoCo, and writes into one output folder:
     The path of every planner's representative run (seed
     :attr:`BenchConfig.representative_seed`), in the ``plan`` command's JSON format.
 ``figures/map__<scenario>.png``, ``figures/performance__<scenario>.png``
-    The paper's path comparison map and performance comparison (:mod:`apfsa_mj.figures`).
+    The paper's path comparison map and performance comparison (:mod:`apfsa_mj.outputs.figures`).
 ``bench.json``
     The configuration: scenarios, planners, seeds, resolved parameters and hashes.
 ``stale-runs.csv``
@@ -451,9 +451,9 @@ def config_hash(scene: Scene, planner: str, params: Any, fly: str | None) -> str
 
 
 def flight_available() -> bool:
-    """Whether the closed-loop runner (``apfsa_mj.runner.fly``) can be imported."""
+    """Whether the closed-loop runner (``apfsa_mj.flight.runner.fly``) can be imported."""
     try:
-        import apfsa_mj.runner as runner  # type: ignore[import-not-found,unused-ignore]
+        import apfsa_mj.flight.runner as runner  # type: ignore[import-not-found,unused-ignore]
     except ImportError:
         return False
     return callable(getattr(runner, "fly", None))
@@ -556,7 +556,7 @@ def prepare_bench(config: BenchConfig, out: str | os.PathLike[str]) -> BenchPlan
             )
     if config.fly and not flight_available():
         raise ConfigError(
-            "--fly: the closed-loop runner (apfsa_mj.runner.fly) is not available yet"
+            "--fly: the closed-loop runner (apfsa_mj.flight.runner.fly) is not available yet"
         )
     labels = expand_scenarios(config.scenarios)
     scenes: dict[str, Scene] = {}
@@ -651,7 +651,7 @@ def _flag(value: bool) -> str:
 
 
 def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | None:
-    """Fly one planned run in MuJoCo with the closed-loop runner (``apfsa_mj.runner.fly``).
+    """Fly one planned run in MuJoCo with the closed-loop runner (``apfsa_mj.flight.runner.fly``).
 
     This is the bench's one call into the closed loop, made for every run when
     :attr:`BenchConfig.fly` is set. In ``"track"`` mode the UAV tracks ``result``'s path
@@ -668,7 +668,7 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
         The :class:`FlightOutcome`, or None when there is nothing to fly.
 
     """
-    from apfsa_mj.runner import FlightConfig, fly
+    from apfsa_mj.flight.runner import FlightConfig, fly
 
     mode = "guide" if task.fly_mode == "auto" and get_spec(task.planner).reactive else "track"
     if mode == "track" and not result.success:
@@ -1200,7 +1200,7 @@ def run_bench(
     if failure is not None:
         raise ApfsaError(failure)
     if plan.config.figures and not interrupted:
-        from apfsa_mj.figures import write_bench_figures
+        from apfsa_mj.outputs.figures import write_bench_figures
 
         files += write_bench_figures(plan, read_runs(out / "runs.csv"), should_stop)
         interrupted = should_stop()

@@ -30,7 +30,7 @@ from matplotlib.patches import Circle, Rectangle
 from apfsa_mj.scene import Scene
 
 if TYPE_CHECKING:
-    from apfsa_mj.bench import BenchPlan
+    from apfsa_mj.experiments.bench import BenchPlan
 
 __all__ = [
     "FigureStyle",
@@ -238,7 +238,7 @@ def performance_figure(
     """Draw the performance comparison of one scenario: path length and planning time.
 
     Args:
-        summary: That scenario's rows of :func:`apfsa_mj.bench.summarize`.
+        summary: That scenario's rows of :func:`apfsa_mj.experiments.bench.summarize`.
         title: Figure title.
         style: Look (defaults when None).
 
@@ -372,7 +372,7 @@ def write_bench_figures(
         The files written.
 
     """
-    from apfsa_mj.bench import summarize
+    from apfsa_mj.experiments.bench import summarize
 
     folder = plan.out / "figures"
     folder.mkdir(parents=True, exist_ok=True)

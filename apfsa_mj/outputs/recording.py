@@ -24,7 +24,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from apfsa_mj.flight_log import FlightLog
+from apfsa_mj.flight.log import FlightLog
 from apfsa_mj.scene import Scene
 
 TIMELINE = "sim_time"

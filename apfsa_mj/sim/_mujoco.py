@@ -3,7 +3,7 @@
 MuJoCo picks its OpenGL backend once, when it is first imported, from ``MUJOCO_GL``.
 Offscreen rendering on a machine without a display needs EGL, so this module sets
 ``MUJOCO_GL=egl`` unless the user already chose a backend, and then imports MuJoCo.
-Modules of apfsa-mj import MuJoCo as ``from apfsa_mj._mujoco import mujoco``.
+Modules of apfsa-mj import MuJoCo as ``from apfsa_mj.sim._mujoco import mujoco``.
 """
 
 from __future__ import annotations

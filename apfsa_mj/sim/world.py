@@ -17,7 +17,7 @@ module adds, for a :class:`~apfsa_mj.scene.Scene`:
 
 The ground plane, the overview camera, the model's extent and the clipping planes follow
 the scene's bounds. Automatic reset on divergence is disabled, so a diverged state stays
-visible to :mod:`apfsa_mj.simulation` (which reports it) instead of being replaced by
+visible to :mod:`apfsa_mj.sim.simulation` (which reports it) instead of being replaced by
 the initial state.
 """
 
@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from apfsa_mj import constants
-from apfsa_mj._mujoco import mujoco
 from apfsa_mj.config import require
 from apfsa_mj.scene import Scene
+from apfsa_mj.sim._mujoco import mujoco
 
 __all__ = [
     "World",

@@ -22,7 +22,7 @@ Unknown top-level keys are ignored. apfsa-mj adds optional sections of its own:
 (m/s), ``"planner": {NAME: {PARAM: value}}`` (overrides of planner parameters),
 ``"flight": {"safety_margin_m": m}`` (flight settings; the clearance [m] that planning
 and guidance keep beyond ``uav_radius``) and the disturbances of a flight
-(:mod:`apfsa_mj.disturbances`; every field optional)::
+(:mod:`apfsa_mj.scene.disturbances`; every field optional)::
 
     "disturbances": {
         "wind": {"mean": [wx, wy, wz], "gust": m/s, "correlation_time": s,
@@ -48,9 +48,9 @@ from typing import Any
 import numpy as np
 
 from apfsa_mj.constants import UAV_MOTORS
-from apfsa_mj.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 from apfsa_mj.exceptions import ConfigError, SceneError
 from apfsa_mj.io import atomic_write_text
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 
 Vec3 = tuple[float, float, float]
 

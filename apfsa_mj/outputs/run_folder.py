@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from apfsa_mj.flight.metrics import clearance_series
 from apfsa_mj.io import atomic_write_text
-from apfsa_mj.metrics import clearance_series
-from apfsa_mj.recording import write_recording
+from apfsa_mj.outputs.recording import write_recording
+from apfsa_mj.outputs.video import VideoConfig
 from apfsa_mj.scene import Scene
-from apfsa_mj.video import VideoConfig
 
 if TYPE_CHECKING:
-    from apfsa_mj.runner import FlightResult
+    from apfsa_mj.flight.runner import FlightResult
 
 
 def _json_default(value: Any) -> Any:
@@ -95,7 +95,7 @@ def write_outputs(
     )
     video_note: str | None = None
     if video:
-        from apfsa_mj.video import render_video
+        from apfsa_mj.outputs.video import render_video
 
         frames = [0, 0]
         requests_before = stop_requests() if stop_requests is not None else 0

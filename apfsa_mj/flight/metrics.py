@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from apfsa_mj import __version__
-from apfsa_mj.flight_log import FlightLog
+from apfsa_mj.flight.log import FlightLog
 from apfsa_mj.geometry import cylinder_distance, sphere_distance
 from apfsa_mj.planners import resolve_params
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene
+from apfsa_mj.version import __version__
 
 # Keys of metrics.json that depend on the wall clock (everything else is reproducible).
 WALL_CLOCK_KEYS = ("wall_time_s", "loop_wall_time_s", "real_time_factor", "planning_time_s")
@@ -87,9 +87,9 @@ def flight_metrics(
         plan: The planner's offline result.
         planner: Planner name.
         seed: Seed of the run.
-        config: The :class:`~apfsa_mj.runner.FlightConfig`.
+        config: The :class:`~apfsa_mj.flight.runner.FlightConfig`.
         end_reason: Why the run ended.
-        counts: The simulation's :class:`~apfsa_mj.simulation.ViolationCounts`.
+        counts: The simulation's :class:`~apfsa_mj.sim.simulation.ViolationCounts`.
         rotor_power_w: Estimated rotor power per control row [W].
         divergence: The simulation's divergence message ("" if none).
         sa_escapes: SA escapes started by the online guidance.
@@ -176,9 +176,9 @@ def flight_metrics(
 
 
 def _versions() -> dict[str, str]:
-    import mujoco
+    from apfsa_mj.sim import mujoco_version
 
-    return {"apfsa_mj": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__}
+    return {"apfsa_mj": __version__, "mujoco": mujoco_version(), "numpy": np.__version__}
 
 
 def reproducible_view(metrics: dict[str, Any]) -> dict[str, Any]:

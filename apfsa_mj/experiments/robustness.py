@@ -1,7 +1,7 @@
 """Robustness sweep: how often planners arrive safely as wind, noise and faults grow.
 
 A sweep flies every (scenario, condition, planner, seed) in MuJoCo, where a *condition*
-is one disturbance level (:mod:`apfsa_mj.disturbances`) of one factor, the others held
+is one disturbance level (:mod:`apfsa_mj.scene.disturbances`) of one factor, the others held
 nominal:
 
 ``wind``
@@ -19,9 +19,9 @@ nominal:
 
 The nominal condition (no disturbance) is flown once and is the first level of every
 factor. Reactive planners (APF, APF-SA) guide the UAV online from the noisy state;
-others fly their planned path (:attr:`apfsa_mj.bench.BenchConfig.fly_mode` ``"auto"``).
+others fly their planned path (:attr:`apfsa_mj.experiments.bench.BenchConfig.fly_mode` ``"auto"``).
 
-The runs go through the bench's machinery (:func:`apfsa_mj.bench.run_bench`): the same
+The runs go through the bench's machinery (:func:`apfsa_mj.experiments.bench.run_bench`): the same
 ``runs.csv`` (one row per run, keyed by ``(label, planner, seed, config_hash)`` where the
 label is ``scenario@condition`` and the hash covers the scene *with* its disturbances),
 the same processes (``jobs``), the same resuming of an interrupted sweep and the same
@@ -57,7 +57,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from apfsa_mj.bench import (
+from apfsa_mj.config import require
+from apfsa_mj.constants import UAV_MOTORS
+from apfsa_mj.experiments.bench import (
     BenchConfig,
     BenchOutcome,
     BenchPlan,
@@ -69,13 +71,11 @@ from apfsa_mj.bench import (
     read_runs,
     run_bench,
 )
-from apfsa_mj.config import require
-from apfsa_mj.constants import UAV_MOTORS
-from apfsa_mj.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 from apfsa_mj.io import atomic_write_text
 from apfsa_mj.planners import resolve_params
 from apfsa_mj.scenarios import resolve_scene
 from apfsa_mj.scene import Scene
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 
 __all__ = [
     "FACTORS",
@@ -454,7 +454,8 @@ def run_robustness(
 
     Args:
         plan: From :func:`prepare_robustness`.
-        progress: Called after every finished run (see :func:`apfsa_mj.bench.run_bench`).
+        progress: Called after every finished run (see
+            :func:`apfsa_mj.experiments.bench.run_bench`).
         stop: Polled a few times per second; True stops the sweep, keeping every
             finished run, and the tables are written for those.
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from apfsa_mj.config import require
-from apfsa_mj.flight_log import FlightLog
+from apfsa_mj.flight.log import FlightLog
 
 CAMERA_LAYOUTS = ("side-by-side", "chase", "overview")
 

@@ -1,0 +1,1 @@
+"""Sweeps over scenes, planners, seeds and conditions: the benchmark and the robustness sweep."""
