@@ -39,7 +39,14 @@ from typing import Any
 import numpy as np
 
 from controllers.mixer import Mixer, MixResult
-from controllers.vehicle import VehicleParams, VehicleState
+from controllers.vehicle import (
+    STATE_BODY_RATES,
+    STATE_POSITION,
+    STATE_QUATERNION,
+    STATE_VELOCITY,
+    VehicleParams,
+    VehicleState,
+)
 
 __all__ = ["CascadedPD", "ControlOutput", "PDGains", "Reference"]
 
@@ -262,10 +269,10 @@ class CascadedPD:
 
         """
         return self._solve(
-            state[0:3],
-            state[7:10],
-            state[3:7],
-            state[10:13],
+            state[STATE_POSITION],
+            state[STATE_VELOCITY],
+            state[STATE_QUATERNION],
+            state[STATE_BODY_RATES],
             ref_position,
             ref_velocity,
             ref_yaw,

@@ -22,7 +22,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["VehicleParams", "VehicleState"]
+__all__ = [
+    "FLAT_STATE_SIZE",
+    "STATE_BODY_RATES",
+    "STATE_POSITION",
+    "STATE_QUATERNION",
+    "STATE_VELOCITY",
+    "VehicleParams",
+    "VehicleState",
+]
+
+# The flat state: 13 floats ``[p (3), q (4), v (3), w (3)]``, the layout of
+# ``Simulation.state_flat()``, ``CascadedPD.update_flat`` and the sensor-noise model.
+# Position ``p`` [m] and velocity ``v`` [m/s] in the world frame, orientation ``q``
+# ``(w, x, y, z)``, body rates ``w`` [rad/s] in the body frame. Slice a flat state with
+# these names, never with literal indices.
+FLAT_STATE_SIZE = 13
+STATE_POSITION = slice(0, 3)
+STATE_QUATERNION = slice(3, 7)
+STATE_VELOCITY = slice(7, 10)
+STATE_BODY_RATES = slice(10, 13)
 
 
 def _frozen_array(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
