@@ -18,7 +18,8 @@ keeps, on the paper scenarios, ``demo`` and ``forest:0-4``, with every planner:
 
 Wall-clock fields (planning, solve, verify and loop times, the real-time factor, file
 modification times) are removed before hashing; everything else, to the last bit of
-every float, must match. RRT* and Informed RRT* run on an iteration budget
+every float, must match; the ``performance__*.png`` figures, which plot planning times,
+are left out. RRT* and Informed RRT* run on an iteration budget
 (``max_iterations=1500`` with a 100 s clock) so that they are reproducible.
 
 It writes ``fingerprint.json`` (item -> SHA-256) and the normalised outputs under
@@ -63,9 +64,17 @@ TIMING_KEYS = frozenset({
 })
 
 
+SIMULATED_TIMES = frozenset({"flight_time_s", "sim_time_s"})
+# Figures that plot wall-clock planning times (they differ from run to run).
+WALL_CLOCK_FIGURES = ("performance__",)
+REUSE = {"raw": False}
+EXITS: dict[str, int] = {}  # exit status of each command (by its arguments), kept in raw/
+
+
 def is_timing(key: str) -> bool:
     """Whether ``key`` names a wall-clock measurement."""
-    return key in TIMING_KEYS or key.endswith("_wall_s")
+    return (key in TIMING_KEYS or key.endswith("_wall_s")
+            or (key.endswith("_time_s") and key not in SIMULATED_TIMES))
 
 
 def strip_timing(value: Any) -> Any:
@@ -119,9 +128,14 @@ def normalise_markdown(path: Path) -> str:
 
 def run(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
     """Run the command line in ``cwd``; failures are part of the fingerprint."""
+    key = " ".join(a.replace(str(cwd), "RAW") for a in args)
+    if REUSE["raw"]:
+        return subprocess.CompletedProcess(args, EXITS.get(key, 0), "", "")
     env = dict(os.environ, MUJOCO_GL="egl", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "apfsa_mj", *args], cwd=cwd, env=env,
+    proc = subprocess.run([sys.executable, "-m", "apfsa_mj", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, check=False)
+    EXITS[key] = proc.returncode
+    return proc
 
 
 def slug(text: str) -> str:
@@ -173,7 +187,8 @@ def folder_items(prefix: str, folder: Path) -> dict[str, str]:
         elif path.suffix == ".md":
             items[f"{prefix}/{rel}"] = normalise_markdown(path)
         elif path.suffix == ".png":
-            items[f"{prefix}/{rel}"] = hashlib.sha256(path.read_bytes()).hexdigest()
+            if not path.name.startswith(WALL_CLOCK_FIGURES):
+                items[f"{prefix}/{rel}"] = hashlib.sha256(path.read_bytes()).hexdigest()
         else:
             items[f"{prefix}/{rel}"] = hashlib.sha256(path.read_bytes()).hexdigest()
     return items
@@ -209,6 +224,8 @@ def main() -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--compare", type=Path, help="an earlier --out folder")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--reuse-raw", action="store_true",
+                        help="hash the outputs already under --out/raw (no runs)")
     parser.add_argument("--only", choices=("plan", "fly", "sweeps"), action="append",
                         help="compute only these parts (repeatable; default all); "
                         "--compare then checks only the items computed")
@@ -218,6 +235,10 @@ def main() -> int:
     (work / "raw").mkdir(exist_ok=True)
     items: dict[str, str] = {}
     parts = set(args.only) if args.only else None
+    REUSE["raw"] = args.reuse_raw
+    exits_file = work / "raw" / "exits.json"
+    if args.reuse_raw:
+        EXITS.update(json.loads(exits_file.read_text()) if exits_file.exists() else {})
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
         futures = []
         if parts is None or "plan" in parts:
@@ -228,10 +249,13 @@ def main() -> int:
                         for s in SCENES for p in PLANNERS]
         for done, future in enumerate(concurrent.futures.as_completed(futures), 1):
             items.update(future.result())
-            print(f"\r{done}/{len(futures)} plans and flights", end="", flush=True)
-    print()
+            if sys.stdout.isatty():
+                print(f"\r{done}/{len(futures)} plans and flights", end="", flush=True)
+    print(f"{len(futures)} plans and flights")
     if parts is None or "sweeps" in parts:
         items.update(bench_items(work / "raw"))
+    if not args.reuse_raw:
+        exits_file.write_text(json.dumps(EXITS, indent=1, sort_keys=True))
     hashes = {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(items.items())}
     normalised = work / "normalised"
     normalised.mkdir(exist_ok=True)
