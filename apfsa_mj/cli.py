@@ -7,15 +7,15 @@ names the problem and exit status 2, with no traceback and nothing half-written.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
+from apfsa_mj.commands import bench, fly, plan, robustness, scene
 from apfsa_mj.exceptions import ApfsaError, ConfigError
 
-# Sub-command modules under apfsa_mj.commands; each defines register(subparsers).
-COMMAND_MODULES = ("scene", "plan", "fly", "bench", "robustness")
+# The sub-commands, in the order of ``--help``; each module defines register(subparsers).
+COMMANDS = (scene, plan, fly, bench, robustness)
 
 
 class UsageError(ConfigError):
@@ -37,14 +37,8 @@ def build_parser() -> ArgumentParser:
         description="APF-SA UAV path planning, flown by a quadrotor in MuJoCo.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"apfsa_mj.commands.{name}")
-        except ModuleNotFoundError as err:
-            if err.name == f"apfsa_mj.commands.{name}":
-                continue  # not built yet
-            raise
-        module.register(sub)
+    for command in COMMANDS:
+        command.register(sub)
     return parser
 
 

@@ -105,7 +105,3 @@ def require(condition: bool, message: str) -> None:
     if not condition:
         raise ConfigError(message)
 
-
-def as_dict(config: Any) -> dict[str, Any]:
-    """A JSON-ready dict of a (possibly nested) configuration dataclass."""
-    return dataclasses.asdict(config)
