@@ -2,9 +2,16 @@
 
 Every tunable of the project lives in a frozen dataclass with a ``default`` value and a
 unit in its docstring. Users change them with explicit overrides, from a scene file's
-``"planner"`` section or from ``--set NAME=VALUE`` on the command line; both go through
-:func:`apply_overrides`, which rejects unknown names and values of the wrong type with a
+``"planner"`` and ``"flight"`` sections or from ``--set NAME=VALUE`` and
+``--flight-set NAME=VALUE`` on the command line; all go through :func:`apply_overrides`,
+which rejects unknown names and values of the wrong type with a
 :class:`~apfsa_mj.exceptions.ConfigError`.
+
+A setting inside a nested configuration is named by its dotted path, e.g.
+``guidance.position_filter_gain`` in a flight configuration whose ``guidance`` field is
+itself a dataclass; a mapping given for such a field (``{"guidance": {"min_speed": 1}}``,
+as a JSON section reads) sets its fields the same way. :func:`setting_names` lists every
+path a configuration accepts.
 """
 
 from __future__ import annotations
@@ -52,12 +59,38 @@ def _coerce(value: Any, current: Any, where: str) -> Any:
     raise ConfigError(f"{where}: cannot be overridden")
 
 
+def _is_config(value: Any) -> bool:
+    """Whether ``value`` is a dataclass instance (a nested group of settings)."""
+    return dataclasses.is_dataclass(value) and not isinstance(value, type)
+
+
+def setting_names(config: Any, prefix: str = "") -> list[str]:
+    """Every settable dotted path of the dataclass ``config``, sorted.
+
+    Nested dataclass fields contribute their own fields (``guidance.min_speed``), not
+    their own name.
+    """
+    names: list[str] = []
+    for f in dataclasses.fields(config):
+        if not f.init:
+            continue
+        value = getattr(config, f.name)
+        label = f"{prefix}{f.name}"
+        if _is_config(value):
+            names += setting_names(value, f"{label}.")
+        else:
+            names.append(label)
+    return sorted(names)
+
+
 def apply_overrides(config: T, overrides: Mapping[str, Any], where: str = "") -> T:
     """Return a copy of the frozen dataclass ``config`` with ``overrides`` applied.
 
     Args:
         config: A dataclass instance.
-        overrides: ``{field name: value}``; values are converted to the field's type.
+        overrides: ``{field name or dotted path: value}``; values are converted to the
+            field's type. The value of a nested dataclass field may be a mapping of its
+            own overrides.
         where: Prefix for error messages, e.g. ``"planner.apfsa"``.
 
     Raises:
@@ -68,12 +101,31 @@ def apply_overrides(config: T, overrides: Mapping[str, Any], where: str = "") ->
         raise TypeError("config must be a dataclass instance")
     fields = {f.name: f for f in dataclasses.fields(config) if f.init}
     changes: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
     for name, value in overrides.items():
-        label = f"{where}.{name}" if where else name
-        if name not in fields:
+        head, dot, rest = str(name).partition(".")
+        label = f"{where}.{head}" if where else head
+        if head not in fields:
             known = ", ".join(sorted(fields))
             raise ConfigError(f"{label}: unknown parameter (known: {known})")
-        changes[name] = _coerce(value, getattr(config, name), label)
+        current = getattr(config, head)
+        if _is_config(current):
+            if dot:
+                nested.setdefault(head, {})[rest] = value
+            elif isinstance(value, Mapping):
+                nested.setdefault(head, {}).update(value)
+            else:
+                raise ConfigError(
+                    f"{label}: is a group of settings; set one of them as {head}.NAME "
+                    f"(known: {', '.join(setting_names(current))})"
+                )
+        elif dot:
+            raise ConfigError(f"{label}: has no setting {rest!r} (it is not a group)")
+        else:
+            changes[head] = _coerce(value, current, label)
+    for head, group in nested.items():
+        label = f"{where}.{head}" if where else head
+        changes[head] = apply_overrides(getattr(config, head), group, label)
     try:
         return dataclasses.replace(config, **changes)
     except ConfigError:
