@@ -18,8 +18,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-import apfsa_mj.experiments.bench as bench
 from apfsa_mj.cli import main
+from apfsa_mj.experiments.spec import Task, expand_scenarios
+from apfsa_mj.experiments.summary import quantile, summarize
+from apfsa_mj.experiments.table import WALL_CLOCK_COLUMNS
+from apfsa_mj.experiments.task import TaskRunner
 from apfsa_mj.outputs.figures import MapPath, path_map_figure, performance_figure
 from apfsa_mj.scenarios import resolve_scene
 
@@ -57,16 +60,16 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture
-def count_runs(monkeypatch: pytest.MonkeyPatch) -> list[bench.Task]:
+def count_runs(monkeypatch: pytest.MonkeyPatch) -> list[Task]:
     """Record every run planned in this process (use --jobs 1)."""
-    planned: list[bench.Task] = []
-    original = bench._Runner.run
+    planned: list[Task] = []
+    original = TaskRunner.run
 
-    def counting(self: Any, task: bench.Task) -> Any:
+    def counting(self: Any, task: Task) -> Any:
         planned.append(task)
         return original(self, task)
 
-    monkeypatch.setattr(bench._Runner, "run", counting)
+    monkeypatch.setattr(TaskRunner, "run", counting)
     return planned
 
 
@@ -110,7 +113,7 @@ def test_tiny_bench_writes_every_row_in_order(tiny: Path) -> None:
 
 
 def test_rerun_plans_nothing_and_keeps_the_rows(
-    tiny: Path, tmp_path: Path, count_runs: list[bench.Task]
+    tiny: Path, tmp_path: Path, count_runs: list[Task]
 ) -> None:
     out = tmp_path / "copy"
     shutil.copytree(tiny, out)
@@ -122,7 +125,7 @@ def test_rerun_plans_nothing_and_keeps_the_rows(
 
 
 def test_changed_parameters_replan_only_that_planner(
-    tiny: Path, tmp_path: Path, count_runs: list[bench.Task]
+    tiny: Path, tmp_path: Path, count_runs: list[Task]
 ) -> None:
     out = tmp_path / "copy"
     shutil.copytree(tiny, out)
@@ -144,7 +147,7 @@ def test_changed_parameters_replan_only_that_planner(
 
 
 def test_cut_last_line_and_error_rows_are_run_again(
-    tiny: Path, tmp_path: Path, count_runs: list[bench.Task]
+    tiny: Path, tmp_path: Path, count_runs: list[Task]
 ) -> None:
     out = tmp_path / "copy"
     shutil.copytree(tiny, out)
@@ -169,7 +172,7 @@ def deterministic_view(rows: list[dict[str, str]]) -> list[dict[str, str]]:
     """Rows without the wall-clock columns (and, for runs that ended on the clock, paths)."""
     out = []
     for row in rows:
-        keep = {k: v for k, v in row.items() if k not in bench.WALL_CLOCK_COLUMNS}
+        keep = {k: v for k, v in row.items() if k not in WALL_CLOCK_COLUMNS}
         if row["reproducible"] != "1":
             keep = {k: keep[k] for k in ("scenario", "planner", "seed", "config_hash")}
         out.append(keep)
@@ -337,13 +340,13 @@ def test_summary_markdown_shows_the_summary(tiny: Path) -> None:
 
 
 def test_quantile_is_linear_interpolation() -> None:
-    assert bench.quantile([3.0, 1.0, 2.0, 4.0], 0.5) == pytest.approx(2.5)
-    assert bench.quantile([1.0, 2.0, 3.0, 4.0, 5.0], 0.95) == pytest.approx(4.8)
-    assert bench.quantile([7.0], 0.95) == 7.0
+    assert quantile([3.0, 1.0, 2.0, 4.0], 0.5) == pytest.approx(2.5)
+    assert quantile([1.0, 2.0, 3.0, 4.0, 5.0], 0.95) == pytest.approx(4.8)
+    assert quantile([7.0], 0.95) == 7.0
 
 
 def test_expand_scenarios_ranges_and_duplicates() -> None:
-    assert bench.expand_scenarios(["forest:1-3", "demo", "forest:2", "demo"]) == (
+    assert expand_scenarios(["forest:1-3", "demo", "forest:2", "demo"]) == (
         "forest:1", "forest:2", "forest:3", "demo",
     )  # fmt: skip
 
@@ -432,7 +435,7 @@ def test_map_has_one_line_per_planner_in_each_view(tiny: Path) -> None:
 
 def test_performance_figure_has_three_length_bars_per_planner(tiny: Path) -> None:
     rows = read_csv(tiny / "runs.csv")
-    summary = [s for s in bench.summarize(rows, SCENES, PLANNERS) if s["scenario"] == SCENES[1]]
+    summary = [s for s in summarize(rows, SCENES, PLANNERS) if s["scenario"] == SCENES[1]]
     fig = performance_figure(summary)
     lengths, times = fig.axes[:2]
     bars = [p for p in lengths.patches if p.get_height() > 0 and not math.isnan(p.get_height())]
@@ -443,9 +446,6 @@ def test_performance_figure_has_three_length_bars_per_planner(tiny: Path) -> Non
 
 
 def test_fly_fills_the_flight_columns(tmp_path: Path) -> None:
-    pytest.importorskip("apfsa_mj.flight.runner")
-    if not bench.flight_available():
-        pytest.skip("closed-loop runner not available")
     out = tmp_path / "flown"
     argv = ["bench", "--scenarios", "paper-unreachable-target", "--planners", "apfsa,rrt",
             "--runs", "1", "--jobs", "1", "--budget", "0.2", "--fly", "--quiet",

@@ -1,13 +1,15 @@
 """``apfsa-mj bench``: the paper's comparison of planners over many seeded runs.
 
-Parsing, progress display and printing only; the work is :mod:`apfsa_mj.experiments.bench`. Every
-argument is checked and every scene built before the output folder is created, so a bad
-argument prints one line, exits with status 2 and writes nothing. SIGINT (Ctrl-C) and
-SIGTERM stop the bench: nothing more is started, the workers are terminated, runs.csv
-and the summaries are written for the runs that finished, one line says so, and the
-exit status is 130 (SIGINT) or 143 (SIGTERM). Running the same command again resumes.
-When some runs raised an exception (``reason`` ``error: ...`` in runs.csv), the exit
-status is 1; the next bench with the same ``--out`` retries them.
+Parsing, progress display and printing only; the work is :mod:`apfsa_mj.experiments`
+(:func:`~apfsa_mj.experiments.resume.prepare_bench`, then
+:func:`~apfsa_mj.experiments.bench.run_bench`). Every argument is checked and every
+scene built before the output folder is created, so a bad argument prints one line,
+exits with status 2 and writes nothing. SIGINT (Ctrl-C) and SIGTERM stop the bench:
+nothing more is started, the workers are terminated, runs.csv and the summaries are
+written for the runs that finished, one line says so, and the exit status is 130
+(SIGINT) or 143 (SIGTERM). Running the same command again resumes. When some runs
+raised an exception (``reason`` ``error: ...`` in runs.csv), the exit status is 1; the
+next bench with the same ``--out`` retries them.
 """
 
 from __future__ import annotations
@@ -26,13 +28,9 @@ from apfsa_mj.commands.common import (
 )
 from apfsa_mj.config import parse_assignments
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.experiments.bench import (
-    BenchConfig,
-    BenchOutcome,
-    BenchProgress,
-    prepare_bench,
-    run_bench,
-)
+from apfsa_mj.experiments.bench import BenchOutcome, BenchProgress, run_bench
+from apfsa_mj.experiments.resume import prepare_bench
+from apfsa_mj.experiments.spec import BenchConfig
 from apfsa_mj.planners import planner_names
 
 _DEFAULTS = BenchConfig()

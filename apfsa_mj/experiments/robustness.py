@@ -19,13 +19,17 @@ nominal:
 
 The nominal condition (no disturbance) is flown once and is the first level of every
 factor. Reactive planners (APF, APF-SA) guide the UAV online from the noisy state;
-others fly their planned path (:attr:`apfsa_mj.experiments.bench.BenchConfig.fly_mode` ``"auto"``).
+others fly their planned path (:attr:`apfsa_mj.experiments.spec.BenchConfig.fly_mode`
+``"auto"``).
 
-The runs go through the bench's machinery (:func:`apfsa_mj.experiments.bench.run_bench`): the same
-``runs.csv`` (one row per run, keyed by ``(label, planner, seed, config_hash)`` where the
-label is ``scenario@condition`` and the hash covers the scene *with* its disturbances),
-the same processes (``jobs``), the same resuming of an interrupted sweep and the same
-atomic writes. From ``runs.csv`` this module writes, atomically:
+The runs go through the bench's machinery: its preparation and resuming
+(:func:`apfsa_mj.experiments.resume.prepare_runs`, on the scenes of every condition) and
+:func:`apfsa_mj.experiments.bench.run_bench`: the same ``runs.csv`` (one row per run,
+keyed by ``(label, planner, seed, config_hash)`` where the label is
+``scenario@condition`` and the hash covers the scene *with* its disturbances), the same
+processes (``jobs``), the same resuming of an interrupted sweep and the same atomic
+writes; no paths are stored and no figures drawn. From ``runs.csv`` this module
+writes, atomically:
 
 ``robustness.csv``
     One row per (factor, level, planner): :data:`TABLE_COLUMNS`.
@@ -43,14 +47,10 @@ are reported as errors and retried by the next sweep into the same folder.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import hashlib
-import io
 import json
 import math
 import os
-import re
 import statistics
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -59,20 +59,19 @@ from typing import Any
 
 from apfsa_mj.config import require
 from apfsa_mj.constants import UAV_MOTORS
-from apfsa_mj.experiments.bench import (
-    BenchConfig,
-    BenchOutcome,
+from apfsa_mj.experiments.bench import BenchOutcome, BenchProgress, run_bench
+from apfsa_mj.experiments.resume import (
     BenchPlan,
-    BenchProgress,
-    Task,
-    checked_out_and_planners,
-    config_hash,
-    expand_scenarios,
+    jsonable,
+    output_folder,
+    prepare_runs,
     read_runs,
-    run_bench,
+    registered_planners,
+    row_key,
 )
+from apfsa_mj.experiments.spec import BenchConfig, expand_scenarios
+from apfsa_mj.experiments.table import csv_text, is_error
 from apfsa_mj.io import atomic_write_text
-from apfsa_mj.planners import resolve_params
 from apfsa_mj.scenarios import resolve_scene
 from apfsa_mj.scene import Scene
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
@@ -303,15 +302,6 @@ def _label(scenario: str, condition: Condition) -> str:
     return f"{scenario}@{condition.key}"
 
 
-def _slug(label: str) -> str:
-    text = re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("_.")
-    return text or "scene"
-
-
-def _jsonable(value: Any) -> Any:
-    return json.loads(json.dumps(value, sort_keys=True, default=str))
-
-
 @dataclass(frozen=True)
 class RobustnessPlan:
     """A validated sweep, ready to run.
@@ -360,14 +350,14 @@ def prepare_robustness(config: RobustnessConfig, out: str | os.PathLike[str]) ->
         UnknownNameError: For an unknown scenario.
         SceneError: For an invalid scene file.
     """
-    out_path, planners = checked_out_and_planners(out, config.planners)
+    out_path = output_folder(out)
+    planners = registered_planners(config.planners)
     bases = expand_scenarios(config.scenarios)
     base_scenes = {label: resolve_scene(label) for label in bases}
     conds = conditions(config)
 
     scenes: dict[str, Scene] = {}
     origin: dict[str, tuple[str, str]] = {}
-    labels: list[str] = []
     for scenario in bases:
         for cond in conds:
             label = _label(scenario, cond)
@@ -376,71 +366,20 @@ def prepare_robustness(config: RobustnessConfig, out: str | os.PathLike[str]) ->
                 base, disturbances=disturbances_for(base, cond, config)
             )
             origin[label] = (scenario, cond.key)
-            labels.append(label)
-    slugs: dict[str, str] = {}
-    for label in labels:
-        slug = _slug(label)
-        if slug in slugs.values():
-            slug = f"{slug}-{hashlib.sha256(label.encode()).hexdigest()[:6]}"
-        slugs[label] = slug
-
     bench_config = BenchConfig(
-        scenarios=tuple(labels),
+        scenarios=tuple(scenes),
         planners=tuple(planners),
         runs=config.runs,
         jobs=config.jobs,
         fly=True,
         fly_mode="auto",
         seedless_planners=(),
+        paths=False,
         figures=False,
     )
-    params: dict[str, dict[str, dict[str, Any]]] = {}
-    hashes: dict[str, dict[str, str]] = {}
-    tasks: list[Task] = []
-    for label in labels:
-        scene = scenes[label]
-        params[label], hashes[label] = {}, {}
-        for name in planners:
-            resolved = resolve_params(name, scene, {})
-            params[label][name] = _jsonable(dataclasses.asdict(resolved))
-            digest = config_hash(scene, name, resolved, "auto")
-            hashes[label][name] = digest
-            tasks.extend(
-                Task(label, name, seed, digest, {}, False, True, "auto")
-                for seed in range(config.runs)
-            )
-
     # Rows of an earlier sweep in the folder: reuse what this sweep asks for (unless it
     # ended in an error), keep the rest as stale rows.
-    existing = read_runs(out_path / "stale-runs.csv") + read_runs(out_path / "runs.csv")
-    wanted = {t.key for t in tasks}
-    finished: dict[tuple[str, str, int, str], Mapping[str, str]] = {}
-    stale: dict[tuple[str, str, int, str], Mapping[str, str]] = {}
-    for row in existing:
-        try:
-            key = (row["scenario"], row["planner"], int(row["seed"]), row["config_hash"])
-        except (KeyError, ValueError):
-            continue
-        if key in wanted:
-            stale.pop(key, None)
-            if row["reason"].startswith("error:"):
-                finished.pop(key, None)
-            else:
-                finished[key] = row
-        else:
-            stale[key] = row
-    bench = BenchPlan(
-        config=bench_config,
-        out=out_path,
-        scenarios=tuple(labels),
-        scenes=scenes,
-        slugs=slugs,
-        tasks=tuple(tasks),
-        params=params,
-        hashes=hashes,
-        finished=finished,
-        stale=tuple(stale.values()),
-    )
+    bench = prepare_runs(bench_config, out_path, scenes)
     return RobustnessPlan(config=config, bench=bench, scenarios=bases, conditions=conds,
                           origin=origin)
 
@@ -477,7 +416,7 @@ def run_robustness(
 
 def _manifest(plan: RobustnessPlan) -> dict[str, Any]:
     return {
-        "config": _jsonable(dataclasses.asdict(plan.config)),
+        "config": jsonable(dataclasses.asdict(plan.config)),
         "scenarios": list(plan.scenarios),
         "conditions": [dataclasses.asdict(c) for c in plan.conditions],
         "disturbances": {
@@ -498,11 +437,7 @@ def robustness_table(
     by_key: dict[tuple[str, str], list[Mapping[str, str]]] = {}
     wanted = {t.key for t in plan.bench.tasks}
     for row in rows:
-        try:
-            key = (row["scenario"], row["planner"], int(row["seed"]), row["config_hash"])
-        except (KeyError, ValueError):
-            continue
-        if key not in wanted:
+        if row_key(row) not in wanted:
             continue
         _, cond_key = plan.origin[row["scenario"]]
         by_key.setdefault((cond_key, row["planner"]), []).append(row)
@@ -526,7 +461,7 @@ def robustness_table(
     for factor, level, cond in levels:
         for planner in planners:
             group = by_key.get((cond.key, planner), [])
-            errors = [r for r in group if r["reason"].startswith("error:")]
+            errors = [r for r in group if is_error(r)]
             flown = [r for r in group if r["flown"] == "1"]
             clearances = [float(r["min_clearance_m"]) for r in flown if r["min_clearance_m"]]
             finite = [c for c in clearances if math.isfinite(c)]
@@ -561,12 +496,8 @@ def _cell(value: Any) -> str:
 
 def table_csv(table: Sequence[Mapping[str, Any]]) -> str:
     """``robustness.csv``: a header, then one line per row of ``table``."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(TABLE_COLUMNS)
-    for row in table:
-        writer.writerow([_cell(row[c]) for c in TABLE_COLUMNS])
-    return buf.getvalue()
+    cells = ({c: _cell(row[c]) for c in TABLE_COLUMNS} for row in table)
+    return csv_text(TABLE_COLUMNS, cells, header=True)
 
 
 def _rate(count: int, runs: int) -> str:

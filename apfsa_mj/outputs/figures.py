@@ -4,6 +4,11 @@
   the scene, top view and 3D.
 * :func:`performance_figure`: the paper's performance comparison, best / mean / worst
   path length and planning time per planner, as bar charts.
+* :func:`write_scenario_figures`: both, for one scenario of a bench, as PNG files.
+
+Figures take plain data: a scene, paths (:class:`MapPath`, or path files read by
+:func:`load_map_path`) and summary rows (dicts); the bench
+(:mod:`apfsa_mj.experiments`) calls them.
 
 Figures are built on :class:`matplotlib.figure.Figure` with an Agg canvas, never through
 ``pyplot``, so no global backend or figure registry is touched. Files are written
@@ -16,10 +21,10 @@ import io
 import json
 import os
 import tempfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -29,16 +34,14 @@ from matplotlib.patches import Circle, Rectangle
 
 from apfsa_mj.scene import Scene
 
-if TYPE_CHECKING:
-    from apfsa_mj.experiments.bench import BenchPlan
-
 __all__ = [
     "FigureStyle",
     "MapPath",
+    "load_map_path",
     "path_map_figure",
     "performance_figure",
     "save_png",
-    "write_bench_figures",
+    "write_scenario_figures",
 ]
 
 
@@ -238,7 +241,10 @@ def performance_figure(
     """Draw the performance comparison of one scenario: path length and planning time.
 
     Args:
-        summary: That scenario's rows of :func:`apfsa_mj.experiments.bench.summarize`.
+        summary: That scenario's summary rows, one per planner, with the keys
+            ``planner``, ``success_rate``, ``length_best_m``, ``length_mean_m``,
+            ``length_worst_m``, ``time_median_s`` and ``time_p95_s`` (None where a
+            statistic has no data), as the bench's ``summary.csv`` has them.
         title: Figure title.
         style: Look (defaults when None).
 
@@ -342,7 +348,16 @@ def save_png(fig: Figure, path: str | os.PathLike[str]) -> Path:
     return target
 
 
-def _load_path(path: Path, planner: str) -> MapPath | None:
+def load_map_path(path: Path, planner: str) -> MapPath | None:
+    """Read a path file (the ``plan`` command's JSON format) as ``planner``'s map path.
+
+    A run is drawn as failed unless the file says ``success`` (and, when present,
+    ``path_verified``).
+
+    Returns:
+        The path, or None when the file cannot be read or holds no waypoints.
+
+    """
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -354,55 +369,48 @@ def _load_path(path: Path, planner: str) -> MapPath | None:
     return MapPath(planner, waypoints, success, int(data.get("seed", 0)))
 
 
-def write_bench_figures(
-    plan: BenchPlan,
-    rows: Sequence[Mapping[str, str]],
-    stop: Callable[[], bool] | None = None,
+def write_scenario_figures(
+    folder: Path,
+    slug: str,
+    scenario: str,
+    scene: Scene,
+    paths: Sequence[MapPath],
+    summary: Sequence[Mapping[str, Any]],
+    planners: Sequence[str],
+    seed: int,
     style: FigureStyle | None = None,
 ) -> list[Path]:
-    """Write ``figures/map__<scenario>.png`` and ``figures/performance__<scenario>.png``.
+    """Write ``map__<slug>.png`` and (given summary rows) ``performance__<slug>.png``.
 
     Args:
-        plan: The bench (scenes, representative runs, output folder).
-        rows: The bench's rows (as read from ``runs.csv``).
-        stop: Polled between figures; True stops early.
+        folder: Existing folder to write into.
+        slug: File-name form of the scenario.
+        scenario: Scenario label (in the titles).
+        scene: The scene.
+        paths: The representative path of each planner.
+        summary: The scenario's summary rows (see :func:`performance_figure`); empty
+            writes no performance figure.
+        planners: Planner order for the colours.
+        seed: Seed of the representative runs (in the map's title).
         style: Look (defaults when None).
 
     Returns:
         The files written.
 
     """
-    from apfsa_mj.experiments.bench import summarize
-
-    folder = plan.out / "figures"
-    folder.mkdir(parents=True, exist_ok=True)
-    planners = list(dict.fromkeys(plan.config.planners))
-    summary = summarize(rows, plan.scenarios, planners)
-    finished = {(r["scenario"], r["planner"], r["seed"], r["config_hash"]) for r in rows}
-    written: list[Path] = []
-    for scenario in plan.scenarios:
-        if stop is not None and stop():
-            break
-        paths = []
-        for task in plan.tasks:
-            if task.scenario != scenario or not task.representative:
-                continue
-            if (task.scenario, task.planner, str(task.seed), task.config_hash) not in finished:
-                continue
-            loaded = _load_path(plan.path_file(task), task.planner)
-            if loaded is not None:
-                paths.append(loaded)
-        slug = plan.slugs[scenario]
-        fig = path_map_figure(
-            plan.scenes[scenario],
-            paths,
-            title=f"{scenario}: paths (seed {plan.config.representative_seed})",
-            style=style,
-            planners=planners,
+    written = [
+        save_png(
+            path_map_figure(
+                scene,
+                paths,
+                title=f"{scenario}: paths (seed {seed})",
+                style=style,
+                planners=planners,
+            ),
+            folder / f"map__{slug}.png",
         )
-        written.append(save_png(fig, folder / f"map__{slug}.png"))
-        entries = [s for s in summary if s["scenario"] == scenario]
-        if entries:
-            fig = performance_figure(entries, title=f"{scenario}: performance", style=style)
-            written.append(save_png(fig, folder / f"performance__{slug}.png"))
+    ]
+    if summary:
+        fig = performance_figure(summary, title=f"{scenario}: performance", style=style)
+        written.append(save_png(fig, folder / f"performance__{slug}.png"))
     return written

@@ -1,0 +1,198 @@
+"""One run of a bench: plan, verify the path exactly, optionally fly it; one ``runs.csv`` row.
+
+:class:`TaskRunner` runs :class:`~apfsa_mj.experiments.spec.Task` s on a fixed set of
+scenes (in a worker process or in the caller's), keeping one planner per configuration.
+A run
+
+1. plans with the task's planner and seed;
+2. checks the path against the static obstacles with
+   :func:`apfsa_mj.geometry.check_path` (``path_verified``, ``path_clearance_m``) and,
+   on a scene with moving spheres, against them at the path's own waypoint times
+   (``movers_clear``);
+3. when the task says so, flies it in MuJoCo (:func:`fly_plan`, the bench's one call
+   into the flight layer: the flight columns).
+
+An exception in a run becomes a row whose ``reason`` starts with ``"error:"``.
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from apfsa_mj.experiments.spec import Task
+from apfsa_mj.experiments.table import ERROR_PREFIX, RUN_COLUMNS, flag_cell, float_cell
+from apfsa_mj.geometry import check_path
+from apfsa_mj.planners import get_spec, make_planner
+from apfsa_mj.planners.base import PlanResult
+from apfsa_mj.scene import Scene
+
+__all__ = ["FlightOutcome", "RunOutput", "TaskRunner", "fly_plan"]
+
+RunOutput = tuple[dict[str, str], dict[str, Any] | None]
+"""What a run gives: its ``runs.csv`` row and, for a representative run, its path
+document (the ``plan`` command's JSON format plus ``scenario``, ``config_hash`` and
+``path_verified``)."""
+
+
+@dataclass(frozen=True)
+class FlightOutcome:
+    """Result of flying one plan in MuJoCo (the flight columns of ``runs.csv``).
+
+    Attributes:
+        reached: Whether the UAV reached the goal.
+        collided: Whether any contact sensor fired (trees, ground, movers).
+        contacts: Number of contact events.
+        no_fly_violations: Number of no-fly-zone entries.
+        end_reason: Why the flight ended, after the flight mode (``"track: ..."``,
+            ``"guide: ..."``).
+        min_clearance_m: Smallest clearance along the flight [m] (``inf`` when none
+            was measured).
+
+    """
+
+    reached: bool
+    collided: bool
+    contacts: int
+    no_fly_violations: int
+    end_reason: str
+    min_clearance_m: float
+
+
+def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | None:
+    """Fly one planned run in MuJoCo with the closed-loop runner (``apfsa_mj.flight``).
+
+    This is the bench's one call into the flight layer, made for every run whose task
+    says ``fly``. In ``"track"`` mode the UAV tracks ``result``'s path (a failed plan is
+    not flown); in ``"guide"`` mode (reactive planners with ``fly_mode="auto"``) the
+    planner guides it online from the measured state, seeded with the run's seed.
+    Nothing is written to disk and no video is rendered.
+
+    Args:
+        scene: The scene.
+        task: The run (planner, seed, overrides, ``fly_mode``).
+        result: The offline plan of the run.
+
+    Returns:
+        The :class:`FlightOutcome`, or None when there is nothing to fly.
+
+    """
+    from apfsa_mj.flight.runner import FlightConfig, fly
+
+    mode = "guide" if task.fly_mode == "auto" and get_spec(task.planner).reactive else "track"
+    if mode == "track" and not result.success:
+        return None
+    flight = fly(
+        scene,
+        task.planner,
+        seed=task.seed,
+        config=FlightConfig(mode=mode),
+        overrides=task.overrides,
+        plan=result,
+        out_dir=None,
+        video=False,
+    )
+    m = flight.metrics
+    clearances = [float(v) for v in m["min_clearance_m"].values() if v is not None]
+    return FlightOutcome(
+        reached=bool(m["reached"]),
+        collided=bool(m["collided"]),
+        contacts=int(m["contacts"]["total_events"]),
+        no_fly_violations=int(m["no_fly_violations"]["total_events"]),
+        end_reason=f"{mode}: {m['end_reason']}",
+        min_clearance_m=min(clearances) if clearances else math.inf,
+    )
+
+
+class TaskRunner:
+    """Runs tasks on a fixed set of scenes, keeping one planner per configuration."""
+
+    def __init__(self, scenes: Mapping[str, Scene]) -> None:
+        """Keep ``scenes`` (by scenario label); planners are made on first use."""
+        self.scenes = dict(scenes)
+        self.planners: dict[tuple[str, str, str], Any] = {}
+
+    def run(self, task: Task) -> RunOutput:
+        """Plan (and fly) one task; an exception becomes an ``error:`` row."""
+        try:
+            return self._run(task)
+        except Exception as err:
+            row = _empty_row(task, self.scenes[task.scenario])
+            where = traceback.extract_tb(err.__traceback__)[-1]
+            row["reason"] = (
+                f"{ERROR_PREFIX} {type(err).__name__}: {err} "
+                f"({Path(where.filename).name}:{where.lineno})"
+            ).replace("\n", " ")
+            return row, None
+
+    def _run(self, task: Task) -> RunOutput:
+        scene = self.scenes[task.scenario]
+        key = (task.scenario, task.planner, task.config_hash)
+        planner = self.planners.get(key)
+        if planner is None:
+            planner = make_planner(task.planner, scene, task.overrides)
+            self.planners[key] = planner
+        result: PlanResult = planner.plan(seed=task.seed)
+        check = check_path(scene, result.waypoints)
+        movers = (
+            check_path(scene, result.waypoints, result.times)
+            if scene.moving_spheres and result.success
+            else None
+        )
+        row = _empty_row(task, scene)
+        row.update(
+            success=flag_cell(result.success),
+            reason=result.reason.replace("\n", " "),
+            length_m=float_cell(result.length_m),
+            planning_time_s=float_cell(result.planning_time_s),
+            energy_j=float_cell(result.energy_j),
+            sa_escapes=str(int(result.sa_escapes)),
+            waypoints=str(len(result.waypoints)),
+            path_verified=flag_cell(check.ok),
+            path_clearance_m=float_cell(check.min_clearance),
+            movers_clear="" if movers is None else flag_cell(movers.ok),
+            reproducible=flag_cell(bool(result.extra.get("reproducible", True))),
+        )
+        flight = fly_plan(scene, task, result) if task.fly else None
+        if flight is not None:
+            row.update(
+                flown="1",
+                reached=flag_cell(flight.reached),
+                collided=flag_cell(flight.collided),
+                contacts=str(int(flight.contacts)),
+                no_fly_violations=str(int(flight.no_fly_violations)),
+                end_reason=flight.end_reason.replace("\n", " "),
+                min_clearance_m=float_cell(flight.min_clearance_m),
+            )
+        path = None
+        if task.representative:
+            path = {
+                "scenario": task.scenario,
+                "config_hash": task.config_hash,
+                "path_verified": bool(check.ok),
+                **result.to_json_dict(),
+            }
+        return row, path
+
+
+def _empty_row(task: Task, scene: Scene) -> dict[str, str]:
+    """The row of ``task`` before it ran: its key, the straight line, zero counts."""
+    row = dict.fromkeys(RUN_COLUMNS, "")
+    row.update(
+        scenario=task.scenario,
+        planner=task.planner,
+        seed=str(task.seed),
+        config_hash=task.config_hash,
+        success="0",
+        straight_line_m=float_cell(scene.straight_line_length),
+        sa_escapes="0",
+        waypoints="0",
+        path_verified="0",
+        reproducible="1",
+        flown="0",
+    )
+    return row
