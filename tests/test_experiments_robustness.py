@@ -1,5 +1,5 @@
-"""Robustness: APF-SA stays collision-free under gusts, noise and a weak motor; the sweep
-command's table, resuming and signals."""
+"""Tests of apfsa_mj.experiments.robustness: APF-SA stays collision-free under gusts, noise
+and a weak motor; the conditions, the sweep's runs, its table, resuming and signals."""
 
 from __future__ import annotations
 
@@ -78,6 +78,29 @@ def test_conditions_and_their_disturbances() -> None:
     motor = disturbances_for(scene, conds["motor=0.6"], config)
     assert motor.motor_faults == (MotorFault(2, 0.6),)
     assert not disturbances_for(scene, conds["nominal"], config).active
+
+
+def test_a_sweep_is_a_flown_bench_with_one_scene_per_condition(tmp_path: Path) -> None:
+    config = RobustnessConfig(scenarios=("paper-local-minimum",), planners=("apfsa", "astar"),
+                              runs=2, wind_levels=(0.0, 3.0), noise_levels=(),
+                              motor_levels=(0.5,), combined=False)  # fmt: skip
+    plan = prepare_robustness(config, tmp_path / "sweep")
+    assert not (tmp_path / "sweep").exists()  # preparing writes nothing
+    labels = ["paper-local-minimum@nominal", "paper-local-minimum@wind=3",
+              "paper-local-minimum@motor=0.5"]  # fmt: skip
+    assert list(plan.bench.scenarios) == labels
+    assert plan.origin[labels[1]] == ("paper-local-minimum", "wind=3")
+    assert plan.bench.slugs[labels[1]] == "paper-local-minimum_wind_3"
+    assert [t.key[:3] for t in plan.bench.tasks] == [
+        (label, p, k) for label in labels for p in ("apfsa", "astar") for k in range(2)
+    ]
+    assert all(t.fly and t.fly_mode == "auto" and not t.representative
+               for t in plan.bench.tasks)  # fmt: skip
+    # Every condition is its own configuration (the hash covers the disturbances).
+    hashes = {plan.bench.hashes[label]["apfsa"] for label in labels}
+    assert len(hashes) == len(labels)
+    assert not plan.bench.scenes[labels[0]].disturbances.active
+    assert plan.bench.scenes[labels[2]].disturbances.motor_faults == (MotorFault(0, 0.5),)
 
 
 SWEEP = [
