@@ -1,1 +1,17 @@
-"""Sweeps over scenes, planners, seeds and conditions: the benchmark and the robustness sweep."""
+"""Sweeps over scenes, planners, seeds and conditions: the benchmark and the robustness sweep.
+
+One concept per module, in the order a bench uses them:
+
+* :mod:`~apfsa_mj.experiments.spec`: what a bench runs (``BenchConfig``, ``Task``);
+* :mod:`~apfsa_mj.experiments.resume`: checking it, building its scenes and tasks, and
+  which rows of an earlier bench in the output folder it reuses (``prepare_bench``);
+* :mod:`~apfsa_mj.experiments.task`: one run: plan, exact path check, optional flight
+  (``TaskRunner``; ``fly_plan`` is the only call into :mod:`apfsa_mj.flight`);
+* :mod:`~apfsa_mj.experiments.pool`: the worker processes, stopping and the journal;
+* :mod:`~apfsa_mj.experiments.table`: the CSV columns, cells and files;
+* :mod:`~apfsa_mj.experiments.summary`: the statistics and ``summary.md``;
+* :mod:`~apfsa_mj.experiments.bench`: ``run_bench``, which runs a prepared bench and
+  writes its files (figures through :mod:`apfsa_mj.outputs.figures`);
+* :mod:`~apfsa_mj.experiments.robustness`: the robustness sweep (disturbance conditions
+  and their table), run through the bench's machinery.
+"""
