@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, Sphere, validated
-from apfsa_mj.sim.simulation import Simulation, StepStatus
+from apfsa_mj.sim.monitor import StepStatus
+from apfsa_mj.sim.simulation import Simulation
 from controllers.cascaded_pd import CascadedPD, Reference
 
 # Physics steps per controller update: 0.005 s physics, 100 Hz control.

@@ -34,12 +34,12 @@ def test_tree_contact_fires_when_flown_into_a_tree_and_only_for_that_tree() -> N
     for _ in range(300):
         sim.set_motors(ctl.update(sim.state(), target))
         status = sim.step(STEPS_PER_CONTROL)
-        sensor_values.append(sim.sensor(f"{constants.TREE_CONTACT_PREFIX}1")[0])
+        sensor_values.append(sim.monitor.sensor(f"{constants.TREE_CONTACT_PREFIX}1")[0])
         if status.tree_contact and first_contact is None:
             first_contact = sim.time
             # The flag is what the named sensor of tree 1 reads.
-            assert sim.tree_contacts()[1] > 0
-            assert sim.tree_contacts()[0] == 0
+            assert sim.monitor.tree_contacts()[1] > 0
+            assert sim.monitor.tree_contacts()[0] == 0
     assert first_contact is not None
     # It touched the trunk: the UAV's 0.29 m reach meets the 0.5 m trunk at x ~ 3.2 m.
     assert sim.position[0] < 4.0 - 0.5
@@ -59,7 +59,7 @@ def test_no_tree_flag_in_free_flight_near_trees() -> None:
     assert sim.position[0] > 7.5  # it did fly past the tree
     counts = sim.counts()
     assert counts.tree_steps.sum() == 0 and counts.collision_events == 0
-    np.testing.assert_array_equal(sim.tree_contacts(), 0.0)
+    np.testing.assert_array_equal(sim.monitor.tree_contacts(), 0.0)
 
 
 def test_tree_flag_is_computed_from_sensordata() -> None:
@@ -136,8 +136,8 @@ def test_mover_flag_is_read_from_its_named_sensor() -> None:
     for _ in range(150):
         sim.set_motors(ctl.update(sim.state(), target))
         if sim.step(STEPS_PER_CONTROL).mover_contact:
-            assert sim.sensor(f"{constants.MOVER_CONTACT_PREFIX}0")[0] > 0
-            assert sim.mover_contacts()[0] > 0
+            assert sim.monitor.sensor(f"{constants.MOVER_CONTACT_PREFIX}0")[0] > 0
+            assert sim.monitor.mover_contacts()[0] > 0
             return
     pytest.fail("the mover never touched the UAV")
 
@@ -181,14 +181,14 @@ def test_no_fly_flag_fires_inside_the_sphere_and_not_outside() -> None:
     assert not any(s.no_fly for s in record.status)
     # The sensor measures the UAV's geometry: its reach along +x is the rotor guards'
     # 0.13 + 0.10 m, so the gap to the sphere's surface at x = 4 is 3.77 m.
-    assert sim.no_fly_distances()[0] == pytest.approx(4.0 - 0.23, abs=0.01)
+    assert sim.monitor.no_fly_distances()[0] == pytest.approx(4.0 - 0.23, abs=0.01)
 
     sim.reset(position=(6.0, 0.0, 5.0))
-    assert sim.no_fly_distances()[0] < 0.0
+    assert sim.monitor.no_fly_distances()[0] < 0.0
     hold_inside = Reference.hold((6.0, 0.0, 5.0))
     record = fly(sim, lambda t: hold_inside, 0.5)
     assert all(s.no_fly for s in record.status)
-    assert sim.sensor(f"{constants.NO_FLY_DISTANCE_PREFIX}0")[0] < 0.0
+    assert sim.monitor.sensor(f"{constants.NO_FLY_DISTANCE_PREFIX}0")[0] < 0.0
     counts = sim.counts()
     assert counts.no_fly_events[0] == 1 and counts.no_fly_steps[0] == counts.steps
     assert not any(s.collision for s in record.status)  # it does not push the UAV
@@ -212,7 +212,7 @@ def test_out_of_bounds_is_its_own_violation() -> None:
     out = np.array([s.out_of_bounds for s in record.status])
     assert out.any() and not out[0]
     assert not any(s.collision or s.no_fly for s in record.status)
-    assert sim.out_of_bounds()
+    assert sim.monitor.out_of_bounds()
     counts = sim.counts()
     assert counts.out_of_bounds_events == 1 and counts.out_of_bounds_steps > 0
 
@@ -224,7 +224,7 @@ def test_ground_contact_fires_when_the_motors_stop() -> None:
     assert not status.ground_contact
     landed = [sim.step(10).ground_contact for _ in range(30)]
     assert any(landed)
-    assert sim.ground_contacts() > 0
+    assert sim.monitor.ground_contacts() > 0
     assert sim.counts().ground_events >= 1
 
 

@@ -12,7 +12,8 @@ from apfsa_mj import constants
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.scenarios import SCENARIOS, get_scene
 from apfsa_mj.scene import Cylinder, MovingSphere, SinusoidMotion, Sphere
-from apfsa_mj.sim.simulation import Simulation, vehicle_params
+from apfsa_mj.sim.simulation import Simulation
+from apfsa_mj.sim.vehicle import vehicle_params
 from apfsa_mj.sim.world import WorldConfig, build_spec, build_world, uav_name
 from tests.flight import open_scene
 

@@ -1,0 +1,359 @@
+"""Contact and no-fly monitoring: the collision flags of each physics step, and their counts.
+
+:class:`ContactMonitor` reads the sensors that :mod:`apfsa_mj.sim.world` adds to a world
+(names from :mod:`apfsa_mj.constants`, one per obstacle, in scene order) after each
+physics step:
+
+* the ``<contact>`` sensors (``data="found"``) between the UAV subtree and each tree,
+  the ground and each mover: ``found > 0`` is a contact. A step with no contact at all
+  (``data.ncon == 0``) skips reading them; they are then all zero;
+* the ``<distance>`` sensors between the UAV body's geoms and each no-fly sphere:
+  ``d < 0`` is a violation;
+* "out of bounds" when the UAV's centre is outside ``scene.bounds`` (a non-finite
+  position is divergence, :mod:`apfsa_mj.sim.divergence`, not out of bounds).
+
+Per obstacle it counts the physics steps in violation and the *events* (a step in
+violation after one that was not), in :class:`ViolationCounts`. What one
+:meth:`Simulation.step <apfsa_mj.sim.simulation.Simulation.step>` call raised is a
+:class:`StepStatus`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from apfsa_mj import constants
+from apfsa_mj.scene import Scene
+from apfsa_mj.sim._mujoco import mujoco
+
+__all__ = ["ContactMonitor", "StepStatus", "ViolationCounts", "sensor_span", "step_status"]
+
+
+@dataclass(frozen=True)
+class StepStatus:
+    """What happened during one :meth:`Simulation.step` call (OR over its physics steps).
+
+    Attributes:
+        tree_contact: The UAV touched a tree.
+        ground_contact: The UAV touched the ground.
+        mover_contact: A moving sphere touched the UAV.
+        no_fly: Some UAV geometry was inside a no-fly sphere.
+        out_of_bounds: The UAV's centre was outside ``scene.bounds``.
+        diverged: The physics diverged (see :attr:`Simulation.divergence`).
+
+    """
+
+    tree_contact: bool = False
+    ground_contact: bool = False
+    mover_contact: bool = False
+    no_fly: bool = False
+    out_of_bounds: bool = False
+    diverged: bool = False
+
+    @property
+    def collision(self) -> bool:
+        """Any physical contact (tree, ground or mover)."""
+        return self.tree_contact or self.ground_contact or self.mover_contact
+
+    @property
+    def violation(self) -> bool:
+        """Any contact, no-fly violation or leaving the bounds."""
+        return self.collision or self.no_fly or self.out_of_bounds
+
+
+@dataclass(frozen=True, eq=False)
+class ViolationCounts:
+    """Per-obstacle violation counts since the last reset.
+
+    ``*_steps`` count physics steps in violation; ``*_events`` count onsets (a step in
+    violation whose previous step was not).
+
+    Attributes:
+        steps: Physics steps run.
+        tree_steps: Shape (N,), one per tree.
+        tree_events: Shape (N,).
+        ground_steps: Steps touching the ground.
+        ground_events: Ground touch-downs.
+        mover_steps: Shape (K,), one per moving sphere.
+        mover_events: Shape (K,).
+        no_fly_steps: Shape (M,), one per no-fly sphere.
+        no_fly_events: Shape (M,).
+        out_of_bounds_steps: Steps with the centre outside the bounds.
+        out_of_bounds_events: Exits from the bounds.
+
+    """
+
+    steps: int
+    tree_steps: np.ndarray
+    tree_events: np.ndarray
+    ground_steps: int
+    ground_events: int
+    mover_steps: np.ndarray
+    mover_events: np.ndarray
+    no_fly_steps: np.ndarray
+    no_fly_events: np.ndarray
+    out_of_bounds_steps: int
+    out_of_bounds_events: int
+
+    @property
+    def collision_events(self) -> int:
+        """Contact events with trees, the ground and movers."""
+        return int(self.tree_events.sum() + self.ground_events + self.mover_events.sum())
+
+
+_CLEAR = StepStatus()
+_DIVERGED = StepStatus(diverged=True)
+
+# Bits of the per-step flag word that ContactMonitor.observe returns.
+_TREE, _GROUND, _MOVER, _NO_FLY, _OUT = 1, 2, 4, 8, 16
+
+
+def sensor_span(model: mujoco.MjModel, names: Sequence[str]) -> slice:
+    """Return the ``sensordata`` slice of consecutive one-dimensional sensors ``names``.
+
+    Raises:
+        ValueError: When a sensor is missing, is not one-dimensional, or the sensors are
+            not stored one after the other in the given order.
+
+    """
+    addresses = []
+    for name in names:
+        try:
+            sensor = model.sensor(name)
+        except KeyError:
+            raise ValueError(f"the model has no sensor {name!r}") from None
+        if int(sensor.dim[0]) != 1:
+            raise ValueError(f"sensor {name!r} has dimension {int(sensor.dim[0])}, expected 1")
+        addresses.append(int(sensor.adr[0]))
+    if not addresses:
+        return slice(0, 0)
+    if addresses != list(range(addresses[0], addresses[0] + len(addresses))):
+        raise ValueError(f"sensors {names[0]!r}..{names[-1]!r} are not consecutive")
+    return slice(addresses[0], addresses[0] + len(addresses))
+
+
+class ContactMonitor:
+    """The UAV's contacts, no-fly violations and bounds, step by step, in one ``mjData``.
+
+    Call :meth:`observe` after every physics step (``mj_step`` evaluates the sensors at
+    the start of the step) and :meth:`reset` whenever the data is reset.
+
+    Args:
+        model: The compiled world; its sensors must be the ones
+            :mod:`apfsa_mj.sim.world` creates for ``scene``.
+        data: The data the physics steps.
+        scene: The scene the world was built from (obstacle counts, bounds).
+        position: The ``qpos`` slice of the UAV's position [m].
+
+    Raises:
+        ValueError: When a sensor is missing, misshapen or out of order.
+
+    """
+
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, scene: Scene, position: slice
+    ) -> None:
+        self._model = model
+        self._data = data
+        n_tree, n_nofly, n_mover = (
+            len(scene.cylinders),
+            len(scene.spheres),
+            len(scene.moving_spheres),
+        )
+        tree_span = sensor_span(
+            model, [f"{constants.TREE_CONTACT_PREFIX}{i}" for i in range(n_tree)]
+        )
+        self._ground_adr = sensor_span(model, [constants.GROUND_CONTACT_SENSOR]).start
+        mover_span = sensor_span(
+            model, [f"{constants.MOVER_CONTACT_PREFIX}{i}" for i in range(n_mover)]
+        )
+        nofly_span = sensor_span(
+            model, [f"{constants.NO_FLY_DISTANCE_PREFIX}{i}" for i in range(n_nofly)]
+        )
+        self._has_movers = n_mover > 0
+        self._has_nofly = n_nofly > 0
+        self._lower = scene.lower.tolist()
+        self._upper = scene.upper.tolist()
+        # Views into mjData, valid for the lifetime of data (cached: observe() runs
+        # after every physics step).
+        self._sensordata = data.sensordata
+        self._tree_sensors = self._sensordata[tree_span]
+        self._mover_sensors = self._sensordata[mover_span]
+        self._nofly_sensors = self._sensordata[nofly_span]
+        self._position = data.qpos[position]
+
+        self._tree_steps = np.zeros(n_tree, dtype=np.int64)
+        self._tree_events = np.zeros(n_tree, dtype=np.int64)
+        self._mover_steps = np.zeros(n_mover, dtype=np.int64)
+        self._mover_events = np.zeros(n_mover, dtype=np.int64)
+        self._nofly_steps = np.zeros(n_nofly, dtype=np.int64)
+        self._nofly_events = np.zeros(n_nofly, dtype=np.int64)
+        self._tree_prev = np.zeros(n_tree, dtype=bool)
+        self._mover_prev = np.zeros(n_mover, dtype=bool)
+        self._nofly_prev = np.zeros(n_nofly, dtype=bool)
+        self._ground_prev = False
+        self._out_prev = False
+        self._in_contact = False
+        self._in_nofly = False
+        self._ground_steps = self._ground_events = 0
+        self._out_steps = self._out_events = 0
+        self._steps = 0
+
+    def reset(self) -> None:
+        """Zero the counts and forget the previous step's flags."""
+        for array in (
+            self._tree_steps,
+            self._tree_events,
+            self._mover_steps,
+            self._mover_events,
+            self._nofly_steps,
+            self._nofly_events,
+        ):
+            array[:] = 0
+        for flags in (self._tree_prev, self._mover_prev, self._nofly_prev):
+            flags[:] = False
+        self._ground_prev = self._out_prev = self._in_contact = self._in_nofly = False
+        self._ground_steps = self._ground_events = 0
+        self._out_steps = self._out_events = 0
+        self._steps = 0
+
+    # ------------------------------------------------------------------ per step
+    def observe(self) -> int:
+        """Count the physics step that just ran; return its flag bits (0: nothing).
+
+        Use :func:`step_status` to turn the OR of several steps' bits into a
+        :class:`StepStatus`.
+        """
+        self._steps += 1
+        flags = 0
+        if self._data.ncon:
+            flags |= self._contact_flags()
+        elif self._in_contact:
+            self._clear_contacts()
+        if self._has_nofly:
+            distances = self._nofly_sensors
+            if self._in_nofly or min(distances.tolist()) < 0.0:
+                flags |= self._nofly_flags(distances)
+        x, y, z = self._position.tolist()
+        lo, hi = self._lower, self._upper
+        out = not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2])
+        if out and math.isfinite(x + y + z):  # a non-finite state is divergence
+            flags |= _OUT
+            self._out_steps += 1
+            self._out_events += not self._out_prev
+        self._out_prev = out
+        return flags
+
+    def _contact_flags(self) -> int:
+        """Update contact counts from the contact sensors; return their flag bits."""
+        flags = 0
+        tree = self._tree_sensors > 0.0
+        if tree.any():
+            flags |= _TREE
+        self._tree_steps += tree
+        self._tree_events += tree & ~self._tree_prev
+        self._tree_prev = tree
+        ground = bool(self._sensordata[self._ground_adr] > 0.0)
+        if ground:
+            flags |= _GROUND
+            self._ground_steps += 1
+            self._ground_events += not self._ground_prev
+        self._ground_prev = ground
+        if self._has_movers:
+            mover = self._mover_sensors > 0.0
+            if mover.any():
+                flags |= _MOVER
+            self._mover_steps += mover
+            self._mover_events += mover & ~self._mover_prev
+            self._mover_prev = mover
+        self._in_contact = bool(flags)
+        return flags
+
+    def _clear_contacts(self) -> None:
+        """A step without any contact: every contact flag is off."""
+        self._tree_prev[:] = False
+        self._mover_prev[:] = False
+        self._ground_prev = False
+        self._in_contact = False
+
+    def _nofly_flags(self, distances: np.ndarray) -> int:
+        inside = distances < 0.0
+        self._nofly_steps += inside
+        self._nofly_events += inside & ~self._nofly_prev
+        self._nofly_prev = inside
+        self._in_nofly = bool(inside.any())
+        return _NO_FLY if self._in_nofly else 0
+
+    # ------------------------------------------------------------------ readings
+    def counts(self) -> ViolationCounts:
+        """Per-obstacle violation counts since the last reset (a snapshot)."""
+        return ViolationCounts(
+            steps=self._steps,
+            tree_steps=self._tree_steps.copy(),
+            tree_events=self._tree_events.copy(),
+            ground_steps=self._ground_steps,
+            ground_events=self._ground_events,
+            mover_steps=self._mover_steps.copy(),
+            mover_events=self._mover_events.copy(),
+            no_fly_steps=self._nofly_steps.copy(),
+            no_fly_events=self._nofly_events.copy(),
+            out_of_bounds_steps=self._out_steps,
+            out_of_bounds_events=self._out_events,
+        )
+
+    def sensor(self, name: str) -> np.ndarray:
+        """Return the data of any sensor of the world, by ``name`` (a copy).
+
+        Raises:
+            ValueError: When the model has no such sensor.
+
+        """
+        try:
+            sensor = self._model.sensor(name)
+        except KeyError:
+            raise ValueError(f"the model has no sensor {name!r}") from None
+        adr, dim = int(sensor.adr[0]), int(sensor.dim[0])
+        return self._sensordata[adr : adr + dim].copy()
+
+    def tree_contacts(self) -> np.ndarray:
+        """Contacts found between the UAV and each tree at the last step, shape (N,)."""
+        return self._tree_sensors.copy()
+
+    def ground_contacts(self) -> int:
+        """Contacts found between the UAV and the ground at the last step."""
+        return int(self._sensordata[self._ground_adr])
+
+    def mover_contacts(self) -> np.ndarray:
+        """Contacts found between the UAV and each mover at the last step, shape (K,)."""
+        return self._mover_sensors.copy()
+
+    def no_fly_distances(self) -> np.ndarray:
+        """Signed distance of the UAV's geoms to each no-fly sphere [m], shape (M,).
+
+        Negative inside; clamped at the world's ``no_fly_cutoff``.
+        """
+        return self._nofly_sensors.copy()
+
+    def out_of_bounds(self) -> bool:
+        """Whether the UAV's centre is outside ``scene.bounds`` now."""
+        x, y, z = self._position.tolist()
+        lo, hi = self._lower, self._upper
+        return not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2])
+
+
+def step_status(flags: int, diverged: bool) -> StepStatus:
+    """The :class:`StepStatus` of the OR of :meth:`ContactMonitor.observe`'s bits."""
+    if not flags:
+        return _DIVERGED if diverged else _CLEAR
+    return StepStatus(
+        tree_contact=bool(flags & _TREE),
+        ground_contact=bool(flags & _GROUND),
+        mover_contact=bool(flags & _MOVER),
+        no_fly=bool(flags & _NO_FLY),
+        out_of_bounds=bool(flags & _OUT),
+        diverged=diverged,
+    )
