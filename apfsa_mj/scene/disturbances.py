@@ -51,6 +51,13 @@ from typing import Any
 import numpy as np
 
 from apfsa_mj.config import require
+from controllers.vehicle import (
+    FLAT_STATE_SIZE,
+    STATE_BODY_RATES,
+    STATE_POSITION,
+    STATE_QUATERNION,
+    STATE_VELOCITY,
+)
 
 __all__ = [
     "DisturbanceGenerator",
@@ -61,6 +68,14 @@ __all__ = [
 ]
 
 Vec3 = tuple[float, float, float]
+
+# Indices of the flat state's elements (the slices of controllers.vehicle), for the
+# element-wise additions of DisturbanceGenerator.measure.
+_STATE_INDEX = range(FLAT_STATE_SIZE)
+_PX, _PY, _PZ = _STATE_INDEX[STATE_POSITION]
+_QW, _QX, _QY, _QZ = _STATE_INDEX[STATE_QUATERNION]
+_VX, _VY, _VZ = _STATE_INDEX[STATE_VELOCITY]
+_WX, _WY, _WZ = _STATE_INDEX[STATE_BODY_RATES]
 
 
 def _finite(value: float) -> bool:
@@ -412,8 +427,10 @@ class DisturbanceGenerator:
         """The state the guidance and the controller see, then advance the noise by ``dt``.
 
         Args:
-            state: True state, 13 floats: position (3), quaternion ``(w, x, y, z)`` (4),
-                velocity (3), body rates (3) (:meth:`Simulation.state_flat` layout).
+            state: True flat state, 13 floats in the layout of :mod:`controllers.vehicle`
+                (``STATE_POSITION``, ``STATE_QUATERNION`` ``(w, x, y, z)``,
+                ``STATE_VELOCITY``, ``STATE_BODY_RATES``), as
+                :meth:`Simulation.state_flat` returns it.
 
         Returns:
             A new list in the same layout with the noise added (the quaternion turned
@@ -422,7 +439,8 @@ class DisturbanceGenerator:
         """
         if not self.noise_active:
             return state
-        n = self._noise_normals()
+        buffered = self._noise_buf
+        n = buffered.pop() if buffered else self._noise_normals()
         s = self._sigma_n
         if self._white:
             e = [s[i] * n[i] for i in range(12)]
@@ -432,12 +450,16 @@ class DisturbanceGenerator:
             self._noise = e
         self.position_error_sq_sum += e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
         self.measurements += 1
-        out = [
-            state[0] + e[0], state[1] + e[1], state[2] + e[2],
-            *state[3:7],
-            state[7] + e[3], state[8] + e[4], state[9] + e[5],
-            state[10] + e[9], state[11] + e[10], state[12] + e[11],
-        ]  # fmt: skip
+        out = state.copy()
+        out[_PX] += e[0]
+        out[_PY] += e[1]
+        out[_PZ] += e[2]
+        out[_VX] += e[3]
+        out[_VY] += e[4]
+        out[_VZ] += e[5]
+        out[_WX] += e[9]
+        out[_WY] += e[10]
+        out[_WZ] += e[11]
         if s[6] > 0.0:
             # q_seen = q (x) exp(theta / 2), theta the body-frame rotation-vector error.
             hx, hy, hz = 0.5 * e[6], 0.5 * e[7], 0.5 * e[8]
@@ -445,11 +467,11 @@ class DisturbanceGenerator:
             c = math.cos(half)
             k = math.sin(half) / half if half > 1e-12 else 1.0
             dw, dx, dy, dz = c, k * hx, k * hy, k * hz
-            w, x, y, z = state[3], state[4], state[5], state[6]
-            out[3] = w * dw - x * dx - y * dy - z * dz
-            out[4] = w * dx + x * dw + y * dz - z * dy
-            out[5] = w * dy - x * dz + y * dw + z * dx
-            out[6] = w * dz + x * dy - y * dx + z * dw
+            w, x, y, z = state[_QW], state[_QX], state[_QY], state[_QZ]
+            out[_QW] = w * dw - x * dx - y * dy - z * dz
+            out[_QX] = w * dx + x * dw + y * dz - z * dy
+            out[_QY] = w * dy - x * dz + y * dw + z * dx
+            out[_QZ] = w * dz + x * dy - y * dx + z * dw
         return out
 
     def stats(self) -> dict[str, float | None]:
