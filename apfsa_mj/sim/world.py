@@ -67,7 +67,8 @@ class WorldConfig:
         overview_elevation: Angle of the overview camera above the horizon [rad].
         near_clip: Near clipping distance of every camera [m].
         chase_offset: Position of the chase camera relative to the UAV's centre of mass,
-            world-aligned (it follows the UAV without turning with it) [m].
+            world-aligned (it follows the UAV without turning with it) [m]; not
+            vertical (the camera keeps the world's ``z`` up).
         chase_fovy: Vertical field of view of the chase camera [rad].
 
     """
@@ -88,14 +89,25 @@ class WorldConfig:
     chase_fovy: float = math.radians(60.0)
 
     def __post_init__(self) -> None:
+        finite = math.isfinite
         require(0.0 < self.timestep <= 0.005, f"timestep: {self.timestep} must be in (0, 0.005] s")
         require(self.render_width >= 1, f"render_width: {self.render_width} must be >= 1")
         require(self.render_height >= 1, f"render_height: {self.render_height} must be >= 1")
+        require(self.max_render_size >= 1, f"max_render_size: {self.max_render_size} must be >= 1")
         require(self.offsamples >= 0, f"offsamples: {self.offsamples} must be >= 0")
         require(self.shadowsize >= 0, f"shadowsize: {self.shadowsize} must be >= 0")
-        require(self.no_fly_cutoff > 0.0, f"no_fly_cutoff: {self.no_fly_cutoff} must be > 0")
-        require(self.ground_margin >= 0.0, f"ground_margin: {self.ground_margin} must be >= 0")
-        require(self.ground_tile > 0.0, f"ground_tile: {self.ground_tile} must be > 0")
+        require(
+            self.no_fly_cutoff > 0.0 and finite(self.no_fly_cutoff),
+            f"no_fly_cutoff: {self.no_fly_cutoff} must be a finite number > 0",
+        )
+        require(
+            self.ground_margin >= 0.0 and finite(self.ground_margin),
+            f"ground_margin: {self.ground_margin} must be a finite number >= 0",
+        )
+        require(
+            self.ground_tile > 0.0 and finite(self.ground_tile),
+            f"ground_tile: {self.ground_tile} must be a finite number > 0",
+        )
         require(
             0.0 < self.overview_fovy < math.pi,
             f"overview_fovy: {self.overview_fovy} must be in (0, pi) rad",
@@ -104,8 +116,17 @@ class WorldConfig:
             0.0 < self.overview_elevation <= math.pi / 2,
             f"overview_elevation: {self.overview_elevation} must be in (0, pi/2] rad",
         )
-        require(self.near_clip > 0.0, f"near_clip: {self.near_clip} must be > 0")
-        require(math.hypot(*self.chase_offset) > 0.0, "chase_offset: must not be (0, 0, 0)")
+        require(
+            self.near_clip > 0.0 and finite(self.near_clip),
+            f"near_clip: {self.near_clip} must be a finite number > 0",
+        )
+        # The chase camera looks at the UAV with the world's z up: from straight above
+        # or below its orientation is undefined.
+        require(
+            all(finite(v) for v in self.chase_offset)
+            and math.hypot(self.chase_offset[0], self.chase_offset[1]) > 0.0,
+            f"chase_offset: {self.chase_offset} must be finite and not vertical",
+        )
         require(
             0.0 < self.chase_fovy < math.pi, f"chase_fovy: {self.chase_fovy} must be in (0, pi)"
         )
@@ -167,7 +188,7 @@ def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> 
     ground.pos = [float(center[0]), float(center[1]), 0.0]
     ground.contype = constants.COLLISION_STATIC_BIT
     ground.conaffinity = constants.COLLISION_STATIC_BIT
-    spec.material(spec.geom(constants.GROUND_GEOM).material).texrepeat = [
+    spec.material(ground.material).texrepeat = [
         1.0 / config.ground_tile,
         1.0 / config.ground_tile,
     ]
