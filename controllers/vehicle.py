@@ -1,6 +1,6 @@
 r"""Physical parameters and state of a multirotor, as the controllers consume them.
 
-The numbers are not written here: :mod:`apfsa_mj.sim.simulation` reads them from the compiled
+The numbers are not written here: :mod:`apfsa_mj.sim.vehicle` reads them from the compiled
 MuJoCo model (``models/quadrotor.xml`` is their single source) and fills a
 :class:`VehicleParams`. Tests may build one by hand.
 

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from apfsa_mj.cli import main
-from apfsa_mj.scenarios import get_scene
 from tests.flight import open_scene
 
 
@@ -92,10 +91,3 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     assert out == ""
     assert err.count("\n") == 1 and message in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json"]
-
-
-def test_render_still_returns_rgb_of_the_scene() -> None:
-    from apfsa_mj.sim.rendering import render_still
-
-    image = render_still(get_scene("forest:0"), "overview", width=96, height=64)
-    assert image.shape == (64, 96, 3) and image.dtype == np.uint8

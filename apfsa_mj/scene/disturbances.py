@@ -1,8 +1,9 @@
 """Disturbances and vehicle faults of a flight: wind, sensor noise, motor faults, payload.
 
-Pure numpy: the models here only produce numbers; :mod:`apfsa_mj.sim.simulation` applies
-them to MuJoCo and :mod:`apfsa_mj.flight.runner` feeds the noisy state to the guidance and the
-controller. Units are SI: m, s, m/s, rad, N, kg.
+Pure numpy: the models here only produce numbers; :mod:`apfsa_mj.sim` applies them to
+MuJoCo (the faults in :mod:`apfsa_mj.sim.vehicle`, the wind force in
+:mod:`apfsa_mj.sim.simulation`) and :mod:`apfsa_mj.flight.runner` feeds the noisy state
+to the guidance and the controller. Units are SI: m, s, m/s, rad, N, kg.
 
 Wind
     The air moves with velocity ``w(t) = w_mean + g(t)`` in the world frame. Each

@@ -1,8 +1,11 @@
 """The simulation layer: the only part of apfsa-mj that imports MuJoCo.
 
-``world`` builds a scene into an ``MjModel`` with ``mujoco.MjSpec``; ``simulation``
-steps it with the quadrotor's motors and reads its contact and distance sensors;
-``rendering`` draws offscreen images with ``mujoco.Renderer``.
+``world`` builds a scene into an ``MjModel`` with ``mujoco.MjSpec``; ``vehicle`` reads the
+quadrotor's parameters from it and builds the vehicle faults into a copy; ``simulation``
+steps it with the quadrotor's motors and the movers; ``monitor`` turns its contact and
+distance sensors into collision flags and counts; ``divergence`` notices when the
+physics comes apart and captures MuJoCo's warnings; ``rendering`` draws offscreen images
+with ``mujoco.Renderer``.
 """
 
 from __future__ import annotations
