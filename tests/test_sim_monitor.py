@@ -101,6 +101,28 @@ def test_a_contact_sets_the_flag_and_counts_one_event_over_several_steps() -> No
     assert counts.ground_steps == 4 and counts.ground_events == 2 and counts.steps == 6
 
 
+@pytest.mark.parametrize(
+    ("position", "flag", "steps", "events"),
+    [
+        (AT_TREE_1, "tree_contact", "tree_steps", "tree_events"),
+        (AT_MOVER, "mover_contact", "mover_steps", "mover_events"),
+        (IN_NO_FLY, "no_fly", "no_fly_steps", "no_fly_events"),
+        (OUTSIDE, "out_of_bounds", "out_of_bounds_steps", "out_of_bounds_events"),
+    ],
+)
+def test_every_kind_of_violation_counts_steps_and_onsets(
+    position: tuple[float, float, float], flag: str, steps: str, events: str
+) -> None:
+    tiny = Tiny()
+    for where in (position, position, position, FREE, position, position):
+        status = tiny.at(where)
+        assert getattr(status, flag) == (where == position)
+        assert status.violation == (where == position)
+    counts = tiny.monitor.counts()
+    assert np.sum(getattr(counts, steps)) == 5
+    assert np.sum(getattr(counts, events)) == 2
+
+
 def test_each_obstacle_has_its_own_flag_and_counts() -> None:
     tiny = Tiny()
     assert tiny.at(AT_TREE_1) == StepStatus(tree_contact=True)
@@ -150,15 +172,21 @@ def test_the_flags_of_several_steps_are_ored_into_one_status() -> None:
 
 
 def test_reset_zeros_the_counts_and_an_ongoing_contact_is_a_new_event() -> None:
-    tiny = Tiny()
-    tiny.at(ON_GROUND)
-    tiny.at(IN_NO_FLY)
-    tiny.at(IN_NO_FLY)
-    tiny.monitor.reset()
-    counts = tiny.monitor.counts()
-    assert counts.steps == 0 and counts.ground_steps == 0 and counts.no_fly_steps.sum() == 0
-    tiny.at(IN_NO_FLY)  # still inside, but counted afresh
-    assert tiny.monitor.counts().no_fly_events.tolist() == [1]
+    for position, events in (
+        (ON_GROUND, "ground_events"),
+        (AT_TREE_1, "tree_events"),
+        (AT_MOVER, "mover_events"),
+        (IN_NO_FLY, "no_fly_events"),
+        (OUTSIDE, "out_of_bounds_events"),
+    ):
+        tiny = Tiny()
+        tiny.at(position)
+        tiny.at(position)
+        tiny.monitor.reset()
+        counts = tiny.monitor.counts()
+        assert counts.steps == 0 and np.sum(getattr(counts, events)) == 0
+        tiny.at(position)  # still there, but counted afresh
+        assert np.sum(getattr(tiny.monitor.counts(), events)) == 1, position
 
 
 def test_counts_are_snapshots() -> None:
