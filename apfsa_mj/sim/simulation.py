@@ -77,7 +77,7 @@ class Simulation:
     Attributes:
         world: The world (its model stays nominal).
         scene: The world's scene.
-        disturbances: The faults built into :attr:`model`.
+        disturbances: The flight's disturbances; their faults are built into :attr:`model`.
         vehicle: The nominal vehicle, the one the controller is given.
         model: The model the physics steps: the world's, or a copy with the faults.
         data: The model's data.
@@ -103,7 +103,7 @@ class Simulation:
 
         # The flat state is the free joint's qpos (position, quaternion) followed by its
         # qvel (world velocity, body rates): the slices of controllers.vehicle, moved to
-        # the joint's addresses.
+        # the joint's addresses. state_flat() copies the two runs, _pose and _twist.
         joint = model.joint(uav_name(constants.UAV_FREEJOINT))
         qpos_adr = int(joint.qposadr[0])
         qvel_adr = int(joint.dofadr[0]) - STATE_VELOCITY.start
