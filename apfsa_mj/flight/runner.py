@@ -262,7 +262,7 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
     if config.mover_horizon_s > 0 and view.moving_spheres:
         tau = config.mover_horizon_s
         movers = tuple(
-            dataclasses.replace(m, radius=m.radius + abs(m.motion.amplitude * m.motion.omega) * tau)
+            dataclasses.replace(m, radius=m.radius + m.motion.max_speed * tau)
             for m in view.moving_spheres
         )
         view = dataclasses.replace(view, moving_spheres=movers)

@@ -307,7 +307,7 @@ def segment_mover_clearance(
         return math.inf
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    speed_bound = _mover_speed_bound(scene)
+    speed_bound = scene.mover_motions.max_speed
     span = float(np.linalg.norm(b - a)) + speed_bound * abs(t_b - t_a)
     n = max(2, math.ceil(span / mover_step) + 1)
     s = np.linspace(0.0, 1.0, n)
@@ -318,13 +318,6 @@ def segment_mover_clearance(
         d = sphere_distance(p, scene.mover_centers(t), scene.mover_radii)
         best = min(best, float(d.min()))
     return best - scene.uav_radius
-
-
-def _mover_speed_bound(scene: Scene) -> float:
-    """Largest speed any moving sphere reaches, ``max |A w|`` [m/s]."""
-    return max(
-        (abs(m.motion.amplitude * m.motion.omega) for m in scene.moving_spheres), default=0.0
-    )
 
 
 @dataclass(frozen=True)
@@ -460,17 +453,14 @@ def path_mover_clearances(
     n_seg = len(a)
     if not scene.moving_spheres:
         return np.full(n_seg, math.inf)
-    span = np.linalg.norm(b - a, axis=1) + _mover_speed_bound(scene) * np.abs(tb - ta)
+    span = np.linalg.norm(b - a, axis=1) + scene.mover_motions.max_speed * np.abs(tb - ta)
     counts = np.maximum(2, np.ceil(span / mover_step).astype(int) + 1)
     seg = np.repeat(np.arange(n_seg), counts)
     offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
     frac = (np.arange(len(seg)) - offsets[seg]) / (counts[seg] - 1)
     points = a[seg] + frac[:, None] * (b - a)[seg]
     t = ta[seg] + frac * (tb - ta)[seg]
-    units, amp, omega, phase = scene._mover_laws
-    centers = scene.mover_rest_centers + (amp * np.sin(np.multiply.outer(t, omega) + phase))[
-        ..., None
-    ] * units
+    centers = scene.mover_rest_centers + scene.mover_motions.offsets(t)
     d = (np.linalg.norm(points[:, None, :] - centers, axis=-1) - scene.mover_radii).min(axis=1)
     return np.minimum.reduceat(d, offsets) - scene.uav_radius
 

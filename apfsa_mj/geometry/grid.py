@@ -177,7 +177,7 @@ def build_grid(
     balls = [(np.asarray(s.center, dtype=float), s.radius) for s in scene.spheres]
     if movers:
         balls += [
-            (np.asarray(m.center, dtype=float), m.radius + m.motion.amplitude)
+            (np.asarray(m.center, dtype=float), m.radius + m.motion.max_excursion)
             for m in scene.moving_spheres
         ]
     for center, radius in balls:

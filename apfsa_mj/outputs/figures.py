@@ -145,11 +145,7 @@ def path_map_figure(
             top.add_patch(
                 Circle(c0[:2], m.radius, facecolor="#ff7f0e", alpha=0.3, edgecolor="#ff7f0e")
             )
-            unit = np.asarray(m.motion.unit_direction, dtype=float)
-            rest = np.asarray(m.center, dtype=float)
-            ranges.append(
-                [rest[:2] - m.motion.amplitude * unit[:2], rest[:2] + m.motion.amplitude * unit[:2]]
-            )
+            ranges.append([end[:2] for end in m.swept_segment()])
         top.add_collection(LineCollection(ranges, colors="#ff7f0e", linestyles="dotted"))
     for p in paths:
         w = np.asarray(p.waypoints, dtype=float).reshape(-1, 3)

@@ -90,7 +90,7 @@ from apfsa_mj.planners.escape_plus import (
     grid_route,
 )
 from apfsa_mj.planners.fields import Evaluation, PotentialField
-from apfsa_mj.planners.potential import PotentialFieldStepper, Vec3, _Raw
+from apfsa_mj.planners.potential import PotentialFieldStepper, _Raw
 from apfsa_mj.planners.shortening import (
     TimedSegmentTest,
     chord_point,
@@ -99,7 +99,7 @@ from apfsa_mj.planners.shortening import (
     move_towards,
     shortcut,
 )
-from apfsa_mj.scene import Scene
+from apfsa_mj.scene import Scene, Vec3
 
 __all__ = [
     "ApfsaPlusParams",

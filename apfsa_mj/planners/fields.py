@@ -46,9 +46,7 @@ from typing import NamedTuple, Protocol, overload
 import numpy as np
 
 from apfsa_mj.geometry import cylinder_distance_gradient, sphere_distance_gradient
-from apfsa_mj.scene import Scene
-
-Vec3 = tuple[float, float, float]
+from apfsa_mj.scene import MotionLaw, Scene, Vec3
 
 # ----------------------------------------------------------------------------------------
 # Per-obstacle and attraction kernels (float or ndarray)
@@ -545,22 +543,13 @@ class FieldEvaluator:
         self._sph_c = scene.sphere_centers
         self._sph_r = scene.sphere_radii
         self._mov_c = scene.mover_rest_centers
-        amplitude = np.array([m.motion.amplitude for m in scene.moving_spheres], dtype=float)
-        self._mov_reach = scene.mover_radii + amplitude
-        self._movers = [
-            (
-                float(m.center[0]),
-                float(m.center[1]),
-                float(m.center[2]),
-                float(m.radius),
-                *(float(v) for v in m.motion.unit_direction),
-                float(m.motion.amplitude),
-                float(m.motion.omega),
-                float(m.motion.phase),
-            )
+        self._mov_reach = scene.mover_radii + scene.mover_motions.max_excursions
+        # (rest centre x, y, z, radius, motion law) per moving sphere.
+        self._movers: list[tuple[float, float, float, float, MotionLaw]] = [
+            (float(m.center[0]), float(m.center[1]), float(m.center[2]), float(m.radius), m.motion)
             for m in scene.moving_spheres
         ]
-        self.mover_speeds = [abs(m.motion.amplitude * m.motion.omega) for m in scene.moving_spheres]
+        self.mover_speeds = [m.motion.max_speed for m in scene.moving_spheres]
         self._center: Vec3 | None = None
         self.cylinders: list[tuple[float, float, float, float]] = []
         self.spheres: list[tuple[float, float, float, float]] = []
@@ -611,9 +600,9 @@ class FieldEvaluator:
 
     def mover_center(self, i: int, t: float) -> Vec3:
         """Centre of moving sphere ``i`` at time ``t`` [s]."""
-        cx, cy, cz, _, ux, uy, uz, amp, omega, phase = self._movers[i]
-        s = amp * math.sin(omega * t + phase)
-        return cx + s * ux, cy + s * uy, cz + s * uz
+        cx, cy, cz, _, motion = self._movers[i]
+        ox, oy, oz = motion.offset_scalar(t)
+        return cx + ox, cy + oy, cz + oz
 
     def mover_clearance(self, i: int, x: float, y: float, z: float, t: float) -> float:
         """Clearance [m] of ``(x, y, z)`` to moving sphere ``i`` at time ``t``."""

@@ -59,9 +59,7 @@ from apfsa_mj.planners.base import (
 )
 from apfsa_mj.planners.escape import EscapeStrategy
 from apfsa_mj.planners.fields import Evaluation, FieldEvaluator, PotentialField
-from apfsa_mj.scene import Scene
-
-Vec3 = tuple[float, float, float]
+from apfsa_mj.scene import Scene, Vec3
 
 # Numerical slack [m] of the collision checks (a rounding guard, not a tunable).
 _BOUND_SLACK = 1e-9

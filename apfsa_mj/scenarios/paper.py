@@ -112,8 +112,7 @@ def _clear_of_movers(tree: Cylinder, movers: tuple[MovingSphere, ...], gap: floa
     """Whether ``tree`` keeps ``gap`` metres horizontally from every mover's sweep."""
     c = np.asarray(tree.center)
     for m in movers:
-        a = np.asarray(m.center[:2]) - m.motion.amplitude * m.motion.unit_direction[:2]
-        b = np.asarray(m.center[:2]) + m.motion.amplitude * m.motion.unit_direction[:2]
+        a, b = (end[:2] for end in m.swept_segment())
         ab = b - a
         denom = float(ab @ ab)
         s = 0.0 if denom == 0.0 else min(max(float((c - a) @ ab) / denom, 0.0), 1.0)

@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from apfsa_mj.config import require
+from apfsa_mj.scene.vector import Vec3
 
 __all__ = [
     "DisturbanceGenerator",
@@ -59,8 +60,6 @@ __all__ = [
     "SensorNoiseConfig",
     "WindConfig",
 ]
-
-Vec3 = tuple[float, float, float]
 
 
 def _finite(value: float) -> bool:

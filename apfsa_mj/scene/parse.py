@@ -1,0 +1,379 @@
+"""Reading, validating and writing scene files (the JSON interchange format).
+
+:func:`scene_from_dict` checks every field and builds a :class:`~apfsa_mj.scene.Scene`
+(:mod:`apfsa_mj.scene.model`); each broken rule is one :class:`~apfsa_mj.exceptions.SceneError`
+naming the field path (:mod:`apfsa_mj.scene.validation`). Units are metres, seconds and
+radians; ``z`` points up and the ground is ``z = 0``.
+
+The JSON format is shared with other tools, so its fields are read exactly as written::
+
+    {"name": str,                                   # optional
+     "bounds": [[x0, y0, z0], [x1, y1, z1]],
+     "uav_radius": 0.3,
+     "start": [x, y, z], "goal": [x, y, z],
+     "cylinders": [{"center": [x, y], "radius": r, "height": h}],
+     "spheres": [{"center": [x, y, z], "radius": r}],
+     "moving_spheres": [{"center": [x, y, z], "radius": r,
+         "motion": {"type": "sinusoid", "direction": [ux, uy, uz],
+                    "amplitude": A, "omega": w, "phase": p}}]}
+
+Unknown top-level keys are ignored. apfsa-mj adds optional sections of its own:
+``"energy": {"w_per_m", "w_max"}`` (J/m, J; eq. 5 of the paper), ``"speed": {"min", "max"}``
+(m/s), ``"planner": {NAME: {PARAM: value}}`` (overrides of planner parameters),
+``"flight": {"safety_margin_m": m}`` (flight settings; the clearance [m] that planning
+and guidance keep beyond ``uav_radius``) and the disturbances of a flight
+(:mod:`apfsa_mj.scene.disturbances`; every field optional)::
+
+    "disturbances": {
+        "wind": {"mean": [wx, wy, wz], "gust": m/s, "correlation_time": s,
+                 "vertical_ratio": r, "drag_area": m^2, "air_density": kg/m^3},
+        "noise": {"position": m, "velocity": m/s, "attitude": rad, "rate": rad/s,
+                  "correlation_time": s},
+        "motor_faults": [{"motor": 0, "thrust_scale": 0.7}],
+        "payload": 0.2}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from apfsa_mj.constants import UAV_MOTORS
+from apfsa_mj.exceptions import ConfigError, SceneError
+from apfsa_mj.io import atomic_write_text
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
+from apfsa_mj.scene.model import Cylinder, EnergyModel, MovingSphere, Scene, SpeedLimits, Sphere
+from apfsa_mj.scene.motion import motion_from_dict
+from apfsa_mj.scene.validation import (
+    fields,
+    fmt,
+    json_object,
+    non_negative,
+    number,
+    positive,
+    required,
+    vec3,
+    vector,
+)
+
+__all__ = [
+    "disturbances_from_dict",
+    "load_scene",
+    "save_scene",
+    "scene_from_dict",
+    "validated",
+]
+
+# Field names of apfsa-mj's own sections (the file format, not tunables).
+FLIGHT_FIELDS = ("safety_margin_m",)
+DISTURBANCE_FIELDS = ("wind", "noise", "motor_faults", "payload")
+WIND_FIELDS = ("mean", "gust", "correlation_time", "vertical_ratio", "drag_area", "air_density")
+NOISE_FIELDS = ("position", "velocity", "attitude", "rate", "correlation_time")
+MOTOR_FAULT_FIELDS = ("motor", "thrust_scale")
+
+
+def _list(obj: Mapping[str, Any], key: str) -> list[Any]:
+    value = obj.get(key, [])
+    if not isinstance(value, list):
+        raise SceneError(key, f"{fmt(value)} must be a list")
+    return value
+
+
+def _own_section(
+    data: Mapping[str, Any], key: str, allowed: Sequence[str]
+) -> Mapping[str, Any] | None:
+    if key not in data:
+        return None
+    section = json_object(data[key], key)
+    for name in section:
+        if name not in allowed:
+            raise SceneError(f"{key}.{name}", f"unknown field (allowed: {', '.join(allowed)})")
+    return section
+
+
+def _parse_wind(raw: Any, path: str) -> WindConfig:
+    obj = fields(raw, path, WIND_FIELDS)
+    d = WindConfig()
+    return WindConfig(
+        mean=vec3(obj["mean"], f"{path}.mean") if "mean" in obj else d.mean,
+        gust=non_negative(obj.get("gust", d.gust), f"{path}.gust"),
+        correlation_time=positive(
+            obj.get("correlation_time", d.correlation_time), f"{path}.correlation_time"
+        ),
+        vertical_ratio=non_negative(
+            obj.get("vertical_ratio", d.vertical_ratio), f"{path}.vertical_ratio"
+        ),
+        drag_area=positive(obj.get("drag_area", d.drag_area), f"{path}.drag_area"),
+        air_density=positive(obj.get("air_density", d.air_density), f"{path}.air_density"),
+    )
+
+
+def _parse_noise(raw: Any, path: str) -> SensorNoiseConfig:
+    obj = fields(raw, path, NOISE_FIELDS)
+    return SensorNoiseConfig(
+        **{name: non_negative(obj.get(name, 0.0), f"{path}.{name}") for name in NOISE_FIELDS}
+    )
+
+
+def _parse_motor_faults(raw: Any, path: str) -> tuple[MotorFault, ...]:
+    if not isinstance(raw, list):
+        raise SceneError(path, f"{fmt(raw)} must be a list")
+    faults: list[MotorFault] = []
+    for i, item in enumerate(raw):
+        ipath = f"{path}[{i}]"
+        obj = fields(item, ipath, MOTOR_FAULT_FIELDS)
+        raw_motor = required(obj, "motor", ipath)
+        motor = number(raw_motor, f"{ipath}.motor")
+        if not motor.is_integer() or not 0 <= motor < len(UAV_MOTORS):
+            raise SceneError(
+                f"{ipath}.motor",
+                f"{fmt(raw_motor)} must be a motor index 0..{len(UAV_MOTORS) - 1}",
+            )
+        if any(f.motor == int(motor) for f in faults):
+            raise SceneError(f"{ipath}.motor", f"motor {int(motor)} has a fault already")
+        scale = number(required(obj, "thrust_scale", ipath), f"{ipath}.thrust_scale")
+        if not 0.0 <= scale <= 1.0:
+            raise SceneError(
+                f"{ipath}.thrust_scale", f"{fmt(obj['thrust_scale'])} must be in [0, 1]"
+            )
+        faults.append(MotorFault(motor=int(motor), thrust_scale=scale))
+    return tuple(faults)
+
+
+def _parse_disturbances(raw: Any, path: str = "disturbances") -> Disturbances:
+    """Validate the ``"disturbances"`` section (every part optional)."""
+    obj = fields(raw, path, DISTURBANCE_FIELDS)
+    wind = _parse_wind(obj["wind"], f"{path}.wind") if "wind" in obj else WindConfig()
+    noise = _parse_noise(obj["noise"], f"{path}.noise") if "noise" in obj else SensorNoiseConfig()
+    faults = (
+        _parse_motor_faults(obj["motor_faults"], f"{path}.motor_faults")
+        if "motor_faults" in obj
+        else ()
+    )
+    payload = number(obj.get("payload", 0.0), f"{path}.payload")
+    if payload <= -1.0:
+        raise SceneError(
+            f"{path}.payload",
+            f"{fmt(obj['payload'])} must be > -1 (a fraction of the mass; the mass stays positive)",
+        )
+    try:
+        return Disturbances(wind=wind, noise=noise, motor_faults=faults, payload_mass_error=payload)
+    except ConfigError as err:  # pragma: no cover - the checks above come first
+        raise SceneError(path, str(err)) from None
+
+
+def disturbances_from_dict(data: Any) -> Disturbances:
+    """Validate a ``"disturbances"`` section on its own (e.g. from a separate file).
+
+    Raises:
+        SceneError: Naming the field path, e.g. ``disturbances.wind.gust: -1.0 must be >= 0``.
+    """
+    return _parse_disturbances(data)
+
+
+def _parse_cylinder(raw: Any, path: str) -> Cylinder:
+    obj = json_object(raw, path)
+    cx, cy = vector(required(obj, "center", path), f"{path}.center", 2)
+    return Cylinder(
+        center=(cx, cy),
+        radius=positive(required(obj, "radius", path), f"{path}.radius"),
+        height=positive(required(obj, "height", path), f"{path}.height"),
+    )
+
+
+def _parse_sphere(raw: Any, path: str) -> Sphere:
+    obj = json_object(raw, path)
+    return Sphere(
+        center=vec3(required(obj, "center", path), f"{path}.center"),
+        radius=positive(required(obj, "radius", path), f"{path}.radius"),
+    )
+
+
+def _parse_moving_sphere(raw: Any, path: str) -> MovingSphere:
+    obj = json_object(raw, path)
+    return MovingSphere(
+        center=vec3(required(obj, "center", path), f"{path}.center"),
+        radius=positive(required(obj, "radius", path), f"{path}.radius"),
+        motion=motion_from_dict(required(obj, "motion", path), f"{path}.motion"),
+    )
+
+
+def _check_free(scene: Scene, point: np.ndarray, label: str) -> None:
+    """Raise if ``point`` is outside bounds or inside an inflated obstacle."""
+    if np.any(point < scene.lower) or np.any(point > scene.upper):
+        raise SceneError(label, f"{fmt(point.tolist())} must lie inside bounds")
+    r = scene.uav_radius
+    for i, c in enumerate(scene.cylinders):
+        radial = math.hypot(point[0] - c.center[0], point[1] - c.center[1])
+        if radial < c.radius + r and point[2] < c.height + r:
+            raise SceneError(
+                label,
+                f"{fmt(point.tolist())} must lie outside cylinders[{i}] inflated by uav_radius",
+            )
+    for i, s in enumerate(scene.spheres):
+        if np.linalg.norm(point - np.asarray(s.center)) < s.radius + r:
+            raise SceneError(
+                label,
+                f"{fmt(point.tolist())} must lie outside spheres[{i}] inflated by uav_radius",
+            )
+    for i, m in enumerate(scene.moving_spheres):
+        if np.linalg.norm(point - m.center_at(0.0)) < m.radius + r:
+            raise SceneError(
+                label,
+                f"{fmt(point.tolist())} must lie outside moving_spheres[{i}] at t = 0 "
+                "inflated by uav_radius",
+            )
+
+
+def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
+    """Validate a scene in the interchange format and build a :class:`Scene`.
+
+    Args:
+        data: The decoded JSON value.
+        default_name: Name used when the file has no ``name``.
+
+    Returns:
+        The validated scene.
+
+    Raises:
+        SceneError: Naming the field path, the value and the broken rule, e.g.
+            ``cylinders[3].radius: -1.0 must be > 0``.
+    """
+    if not isinstance(data, dict):
+        raise SceneError("", f"top level must be a JSON object, got {type(data).__name__}")
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not name.strip():
+        raise SceneError("name", f"{fmt(name)} must be a non-empty string")
+
+    raw_bounds = required(data, "bounds", "")
+    if not isinstance(raw_bounds, list) or len(raw_bounds) != 2:
+        raise SceneError("bounds", f"{fmt(raw_bounds)} must be [[x0, y0, z0], [x1, y1, z1]]")
+    lo = vec3(raw_bounds[0], "bounds[0]")
+    hi = vec3(raw_bounds[1], "bounds[1]")
+    for axis, (a, b) in enumerate(zip(lo, hi, strict=True)):
+        if not a < b:
+            raise SceneError(f"bounds[0][{axis}]", f"{a} must be < bounds[1][{axis}] = {b}")
+
+    uav_radius = number(required(data, "uav_radius", ""), "uav_radius")
+    if uav_radius < 0.0:
+        raise SceneError("uav_radius", f"{fmt(data['uav_radius'])} must be >= 0")
+    start = vec3(required(data, "start", ""), "start")
+    goal = vec3(required(data, "goal", ""), "goal")
+
+    cylinders = tuple(
+        _parse_cylinder(c, f"cylinders[{i}]") for i, c in enumerate(_list(data, "cylinders"))
+    )
+    spheres = tuple(_parse_sphere(s, f"spheres[{i}]") for i, s in enumerate(_list(data, "spheres")))
+    movers = tuple(
+        _parse_moving_sphere(m, f"moving_spheres[{i}]")
+        for i, m in enumerate(_list(data, "moving_spheres"))
+    )
+
+    energy = EnergyModel()
+    section = _own_section(data, "energy", ("w_per_m", "w_max"))
+    if section is not None:
+        energy = EnergyModel(
+            w_per_m=positive(section.get("w_per_m", energy.w_per_m), "energy.w_per_m"),
+            w_max=positive(section.get("w_max", energy.w_max), "energy.w_max"),
+        )
+    speed = SpeedLimits()
+    section = _own_section(data, "speed", ("min", "max"))
+    if section is not None:
+        speed = SpeedLimits(
+            min=positive(section.get("min", speed.min), "speed.min"),
+            max=positive(section.get("max", speed.max), "speed.max"),
+        )
+        if speed.min > speed.max:
+            raise SceneError("speed.min", f"{speed.min} must be <= speed.max = {speed.max}")
+
+    overrides: dict[str, dict[str, float]] = {}
+    if "planner" in data:
+        for planner, params in json_object(data["planner"], "planner").items():
+            ppath = f"planner.{planner}"
+            overrides[planner] = {
+                key: number(value, f"{ppath}.{key}")
+                for key, value in json_object(params, ppath).items()
+            }
+
+    flight: dict[str, float] = {}
+    section = _own_section(data, "flight", FLIGHT_FIELDS)
+    if section is not None:
+        flight = {key: non_negative(value, f"flight.{key}") for key, value in section.items()}
+    disturbances = (
+        _parse_disturbances(data["disturbances"]) if "disturbances" in data else Disturbances.none()
+    )
+
+    scene = Scene(
+        bounds=(lo, hi),
+        uav_radius=uav_radius,
+        start=start,
+        goal=goal,
+        cylinders=cylinders,
+        spheres=spheres,
+        moving_spheres=movers,
+        name=name,
+        energy=energy,
+        speed=speed,
+        planner_overrides=overrides,
+        flight_overrides=flight,
+        disturbances=disturbances,
+    )
+    _check_free(scene, scene.start_array, "start")
+    _check_free(scene, scene.goal_array, "goal")
+    return scene
+
+
+def validated(scene: Scene) -> Scene:
+    """Run ``scene`` (built in code) through the file format's validation.
+
+    Raises:
+        SceneError: As :func:`scene_from_dict` would for the same content.
+    """
+    return scene_from_dict(scene.to_dict(), default_name=scene.name)
+
+
+def _reject_constant(token: str) -> float:
+    raise ValueError(f"{token} is not allowed, numbers must be finite")
+
+
+def load_scene(path: str | os.PathLike[str]) -> Scene:
+    """Read and validate a scene file.
+
+    Raises:
+        SceneError: For a missing file, a directory, unreadable or non-JSON content, a
+            non-object top level, or any broken field rule (see :func:`scene_from_dict`).
+    """
+    file = Path(path)
+    if not file.exists():
+        raise SceneError("", "no such file", file=file)
+    if file.is_dir():
+        raise SceneError("", "is a directory, not a scene file", file=file)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError("", f"cannot read ({err.__class__.__name__})", file=file) from None
+    try:
+        data = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as err:
+        raise SceneError(
+            "", f"not valid JSON ({err.msg} at line {err.lineno})", file=file
+        ) from None
+    except ValueError as err:  # NaN / Infinity literals
+        raise SceneError("", f"not valid JSON ({err})", file=file) from None
+    except RecursionError:
+        raise SceneError("", "not valid JSON (nested too deeply)", file=file) from None
+    try:
+        return scene_from_dict(data, default_name=file.stem)
+    except SceneError as err:
+        raise SceneError(err.path, err.message, file=file) from None
+
+
+def save_scene(scene: Scene, path: str | os.PathLike[str]) -> None:
+    """Write ``scene`` as JSON (atomically)."""
+    atomic_write_text(path, json.dumps(scene.to_dict(), indent=2) + "\n")
