@@ -10,8 +10,10 @@ import pytest
 
 from apfsa_mj.geometry import (
     cylinder_distance_gradient,
+    cylinder_distance_gradient_scalar,
     point_clearances,
     sphere_distance_gradient,
+    sphere_distance_gradient_scalar,
 )
 from apfsa_mj.planners.apf import ApfParams
 from apfsa_mj.planners.apfsa import ApfsaParams
@@ -21,11 +23,9 @@ from apfsa_mj.planners.fields import (
     ModifiedField,
     classic_attraction,
     classic_repulsion,
-    cylinder_distance_scalar,
     modified_attraction,
     modified_repulsion,
     obstacle_clearances,
-    sphere_distance_scalar,
     total_potential,
 )
 from apfsa_mj.scenarios import get_scene
@@ -268,10 +268,10 @@ def test_scalar_distances_match_geometry() -> None:
         p = rng.uniform(-5.0, 5.0, 3)
         p[2] = rng.uniform(-1.0, 8.0)
         d, g = cylinder_distance_gradient(p[None], centers, np.array([1.5]), np.array([4.0]))
-        mine = cylinder_distance_scalar(*p, 1.0, -2.0, 1.5, 4.0)
+        mine = cylinder_distance_gradient_scalar(p[0] - 1.0, p[1] + 2.0, p[2], 1.5, 2.0)
         np.testing.assert_allclose(mine, [d[0, 0], *g[0, 0]], rtol=1e-12, atol=1e-12)
         d, g = sphere_distance_gradient(p[None], np.array([[0.5, 0.5, 3.0]]), np.array([2.0]))
-        mine = sphere_distance_scalar(*p, 0.5, 0.5, 3.0, 2.0)
+        mine = sphere_distance_gradient_scalar(p[0] - 0.5, p[1] - 0.5, p[2] - 3.0, 2.0)
         np.testing.assert_allclose(mine, [d[0, 0], *g[0, 0]], rtol=1e-12, atol=1e-12)
 
 

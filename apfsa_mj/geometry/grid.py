@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from apfsa_mj.config import require
-from apfsa_mj.geometry import cylinder_distance, sphere_distance
+from apfsa_mj.geometry.primitives import cylinder_distance, sphere_distance
 from apfsa_mj.scene import Scene
 
 __all__ = ["OccupancyGrid", "build_grid"]

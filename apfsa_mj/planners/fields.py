@@ -45,7 +45,13 @@ from typing import NamedTuple, Protocol, overload
 
 import numpy as np
 
-from apfsa_mj.geometry import cylinder_distance_gradient, sphere_distance_gradient
+from apfsa_mj.geometry import (
+    cylinder_distance_gradient,
+    cylinder_distance_gradient_scalar,
+    sphere_distance_gradient,
+    sphere_distance_gradient_scalar,
+    sphere_distance_scalar,
+)
 from apfsa_mj.scene import MotionLaw, Scene, Vec3
 
 # ----------------------------------------------------------------------------------------
@@ -414,62 +420,6 @@ def modified_repulsion(
     return repulsion(ModifiedField(1.0, beta, rho0, mu, 0.0, 0.0), scene, position, t)
 
 
-# ----------------------------------------------------------------------------------------
-# Pure-Python clearance of one point to one obstacle (the planners' inner loop)
-# ----------------------------------------------------------------------------------------
-
-
-def cylinder_distance_scalar(
-    px: float, py: float, pz: float, cx: float, cy: float, radius: float, height: float
-) -> tuple[float, float, float, float]:
-    """Signed distance from a point to one tree and its gradient, in plain floats.
-
-    The same formula as :func:`apfsa_mj.geometry.cylinder_distance_gradient` (finite
-    cylinder on ``z = 0``, top included), without array overhead.
-
-    Returns:
-        ``(d, gx, gy, gz)``: distance [m] (no inflation) and unit gradient.
-
-    """
-    dx = px - cx
-    dy = py - cy
-    radial = math.hypot(dx, dy)
-    if radial > 0.0:
-        ux = dx / radial
-        uy = dy / radial
-    else:
-        ux, uy = 1.0, 0.0
-    q_r = radial - radius
-    half = 0.5 * height
-    zc = pz - half
-    sz = 1.0 if zc >= 0.0 else -1.0
-    q_z = abs(zc) - half
-    if q_r > 0.0 or q_z > 0.0:
-        a = q_r if q_r > 0.0 else 0.0
-        b = q_z if q_z > 0.0 else 0.0
-        d = math.hypot(a, b)
-        g_r = a / d
-        g_z = b / d
-    elif q_r >= q_z:
-        d, g_r, g_z = q_r, 1.0, 0.0
-    else:
-        d, g_r, g_z = q_z, 0.0, 1.0
-    return d, g_r * ux, g_r * uy, g_z * sz
-
-
-def sphere_distance_scalar(
-    px: float, py: float, pz: float, cx: float, cy: float, cz: float, radius: float
-) -> tuple[float, float, float, float]:
-    """Signed distance ``|p - c| - r`` to one sphere and its unit gradient, in floats."""
-    dx = px - cx
-    dy = py - cy
-    dz = pz - cz
-    norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if norm > 0.0:
-        return norm - radius, dx / norm, dy / norm, dz / norm
-    return -radius, 1.0, 0.0, 0.0
-
-
 class Evaluation(NamedTuple):
     """Fields at one point, from :meth:`FieldEvaluator.evaluate`.
 
@@ -551,6 +501,7 @@ class FieldEvaluator:
         ]
         self.mover_speeds = [m.motion.max_speed for m in scene.moving_spheres]
         self._center: Vec3 | None = None
+        # Neighbours: (x, y, radius, half height) per tree, (x, y, z, radius) per sphere.
         self.cylinders: list[tuple[float, float, float, float]] = []
         self.spheres: list[tuple[float, float, float, float]] = []
         self.mover_ids: list[int] = []
@@ -565,7 +516,7 @@ class FieldEvaluator:
             idx = np.flatnonzero(gap < limit)
             self.cylinders = [
                 (float(self._cyl_xy[i, 0]), float(self._cyl_xy[i, 1]),
-                 float(self._cyl_r[i]), float(self._cyl_h[i]))
+                 float(self._cyl_r[i]), 0.5 * float(self._cyl_h[i]))
                 for i in idx
             ]
         self.spheres = []
@@ -607,10 +558,7 @@ class FieldEvaluator:
     def mover_clearance(self, i: int, x: float, y: float, z: float, t: float) -> float:
         """Clearance [m] of ``(x, y, z)`` to moving sphere ``i`` at time ``t``."""
         cx, cy, cz = self.mover_center(i, t)
-        dx = x - cx
-        dy = y - cy
-        dz = z - cz
-        return math.sqrt(dx * dx + dy * dy + dz * dz) - self._movers[i][3] - self.uav_radius
+        return sphere_distance_scalar(x - cx, y - cy, z - cz, self._movers[i][3]) - self.uav_radius
 
     def evaluate(self, x: float, y: float, z: float, t: float) -> Evaluation:
         """Attractive and repulsive potentials and forces at ``(x, y, z)``, time ``t``."""
@@ -623,8 +571,8 @@ class FieldEvaluator:
         s_u = 0.0
         sgx = sgy = sgz = 0.0
         static_min = self.exact_below
-        for cx, cy, rr, hh in self.cylinders:
-            d, gx, gy, gz = cylinder_distance_scalar(x, y, z, cx, cy, rr, hh)
+        for cx, cy, rr, half in self.cylinders:
+            d, gx, gy, gz = cylinder_distance_gradient_scalar(x - cx, y - cy, z, rr, half)
             rho = d - r_uav
             if rho < static_min:
                 static_min = rho
@@ -635,7 +583,7 @@ class FieldEvaluator:
                 sgy += du * gy
                 sgz += du * gz
         for cx, cy, cz, rr in self.spheres:
-            d, gx, gy, gz = sphere_distance_scalar(x, y, z, cx, cy, cz, rr)
+            d, gx, gy, gz = sphere_distance_gradient_scalar(x - cx, y - cy, z - cz, rr)
             rho = d - r_uav
             if rho < static_min:
                 static_min = rho
@@ -648,7 +596,9 @@ class FieldEvaluator:
         mover_min = self.exact_below
         for i in self.mover_ids:
             cx, cy, cz = self.mover_center(i, t)
-            d, gx, gy, gz = sphere_distance_scalar(x, y, z, cx, cy, cz, self._movers[i][3])
+            d, gx, gy, gz = sphere_distance_gradient_scalar(
+                x - cx, y - cy, z - cz, self._movers[i][3]
+            )
             rho = d - r_uav
             if rho < mover_min:
                 mover_min = rho

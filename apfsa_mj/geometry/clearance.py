@@ -1,0 +1,181 @@
+"""Clearance of points and segments to a scene's obstacles, and the box the UAV flies in.
+
+*Clearance* is the signed distance from the UAV centre to an obstacle's surface
+(:mod:`apfsa_mj.geometry.primitives`) minus the scene's ``uav_radius``: positive in free
+space, zero on contact of the UAV's bounding sphere, negative in penetration. Moving
+spheres are taken at a time ``t`` or, along a segment flown in time, at the segment's
+end times and at samples of their relative motion (every ``mover_step`` metres of
+relative displacement).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from apfsa_mj.geometry.primitives import (
+    cylinder_distance,
+    segment_cylinder_distance,
+    segment_sphere_distance,
+    sphere_distance,
+)
+from apfsa_mj.scene import Scene
+
+__all__ = [
+    "Clearances",
+    "flight_box",
+    "inside_bounds",
+    "point_clearances",
+    "segment_mover_clearance",
+    "segment_static_clearance",
+    "static_clearance",
+]
+
+
+@dataclass(frozen=True)
+class Clearances:
+    """Clearance of one point to each obstacle class [m] (``inf`` when a class is empty).
+
+    Attributes:
+        trees: Minimum clearance to the trees.
+        no_fly: Minimum clearance to the static no-fly spheres.
+        movers: Minimum clearance to the moving spheres (at the given time).
+        ground: Height of the UAV's bounding sphere above the ground.
+
+    """
+
+    trees: float
+    no_fly: float
+    movers: float
+    ground: float
+
+    @property
+    def minimum(self) -> float:
+        """Smallest clearance over every class (ground excluded: it is a bound)."""
+        return min(self.trees, self.no_fly, self.movers)
+
+
+def _min_or_inf(values: np.ndarray) -> float:
+    return float(values.min()) if values.size else math.inf
+
+
+def inside_bounds(scene: Scene, points: np.ndarray) -> np.ndarray:
+    """Whether each point ``(..., 3)`` lies inside ``scene.bounds`` (boundary included)."""
+    p = np.asarray(points, dtype=float)
+    return np.all((p >= scene.lower) & (p <= scene.upper), axis=-1)
+
+
+def point_clearances(scene: Scene, point: np.ndarray, t: float | None = 0.0) -> Clearances:
+    """Clearance of ``point`` to every obstacle class; movers at time ``t`` [s] (None: ignore)."""
+    p = np.asarray(point, dtype=float)
+    r = scene.uav_radius
+    trees = cylinder_distance(
+        p, scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+    )
+    no_fly = sphere_distance(p, scene.sphere_centers, scene.sphere_radii)
+    movers = (
+        sphere_distance(p, scene.mover_centers(t), scene.mover_radii)
+        if t is not None
+        else np.zeros(0)
+    )
+    return Clearances(
+        trees=_min_or_inf(trees) - r,
+        no_fly=_min_or_inf(no_fly) - r,
+        movers=_min_or_inf(movers) - r,
+        ground=float(p[2]) - r,
+    )
+
+
+def static_clearance(scene: Scene, points: np.ndarray) -> np.ndarray:
+    """Clearance of points ``(N, 3)`` to the static obstacles (trees, no-fly), ``(N,)`` [m]."""
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    best = np.full(len(p), math.inf)
+    if scene.cylinders:
+        d = cylinder_distance(
+            p, scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+        )
+        best = np.minimum(best, d.min(axis=-1))
+    if scene.spheres:
+        d_s = sphere_distance(p, scene.sphere_centers, scene.sphere_radii)
+        best = np.minimum(best, d_s.min(axis=-1))
+    return best - scene.uav_radius
+
+
+def segment_static_clearance(scene: Scene, a: np.ndarray, b: np.ndarray) -> float:
+    """Minimum clearance along segment ``a -> b`` to the static obstacles [m].
+
+    A tree is evaluated exactly only when a lower bound of its distance (the gap between
+    its bounding box and the segment's) does not exceed an upper bound of the minimum
+    (the smallest distance at either end point), so skipping it cannot change the result.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    best = math.inf
+    if scene.spheres:
+        best = min(
+            best,
+            float(segment_sphere_distance(a, b, scene.sphere_centers, scene.sphere_radii).min()),
+        )
+    if scene.cylinders:
+        c = scene.cylinder_centers
+        rr = scene.cylinder_radii
+        hh = scene.cylinder_heights
+        lo = np.minimum(a, b)
+        hi = np.maximum(a, b)
+        gap_x = np.maximum(0.0, np.maximum(lo[0] - (c[:, 0] + rr), (c[:, 0] - rr) - hi[0]))
+        gap_y = np.maximum(0.0, np.maximum(lo[1] - (c[:, 1] + rr), (c[:, 1] - rr) - hi[1]))
+        gap_z = np.maximum(0.0, lo[2] - hh)
+        lower_bound = np.sqrt(gap_x**2 + gap_y**2 + gap_z**2)
+        upper_bound = float(cylinder_distance(np.stack([a, b]), c, rr, hh).min())
+        # An end point inside a tree makes the upper bound negative, while the lower
+        # bound of that tree is 0: compare against max(upper, 0) to keep it. The slack
+        # absorbs rounding where a bound is tight (an end point level with a box face).
+        near = np.flatnonzero(lower_bound <= max(upper_bound, 0.0) + 1e-9)
+        best = min(best, float(segment_cylinder_distance(a, b, c[near], rr[near], hh[near]).min()))
+    return best - scene.uav_radius
+
+
+def segment_mover_clearance(
+    scene: Scene,
+    a: np.ndarray,
+    b: np.ndarray,
+    t_a: float,
+    t_b: float,
+    mover_step: float = 0.05,
+) -> float:
+    """Minimum clearance to the moving spheres while flying ``a -> b`` from ``t_a`` to ``t_b``.
+
+    The UAV moves linearly in time along the segment; the clearance is evaluated at both
+    ends and at samples no more than ``mover_step`` metres of relative motion apart.
+    """
+    if not scene.moving_spheres:
+        return math.inf
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    speed_bound = scene.mover_motions.max_speed
+    span = float(np.linalg.norm(b - a)) + speed_bound * abs(t_b - t_a)
+    n = max(2, math.ceil(span / mover_step) + 1)
+    s = np.linspace(0.0, 1.0, n)
+    best = math.inf
+    for si in s:
+        t = t_a + si * (t_b - t_a)
+        p = a + si * (b - a)
+        d = sphere_distance(p, scene.mover_centers(t), scene.mover_radii)
+        best = min(best, float(d.min()))
+    return best - scene.uav_radius
+
+
+def flight_box(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Return the box ``(lower, upper)`` [m] in which planners place the UAV centre.
+
+    It is ``scene.bounds`` with the floor raised to ``uav_radius`` above the ground
+    (``z = 0``), so the UAV's bounding sphere never touches the ground, unless the start
+    or the goal is lower (then the floor is the lower of the two, and never below
+    ``bounds``).
+    """
+    lower = scene.lower.copy()
+    floor = min(scene.uav_radius, float(scene.start_array[2]), float(scene.goal_array[2]))
+    lower[2] = max(lower[2], floor)
+    return lower, scene.upper.copy()

@@ -1,0 +1,186 @@
+"""Verifying whole paths against exact geometry: per-segment clearances, the path check.
+
+The vectorised forms of :mod:`apfsa_mj.geometry.clearance` over the segments of a
+polyline: static clearance exact (to 1e-7 m for trees), moving spheres flown in time
+and sampled every ``mover_step`` metres of relative motion. :func:`check_path` is the
+one validity check of the project: every planner's result and every test's path goes
+through it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from apfsa_mj.geometry.clearance import inside_bounds
+from apfsa_mj.geometry.primitives import (
+    cylinder_distance,
+    pairwise_segment_cylinder_distance,
+    segments_sphere_distance,
+)
+from apfsa_mj.scene import Scene
+
+__all__ = [
+    "PathCheck",
+    "check_path",
+    "path_length",
+    "path_mover_clearances",
+    "path_static_clearances",
+]
+
+
+@dataclass(frozen=True)
+class PathCheck:
+    """Result of verifying a path against exact geometry.
+
+    Attributes:
+        ok: No waypoint and no segment leaves the bounds or has clearance below ``margin``.
+        min_clearance: Smallest clearance over every segment [m].
+        first_bad_segment: Index ``i`` of the first bad segment ``w[i] -> w[i+1]``
+            (or of the waypoint when the path has one point); ``-1`` when ``ok``.
+        reason: What is wrong with the first bad segment, ``""`` when ``ok``.
+
+    """
+
+    ok: bool
+    min_clearance: float
+    first_bad_segment: int
+    reason: str
+
+
+def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
+    """Exact minimum clearance of each segment of a polyline to the static obstacles [m].
+
+    The same rule as :func:`segment_static_clearance`, vectorised over the segments: a
+    tree is searched exactly for a segment only when the gap between their bounding
+    boxes does not exceed the smaller of the segment's end-point distances.
+
+    Args:
+        scene: The scene.
+        waypoints: Shape (N, 3) [m]; one point counts as one zero-length segment.
+
+    Returns:
+        Shape (max(N - 1, 1),).
+    """
+    w = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    a = w[:-1] if len(w) > 1 else w
+    b = w[1:] if len(w) > 1 else w
+    n_seg = len(a)
+    best = np.full(n_seg, math.inf)
+    if scene.spheres:
+        d_s = segments_sphere_distance(a, b, scene.sphere_centers, scene.sphere_radii)
+        best = np.minimum(best, d_s.min(axis=1))
+    if scene.cylinders:
+        c, rr, hh = scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+        chunk = max(1, 2_000_000 // len(rr))
+        for start in range(0, n_seg, chunk):
+            sa, sb = a[start : start + chunk], b[start : start + chunk]
+            lo, hi = np.minimum(sa, sb), np.maximum(sa, sb)
+            gap_x = np.maximum(
+                0.0, np.maximum(lo[:, None, 0] - (c[:, 0] + rr), (c[:, 0] - rr) - hi[:, None, 0])
+            )
+            gap_y = np.maximum(
+                0.0, np.maximum(lo[:, None, 1] - (c[:, 1] + rr), (c[:, 1] - rr) - hi[:, None, 1])
+            )
+            gap_z = np.maximum(0.0, lo[:, None, 2] - hh)
+            lower = np.sqrt(gap_x**2 + gap_y**2 + gap_z**2)
+            upper = np.minimum(cylinder_distance(sa, c, rr, hh), cylinder_distance(sb, c, rr, hh))
+            bound = np.maximum(upper.min(axis=1), 0.0) + 1e-9
+            seg_idx, tree_idx = np.nonzero(lower <= bound[:, None])
+            exact = pairwise_segment_cylinder_distance(
+                sa[seg_idx], (sb - sa)[seg_idx], c[tree_idx], rr[tree_idx], hh[tree_idx]
+            )
+            part = np.full(len(sa), math.inf)
+            np.minimum.at(part, seg_idx, exact)
+            best[start : start + chunk] = np.minimum(best[start : start + chunk], part)
+    return best - scene.uav_radius
+
+
+def path_mover_clearances(
+    scene: Scene, waypoints: np.ndarray, times: np.ndarray, mover_step: float = 0.05
+) -> np.ndarray:
+    """Minimum clearance of each segment to the moving spheres, flown in time [m].
+
+    Each segment is flown linearly from its start time to its end time and sampled no
+    more than ``mover_step`` metres of relative motion apart (both ends included), as
+    :func:`segment_mover_clearance`.
+
+    Returns:
+        Shape (max(N - 1, 1),); ``inf`` without moving spheres.
+    """
+    w = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    tt = np.atleast_1d(np.asarray(times, dtype=float))
+    a, b = (w[:-1], w[1:]) if len(w) > 1 else (w, w)
+    ta, tb = (tt[:-1], tt[1:]) if len(w) > 1 else (tt, tt)
+    n_seg = len(a)
+    if not scene.moving_spheres:
+        return np.full(n_seg, math.inf)
+    span = np.linalg.norm(b - a, axis=1) + scene.mover_motions.max_speed * np.abs(tb - ta)
+    counts = np.maximum(2, np.ceil(span / mover_step).astype(int) + 1)
+    seg = np.repeat(np.arange(n_seg), counts)
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    frac = (np.arange(len(seg)) - offsets[seg]) / (counts[seg] - 1)
+    points = a[seg] + frac[:, None] * (b - a)[seg]
+    t = ta[seg] + frac * (tb - ta)[seg]
+    centers = scene.mover_rest_centers + scene.mover_motions.offsets(t)
+    d = (np.linalg.norm(points[:, None, :] - centers, axis=-1) - scene.mover_radii).min(axis=1)
+    return np.minimum.reduceat(d, offsets) - scene.uav_radius
+
+
+def check_path(
+    scene: Scene,
+    waypoints: np.ndarray,
+    times: np.ndarray | None = None,
+    margin: float = 0.0,
+) -> PathCheck:
+    """Verify every waypoint and segment of a path against the scene.
+
+    Args:
+        scene: The scene.
+        waypoints: Shape ``(N, 3)`` [m].
+        times: Waypoint times ``(N,)`` [s]; needed to check moving spheres (skipped when
+            None).
+        margin: Required clearance [m] beyond ``uav_radius``.
+
+    Returns:
+        A :class:`PathCheck`; ``min_clearance`` is the smallest segment clearance up to
+        and including the first bad segment.
+
+    """
+    w = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    if w.shape[0] == 0 or w.shape[-1] != 3 or not np.all(np.isfinite(w)):
+        return PathCheck(False, -math.inf, 0, "waypoints must be a non-empty finite (N, 3) array")
+    inside = inside_bounds(scene, w)
+    seg_inside = inside[:-1] & inside[1:] if len(w) > 1 else inside
+    static = path_static_clearances(scene, w)
+    movers = (
+        path_mover_clearances(scene, w, np.asarray(times, dtype=float))
+        if times is not None and scene.moving_spheres
+        else np.full(len(static), math.inf)
+    )
+    bad = ~seg_inside | (static < margin) | (movers < margin)
+    if not bad.any():
+        return PathCheck(True, float(np.minimum(static, movers).min()), -1, "")
+    i = int(np.argmax(bad))
+    best = float(np.minimum(static[: i + 1], movers[: i + 1]).min()) if i else math.inf
+    if not seg_inside[i]:
+        return PathCheck(
+            False,
+            float(np.minimum(static[:i], movers[:i]).min()) if i else math.inf,
+            i,
+            "leaves bounds",
+        )
+    best = float(min(best, static[i], movers[i]))
+    if static[i] < margin:
+        return PathCheck(False, best, i, f"static clearance {static[i]:.4f} m < {margin} m")
+    return PathCheck(False, best, i, f"moving-sphere clearance {movers[i]:.4f} m < {margin} m")
+
+
+def path_length(waypoints: np.ndarray) -> float:
+    """Sum of segment lengths of a polyline ``(N, 3)`` [m]."""
+    w = np.asarray(waypoints, dtype=float)
+    if len(w) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
