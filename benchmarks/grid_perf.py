@@ -1,19 +1,22 @@
-"""Build time and memory of the occupancy grid (eq. 2) on the paper's 200 x 200 x 20 m scenes.
+"""Build time and memory of the clearance grid (eq. 2) on the paper's 200 x 200 x 20 m scenes.
 
 Usage::
 
     python benchmarks/grid_perf.py [--repeats 5]
 
-Prints, per scene and cell size ``dl``: ``N_x x N_y x N_z``, the occupied fraction, the
-median build time and the memory of the boolean array. It asserts nothing.
+Prints, per scene and cell size ``dl``: ``N_x x N_y x N_z`` (the cells of
+:meth:`~apfsa_mj.geometry.grid.GridLayout.cells` over the scene's bounds), the fraction
+of cells occupied by the conservative rule (centre clearance below the half-diagonal),
+the median build time and the memory of the clearance array. It asserts nothing.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import time
 
-from apfsa_mj.geometry.grid import build_grid
+from apfsa_mj.geometry.grid import GridLayout, clearance_grid
 from apfsa_mj.scenarios import get_scene
 
 
@@ -27,13 +30,18 @@ def main() -> None:
     for name in ("forest:0", "paper-complex", "paper-local-minimum"):
         scene = get_scene(name)
         for cell in (2.0, 1.0, 0.5, 0.25):
+            layout = GridLayout.cells(scene.lower, scene.upper, cell)
+            cap = 0.5 * 3.0**0.5 * cell  # the half-diagonal: what the occupancy rule reads
             times = []
             for _ in range(args.repeats):
-                grid = build_grid(scene, cell)
-                times.append(grid.build_time_s)
+                started = time.perf_counter()
+                grid = clearance_grid(scene, layout, cap)
+                times.append(time.perf_counter() - started)
             shape = "x".join(str(n) for n in grid.shape)
-            print(f"{name:26s} {cell:6.2f} {shape:>16s} {grid.occupied.mean():9.4f} "
-                  f"{statistics.median(times) * 1e3:10.2f} {grid.nbytes / 2**20:8.2f} MiB")
+            occupied = grid.occupied(grid.half_diagonal).mean()
+            print(f"{name:26s} {cell:6.2f} {shape:>16s} {occupied:9.4f} "
+                  f"{statistics.median(times) * 1e3:10.2f} "
+                  f"{grid.clearance.nbytes / 2**20:8.2f} MiB")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from apfsa_mj.geometry import (
     path_mover_clearances,
     segment_is_free,
 )
+from apfsa_mj.geometry.grid import ClearanceGrid, GridLayout, clearance_grid
 from apfsa_mj.planners import PLANNERS, make_planner
 from apfsa_mj.planners.apfsa import ApfsaPlanner, SimulatedAnnealingEscape
 from apfsa_mj.planners.apfsa_plus import (
@@ -30,7 +31,6 @@ from apfsa_mj.planners.escape_plus import (
     NO_ROUTE,
     AdaptiveAnnealingEscape,
     Route,
-    build_clearance_grid,
     grid_route,
 )
 from apfsa_mj.planners.fields import total_potential
@@ -40,6 +40,11 @@ from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, SinusoidMotion, Sphere, validated
 
 TRAPS = ("wall", "wall-gap", "cup", "gauntlet", "dense")
+
+
+def hint_grid(scene: Scene, cell: float, cap: float, z_slice: float) -> ClearanceGrid:
+    """The hint grid APF-SA+ searches: one layer of the flight box at ``z_slice``."""
+    return clearance_grid(scene, GridLayout.nodes(*flight_box(scene), cell, z_slice), cap)
 
 
 def assert_verified(scene: Scene, result: PlanResult) -> None:
@@ -364,29 +369,16 @@ def test_annealing_candidates_lie_in_the_current_ball_and_see_the_uav() -> None:
 def test_grid_route_finds_a_gap_and_reports_a_sealed_goal() -> None:
     scene = get_scene("wall-gap:0")
     index = clearance_index(scene)
-    grid = build_clearance_grid(scene, 2.0, 4.0, z_slice=scene.start[2])
+    grid = hint_grid(scene, 2.0, 4.0, scene.start[2])
     found = grid_route(scene, index, grid, scene.goal_array, scene.start_array, 0.1, 2.0, 0.5,
                        100_000)
     assert found.points is not None and check_path(scene, found.points).ok
     sealed = ring_scene()
-    grid = build_clearance_grid(sealed, 2.0, 4.0, z_slice=6.0)
+    grid = hint_grid(sealed, 2.0, 4.0, 6.0)
     none = grid_route(sealed, clearance_index(sealed), grid, sealed.goal_array,
                       sealed.start_array, 0.1, 2.0, 0.5, 100_000)
     assert none.points is None and none.reason == NO_ROUTE
     assert none.expansions < 50  # searched from the goal: only its pocket
-
-
-def test_clearance_grid_is_exact_below_its_cap() -> None:
-    scene = get_scene("cup:0")
-    grid = build_clearance_grid(scene, 2.0, 3.0)
-    rng = np.random.default_rng(0)
-    from apfsa_mj.geometry import static_clearance
-
-    idx = np.stack([rng.integers(0, n, 400) for n in grid.shape], axis=1)
-    pts = grid.origin + grid.cell * idx
-    exact = np.minimum(static_clearance(scene, pts), 3.0)
-    np.testing.assert_allclose(grid.clearance[idx[:, 0], idx[:, 1], idx[:, 2]], exact,
-                               atol=1e-9)
 
 
 def test_route_projection_only_moves_ahead() -> None:

@@ -13,11 +13,13 @@ from apfsa_mj.cli import main
 from apfsa_mj.geometry import (
     check_path,
     clearance_index,
+    flight_box,
     segment_is_free,
     segment_sphere_distance,
     static_clearance,
 )
-from apfsa_mj.planners.escape_plus import build_clearance_grid, grid_route
+from apfsa_mj.geometry.grid import GridLayout, clearance_grid
+from apfsa_mj.planners.escape_plus import grid_route
 from apfsa_mj.scenarios import FAMILIES, get_scene
 from apfsa_mj.scenarios.traps import CupConfig, DenseConfig, GauntletConfig, WallConfig
 from apfsa_mj.scene import Scene, load_scene
@@ -73,7 +75,8 @@ def test_every_trap_scene_is_solvable(family: str) -> None:
     """An A* route on a 1 m grid (exact edges), verified segment by segment."""
     for seed in SEEDS:
         scene = get_scene(f"{family}:{seed}")
-        grid = build_clearance_grid(scene, 1.0, 3.0, z_slice=scene.start[2])
+        layout = GridLayout.nodes(*flight_box(scene), 1.0, scene.start[2])
+        grid = clearance_grid(scene, layout, 3.0)
         found = grid_route(scene, clearance_index(scene), grid, scene.start_array,
                            scene.goal_array, 0.1, 2.0, 0.0, 200_000)
         assert found.points is not None, (family, seed, found.reason)

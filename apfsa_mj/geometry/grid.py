@@ -1,203 +1,259 @@
-"""The paper's grid model of the scene (Section II-A, eq. 2): a boolean occupancy grid.
+"""The paper's grid model of the scene (Section II-A, eq. 2): clearances of cell centres.
 
 The box ``l_x x l_y x l_z`` is cut into cubic cells of edge ``dl``, ``N_x = l_x / dl``
-cells along x and so on (eq. 2). When ``l_x / dl`` is not an integer, ``N_x`` is rounded
-up so that the cells cover the whole box; the last layer then reaches past the upper
-bound. Cell ``(i, j, k)`` spans ``origin + dl * [i, i+1) x [j, j+1) x [k, k+1)`` with
-``origin`` the lower corner of the scene's bounds.
+cells along x and so on (eq. 2). A :class:`GridLayout` places the cell centres in a box:
 
-**Occupancy rule.** A cell is occupied when the clearance of its centre (distance to the
-obstacle surface minus ``uav_radius``, :mod:`apfsa_mj.geometry`) is below ``margin``
-plus, by default, the cell's half-diagonal ``sqrt(3)/2 dl``. The clearance is 1-Lipschitz,
-so every point of a free cell then has clearance ``>= margin``: a path through free
-cells' interiors is collision-free whatever its shape inside them (conservative). With
-``conservative=False`` only the centre is tested (clearance ``< margin``), which keeps
-more cells free but may let a free cell's corner touch an obstacle. Moving spheres are
-time-dependent and are ignored unless ``movers=True``, which occupies the ball each
-sweeps over all time (rest centre, radius plus amplitude).
+* :meth:`GridLayout.cells` (the grid A* searches): ``N_x = floor(l_x / dl)`` cells, the
+  grid centred in the box when ``l_x`` is not a multiple of ``dl``;
+* :meth:`GridLayout.nodes` (the hint grid of APF-SA+): centres on a lattice that reaches
+  both faces of the box (``floor(l_x / dl) + 1`` per axis), or one horizontal layer at a
+  given altitude.
 
-The grid is built per obstacle over the sub-box of cells it can reach (vectorised), so
-its cost grows with the obstacles' volume, not with the number of cells times the
-number of obstacles.
+A :class:`ClearanceGrid` holds the exact clearance of every cell centre (distance to the
+nearest tree or no-fly sphere minus ``uav_radius``, :mod:`apfsa_mj.geometry.primitives`),
+capped at ``cap``: values below the cap are exact, the rest read ``cap``. A cell is
+*occupied* at threshold ``tau`` when its centre's clearance is below ``tau``. The
+clearance is 1-Lipschitz, so with ``tau = margin + sqrt(3)/2 dl`` (the half-diagonal,
+:attr:`ClearanceGrid.half_diagonal`) every point of a free cell keeps ``margin``: a path
+through free cells' interiors is collision-free whatever its shape inside them. Moving
+spheres are time-dependent and left out unless asked for (``movers=True``), which takes
+the ball each one sweeps over all time (rest centre, radius plus its largest excursion).
+
+The grid is filled by stencils around each obstacle, vectorised over every obstacle of a
+kind, so its cost grows with the obstacles' volume, not with the number of cells times
+the number of obstacles.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from apfsa_mj.config import require
-from apfsa_mj.geometry.primitives import cylinder_distance, sphere_distance
-from apfsa_mj.scene import Scene
+from apfsa_mj.geometry.primitives import cylinder_distance_local
+from apfsa_mj.scene import Scene, Vec3
 
-__all__ = ["OccupancyGrid", "build_grid"]
+__all__ = ["ClearanceGrid", "GridLayout", "clearance_grid"]
 
 
 @dataclass(frozen=True)
-class OccupancyGrid:
-    """A boolean occupancy grid of a scene (eq. 2).
+class GridLayout:
+    """Where the cells of a grid lie.
 
     Attributes:
-        origin: Lower corner of cell ``(0, 0, 0)`` [m], shape (3,).
-        cell: Cell edge ``dl`` [m].
-        occupied: ``occupied[i, j, k]`` is True when cell ``(i, j, k)`` is not free, shape
-            ``(N_x, N_y, N_z)``, dtype bool.
-        threshold: Clearance [m] of a cell centre below which the cell is occupied
-            (``margin``, plus the half-diagonal when conservative).
-        build_time_s: Wall-clock time to build the grid [s].
+        origin: Centre of cell ``(0, 0, 0)`` [m], shape (3,).
+        cell: Cell edge ``dl`` [m], > 0.
+        shape: ``(N_x, N_y, N_z)``.
     """
 
     origin: np.ndarray
     cell: float
-    occupied: np.ndarray
-    threshold: float
-    build_time_s: float
+    shape: tuple[int, int, int]
 
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        """``(N_x, N_y, N_z)``."""
-        nx, ny, nz = self.occupied.shape
-        return int(nx), int(ny), int(nz)
-
-    @property
-    def free(self) -> np.ndarray:
-        """Boolean array of free cells (a new array, the negation of ``occupied``)."""
-        return ~self.occupied
-
-    @property
-    def nbytes(self) -> int:
-        """Memory of the occupancy array [bytes] (one byte per cell)."""
-        return int(self.occupied.nbytes)
-
-    @property
-    def cell_count(self) -> int:
-        """``N_x N_y N_z``."""
-        return int(self.occupied.size)
-
-    def index_of(self, points: np.ndarray) -> np.ndarray:
-        """Integer cell indices ``(i, j, k)`` of world points.
+    @classmethod
+    def cells(cls, lower: np.ndarray, upper: np.ndarray, cell: float) -> GridLayout:
+        """``floor(l / dl)`` cells per axis (at least one) inside ``[lower, upper]``, centred.
 
         Args:
-            points: Shape ``(3,)`` or ``(N, 3)`` [m].
+            lower: Lower corner of the box [m], shape (3,).
+            upper: Upper corner of the box [m], shape (3,).
+            cell: Cell edge ``dl`` [m], > 0.
 
-        Returns:
-            Indices of the same leading shape, dtype int64 (may lie outside the grid: see
-            :meth:`contains`).
+        Raises:
+            ConfigError: For a cell that is not > 0.
         """
-        p = np.asarray(points, dtype=float)
-        return np.floor((p - self.origin) / self.cell).astype(np.int64)
+        _check_cell(cell)
+        size = upper - lower
+        counts = np.maximum(1, np.floor(size / cell + 1e-9).astype(int))
+        origin = lower + 0.5 * (size - counts * cell) + 0.5 * cell
+        nx, ny, nz = (int(v) for v in counts)
+        return cls(origin, float(cell), (nx, ny, nz))
 
-    def center_of(self, indices: np.ndarray) -> np.ndarray:
-        """World coordinates [m] of the centres of cells ``(i, j, k)``; shape as given."""
-        idx = np.asarray(indices, dtype=float)
-        return self.origin + (idx + 0.5) * self.cell
+    @classmethod
+    def nodes(
+        cls, lower: np.ndarray, upper: np.ndarray, cell: float, z_slice: float | None = None
+    ) -> GridLayout:
+        """Centres ``dl`` apart spanning ``[lower, upper]`` (both faces), or one layer.
 
-    def contains(self, indices: np.ndarray) -> np.ndarray:
-        """Whether each index ``(..., 3)`` lies inside the grid."""
-        idx = np.asarray(indices)
-        return np.all((idx >= 0) & (idx < np.array(self.shape)), axis=-1)
+        Args:
+            lower: Lower corner of the box [m], shape (3,).
+            upper: Upper corner of the box [m], shape (3,).
+            cell: Cell edge ``dl`` [m], > 0.
+            z_slice: Altitude [m] of a one-layer grid (clamped into the box), or None for
+                the whole box.
 
-    def is_free(self, indices: np.ndarray) -> np.ndarray:
-        """Whether each index ``(..., 3)`` is inside the grid and free."""
-        idx = np.asarray(indices, dtype=np.int64)
-        flat = idx.reshape(-1, 3)
-        inside = self.contains(flat)
-        out = np.zeros(len(flat), dtype=bool)
-        good = flat[inside]
-        out[inside] = ~self.occupied[good[:, 0], good[:, 1], good[:, 2]]
-        return out.reshape(idx.shape[:-1])
-
-
-def _axis_span(origin: float, cell: float, n: int, lo: float, hi: float) -> slice:
-    """Cells along one axis whose centres lie in ``[lo, hi]``."""
-    first = max(0, math.ceil((lo - origin) / cell - 0.5))
-    last = min(n - 1, math.floor((hi - origin) / cell - 0.5))
-    return slice(first, last + 1)
+        Raises:
+            ConfigError: For a cell that is not > 0.
+        """
+        _check_cell(cell)
+        x0, nx = _span(float(lower[0]), float(upper[0]), cell)
+        y0, ny = _span(float(lower[1]), float(upper[1]), cell)
+        if z_slice is None:
+            z0, nz = _span(float(lower[2]), float(upper[2]), cell)
+        else:
+            z0, nz = float(min(max(z_slice, lower[2]), upper[2])), 1
+        return cls(np.array([x0, y0, z0]), float(cell), (nx, ny, nz))
 
 
-def build_grid(
-    scene: Scene,
-    cell: float,
-    *,
-    margin: float = 0.0,
-    conservative: bool = True,
-    movers: bool = False,
-) -> OccupancyGrid:
-    """Build the occupancy grid of ``scene`` with cells of edge ``cell`` (eq. 2).
+def _check_cell(cell: float) -> None:
+    require(cell > 0.0, f"grid cell {cell} must be > 0")
+
+
+def _span(lo: float, hi: float, cell: float) -> tuple[float, int]:
+    """First centre and count of centres ``cell`` apart covering ``[lo, hi]``, centred."""
+    n = max(1, math.floor((hi - lo) / cell + 1e-9) + 1)
+    first = lo + 0.5 * ((hi - lo) - (n - 1) * cell)
+    return first, n
+
+
+@dataclass(frozen=True)
+class ClearanceGrid:
+    """Exact clearances of cell centres (trees and no-fly spheres), capped (eq. 2).
+
+    Build one with :func:`clearance_grid`.
+
+    Attributes:
+        origin: Centre of cell ``(0, 0, 0)`` [m], shape (3,).
+        cell: Cell edge ``dl`` [m].
+        shape: ``(N_x, N_y, N_z)``.
+        clearance: Clearance of each centre beyond ``uav_radius`` [m], exact below
+            ``cap`` and ``cap`` above it, shape ``shape``.
+        cap: Clearance [m] up to which values are exact.
+    """
+
+    origin: np.ndarray
+    cell: float
+    shape: tuple[int, int, int]
+    clearance: np.ndarray
+    cap: float
+
+    @property
+    def half_diagonal(self) -> float:
+        """``sqrt(3)/2 dl`` [m]: no point of a cell is farther from its centre."""
+        return 0.5 * math.sqrt(3.0) * self.cell
+
+    def occupied(self, threshold: float) -> np.ndarray:
+        """Cells whose centre's clearance is below ``threshold`` [m] (exact up to ``cap``)."""
+        return self.clearance < threshold
+
+    def index_of(self, point: np.ndarray) -> tuple[int, int, int]:
+        """Indices of the cell whose centre is nearest ``point``, clamped into the grid."""
+        idx = np.rint((np.asarray(point, dtype=float) - self.origin) / self.cell).astype(int)
+        hi = np.array(self.shape) - 1
+        i, j, k = (int(v) for v in np.clip(idx, 0, hi))
+        return i, j, k
+
+    def center(self, i: int, j: int, k: int) -> Vec3:
+        """Centre of cell ``(i, j, k)`` [m]."""
+        o = self.origin
+        c = self.cell
+        return float(o[0] + i * c), float(o[1] + j * c), float(o[2] + k * c)
+
+    def centers(self, indices: np.ndarray) -> np.ndarray:
+        """Centres [m] of cells ``indices`` (shape ``(..., 3)``); same shape."""
+        return self.origin + self.cell * np.asarray(indices, dtype=float)
+
+
+def clearance_grid(
+    scene: Scene, layout: GridLayout, cap: float, *, movers: bool = False
+) -> ClearanceGrid:
+    """Fill ``layout`` with the exact clearance of every cell centre, capped at ``cap``.
+
+    Each obstacle writes the clearance of the centres within ``cap`` of it through a
+    fixed stencil around it, vectorised over every obstacle of a kind.
 
     Args:
-        scene: The scene.
-        cell: Cell edge ``dl`` [m], > 0.
-        margin: Clearance [m] every point of a free cell keeps (conservative) or its
-            centre keeps (not conservative), >= 0.
-        conservative: Add the half-diagonal ``sqrt(3)/2 dl`` to the threshold (see the
-            module docstring).
-        movers: Occupy each moving sphere's swept ball as well.
+        scene: The scene (its trees and no-fly spheres).
+        layout: Where the cells lie.
+        cap: Clearances above this [m] are reported as ``cap``.
+        movers: Also take each moving sphere as the ball it sweeps over all time.
 
     Returns:
-        The :class:`OccupancyGrid`.
+        The :class:`ClearanceGrid`.
 
     Raises:
-        ConfigError: For a non-positive ``cell`` or a negative ``margin``.
+        ConfigError: For a negative ``cap``.
     """
-    require(cell > 0.0 and math.isfinite(cell), f"grid cell {cell} must be a finite number > 0")
-    require(margin >= 0.0, f"grid margin {margin} must be >= 0")
-    started = time.perf_counter()
-    origin = scene.lower.copy()
-    counts = [max(1, math.ceil(float(s) / cell - 1e-9)) for s in scene.size]
-    nx, ny, nz = counts
-    occupied = np.zeros((nx, ny, nz), dtype=bool)
-    threshold = margin + (0.5 * math.sqrt(3.0) * cell if conservative else 0.0)
-    # A cell centre is occupied when its distance to the obstacle is below ``reach``.
-    reach = threshold + scene.uav_radius
-    centres = [origin[a] + (np.arange(counts[a]) + 0.5) * cell for a in range(3)]
+    require(cap >= 0.0, f"grid cap {cap} must be >= 0")
+    x0, y0, z0 = (float(v) for v in layout.origin)
+    cell = layout.cell
+    nx, ny, nz = layout.shape
+    r_uav = float(scene.uav_radius)
+    flat = np.full(nx * ny * nz, cap)
+    reach = cap + r_uav
 
-    def mark(spans: tuple[slice, slice, slice], distance: np.ndarray) -> None:
-        occupied[spans] |= distance < reach
+    def scatter(ci: np.ndarray, cj: np.ndarray, ck: np.ndarray, d: np.ndarray) -> None:
+        ok = (ci >= 0) & (ci < nx) & (cj >= 0) & (cj < ny) & (ck >= 0) & (ck < nz) & (d < cap)
+        idx = ((ci[ok] * ny) + cj[ok]) * nz + ck[ok]
+        np.minimum.at(flat, idx, d[ok])
 
-    for c in scene.cylinders:
-        r = c.radius + reach
-        spans = (
-            _axis_span(origin[0], cell, nx, c.center[0] - r, c.center[0] + r),
-            _axis_span(origin[1], cell, ny, c.center[1] - r, c.center[1] + r),
-            _axis_span(origin[2], cell, nz, -reach, c.height + reach),
+    zs = z0 + cell * np.arange(nz)
+    if scene.cylinders:
+        cxy = scene.cylinder_centers
+        rr = scene.cylinder_radii
+        hh = scene.cylinder_heights
+        if nz == 1:  # trees that reach the layer within ``cap``
+            keep = z0 - hh < reach
+            cxy, rr, hh = cxy[keep], rr[keep], hh[keep]
+        if len(rr):
+            half = math.ceil((float(rr.max()) + reach) / cell)
+            offs = np.arange(-half, half + 1)
+            bi = np.rint((cxy[:, 0] - x0) / cell).astype(int)
+            bj = np.rint((cxy[:, 1] - y0) / cell).astype(int)
+            ci = bi[:, None, None] + offs[None, :, None]
+            cj = bj[:, None, None] + offs[None, None, :]
+            px = x0 + ci * cell - cxy[:, 0, None, None]
+            py = y0 + cj * cell - cxy[:, 1, None, None]
+            d = (
+                cylinder_distance_local(
+                    px[..., None],
+                    py[..., None],
+                    zs[None, None, None, :],
+                    rr[:, None, None, None],
+                    0.5 * hh[:, None, None, None],
+                )
+                - r_uav
+            )  # (n, s, s, nz)
+            shape = d.shape
+            scatter(
+                np.broadcast_to(ci[..., None], shape).ravel(),
+                np.broadcast_to(cj[..., None], shape).ravel(),
+                np.broadcast_to(np.arange(nz)[None, None, None, :], shape).ravel(),
+                d.ravel(),
+            )
+    sc = scene.sphere_centers
+    sr = scene.sphere_radii
+    if movers and scene.moving_spheres:
+        sc = np.concatenate([sc, scene.mover_rest_centers])
+        sr = np.concatenate([sr, scene.mover_radii + scene.mover_motions.max_excursions])
+    if len(sr) and nz == 1:  # spheres that reach the layer within ``cap``
+        keep = np.abs(sc[:, 2] - z0) < sr + reach
+        sc, sr = sc[keep], sr[keep]
+    if len(sr):
+        half = math.ceil((float(sr.max()) + reach) / cell)
+        offs = np.arange(-half, half + 1)
+        bi = np.rint((sc[:, 0] - x0) / cell).astype(int)
+        bj = np.rint((sc[:, 1] - y0) / cell).astype(int)
+        if nz > 1:
+            bk = np.rint((sc[:, 2] - z0) / cell).astype(int)
+            koffs = offs
+        else:
+            bk = np.zeros(len(sr), dtype=int)
+            koffs = np.zeros(1, dtype=int)
+        ci = bi[:, None, None, None] + offs[None, :, None, None]
+        cj = bj[:, None, None, None] + offs[None, None, :, None]
+        ck = bk[:, None, None, None] + koffs[None, None, None, :]
+        px = x0 + ci * cell - sc[:, 0, None, None, None]
+        py = y0 + cj * cell - sc[:, 1, None, None, None]
+        pz = z0 + ck * cell - sc[:, 2, None, None, None]
+        d = np.sqrt(px * px + py * py + pz * pz) - sr[:, None, None, None] - r_uav
+        shape = d.shape
+        scatter(
+            np.broadcast_to(ci, shape).ravel(),
+            np.broadcast_to(cj, shape).ravel(),
+            np.broadcast_to(ck, shape).ravel(),
+            d.ravel(),
         )
-        if any(s.start >= s.stop for s in spans):
-            continue
-        pts = np.stack(
-            np.meshgrid(*(centres[a][spans[a]] for a in range(3)), indexing="ij"), axis=-1
-        )
-        d = cylinder_distance(
-            pts, np.array([c.center]), np.array([c.radius]), np.array([c.height])
-        )[..., 0]
-        mark(spans, d)
-    balls = [(np.asarray(s.center, dtype=float), s.radius) for s in scene.spheres]
-    if movers:
-        balls += [
-            (np.asarray(m.center, dtype=float), m.radius + m.motion.max_excursion)
-            for m in scene.moving_spheres
-        ]
-    for center, radius in balls:
-        r = radius + reach
-        spans = (
-            _axis_span(origin[0], cell, nx, center[0] - r, center[0] + r),
-            _axis_span(origin[1], cell, ny, center[1] - r, center[1] + r),
-            _axis_span(origin[2], cell, nz, center[2] - r, center[2] + r),
-        )
-        if any(s.start >= s.stop for s in spans):
-            continue
-        pts = np.stack(
-            np.meshgrid(*(centres[a][spans[a]] for a in range(3)), indexing="ij"), axis=-1
-        )
-        d = sphere_distance(pts, center[None, :], np.array([radius]))[..., 0]
-        mark(spans, d)
-    return OccupancyGrid(
-        origin=origin,
-        cell=float(cell),
-        occupied=occupied,
-        threshold=float(threshold),
-        build_time_s=time.perf_counter() - started,
-    )
+    return ClearanceGrid(layout.origin, cell, layout.shape, flat.reshape(nx, ny, nz), float(cap))

@@ -69,9 +69,11 @@ from apfsa_mj.geometry import (
     ClearanceIndex,
     check_path,
     clearance_index,
+    flight_box,
     path_length,
     path_mover_clearances,
 )
+from apfsa_mj.geometry.grid import ClearanceGrid, GridLayout, clearance_grid
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
 from apfsa_mj.planners.base import (
     BLOCKED,
@@ -84,9 +86,7 @@ from apfsa_mj.planners.escape_plus import (
     HINT_BUDGET,
     NO_ROUTE,
     AdaptiveAnnealingEscape,
-    ClearanceGrid,
     Route,
-    build_clearance_grid,
     grid_route,
 )
 from apfsa_mj.planners.fields import Evaluation, PotentialField
@@ -288,7 +288,8 @@ class ApfsaPlusStepper(PotentialFieldStepper):
         grid = self._grids.get(key)
         if grid is None:
             cap = max(self.params.hint_clearance, self.params.hint_margin) + cell
-            grid = build_clearance_grid(self.scene, cell, cap, key[1])
+            layout = GridLayout.nodes(*flight_box(self.scene), cell, key[1])
+            grid = clearance_grid(self.scene, layout, cap)
             self._grids[key] = grid
         return grid
 

@@ -2,9 +2,11 @@
 
 The flight box (:func:`apfsa_mj.geometry.flight_box`) is divided into cubic cells of
 edge ``dl``, ``N_x = floor(l_x / dl)`` and likewise for ``y`` and ``z`` (eq. 2 of the
-paper; the grid is centred in the box when ``l_x`` is not a multiple of ``dl``). Nodes
-are the cell centres; a node is free when its exact clearance (to trees and no-fly
-spheres, beyond ``uav_radius``) is at least ``margin_m``. Each node links to its 26
+paper; the grid is centred in the box when ``l_x`` is not a multiple of ``dl``:
+:meth:`~apfsa_mj.geometry.grid.GridLayout.cells`). Nodes are the cell centres; a node is
+free when its exact clearance (to trees and no-fly spheres, beyond ``uav_radius``; from
+the :class:`~apfsa_mj.geometry.grid.ClearanceGrid`, exact up to
+``margin_m + sqrt(3) dl``) is at least ``margin_m``. Each node links to its 26
 neighbours. An edge is accepted without a test when both end clearances exceed
 ``margin_m`` by half its length (every point of it is then within that distance of an
 end point); otherwise it is tested exactly with
@@ -41,11 +43,10 @@ from apfsa_mj.geometry import (
     ClearanceIndex,
     check_path,
     clearance_index,
-    cylinder_distance,
     flight_box,
     path_length,
-    sphere_distance,
 )
+from apfsa_mj.geometry.grid import ClearanceGrid, GridLayout, clearance_grid
 from apfsa_mj.planners.base import (
     NO_PATH,
     REACHED,
@@ -62,7 +63,7 @@ from apfsa_mj.planners.shortening import (
 )
 from apfsa_mj.scene import Scene
 
-__all__ = ["AstarParams", "AstarPlanner", "OccupancyGrid", "build_grid"]
+__all__ = ["AstarParams", "AstarPlanner"]
 
 _SQRT2 = math.sqrt(2.0)
 _SQRT3 = math.sqrt(3.0)
@@ -112,92 +113,6 @@ class AstarParams:
         require(self.bisection_steps >= 1, f"bisection_steps {self.bisection_steps} must be >= 1")
 
 
-@dataclass(frozen=True)
-class OccupancyGrid:
-    """Cell-centre clearances of a scene on a grid of cubic cells.
-
-    Attributes:
-        origin: Centre of cell ``(0, 0, 0)`` [m], shape (3,).
-        cell: Cell edge ``dl`` [m].
-        shape: ``(N_x, N_y, N_z)``.
-        clearance: Clearance of each cell centre beyond ``uav_radius`` [m], shape
-            ``shape``; exact up to ``exact_up_to`` and ``inf`` where it is larger.
-        exact_up_to: Clearance [m] below which the values are exact.
-
-    """
-
-    origin: np.ndarray
-    cell: float
-    shape: tuple[int, int, int]
-    clearance: np.ndarray
-    exact_up_to: float
-
-    def center(self, i: int, j: int, k: int) -> np.ndarray:
-        """Centre of cell ``(i, j, k)`` [m]."""
-        return self.origin + self.cell * np.array([i, j, k], dtype=float)
-
-    def occupied(self, margin: float = 0.0) -> np.ndarray:
-        """Boolean grid: cell centre's clearance below ``margin`` [m]."""
-        return self.clearance < margin
-
-
-def build_grid(scene: Scene, cell: float, exact_up_to: float) -> OccupancyGrid:
-    """Grid of eq. 2 over the flight box with exact cell-centre clearances.
-
-    Args:
-        scene: The scene.
-        cell: Cell edge ``dl`` [m].
-        exact_up_to: Clearances up to this value [m] are computed exactly; larger ones
-            may be reported as ``inf`` (only obstacles within reach are evaluated).
-
-    Returns:
-        The :class:`OccupancyGrid`.
-
-    """
-    lower, upper = flight_box(scene)
-    size = upper - lower
-    counts = np.maximum(1, np.floor(size / cell + 1e-9).astype(int))
-    origin = lower + 0.5 * (size - counts * cell) + 0.5 * cell
-    nx, ny, nz = (int(v) for v in counts)
-    xs = origin[0] + cell * np.arange(nx)
-    ys = origin[1] + cell * np.arange(ny)
-    zs = origin[2] + cell * np.arange(nz)
-    dist = np.full((nx, ny, nz), np.inf)
-    reach = exact_up_to + scene.uav_radius + cell  # obstacle distance worth evaluating
-
-    def span(values: np.ndarray, lo: float, hi: float) -> slice:
-        return slice(int(np.searchsorted(values, lo)), int(np.searchsorted(values, hi, "right")))
-
-    for c in scene.cylinders:
-        sx = span(xs, c.center[0] - c.radius - reach, c.center[0] + c.radius + reach)
-        sy = span(ys, c.center[1] - c.radius - reach, c.center[1] + c.radius + reach)
-        sz = span(zs, -reach, c.height + reach)
-        if sx.start >= sx.stop or sy.start >= sy.stop or sz.start >= sz.stop:
-            continue
-        pts = np.stack(np.meshgrid(xs[sx], ys[sy], zs[sz], indexing="ij"), axis=-1)
-        d = cylinder_distance(
-            pts, np.array([c.center]), np.array([c.radius]), np.array([c.height])
-        )[..., 0]
-        dist[sx, sy, sz] = np.minimum(dist[sx, sy, sz], d)
-    for s in scene.spheres:
-        r = s.radius + reach
-        sx = span(xs, s.center[0] - r, s.center[0] + r)
-        sy = span(ys, s.center[1] - r, s.center[1] + r)
-        sz = span(zs, s.center[2] - r, s.center[2] + r)
-        if sx.start >= sx.stop or sy.start >= sy.stop or sz.start >= sz.stop:
-            continue
-        pts = np.stack(np.meshgrid(xs[sx], ys[sy], zs[sz], indexing="ij"), axis=-1)
-        d = sphere_distance(pts, np.array([s.center]), np.array([s.radius]))[..., 0]
-        dist[sx, sy, sz] = np.minimum(dist[sx, sy, sz], d)
-    return OccupancyGrid(
-        origin=origin,
-        cell=float(cell),
-        shape=(nx, ny, nz),
-        clearance=dist - scene.uav_radius,
-        exact_up_to=float(exact_up_to),
-    )
-
-
 def _octile(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> np.ndarray:
     """26-connected grid distance (in cells) for absolute offsets, any order."""
     a = np.stack([np.abs(d1), np.abs(d2), np.abs(d3)])
@@ -240,7 +155,9 @@ class AstarPlanner:
         scene = self.scene
         t0 = time.perf_counter()
         index = clearance_index(scene)
-        grid = build_grid(scene, p.cell_m, p.margin_m + _SQRT3 * p.cell_m)
+        # Clearances are needed exactly up to the margin plus a diagonal step (module doc).
+        layout = GridLayout.cells(*flight_box(scene), p.cell_m)
+        grid = clearance_grid(scene, layout, p.margin_m + _SQRT3 * p.cell_m)
         t_grid = time.perf_counter() - t0
         extra: dict[str, Any] = {
             "grid_shape": list(grid.shape),
@@ -281,7 +198,7 @@ class AstarPlanner:
     # ------------------------------------------------------------------------------------
 
     def _search(
-        self, grid: OccupancyGrid, index: ClearanceIndex, deadline: float
+        self, grid: ClearanceGrid, index: ClearanceIndex, deadline: float
     ) -> tuple[np.ndarray | None, str, int]:
         """Run A* over the padded grid; return (cell centres of the path, reason, expansions)."""
         margin = self.params.margin_m

@@ -14,10 +14,11 @@ Three pieces, used in this order when the potential-field stepper is trapped:
    basin and cools by ``alpha`` per level, at most ``levels`` levels per escape.
 2. A coarse global hint from the scene grid (:func:`grid_route`): when the local escape
    failed (the UAV is trapped again in the same basin), an A* search on a grid of cell
-   centres (the paper's grid model, eq. 2) finds a route from the UAV to the goal, first
-   in the horizontal slice at the UAV's altitude (``nz = 1``: cheap, and exact for
-   full-height trees), then in the slice at the goal's altitude, then in the whole 3D
-   box. A cell is free when the exact clearance of its centre is at least ``margin``;
+   centres (the paper's grid model, eq. 2: a :class:`~apfsa_mj.geometry.grid.ClearanceGrid`
+   over :meth:`~apfsa_mj.geometry.grid.GridLayout.nodes`) finds a route from the UAV to
+   the goal, first in the horizontal slice at the UAV's altitude (``nz = 1``: cheap, and
+   exact for full-height trees), then in the slice at the goal's altitude, then in the
+   whole 3D box. A cell is free when the exact clearance of its centre is at least ``margin``;
    an edge between free cells is accepted without a test when both end clearances exceed
    ``margin`` by half its length (every point of it is then that close to an end), and
    otherwise tested exactly (:meth:`~apfsa_mj.geometry.ClearanceIndex.segment_is_free_xyz`).
@@ -43,7 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apfsa_mj.geometry import ClearanceIndex, flight_box
+from apfsa_mj.geometry import ClearanceIndex
+from apfsa_mj.geometry.grid import ClearanceGrid
 from apfsa_mj.planners.escape import EscapeOutcome, EscapeWorld, anneal_level
 from apfsa_mj.scene import Scene
 
@@ -51,9 +53,7 @@ __all__ = [
     "HINT_BUDGET",
     "NO_ROUTE",
     "AdaptiveAnnealingEscape",
-    "ClearanceGrid",
     "Route",
-    "build_clearance_grid",
     "grid_route",
 ]
 
@@ -195,148 +195,6 @@ class AdaptiveAnnealingEscape:
 # ----------------------------------------------------------------------------------------
 # Coarse global hint: clearance grid and A*
 # ----------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ClearanceGrid:
-    """Exact clearances of cell centres (trees and no-fly spheres), capped.
-
-    Attributes:
-        origin: Centre of cell ``(0, 0, 0)`` [m], shape (3,).
-        cell: Cell edge [m].
-        shape: ``(n_x, n_y, n_z)``.
-        clearance: Clearance of each centre beyond ``uav_radius`` [m], exact below
-            ``cap`` and ``cap`` above it, shape ``shape``.
-        cap: Clearance [m] up to which values are exact.
-
-    """
-
-    origin: np.ndarray
-    cell: float
-    shape: tuple[int, int, int]
-    clearance: np.ndarray
-    cap: float
-
-    def index_of(self, point: np.ndarray) -> tuple[int, int, int]:
-        """Indices of the cell whose centre is nearest ``point``, clamped into the grid."""
-        idx = np.rint((np.asarray(point, dtype=float) - self.origin) / self.cell).astype(int)
-        hi = np.array(self.shape) - 1
-        i, j, k = (int(v) for v in np.clip(idx, 0, hi))
-        return i, j, k
-
-    def center(self, i: int, j: int, k: int) -> tuple[float, float, float]:
-        """Centre of cell ``(i, j, k)`` [m]."""
-        o = self.origin
-        c = self.cell
-        return float(o[0] + i * c), float(o[1] + j * c), float(o[2] + k * c)
-
-
-def _axis(lo: float, hi: float, cell: float) -> tuple[float, int]:
-    """First centre and count of cells covering ``[lo, hi]`` with centres inside it."""
-    n = max(1, math.floor((hi - lo) / cell + 1e-9) + 1)
-    first = lo + 0.5 * ((hi - lo) - (n - 1) * cell)
-    return first, n
-
-
-def build_clearance_grid(
-    scene: Scene, cell: float, cap: float, z_slice: float | None = None
-) -> ClearanceGrid:
-    """Clearance grid over the flight box, or over the horizontal slice at ``z_slice``.
-
-    Each obstacle writes the exact clearance of the centres within ``cap`` of it through
-    a fixed stencil around it, vectorised over every obstacle of a kind (so the cost
-    grows with the number of obstacles, not with the number of cells times obstacles).
-
-    Args:
-        scene: The scene.
-        cell: Cell edge [m], > 0.
-        cap: Clearances above this [m] are reported as ``cap``.
-        z_slice: Altitude [m] of a one-layer grid, or None for the whole box.
-
-    Returns:
-        The :class:`ClearanceGrid`.
-
-    """
-    lower, upper = flight_box(scene)
-    x0, nx = _axis(float(lower[0]), float(upper[0]), cell)
-    y0, ny = _axis(float(lower[1]), float(upper[1]), cell)
-    if z_slice is None:
-        z0, nz = _axis(float(lower[2]), float(upper[2]), cell)
-    else:
-        z0, nz = float(min(max(z_slice, lower[2]), upper[2])), 1
-    origin = np.array([x0, y0, z0])
-    r_uav = float(scene.uav_radius)
-    flat = np.full(nx * ny * nz, cap)
-    reach = cap + r_uav
-
-    def scatter(ci: np.ndarray, cj: np.ndarray, ck: np.ndarray, d: np.ndarray) -> None:
-        ok = (ci >= 0) & (ci < nx) & (cj >= 0) & (cj < ny) & (ck >= 0) & (ck < nz) & (d < cap)
-        idx = ((ci[ok] * ny) + cj[ok]) * nz + ck[ok]
-        np.minimum.at(flat, idx, d[ok])
-
-    zs = z0 + cell * np.arange(nz)
-    if scene.cylinders:
-        cxy = scene.cylinder_centers
-        rr = scene.cylinder_radii
-        hh = scene.cylinder_heights
-        if z_slice is not None:  # trees that reach the slice within ``cap``
-            keep = z0 - hh < reach
-            cxy, rr, hh = cxy[keep], rr[keep], hh[keep]
-        if len(rr):
-            half = math.ceil((float(rr.max()) + reach) / cell)
-            offs = np.arange(-half, half + 1)
-            bi = np.rint((cxy[:, 0] - x0) / cell).astype(int)
-            bj = np.rint((cxy[:, 1] - y0) / cell).astype(int)
-            ci = bi[:, None, None] + offs[None, :, None]
-            cj = bj[:, None, None] + offs[None, None, :]
-            px = x0 + ci * cell - cxy[:, 0, None, None]
-            py = y0 + cj * cell - cxy[:, 1, None, None]
-            q_r = np.hypot(px, py) - rr[:, None, None]  # (n, s, s)
-            q_z = np.abs(zs[None, None, None, :] - 0.5 * hh[:, None, None, None]) - 0.5 * hh[
-                :, None, None, None
-            ]  # (n, 1, 1, nz)
-            q_r4 = q_r[..., None]
-            outside = np.hypot(np.maximum(q_r4, 0.0), np.maximum(q_z, 0.0))
-            d = np.minimum(np.maximum(q_r4, q_z), 0.0) + outside - r_uav
-            shape = d.shape
-            scatter(
-                np.broadcast_to(ci[..., None], shape).ravel(),
-                np.broadcast_to(cj[..., None], shape).ravel(),
-                np.broadcast_to(np.arange(nz)[None, None, None, :], shape).ravel(),
-                d.ravel(),
-            )
-    if scene.spheres:
-        sc = scene.sphere_centers
-        sr = scene.sphere_radii
-        if z_slice is not None:
-            keep = np.abs(sc[:, 2] - z0) < sr + reach
-            sc, sr = sc[keep], sr[keep]
-        if len(sr):
-            half = math.ceil((float(sr.max()) + reach) / cell)
-            offs = np.arange(-half, half + 1)
-            bi = np.rint((sc[:, 0] - x0) / cell).astype(int)
-            bj = np.rint((sc[:, 1] - y0) / cell).astype(int)
-            if z_slice is None:
-                bk = np.rint((sc[:, 2] - z0) / cell).astype(int)
-                koffs = offs
-            else:
-                bk = np.zeros(len(sr), dtype=int)
-                koffs = np.zeros(1, dtype=int)
-            ci = bi[:, None, None, None] + offs[None, :, None, None]
-            cj = bj[:, None, None, None] + offs[None, None, :, None]
-            ck = bk[:, None, None, None] + koffs[None, None, None, :]
-            px = x0 + ci * cell - sc[:, 0, None, None, None]
-            py = y0 + cj * cell - sc[:, 1, None, None, None]
-            pz = z0 + ck * cell - sc[:, 2, None, None, None]
-            d = np.sqrt(px * px + py * py + pz * pz) - sr[:, None, None, None] - r_uav
-            shape = d.shape
-            scatter(
-                np.broadcast_to(ci, shape).ravel(),
-                np.broadcast_to(cj, shape).ravel(),
-                np.broadcast_to(ck, shape).ravel(),
-                d.ravel(),
-            )
-    return ClearanceGrid(origin, float(cell), (nx, ny, nz), flat.reshape(nx, ny, nz), cap)
 
 
 @dataclass(frozen=True)
