@@ -13,7 +13,7 @@ import pytest
 from apfsa_mj.cli import main
 from apfsa_mj.scenarios import SCENARIOS, get_scene
 from apfsa_mj.scene import load_scene
-from tests.test_scene import MALFORMED, broken
+from tests.test_scene_parse import MALFORMED, broken
 
 
 def run_cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:

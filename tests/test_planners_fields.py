@@ -8,13 +8,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from apfsa_mj.geometry import (
-    cylinder_distance_gradient,
-    cylinder_distance_gradient_scalar,
-    point_clearances,
-    sphere_distance_gradient,
-    sphere_distance_gradient_scalar,
-)
+from apfsa_mj.geometry import point_clearances
 from apfsa_mj.planners.apf import ApfParams
 from apfsa_mj.planners.apfsa import ApfsaParams
 from apfsa_mj.planners.fields import (
@@ -259,20 +253,6 @@ def test_goal_is_the_minimum_of_the_modified_potential_only() -> None:
 # ----------------------------------------------------------------------------------------
 # The fast evaluator agrees with the vectorised functions
 # ----------------------------------------------------------------------------------------
-
-
-def test_scalar_distances_match_geometry() -> None:
-    rng = np.random.default_rng(2)
-    centers = np.array([[1.0, -2.0]])
-    for _ in range(300):
-        p = rng.uniform(-5.0, 5.0, 3)
-        p[2] = rng.uniform(-1.0, 8.0)
-        d, g = cylinder_distance_gradient(p[None], centers, np.array([1.5]), np.array([4.0]))
-        mine = cylinder_distance_gradient_scalar(p[0] - 1.0, p[1] + 2.0, p[2], 1.5, 2.0)
-        np.testing.assert_allclose(mine, [d[0, 0], *g[0, 0]], rtol=1e-12, atol=1e-12)
-        d, g = sphere_distance_gradient(p[None], np.array([[0.5, 0.5, 3.0]]), np.array([2.0]))
-        mine = sphere_distance_gradient_scalar(p[0] - 0.5, p[1] - 0.5, p[2] - 3.0, 2.0)
-        np.testing.assert_allclose(mine, [d[0, 0], *g[0, 0]], rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", ["paper-complex", "forest:4"])

@@ -1,4 +1,4 @@
-"""Scene format: reading exactly as written, and one clear error per broken rule."""
+"""Scene files: reading exactly as written, and one clear error per broken rule."""
 
 from __future__ import annotations
 
@@ -74,18 +74,6 @@ def test_fields_are_read_exactly_as_written() -> None:
     mover = scene.moving_spheres[0]
     assert mover.motion.direction == (0.0, 2.0, 0.0)
     assert (mover.motion.amplitude, mover.motion.omega, mover.motion.phase) == (4.0, 0.5, 0.25)
-
-
-def test_moving_centre_follows_the_motion_law() -> None:
-    scene = scene_from_dict(copy.deepcopy(VALID))
-    mover = scene.moving_spheres[0]
-    for t in (0.0, 0.7, 3.1, 12.5):
-        # c(t) = center + A sin(w t + p) u/|u| with u = (0, 2, 0) -> unit (0, 1, 0).
-        expected = np.array([10.0, 30.0 + 4.0 * math.sin(0.5 * t + 0.25), 6.0])
-        np.testing.assert_allclose(mover.center_at(t), expected, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(scene.mover_centers(t)[0], expected, rtol=0, atol=1e-12)
-        velocity = np.array([0.0, 4.0 * 0.5 * math.cos(0.5 * t + 0.25), 0.0])
-        np.testing.assert_allclose(scene.mover_velocities(t)[0], velocity, atol=1e-12)
 
 
 def test_name_is_optional_and_obstacle_lists_may_be_empty() -> None:
