@@ -20,6 +20,7 @@ from apfsa_mj.geometry.primitives import (
     sphere_distance,
     sphere_distance_gradient,
     sphere_distance_gradient_scalar,
+    sphere_distance_local,
     sphere_distance_scalar,
 )
 from apfsa_mj.scene import Cylinder, Sphere
@@ -192,8 +193,18 @@ def test_scalar_values_match_the_vectorised_values() -> None:
     scalar = [cylinder_distance_scalar(*q, TREE.radius, half) for q in zip(x, y, z, strict=True)]
     np.testing.assert_allclose(scalar, vec, rtol=1e-15, atol=1e-15)
     rel = p - np.array(BALL.center)
-    vec_s = sphere_distance(p, np.array([BALL.center]), np.array([BALL.radius]))[:, 0]
+    vec_s = sphere_distance_local(rel[:, 0], rel[:, 1], rel[:, 2], BALL.radius)
     np.testing.assert_array_equal([sphere_distance_scalar(*q, BALL.radius) for q in rel], vec_s)
+    np.testing.assert_allclose(
+        sphere_distance(p, np.array([BALL.center]), np.array([BALL.radius]))[:, 0], vec_s,
+        rtol=1e-15, atol=1e-15,
+    )
+    # One set of centres per point (as the moving spheres at each point's own time).
+    per_point = np.broadcast_to(np.array([BALL.center]), (len(p), 1, 3))
+    np.testing.assert_array_equal(
+        sphere_distance(p, per_point, np.array([BALL.radius])),
+        sphere_distance(p, np.array([BALL.center]), np.array([BALL.radius])),
+    )
 
 
 # ----------------------------------------------------------------------------------------

@@ -51,6 +51,7 @@ from apfsa_mj.geometry.primitives import (
     sphere_distance,
     sphere_distance_gradient,
     sphere_distance_gradient_scalar,
+    sphere_distance_local,
     sphere_distance_scalar,
 )
 from apfsa_mj.geometry.raycast import free_distance
@@ -84,6 +85,7 @@ __all__ = [
     "sphere_distance",
     "sphere_distance_gradient",
     "sphere_distance_gradient_scalar",
+    "sphere_distance_local",
     "sphere_distance_scalar",
     "static_clearance",
 ]

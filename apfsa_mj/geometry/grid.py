@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from apfsa_mj.config import require
-from apfsa_mj.geometry.primitives import cylinder_distance_local
+from apfsa_mj.geometry.primitives import cylinder_distance_local, sphere_distance_local
 from apfsa_mj.scene import Scene, Vec3
 
 __all__ = ["ClearanceGrid", "GridLayout", "clearance_grid"]
@@ -248,7 +248,7 @@ def clearance_grid(
         px = x0 + ci * cell - sc[:, 0, None, None, None]
         py = y0 + cj * cell - sc[:, 1, None, None, None]
         pz = z0 + ck * cell - sc[:, 2, None, None, None]
-        d = np.sqrt(px * px + py * py + pz * pz) - sr[:, None, None, None] - r_uav
+        d = sphere_distance_local(px, py, pz, sr[:, None, None, None]) - r_uav
         shape = d.shape
         scatter(
             np.broadcast_to(ci, shape).ravel(),

@@ -19,6 +19,7 @@ from apfsa_mj.geometry.primitives import (
     cylinder_distance,
     pairwise_segment_cylinder_distance,
     segments_sphere_distance,
+    sphere_distance,
 )
 from apfsa_mj.scene import Scene
 
@@ -125,7 +126,7 @@ def path_mover_clearances(
     points = a[seg] + frac[:, None] * (b - a)[seg]
     t = ta[seg] + frac * (tb - ta)[seg]
     centers = scene.mover_rest_centers + scene.mover_motions.offsets(t)
-    d = (np.linalg.norm(points[:, None, :] - centers, axis=-1) - scene.mover_radii).min(axis=1)
+    d = sphere_distance(points, centers, scene.mover_radii).min(axis=1)
     return np.minimum.reduceat(d, offsets) - scene.uav_radius
 
 

@@ -41,6 +41,7 @@ __all__ = [
     "sphere_distance",
     "sphere_distance_gradient",
     "sphere_distance_gradient_scalar",
+    "sphere_distance_local",
     "sphere_distance_scalar",
 ]
 
@@ -285,15 +286,34 @@ def pairwise_segment_cylinder_distance(
 # ----------------------------------------------------------------------------------------
 
 
-def sphere_distance(points: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Signed distance ``|p - c| - r`` from points ``(..., 3)`` to spheres; ``(..., M)`` [m]."""
-    p = np.asarray(points, dtype=float)[..., None, :]
-    return np.linalg.norm(p - centers, axis=-1) - radii
+def sphere_distance_local(
+    x: np.ndarray, y: np.ndarray, z: np.ndarray, radius: np.ndarray
+) -> np.ndarray:
+    """Signed distance [m] to spheres from ``p - c``; every argument broadcasts.
+
+    The vectorised twin of :func:`sphere_distance_scalar` (the same operations).
+    """
+    return np.sqrt(x * x + y * y + z * z) - radius
 
 
 def sphere_distance_scalar(x: float, y: float, z: float, radius: float) -> float:
-    """Signed distance [m] to one sphere from ``p - c`` (twin of :func:`sphere_distance`)."""
+    """Signed distance [m] to one sphere from ``p - c``, in plain floats."""
     return math.sqrt(x * x + y * y + z * z) - radius
+
+
+def sphere_distance(points: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Signed distance ``|p - c| - r`` from points to spheres, every point to every sphere.
+
+    Args:
+        points: Shape ``(..., 3)`` [m].
+        centers: Shape ``(M, 3)`` [m], or ``(..., M, 3)``: one set of centres per point.
+        radii: Shape ``(M,)`` [m].
+
+    Returns:
+        Shape ``(..., M)`` [m]; negative inside.
+    """
+    p = np.asarray(points, dtype=float)[..., None, :]
+    return np.linalg.norm(p - centers, axis=-1) - radii
 
 
 def sphere_distance_gradient(

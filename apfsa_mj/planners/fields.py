@@ -48,6 +48,7 @@ import numpy as np
 from apfsa_mj.geometry import (
     cylinder_distance_gradient,
     cylinder_distance_gradient_scalar,
+    sphere_distance,
     sphere_distance_gradient,
     sphere_distance_gradient_scalar,
     sphere_distance_scalar,
@@ -522,7 +523,7 @@ class FieldEvaluator:
         self.spheres = []
         if len(self._sph_r):
             p = np.array([x, y, z])
-            gap = np.linalg.norm(self._sph_c - p, axis=1) - self._sph_r
+            gap = sphere_distance(p, self._sph_c, self._sph_r)
             idx = np.flatnonzero(gap < limit)
             self.spheres = [
                 (float(self._sph_c[i, 0]), float(self._sph_c[i, 1]), float(self._sph_c[i, 2]),
@@ -532,7 +533,7 @@ class FieldEvaluator:
         self.mover_ids = []
         if self._movers:
             p = np.array([x, y, z])
-            gap = np.linalg.norm(self._mov_c - p, axis=1) - self._mov_reach
+            gap = sphere_distance(p, self._mov_c, self._mov_reach)
             self.mover_ids = [int(i) for i in np.flatnonzero(gap < limit)]
         self._center = (x, y, z)
         self.rebuilds += 1
