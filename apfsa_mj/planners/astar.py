@@ -47,6 +47,7 @@ from apfsa_mj.geometry import (
     path_length,
 )
 from apfsa_mj.geometry.grid import ClearanceGrid, GridLayout, clearance_grid
+from apfsa_mj.geometry.primitives import GOLDEN
 from apfsa_mj.planners.base import (
     NO_PATH,
     REACHED,
@@ -67,7 +68,6 @@ __all__ = ["AstarParams", "AstarPlanner"]
 
 _SQRT2 = math.sqrt(2.0)
 _SQRT3 = math.sqrt(3.0)
-_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 @dataclass(frozen=True)
@@ -329,16 +329,16 @@ def _line_minimum(a: np.ndarray, b: np.ndarray, v: np.ndarray, target: np.ndarra
         return float(np.linalg.norm(a - x) + np.linalg.norm(x - b))
 
     lo, hi = 0.0, 1.0
-    c, d = hi - _GOLDEN * hi, _GOLDEN * hi
+    c, d = hi - GOLDEN * hi, GOLDEN * hi
     fc, fd = f(c), f(d)
     for _ in range(40):
         if fc < fd:
             hi, d, fd = d, c, fc
-            c = hi - _GOLDEN * (hi - lo)
+            c = hi - GOLDEN * (hi - lo)
             fc = f(c)
         else:
             lo, c, fc = c, d, fd
-            d = lo + _GOLDEN * (hi - lo)
+            d = lo + GOLDEN * (hi - lo)
             fd = f(d)
     t = 0.5 * (lo + hi)
     return v + (1.0 if f(1.0) <= f(t) else t) * e
