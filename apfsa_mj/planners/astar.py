@@ -62,7 +62,7 @@ from apfsa_mj.planners.shortening import (
     move_towards,
     shortcut,
 )
-from apfsa_mj.scene import Scene
+from apfsa_mj.scene import Scene, Vec3
 
 __all__ = ["AstarParams", "AstarPlanner"]
 
@@ -212,7 +212,7 @@ class AstarPlanner:
         start = self.scene.start_array
         goal = self.scene.goal_array
 
-        def centre(flat: int) -> tuple[float, float, float]:
+        def centre(flat: int) -> Vec3:
             i, rest = divmod(flat, stride_i)
             j, k = divmod(rest, sz)
             o = grid.origin
@@ -294,7 +294,7 @@ class AstarPlanner:
                 best_total = gu + sinks[u]
                 best_node = u
             cu = clear[u]
-            pu: tuple[float, float, float] | None = None
+            pu: Vec3 | None = None
             for delta, length, half in offsets:
                 v = u + delta
                 cv = clear[v]

@@ -47,7 +47,7 @@ import numpy as np
 from apfsa_mj.geometry import ClearanceIndex
 from apfsa_mj.geometry.grid import ClearanceGrid
 from apfsa_mj.planners.escape import EscapeOutcome, EscapeWorld, anneal_level
-from apfsa_mj.scene import Scene
+from apfsa_mj.scene import Scene, Vec3
 
 __all__ = [
     "HINT_BUDGET",
@@ -120,7 +120,7 @@ class AdaptiveAnnealingEscape:
         self.basin_radius = basin_radius
         self.tabu_height = tabu_height
         self.tabu_width = tabu_width
-        self.minima: list[tuple[float, float, float]] = []
+        self.minima: list[Vec3] = []
         self._temperature = t0
         self._current = radius
 
@@ -217,7 +217,7 @@ def _attach(
     clear: list[float],
     stride: tuple[int, int, int],
     index: ClearanceIndex,
-    point: tuple[float, float, float],
+    point: Vec3,
     margin: float,
     see: bool,
 ) -> dict[int, float]:
@@ -299,7 +299,7 @@ def grid_route(
     if not sources or not sinks:
         return RouteSearch(None, NO_ROUTE, 0)
 
-    def centre(flat: int) -> tuple[float, float, float]:
+    def centre(flat: int) -> Vec3:
         i, rest = divmod(flat, stride_i)
         j, k = divmod(rest, sz)
         return (float(o[0] + (i - 1) * cell), float(o[1] + (j - 1) * cell),
@@ -357,7 +357,7 @@ def grid_route(
             best_total = gu + sinks[u]
             best = u
         cu = clear[u]
-        pu: tuple[float, float, float] | None = None
+        pu: Vec3 | None = None
         for delta, length, half in offsets:
             v = u + delta
             cv = clear[v]
@@ -445,7 +445,7 @@ class Route:
             self._k = best_k
         return self.progress, math.sqrt(best_d2)
 
-    def point_at(self, s: float) -> tuple[float, float, float]:
+    def point_at(self, s: float) -> Vec3:
         """Point at arc length ``s`` [m] (clamped to the route)."""
         s = min(max(s, 0.0), self.length)
         k = self._k
