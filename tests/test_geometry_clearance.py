@@ -78,8 +78,7 @@ def test_point_clearances_per_obstacle_class() -> None:
 
 def test_segment_mover_clearance_is_the_sampled_minimum_in_time() -> None:
     mover = MovingSphere((10.0, 0.0, 5.0), 1.0, SinusoidMotion((0.0, 1.0, 0.0), 5.0, 1.0))
-    scene = dataclasses.replace(one_tree_scene(), moving_spheres=(mover,), cylinders=(),
-                                spheres=())
+    scene = dataclasses.replace(one_tree_scene(), moving_spheres=(mover,), cylinders=(), spheres=())
     a, b = np.array([10.0, -8.0, 5.0]), np.array([10.0, 8.0, 5.0])
     ts = np.linspace(0.0, 1.0, 20001)
     pts = a + ts[:, None] * (b - a)

@@ -81,8 +81,7 @@ def test_clearance_grid_is_exact_below_its_cap() -> None:
     idx = np.stack([rng.integers(0, n, 400) for n in grid.shape], axis=1)
     pts = grid.origin + grid.cell * idx
     exact = np.minimum(static_clearance(scene, pts), 3.0)
-    np.testing.assert_allclose(grid.clearance[idx[:, 0], idx[:, 1], idx[:, 2]], exact,
-                               atol=1e-9)
+    np.testing.assert_allclose(grid.clearance[idx[:, 0], idx[:, 1], idx[:, 2]], exact, atol=1e-9)
 
 
 @pytest.mark.parametrize("margin", [0.0, 0.4])
@@ -104,18 +103,17 @@ def test_every_point_of_a_free_cell_is_free_when_conservative() -> None:
     free = np.argwhere(~occupied)
     # Free cells next to an occupied one are the ones that could be wrong.
     padded = np.pad(occupied, 1)
-    near = [
-        f for f in free
-        if padded[f[0]:f[0] + 3, f[1]:f[1] + 3, f[2]:f[2] + 3].any()
-    ]
+    near = [f for f in free if padded[f[0] : f[0] + 3, f[1] : f[1] + 3, f[2] : f[2] + 3].any()]
     assert len(near) > 20
     for f in near:
         points = grid.centers(f) + rng.uniform(-0.5, 0.5, (50, 3)) * grid.cell
         assert static_clearance(scene, points).min() >= 0.2
     # Not conservative (centre only): some free cell has a corner in collision.
     loose = np.argwhere(~grid.occupied(0.0))
-    corners = grid.centers(loose[:, None, :] + np.array(
-        [[a, b, c] for a in (-0.5, 0.5) for b in (-0.5, 0.5) for c in (-0.5, 0.5)]))
+    corners = grid.centers(
+        loose[:, None, :]
+        + np.array([[a, b, c] for a in (-0.5, 0.5) for b in (-0.5, 0.5) for c in (-0.5, 0.5)])
+    )
     assert static_clearance(scene, corners.reshape(-1, 3)).min() < 0.0
 
 

@@ -93,14 +93,16 @@ def test_check_path_names_the_first_bad_segment(one_tree: Scene) -> None:
     c = one_tree.cylinders[0]
     x0, y0 = c.center
     far = c.radius + 3.0
-    path = np.array([
-        [x0 - far, y0 - far, 1.0],
-        [x0 - far, y0 + far, 1.0],  # clear
-        [x0 + far, y0 + far, 1.0],  # clear
-        [x0 + far, y0, 1.0],  # clear
-        [x0 - far, y0, 1.0],  # through the trunk: segment 3
-        [x0 - far, y0 - far, 1.0],
-    ])
+    path = np.array(
+        [
+            [x0 - far, y0 - far, 1.0],
+            [x0 - far, y0 + far, 1.0],  # clear
+            [x0 + far, y0 + far, 1.0],  # clear
+            [x0 + far, y0, 1.0],  # clear
+            [x0 - far, y0, 1.0],  # through the trunk: segment 3
+            [x0 - far, y0 - far, 1.0],
+        ]
+    )
     check = check_path(one_tree, path)
     assert not check.ok
     assert check.first_bad_segment == 3

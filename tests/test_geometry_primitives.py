@@ -69,8 +69,9 @@ def smooth_for_tree(p: np.ndarray) -> bool:
 def test_cylinder_distance_matches_the_closest_point_reference() -> None:
     scene = random_scene(np.random.default_rng(0))
     points = np.random.default_rng(1).uniform([-1, -1, -1], [41, 41, 11], (500, 3))
-    d = cylinder_distance(points, scene.cylinder_centers, scene.cylinder_radii,
-                          scene.cylinder_heights)
+    d = cylinder_distance(
+        points, scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+    )
     assert d.shape == (500, len(scene.cylinders))
     ref = [[ref_cylinder_sd(tuple(p), c) for c in scene.cylinders] for p in points]
     np.testing.assert_allclose(d, ref, atol=1e-12)
@@ -114,8 +115,9 @@ def test_cylinder_gradient_is_the_finite_difference_of_the_distance() -> None:
         if not smooth_for_tree(p):
             continue
         d, g = cylinder_distance_gradient(p[None], centers, radii, heights)
-        fd = central_difference(lambda q: float(cylinder_distance(q, centers, radii,
-                                                                  heights)[0]), p)
+        fd = central_difference(
+            lambda q: float(cylinder_distance(q, centers, radii, heights)[0]), p
+        )
         np.testing.assert_allclose(g[0, 0], fd, atol=1e-6)
         assert np.linalg.norm(g[0, 0]) == pytest.approx(1.0)
         assert d[0, 0] == cylinder_distance(p, centers, radii, heights)[0]
@@ -159,8 +161,9 @@ def test_gradients_at_the_singular_points_are_unit_vectors() -> None:
     _, g = cylinder_distance_gradient(on_axis, centers, radii, heights)
     np.testing.assert_array_equal(g[0, 0], [1.0, 0.0, 0.0])
     assert cylinder_distance_gradient_scalar(0.0, 0.0, 2.0, 1.5, 2.0)[1:] == (1.0, 0.0, 0.0)
-    _, g = sphere_distance_gradient(np.array([BALL.center]), np.array([BALL.center]),
-                                    np.array([BALL.radius]))
+    _, g = sphere_distance_gradient(
+        np.array([BALL.center]), np.array([BALL.center]), np.array([BALL.radius])
+    )
     np.testing.assert_array_equal(g[0, 0], [1.0, 0.0, 0.0])
     assert sphere_distance_gradient_scalar(0.0, 0.0, 0.0, 2.0) == (-2.0, 1.0, 0.0, 0.0)
 
@@ -196,8 +199,10 @@ def test_scalar_values_match_the_vectorised_values() -> None:
     vec_s = sphere_distance_local(rel[:, 0], rel[:, 1], rel[:, 2], BALL.radius)
     np.testing.assert_array_equal([sphere_distance_scalar(*q, BALL.radius) for q in rel], vec_s)
     np.testing.assert_allclose(
-        sphere_distance(p, np.array([BALL.center]), np.array([BALL.radius]))[:, 0], vec_s,
-        rtol=1e-15, atol=1e-15,
+        sphere_distance(p, np.array([BALL.center]), np.array([BALL.radius]))[:, 0],
+        vec_s,
+        rtol=1e-15,
+        atol=1e-15,
     )
     # One set of centres per point (as the moving spheres at each point's own time).
     per_point = np.broadcast_to(np.array([BALL.center]), (len(p), 1, 3))
@@ -212,8 +217,9 @@ def test_scalar_values_match_the_vectorised_values() -> None:
 # ----------------------------------------------------------------------------------------
 
 
-def dense_minimum(f: Callable[[np.ndarray], np.ndarray], a: np.ndarray, b: np.ndarray,
-                  n: int = 4001) -> np.ndarray:
+def dense_minimum(
+    f: Callable[[np.ndarray], np.ndarray], a: np.ndarray, b: np.ndarray, n: int = 4001
+) -> np.ndarray:
     s = np.linspace(0.0, 1.0, n)
     return f(a + s[:, None] * (b - a)).min(axis=0)
 
@@ -253,7 +259,8 @@ def test_pairwise_and_many_segment_forms_match_the_one_segment_forms() -> None:
     tree = rng.integers(0, len(rr), 30)
     pairs = pairwise_segment_cylinder_distance(a, b - a, c[tree], rr[tree], hh[tree])
     for k in range(30):
-        one = segment_cylinder_distance(a[k], b[k], c[tree[k]][None], rr[tree[k]][None],
-                                        hh[tree[k]][None])
+        one = segment_cylinder_distance(
+            a[k], b[k], c[tree[k]][None], rr[tree[k]][None], hh[tree[k]][None]
+        )
         assert pairs[k] == pytest.approx(one[0], abs=2e-7)
     assert len(segment_cylinder_distance(a[0], b[1], c[:0], rr[:0], hh[:0])) == 0

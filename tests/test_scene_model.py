@@ -29,13 +29,18 @@ def test_numpy_views_follow_the_obstacles(scene: Scene) -> None:
     np.testing.assert_array_equal(scene.sphere_radii, [3.0])
     np.testing.assert_array_equal(scene.mover_rest_centers, [[10.0, 30.0, 6.0]])
     np.testing.assert_array_equal(scene.mover_radii, [1.0])
-    np.testing.assert_array_equal(scene.mover_centers(0.0)[0],
-                                  scene.moving_spheres[0].center_at(0.0))
+    np.testing.assert_array_equal(
+        scene.mover_centers(0.0)[0], scene.moving_spheres[0].center_at(0.0)
+    )
 
 
 def test_empty_obstacle_views_keep_their_shapes() -> None:
-    empty = Scene(bounds=((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)), uav_radius=0.1,
-                  start=(0.2, 0.2, 0.2), goal=(0.8, 0.8, 0.8))
+    empty = Scene(
+        bounds=((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)),
+        uav_radius=0.1,
+        start=(0.2, 0.2, 0.2),
+        goal=(0.8, 0.8, 0.8),
+    )
     assert empty.cylinder_centers.shape == (0, 2)
     assert empty.sphere_centers.shape == (0, 3)
     assert empty.mover_centers(3.0).shape == (0, 3)

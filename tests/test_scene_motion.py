@@ -77,8 +77,9 @@ def test_stacked_laws_match_each_law_and_their_finite_differences() -> None:
 @pytest.mark.parametrize("law", LAWS)
 def test_the_scalar_offset_is_the_vectorised_one(law: SinusoidMotion) -> None:
     for t in np.linspace(-5.0, 25.0, 61):
-        np.testing.assert_allclose(law.offset_scalar(float(t)), law.offset(t), rtol=1e-15,
-                                   atol=1e-15)
+        np.testing.assert_allclose(
+            law.offset_scalar(float(t)), law.offset(t), rtol=1e-15, atol=1e-15
+        )
         assert all(isinstance(v, float) for v in law.offset_scalar(float(t)))
 
 
@@ -122,8 +123,9 @@ def test_file_format_round_trip_and_registry() -> None:
 def test_every_caller_asks_the_same_law() -> None:
     """Scene, movers, the potential fields and the exact checker place a mover alike."""
     scene = mover_scene()
-    evaluator = FieldEvaluator(scene, ClassicField(1.0, 1.0, 5.0), skin=3.0, reach=0.5,
-                               rho_floor=1e-9)
+    evaluator = FieldEvaluator(
+        scene, ClassicField(1.0, 1.0, 5.0), skin=3.0, reach=0.5, rho_floor=1e-9
+    )
     times = np.linspace(0.0, 30.0, 41)
     stacked = scene.mover_motions.offsets(times)  # as path_mover_clearances does
     probe = np.array([21.0, 19.0, 6.0])
@@ -131,19 +133,17 @@ def test_every_caller_asks_the_same_law() -> None:
         centers = scene.mover_centers(float(t))
         for i, m in enumerate(scene.moving_spheres):
             np.testing.assert_allclose(m.center_at(float(t)), centers[i], atol=1e-12)
-            np.testing.assert_allclose(evaluator.mover_center(i, float(t)), centers[i],
-                                       atol=1e-12)
-            np.testing.assert_allclose(np.array(m.center) + stacked[n, i], centers[i],
-                                       atol=1e-12)
+            np.testing.assert_allclose(evaluator.mover_center(i, float(t)), centers[i], atol=1e-12)
+            np.testing.assert_allclose(np.array(m.center) + stacked[n, i], centers[i], atol=1e-12)
         expected = float((np.linalg.norm(probe - centers, axis=1) - scene.mover_radii).min())
         expected -= scene.uav_radius
         # A hover at ``probe`` from t to t: the checker samples the movers at time t.
         hover = path_mover_clearances(scene, np.stack([probe, probe]), np.array([t, t]))
         assert hover[0] == pytest.approx(expected, abs=1e-12)
-        assert segment_mover_clearance(scene, probe, probe, t, t) == pytest.approx(expected,
-                                                                                   abs=1e-12)
-        assert point_clearances(scene, probe, float(t)).movers == pytest.approx(expected,
-                                                                                abs=1e-12)
+        assert segment_mover_clearance(scene, probe, probe, t, t) == pytest.approx(
+            expected, abs=1e-12
+        )
+        assert point_clearances(scene, probe, float(t)).movers == pytest.approx(expected, abs=1e-12)
         rho, _ = obstacle_clearances(scene, probe, float(t))
         assert rho.min() == pytest.approx(expected, abs=1e-12)
     assert evaluator.mover_speeds == [m.motion.max_speed for m in scene.moving_spheres]
