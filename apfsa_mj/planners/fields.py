@@ -45,10 +45,15 @@ from typing import NamedTuple, Protocol, overload
 
 import numpy as np
 
-from apfsa_mj.geometry import cylinder_distance_gradient, sphere_distance_gradient
-from apfsa_mj.scene import Scene
-
-Vec3 = tuple[float, float, float]
+from apfsa_mj.geometry import (
+    cylinder_distance_gradient,
+    cylinder_distance_gradient_scalar,
+    sphere_distance,
+    sphere_distance_gradient,
+    sphere_distance_gradient_scalar,
+    sphere_distance_scalar,
+)
+from apfsa_mj.scene import MotionLaw, Scene, Vec3
 
 # ----------------------------------------------------------------------------------------
 # Per-obstacle and attraction kernels (float or ndarray)
@@ -416,62 +421,6 @@ def modified_repulsion(
     return repulsion(ModifiedField(1.0, beta, rho0, mu, 0.0, 0.0), scene, position, t)
 
 
-# ----------------------------------------------------------------------------------------
-# Pure-Python clearance of one point to one obstacle (the planners' inner loop)
-# ----------------------------------------------------------------------------------------
-
-
-def cylinder_distance_scalar(
-    px: float, py: float, pz: float, cx: float, cy: float, radius: float, height: float
-) -> tuple[float, float, float, float]:
-    """Signed distance from a point to one tree and its gradient, in plain floats.
-
-    The same formula as :func:`apfsa_mj.geometry.cylinder_distance_gradient` (finite
-    cylinder on ``z = 0``, top included), without array overhead.
-
-    Returns:
-        ``(d, gx, gy, gz)``: distance [m] (no inflation) and unit gradient.
-
-    """
-    dx = px - cx
-    dy = py - cy
-    radial = math.hypot(dx, dy)
-    if radial > 0.0:
-        ux = dx / radial
-        uy = dy / radial
-    else:
-        ux, uy = 1.0, 0.0
-    q_r = radial - radius
-    half = 0.5 * height
-    zc = pz - half
-    sz = 1.0 if zc >= 0.0 else -1.0
-    q_z = abs(zc) - half
-    if q_r > 0.0 or q_z > 0.0:
-        a = q_r if q_r > 0.0 else 0.0
-        b = q_z if q_z > 0.0 else 0.0
-        d = math.hypot(a, b)
-        g_r = a / d
-        g_z = b / d
-    elif q_r >= q_z:
-        d, g_r, g_z = q_r, 1.0, 0.0
-    else:
-        d, g_r, g_z = q_z, 0.0, 1.0
-    return d, g_r * ux, g_r * uy, g_z * sz
-
-
-def sphere_distance_scalar(
-    px: float, py: float, pz: float, cx: float, cy: float, cz: float, radius: float
-) -> tuple[float, float, float, float]:
-    """Signed distance ``|p - c| - r`` to one sphere and its unit gradient, in floats."""
-    dx = px - cx
-    dy = py - cy
-    dz = pz - cz
-    norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if norm > 0.0:
-        return norm - radius, dx / norm, dy / norm, dz / norm
-    return -radius, 1.0, 0.0, 0.0
-
-
 class Evaluation(NamedTuple):
     """Fields at one point, from :meth:`FieldEvaluator.evaluate`.
 
@@ -545,23 +494,15 @@ class FieldEvaluator:
         self._sph_c = scene.sphere_centers
         self._sph_r = scene.sphere_radii
         self._mov_c = scene.mover_rest_centers
-        amplitude = np.array([m.motion.amplitude for m in scene.moving_spheres], dtype=float)
-        self._mov_reach = scene.mover_radii + amplitude
-        self._movers = [
-            (
-                float(m.center[0]),
-                float(m.center[1]),
-                float(m.center[2]),
-                float(m.radius),
-                *(float(v) for v in m.motion.unit_direction),
-                float(m.motion.amplitude),
-                float(m.motion.omega),
-                float(m.motion.phase),
-            )
+        self._mov_reach = scene.mover_radii + scene.mover_motions.max_excursions
+        # (rest centre x, y, z, radius, motion law) per moving sphere.
+        self._movers: list[tuple[float, float, float, float, MotionLaw]] = [
+            (float(m.center[0]), float(m.center[1]), float(m.center[2]), float(m.radius), m.motion)
             for m in scene.moving_spheres
         ]
-        self.mover_speeds = [abs(m.motion.amplitude * m.motion.omega) for m in scene.moving_spheres]
+        self.mover_speeds = [m.motion.max_speed for m in scene.moving_spheres]
         self._center: Vec3 | None = None
+        # Neighbours: (x, y, radius, half height) per tree, (x, y, z, radius) per sphere.
         self.cylinders: list[tuple[float, float, float, float]] = []
         self.spheres: list[tuple[float, float, float, float]] = []
         self.mover_ids: list[int] = []
@@ -576,13 +517,13 @@ class FieldEvaluator:
             idx = np.flatnonzero(gap < limit)
             self.cylinders = [
                 (float(self._cyl_xy[i, 0]), float(self._cyl_xy[i, 1]),
-                 float(self._cyl_r[i]), float(self._cyl_h[i]))
+                 float(self._cyl_r[i]), 0.5 * float(self._cyl_h[i]))
                 for i in idx
             ]
         self.spheres = []
         if len(self._sph_r):
             p = np.array([x, y, z])
-            gap = np.linalg.norm(self._sph_c - p, axis=1) - self._sph_r
+            gap = sphere_distance(p, self._sph_c, self._sph_r)
             idx = np.flatnonzero(gap < limit)
             self.spheres = [
                 (float(self._sph_c[i, 0]), float(self._sph_c[i, 1]), float(self._sph_c[i, 2]),
@@ -592,7 +533,7 @@ class FieldEvaluator:
         self.mover_ids = []
         if self._movers:
             p = np.array([x, y, z])
-            gap = np.linalg.norm(self._mov_c - p, axis=1) - self._mov_reach
+            gap = sphere_distance(p, self._mov_c, self._mov_reach)
             self.mover_ids = [int(i) for i in np.flatnonzero(gap < limit)]
         self._center = (x, y, z)
         self.rebuilds += 1
@@ -611,17 +552,14 @@ class FieldEvaluator:
 
     def mover_center(self, i: int, t: float) -> Vec3:
         """Centre of moving sphere ``i`` at time ``t`` [s]."""
-        cx, cy, cz, _, ux, uy, uz, amp, omega, phase = self._movers[i]
-        s = amp * math.sin(omega * t + phase)
-        return cx + s * ux, cy + s * uy, cz + s * uz
+        cx, cy, cz, _, motion = self._movers[i]
+        ox, oy, oz = motion.offset_scalar(t)
+        return cx + ox, cy + oy, cz + oz
 
     def mover_clearance(self, i: int, x: float, y: float, z: float, t: float) -> float:
         """Clearance [m] of ``(x, y, z)`` to moving sphere ``i`` at time ``t``."""
         cx, cy, cz = self.mover_center(i, t)
-        dx = x - cx
-        dy = y - cy
-        dz = z - cz
-        return math.sqrt(dx * dx + dy * dy + dz * dz) - self._movers[i][3] - self.uav_radius
+        return sphere_distance_scalar(x - cx, y - cy, z - cz, self._movers[i][3]) - self.uav_radius
 
     def evaluate(self, x: float, y: float, z: float, t: float) -> Evaluation:
         """Attractive and repulsive potentials and forces at ``(x, y, z)``, time ``t``."""
@@ -634,8 +572,8 @@ class FieldEvaluator:
         s_u = 0.0
         sgx = sgy = sgz = 0.0
         static_min = self.exact_below
-        for cx, cy, rr, hh in self.cylinders:
-            d, gx, gy, gz = cylinder_distance_scalar(x, y, z, cx, cy, rr, hh)
+        for cx, cy, rr, half in self.cylinders:
+            d, gx, gy, gz = cylinder_distance_gradient_scalar(x - cx, y - cy, z, rr, half)
             rho = d - r_uav
             if rho < static_min:
                 static_min = rho
@@ -646,7 +584,7 @@ class FieldEvaluator:
                 sgy += du * gy
                 sgz += du * gz
         for cx, cy, cz, rr in self.spheres:
-            d, gx, gy, gz = sphere_distance_scalar(x, y, z, cx, cy, cz, rr)
+            d, gx, gy, gz = sphere_distance_gradient_scalar(x - cx, y - cy, z - cz, rr)
             rho = d - r_uav
             if rho < static_min:
                 static_min = rho
@@ -659,7 +597,9 @@ class FieldEvaluator:
         mover_min = self.exact_below
         for i in self.mover_ids:
             cx, cy, cz = self.mover_center(i, t)
-            d, gx, gy, gz = sphere_distance_scalar(x, y, z, cx, cy, cz, self._movers[i][3])
+            d, gx, gy, gz = sphere_distance_gradient_scalar(
+                x - cx, y - cy, z - cz, self._movers[i][3]
+            )
             rho = d - r_uav
             if rho < mover_min:
                 mover_min = rho

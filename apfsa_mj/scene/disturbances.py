@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from apfsa_mj.config import require
+from apfsa_mj.scene.vector import Vec3
 from controllers.vehicle import (
     FLAT_STATE_SIZE,
     STATE_BODY_RATES,
@@ -68,8 +69,6 @@ __all__ = [
     "WindConfig",
 ]
 
-Vec3 = tuple[float, float, float]
-
 # Indices of the flat state's elements (the slices of controllers.vehicle), for the
 # element-wise additions of DisturbanceGenerator.measure.
 _STATE_INDEX = range(FLAT_STATE_SIZE)
@@ -77,7 +76,6 @@ _PX, _PY, _PZ = _STATE_INDEX[STATE_POSITION]
 _QW, _QX, _QY, _QZ = _STATE_INDEX[STATE_QUATERNION]
 _VX, _VY, _VZ = _STATE_INDEX[STATE_VELOCITY]
 _WX, _WY, _WZ = _STATE_INDEX[STATE_BODY_RATES]
-
 
 def _finite(value: float) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(
