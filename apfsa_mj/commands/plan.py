@@ -52,7 +52,7 @@ def _plan(args: argparse.Namespace) -> int:
     except ImportError as err:  # an optional backend (e.g. OMPL) is missing
         raise ConfigError(f"planner {args.planner!r} is unavailable: {err}") from None
     result = planner.plan(seed=args.seed)
-    params = getattr(planner, "params", None)
+    params = planner.params
     document = result.to_json_dict()
     document["scene"] = scene.name
     if dataclasses.is_dataclass(params) and not isinstance(params, type):

@@ -13,12 +13,22 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from apfsa_mj.config import apply_overrides
+from apfsa_mj.config import apply_overrides, require
 from apfsa_mj.exceptions import UnknownNameError
-from apfsa_mj.planners.base import Planner, PlanResult
+from apfsa_mj.planners.base import Planner, PlanResult, ReactivePlanner
 from apfsa_mj.scene import Scene
 
-__all__ = ["PLANNERS", "PlanResult", "Planner", "PlannerSpec", "make_planner", "planner_names"]
+__all__ = [
+    "PLANNERS",
+    "PlanResult",
+    "Planner",
+    "PlannerSpec",
+    "ReactivePlanner",
+    "make_planner",
+    "make_reactive_planner",
+    "planner_names",
+    "require_reactive",
+]
 
 
 @dataclass(frozen=True)
@@ -159,4 +169,39 @@ def make_planner(
     planner_class, _ = get_spec(name).load()
     params = resolve_params(name, scene, overrides)
     planner: Planner = planner_class(scene, params)
+    return planner
+
+
+def require_reactive(name: str) -> PlannerSpec:
+    """The :class:`PlannerSpec` of ``name``, a planner that can guide online.
+
+    Raises:
+        UnknownNameError: For an unknown planner.
+        ConfigError: For a planner not registered as ``reactive``.
+    """
+    spec = get_spec(name)
+    require(
+        spec.reactive,
+        f"planner {name!r} cannot guide online; use mode 'track' (--mode track) to fly its path",
+    )
+    return spec
+
+
+def make_reactive_planner(
+    name: str, scene: Scene, overrides: Mapping[str, Any] | None = None
+) -> ReactivePlanner:
+    """Build planner ``name`` for ``scene`` as online guidance (its ``stepper(seed)``).
+
+    Parameters come as in :func:`make_planner`.
+
+    Raises:
+        UnknownNameError: For an unknown planner.
+        ConfigError: For a planner that cannot guide online (:func:`require_reactive`),
+            an unknown parameter or a bad value.
+        TypeError: For a planner registered as ``reactive`` that has no ``stepper``.
+    """
+    require_reactive(name)
+    planner = make_planner(name, scene, overrides)
+    if not isinstance(planner, ReactivePlanner):
+        raise TypeError(f"planner {name!r} is registered as reactive but has no stepper")
     return planner

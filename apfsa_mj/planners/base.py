@@ -1,24 +1,55 @@
-"""The one planner interface and the one result type every planner returns."""
+"""The planner interfaces and the one result type every planner returns.
+
+:class:`Planner` is what every planner is (``plan(seed)``); :class:`ReactivePlanner` is a
+planner that can also guide a flight online, one :class:`Stepper` step at a time. The
+reasons a plan ends with (``REACHED``, ``STUCK``, ...) are defined, with the flight's end
+reasons, in :mod:`apfsa_mj.outcomes`.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from apfsa_mj.geometry import path_length
+from apfsa_mj.outcomes import (
+    BLOCKED,
+    ENERGY_EXCEEDED,
+    NO_PATH,
+    REACHED,
+    STEP_BUDGET,
+    STUCK,
+    TEMPERATURE_EXHAUSTED,
+    TIME_BUDGET,
+)
 from apfsa_mj.scene import Scene
 
-# Reasons shared by the planners (free text is allowed for anything else).
-REACHED = "reached goal"
-STUCK = "stuck in local minimum"
-ENERGY_EXCEEDED = "energy budget exceeded"
-STEP_BUDGET = "step budget exhausted"
-TEMPERATURE_EXHAUSTED = "SA temperature exhausted"
-NO_PATH = "no path found"
-TIME_BUDGET = "time budget exhausted"
-BLOCKED = "next step would collide"
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+    from apfsa_mj.planners.potential import StepOutput
+
+# The planners take their reasons from here (re-exported from apfsa_mj.outcomes).
+__all__ = [
+    "BLOCKED",
+    "ENERGY_EXCEEDED",
+    "NO_PATH",
+    "REACHED",
+    "STEP_BUDGET",
+    "STUCK",
+    "TEMPERATURE_EXHAUSTED",
+    "TIME_BUDGET",
+    "PlanResult",
+    "Planner",
+    "ReactivePlanner",
+    "StepDiagnostics",
+    "Stepper",
+    "path_energy",
+    "static_plan_result",
+    "timed_path",
+]
 
 
 @dataclass(frozen=True)
@@ -104,8 +135,40 @@ class Planner(Protocol):
 
     name: ClassVar[str]
 
+    @property
+    def params(self) -> DataclassInstance:
+        """The planner's parameters (a frozen dataclass)."""
+        ...
+
     def plan(self, seed: int = 0) -> PlanResult:
         """Plan from the scene's start to its goal; the same seed gives the same path."""
+        ...
+
+
+class Stepper(Protocol):
+    """A reactive planner running online: one step from wherever the UAV is now.
+
+    Attributes:
+        escapes: Simulated-annealing escapes started so far (0 without SA).
+    """
+
+    escapes: int
+
+    def step(self, position: np.ndarray, t: float) -> StepOutput:
+        """The next step from ``position`` [m] at time ``t`` [s] (moving spheres at ``t``)."""
+        ...
+
+
+@runtime_checkable
+class ReactivePlanner(Planner, Protocol):
+    """A planner that can also guide a flight online (``--mode guide``: APF, APF-SA, ...).
+
+    ``plan(seed)`` steps a :meth:`stepper` from the scene's start to the end; the flight
+    calls the stepper itself from the UAV's measured position at each guidance tick.
+    """
+
+    def stepper(self, seed: int = 0) -> Stepper:
+        """A fresh stepper with its own random generator, seeded by ``seed``."""
         ...
 
 

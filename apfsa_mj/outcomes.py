@@ -1,0 +1,70 @@
+"""Why a plan or a flight ended: the one set of end reasons of apfsa-mj.
+
+The texts are part of the output formats: a planner's reason is ``plan.json``'s
+``reason`` (and ``metrics.json``'s ``plan_reason``), a flight's is ``metrics.json``'s
+``end_reason``. Planners (:mod:`apfsa_mj.planners`) and the flight loop
+(:mod:`apfsa_mj.flight.loop`) both take them from here, so that "reached goal" and
+"energy budget exceeded" mean the same thing in both.
+
+=============================  ==========================================================
+constant                       the plan or flight ended because ...
+=============================  ==========================================================
+:data:`REACHED`                it reached the goal (a flight: within the goal tolerance
+                               and slower than the goal speed)
+:data:`ENERGY_EXCEEDED`        the energy of eq. (5) would pass (plan) or passed
+                               (flight) the budget ``W_max``
+:data:`STUCK`                  a potential-field planner sat in a local minimum
+:data:`BLOCKED`                a potential-field planner's next step would collide
+:data:`STEP_BUDGET`            a potential-field planner used up its step budget
+:data:`TEMPERATURE_EXHAUSTED`  the SA escape cooled below its final temperature
+:data:`NO_PATH`                a search planner (A*, OMPL) found no path
+:data:`TIME_BUDGET`            a search planner ran out of its time budget
+:data:`COLLISION`              a contact sensor fired (tree, ground or moving sphere)
+:data:`NO_FLY`                 a distance sensor to a no-fly sphere went negative
+:data:`LEFT_BOUNDS`            the UAV's centre left the scene's bounds
+:data:`TIME_LIMIT`             simulated time passed the flight's time limit
+:data:`DIVERGED`               the physics diverged (a MuJoCo warning, a non-finite
+                               state or motor command)
+:data:`INTERRUPTED`            the caller asked the flight to stop (Ctrl-C, SIGTERM)
+:func:`planner_stopped`        the online planner stopped a guided flight
+                               (``"planner: <its reason>"``)
+:func:`no_plan`                a tracked flight had no path to track
+                               (``"no plan: <the planner's reason>"``)
+=============================  ==========================================================
+
+Planners may also give free text for anything else.
+"""
+
+from __future__ import annotations
+
+# Plans and flights.
+REACHED = "reached goal"
+ENERGY_EXCEEDED = "energy budget exceeded"
+
+# Plans (potential-field planners).
+STUCK = "stuck in local minimum"
+BLOCKED = "next step would collide"
+STEP_BUDGET = "step budget exhausted"
+TEMPERATURE_EXHAUSTED = "SA temperature exhausted"
+
+# Plans (search planners).
+NO_PATH = "no path found"
+TIME_BUDGET = "time budget exhausted"
+
+# Flights.
+COLLISION = "collision"
+NO_FLY = "no-fly violation"
+LEFT_BOUNDS = "left bounds"
+TIME_LIMIT = "time limit"
+DIVERGED = "simulation diverged"
+INTERRUPTED = "interrupted"
+
+
+def planner_stopped(status: str) -> str:
+    """The end reason of a guided flight whose online planner stopped with ``status``."""
+    return f"planner: {status}"
+
+
+def no_plan(reason: str) -> str:
+    """The end reason of a tracked flight whose planner found no path (``reason``)."""
+    return f"no plan: {reason}"
