@@ -1,11 +1,12 @@
 """Speed of the whole closed loop and of the offscreen video, on one core.
 
 1. Real-time factor of physics + PD + online APF-SA guidance (no rendering, no files):
-   ``apfsa_mj.flight.runner.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` on the
+   ``apfsa_mj.run.fly.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` on the
    120-tree forests and the paper's complex scenario; the figure is simulated flight
    time over the wall time of the control loop (``metrics["real_time_factor"]``).
-2. Rendering speed of ``apfsa_mj.outputs.video.render_video`` at 640x480 per camera, for the
-   chase camera alone and for the default side-by-side layout (two renders a frame).
+2. Rendering speed of the video (``apfsa_mj.sim.rendering.flight_frames`` encoded by
+   ``apfsa_mj.outputs.video.write_video``) at 640x480 per camera, for the chase camera
+   alone and for the default side-by-side layout (two renders a frame).
 3. The default ``apfsa-mj fly`` (demo scene, video included), end to end, in a
    subprocess.
 
@@ -27,9 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from apfsa_mj.flight.runner import FlightConfig, fly
-from apfsa_mj.outputs.video import VideoConfig, frame_indices, render_video
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.outputs.video import write_video
+from apfsa_mj.run.fly import fly
 from apfsa_mj.scenarios import get_scene
+from apfsa_mj.sim.rendering import VideoConfig, flight_frames, frame_indices
 from apfsa_mj.sim.simulation import Simulation
 
 
@@ -47,7 +50,7 @@ def loop_speed(names: list[str]) -> None:
     print(f"{'scene':<16} {'reached':>7} {'sim s':>7} {'loop wall s':>11} {'RTF':>7}")
     rtfs = []
     for name in names:
-        m = fly(get_scene(name), "apfsa", config=FlightConfig(mode="guide"), video=False).metrics
+        m = fly(get_scene(name), "apfsa", config=FlightConfig(mode="guide")).metrics
         rtfs.append(m["real_time_factor"])
         print(f"{name:<16} {m['reached']!s:>7} {m['sim_time_s']:7.1f} "
               f"{m['loop_wall_time_s']:11.3f} {m['real_time_factor']:7.0f}")
@@ -56,19 +59,19 @@ def loop_speed(names: list[str]) -> None:
 
 def render_speed() -> None:
     scene = get_scene("forest:0")
-    result = fly(scene, "apfsa", config=FlightConfig(mode="guide"), video=False)
+    result = fly(scene, "apfsa", config=FlightConfig(mode="guide"))
     sim = Simulation.from_scene(scene)
     print("video rendering (120-tree forest:0, 640x480 per camera, offsamples=0, shadowsize=0)")
     with tempfile.TemporaryDirectory() as tmp:
         for layout in ("chase", "overview", "side-by-side"):
             cfg = VideoConfig(layout=layout)
-            t0 = time.perf_counter()
-            path = render_video(sim.model, result.log, Path(tmp) / f"{layout}.mp4", cfg,
-                                mover_mocap_ids=sim.mover_mocap_ids,
-                                planned_path=result.plan.waypoints)
-            wall = time.perf_counter() - t0
             frames = [len(frame_indices(result.log.t, cfg.fps))]
-            del path
+            t0 = time.perf_counter()
+            replay = flight_frames(sim.model, result.log, cfg, sim.mover_mocap_ids,
+                                   result.plan.waypoints)
+            write_video(replay, Path(tmp) / f"{layout}.mp4", shape=cfg.frame_size, fps=cfg.fps,
+                        total=frames[0])
+            wall = time.perf_counter() - t0
             size = f"{cfg.frame_size[1]}x{cfg.frame_size[0]}"
             print(f"{layout:<13} {size:>9}: {frames[0]} frames in {wall:5.1f} s = "
                   f"{frames[0] / wall:5.1f} frames/s (encoding included)")

@@ -1,6 +1,6 @@
 """Real-time factor of the closed loop with and without disturbances, on one core.
 
-``apfsa_mj.flight.runner.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` (physics
+``apfsa_mj.run.fly.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` (physics
 200 Hz, PD 100 Hz, APF-SA guidance 25 Hz, no rendering, no files) on each scene, first
 nominal, then with each disturbance alone and with all of them together. The figure is
 simulated flight time over the wall time of the control loop
@@ -19,7 +19,8 @@ import os
 
 import numpy as np
 
-from apfsa_mj.flight.runner import FlightConfig, fly
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.run.fly import fly
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 
@@ -62,7 +63,7 @@ def main() -> None:
         rtfs, reached = [], 0
         for name in names:
             scene = dataclasses.replace(get_scene(name), disturbances=disturbances)
-            m = fly(scene, "apfsa", config=FlightConfig(mode="guide"), video=False).metrics
+            m = fly(scene, "apfsa", config=FlightConfig(mode="guide")).metrics
             rtfs.append(m["real_time_factor"])
             reached += bool(m["reached"])
         per_scene = " ".join(f"{r:5.0f}" for r in rtfs)

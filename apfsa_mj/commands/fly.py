@@ -38,7 +38,8 @@ from apfsa_mj.planners import get_spec, planner_names
 from apfsa_mj.scenarios import resolve_scene
 
 if TYPE_CHECKING:
-    from apfsa_mj.flight.runner import FlightConfig, Progress
+    from apfsa_mj.flight.config import FlightConfig
+    from apfsa_mj.flight.result import Progress
     from apfsa_mj.scene import Scene
 
 DEFAULT_SCENARIO = "demo"
@@ -51,7 +52,7 @@ def _slug(text: str) -> str:
 
 def _flight_config(args: argparse.Namespace, scene: Scene) -> FlightConfig:
     """FlightConfig(), then the scene's "flight" section, then the flags."""
-    from apfsa_mj.flight.runner import FlightConfig, scene_flight_config
+    from apfsa_mj.flight.config import FlightConfig, scene_flight_config
 
     overrides: dict[str, object] = {"mode": args.mode}
     for name in ("control_rate_hz", "guidance_rate_hz", "time_limit_s", "timestep"):
@@ -100,8 +101,10 @@ def prepare_output_dir(out: Path, option: str = "--out") -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from apfsa_mj.flight.runner import check_mode, fly
-    from apfsa_mj.outputs.video import VideoConfig
+    from apfsa_mj.flight.config import check_mode
+    from apfsa_mj.run.fly import fly
+    from apfsa_mj.run.options import OutputOptions, RunHooks
+    from apfsa_mj.sim.rendering import VideoConfig
 
     if args.scene is not None and args.scenario is not None:
         raise ConfigError("give a scene file or --scenario NAME, not both")
@@ -150,12 +153,10 @@ def _run(args: argparse.Namespace) -> int:
             seed=args.seed,
             config=config,
             overrides=overrides,
-            out_dir=out,
-            video=not args.no_video,
-            video_config=video_config,
-            progress=flight_progress,
-            stop_requests=stop,
-            video_progress=video_progress,
+            outputs=OutputOptions(out, video=not args.no_video, video_config=video_config),
+            hooks=RunHooks(
+                progress=flight_progress, stop_requests=stop, video_progress=video_progress
+            ),
         )
     line.close()
     m = result.metrics

@@ -453,7 +453,7 @@ def config_hash(scene: Scene, planner: str, params: Any, fly: str | None) -> str
 def flight_available() -> bool:
     """Whether the closed-loop runner (``apfsa_mj.flight.runner.fly``) can be imported."""
     try:
-        import apfsa_mj.flight.runner as runner  # type: ignore[import-not-found,unused-ignore]
+        import apfsa_mj.run.fly as runner  # type: ignore[import-not-found,unused-ignore]
     except ImportError:
         return False
     return callable(getattr(runner, "fly", None))
@@ -668,7 +668,8 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
         The :class:`FlightOutcome`, or None when there is nothing to fly.
 
     """
-    from apfsa_mj.flight.runner import FlightConfig, fly
+    from apfsa_mj.flight.config import FlightConfig
+    from apfsa_mj.run.fly import fly
 
     mode = "guide" if task.fly_mode == "auto" and get_spec(task.planner).reactive else "track"
     if mode == "track" and not result.success:
@@ -680,8 +681,6 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
         config=FlightConfig(mode=mode),
         overrides=task.overrides,
         plan=result,
-        out_dir=None,
-        video=False,
     )
     m = flight.metrics
     clearances = [float(v) for v in m["min_clearance_m"].values() if v is not None]

@@ -11,7 +11,7 @@ Two guidance laws share one interface, :class:`Guidance`:
 Both command a reference ``(p_r, v_r, psi_r)`` at each tick: the velocity ``v_r`` along
 the planned direction at the planned speed, the position ``p_r`` where the UAV is (field
 guidance) or its projection on the path (tracking), and the heading of ``v_r``. Between
-ticks the runner advances ``p_r`` by ``v_r`` so the position loop does not hold the UAV
+ticks the flight loop advances ``p_r`` by ``v_r`` so the position loop does not hold the UAV
 back. Within ``final_approach_m`` of the goal both switch to holding the goal, which the
 PD settles onto.
 """
@@ -27,8 +27,8 @@ import numpy as np
 from apfsa_mj.config import require
 from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.geometry import free_distance, static_clearance
-from apfsa_mj.planners.base import REACHED
-from apfsa_mj.planners.potential import StepOutput
+from apfsa_mj.outcomes import REACHED
+from apfsa_mj.planners.base import Stepper
 from apfsa_mj.scene import Scene
 
 
@@ -123,17 +123,17 @@ class GuidanceOutput:
 
 
 class Guidance(Protocol):
-    """Turns the measured state into a reference, once per guidance tick."""
+    """Turns the measured state into a reference, once per guidance tick.
+
+    Attributes:
+        escapes: Simulated-annealing escapes the guidance started (0 without SA).
+    """
+
+    escapes: int
 
     def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
         """Reference for the UAV at ``position`` [m] moving at ``velocity`` [m/s] at ``t`` [s]."""
         ...
-
-
-class _Stepper(Protocol):
-    escapes: int
-
-    def step(self, position: np.ndarray, t: float) -> StepOutput: ...
 
 
 class HeadingFilter:
@@ -175,7 +175,8 @@ class FieldGuidance:
     catch up); the speed cap uses the static obstacles and bounds of ``scene``.
 
     Args:
-        stepper: ``planner.stepper(seed)`` of a potential-field planner: its
+        stepper: ``planner.stepper(seed)`` of a reactive planner
+            (:class:`~apfsa_mj.planners.base.ReactivePlanner`): its
             ``step(position, t)`` returns a step with ``waypoint``, ``direction``,
             ``speed``, the three forces, ``temperature``, ``escape`` and ``status``.
         scene: The scene the stepper plans in (for the static clearance).
@@ -185,7 +186,7 @@ class FieldGuidance:
 
     def __init__(
         self,
-        stepper: _Stepper,
+        stepper: Stepper,
         scene: Scene,
         config: GuidanceConfig | None = None,
         yaw: float = 0.0,
@@ -293,6 +294,7 @@ class TrackGuidance:
         self.tracker = tracker
         self.goal = np.asarray(goal, dtype=float)
         self.config = config or GuidanceConfig()
+        self.escapes = 0  # a tracked path has no SA escapes
 
     def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
         """Tracking reference for the UAV at ``position``."""

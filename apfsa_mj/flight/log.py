@@ -1,6 +1,6 @@
 """What a closed-loop flight records: one row per control step, one per guidance tick.
 
-The runner appends rows while it flies; :meth:`FlightRecorder.finish` turns them into a
+The flight loop appends rows while it flies; :meth:`FlightRecorder.finish` turns them into a
 :class:`FlightLog` of numpy arrays that the metrics, the CSV writer, the Rerun recording
 and the video replay all read. Nothing here imports MuJoCo.
 """

@@ -14,8 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.log import FlightLog
 from apfsa_mj.geometry import cylinder_distance, sphere_distance
+from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import resolve_params
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene
@@ -68,7 +70,7 @@ def flight_metrics(
     plan: PlanResult,
     planner: str,
     seed: int,
-    config: Any,
+    config: FlightConfig,
     end_reason: str | None,
     counts: Any,
     rotor_power_w: np.ndarray,
@@ -87,7 +89,7 @@ def flight_metrics(
         plan: The planner's offline result.
         planner: Planner name.
         seed: Seed of the run.
-        config: The :class:`~apfsa_mj.flight.runner.FlightConfig`.
+        config: The flight's settings.
         end_reason: Why the run ended.
         counts: The simulation's :class:`~apfsa_mj.sim.simulation.ViolationCounts`.
         rotor_power_w: Estimated rotor power per control row [W].
@@ -114,7 +116,7 @@ def flight_metrics(
     collided = bool(counts.collision_events > 0)
     params = resolve_params(planner, scene, overrides)
     return {
-        "reached": end_reason == "reached goal",
+        "reached": end_reason == REACHED,
         "end_reason": end_reason,
         "collided": collided,
         "contacts": {

@@ -11,21 +11,22 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from apfsa_mj.flight.metrics import clearance_series
+from apfsa_mj.flight.result import FlightResult
 from apfsa_mj.io import atomic_write_text
 from apfsa_mj.outputs.recording import write_recording
-from apfsa_mj.outputs.video import VideoConfig
+from apfsa_mj.outputs.video import write_video
 from apfsa_mj.scene import Scene
-
-if TYPE_CHECKING:
-    from apfsa_mj.flight.runner import FlightResult
+from apfsa_mj.sim.rendering import VideoConfig, flight_frames, frame_indices
+from apfsa_mj.sim.simulation import Simulation
 
 
 def _json_default(value: Any) -> Any:
@@ -64,7 +65,7 @@ def time_series(scene: Scene, result: FlightResult) -> dict[str, tuple[np.ndarra
 def write_outputs(
     result: FlightResult,
     scene: Scene,
-    sim: Any,
+    sim: Simulation,
     out_dir: Path,
     *,
     video: bool = True,
@@ -74,8 +75,17 @@ def write_outputs(
 ) -> None:
     """Write every file of the run into ``out_dir`` and fill ``result.files``.
 
-    When ``stop_requests()`` grows while the video renders, the video is closed with the
-    frames rendered so far; ``metrics.json`` says so in ``video_note``.
+    Args:
+        result: The flight (its ``metrics`` get ``files`` and ``video_note``).
+        scene: The scene flown.
+        sim: The simulation it was flown in (its model renders the video).
+        out_dir: The run folder (created with its parents).
+        video: Render ``video.mp4``.
+        video_config: Video settings.
+        video_progress: Called as ``(frames done, frames total)`` while rendering.
+        stop_requests: Returns how many times the user asked to stop. When it grows
+            while the video renders, the video is closed with the frames rendered so
+            far; ``metrics.json`` says so in ``video_note``.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     files = result.files
@@ -95,8 +105,7 @@ def write_outputs(
     )
     video_note: str | None = None
     if video:
-        from apfsa_mj.outputs.video import render_video
-
+        cfg = video_config or VideoConfig()
         frames = [0, 0]
         requests_before = stop_requests() if stop_requests is not None else 0
 
@@ -108,16 +117,19 @@ def write_outputs(
             if video_progress is not None:
                 video_progress(done, total)
 
-        files["video"] = render_video(
-            sim.model,
-            result.log,
-            out_dir / "video.mp4",
-            config=video_config,
-            mover_mocap_ids=sim.mover_mocap_ids,
-            planned_path=result.plan.waypoints,
-            progress=count,
-            should_stop=stop_video,
+        replay = flight_frames(
+            sim.model, result.log, cfg, sim.mover_mocap_ids, result.plan.waypoints
         )
+        with contextlib.closing(replay):
+            files["video"] = write_video(
+                replay,
+                out_dir / "video.mp4",
+                shape=cfg.frame_size,
+                fps=cfg.fps,
+                total=len(frame_indices(result.log.t, cfg.fps)),
+                progress=count,
+                should_stop=stop_video,
+            )
         if frames[0] < frames[1]:
             video_note = f"video stopped early: {frames[0]} of {frames[1]} frames"
     result.out_dir = out_dir

@@ -1,25 +1,52 @@
-"""Offscreen stills of a scene's MuJoCo world (``mujoco.Renderer``, EGL by default).
+"""Offscreen images of a scene's MuJoCo world (``mujoco.Renderer``, EGL by default).
 
-The UAV is shown hovering at the scene's start and every mover at its position at
-``t = 0``. MuJoCo is imported through :mod:`apfsa_mj.sim._mujoco`, which selects EGL unless
+* :func:`render_still`: one still, the UAV hovering at the scene's start and every mover
+  at its position at ``t = 0``;
+* :func:`flight_frames`: the frames of a flight's video, replayed from its log (``qpos``
+  and mover positions, sampled at the video's frame rate), with the planned and flown
+  paths drawn into the overview camera. Rendering after the flight keeps the control
+  loop from waiting for the renderer, and an interrupted flight can still be rendered;
+  :mod:`apfsa_mj.outputs.video` encodes the frames.
+
+MuJoCo is imported through :mod:`apfsa_mj.sim._mujoco`, which selects EGL unless
 ``MUJOCO_GL`` is already set.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
+from collections.abc import Generator, Sequence
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from apfsa_mj import constants
+from apfsa_mj.config import require
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim._mujoco import mujoco
 from apfsa_mj.sim.world import WorldConfig, build_world
 
-__all__ = ["CAMERAS", "render_still"]
+__all__ = [
+    "CAMERAS",
+    "CAMERA_LAYOUTS",
+    "FLOWN_PATH_RGBA",
+    "PLANNED_PATH_RGBA",
+    "ReplayLog",
+    "VideoConfig",
+    "flight_frames",
+    "frame_indices",
+    "render_still",
+]
 
 CAMERAS = (constants.OVERVIEW_CAMERA, constants.CHASE_CAMERA)
+CAMERA_LAYOUTS = ("side-by-side", "chase", "overview")
+
+# Colours of the paths drawn into the overview camera (RGBA in [0, 1]).
+PLANNED_PATH_RGBA = (1.0, 0.8, 0.0, 0.8)  # yellow, translucent
+FLOWN_PATH_RGBA = (0.1, 0.45, 1.0, 1.0)  # blue; also the UAV marker
 
 
 def render_still(
@@ -77,3 +104,185 @@ def render_still(
     finally:
         renderer.close()
     return image
+
+
+@dataclass(frozen=True)
+class VideoConfig:
+    """How the video of a flight is rendered.
+
+    Attributes:
+        width: Width of one camera view [px] (>= 640 for the default 640x480).
+        height: Height of one camera view [px].
+        fps: Frames per second of the video [1/s]; frames are sampled from the log at
+            this rate of simulation time, so the video plays in real time.
+        layout: ``"side-by-side"`` (chase camera left, overview right), ``"chase"`` or
+            ``"overview"``.
+        path_px: Width of the flown path drawn in the overview [px] (the planned path
+            is drawn thinner, translucent).
+        marker_radius: Radius of the UAV marker drawn in the overview [m].
+        max_path_points: Each drawn path is decimated to at most this many points.
+    """
+
+    width: int = 640
+    height: int = 480
+    fps: int = 25
+    layout: str = "side-by-side"
+    path_px: float = 5.0
+    marker_radius: float = 2.0
+    max_path_points: int = 80
+
+    def __post_init__(self) -> None:
+        require(self.width >= 16 and self.height >= 16, "video: width and height must be >= 16")
+        require(1 <= self.fps <= 240, "video: fps must be in [1, 240]")
+        require(self.layout in CAMERA_LAYOUTS, f"video: layout must be one of {CAMERA_LAYOUTS}")
+        require(self.path_px > 0, "video: path_px must be > 0")
+        require(self.max_path_points >= 2, "video: max_path_points must be >= 2")
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        """Camera names (see :mod:`apfsa_mj.constants`) in the order they are tiled."""
+        if self.layout == "side-by-side":
+            return (constants.CHASE_CAMERA, constants.OVERVIEW_CAMERA)
+        return (constants.CHASE_CAMERA,) if self.layout == "chase" else (constants.OVERVIEW_CAMERA,)
+
+    @property
+    def frame_size(self) -> tuple[int, int]:
+        """``(height, width)`` of a video frame [px]."""
+        return self.height, self.width * len(self.cameras)
+
+
+class ReplayLog(Protocol):
+    """What :func:`flight_frames` reads of a flight log (a :class:`~apfsa_mj.flight.log.FlightLog`).
+
+    ``N`` control steps, ``K`` moving spheres.
+    """
+
+    @property
+    def t(self) -> np.ndarray:
+        """Simulation time of each row [s], shape (N,)."""
+        ...
+
+    @property
+    def position(self) -> np.ndarray:
+        """UAV position [m], shape (N, 3)."""
+        ...
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """MuJoCo ``qpos`` of each row, shape (N, nq)."""
+        ...
+
+    @property
+    def mover_positions(self) -> np.ndarray:
+        """Mover centres [m], shape (N, K, 3)."""
+        ...
+
+
+def frame_indices(t: np.ndarray, fps: int) -> np.ndarray:
+    """Indices of the log rows shown at ``0, 1/fps, 2/fps, ...`` seconds of sim time."""
+    if len(t) == 0:
+        return np.zeros(0, dtype=int)
+    times = np.arange(t[0], t[-1] + 1e-9, 1.0 / fps)
+    return np.clip(np.searchsorted(t, times - 1e-9), 0, len(t) - 1)
+
+
+def _decimate(points: np.ndarray, max_points: int) -> np.ndarray:
+    """At most ``max_points`` of a polyline, first and last kept."""
+    if len(points) <= max_points:
+        return points
+    idx = np.unique(np.linspace(0, len(points) - 1, max_points).round().astype(int))
+    return points[idx]
+
+
+def _add_polyline(scn: mujoco.MjvScene, points: np.ndarray, rgba: np.ndarray, width: float) -> None:
+    """Append a polyline to an ``mjvScene`` as line connectors ``width`` pixels wide.
+
+    Lines render about twice as fast as capsules on Mesa's software rasteriser.
+    """
+    for a, b in itertools.pairwise(points):
+        if scn.ngeom >= scn.maxgeom:
+            return
+        geom = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(
+            geom, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.zeros(9), rgba
+        )
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, width, a, b)
+        scn.ngeom += 1
+
+
+def _add_marker(
+    scn: mujoco.MjvScene, position: np.ndarray, rgba: np.ndarray, radius: float
+) -> None:
+    """Append a sphere marker to an ``mjvScene`` (if there is room)."""
+    if scn.ngeom < scn.maxgeom:
+        mujoco.mjv_initGeom(
+            scn.geoms[scn.ngeom],
+            mujoco.mjtGeom.mjGEOM_SPHERE,
+            np.array([radius, 0.0, 0.0]),
+            np.asarray(position, dtype=float),
+            np.eye(3).ravel(),
+            rgba,
+        )
+        scn.ngeom += 1
+
+
+def flight_frames(
+    model: mujoco.MjModel,
+    log: ReplayLog,
+    config: VideoConfig | None = None,
+    mover_mocap_ids: Sequence[int] = (),
+    planned_path: np.ndarray | None = None,
+) -> Generator[np.ndarray, None, None]:
+    """Render the frames of ``log``'s video with ``model``'s cameras.
+
+    One frame per row of :func:`frame_indices` (``len(frame_indices(log.t, config.fps))``
+    frames): the row's ``qpos`` and mover positions are set, ``mj_forward`` run, and
+    each camera of the layout rendered and tiled left to right. The overview camera
+    also shows the planned path (yellow, translucent), the path flown so far (blue) and
+    a marker at the UAV (blue); the chase camera flies on the path and shows neither.
+
+    The renderer is made on the first frame and closed when the iterator is exhausted
+    or closed.
+
+    Args:
+        model: The ``mujoco.MjModel`` the flight ran in (its offscreen buffer at least
+            ``config.width`` x ``config.height``).
+        log: The flight (a :class:`~apfsa_mj.flight.log.FlightLog`).
+        config: Video settings.
+        mover_mocap_ids: Mocap index of each moving sphere, in scene order.
+        planned_path: Planned waypoints (M, 3) [m].
+
+    Yields:
+        RGB frames, shape ``config.frame_size + (3,)``, ``uint8``.
+    """
+    cfg = config or VideoConfig()
+    data = mujoco.MjData(model)
+    rows = frame_indices(log.t, cfg.fps)
+    renderer = mujoco.Renderer(model, height=cfg.height, width=cfg.width)
+    planned = (
+        _decimate(np.asarray(planned_path, dtype=float), cfg.max_path_points)
+        if planned_path is not None and len(planned_path) > 1
+        else None
+    )
+    yellow = np.array(PLANNED_PATH_RGBA, dtype=np.float32)
+    blue = np.array(FLOWN_PATH_RGBA, dtype=np.float32)
+    try:
+        for row in rows:
+            data.qpos[:] = log.qpos[row]
+            for k, mocap in enumerate(mover_mocap_ids):
+                data.mocap_pos[mocap] = log.mover_positions[row, k]
+            mujoco.mj_forward(model, data)
+            tiles = []
+            flown = _decimate(log.position[: row + 1], cfg.max_path_points)
+            for camera in cfg.cameras:
+                renderer.update_scene(data, camera=camera)
+                if camera == constants.OVERVIEW_CAMERA:  # the chase camera flies on the path
+                    if planned is not None:
+                        _add_polyline(renderer.scene, planned, yellow, 0.6 * cfg.path_px)
+                    if len(flown) > 1:
+                        _add_polyline(renderer.scene, flown, blue, cfg.path_px)
+                    _add_marker(renderer.scene, log.position[row], blue, cfg.marker_radius)
+                tiles.append(renderer.render())
+            yield np.concatenate(tiles, axis=1)
+    finally:
+        renderer.close()

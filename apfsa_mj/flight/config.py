@@ -1,0 +1,137 @@
+"""The settings of a closed-loop flight, and where they come from.
+
+:class:`FlightConfig` is one frozen dataclass with units; a scene file's ``"flight"``
+section fills it in (:func:`scene_flight_config`), the CLI's flags after that.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from apfsa_mj.config import apply_overrides, require
+from apfsa_mj.flight.guidance import GuidanceConfig
+from apfsa_mj.flight.tracking import TrackerConfig
+from apfsa_mj.planners import get_spec, require_reactive
+from apfsa_mj.scene import Scene
+from controllers import PDGains
+
+MODES = ("guide", "track")
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """Settings of a closed-loop flight.
+
+    Attributes:
+        mode: ``"guide"`` (online potential-field guidance from the measured state;
+            APF and APF-SA only) or ``"track"`` (fly the planner's path).
+        timestep: Physics timestep [s].
+        control_rate_hz: Rate of the PD controller [Hz]; a multiple of it must divide
+            the physics rate.
+        guidance_rate_hz: Rate of the guidance [Hz]; must divide the control rate.
+        goal_tolerance_m: The goal is reached within this distance [m] ...
+        goal_speed_mps: ... and below this speed [m/s].
+        time_limit_s: Simulated-time limit [s]; 0 chooses
+            ``60 + 3 L / ((v_min + v_max) / 2)`` for the straight-line length ``L``.
+        rotor_radius_m: Rotor radius for the momentum-theory power estimate [m]; 0 reads
+            it from the model's propeller geom.
+        safety_margin_m: Clearance [m] that planning and guidance keep beyond the UAV's
+            bounding radius (they plan against obstacles inflated by ``uav_radius`` plus
+            this); ``metrics.json`` reports the clearance actually flown.
+        mover_horizon_s: Planning and guidance see each moving sphere inflated by the
+            distance it can travel in this time, ``A |w| tau`` [s]: the inflated sphere
+            holds the mover for the next ``tau`` seconds wherever its motion takes it.
+        ignore_movers: Plan and guide as if there were no moving spheres (they still fly
+            and collide in the simulation): an ablation that shows what reacting to them
+            is worth.
+        air_density: Air density for the power estimate [kg/m^3].
+        figure_of_merit: Rotor figure of merit for the power estimate (0, 1].
+        guidance: Guidance settings.
+        tracker: Path-tracking settings (``mode="track"``); its cruise speed is capped
+            at the scene's ``speed.max``.
+        gains: PD gains.
+    """
+
+    mode: str = "guide"
+    timestep: float = 0.005
+    control_rate_hz: float = 100.0
+    guidance_rate_hz: float = 25.0
+    goal_tolerance_m: float = 1.0
+    goal_speed_mps: float = 0.5
+    time_limit_s: float = 0.0
+    rotor_radius_m: float = 0.0
+    safety_margin_m: float = 0.3
+    mover_horizon_s: float = 1.0
+    ignore_movers: bool = False
+    air_density: float = 1.225
+    figure_of_merit: float = 0.6
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    gains: PDGains = field(default_factory=PDGains)
+
+    def __post_init__(self) -> None:
+        require(self.mode in MODES, f"mode: {self.mode!r} must be one of {', '.join(MODES)}")
+        require(0.0 < self.timestep <= 0.005, f"timestep: {self.timestep} must be in (0, 0.005] s")
+        require(self.control_rate_hz > 0, f"control_rate_hz: {self.control_rate_hz} must be > 0")
+        require(self.guidance_rate_hz > 0, f"guidance_rate_hz: {self.guidance_rate_hz} must be > 0")
+        ratio = 1.0 / (self.timestep * self.control_rate_hz)
+        require(
+            ratio >= 1.0 - 1e-9 and abs(ratio - round(ratio)) < 1e-6,
+            f"control_rate_hz: {self.control_rate_hz} must divide the physics rate "
+            f"{1.0 / self.timestep:g} Hz",
+        )
+        ratio = self.control_rate_hz / self.guidance_rate_hz
+        require(
+            ratio >= 1.0 - 1e-9 and abs(ratio - round(ratio)) < 1e-6,
+            f"guidance_rate_hz: {self.guidance_rate_hz} must divide control_rate_hz "
+            f"{self.control_rate_hz:g}",
+        )
+        require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
+        require(self.goal_speed_mps > 0, "goal_speed_mps must be > 0")
+        require(self.time_limit_s >= 0, f"time_limit_s: {self.time_limit_s} must be >= 0")
+        require(self.rotor_radius_m >= 0, "rotor_radius_m must be >= 0")
+        require(self.safety_margin_m >= 0, f"safety_margin_m: {self.safety_margin_m} must be >= 0")
+        require(self.mover_horizon_s >= 0, f"mover_horizon_s: {self.mover_horizon_s} must be >= 0")
+        require(self.air_density > 0, "air_density must be > 0")
+        require(0 < self.figure_of_merit <= 1, "figure_of_merit must be in (0, 1]")
+
+    @property
+    def physics_per_control(self) -> int:
+        """Physics steps per controller update."""
+        return round(1.0 / (self.timestep * self.control_rate_hz))
+
+    @property
+    def control_per_guidance(self) -> int:
+        """Controller updates per guidance tick."""
+        return round(self.control_rate_hz / self.guidance_rate_hz)
+
+    def time_limit(self, scene: Scene) -> float:
+        """The simulated-time limit for ``scene`` [s]."""
+        if self.time_limit_s > 0:
+            return self.time_limit_s
+        cruise = 0.5 * (scene.speed.min + scene.speed.max)
+        return 60.0 + 3.0 * scene.straight_line_length / cruise
+
+
+def scene_flight_config(scene: Scene, base: FlightConfig | None = None) -> FlightConfig:
+    """``base`` (default ``FlightConfig()``) with the scene's ``"flight"`` section applied.
+
+    Raises:
+        ConfigError: For a setting the flight does not have or a value it rejects.
+    """
+    config = base or FlightConfig()
+    if not scene.flight_overrides:
+        return config
+    return apply_overrides(config, scene.flight_overrides, "flight")
+
+
+def check_mode(planner_name: str, mode: str) -> None:
+    """Check that planner ``planner_name`` exists and can fly in ``mode``.
+
+    Raises:
+        UnknownNameError: For an unknown planner.
+        ConfigError: When ``mode="guide"`` is asked of a planner that cannot guide online.
+    """
+    get_spec(planner_name)
+    if mode == "guide":
+        require_reactive(planner_name)

@@ -1,0 +1,425 @@
+"""The closed loop: guidance -> cascaded PD -> MuJoCo, one control step at a time.
+
+A :class:`Flight` is one flight of the quadrotor through a scene, with the physics, the
+controller and the guidance each at its own rate. Like dm_control's
+``before_step / physics.step / after_step / get_termination``, a control step has three
+named parts, and :meth:`Flight.run` loops over them until the flight ends:
+
+1. :meth:`Flight.control_tick`: the guidance tick (every ``control_per_guidance``
+   steps) or the reference moved on with its velocity, the PD, the motors, the wind,
+   and the step's log row;
+2. :meth:`Flight.step`: ``physics_per_control`` MuJoCo steps; the new state;
+3. :meth:`Flight.termination`: the end reason, if any, from the step's status, the
+   energy flown, the goal, the time limit and the caller's stop requests.
+
+:meth:`Flight.finish` turns the log into the :class:`~apfsa_mj.flight.result.FlightResult`
+with its metrics. A flight ends on the first of (texts from :mod:`apfsa_mj.outcomes`):
+
+=====================  =========================================================
+end reason             condition
+=====================  =========================================================
+``reached goal``       within ``goal_tolerance_m`` of the goal and slower than
+                       ``goal_speed_mps``
+``collision``          a contact sensor (tree, ground or moving sphere) fired
+``no-fly violation``   a distance sensor to a no-fly sphere went negative
+``left bounds``        the UAV centre left the scene's bounds
+``energy budget
+exceeded``             the flown energy (eq. 5) passed ``W_max``
+``time limit``         simulated time passed the limit
+``simulation
+diverged``             a MuJoCo warning, a non-finite state or motor command
+``planner: ...``       the online planner stopped (e.g. stuck, temperature out)
+``no plan: ...``       ``mode="track"`` and the planner found no path
+``interrupted``        the caller asked to stop (Ctrl-C, SIGTERM)
+=====================  =========================================================
+
+The scene's disturbances (:mod:`apfsa_mj.scene.disturbances`) are part of the flight: the
+vehicle faults are built into the simulated vehicle, the wind's drag is applied every
+control step from the UAV's true velocity, and the guidance and the controller see only
+the noisy state. The end reasons, the contact and no-fly flags, the log and the metrics'
+clearances use the true state. Everything random is seeded by ``seed``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from apfsa_mj import outcomes
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.energy import propeller_radius, rotor_power
+from apfsa_mj.flight.guidance import FieldGuidance, Guidance, TrackGuidance
+from apfsa_mj.flight.log import FlightRecorder
+from apfsa_mj.flight.metrics import flight_metrics
+from apfsa_mj.flight.result import FlightResult, Progress
+from apfsa_mj.flight.tracking import PathTracker
+from apfsa_mj.flight.view import planning_view
+from apfsa_mj.planners import make_reactive_planner
+from apfsa_mj.planners.base import PlanResult
+from apfsa_mj.scene import Scene
+from apfsa_mj.scene.disturbances import DisturbanceGenerator
+from apfsa_mj.sim.simulation import Simulation, StepStatus
+from apfsa_mj.sim.world import WorldConfig
+from controllers import CascadedPD
+from controllers.vehicle import STATE_BODY_RATES, STATE_POSITION, STATE_QUATERNION, STATE_VELOCITY
+
+# Control steps between two progress reports.
+PROGRESS_EVERY = 250
+
+_NO_FLAGS = (0, 0, 0, 0, 0)
+
+
+def make_guidance(
+    planning_scene: Scene,
+    planner: str,
+    plan: PlanResult,
+    config: FlightConfig,
+    *,
+    seed: int,
+    overrides: Mapping[str, Any] | None,
+    yaw: float,
+) -> Guidance:
+    """The guidance of ``config.mode``: the planner's stepper online, or a path tracker.
+
+    Args:
+        planning_scene: The scene as guidance sees it (:func:`planning_view`).
+        planner: Registered planner name (``mode="guide"`` builds its stepper).
+        plan: The offline plan (``mode="track"`` tracks its waypoints).
+        config: Flight settings; the tracker's cruise speed is capped at the scene's
+            ``speed.max`` [m/s].
+        seed: Seed of the stepper.
+        overrides: Planner parameter overrides.
+        yaw: Initial heading [rad].
+
+    Raises:
+        ConfigError: ``mode="guide"`` with a planner that cannot guide online.
+    """
+    if config.mode == "guide":
+        stepper = make_reactive_planner(planner, planning_scene, overrides).stepper(seed)
+        return FieldGuidance(stepper, planning_scene, config.guidance, yaw=yaw)
+    tracker_cfg = config.tracker
+    if tracker_cfg.cruise_speed > planning_scene.speed.max:
+        tracker_cfg = dataclasses.replace(tracker_cfg, cruise_speed=planning_scene.speed.max)
+    return TrackGuidance(
+        PathTracker(plan.waypoints, tracker_cfg), planning_scene.goal_array, config.guidance
+    )
+
+
+class Flight:
+    """One closed-loop flight of ``scene``: build it, :meth:`run` it, :meth:`finish` it.
+
+    Args:
+        scene: The scene (the true one: the simulation, the end reasons, the log).
+        planner: Registered planner name.
+        plan: The offline plan (tracked in ``mode="track"``; reported in any mode).
+        config: Flight settings.
+        seed: Seed of the online planner and of everything random in the flight (the
+            gusts and the sensor noise of ``scene.disturbances``).
+        overrides: Planner parameter overrides.
+        planning_scene: The scene as guidance sees it; None computes
+            :func:`~apfsa_mj.flight.view.planning_view` (pass the one ``plan`` was made
+            in to share its spatial index).
+        render_size: ``(width, height)`` [px] of the largest image that will be rendered
+            of this flight; the model's offscreen buffer is made at least this big.
+
+    Attributes:
+        sim: The simulation.
+        end_reason: Why the flight ended (None while it goes on).
+        state: The true state of the UAV, 13 floats (the slices of
+            :mod:`controllers.vehicle`: ``STATE_POSITION``, ``STATE_QUATERNION``,
+            ``STATE_VELOCITY``, ``STATE_BODY_RATES``).
+        control_steps: Control steps run.
+        flown_m: Length flown so far [m].
+        loop_wall_s: Wall time of :meth:`run` [s].
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        planner: str,
+        plan: PlanResult,
+        config: FlightConfig,
+        *,
+        seed: int = 0,
+        overrides: Mapping[str, Any] | None = None,
+        planning_scene: Scene | None = None,
+        render_size: tuple[int, int] = (WorldConfig.render_width, WorldConfig.render_height),
+    ) -> None:
+        cfg = config
+        self.scene = scene
+        self.planner = planner
+        self.plan = plan
+        self.config = cfg
+        self.seed = seed
+        self.overrides = overrides
+        width, height = render_size
+        world_config = WorldConfig(
+            timestep=cfg.timestep,
+            render_width=max(WorldConfig.render_width, width),
+            render_height=max(WorldConfig.render_height, height),
+        )
+        disturbances = scene.disturbances
+        self.sim = sim = Simulation.from_scene(scene, world_config, disturbances)
+        self.disturbance_generator = generator = DisturbanceGenerator(
+            disturbances, seed, dt=1.0 / cfg.control_rate_hz
+        )
+        self._noisy = generator.noise_active
+        self._windy = generator.wind_active
+        start = scene.start_array
+        to_goal = scene.goal_array - start
+        yaw = math.atan2(float(to_goal[1]), float(to_goal[0]))
+        sim.reset(start.tolist(), yaw=yaw)
+        self.controller = CascadedPD(sim.vehicle, cfg.gains, period_s=1.0 / cfg.control_rate_hz)
+        self.recorder = FlightRecorder(nq=sim.model.nq, n_movers=len(scene.moving_spheres))
+        self.time_limit = cfg.time_limit(scene)
+        self.end_reason: str | None = None
+        if cfg.mode == "track" and not plan.success:
+            self.end_reason = outcomes.no_plan(plan.reason)
+        view = planning_scene if planning_scene is not None else planning_view(scene, cfg)
+        self.guidance = make_guidance(
+            view, planner, plan, cfg, seed=seed, overrides=overrides, yaw=yaw
+        )
+        self._physics_per_control = cfg.physics_per_control
+        self._control_per_guidance = cfg.control_per_guidance
+        self._goal = scene.goal_array.tolist()
+        self._goal_tolerance2 = cfg.goal_tolerance_m**2
+        self._goal_speed2 = cfg.goal_speed_mps**2
+        self._w_per_m = scene.energy.w_per_m
+        self._w_max = scene.energy.w_max
+        self.flown_m = 0.0
+        self._flags = _NO_FLAGS  # the contact, no-fly and bounds flags of the last step
+        # The reference: of the last guidance tick (position, time), and now.
+        self._ref_tick: list[float] = start.tolist()
+        self._t_tick = 0.0
+        self._ref_position: list[float] = self._ref_tick
+        self._ref_velocity = [0.0, 0.0, 0.0]
+        self._ref_yaw = yaw
+        self._last_position: list[float] = start.tolist()
+        self.control_steps = 0
+        self._sim_start = sim.time
+        self._control_fault = ""
+        self.state: list[float] = sim.state_flat()
+        self.loop_wall_s = 0.0
+
+    # ---------------------------------------------------------------- the named steps
+    def control_tick(self) -> str | None:
+        """Before the physics step: reference, PD, motors, wind, and the step's log row.
+
+        At a guidance tick the guidance turns the measured state into a new reference;
+        between ticks the reference position moves on with the reference velocity.
+
+        Returns:
+            An end reason when the control ends the flight here (the online planner
+            stopped, or the PD gave a non-finite motor command), else None.
+        """
+        sim = self.sim
+        state = self.state
+        t = sim.time
+        end_reason = None
+        # What the guidance and the PD see: the true state, or a noisy measurement of it.
+        seen = self.disturbance_generator.measure(state) if self._noisy else state
+        if self.control_steps % self._control_per_guidance == 0:
+            g = self.guidance.update(
+                np.array(seen[STATE_POSITION]), np.array(seen[STATE_VELOCITY]), t
+            )
+            self.recorder.guidance_tick(
+                t, g.attractive, g.repulsive, g.resultant, g.temperature, g.escape
+            )
+            ref_p = self._ref_tick = g.position.tolist()
+            ref_v = self._ref_velocity = g.velocity.tolist()
+            ref_yaw = self._ref_yaw = g.yaw
+            self._t_tick = t
+            if g.status is not None:
+                end_reason = outcomes.planner_stopped(g.status)
+        else:  # the reference moves on with its velocity between guidance ticks
+            lag = t - self._t_tick
+            tick = self._ref_tick
+            ref_v = self._ref_velocity
+            ref_p = [tick[0] + ref_v[0] * lag, tick[1] + ref_v[1] * lag, tick[2] + ref_v[2] * lag]
+            ref_yaw = self._ref_yaw
+        self._ref_position = ref_p
+        ctrl = self.controller.update_flat(seen, ref_p, ref_v, ref_yaw)
+        try:
+            sim.set_motors(ctrl)
+        except ValueError:  # a non-finite command: the loop has come apart
+            self._control_fault = f"non-finite motor command at t = {t:.3f} s"
+            end_reason = outcomes.DIVERGED
+        if self._windy:
+            sim.set_wind_force(self.disturbance_generator.wind_force(state[STATE_VELOCITY]))
+        self.recorder.control_step(
+            t,
+            state[STATE_POSITION],
+            state[STATE_VELOCITY],
+            state[STATE_QUATERNION],
+            state[STATE_BODY_RATES],
+            sim.motors,
+            ref_p,
+            ref_v,
+            ref_yaw,
+            self._flags,
+            sim.mover_positions(),
+            sim.qpos(),
+        )
+        return end_reason
+
+    def step(self) -> StepStatus:
+        """The physics: ``physics_per_control`` MuJoCo steps; then the new true state."""
+        sim = self.sim
+        status = sim.step(self._physics_per_control)
+        self.control_steps += 1
+        self.state = state = sim.state_flat()
+        position = state[STATE_POSITION]
+        self.flown_m += math.dist(position, self._last_position)
+        self._last_position = position
+        self._flags = (
+            int(status.tree_contact),
+            int(status.ground_contact),
+            int(status.mover_contact),
+            int(status.no_fly),
+            int(status.out_of_bounds),
+        )
+        return status
+
+    def termination(
+        self, status: StepStatus, stop_requests: Callable[[], int] | None = None
+    ) -> str | None:
+        """The end reason after a physics step with ``status``, or None to go on.
+
+        In this order: divergence, collision, no-fly violation, leaving the bounds, the
+        energy of eq. (5) past ``W_max``, the goal reached (within the tolerance and
+        below the goal speed), the time limit, and a stop request (``stop_requests()``
+        > 0).
+        """
+        if status.diverged:
+            return outcomes.DIVERGED
+        if status.collision:
+            return outcomes.COLLISION
+        if status.no_fly:
+            return outcomes.NO_FLY
+        if status.out_of_bounds:
+            return outcomes.LEFT_BOUNDS
+        if self.flown_m * self._w_per_m > self._w_max:
+            return outcomes.ENERGY_EXCEEDED
+        state = self.state
+        x, y, z = state[STATE_POSITION]
+        gx, gy, gz = self._goal
+        if (x - gx) ** 2 + (y - gy) ** 2 + (z - gz) ** 2 < self._goal_tolerance2:
+            vx, vy, vz = state[STATE_VELOCITY]
+            if vx * vx + vy * vy + vz * vz < self._goal_speed2:
+                return outcomes.REACHED
+        if self.sim.time - self._sim_start >= self.time_limit:
+            return outcomes.TIME_LIMIT
+        if stop_requests is not None and stop_requests() > 0:
+            return outcomes.INTERRUPTED
+        return None
+
+    # ---------------------------------------------------------------- the loop
+    def run(
+        self,
+        progress: Callable[[Progress], None] | None = None,
+        stop_requests: Callable[[], int] | None = None,
+    ) -> str:
+        """Fly until the flight ends; return the end reason.
+
+        Args:
+            progress: Called with a :class:`~apfsa_mj.flight.result.Progress` every
+                :data:`PROGRESS_EVERY` control steps.
+            stop_requests: Returns how many times the user asked to stop; polled every
+                control step, the first request ends the flight as ``interrupted``.
+        """
+        loop_start = time.perf_counter()
+        control_tick, step, termination = self.control_tick, self.step, self.termination
+        end_reason = self.end_reason
+        while end_reason is None:
+            end_reason = control_tick()
+            if end_reason is not None:
+                break
+            end_reason = termination(step(), stop_requests)
+            if progress is not None and self.control_steps % PROGRESS_EVERY == 0:
+                progress(self.progress())
+            state = self.state
+            if end_reason is not None and math.isfinite(sum(state)):
+                # Record the final state so the log ends where the run ended (a non-finite
+                # state of a diverged run is left out: the log ends at the last finite one).
+                sim = self.sim
+                self.recorder.control_step(
+                    sim.time,
+                    state[STATE_POSITION],
+                    state[STATE_VELOCITY],
+                    state[STATE_QUATERNION],
+                    state[STATE_BODY_RATES],
+                    sim.motors,
+                    self._ref_position,
+                    self._ref_velocity,
+                    self._ref_yaw,
+                    self._flags,
+                    sim.mover_positions(),
+                    sim.qpos(),
+                )
+        self.end_reason = end_reason
+        self.loop_wall_s = time.perf_counter() - loop_start
+        return end_reason
+
+    def progress(self) -> Progress:
+        """Where the flight is now."""
+        state = self.state
+        position = state[STATE_POSITION]
+        return Progress(
+            self.sim.time,
+            self.time_limit,
+            math.dist(position, self._goal),
+            math.sqrt(sum(v * v for v in state[STATE_VELOCITY])),
+        )
+
+    def finish(self, warnings: Sequence[str] = (), started: float | None = None) -> FlightResult:
+        """The log and the metrics of the flight (after :meth:`run`).
+
+        Args:
+            warnings: MuJoCo's warning texts collected during the flight
+                (:func:`~apfsa_mj.sim.simulation.captured_warnings`); the first one is
+                added to the divergence reason.
+            started: ``time.perf_counter()`` when the run began (before planning), for
+                ``metrics.json``'s ``wall_time_s``; None counts from the loop's start.
+        """
+        cfg = self.config
+        sim = self.sim
+        log = self.recorder.finish()
+        radius = cfg.rotor_radius_m or propeller_radius(sim)
+        power = rotor_power(
+            log.motor * sim.vehicle.thrust_per_ctrl, radius, cfg.air_density, cfg.figure_of_merit
+        )
+        total_wall_s = time.perf_counter() - started if started is not None else self.loop_wall_s
+        metrics = flight_metrics(
+            scene=self.scene,
+            log=log,
+            plan=self.plan,
+            planner=self.planner,
+            seed=self.seed,
+            config=cfg,
+            end_reason=self.end_reason,
+            counts=sim.counts(),
+            rotor_power_w=power,
+            divergence=_divergence_text(sim.divergence or self._control_fault, warnings),
+            sa_escapes=self.guidance.escapes,
+            loop_wall_s=self.loop_wall_s,
+            total_wall_s=total_wall_s,
+            overrides=dict(self.overrides or {}),
+            disturbance_effects={
+                **self.disturbance_generator.stats(),
+                "nominal_mass_kg": sim.vehicle.mass,
+                "true_mass_kg": sim.true_mass,
+            },
+        )
+        return FlightResult(metrics=metrics, log=log, plan=self.plan)
+
+
+def _divergence_text(reason: str, warnings: Sequence[str]) -> str:
+    """The simulation's divergence reason with MuJoCo's first warning text, if any."""
+    if not reason or not warnings:
+        return reason
+    return f"{reason}: {warnings[0].strip()}"

@@ -1,0 +1,39 @@
+"""The scene as planning and guidance see it: obstacles inflated by the safety margin."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.scene import Scene, with_margin
+
+
+def planning_view(scene: Scene, config: FlightConfig) -> Scene:
+    """The scene as planning and guidance see it.
+
+    Obstacles are inflated, and the bounds shrunk, by the safety margin
+    ``config.safety_margin_m`` [m] (never so far that the start or the goal is cut off);
+    moving spheres are inflated by their reach ``A |w| tau`` over
+    ``tau = config.mover_horizon_s`` [s] (or dropped when ``config.ignore_movers``).
+    """
+    view = with_margin(scene, config.safety_margin_m)
+    if config.safety_margin_m > 0:
+        # Keep the margin from the faces of the bounds too, but never cut off the start
+        # or the goal.
+        m = config.safety_margin_m
+        ends = np.stack([scene.start_array, scene.goal_array])
+        lo = np.minimum(scene.lower + m, ends.min(axis=0))
+        hi = np.maximum(scene.upper - m, ends.max(axis=0))
+        view = dataclasses.replace(view, bounds=(tuple(lo.tolist()), tuple(hi.tolist())))
+    if config.ignore_movers:
+        return dataclasses.replace(view, moving_spheres=())
+    if config.mover_horizon_s > 0 and view.moving_spheres:
+        tau = config.mover_horizon_s
+        movers = tuple(
+            dataclasses.replace(m, radius=m.radius + abs(m.motion.amplitude * m.motion.omega) * tau)
+            for m in view.moving_spheres
+        )
+        view = dataclasses.replace(view, moving_spheres=movers)
+    return view
