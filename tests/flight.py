@@ -1,12 +1,16 @@
-"""Helpers for closed-loop tests: small inline scenes and a PD flight loop in MuJoCo."""
+"""Helpers for closed-loop tests: small inline scenes, a straight 'plan', a PD flight loop."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from apfsa_mj.flight.log import FlightLog, FlightRecorder
+from apfsa_mj.planners.base import PlanResult, timed_path
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, Sphere, validated
 from apfsa_mj.sim.simulation import Simulation, StepStatus
 from controllers.cascaded_pd import CascadedPD, Reference
@@ -34,6 +38,41 @@ def open_scene(
             name="test",
         )
     )
+
+
+def corridor(**fields: object) -> Scene:
+    """A validated 60 m corridor from (5, 10, 3) to (55, 10, 3), with ``fields`` replaced."""
+    base: dict[str, object] = {
+        "name": "corridor",
+        "bounds": ((0.0, 0.0, 0.0), (60.0, 20.0, 10.0)),
+        "uav_radius": 0.3,
+        "start": (5.0, 10.0, 3.0),
+        "goal": (55.0, 10.0, 3.0),
+    }
+    return validated(Scene(**{**base, **fields}))  # type: ignore[arg-type]
+
+
+def straight_plan(scene: Scene) -> PlanResult:
+    """A 'planner' that flies straight at the goal, whatever is in the way."""
+    waypoints = np.array([scene.start, scene.goal])
+    return PlanResult(
+        planner="straight",
+        success=True,
+        reason="reached goal",
+        waypoints=waypoints,
+        times=timed_path(waypoints, scene.speed.max),
+        planning_time_s=0.0,
+        energy_j=0.0,
+    )
+
+
+@dataclass(frozen=True)
+class RecordedRun:
+    """A flight written to a run folder (the ``recorded`` fixture of conftest.py)."""
+
+    out: Path
+    metrics: dict[str, Any]
+    scene: Scene
 
 
 @dataclass
@@ -72,3 +111,51 @@ def fly(
     return FlightRecord(
         np.array(t), np.array(pos), np.array(ref), np.array(ctrl), np.array(applied), status
     )
+
+
+def line_log(
+    sim: Simulation,
+    start: Sequence[float],
+    velocity: Sequence[float],
+    rows: int,
+    period_s: float = 0.01,
+    guidance_every: int = 4,
+    escape_ticks: Sequence[int] = (),
+) -> FlightLog:
+    """A log of a level flight at constant ``velocity`` [m/s] from ``start`` [m].
+
+    Each row's ``qpos`` is the simulation's hover keyframe moved to the row's position;
+    a guidance tick every ``guidance_every`` rows has made-up forces, the ticks listed
+    in ``escape_ticks`` started an SA escape.
+    """
+    recorder = FlightRecorder(nq=sim.model.nq, n_movers=len(sim.scene.moving_spheres))
+    p0, v = np.asarray(start, dtype=float), np.asarray(velocity, dtype=float)
+    for k in range(rows):
+        t = k * period_s
+        p = p0 + v * t
+        sim.reset(p.tolist())
+        if k % guidance_every == 0:
+            tick = k // guidance_every
+            recorder.guidance_tick(
+                t,
+                np.array([1.0, 0.0, 0.0]),
+                np.array([0.0, 0.5, 0.0]),
+                np.array([1.0, 0.5, 0.0]),
+                10.0 - tick,
+                tick in escape_ticks,
+            )
+        recorder.control_step(
+            t,
+            p,
+            v,
+            (1.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0),
+            sim.motors,
+            p,
+            v,
+            0.0,
+            (0, 0, 0, 0, 0),
+            sim.mover_positions(),
+            sim.qpos(),
+        )
+    return recorder.finish()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.flight.runner import FlightConfig, fly
+from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.geometry import (
     check_path,
     clearance_index,
@@ -36,6 +36,7 @@ from apfsa_mj.planners.escape_plus import (
 from apfsa_mj.planners.fields import total_potential
 from apfsa_mj.planners.potential import StepOutput
 from apfsa_mj.planners.shortening import shortcut
+from apfsa_mj.run.fly import fly
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, SinusoidMotion, Sphere, validated
 
@@ -307,7 +308,7 @@ def test_online_stepper_holds_escape_targets_and_steps_from_the_measured_positio
 
 def test_guides_the_uav_through_a_wall_trap_without_contacts() -> None:
     scene = get_scene("wall:0")
-    m = fly(scene, "apfsa-plus", config=FlightConfig(mode="guide"), video=False).metrics
+    m = fly(scene, "apfsa-plus", config=FlightConfig(mode="guide")).metrics
     assert m["reached"], m["end_reason"]
     assert m["contacts"]["total_events"] == 0
     assert m["no_fly_violations"]["total_events"] == 0

@@ -443,7 +443,7 @@ def test_performance_figure_has_three_length_bars_per_planner(tiny: Path) -> Non
 
 
 def test_fly_fills_the_flight_columns(tmp_path: Path) -> None:
-    pytest.importorskip("apfsa_mj.flight.runner")
+    pytest.importorskip("apfsa_mj.run.fly")
     if not bench.flight_available():
         pytest.skip("closed-loop runner not available")
     out = tmp_path / "flown"

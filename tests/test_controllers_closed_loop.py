@@ -1,4 +1,5 @@
-"""Closed-loop flight of the PD controller in the real MuJoCo simulation."""
+"""The cascaded PD (``controllers``) closing the loop around the MuJoCo quadrotor: hover, steps,
+lines and saturation, flown by the helper loop of ``tests/flight.py``."""
 
 from __future__ import annotations
 

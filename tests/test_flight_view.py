@@ -1,0 +1,63 @@
+"""The planning view (``apfsa_mj.flight.view``): margins, the movers' reach, and what they buy."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.view import planning_view
+from apfsa_mj.run.fly import fly
+from apfsa_mj.scene import Cylinder, MovingSphere, SinusoidMotion
+from tests.flight import corridor
+
+GUIDE = FlightConfig(mode="guide")
+TREE = Cylinder(center=(30.0, 10.5), radius=1.5, height=10.0)
+MOVER = MovingSphere(
+    center=(30.0, 15.0, 5.0),
+    radius=1.0,
+    motion=SinusoidMotion(direction=(1.0, 0.0, 0.0), amplitude=2.0, omega=0.5),
+)
+
+
+def test_the_margin_inflates_obstacles_and_shrinks_the_bounds_but_keeps_start_and_goal() -> None:
+    scene = corridor(start=(5.0, 10.0, 0.5), goal=(59.9, 10.0, 3.0))  # start low, goal near x1
+    view = planning_view(scene, FlightConfig(safety_margin_m=1.0, mover_horizon_s=0.0))
+    assert view.uav_radius == pytest.approx(scene.uav_radius + 1.0)
+    lo, hi = np.array(view.bounds[0]), np.array(view.bounds[1])
+    # Shrunk by 1 m, except where the start (z = 0.5) or the goal (x = 59.9) lie nearer.
+    np.testing.assert_allclose(lo, [1.0, 1.0, 0.5])
+    np.testing.assert_allclose(hi, [59.9, 19.0, 9.0])
+    assert view.cylinders == scene.cylinders and view.start == scene.start
+
+
+def test_no_margin_leaves_the_scene_as_it_is() -> None:
+    scene = corridor(cylinders=(TREE,))
+    assert planning_view(scene, FlightConfig(safety_margin_m=0.0)) is scene
+
+
+def test_movers_are_inflated_by_their_reach_over_the_horizon_or_dropped() -> None:
+    scene = corridor(moving_spheres=(MOVER,))
+    view = planning_view(scene, FlightConfig(safety_margin_m=0.0, mover_horizon_s=1.5))
+    # Reach A |w| tau = 2 * 0.5 * 1.5 m.
+    assert view.moving_spheres[0].radius == pytest.approx(1.0 + 1.5)
+    assert view.moving_spheres[0].motion == MOVER.motion
+    assert scene.moving_spheres[0].radius == 1.0  # the scene itself is untouched
+    blind = planning_view(scene, FlightConfig(ignore_movers=True))
+    assert blind.moving_spheres == ()
+
+
+def test_a_larger_safety_margin_gives_a_larger_flown_clearance() -> None:
+    scene = corridor(cylinders=(TREE,))
+    flown = {}
+    for margin in (0.0, 1.0, 2.0):
+        m = fly(scene, "apfsa", config=dataclasses.replace(GUIDE, safety_margin_m=margin)).metrics
+        assert m["reached"], m["end_reason"]
+        assert m["configuration"]["flight"]["safety_margin_m"] == margin
+        flown[margin] = m["min_clearance_m"]["trees"]
+    assert flown[0.0] < flown[1.0] < flown[2.0], flown
+    assert flown[1.0] > 0.9 * 1.0 and flown[2.0] > 0.9 * 2.0, flown
+    assert all(math.isfinite(v) for v in flown.values())

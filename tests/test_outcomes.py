@@ -1,0 +1,47 @@
+"""End reasons (``apfsa_mj.outcomes``): the texts of plan.json and metrics.json, one set."""
+
+from __future__ import annotations
+
+from apfsa_mj import outcomes
+from apfsa_mj.planners import base
+
+# The texts are part of the output formats (plan.json's reason, metrics.json's
+# end_reason): other tools read them, so they must not change.
+FORMAT = {
+    "REACHED": "reached goal",
+    "ENERGY_EXCEEDED": "energy budget exceeded",
+    "STUCK": "stuck in local minimum",
+    "BLOCKED": "next step would collide",
+    "STEP_BUDGET": "step budget exhausted",
+    "TEMPERATURE_EXHAUSTED": "SA temperature exhausted",
+    "NO_PATH": "no path found",
+    "TIME_BUDGET": "time budget exhausted",
+    "COLLISION": "collision",
+    "NO_FLY": "no-fly violation",
+    "LEFT_BOUNDS": "left bounds",
+    "TIME_LIMIT": "time limit",
+    "DIVERGED": "simulation diverged",
+    "INTERRUPTED": "interrupted",
+}
+
+
+def test_the_end_reason_texts_are_those_of_the_output_formats() -> None:
+    defined = {name: value for name, value in vars(outcomes).items() if name.isupper()}
+    assert defined == FORMAT
+    assert len(set(defined.values())) == len(defined)  # no two reasons share a text
+    assert outcomes.planner_stopped(outcomes.STUCK) == "planner: stuck in local minimum"
+    assert outcomes.no_plan(outcomes.NO_PATH) == "no plan: no path found"
+
+
+def test_the_planners_reasons_are_the_same_objects() -> None:
+    for name in (
+        "REACHED",
+        "ENERGY_EXCEEDED",
+        "STUCK",
+        "BLOCKED",
+        "STEP_BUDGET",
+        "TEMPERATURE_EXHAUSTED",
+        "NO_PATH",
+        "TIME_BUDGET",
+    ):
+        assert getattr(base, name) is getattr(outcomes, name), name

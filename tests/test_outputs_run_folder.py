@@ -1,0 +1,188 @@
+"""The run folder (``apfsa_mj.outputs.run_folder``): every file, listed, none half-written."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.loop import Flight
+from apfsa_mj.flight.result import FlightResult
+from apfsa_mj.outputs.run_folder import time_series, write_json, write_outputs
+from apfsa_mj.scene import Cylinder, Scene
+from apfsa_mj.sim.rendering import VideoConfig
+from apfsa_mj.sim.simulation import Simulation
+from tests.flight import RecordedRun, corridor, straight_plan
+
+RERUN = Path(sys.executable).with_name("rerun")
+SMALL_VIDEO = VideoConfig(layout="chase", fps=5, width=64, height=48)
+
+
+def short_flight(seconds: float = 1.5) -> tuple[FlightResult, Scene, Simulation]:
+    """A tracked flight of ``seconds`` down a corridor with a tree to its side."""
+    scene = corridor(cylinders=(Cylinder(center=(20.0, 14.0), radius=1.0, height=6.0),))
+    config = FlightConfig(mode="track", time_limit_s=seconds)
+    flight = Flight(scene, "astar", straight_plan(scene), config)
+    flight.run()
+    return flight.finish(), scene, flight.sim
+
+
+def test_every_output_file_is_written(recorded: RecordedRun) -> None:
+    out, metrics = recorded.out, recorded.metrics
+    for name in (
+        "metrics.json",
+        "trajectory.csv",
+        "run.rrd",
+        "video.mp4",
+        "plan.json",
+        "scene.json",
+    ):
+        assert (out / name).is_file(), name
+    assert not list(out.glob(".*tmp*")), "temporary files left behind"
+    assert json.loads((out / "metrics.json").read_text()) == json.loads(
+        json.dumps(metrics, default=float)
+    )
+    assert metrics["reached"]
+
+
+def test_metrics_json_lists_the_other_files_of_the_folder(recorded: RecordedRun) -> None:
+    out = recorded.out
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["files"] == {
+        "scene": "scene.json",
+        "plan": "plan.json",
+        "trajectory": "trajectory.csv",
+        "recording": "run.rrd",
+        "video": "video.mp4",
+    }
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [*metrics["files"].values(), "metrics.json"]
+    )
+    assert metrics["video_note"] is None
+    # What was flown can be read back: the scene and the plan.
+    assert json.loads((out / "scene.json").read_text()) == json.loads(
+        json.dumps(recorded.scene.to_dict())
+    )
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["planner"] == "astar" and plan["success"] is True
+    assert plan["length_m"] == pytest.approx(metrics["planned_length_m"])
+
+
+def test_the_result_knows_its_folder_and_files(tmp_path: Path) -> None:
+    result, scene, sim = short_flight()
+    out = tmp_path / "deep" / "run"
+    write_outputs(result, scene, sim, out, video=False)
+    assert result.out_dir == out
+    assert set(result.files) == {"scene", "plan", "trajectory", "recording", "metrics"}
+    assert all(path.parent == out and path.is_file() for path in result.files.values())
+    assert not (out / "video.mp4").exists()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert "video" not in metrics["files"] and metrics["video_note"] is None
+
+
+def test_a_failing_video_leaves_no_half_written_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    result, scene, sim = short_flight()
+
+    def failing(*args: Any, **kwargs: Any) -> Iterator[np.ndarray]:
+        for _ in range(2):
+            yield np.zeros((48, 64, 3), dtype=np.uint8)
+        raise RuntimeError("the renderer broke")
+
+    monkeypatch.setattr("apfsa_mj.outputs.run_folder.flight_frames", failing)
+    out = tmp_path / "run"
+    with pytest.raises(RuntimeError, match="the renderer broke"):
+        write_outputs(result, scene, sim, out, video_config=SMALL_VIDEO)
+    # metrics.json, written last, is missing: the folder is visibly incomplete; the
+    # files written before are whole, and nothing else is there.
+    assert sorted(p.name for p in out.iterdir()) == [
+        "plan.json",
+        "run.rrd",
+        "scene.json",
+        "trajectory.csv",
+    ]
+    json.loads((out / "scene.json").read_text())
+    json.loads((out / "plan.json").read_text())
+    with (out / "trajectory.csv").open() as handle:
+        assert len(list(csv.DictReader(handle))) == len(result.log)
+    verify = subprocess.run(
+        [str(RERUN), "rrd", "verify", str(out / "run.rrd")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert verify.returncode == 0, verify.stderr
+
+
+def test_a_stop_request_while_rendering_cuts_the_video_short_and_says_so(tmp_path: Path) -> None:
+    result, scene, sim = short_flight(3.0)
+    requests = [0]
+    shown: list[tuple[int, int]] = []
+
+    def video_progress(done: int, total: int) -> None:
+        shown.append((done, total))
+        if done == 3:
+            requests[0] = 1  # the user presses Ctrl-C after the third frame
+
+    out = tmp_path / "run"
+    write_outputs(
+        result,
+        scene,
+        sim,
+        out,
+        video_config=SMALL_VIDEO,
+        video_progress=video_progress,
+        stop_requests=lambda: requests[0],
+    )
+    total = shown[0][1]
+    assert total == 16 and shown == [(1, total), (2, total), (3, total)]  # 3 s at 5 fps
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["video_note"] == f"video stopped early: 3 of {total} frames"
+    assert "video" in metrics["files"]
+
+
+def test_time_series_holds_the_plots_of_the_recording() -> None:
+    result, scene, _ = short_flight()
+    series = time_series(scene, result)
+    assert set(series) == {
+        "speed",
+        "altitude",
+        "motors",
+        "energy_paper_j",
+        "clearance_trees",
+        "sa_temperature",
+    }
+    t, energy = series["energy_paper_j"]
+    np.testing.assert_array_equal(t, result.log.t)
+    assert energy[0] == 0.0
+    assert energy[-1] == pytest.approx(result.log.flown_length * scene.energy.w_per_m)
+    assert series["motors"][1].shape == (len(result.log), 4)
+    # The SA temperature, one value per guidance tick (0 when tracking a path) ...
+    ticks, temperature = series["sa_temperature"]
+    np.testing.assert_array_equal(ticks, result.log.guidance_t)
+    assert len(ticks) == len(result.log.guidance_t) > 0 and not temperature.any()
+    # ... is left out without guidance ticks, as are obstacle classes the scene lacks.
+    unguided = dataclasses.replace(
+        result, log=dataclasses.replace(result.log, guidance_t=np.zeros(0), temperature=np.zeros(0))
+    )
+    assert "sa_temperature" not in time_series(scene, unguided)
+    assert "clearance_no_fly" not in series and "clearance_movers" not in series
+
+
+def test_write_json_is_strict_and_takes_numpy_values(tmp_path: Path) -> None:
+    path = tmp_path / "x.json"
+    write_json(path, {"a": np.arange(3), "b": np.float64(0.5), "c": np.int64(2)})
+    assert json.loads(path.read_text()) == {"a": [0, 1, 2], "b": 0.5, "c": 2}
+    with pytest.raises(TypeError, match="not JSON serialisable: object"):
+        write_json(tmp_path / "y.json", {"a": object()})
+    assert not (tmp_path / "y.json").exists()

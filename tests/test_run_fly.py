@@ -1,0 +1,237 @@
+"""``apfsa_mj.run.fly``: plan, fly, write; its output options and hooks; determinism."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import mediapy
+import numpy as np
+import pytest
+
+from apfsa_mj import outcomes
+from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.metrics import reproducible_view
+from apfsa_mj.flight.result import Progress
+from apfsa_mj.outputs.video import configure_ffmpeg
+from apfsa_mj.run.fly import fly
+from apfsa_mj.run.options import OutputOptions, RunHooks
+from apfsa_mj.scenarios import get_scene
+from apfsa_mj.scene import Cylinder, EnergyModel, Scene, validated
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
+from apfsa_mj.sim.rendering import VideoConfig
+from apfsa_mj.sim.simulation import Simulation
+from tests.flight import corridor, straight_plan
+
+TRACK = FlightConfig(mode="track")
+GUIDE = FlightConfig(mode="guide")
+RERUN = Path(sys.executable).with_name("rerun")
+TREE = Cylinder(center=(30.0, 10.5), radius=1.5, height=10.0)
+
+
+def strict_json(path: Path) -> Any:
+    """Parse ``path`` as JSON that has no NaN or Infinity literals."""
+
+    def reject(token: str) -> None:
+        raise ValueError(f"{token} in {path.name}")
+
+    return json.loads(path.read_text(), parse_constant=reject)
+
+
+def test_a_clear_corridor_is_planned_and_flown_to_the_goal() -> None:
+    scene = corridor()
+    result = fly(scene, "astar", config=TRACK)
+    m = result.metrics
+    assert m["reached"], m["end_reason"]
+    assert m["collided"] is False
+    assert np.linalg.norm(result.log.position[-1] - scene.goal_array) < 1.0
+    assert m["flown_length_m"] == pytest.approx(50.0, rel=0.03)
+    # The plan was made (A*, on the planning view) and is reported.
+    assert result.plan.planner == "astar" and result.plan.success
+    assert m["planned_length_m"] == pytest.approx(result.plan.length_m)
+
+
+def test_without_outputs_nothing_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    result = fly(corridor(), "astar", config=dataclasses.replace(TRACK, time_limit_s=1.0))
+    assert list(tmp_path.iterdir()) == []
+    assert result.out_dir is None and result.files == {}
+    assert "files" not in result.metrics and "video_note" not in result.metrics
+
+
+def test_a_given_plan_is_flown_instead_of_planning() -> None:
+    scene = corridor()
+    plan = straight_plan(scene)
+    result = fly(scene, "astar", config=TRACK, plan=plan)
+    assert result.plan is plan
+    assert result.metrics["planned_length_m"] == pytest.approx(50.0)
+    assert result.metrics["reached"]
+
+
+def test_guide_mode_needs_a_reactive_planner(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot guide online"):
+        fly(corridor(), "astar", config=GUIDE, outputs=OutputOptions(tmp_path / "run"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_hooks_see_progress_stop_the_flight_and_count_frames(tmp_path: Path) -> None:
+    reports: list[Progress] = []
+    frames: list[tuple[int, int]] = []
+    polls = [0]
+
+    def stop_requests() -> int:
+        polls[0] += 1
+        return int(polls[0] > 600)  # after 600 control steps
+
+    hooks = RunHooks(
+        progress=reports.append,
+        stop_requests=stop_requests,
+        video_progress=lambda done, total: frames.append((done, total)),
+    )
+    out = tmp_path / "run"
+    result = fly(
+        corridor(),
+        "astar",
+        config=TRACK,
+        hooks=hooks,
+        outputs=OutputOptions(out, video_config=VideoConfig(layout="chase", fps=5)),
+    )
+    m = result.metrics
+    assert m["end_reason"] == outcomes.INTERRUPTED
+    assert m["control_steps"] == 601 + 1  # 601 steps, then the final state
+    # A report every 250 control steps, while the UAV closes in on the goal.
+    assert [round(p.sim_time, 6) for p in reports] == [2.5, 5.0]
+    assert all(p.time_limit == TRACK.time_limit(corridor()) for p in reports)
+    assert reports[1].distance_to_goal < reports[0].distance_to_goal < 50.0
+    assert reports[1].speed > 0.5
+    # The interrupted flight's video is complete (the stop came before it rendered).
+    total = frames[-1][1]
+    assert frames == [(k, total) for k in range(1, total + 1)]
+    assert m["video_note"] is None and (out / "video.mp4").is_file()
+
+
+def test_same_seed_same_metrics() -> None:
+    scene = corridor(cylinders=(TREE,))
+    a = fly(scene, "astar", config=TRACK).metrics
+    b = fly(scene, "astar", config=TRACK).metrics
+    assert reproducible_view(a) == reproducible_view(b)
+
+
+STORM = Disturbances(
+    wind=WindConfig(mean=(0.0, 2.0, 0.0), gust=3.0),
+    noise=SensorNoiseConfig(position=0.05, velocity=0.05, attitude=0.005),
+    motor_faults=(MotorFault(1, 0.7),),
+    payload_mass_error=0.2,
+)
+
+
+def test_same_seed_same_metrics_and_path_with_disturbances() -> None:
+    scene = dataclasses.replace(get_scene("paper-local-minimum"), disturbances=STORM)
+    a = fly(scene, "apfsa", seed=3, config=GUIDE)
+    b = fly(scene, "apfsa", seed=3, config=GUIDE)
+    assert a.metrics["reached"], a.metrics["end_reason"]
+    assert reproducible_view(a.metrics) == reproducible_view(b.metrics)
+    assert np.array_equal(a.log.position, b.log.position)
+    assert np.array_equal(a.log.motor, b.log.motor)
+    assert a.metrics["configuration"]["disturbances"] == STORM.to_dict()
+    # The seed drives the gusts and the noise: another seed flies another path.
+    c = fly(scene, "apfsa", seed=4, config=GUIDE)
+    assert c.metrics["disturbances"]["wind_speed_mean_mps"] != pytest.approx(
+        a.metrics["disturbances"]["wind_speed_mean_mps"], rel=1e-9
+    )
+    assert len(c.log) != len(a.log) or not np.array_equal(c.log.position, a.log.position)
+
+
+# --- divergence: a clean end and complete files ------------------------------------------
+
+
+def hurricane() -> Scene:
+    """A deliberately unstable configuration: a 10 km/s wind. Its drag, sampled at the
+    100 Hz control rate, is numerically unstable beyond |v_rel| = m / (0.5 rho CdA dt)
+    = 4.3 km/s; the bounds and the energy budget are huge so that nothing else ends the
+    run first."""
+    big = 1e9
+    return validated(
+        Scene(
+            name="hurricane",
+            bounds=((-big, -big, 0.0), (big, big, big)),
+            uav_radius=0.3,
+            start=(0.0, 0.0, 5.0),
+            goal=(50.0, 0.0, 5.0),
+            energy=EnergyModel(w_max=1e300),
+            disturbances=Disturbances(wind=WindConfig(mean=(0.0, 1e4, 0.0))),
+        )
+    )
+
+
+def test_an_unstable_configuration_diverges_and_still_writes_every_file(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo would log warnings to ./MUJOCO_LOG.TXT
+    out = tmp_path / "run"
+    result = fly(
+        hurricane(),
+        "apfsa",
+        config=GUIDE,
+        outputs=OutputOptions(out, video_config=VideoConfig(layout="chase")),
+    )
+    m = strict_json(out / "metrics.json")
+    assert m["end_reason"] == outcomes.DIVERGED == "simulation diverged"
+    assert "mjWARN_BADQACC" in m["divergence"]
+    assert "QACC" in m["divergence"]  # MuJoCo's own text, captured
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert m == json.loads(json.dumps(result.metrics))
+    with (out / "trajectory.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == m["control_steps"] >= 2
+    assert all(math.isfinite(float(r["y"])) for r in rows)
+    verify = subprocess.run(
+        [str(RERUN), "rrd", "verify", str(out / "run.rrd")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert verify.returncode == 0, verify.stderr
+    configure_ffmpeg()
+    video = mediapy.read_video(str(out / "video.mp4"))
+    assert len(video) >= 1 and video.shape[1:] == (480, 640, 3)
+    assert sorted(m["files"]) == ["plan", "recording", "scene", "trajectory", "video"]
+
+
+def test_a_nan_in_the_state_ends_the_run_as_diverged_with_finite_files(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    real_step = Simulation.step
+
+    def poisoned(self: Simulation, n: int = 1) -> Any:
+        if self.time > 1.0:
+            self.data.qvel[0] = math.nan  # as a NaN from a broken model would
+        return real_step(self, n)
+
+    monkeypatch.setattr(Simulation, "step", poisoned)
+    out = tmp_path / "run"
+    fly(corridor(cylinders=(TREE,)), "apfsa", config=GUIDE, outputs=OutputOptions(out, video=False))
+    m = strict_json(out / "metrics.json")
+    assert m["end_reason"] == "simulation diverged"
+    assert m["divergence"].startswith("MuJoCo warning") or "non-finite" in m["divergence"]
+    assert 1.0 < m["flight_time_s"] < 1.1
+    assert m["flown_length_m"] > 0 and math.isfinite(m["flown_length_m"])
+    verify = subprocess.run(
+        [str(RERUN), "rrd", "verify", str(out / "run.rrd")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert verify.returncode == 0, verify.stderr

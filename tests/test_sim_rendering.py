@@ -1,0 +1,201 @@
+"""Offscreen rendering (``apfsa_mj.sim.rendering``): stills (``apfsa-mj scene render``) and
+the frames of a flight's video, with the planned and flown paths in the overview."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import mediapy
+import numpy as np
+import pytest
+
+from apfsa_mj import constants
+from apfsa_mj.cli import main
+from apfsa_mj.scenarios import get_scene
+from apfsa_mj.scene import Cylinder
+from apfsa_mj.sim.rendering import VideoConfig, flight_frames, frame_indices, render_still
+from apfsa_mj.sim.simulation import Simulation
+from tests.flight import line_log, open_scene
+
+
+def render(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    status = main(["scene", "render", *args])
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def test_render_writes_an_overview_png_of_the_requested_size(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    png = tmp_path / "demo.png"
+    status, out, err = render(
+        ["demo", "--out", str(png), "--width", "200", "--height", "150"], capsys
+    )
+    assert status == 0, err
+    assert "wrote" in out and err == ""
+    image = mediapy.read_image(png)
+    assert image.shape[:2] == (150, 200)
+    rgb = image[..., :3].astype(float)
+    # Sky on top (blue-ish), ground below (green dominant), and real structure.
+    top = rgb[:10].mean(axis=(0, 1))
+    middle = rgb[60:110, 60:140].mean(axis=(0, 1))
+    assert top[2] > top[0]
+    assert middle[1] > middle[0] and middle[1] > middle[2]
+    assert rgb.std() > 10.0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo.png"]
+
+
+def test_chase_camera_sees_the_uav_from_behind(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scene_file = tmp_path / "open.json"
+    scene_file.write_text(json.dumps(open_scene().to_dict()))
+    chase, overview = tmp_path / "chase.png", tmp_path / "overview.png"
+    for camera, png in (("chase", chase), ("overview", overview)):
+        status, _, err = render(
+            [
+                str(scene_file),
+                "--out",
+                str(png),
+                "--camera",
+                camera,
+                "--width",
+                "160",
+                "--height",
+                "120",
+            ],
+            capsys,
+        )
+        assert status == 0, err
+    a = mediapy.read_image(chase)[..., :3].astype(float)
+    b = mediapy.read_image(overview)[..., :3].astype(float)
+    assert np.abs(a - b).mean() > 5.0
+    # The UAV is dark against the ground at the centre of the chase view.
+    centre = a[50:75, 65:95].min(axis=-1)
+    assert centre.min() < 0.5 * a.mean()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["nosuch", "--out", "{dir}/x.png"], "neither a scene file nor a built-in"),
+        (["demo", "--out", "{dir}/x.jpg"], "must be a .png file"),
+        (["demo", "--out", "{dir}/missing/x.png"], "does not exist"),
+        (["demo", "--out", "{dir}/x.png", "--camera", "top"], "invalid choice"),
+        (["demo", "--out", "{dir}/x.png", "--width", "0"], "must be >= 1"),
+        (["demo", "--out", "{dir}/x.png", "--height", "100000"], "must be in [1, 8192]"),
+        (["{dir}/bad.json", "--out", "{dir}/x.png"], "bounds"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
+    (tmp_path / "bad.json").write_text('{"bounds": 1}')
+    status, out, err = render([a.format(dir=tmp_path) for a in args], capsys)
+    assert status == 2
+    assert out == ""
+    assert err.count("\n") == 1 and message in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json"]
+
+
+def sky_and_ground(image: np.ndarray) -> None:
+    """Assert that ``image`` shows the arena: structure, sky on top, green ground below."""
+    rgb = image[..., :3].astype(float)
+    assert rgb.std() > 10.0  # not a uniform (e.g. all-black) frame
+    top = rgb[: len(rgb) // 12].mean(axis=(0, 1))
+    bottom = rgb[-len(rgb) // 6 :].mean(axis=(0, 1))
+    assert top[2] > top[0] and top[2] > 150  # a light blue sky
+    assert bottom[1] > bottom[0] and bottom[1] > bottom[2]  # green ground
+
+
+def test_render_still_returns_rgb_of_the_scene() -> None:
+    image = render_still(get_scene("forest:0"), "overview", width=96, height=64)
+    assert image.shape == (64, 96, 3) and image.dtype == np.uint8
+    sky_and_ground(image)
+    # Another camera, another picture.
+    chase = render_still(get_scene("forest:0"), "chase", width=96, height=64)
+    sky_and_ground(chase)
+    assert np.abs(chase.astype(float) - image).mean() > 5.0
+
+
+# --- the frames of a flight's video --------------------------------------------------------
+
+TILE = (120, 160)  # (height, width) of one camera view
+
+
+def is_blue(rgb: np.ndarray) -> np.ndarray:
+    """Pixels of the flown path and the UAV marker (RGB 0.1, 0.45, 1.0)."""
+    r, g, b = (rgb[..., i].astype(int) for i in range(3))
+    return (b > 180) & (r < 90) & (g > 60) & (g < 170)
+
+
+def is_yellow(rgb: np.ndarray) -> np.ndarray:
+    """Pixels of the planned path (RGB 1.0, 0.8, 0.0)."""
+    r, g, b = (rgb[..., i].astype(int) for i in range(3))
+    return (r > 180) & (g > 130) & (b < 90)
+
+
+@pytest.fixture(scope="module")
+def replay() -> tuple[Simulation, object, np.ndarray]:
+    """A 3 s level flight along x (no movers), and a planned dog-leg beside it."""
+    scene = open_scene(
+        start=(-20.0, 0.0, 5.0), cylinders=(Cylinder(center=(0.0, 8.0), radius=1.0, height=10.0),)
+    )
+    sim = Simulation.from_scene(scene)
+    log = line_log(sim, scene.start, (10.0, 0.0, 0.0), rows=301)
+    planned = np.array([[-20.0, 0.0, 5.0], [0.0, -6.0, 5.0], [20.0, 0.0, 5.0]])
+    return sim, log, planned
+
+
+def test_a_frame_per_sample_of_the_log_tiled_chase_then_overview(
+    replay: tuple[Simulation, object, np.ndarray],
+) -> None:
+    sim, log, planned = replay
+    config = VideoConfig(width=TILE[1], height=TILE[0], fps=2)
+    frames = list(flight_frames(sim.model, log, config, sim.mover_mocap_ids, planned))
+    assert config.cameras == (constants.CHASE_CAMERA, constants.OVERVIEW_CAMERA)
+    assert len(frames) == len(frame_indices(log.t, 2)) == 7  # 0, 0.5, ..., 3 s
+    for frame in frames:
+        assert frame.shape == (*config.frame_size, 3) == (120, 320, 3)
+        assert frame.dtype == np.uint8
+        sky_and_ground(frame[:, : TILE[1]])
+        sky_and_ground(frame[:, TILE[1] :])
+    # The chase camera flies with the UAV over the ground: its view moves on; the
+    # overview camera stands still, and only what is drawn into it changes.
+    first, last = frames[0].astype(float), frames[-1].astype(float)
+    assert np.abs(first[:, : TILE[1]] - last[:, : TILE[1]]).mean() > 1.0
+
+
+def test_the_planned_and_flown_paths_are_drawn_in_the_overview_only(
+    replay: tuple[Simulation, object, np.ndarray],
+) -> None:
+    sim, log, planned = replay
+    config = VideoConfig(width=TILE[1], height=TILE[0], fps=1)
+    with_plan = list(flight_frames(sim.model, log, config, sim.mover_mocap_ids, planned))[-1]
+    no_plan = list(flight_frames(sim.model, log, config, sim.mover_mocap_ids, None))[-1]
+    chase, overview = with_plan[:, : TILE[1]], with_plan[:, TILE[1] :]
+    # Planned path: yellow in the overview, nowhere in the chase view, gone without a plan.
+    assert is_yellow(overview).sum() > 30
+    assert is_yellow(chase).sum() == 0
+    assert is_yellow(no_plan[:, TILE[1] :]).sum() == 0
+    changed = np.any(with_plan != no_plan, axis=-1)
+    assert not changed[:, : TILE[1]].any()  # the chase tile is the same pixel for pixel
+    assert is_yellow(with_plan)[changed].mean() > 0.5  # what the plan added is yellow
+    # Flown path and UAV marker: blue in the overview, nowhere in the chase view.
+    assert is_blue(overview).sum() > 30
+    assert is_blue(chase).sum() == 0
+
+
+def test_frames_are_rendered_lazily_and_the_renderer_is_released(
+    replay: tuple[Simulation, object, np.ndarray],
+) -> None:
+    sim, log, planned = replay
+    frames = flight_frames(
+        sim.model, log, VideoConfig(width=64, height=48, layout="overview", fps=4), (), planned
+    )
+    first = next(frames)
+    assert first.shape == (48, 64, 3)
+    frames.close()  # releases the renderer
+    with pytest.raises(StopIteration):
+        next(frames)
