@@ -12,7 +12,7 @@ import pytest
 from apfsa_mj import outcomes
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.guidance import FieldGuidance
-from apfsa_mj.flight.loop import PROGRESS_EVERY, Flight
+from apfsa_mj.flight.loop import Flight
 from apfsa_mj.flight.result import FlightResult, Progress
 from apfsa_mj.flight.view import planning_view
 from apfsa_mj.geometry import cylinder_distance, sphere_distance
@@ -113,10 +113,10 @@ def test_progress_is_reported_every_so_many_control_steps() -> None:
     scene = corridor()
     f = flight(scene, "astar", dataclasses.replace(TRACK, time_limit_s=6.0), straight_plan(scene))
     reports: list[Progress] = []
-    assert f.run(progress=reports.append) == outcomes.TIME_LIMIT
-    assert len(reports) == f.control_steps // PROGRESS_EVERY == 2
-    last = reports[-1]
-    assert last.sim_time == pytest.approx(PROGRESS_EVERY * 2 * 0.01)
+    assert f.run(progress=reports.append, progress_every=100) == outcomes.TIME_LIMIT
+    assert len(reports) == f.control_steps // 100 == 6
+    assert [round(p.sim_time, 6) for p in reports] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    last = reports[-2]
     assert last.time_limit == 6.0
     assert 0.0 < last.distance_to_goal < 50.0 and last.speed > 0.5
 

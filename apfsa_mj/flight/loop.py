@@ -68,9 +68,6 @@ from apfsa_mj.sim.world import WorldConfig
 from controllers import CascadedPD
 from controllers.vehicle import STATE_BODY_RATES, STATE_POSITION, STATE_QUATERNION, STATE_VELOCITY
 
-# Control steps between two progress reports.
-PROGRESS_EVERY = 250
-
 _NO_FLAGS = (0, 0, 0, 0, 0)
 
 
@@ -323,14 +320,17 @@ class Flight:
         self,
         progress: Callable[[Progress], None] | None = None,
         stop_requests: Callable[[], int] | None = None,
+        *,
+        progress_every: int = 250,
     ) -> str:
         """Fly until the flight ends; return the end reason.
 
         Args:
             progress: Called with a :class:`~apfsa_mj.flight.result.Progress` every
-                :data:`PROGRESS_EVERY` control steps.
+                ``progress_every`` control steps.
             stop_requests: Returns how many times the user asked to stop; polled every
                 control step, the first request ends the flight as ``interrupted``.
+            progress_every: Control steps between two progress reports (>= 1).
         """
         loop_start = time.perf_counter()
         control_tick, step, termination = self.control_tick, self.step, self.termination
@@ -340,7 +340,7 @@ class Flight:
             if end_reason is not None:
                 break
             end_reason = termination(step(), stop_requests)
-            if progress is not None and self.control_steps % PROGRESS_EVERY == 0:
+            if progress is not None and self.control_steps % progress_every == 0:
                 progress(self.progress())
             state = self.state
             if end_reason is not None and math.isfinite(sum(state)):
