@@ -80,7 +80,7 @@ def test_setting_names_lists_every_leaf_by_its_dotted_path() -> None:
 
 
 def test_every_listed_setting_of_the_flight_configuration_can_be_overridden() -> None:
-    from apfsa_mj.flight.runner import FlightConfig
+    from apfsa_mj.flight.config import FlightConfig
 
     config = FlightConfig()
     names = setting_names(config)

@@ -117,7 +117,8 @@ FLIGHT_SCENES: dict[str, dict[str, Any]] = {
 
 def direct_flight(scene_file: Path, planner: str, seed: int, plan: Any) -> dict[str, Any]:
     """The metrics of flying ``plan`` in track mode straight through the flight layer."""
-    from apfsa_mj.flight.runner import FlightConfig, fly
+    from apfsa_mj.flight.config import FlightConfig
+    from apfsa_mj.run.fly import fly
 
     scene = resolve_scene(str(scene_file))
     return fly(scene, planner, seed=seed, config=FlightConfig(mode="track"), plan=plan).metrics

@@ -81,7 +81,8 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
         The :class:`FlightOutcome`, or None when there is nothing to fly.
 
     """
-    from apfsa_mj.flight.runner import FlightConfig, fly
+    from apfsa_mj.flight.config import FlightConfig
+    from apfsa_mj.run.fly import fly
 
     mode = "guide" if task.fly_mode == "auto" and get_spec(task.planner).reactive else "track"
     if mode == "track" and not result.success:
@@ -93,8 +94,6 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
         config=FlightConfig(mode=mode),
         overrides=task.overrides,
         plan=result,
-        out_dir=None,
-        video=False,
     )
     m = flight.metrics
     clearances = [float(v) for v in m["min_clearance_m"].values() if v is not None]

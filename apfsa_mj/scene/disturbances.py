@@ -2,8 +2,8 @@
 
 Pure numpy: the models here only produce numbers; :mod:`apfsa_mj.sim` applies them to
 MuJoCo (the faults in :mod:`apfsa_mj.sim.vehicle`, the wind force in
-:mod:`apfsa_mj.sim.simulation`) and :mod:`apfsa_mj.flight.runner` feeds the noisy state
-to the guidance and the controller. Units are SI: m, s, m/s, rad, N, kg.
+:mod:`apfsa_mj.sim.simulation`) and the flight loop (:mod:`apfsa_mj.flight.loop`) feeds
+the noisy state to the guidance and the controller. Units are SI: m, s, m/s, rad, N, kg.
 
 Wind
     The air moves with velocity ``w(t) = w_mean + g(t)`` in the world frame. Each

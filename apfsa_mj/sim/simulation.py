@@ -40,7 +40,7 @@ from apfsa_mj.exceptions import SimulationError
 from apfsa_mj.scene import Scene
 from apfsa_mj.scene.disturbances import Disturbances
 from apfsa_mj.sim._mujoco import mujoco
-from apfsa_mj.sim.divergence import DivergenceDetector, captured_warnings
+from apfsa_mj.sim.divergence import DivergenceDetector
 from apfsa_mj.sim.monitor import ContactMonitor, StepStatus, ViolationCounts, step_status
 from apfsa_mj.sim.vehicle import uav_mass, vehicle_params, with_faults
 from apfsa_mj.sim.world import World, WorldConfig, build_world, uav_name
@@ -53,9 +53,7 @@ from controllers.vehicle import (
     VehicleState,
 )
 
-# captured_warnings lives in apfsa_mj.sim.divergence; it is named here as well for
-# apfsa_mj.flight.runner, which imports it from this module.
-__all__ = ["Simulation", "captured_warnings"]
+__all__ = ["Simulation"]
 
 
 def _shifted(part: slice, offset: int) -> slice:

@@ -1,13 +1,16 @@
-"""Closed-loop flight of the PD controller in the real MuJoCo simulation."""
+"""The cascaded PD (``controllers``) closing the loop around the MuJoCo quadrotor: hover, steps,
+lines and saturation, flown by the helper loop of ``tests/flight.py``."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from apfsa_mj.scene import Cylinder, Scene, validated
+from apfsa_mj.scene.disturbances import Disturbances
 from apfsa_mj.sim.simulation import Simulation
-from controllers.cascaded_pd import Reference
-from tests.flight import FlightRecord, fly, open_scene
+from controllers.cascaded_pd import CascadedPD, PDGains, Reference
+from tests.flight import STEPS_PER_CONTROL, FlightRecord, fly, open_scene
 
 START = np.array([0.0, 0.0, 5.0])
 
@@ -95,3 +98,24 @@ def test_aggressive_demand_saturates_but_commands_stay_in_range(sim: Simulation)
     assert np.any(np.isclose(record.ctrl, lo)) or np.any(np.isclose(record.ctrl, hi))
     assert_commands_in_range(sim, record)
     assert not sim.diverged
+
+
+def test_the_vertical_integral_removes_the_offset_a_payload_leaves_a_pure_pd() -> None:
+    """+20 % unknown payload: a pure PD settles ``0.2 g / K_p`` low; the integral of the
+    default gains brings the UAV back to its reference."""
+    corridor = validated(Scene(
+        name="corridor", bounds=((0.0, 0.0, 0.0), (60.0, 20.0, 10.0)), uav_radius=0.3,
+        start=(5.0, 10.0, 3.0), goal=(55.0, 10.0, 3.0),
+        cylinders=(Cylinder(center=(30.0, 10.5), radius=1.5, height=10.0),),
+    ))
+    hold = (5.0, 10.0, 3.0)
+    settled = {}
+    for ki_z in (0.0, PDGains().ki_z):
+        sim = Simulation.from_scene(corridor, disturbances=Disturbances(payload_mass_error=0.2))
+        sim.reset(list(hold), yaw=0.0)
+        ctl = CascadedPD(sim.vehicle, PDGains(ki_z=ki_z), period_s=STEPS_PER_CONTROL * sim.timestep)
+        record = fly(sim, lambda t: Reference.hold(hold), 12.0, ctl)
+        settled[ki_z] = float(np.mean(record.position[record.t > 10.0, 2]))
+        assert not any(st.violation or st.diverged for st in record.status)
+    assert 3.0 - settled[0.0] == pytest.approx(0.2 * 9.81 / PDGains().kp_z, rel=0.05)
+    assert abs(3.0 - settled[PDGains().ki_z]) < 0.01
