@@ -32,7 +32,7 @@ stay well above real time.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -176,11 +176,11 @@ class ControlOutput:
     mix: MixResult
 
 
-def _as_floats(value: object) -> list[float]:
+def _as_floats(value: Iterable[float] | np.ndarray) -> list[float]:
     if isinstance(value, np.ndarray):
         out: list[float] = value.tolist()
         return out
-    return [float(v) for v in value]  # type: ignore[attr-defined]
+    return [float(v) for v in value]
 
 
 class CascadedPD:

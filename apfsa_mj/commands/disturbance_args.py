@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+from typing import Any
 
 from apfsa_mj.commands.common import positive_float
 from apfsa_mj.constants import UAV_MOTORS
@@ -126,7 +127,7 @@ def disturbances_from_args(base: Disturbances, args: argparse.Namespace) -> Dist
             gust correlation time).
     """
     wind, noise = base.wind, base.noise
-    wind_changes: dict[str, object] = {}
+    wind_changes: dict[str, Any] = {}
     if args.wind is not None:
         wind_changes["mean"] = args.wind
     if args.gust is not None:
@@ -144,7 +145,7 @@ def disturbances_from_args(base: Disturbances, args: argparse.Namespace) -> Dist
         if value is not None
     }
     return Disturbances(
-        wind=dataclasses.replace(wind, **wind_changes),  # type: ignore[arg-type]
+        wind=dataclasses.replace(wind, **wind_changes),
         noise=dataclasses.replace(noise, **noise_changes),
         motor_faults=tuple(args.motor_fault) if args.motor_fault else base.motor_faults,
         payload_mass_error=base.payload_mass_error if args.payload is None else args.payload,

@@ -87,8 +87,8 @@ def make_forest(seed: int, cfg: ForestConfig | None = None, name: str | None = N
             continue
         if any(np.linalg.norm(c - np.asarray(s.center)) < r + s.radius for s in spheres):
             continue
-        spheres.append(Sphere(center=tuple(round(float(v), 3) for v in c),  # type: ignore[arg-type]
-                              radius=round(r, 3)))
+        x, y, z = (round(float(v), 3) for v in c)
+        spheres.append(Sphere(center=(x, y, z), radius=round(r, 3)))
     return Scene(
         name=name or f"forest:{seed}",
         bounds=((0.0, 0.0, 0.0), (lx, ly, lz)),
