@@ -18,6 +18,7 @@ from apfsa_mj.geometry import (
     segment_is_free,
 )
 from apfsa_mj.geometry.grid import ClearanceGrid, GridLayout, clearance_grid
+from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import PLANNERS, make_planner
 from apfsa_mj.planners.apfsa import ApfsaPlanner, SimulatedAnnealingEscape
 from apfsa_mj.planners.apfsa_plus import (
@@ -26,7 +27,7 @@ from apfsa_mj.planners.apfsa_plus import (
     ApfsaPlusStepper,
     MoverClock,
 )
-from apfsa_mj.planners.base import REACHED, PlanResult
+from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.planners.escape_plus import (
     NO_ROUTE,
     AdaptiveAnnealingEscape,

@@ -13,8 +13,9 @@ import pytest
 
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.geometry import check_path, flight_box
+from apfsa_mj.outcomes import NO_PATH, REACHED
 from apfsa_mj.planners import PLANNERS, make_planner
-from apfsa_mj.planners.base import NO_PATH, REACHED, PlanResult
+from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Cylinder, Scene, Sphere, validated
 
 BASELINES = ("rrt", "rrtstar", "informed_rrtstar", "astar")

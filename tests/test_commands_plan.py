@@ -10,7 +10,7 @@ import pytest
 
 from apfsa_mj.cli import main
 from apfsa_mj.geometry import check_path
-from apfsa_mj.planners.base import REACHED, STUCK
+from apfsa_mj.outcomes import REACHED, STUCK
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import load_scene
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import ast
+from pathlib import Path
+
 from apfsa_mj import outcomes
-from apfsa_mj.planners import base
 
 # The texts are part of the output formats (plan.json's reason, metrics.json's
 # end_reason): other tools read them, so they must not change.
@@ -33,15 +35,17 @@ def test_the_end_reason_texts_are_those_of_the_output_formats() -> None:
     assert outcomes.no_plan(outcomes.NO_PATH) == "no plan: no path found"
 
 
-def test_the_planners_reasons_are_the_same_objects() -> None:
-    for name in (
-        "REACHED",
-        "ENERGY_EXCEEDED",
-        "STUCK",
-        "BLOCKED",
-        "STEP_BUDGET",
-        "TEMPERATURE_EXHAUSTED",
-        "NO_PATH",
-        "TIME_BUDGET",
-    ):
-        assert getattr(base, name) is getattr(outcomes, name), name
+def test_no_other_module_defines_an_end_reason_of_its_own() -> None:
+    """Every reason text is named once: no ``NAME = "reached goal"`` outside outcomes."""
+    package = Path(outcomes.__file__).parent
+    texts = set(FORMAT.values())
+    found = []
+    for path in sorted(package.rglob("*.py")):
+        if path.name == "outcomes.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Assign | ast.AnnAssign) and isinstance(
+                node.value, ast.Constant
+            ) and node.value.value in texts:
+                found.append(f"{path.relative_to(package)}:{node.lineno}")
+    assert found == []

@@ -10,17 +10,11 @@ import pytest
 
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.geometry import check_path, flight_box
+from apfsa_mj.outcomes import ENERGY_EXCEEDED, REACHED, STEP_BUDGET, STUCK, TEMPERATURE_EXHAUSTED
 from apfsa_mj.planners import make_planner
 from apfsa_mj.planners.apf import ApfParams, ApfPlanner
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
-from apfsa_mj.planners.base import (
-    ENERGY_EXCEEDED,
-    REACHED,
-    STEP_BUDGET,
-    STUCK,
-    TEMPERATURE_EXHAUSTED,
-    PlanResult,
-)
+from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.planners.escape import EscapeOutcome, SimulatedAnnealingEscape, metropolis_accept
 from apfsa_mj.planners.fields import modified_attraction, modified_repulsion
 from apfsa_mj.planners.potential import StepOutput

@@ -4,8 +4,8 @@ Attraction ``U_att = 1/2 eta rho_g^2`` (eqs. 9-10) and, per obstacle, repulsion
 ``U_rep = 1/2 beta (1/rho - 1/rho0)^2`` inside ``rho0`` (eq. 11), stepped with the shared
 :class:`~apfsa_mj.planners.potential.PotentialFieldStepper`. It has no escape: when the
 forces cancel or the UAV stops making progress it reports
-:data:`~apfsa_mj.planners.base.STUCK`; when its next step would collide, it reports
-:data:`~apfsa_mj.planners.base.BLOCKED`.
+:data:`~apfsa_mj.outcomes.STUCK`; when its next step would collide, it reports
+:data:`~apfsa_mj.outcomes.BLOCKED`.
 """
 
 from __future__ import annotations

@@ -74,14 +74,9 @@ from apfsa_mj.geometry import (
     path_mover_clearances,
 )
 from apfsa_mj.geometry.grid import ClearanceGrid, GridLayout, clearance_grid
+from apfsa_mj.outcomes import BLOCKED, STEP_BUDGET, STUCK
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
-from apfsa_mj.planners.base import (
-    BLOCKED,
-    STEP_BUDGET,
-    STUCK,
-    PlanResult,
-    path_energy,
-)
+from apfsa_mj.planners.base import PlanResult, path_energy
 from apfsa_mj.planners.escape_plus import (
     HINT_BUDGET,
     NO_ROUTE,

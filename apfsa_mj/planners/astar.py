@@ -48,13 +48,8 @@ from apfsa_mj.geometry import (
 )
 from apfsa_mj.geometry.grid import ClearanceGrid, GridLayout, clearance_grid
 from apfsa_mj.geometry.primitives import GOLDEN
-from apfsa_mj.planners.base import (
-    NO_PATH,
-    REACHED,
-    TIME_BUDGET,
-    PlanResult,
-    static_plan_result,
-)
+from apfsa_mj.outcomes import NO_PATH, REACHED, TIME_BUDGET
+from apfsa_mj.planners.base import PlanResult, static_plan_result
 from apfsa_mj.planners.shortening import (
     chord_point,
     cut_corners,

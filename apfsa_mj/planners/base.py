@@ -14,16 +14,6 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from apfsa_mj.geometry import path_length
-from apfsa_mj.outcomes import (
-    BLOCKED,
-    ENERGY_EXCEEDED,
-    NO_PATH,
-    REACHED,
-    STEP_BUDGET,
-    STUCK,
-    TEMPERATURE_EXHAUSTED,
-    TIME_BUDGET,
-)
 from apfsa_mj.scene import Scene
 
 if TYPE_CHECKING:
@@ -31,16 +21,7 @@ if TYPE_CHECKING:
 
     from apfsa_mj.planners.potential import StepOutput
 
-# The planners take their reasons from here (re-exported from apfsa_mj.outcomes).
 __all__ = [
-    "BLOCKED",
-    "ENERGY_EXCEEDED",
-    "NO_PATH",
-    "REACHED",
-    "STEP_BUDGET",
-    "STUCK",
-    "TEMPERATURE_EXHAUSTED",
-    "TIME_BUDGET",
     "PlanResult",
     "Planner",
     "ReactivePlanner",

@@ -17,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from apfsa_mj.planners.base import TEMPERATURE_EXHAUSTED
+from apfsa_mj.outcomes import TEMPERATURE_EXHAUSTED
 
 
 class EscapeWorld(Protocol):
@@ -178,7 +178,7 @@ class SimulatedAnnealingEscape:
     temperature cools as ``T <- alpha T`` (eq. 18). The temperature persists from one
     escape to the next, so the number of escapes is bounded by
     ``log(t_min / t0) / log(alpha)`` levels; below ``t_min`` the strategy gives up with
-    :data:`~apfsa_mj.planners.base.TEMPERATURE_EXHAUSTED`.
+    :data:`~apfsa_mj.outcomes.TEMPERATURE_EXHAUSTED`.
 
     Args:
         t0: Initial temperature [pu], > 0.

@@ -47,7 +47,8 @@ import numpy as np
 
 from apfsa_mj.config import require
 from apfsa_mj.geometry import ClearanceIndex, check_path, clearance_index, flight_box
-from apfsa_mj.planners.base import NO_PATH, REACHED, PlanResult, static_plan_result
+from apfsa_mj.outcomes import NO_PATH, REACHED
+from apfsa_mj.planners.base import PlanResult, static_plan_result
 from apfsa_mj.scene import Scene
 
 __all__ = [

@@ -47,16 +47,8 @@ import numpy as np
 
 from apfsa_mj.config import require
 from apfsa_mj.geometry import flight_box, segment_is_free, segment_mover_clearance
-from apfsa_mj.planners.base import (
-    BLOCKED,
-    ENERGY_EXCEEDED,
-    REACHED,
-    STEP_BUDGET,
-    STUCK,
-    PlanResult,
-    StepDiagnostics,
-    path_energy,
-)
+from apfsa_mj.outcomes import BLOCKED, ENERGY_EXCEEDED, REACHED, STEP_BUDGET, STUCK
+from apfsa_mj.planners.base import PlanResult, StepDiagnostics, path_energy
 from apfsa_mj.planners.escape import EscapeStrategy
 from apfsa_mj.planners.fields import Evaluation, FieldEvaluator, PotentialField
 from apfsa_mj.scene import Scene, Vec3
