@@ -50,7 +50,8 @@ def clearance_series(scene: Scene, log: FlightLog) -> dict[str, np.ndarray]:
     if scene.spheres:
         out["no_fly"] = sphere_distance(p, scene.sphere_centers, scene.sphere_radii).min(1) - r
     if scene.moving_spheres:
-        d = np.linalg.norm(p[:, None, :] - log.mover_positions, axis=-1) - scene.mover_radii
+        # Each row against the movers where they were at that row's time.
+        d = sphere_distance(p, log.mover_positions, scene.mover_radii)
         out["movers"] = d.min(axis=1) - r
     return out
 
