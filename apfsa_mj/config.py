@@ -17,6 +17,7 @@ path a configuration accepts.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Iterable, Mapping
 from typing import Any, TypeVar
@@ -39,7 +40,7 @@ def _coerce(value: Any, current: Any, where: str) -> Any:
             raise ConfigError(f"{where}: {value!r} must be an integer")
         try:
             number = float(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ConfigError(f"{where}: {value!r} must be an integer") from None
         if not number.is_integer():
             raise ConfigError(f"{where}: {value!r} must be an integer")
@@ -49,7 +50,7 @@ def _coerce(value: Any, current: Any, where: str) -> Any:
             raise ConfigError(f"{where}: {value!r} must be a number")
         try:
             number = float(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ConfigError(f"{where}: {value!r} must be a number") from None
         if not math.isfinite(number):
             raise ConfigError(f"{where}: {value!r} must be finite")
@@ -57,6 +58,28 @@ def _coerce(value: Any, current: Any, where: str) -> Any:
     if isinstance(current, str):
         return str(value)
     raise ConfigError(f"{where}: cannot be overridden")
+
+
+def _coerce_json(value: Any, current: Any, where: str) -> Any:
+    """A value read from a JSON section, which must already have the field's JSON type.
+
+    Unlike command-line text (:func:`_coerce`), ``"2"`` is not a number here and ``1``
+    is not ``true``; the message shows the value as JSON, as the file has it.
+    """
+    shown = json.dumps(value, default=str)
+    shown = shown if len(shown) <= 60 else shown[:57] + "..."
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: {shown} must be true or false")
+        return value
+    if isinstance(current, int | float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            kind = "an integer" if isinstance(current, int) else "a number"
+            raise ConfigError(f"{where}: {shown} must be {kind}")
+        return _coerce(value, current, where)
+    if isinstance(current, str) and not isinstance(value, str):
+        raise ConfigError(f"{where}: {shown} must be a string")
+    return _coerce(value, current, where)
 
 
 def _is_config(value: Any) -> bool:
@@ -83,7 +106,9 @@ def setting_names(config: Any, prefix: str = "") -> list[str]:
     return sorted(names)
 
 
-def apply_overrides(config: T, overrides: Mapping[str, Any], where: str = "") -> T:
+def apply_overrides(
+    config: T, overrides: Mapping[str, Any], where: str = "", *, strict: bool = False
+) -> T:
     """Return a copy of the frozen dataclass ``config`` with ``overrides`` applied.
 
     Args:
@@ -92,6 +117,9 @@ def apply_overrides(config: T, overrides: Mapping[str, Any], where: str = "") ->
             field's type. The value of a nested dataclass field may be a mapping of its
             own overrides.
         where: Prefix for error messages, e.g. ``"planner.apfsa"``.
+        strict: The values come from a JSON file and must have the field's JSON type
+            (a number for a number, ``true``/``false`` for a flag, a string for text);
+            otherwise they may be command-line text (``"2.5"``, ``"true"``).
 
     Raises:
         ConfigError: For an unknown field or a value of the wrong type, and whatever the
@@ -122,16 +150,31 @@ def apply_overrides(config: T, overrides: Mapping[str, Any], where: str = "") ->
         elif dot:
             raise ConfigError(f"{label}: has no setting {rest!r} (it is not a group)")
         else:
-            changes[head] = _coerce(value, current, label)
+            changes[head] = (_coerce_json if strict else _coerce)(value, current, label)
     for head, group in nested.items():
         label = f"{where}.{head}" if where else head
-        changes[head] = apply_overrides(getattr(config, head), group, label)
+        changes[head] = apply_overrides(getattr(config, head), group, label, strict=strict)
     try:
         return dataclasses.replace(config, **changes)
-    except ConfigError:
-        raise
+    except ConfigError as err:
+        raise ConfigError(_located(str(err), where, changes)) from None
     except (TypeError, ValueError) as err:
         raise ConfigError(f"{where or type(config).__name__}: {err}") from None
+
+
+def _located(message: str, where: str, changed: Mapping[str, Any]) -> str:
+    """A dataclass's own check ``message`` with the path of the setting it is about.
+
+    ``"safety_margin_m: -1 must be >= 0"`` under ``where="flight"`` becomes
+    ``"flight.safety_margin_m: -1 must be >= 0"``; a message that names no changed
+    setting first gets ``where`` in front of it.
+    """
+    if not where or message.startswith(f"{where}."):
+        return message
+    for name in changed:
+        if message.startswith((f"{name}:", f"{name} ")):
+            return f"{where}.{message}"
+    return f"{where}: {message}"
 
 
 def parse_assignments(items: Iterable[str], option: str = "--set") -> dict[str, str]:

@@ -31,6 +31,7 @@ import numpy as np
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.outputs.video import write_video
 from apfsa_mj.run.fly import fly
+from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.sim.rendering import VideoConfig, flight_frames, frame_indices
 from apfsa_mj.sim.simulation import Simulation
@@ -50,7 +51,7 @@ def loop_speed(names: list[str]) -> None:
     print(f"{'scene':<16} {'reached':>7} {'sim s':>7} {'loop wall s':>11} {'RTF':>7}")
     rtfs = []
     for name in names:
-        m = fly(get_scene(name), "apfsa", config=FlightConfig(mode="guide")).metrics
+        m = fly(RunSpec.build(get_scene(name), "apfsa", flight=FlightConfig(mode="guide"))).metrics
         rtfs.append(m["real_time_factor"])
         print(f"{name:<16} {m['reached']!s:>7} {m['sim_time_s']:7.1f} "
               f"{m['loop_wall_time_s']:11.3f} {m['real_time_factor']:7.0f}")
@@ -59,7 +60,7 @@ def loop_speed(names: list[str]) -> None:
 
 def render_speed() -> None:
     scene = get_scene("forest:0")
-    result = fly(scene, "apfsa", config=FlightConfig(mode="guide"))
+    result = fly(RunSpec.build(scene, "apfsa", flight=FlightConfig(mode="guide")))
     sim = Simulation.from_scene(scene)
     print("video rendering (120-tree forest:0, 640x480 per camera, offsamples=0, shadowsize=0)")
     with tempfile.TemporaryDirectory() as tmp:

@@ -21,6 +21,7 @@ import numpy as np
 
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.run.fly import fly
+from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 
@@ -63,7 +64,7 @@ def main() -> None:
         rtfs, reached = [], 0
         for name in names:
             scene = dataclasses.replace(get_scene(name), disturbances=disturbances)
-            m = fly(scene, "apfsa", config=FlightConfig(mode="guide")).metrics
+            m = fly(RunSpec.build(scene, "apfsa", flight=FlightConfig(mode="guide"))).metrics
             rtfs.append(m["real_time_factor"])
             reached += bool(m["reached"])
         per_scene = " ".join(f"{r:5.0f}" for r in rtfs)

@@ -37,6 +37,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> RecordedRun:
     from apfsa_mj.flight.config import FlightConfig
     from apfsa_mj.run.fly import fly
     from apfsa_mj.run.options import OutputOptions
+    from apfsa_mj.run.spec import RunSpec
     from apfsa_mj.scene import Cylinder, MovingSphere, SinusoidMotion, Sphere
     from apfsa_mj.sim.rendering import VideoConfig
     from tests.flight import RecordedRun, corridor
@@ -53,10 +54,6 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> RecordedRun:
         ),
     )
     out = tmp_path_factory.mktemp("run") / "corridor-run"
-    result = fly(
-        scene,
-        "astar",
-        config=FlightConfig(mode="track"),
-        outputs=OutputOptions(out, video_config=VideoConfig(fps=10)),
-    )
+    outputs = OutputOptions(out, video_config=VideoConfig(fps=10))
+    result = fly(RunSpec.build(scene, "astar", flight=FlightConfig(mode="track"), outputs=outputs))
     return RecordedRun(out, result.metrics, scene)

@@ -38,6 +38,7 @@ from apfsa_mj.planners.fields import total_potential
 from apfsa_mj.planners.potential import StepOutput
 from apfsa_mj.planners.shortening import shortcut
 from apfsa_mj.run.fly import fly
+from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, SinusoidMotion, Sphere, validated
 
@@ -314,7 +315,7 @@ def test_online_stepper_holds_escape_targets_and_steps_from_the_measured_positio
 
 def test_guides_the_uav_through_a_wall_trap_without_contacts() -> None:
     scene = get_scene("wall:0")
-    m = fly(scene, "apfsa-plus", config=FlightConfig(mode="guide")).metrics
+    m = fly(RunSpec.build(scene, "apfsa-plus", flight=FlightConfig(mode="guide"))).metrics
     assert m["reached"], m["end_reason"]
     assert m["contacts"]["total_events"] == 0
     assert m["no_fly_violations"]["total_events"] == 0

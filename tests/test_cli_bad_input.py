@@ -73,7 +73,7 @@ NUMBERS = [
     "moving_spheres[0].motion.amplitude", "moving_spheres[0].motion.omega",
     "moving_spheres[0].motion.phase", "moving_spheres[0].motion.direction[1]",
     "bounds[0][0]", "bounds[1][2]", "start[0]", "goal[2]", "energy.w_per_m",
-    "energy.w_max", "speed.min", "speed.max", "flight.safety_margin_m",
+    "energy.w_max", "speed.min", "speed.max",
     "disturbances.wind.mean[0]", "disturbances.wind.gust",
     "disturbances.wind.correlation_time", "disturbances.noise.position",
     "disturbances.noise.attitude", "disturbances.motor_faults[0].motor",
@@ -85,11 +85,14 @@ POSITIVE = [
     "energy.w_max", "speed.min", "speed.max", "disturbances.wind.correlation_time",
 ]  # fmt: skip
 NON_NEGATIVE = [
-    "uav_radius", "flight.safety_margin_m", "disturbances.wind.gust",
+    "uav_radius", "disturbances.wind.gust",
     "disturbances.noise.position", "disturbances.noise.velocity",
     "disturbances.noise.attitude", "disturbances.motor_faults[0].thrust_scale",
 ]  # fmt: skip
-OWN_SECTIONS = ["energy", "speed", "flight", "disturbances", "disturbances.wind",
+# The "planner" and "flight" sections belong to the planners and the flight: their
+# settings are checked by apfsa_mj.run.spec.check_scene_sections (tested below), not by
+# the scene format.
+OWN_SECTIONS = ["energy", "speed", "disturbances", "disturbances.wind",
                 "disturbances.noise", "disturbances.motor_faults[0]"]
 OBJECTS = ["cylinders[0]", "spheres[0]", "moving_spheres[0]", "moving_spheres[0].motion",
            "energy", "speed", "flight", "disturbances", "disturbances.wind",
@@ -513,7 +516,9 @@ def test_overrides_in_a_scene_file_are_checked_before_flying(
     for section, message in (
         ({"planner": {"apfsa": {"bogus": 1}}}, "unknown parameter"),
         ({"planner": {"apfsa": {"eta": -1}}}, "eta"),
-        ({"flight": {"warp": 9}}, "flight.warp: unknown field"),
+        ({"flight": {"warp": 9}}, "flight.warp: unknown parameter"),
+        ({"flight": {"guidance": {"min_speed": "fast"}}},
+         'flight.guidance.min_speed: "fast" must be a number'),
         ({"flight": {"safety_margin_m": -0.5}}, "flight.safety_margin_m: -0.5 must be >= 0"),
     ):
         scene_file = tmp_path / "scene.json"

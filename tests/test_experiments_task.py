@@ -119,9 +119,11 @@ def direct_flight(scene_file: Path, planner: str, seed: int, plan: Any) -> dict[
     """The metrics of flying ``plan`` in track mode straight through the flight layer."""
     from apfsa_mj.flight.config import FlightConfig
     from apfsa_mj.run.fly import fly
+    from apfsa_mj.run.spec import RunSpec
 
     scene = resolve_scene(str(scene_file))
-    return fly(scene, planner, seed=seed, config=FlightConfig(mode="track"), plan=plan).metrics
+    spec = RunSpec.build(scene, planner, seed=seed, flight=FlightConfig(mode="track"))
+    return fly(spec, plan=plan).metrics
 
 
 def test_fly_fills_the_flight_columns(tmp_path: Path) -> None:

@@ -14,6 +14,7 @@ from apfsa_mj.flight.guidance import FieldGuidance, GuidanceConfig, TrackGuidanc
 from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.planners import make_reactive_planner
 from apfsa_mj.run.fly import fly
+from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import MovingSphere, Scene, SinusoidMotion, validated
 
@@ -112,7 +113,7 @@ SCENES = [
 @pytest.mark.parametrize("name", SCENES)
 def test_apfsa_guidance_reaches_the_goal_without_contacts(name: str) -> None:
     scene = get_scene(name)
-    m = fly(scene, "apfsa", config=GUIDE).metrics
+    m = fly(RunSpec.build(scene, "apfsa", flight=GUIDE)).metrics
     assert m["reached"], m["end_reason"]
     assert m["contacts"]["total_events"] == 0
     assert m["contacts"]["tree_steps"] == 0 and m["contacts"]["mover_steps"] == 0
@@ -130,7 +131,7 @@ def test_scenes_with_movers_are_flown_without_contacts_for_every_seed(name: str)
     scene = get_scene(name)
     assert scene.moving_spheres
     for seed in range(1, 6):
-        m = fly(scene, "apfsa", seed=seed, config=GUIDE).metrics
+        m = fly(RunSpec.build(scene, "apfsa", seed=seed, flight=GUIDE)).metrics
         assert m["reached"], (seed, m["end_reason"])
         assert m["contacts"]["total_events"] == 0, seed
         assert m["min_clearance_m"]["movers"] > 0.0, seed
@@ -165,17 +166,19 @@ def crossing_scene() -> Scene:
 
 def test_online_guidance_avoids_a_crossing_mover_that_a_blind_flight_hits() -> None:
     scene = crossing_scene()
-    blind = fly(scene, "apfsa", config=FlightConfig(mode="guide", ignore_movers=True)).metrics
+    blind = fly(
+        RunSpec.build(scene, "apfsa", flight=FlightConfig(mode="guide", ignore_movers=True))
+    ).metrics
     assert blind["end_reason"] == "collision"
     assert blind["contacts"]["movers"] == {"mover_0": 1}
-    seeing = fly(scene, "apfsa", config=GUIDE).metrics
+    seeing = fly(RunSpec.build(scene, "apfsa", flight=GUIDE)).metrics
     assert seeing["reached"], seeing["end_reason"]
     assert seeing["contacts"]["total_events"] == 0
     assert seeing["min_clearance_m"]["movers"] > 0.0
 
 
 def test_classic_apf_guidance_stops_stuck_at_the_local_minimum() -> None:
-    m = fly(get_scene("paper-local-minimum"), "apf", config=GUIDE).metrics
+    m = fly(RunSpec.build(get_scene("paper-local-minimum"), "apf", flight=GUIDE)).metrics
     assert m["end_reason"] == "planner: stuck in local minimum"
     assert not m["reached"]
     assert m["contacts"]["total_events"] == 0

@@ -11,6 +11,7 @@ import pytest
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.view import planning_view
 from apfsa_mj.run.fly import fly
+from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scene import Cylinder, MovingSphere, SinusoidMotion
 from tests.flight import corridor
 
@@ -54,7 +55,9 @@ def test_a_larger_safety_margin_gives_a_larger_flown_clearance() -> None:
     scene = corridor(cylinders=(TREE,))
     flown = {}
     for margin in (0.0, 1.0, 2.0):
-        m = fly(scene, "apfsa", config=dataclasses.replace(GUIDE, safety_margin_m=margin)).metrics
+        m = fly(
+            RunSpec.build(scene, "apfsa", flight=dataclasses.replace(GUIDE, safety_margin_m=margin))
+        ).metrics
         assert m["reached"], m["end_reason"]
         assert m["configuration"]["flight"]["safety_margin_m"] == margin
         flown[margin] = m["min_clearance_m"]["trees"]

@@ -23,6 +23,7 @@ from apfsa_mj.flight.result import Progress
 from apfsa_mj.outputs.video import configure_ffmpeg
 from apfsa_mj.run.fly import fly
 from apfsa_mj.run.options import OutputOptions, RunHooks
+from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, EnergyModel, Scene, validated
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
@@ -47,7 +48,7 @@ def strict_json(path: Path) -> Any:
 
 def test_a_clear_corridor_is_planned_and_flown_to_the_goal() -> None:
     scene = corridor()
-    result = fly(scene, "astar", config=TRACK)
+    result = fly(RunSpec.build(scene, "astar", flight=TRACK))
     m = result.metrics
     assert m["reached"], m["end_reason"]
     assert m["collided"] is False
@@ -62,7 +63,9 @@ def test_without_outputs_nothing_is_written(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    result = fly(corridor(), "astar", config=dataclasses.replace(TRACK, time_limit_s=1.0))
+    result = fly(
+        RunSpec.build(corridor(), "astar", flight=dataclasses.replace(TRACK, time_limit_s=1.0))
+    )
     assert list(tmp_path.iterdir()) == []
     assert result.out_dir is None and result.files == {}
     assert "files" not in result.metrics and "video_note" not in result.metrics
@@ -71,7 +74,7 @@ def test_without_outputs_nothing_is_written(
 def test_a_given_plan_is_flown_instead_of_planning() -> None:
     scene = corridor()
     plan = straight_plan(scene)
-    result = fly(scene, "astar", config=TRACK, plan=plan)
+    result = fly(RunSpec.build(scene, "astar", flight=TRACK), plan=plan)
     assert result.plan is plan
     assert result.metrics["planned_length_m"] == pytest.approx(50.0)
     assert result.metrics["reached"]
@@ -79,7 +82,11 @@ def test_a_given_plan_is_flown_instead_of_planning() -> None:
 
 def test_guide_mode_needs_a_reactive_planner(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="cannot guide online"):
-        fly(corridor(), "astar", config=GUIDE, outputs=OutputOptions(tmp_path / "run"))
+        fly(
+            RunSpec.build(
+                corridor(), "astar", flight=GUIDE, outputs=OutputOptions(tmp_path / "run")
+            )
+        )
     assert list(tmp_path.iterdir()) == []
 
 
@@ -99,11 +106,13 @@ def test_the_hooks_see_progress_stop_the_flight_and_count_frames(tmp_path: Path)
     )
     out = tmp_path / "run"
     result = fly(
-        corridor(),
-        "astar",
-        config=TRACK,
+        RunSpec.build(
+            corridor(),
+            "astar",
+            flight=TRACK,
+            outputs=OutputOptions(out, video_config=VideoConfig(layout="chase", fps=5)),
+        ),
         hooks=hooks,
-        outputs=OutputOptions(out, video_config=VideoConfig(layout="chase", fps=5)),
     )
     m = result.metrics
     assert m["end_reason"] == outcomes.INTERRUPTED
@@ -121,8 +130,8 @@ def test_the_hooks_see_progress_stop_the_flight_and_count_frames(tmp_path: Path)
 
 def test_same_seed_same_metrics() -> None:
     scene = corridor(cylinders=(TREE,))
-    a = fly(scene, "astar", config=TRACK).metrics
-    b = fly(scene, "astar", config=TRACK).metrics
+    a = fly(RunSpec.build(scene, "astar", flight=TRACK)).metrics
+    b = fly(RunSpec.build(scene, "astar", flight=TRACK)).metrics
     assert reproducible_view(a) == reproducible_view(b)
 
 
@@ -136,15 +145,15 @@ STORM = Disturbances(
 
 def test_same_seed_same_metrics_and_path_with_disturbances() -> None:
     scene = dataclasses.replace(get_scene("paper-local-minimum"), disturbances=STORM)
-    a = fly(scene, "apfsa", seed=3, config=GUIDE)
-    b = fly(scene, "apfsa", seed=3, config=GUIDE)
+    a = fly(RunSpec.build(scene, "apfsa", seed=3, flight=GUIDE))
+    b = fly(RunSpec.build(scene, "apfsa", seed=3, flight=GUIDE))
     assert a.metrics["reached"], a.metrics["end_reason"]
     assert reproducible_view(a.metrics) == reproducible_view(b.metrics)
     assert np.array_equal(a.log.position, b.log.position)
     assert np.array_equal(a.log.motor, b.log.motor)
     assert a.metrics["configuration"]["disturbances"] == STORM.to_dict()
     # The seed drives the gusts and the noise: another seed flies another path.
-    c = fly(scene, "apfsa", seed=4, config=GUIDE)
+    c = fly(RunSpec.build(scene, "apfsa", seed=4, flight=GUIDE))
     assert c.metrics["disturbances"]["wind_speed_mean_mps"] != pytest.approx(
         a.metrics["disturbances"]["wind_speed_mean_mps"], rel=1e-9
     )
@@ -180,10 +189,12 @@ def test_an_unstable_configuration_diverges_and_still_writes_every_file(
     monkeypatch.chdir(tmp_path)  # MuJoCo would log warnings to ./MUJOCO_LOG.TXT
     out = tmp_path / "run"
     result = fly(
-        hurricane(),
-        "apfsa",
-        config=GUIDE,
-        outputs=OutputOptions(out, video_config=VideoConfig(layout="chase")),
+        RunSpec.build(
+            hurricane(),
+            "apfsa",
+            flight=GUIDE,
+            outputs=OutputOptions(out, video_config=VideoConfig(layout="chase")),
+        )
     )
     m = strict_json(out / "metrics.json")
     assert m["end_reason"] == outcomes.DIVERGED == "simulation diverged"
@@ -222,7 +233,14 @@ def test_a_nan_in_the_state_ends_the_run_as_diverged_with_finite_files(
 
     monkeypatch.setattr(Simulation, "step", poisoned)
     out = tmp_path / "run"
-    fly(corridor(cylinders=(TREE,)), "apfsa", config=GUIDE, outputs=OutputOptions(out, video=False))
+    fly(
+        RunSpec.build(
+            corridor(cylinders=(TREE,)),
+            "apfsa",
+            flight=GUIDE,
+            outputs=OutputOptions(out, video=False),
+        )
+    )
     m = strict_json(out / "metrics.json")
     assert m["end_reason"] == "simulation diverged"
     assert m["divergence"].startswith("MuJoCo warning") or "non-finite" in m["divergence"]

@@ -127,7 +127,9 @@ MALFORMED = [
     ("energy", {"w_per_m": -1}, "energy.w_per_m: -1 must be > 0"),
     ("energy", {"battery": 1}, "energy.battery: unknown field"),
     ("speed", {"min": 6, "max": 5}, "speed.min: 6.0 must be <= speed.max = 5.0"),
-    ("planner", {"apfsa": {"eta": "x"}}, 'planner.apfsa.eta: "x" must be a number'),
+    ("planner", {"apfsa": {"eta": [1]}}, "planner.apfsa.eta: [1] must be a number, true/false"),
+    ("flight", {"guidance": {"min_speed": None}}, "flight.guidance.min_speed: null must be"),
+    ("flight", 3, "flight: 3 must be an object"),
 ]
 
 

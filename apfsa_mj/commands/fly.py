@@ -10,11 +10,8 @@ the exit status is then 130 or 143.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import os
 import re
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -34,13 +31,11 @@ from apfsa_mj.commands.disturbance_args import (
 )
 from apfsa_mj.config import apply_overrides, parse_assignments
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.planners import get_spec, planner_names
-from apfsa_mj.scenarios import resolve_scene
+from apfsa_mj.planners import planner_names
 
 if TYPE_CHECKING:
-    from apfsa_mj.flight.config import FlightConfig
     from apfsa_mj.flight.result import Progress
-    from apfsa_mj.scene import Scene
+    from apfsa_mj.run.spec import RunSpec
 
 DEFAULT_SCENARIO = "demo"
 RECORDINGS = Path("recordings")
@@ -50,89 +45,67 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "scene"
 
 
-def _flight_config(args: argparse.Namespace, scene: Scene) -> FlightConfig:
-    """FlightConfig(), then the scene's "flight" section, then the flags."""
-    from apfsa_mj.flight.config import FlightConfig, scene_flight_config
-
-    overrides: dict[str, object] = {"mode": args.mode}
+def _flight_overrides(args: argparse.Namespace) -> dict[str, object]:
+    """The flight settings given on the command line: the flags, then ``--flight-set``."""
+    overrides: dict[str, object] = {}
+    if args.mode is not None:
+        overrides["mode"] = args.mode
     for name in ("control_rate_hz", "guidance_rate_hz", "time_limit_s", "timestep"):
         value = getattr(args, name)
         if value is not None:
             overrides[name] = value
     if args.safety_margin is not None:
         overrides["safety_margin_m"] = args.safety_margin
-    config = apply_overrides(scene_flight_config(scene), overrides, "flight")
-    flight_fields = {f.name for f in dataclasses.fields(FlightConfig)}
-    extra = parse_assignments(args.flight_set, "--flight-set")
-    if extra:
-        unknown = sorted(set(extra) - flight_fields)
-        if unknown:
-            raise ConfigError(f"--flight-set {unknown[0]}: unknown flight setting "
-                              f"(known: {', '.join(sorted(flight_fields))})")
-        config = apply_overrides(config, extra, "flight")
-    return config
+    overrides.update(parse_assignments(args.flight_set, "--flight-set"))
+    return overrides
 
 
-def prepare_output_dir(out: Path, option: str = "--out") -> None:
-    """Create ``out`` (and missing parents) and prove it writable with a test file.
+def build_spec(args: argparse.Namespace) -> RunSpec:
+    """The run the arguments describe, every setting checked; creates nothing.
 
     Raises:
-        ConfigError: When it cannot be created or written; whatever this call created
-            is removed again.
+        ConfigError: For a bad argument, scene or setting (one line, exit 2).
     """
-    created: list[Path] = []
-    probe = out
-    while not probe.exists() and probe.parent != probe:
-        created.append(probe)
-        probe = probe.parent
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(prefix=".write-test.", dir=out)
-        os.close(fd)
-        os.unlink(name)
-    except OSError as err:
-        for folder in created:  # deepest first
-            try:
-                folder.rmdir()
-            except OSError:
-                break
-        reason = err.strerror or type(err).__name__
-        raise ConfigError(f"{option} {out}: cannot write there ({reason})") from None
-
-
-def _run(args: argparse.Namespace) -> int:
-    from apfsa_mj.flight.config import check_mode
-    from apfsa_mj.run.fly import fly
-    from apfsa_mj.run.options import OutputOptions, RunHooks
+    from apfsa_mj.run.options import OutputOptions
+    from apfsa_mj.run.spec import RunSpec, resolve_checked_scene
     from apfsa_mj.sim.rendering import VideoConfig
 
     if args.scene is not None and args.scenario is not None:
         raise ConfigError("give a scene file or --scenario NAME, not both")
-    scene_text = args.scene or args.scenario or DEFAULT_SCENARIO
-    get_spec(args.planner)
-    scene = resolve_scene(scene_text)
-    scene = dataclasses.replace(
-        scene, disturbances=disturbances_from_args(scene.disturbances, args)
-    )
-    config = _flight_config(args, scene)
+    scene = resolve_checked_scene(args.scene or args.scenario or DEFAULT_SCENARIO)
     video_config = apply_overrides(
         VideoConfig(), {"layout": args.video_layout, "fps": args.video_fps}, "video"
     )
-    overrides = parse_assignments(args.set)
-    check_mode(args.planner, config.mode)
-    from apfsa_mj.planners import resolve_params
-
-    resolve_params(args.planner, scene, overrides)  # reject bad overrides before any work
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = output_dir(args.out) if args.out else (
         RECORDINGS / f"{stamp}_{_slug(scene.name)}_{args.planner}_s{args.seed}"
     )
     if args.out is None:
         output_dir(str(RECORDINGS))
-    prepare_output_dir(out)  # everything is checked: the only thing left is to fly
+    return RunSpec.build(
+        scene,
+        args.planner,
+        seed=args.seed,
+        planner_overrides=parse_assignments(args.set),
+        flight_overrides=_flight_overrides(args),
+        disturbances=disturbances_from_args(scene.disturbances, args),
+        outputs=OutputOptions(out, video=not args.no_video, video_config=video_config),
+    )
+
+
+def _run(args: argparse.Namespace) -> int:
+    from apfsa_mj.outputs.run_folder import prepare_run_folder
+    from apfsa_mj.run.fly import fly
+    from apfsa_mj.run.options import RunHooks
+
+    spec = build_spec(args)
+    assert spec.outputs is not None
+    out = Path(spec.outputs.out_dir)
+    prepare_run_folder(out)  # everything is checked: the only thing left is to fly
+    config, scene = spec.flight, spec.scene
     disturbed = scene.disturbances.describe()
-    print(f"flying {scene.name} with {args.planner} ({config.mode} mode, "
-          f"seed {args.seed}, safety margin {config.safety_margin_m:g} m, disturbances: "
+    print(f"flying {scene.name} with {spec.planner} ({config.mode} mode, "
+          f"seed {spec.seed}, safety margin {config.safety_margin_m:g} m, disturbances: "
           f"{disturbed}) -> {out}", file=sys.stderr)
     line = ProgressLine()
     stop = StopSignals("finishing and saving what ran (again to cut the video short)")
@@ -148,12 +121,7 @@ def _run(args: argparse.Namespace) -> int:
 
     with stop.installed():
         result = fly(
-            scene,
-            args.planner,
-            seed=args.seed,
-            config=config,
-            overrides=overrides,
-            outputs=OutputOptions(out, video=not args.no_video, video_config=video_config),
+            spec,
             hooks=RunHooks(
                 progress=flight_progress, stop_requests=stop, video_progress=video_progress
             ),
@@ -189,7 +157,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="planner (default apfsa)")
     parser.add_argument("--mode", choices=("guide", "track"), default=None,
                         help="guide: online APF/APF-SA from the measured state (default for "
-                        "reactive planners); track: fly the planned path (default otherwise)")
+                        "reactive planners); track: fly the planned path (default otherwise; "
+                        "a scene file's flight.mode comes before these defaults)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="seed (default 0)")
     parser.add_argument("--out", help="run folder (default recordings/<run-id>)")
     parser.add_argument("--no-video", action="store_true", help="skip video.mp4")
@@ -200,7 +169,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="planner parameter override (repeatable)")
     parser.add_argument("--flight-set", action="append", default=[], metavar="NAME=VALUE",
-                        help="flight setting override, e.g. goal_tolerance_m=0.5")
+                        help="flight setting override by dotted path (repeatable), e.g. "
+                        "goal_tolerance_m=0.5, guidance.position_filter_gain=0.4, "
+                        "gains.kp_xy=5")
     parser.add_argument("--control-rate-hz", type=positive_float, default=None)
     parser.add_argument("--guidance-rate-hz", type=positive_float, default=None)
     parser.add_argument("--time-limit-s", type=positive_float, default=None)
@@ -210,10 +181,4 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="clearance [m] planning and guidance keep beyond the UAV's "
                         "radius (default: the scene's flight.safety_margin_m, else 0.3)")
     add_disturbance_arguments(parser)
-    parser.set_defaults(handler=_dispatch)
-
-
-def _dispatch(args: argparse.Namespace) -> int:
-    if args.mode is None:
-        args.mode = "guide" if get_spec(args.planner).reactive else "track"
-    return _run(args)
+    parser.set_defaults(handler=_run)

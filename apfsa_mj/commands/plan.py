@@ -23,7 +23,7 @@ from apfsa_mj.config import parse_assignments
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.io import atomic_write_text
 from apfsa_mj.planners import make_planner, planner_names
-from apfsa_mj.scenarios import resolve_scene
+from apfsa_mj.run.spec import resolve_checked_scene
 
 
 def _jsonable(value: Any) -> Any:
@@ -46,7 +46,7 @@ def _jsonable(value: Any) -> Any:
 def _plan(args: argparse.Namespace) -> int:
     out = output_file(args.out) if args.out is not None else None
     overrides = parse_assignments(args.set)
-    scene = resolve_scene(args.scene)
+    scene = resolve_checked_scene(args.scene)
     try:
         planner = make_planner(args.planner, scene, overrides)
     except ImportError as err:  # an optional backend (e.g. OMPL) is missing

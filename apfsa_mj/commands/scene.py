@@ -9,6 +9,7 @@ from apfsa_mj.commands.common import output_file, positive_int
 from apfsa_mj.constants import CHASE_CAMERA, OVERVIEW_CAMERA
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.io import atomic_write_text
+from apfsa_mj.run.spec import check_scene_sections
 from apfsa_mj.scenarios import FAMILIES, SCENARIOS, get_scene, resolve_scene
 from apfsa_mj.scene import Scene, load_scene
 
@@ -26,6 +27,7 @@ def describe(scene: Scene) -> str:
 
 def _validate(args: argparse.Namespace) -> int:
     scene = load_scene(args.file)
+    check_scene_sections(scene, file=args.file)  # planner and flight settings, as runs read them
     print(f"ok  {describe(scene)}")
     return 0
 

@@ -39,7 +39,7 @@ from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.experiments.spec import BenchConfig, RunKey, Task, expand_scenarios
 from apfsa_mj.experiments.table import ROW_FORMAT, RUN_COLUMNS, is_error
 from apfsa_mj.planners import get_spec, resolve_params
-from apfsa_mj.scenarios import resolve_scene
+from apfsa_mj.run.spec import resolve_checked_scene
 from apfsa_mj.scene import Scene
 
 __all__ = [
@@ -244,7 +244,7 @@ def prepare_bench(config: BenchConfig, out: str | os.PathLike[str]) -> BenchPlan
     labels = expand_scenarios(config.scenarios)
     scenes: dict[str, Scene] = {}
     for label in labels:
-        scenes[label] = resolve_scene(label)
+        scenes[label] = resolve_checked_scene(label)
     return prepare_runs(config, out_path, scenes)
 
 

@@ -72,7 +72,7 @@ from apfsa_mj.experiments.resume import (
 from apfsa_mj.experiments.spec import BenchConfig, expand_scenarios
 from apfsa_mj.experiments.table import csv_text, is_error
 from apfsa_mj.io import atomic_write_text
-from apfsa_mj.scenarios import resolve_scene
+from apfsa_mj.run.spec import resolve_checked_scene
 from apfsa_mj.scene import Scene
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 
@@ -353,7 +353,7 @@ def prepare_robustness(config: RobustnessConfig, out: str | os.PathLike[str]) ->
     out_path = output_folder(out)
     planners = registered_planners(config.planners)
     bases = expand_scenarios(config.scenarios)
-    base_scenes = {label: resolve_scene(label) for label in bases}
+    base_scenes = {label: resolve_checked_scene(label) for label in bases}
     conds = conditions(config)
 
     scenes: dict[str, Scene] = {}

@@ -81,20 +81,20 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
         The :class:`FlightOutcome`, or None when there is nothing to fly.
 
     """
-    from apfsa_mj.flight.config import FlightConfig
     from apfsa_mj.run.fly import fly
+    from apfsa_mj.run.spec import RunSpec
 
     mode = "guide" if task.fly_mode == "auto" and get_spec(task.planner).reactive else "track"
     if mode == "track" and not result.success:
         return None
-    flight = fly(
+    spec = RunSpec.build(
         scene,
         task.planner,
         seed=task.seed,
-        config=FlightConfig(mode=mode),
-        overrides=task.overrides,
-        plan=result,
+        planner_overrides=task.overrides,
+        flight_overrides={"mode": mode},
     )
+    flight = fly(spec, plan=result)
     m = flight.metrics
     clearances = [float(v) for v in m["min_clearance_m"].values() if v is not None]
     return FlightOutcome(

@@ -122,7 +122,7 @@ def scene_flight_config(scene: Scene, base: FlightConfig | None = None) -> Fligh
     config = base or FlightConfig()
     if not scene.flight_overrides:
         return config
-    return apply_overrides(config, scene.flight_overrides, "flight")
+    return apply_overrides(config, scene.flight_overrides, "flight", strict=True)
 
 
 def check_mode(planner_name: str, mode: str) -> None:

@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.flight.metrics import clearance_series
 from apfsa_mj.flight.result import FlightResult
 from apfsa_mj.io import atomic_write_text
@@ -35,6 +38,35 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, (np.floating, np.integer)):
         return value.item()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def prepare_run_folder(out: Path, option: str = "--out") -> None:
+    """Create the run folder ``out`` (and missing parents) and prove it writable.
+
+    Called before a flight, so that an unwritable folder costs nothing.
+
+    Raises:
+        ConfigError: When it cannot be created or written (the message names ``option``);
+            whatever this call created is removed again.
+    """
+    created: list[Path] = []
+    probe = out
+    while not probe.exists() and probe.parent != probe:
+        created.append(probe)
+        probe = probe.parent
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=".write-test.", dir=out)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as err:
+        for folder in created:  # deepest first
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        reason = err.strerror or type(err).__name__
+        raise ConfigError(f"{option} {out}: cannot write there ({reason})") from None
 
 
 def write_json(path: Path, data: Any) -> None:

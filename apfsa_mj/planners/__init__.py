@@ -148,7 +148,9 @@ def resolve_params(
     spec = get_spec(name)
     params = spec.default_params()
     if scene is not None and name in scene.planner_overrides:
-        params = apply_overrides(params, scene.planner_overrides[name], f"planner.{name}")
+        params = apply_overrides(
+            params, scene.planner_overrides[name], f"planner.{name}", strict=True
+        )
     if overrides:
         params = apply_overrides(params, overrides, f"planner.{name}")
     return params

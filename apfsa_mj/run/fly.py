@@ -12,49 +12,30 @@ track in ``mode="track"``) in the scene as planning sees it
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
-from apfsa_mj.flight.config import FlightConfig, check_mode, scene_flight_config
 from apfsa_mj.flight.loop import Flight
 from apfsa_mj.flight.result import FlightResult
 from apfsa_mj.flight.view import planning_view
-from apfsa_mj.outputs.run_folder import write_outputs
+from apfsa_mj.outputs.run_folder import prepare_run_folder, write_outputs
 from apfsa_mj.planners import make_planner
 from apfsa_mj.planners.base import PlanResult
-from apfsa_mj.run.options import OutputOptions, RunHooks
-from apfsa_mj.scene import Scene
+from apfsa_mj.run.options import RunHooks
+from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.sim.divergence import captured_warnings
 from apfsa_mj.sim.rendering import VideoConfig
 
 
 def fly(
-    scene: Scene,
-    planner: str = "apfsa",
-    *,
-    seed: int = 0,
-    config: FlightConfig | None = None,
-    overrides: Mapping[str, Any] | None = None,
-    plan: PlanResult | None = None,
-    outputs: OutputOptions | None = None,
-    hooks: RunHooks | None = None,
+    spec: RunSpec, *, plan: PlanResult | None = None, hooks: RunHooks | None = None
 ) -> FlightResult:
-    """Fly ``scene`` with ``planner`` in MuJoCo and measure what happened.
+    """Fly the run ``spec`` describes in MuJoCo and measure what happened.
 
     Args:
-        scene: The scene.
-        planner: Registered planner name.
-        seed: Seed of the planner and of everything random in the run (the gusts and
-            the sensor noise of ``scene.disturbances``).
-        config: Flight settings; None is ``FlightConfig()`` with the scene's
-            ``"flight"`` section applied (:func:`scene_flight_config`). A given config is
-            used as it is.
-        overrides: Planner parameter overrides.
-        plan: A plan computed earlier (skips planning); must be for this scene (and
-            its safety margin).
-        outputs: The run folder to write (and whether with a video); None writes
-            nothing.
+        spec: The run (:meth:`RunSpec.build` checks it): scene, planner and its
+            overrides, seed, flight settings and the run folder to write.
+        plan: A plan computed earlier (skips planning); it must be for this scene as
+            planning sees it (:func:`~apfsa_mj.flight.view.planning_view`).
         hooks: Progress and stop-request callbacks.
 
     Returns:
@@ -62,25 +43,25 @@ def fly(
         ``out_dir`` filled when a run folder was written).
 
     Raises:
-        UnknownNameError: For an unknown planner.
-        ConfigError: For bad settings or overrides, or ``mode="guide"`` with a planner
-            that cannot guide online.
+        ConfigError: When the run folder cannot be created or written (before flying).
     """
     hooks = hooks or RunHooks()
+    outputs = spec.outputs
+    if outputs is not None:
+        prepare_run_folder(Path(outputs.out_dir))
     video_config = outputs.video_config if outputs is not None else VideoConfig()
+    scene, cfg, overrides = spec.scene, spec.flight, dict(spec.planner_overrides)
     with captured_warnings() as warnings:
-        cfg = config if config is not None else scene_flight_config(scene)
-        check_mode(planner, cfg.mode)
         started = time.perf_counter()
         planning_scene = planning_view(scene, cfg)
         if plan is None:
-            plan = make_planner(planner, planning_scene, overrides).plan(seed)
+            plan = make_planner(spec.planner, planning_scene, overrides).plan(spec.seed)
         flight = Flight(
             scene,
-            planner,
+            spec.planner,
             plan,
             cfg,
-            seed=seed,
+            seed=spec.seed,
             overrides=overrides,
             planning_scene=planning_scene,
             render_size=(video_config.width, video_config.height),

@@ -124,8 +124,8 @@ class Scene:
         energy: Energy model (eq. 5).
         speed: Speed limits.
         planner_overrides: ``{planner: {parameter: value}}`` from the scene file.
-        flight_overrides: ``{setting: value}`` of the flight (``"flight"`` section), e.g.
-            ``{"safety_margin_m": 0.5}``.
+        flight_overrides: ``{setting or dotted path: value}`` of the flight (``"flight"``
+            section; groups as nested mappings), e.g. ``{"safety_margin_m": 0.5}``.
         disturbances: Wind, sensor noise and vehicle faults of a flight.
     """
 
@@ -139,8 +139,8 @@ class Scene:
     name: str = "scene"
     energy: EnergyModel = field(default_factory=EnergyModel)
     speed: SpeedLimits = field(default_factory=SpeedLimits)
-    planner_overrides: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
-    flight_overrides: Mapping[str, float] = field(default_factory=dict)
+    planner_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    flight_overrides: Mapping[str, Any] = field(default_factory=dict)
     disturbances: Disturbances = field(default_factory=Disturbances.none)
 
     # --- numpy views for vectorised geometry (computed once) ---

@@ -19,9 +19,12 @@ The JSON format is shared with other tools, so its fields are read exactly as wr
 
 Unknown top-level keys are ignored. apfsa-mj adds optional sections of its own:
 ``"energy": {"w_per_m", "w_max"}`` (J/m, J; eq. 5 of the paper), ``"speed": {"min", "max"}``
-(m/s), ``"planner": {NAME: {PARAM: value}}`` (overrides of planner parameters),
-``"flight": {"safety_margin_m": m}`` (flight settings; the clearance [m] that planning
-and guidance keep beyond ``uav_radius``) and the disturbances of a flight
+(m/s), ``"planner": {NAME: {PARAM: value}}`` (overrides of planner parameters, checked
+by the planner),
+``"flight": {SETTING: value}`` (flight settings by name or dotted path, nested objects
+for groups: ``{"safety_margin_m": 0.5, "guidance": {"min_speed": 0.4}}``; the names and
+values are checked by the flight, :func:`apfsa_mj.run.spec.check_scene_sections`) and
+the disturbances of a flight
 (:mod:`apfsa_mj.scene.disturbances`; every field optional)::
 
     "disturbances": {
@@ -58,6 +61,7 @@ from apfsa_mj.scene.validation import (
     number,
     positive,
     required,
+    setting,
     vec3,
     vector,
 )
@@ -71,7 +75,6 @@ __all__ = [
 ]
 
 # Field names of apfsa-mj's own sections (the file format, not tunables).
-FLIGHT_FIELDS = ("safety_margin_m",)
 DISTURBANCE_FIELDS = ("wind", "noise", "motor_faults", "payload")
 WIND_FIELDS = ("mean", "gust", "correlation_time", "vertical_ratio", "drag_area", "air_density")
 NOISE_FIELDS = ("position", "velocity", "attitude", "rate", "correlation_time")
@@ -292,19 +295,21 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
         if speed.min > speed.max:
             raise SceneError("speed.min", f"{speed.min} must be <= speed.max = {speed.max}")
 
-    overrides: dict[str, dict[str, float]] = {}
+    overrides: dict[str, dict[str, Any]] = {}
     if "planner" in data:
         for planner, params in json_object(data["planner"], "planner").items():
             ppath = f"planner.{planner}"
             overrides[planner] = {
-                key: number(value, f"{ppath}.{key}")
+                key: setting(value, f"{ppath}.{key}")
                 for key, value in json_object(params, ppath).items()
             }
 
-    flight: dict[str, float] = {}
-    section = _own_section(data, "flight", FLIGHT_FIELDS)
-    if section is not None:
-        flight = {key: non_negative(value, f"flight.{key}") for key, value in section.items()}
+    flight: dict[str, Any] = {}
+    if "flight" in data:
+        flight = {
+            key: setting(value, f"flight.{key}")
+            for key, value in json_object(data["flight"], "flight").items()
+        }
     disturbances = (
         _parse_disturbances(data["disturbances"]) if "disturbances" in data else Disturbances.none()
     )

@@ -46,7 +46,10 @@ def number(value: Any, path: str) -> float:
     """``value`` as a finite float (a JSON number, not a boolean)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise SceneError(path, f"{fmt(value)} must be a number")
-    result = float(value)
+    try:
+        result = float(value)
+    except OverflowError:  # an integer too large for a float
+        raise SceneError(path, f"{fmt(value)} must be finite") from None
     if not math.isfinite(result):
         raise SceneError(path, f"{fmt(value)} must be finite")
     return result
@@ -79,6 +82,22 @@ def vec3(value: Any, path: str) -> Vec3:
     """``value`` as a point or vector of three finite numbers."""
     x, y, z = vector(value, path, 3)
     return (x, y, z)
+
+
+def setting(value: Any, path: str) -> Any:
+    """A value of the ``"planner"`` or ``"flight"`` section, checked for its JSON form.
+
+    A finite number (as a float), ``true``/``false``, a string, or an object of such
+    values (a group of settings, e.g. ``"guidance": {"min_speed": 0.4}``). Whether the
+    setting exists and takes that value is for the planner or the flight to say.
+    """
+    if isinstance(value, bool | str):
+        return value
+    if isinstance(value, dict):
+        return {str(k): setting(v, f"{path}.{k}") for k, v in value.items()}
+    if isinstance(value, int | float):
+        return number(value, path)
+    raise SceneError(path, f"{fmt(value)} must be a number, true/false, a string or an object")
 
 
 def json_object(value: Any, path: str) -> Mapping[str, Any]:
