@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,8 +22,8 @@ from apfsa_mj.planners import PLANNERS, make_planner
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Cylinder, Scene, Sphere, Vec3, validated
 
-# Time budget [s] of the planners that have one (OMPL's, A*'s) in the baselines' tests.
-BUDGET_S = 0.3
+# Iteration budget of OMPL's planners in the tests (plenty for the small scenes).
+OMPL_ITERATIONS = 300
 
 
 def small_scene() -> Scene:
@@ -96,11 +97,18 @@ def ring_scene() -> Scene:
     )
 
 
-def budget_overrides(name: str) -> dict[str, float]:
-    """Short time budgets for every planner that has one."""
+def budget_overrides(name: str) -> dict[str, Any]:
+    """Budgets that keep a planner's test fast and its result reproducible.
+
+    OMPL's planners end on an iteration budget (a time budget would make a run depend on
+    the machine's load; the 30 s one only guards); the others' defaults are fast on the
+    tests' small scenes (A*'s time budget only stops runaway searches).
+    """
     params = PLANNERS[name].default_params()
     names = {f.name for f in dataclasses.fields(params)}
-    return {"time_budget_s": BUDGET_S} if "time_budget_s" in names else {}
+    if "max_iterations" in names:
+        return {"max_iterations": OMPL_ITERATIONS, "time_budget_s": 30.0}
+    return {}
 
 
 def assert_collision_free(scene: Scene, result: PlanResult) -> None:

@@ -32,20 +32,9 @@ from apfsa_mj.planners.apf import ApfPlanner
 from apfsa_mj.planners.apfsa import ApfsaPlanner
 from apfsa_mj.planners.potential import StepOutput
 from apfsa_mj.scenarios import get_scene
-from tests.planner_cases import assert_valid_result, sealed_scene, small_scene
+from tests.planner_cases import assert_valid_result, budget_overrides, sealed_scene, small_scene
 
 REACTIVE = [name for name, spec in PLANNERS.items() if spec.reactive]
-
-
-def contract_overrides(name: str) -> dict[str, Any]:
-    """Budgets that keep a planner fast and its result reproducible.
-
-    OMPL's planners end on an iteration budget (a time budget makes a run depend on the
-    machine); the others' defaults are fast on the contract's scenes.
-    """
-    params = PLANNERS[name].default_params()
-    names = {f.name for f in dataclasses.fields(params)}
-    return {"max_iterations": 300, "time_budget_s": 30.0} if "max_iterations" in names else {}
 
 
 def assert_json_form(result: Any) -> None:
@@ -69,7 +58,7 @@ def test_planner_contract(name: str) -> None:
     spec = PLANNERS[name]
     planner_class, params_class = spec.load()  # an ImportError fails the test
     scene = small_scene()
-    planner = make_planner(name, scene, contract_overrides(name))
+    planner = make_planner(name, scene, budget_overrides(name))
     # The registry's entry is what the planner object reports.
     assert spec.name == name
     assert type(planner) is planner_class
@@ -88,7 +77,7 @@ def test_planner_contract(name: str) -> None:
 @pytest.mark.parametrize("name", list(PLANNERS))
 def test_planner_contract_on_a_sealed_goal(name: str) -> None:
     scene = sealed_scene()
-    result = make_planner(name, scene, contract_overrides(name)).plan(seed=0)
+    result = make_planner(name, scene, budget_overrides(name)).plan(seed=0)
     assert result.success is False
     assert isinstance(result.reason, str) and result.reason and result.reason != REACHED
     assert_valid_result(result, scene, name)
@@ -100,8 +89,8 @@ def test_planner_contract_on_a_sealed_goal(name: str) -> None:
 @pytest.mark.parametrize("name", list(PLANNERS))
 def test_planner_contract_same_seed_same_path(name: str) -> None:
     scene = small_scene()
-    first = make_planner(name, scene, contract_overrides(name)).plan(seed=5)
-    again = make_planner(name, scene, contract_overrides(name)).plan(seed=5)
+    first = make_planner(name, scene, budget_overrides(name)).plan(seed=5)
+    again = make_planner(name, scene, budget_overrides(name)).plan(seed=5)
     assert first.seed == again.seed == 5
     # Planners that can tell (OMPL's) report it; with these budgets every one is.
     assert first.extra.get("reproducible", True) is True
@@ -113,7 +102,7 @@ def test_planner_contract_same_seed_same_path(name: str) -> None:
 @pytest.mark.parametrize("name", REACTIVE)
 def test_reactive_planner_contract_steps_from_the_start_to_the_goal(name: str) -> None:
     scene = small_scene()
-    planner = make_reactive_planner(name, scene, contract_overrides(name))
+    planner = make_reactive_planner(name, scene, budget_overrides(name))
     stepper = planner.stepper(0)
     assert stepper.escapes == 0
     p, t = scene.start_array.copy(), 0.0
