@@ -1,7 +1,7 @@
 """Speed of the whole closed loop and of the offscreen video, on one core.
 
 1. Real-time factor of physics + PD + online APF-SA guidance (no rendering, no files):
-   ``apfsa_mj.run.fly.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` on the
+   ``fly(RunSpec.build(scene, "apfsa", flight=FlightConfig(mode="guide")))`` on the
    120-tree forests and the paper's complex scenario; the figure is simulated flight
    time over the wall time of the control loop (``metrics["real_time_factor"]``).
 2. Rendering speed of the video (``apfsa_mj.sim.rendering.flight_frames`` encoded by

@@ -1,6 +1,6 @@
 """Real-time factor of the closed loop with and without disturbances, on one core.
 
-``apfsa_mj.run.fly.fly(scene, "apfsa", config=FlightConfig(mode="guide"))`` (physics
+``fly(RunSpec.build(scene, "apfsa", flight=FlightConfig(mode="guide")))`` (physics
 200 Hz, PD 100 Hz, APF-SA guidance 25 Hz, no rendering, no files) on each scene, first
 nominal, then with each disturbance alone and with all of them together. The figure is
 simulated flight time over the wall time of the control loop
