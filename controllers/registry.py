@@ -80,6 +80,7 @@ def make_controller(
     if gains is None:
         gains = spec.gains_class()
     if not isinstance(gains, spec.gains_class):
-        raise TypeError(f"{name}: gains must be {spec.gains_class.__name__}, "
-                        f"not {type(gains).__name__}")
+        raise TypeError(
+            f"{name}: gains must be {spec.gains_class.__name__}, not {type(gains).__name__}"
+        )
     return spec.factory(vehicle, gains, period_s)

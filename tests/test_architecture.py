@@ -26,15 +26,19 @@ def lint_imports(root: Path) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, PYTHONPATH=str(root))
     return subprocess.run(
         [str(LINT_IMPORTS), "--config", str(root / "pyproject.toml"), "--no-cache"],
-        cwd=root, env=env, capture_output=True, text=True, check=False, timeout=120,
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
     )
 
 
 def copy_of_the_package(tmp_path: Path) -> Path:
     """The packages and pyproject.toml copied under ``tmp_path``."""
     for name in ("apfsa_mj", "controllers"):
-        shutil.copytree(ROOT / name, tmp_path / name,
-                        ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
     return tmp_path
 
@@ -50,14 +54,23 @@ def test_every_import_contract_is_kept() -> None:
     ("module", "line", "message"),
     [
         # geometry sits below the flight layer
-        ("apfsa_mj/geometry/_upward.py", "import apfsa_mj.flight\n",
-         "apfsa_mj.geometry is not allowed to import apfsa_mj.flight"),
+        (
+            "apfsa_mj/geometry/_upward.py",
+            "import apfsa_mj.flight\n",
+            "apfsa_mj.geometry is not allowed to import apfsa_mj.flight",
+        ),
         # planners are pure numpy: MuJoCo belongs to apfsa_mj.sim
-        ("apfsa_mj/planners/_mujoco_here.py", "import mujoco\n",
-         "apfsa_mj.planners is not allowed to import mujoco"),
+        (
+            "apfsa_mj/planners/_mujoco_here.py",
+            "import mujoco\n",
+            "apfsa_mj.planners is not allowed to import mujoco",
+        ),
         # controllers stand alone
-        ("controllers/_uses_apfsa.py", "import apfsa_mj.scene\n",
-         "controllers is not allowed to import apfsa_mj"),
+        (
+            "controllers/_uses_apfsa.py",
+            "import apfsa_mj.scene\n",
+            "controllers is not allowed to import apfsa_mj",
+        ),
     ],
 )
 def test_a_deliberate_violation_breaks_a_contract(

@@ -56,11 +56,17 @@ def test_the_nested_dataclass_checks_its_own_values_with_the_full_path() -> None
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        ({"inner.nope": 1}, r"^flight\.inner\.nope: unknown parameter \(known: enabled, gain, "
-                            r"window\)$"),
+        (
+            {"inner.nope": 1},
+            r"^flight\.inner\.nope: unknown parameter \(known: enabled, gain, "
+            r"window\)$",
+        ),
         ({"nope.gain": 1}, r"^flight\.nope: unknown parameter"),
-        ({"inner": 3}, r"^flight\.inner: is a group of settings; set one of them as "
-                       r"inner\.NAME \(known: enabled, gain, window\)$"),
+        (
+            {"inner": 3},
+            r"^flight\.inner: is a group of settings; set one of them as "
+            r"inner\.NAME \(known: enabled, gain, window\)$",
+        ),
         ({"rate_hz.x": 3}, r"^flight\.rate_hz: has no setting 'x'"),
         ({"inner.window": 2.5}, r"^flight\.inner\.window: 2\.5 must be an integer$"),
         ({"rate_hz": "fast"}, r"^flight\.rate_hz: 'fast' must be a number$"),
@@ -75,7 +81,11 @@ def test_bad_overrides_name_the_full_path(overrides: dict[str, object], message:
 
 def test_setting_names_lists_every_leaf_by_its_dotted_path() -> None:
     assert setting_names(Outer()) == [
-        "inner.enabled", "inner.gain", "inner.window", "name", "rate_hz",
+        "inner.enabled",
+        "inner.gain",
+        "inner.window",
+        "name",
+        "rate_hz",
     ]
 
 
@@ -94,7 +104,8 @@ def test_every_listed_setting_of_the_flight_configuration_can_be_overridden() ->
 
 def test_parse_assignments_splits_name_and_value() -> None:
     assert parse_assignments(["a=1", " guidance.min_speed = 0.4 "]) == {
-        "a": "1", "guidance.min_speed": "0.4",
+        "a": "1",
+        "guidance.min_speed": "0.4",
     }
     with pytest.raises(ConfigError, match=r"--flight-set 'x': expected NAME=VALUE"):
         parse_assignments(["x"], "--flight-set")

@@ -11,14 +11,7 @@ from apfsa_mj.config import apply_overrides
 from apfsa_mj.exceptions import ConfigError
 from controllers.cascaded_pd import CascadedPD, PDGains, Reference
 from controllers.vehicle import VehicleState
-from tests.vehicles import ARM, F_MAX, MASS, G, K, x_quad
-
-
-def hand_inverse(t: float, tx: float, ty: float, tz: float) -> list[float]:
-    """Thrusts of the X layout, solved by hand from T = sum f, tau = (a dy, -a dx, k dz)."""
-    r, p, y = tx / (4 * ARM), ty / (4 * ARM), tz / (4 * K)
-    q = t / 4
-    return [q + r - p + y, q - r - p - y, q + r + p - y, q - r + p + y]
+from tests.vehicles import F_MAX, MASS, G, x_quad
 
 
 def rot_z(yaw: float) -> np.ndarray:
@@ -35,7 +28,6 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
-
 
 
 def test_hover_at_the_reference_commands_m_g_over_four_and_no_torque() -> None:
@@ -216,5 +208,3 @@ def test_gains_and_params_are_checked() -> None:
         x_quad(mass=0.0)
     with pytest.raises(ValueError, match="thrust"):
         x_quad(thrust_max=np.zeros(4))
-
-

@@ -103,11 +103,16 @@ def test_aggressive_demand_saturates_but_commands_stay_in_range(sim: Simulation)
 def test_the_vertical_integral_removes_the_offset_a_payload_leaves_a_pure_pd() -> None:
     """+20 % unknown payload: a pure PD settles ``0.2 g / K_p`` low; the integral of the
     default gains brings the UAV back to its reference."""
-    corridor = validated(Scene(
-        name="corridor", bounds=((0.0, 0.0, 0.0), (60.0, 20.0, 10.0)), uav_radius=0.3,
-        start=(5.0, 10.0, 3.0), goal=(55.0, 10.0, 3.0),
-        cylinders=(Cylinder(center=(30.0, 10.5), radius=1.5, height=10.0),),
-    ))
+    corridor = validated(
+        Scene(
+            name="corridor",
+            bounds=((0.0, 0.0, 0.0), (60.0, 20.0, 10.0)),
+            uav_radius=0.3,
+            start=(5.0, 10.0, 3.0),
+            goal=(55.0, 10.0, 3.0),
+            cylinders=(Cylinder(center=(30.0, 10.5), radius=1.5, height=10.0),),
+        )
+    )
     hold = (5.0, 10.0, 3.0)
     settled = {}
     for ki_z in (0.0, PDGains().ki_z):

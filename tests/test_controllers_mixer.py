@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -16,23 +14,6 @@ def hand_inverse(t: float, tx: float, ty: float, tz: float) -> list[float]:
     r, p, y = tx / (4 * ARM), ty / (4 * ARM), tz / (4 * K)
     q = t / 4
     return [q + r - p + y, q - r - p - y, q + r + p - y, q - r + p + y]
-
-
-def rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
 
 
 def test_wrench_matrix_is_the_hand_derived_x_allocation() -> None:
@@ -104,5 +85,3 @@ def test_low_collective_scales_torque_at_the_zero_thrust_limit() -> None:
 def test_mixer_uses_thrust_per_ctrl_for_commands() -> None:
     mixer = Mixer(x_quad(thrust_per_ctrl=np.full(4, 2.0)))
     assert mixer.thrusts_to_ctrl([2.0, 4.0, 6.0, 8.0]) == [1.0, 2.0, 3.0, 4.0]
-
-

@@ -66,8 +66,11 @@ def test_commands_are_finite_and_within_the_actuator_range(name: str) -> None:
     rng = np.random.default_rng(7)
     for _ in range(300):
         state = random_state(rng)
-        ref = Reference(position=rng.uniform(-50, 50, 3), velocity=rng.uniform(-10, 10, 3),
-                        yaw=float(rng.uniform(-math.pi, math.pi)))
+        ref = Reference(
+            position=rng.uniform(-50, 50, 3),
+            velocity=rng.uniform(-10, 10, 3),
+            yaw=float(rng.uniform(-math.pi, math.pi)),
+        )
         u = np.asarray(ctl.update(state, ref))
         assert u.shape == (vehicle.rotor_count,)
         assert np.all(np.isfinite(u))
@@ -80,11 +83,17 @@ def test_the_flat_path_equals_the_typed_path(name: str) -> None:
     rng = np.random.default_rng(3)
     for _ in range(50):
         state = random_state(rng)
-        ref = Reference(position=rng.uniform(-5, 5, 3), velocity=rng.uniform(-2, 2, 3),
-                        yaw=float(rng.uniform(-1, 1)))
+        ref = Reference(
+            position=rng.uniform(-5, 5, 3),
+            velocity=rng.uniform(-2, 2, 3),
+            yaw=float(rng.uniform(-1, 1)),
+        )
         a = np.asarray(typed.update(state, ref))
-        b = np.asarray(fast.update_flat(flat(state), ref.position.tolist(),
-                                        ref.velocity.tolist(), float(ref.yaw)))
+        b = np.asarray(
+            fast.update_flat(
+                flat(state), ref.position.tolist(), ref.velocity.tolist(), float(ref.yaw)
+            )
+        )
         assert np.array_equal(a, b)
 
 

@@ -84,14 +84,23 @@ def test_disturbances_replace_the_scene_s_own() -> None:
     ("kwargs", "error", "message"),
     [
         ({"planner": "dijkstra"}, UnknownNameError, "unknown planner 'dijkstra'"),
-        ({"planner": "astar", "flight_overrides": {"mode": "guide"}}, ConfigError,
-         "cannot guide online"),
+        (
+            {"planner": "astar", "flight_overrides": {"mode": "guide"}},
+            ConfigError,
+            "cannot guide online",
+        ),
         ({"planner_overrides": {"eta": -1}}, ConfigError, "eta"),
         ({"planner_overrides": {"nope": 1}}, ConfigError, "planner.apfsa.nope: unknown"),
-        ({"flight_overrides": {"guidance.nope": 1}}, ConfigError,
-         "flight.guidance.nope: unknown parameter"),
-        ({"flight_overrides": {"safety_margin_m": -1}}, ConfigError,
-         "flight.safety_margin_m: -1.0 must be >= 0"),
+        (
+            {"flight_overrides": {"guidance.nope": 1}},
+            ConfigError,
+            "flight.guidance.nope: unknown parameter",
+        ),
+        (
+            {"flight_overrides": {"safety_margin_m": -1}},
+            ConfigError,
+            "flight.safety_margin_m: -1.0 must be >= 0",
+        ),
         ({"seed": -1}, ConfigError, "seed: -1 must be an integer >= 0"),
         ({"seed": True}, ConfigError, "seed: True must be an integer >= 0"),
     ],
@@ -161,8 +170,7 @@ def test_every_command_that_reads_a_scene_file_checks_its_sections(
         ["scene", "validate", str(bad)],
         ["plan", str(bad), "--out", str(tmp_path / "plan.json")],
         ["fly", str(bad), "--out", str(out)],
-        ["bench", "--scenarios", str(bad), "--planners", "apfsa", "--runs", "1", "--out",
-         str(out)],
+        ["bench", "--scenarios", str(bad), "--planners", "apfsa", "--runs", "1", "--out", str(out)],
     )
     for argv in commands:
         assert main(argv) == 2, argv
@@ -174,7 +182,9 @@ def test_every_command_that_reads_a_scene_file_checks_its_sections(
 
 
 SETTING = st.one_of(
-    st.floats(allow_nan=False, allow_infinity=False), st.booleans(), st.text(max_size=6),
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.booleans(),
+    st.text(max_size=6),
     st.dictionaries(st.text(max_size=4), st.integers(-3, 3), max_size=2),
 )
 
@@ -182,8 +192,18 @@ SETTING = st.one_of(
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     section=st.sampled_from(["planner", "flight"]),
-    name=st.sampled_from(["eta", "mode", "safety_margin_m", "gains", "guidance.min_speed",
-                          "tracker.window", "simplify", "zzz"]),
+    name=st.sampled_from(
+        [
+            "eta",
+            "mode",
+            "safety_margin_m",
+            "gains",
+            "guidance.min_speed",
+            "tracker.window",
+            "simplify",
+            "zzz",
+        ]
+    ),
     value=SETTING,
 )
 def test_any_section_value_is_accepted_or_one_scene_error_naming_it(

@@ -111,8 +111,10 @@ class RunSpec:
         overrides = dict(flight_overrides or {})
         if flight is None:
             named = "mode" in scene.flight_overrides or "mode" in overrides
-            base = FlightConfig() if named else FlightConfig(
-                mode="guide" if spec.reactive else "track"
+            base = (
+                FlightConfig()
+                if named
+                else FlightConfig(mode="guide" if spec.reactive else "track")
             )
             flight = scene_flight_config(scene, base)
         if overrides:
