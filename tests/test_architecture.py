@@ -35,6 +35,47 @@ def lint_imports(root: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+def import_cycles(*packages: str) -> list[list[str]]:
+    """Every group of modules that import each other, directly or in a ring (Tarjan).
+
+    ``TYPE_CHECKING`` imports count: a type that two modules need lives in the lower one.
+    """
+    import grimp
+
+    graph = grimp.build_graph(*packages, cache_dir=None)
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    groups: list[list[str]] = []
+
+    def visit(module: str) -> None:
+        index[module] = low[module] = len(index)
+        stack.append(module)
+        on_stack.add(module)
+        for other in sorted(graph.find_modules_directly_imported_by(module)):
+            if other not in index:
+                visit(other)
+                low[module] = min(low[module], low[other])
+            elif other in on_stack:
+                low[module] = min(low[module], index[other])
+        if low[module] == index[module]:
+            group = []
+            while True:
+                member = stack.pop()
+                on_stack.discard(member)
+                group.append(member)
+                if member == module:
+                    break
+            if len(group) > 1:
+                groups.append(sorted(group))
+
+    for module in sorted(graph.modules):
+        if module not in index:
+            visit(module)
+    return groups
+
+
 def copy_of_the_package(tmp_path: Path) -> Path:
     """The packages and pyproject.toml copied under ``tmp_path``."""
     for name in ("apfsa_mj", "controllers"):
@@ -48,6 +89,25 @@ def test_every_import_contract_is_kept() -> None:
     assert result.returncode == 0, result.stdout + result.stderr
     assert "BROKEN" not in result.stdout
     assert "0 broken" in result.stdout
+
+
+def test_no_two_modules_import_each_other() -> None:
+    assert import_cycles("apfsa_mj", "controllers") == []
+
+
+def test_the_cycle_finder_finds_a_ring(tmp_path: Path) -> None:
+    ring = tmp_path / "ring"
+    ring.mkdir()
+    (ring / "__init__.py").write_text("")
+    (ring / "a.py").write_text("import ring.b\n")
+    (ring / "b.py").write_text("import ring.c\n")
+    (ring / "c.py").write_text("import ring.a\n")
+    (ring / "d.py").write_text("import ring.a\n")
+    sys.path.insert(0, str(tmp_path))
+    try:
+        assert import_cycles("ring") == [["ring.a", "ring.b", "ring.c"]]
+    finally:
+        sys.path.remove(str(tmp_path))
 
 
 @pytest.mark.parametrize(

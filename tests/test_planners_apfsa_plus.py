@@ -18,8 +18,8 @@ from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import PLANNERS, make_planner
 from apfsa_mj.planners.apfsa import ApfsaPlanner, SimulatedAnnealingEscape
 from apfsa_mj.planners.apfsa_plus import ApfsaPlusParams, ApfsaPlusPlanner, ApfsaPlusStepper
+from apfsa_mj.planners.base import StepOutput
 from apfsa_mj.planners.escape_plus import NO_ROUTE
-from apfsa_mj.planners.potential import StepOutput
 from apfsa_mj.run.fly import fly
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene

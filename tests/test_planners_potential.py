@@ -14,8 +14,8 @@ import pytest
 from apfsa_mj.outcomes import ENERGY_EXCEEDED, REACHED, STEP_BUDGET
 from apfsa_mj.planners import make_planner
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
+from apfsa_mj.planners.base import StepOutput
 from apfsa_mj.planners.fields import modified_attraction, modified_repulsion
-from apfsa_mj.planners.potential import StepOutput
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import EnergyModel
 from tests.planner_cases import assert_collision_free

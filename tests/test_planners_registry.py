@@ -30,7 +30,7 @@ from apfsa_mj.planners import (
 from apfsa_mj.planners import resolve_params as resolve
 from apfsa_mj.planners.apf import ApfPlanner
 from apfsa_mj.planners.apfsa import ApfsaPlanner
-from apfsa_mj.planners.potential import StepOutput
+from apfsa_mj.planners.base import StepOutput
 from apfsa_mj.scenarios import get_scene
 from tests.planner_cases import assert_valid_result, budget_overrides, sealed_scene, small_scene
 

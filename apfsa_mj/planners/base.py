@@ -19,13 +19,13 @@ from apfsa_mj.scene import Scene
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
-    from apfsa_mj.planners.potential import StepOutput
 
 __all__ = [
     "PlanResult",
     "Planner",
     "ReactivePlanner",
     "StepDiagnostics",
+    "StepOutput",
     "Stepper",
     "path_energy",
     "static_plan_result",
@@ -124,6 +124,50 @@ class Planner(Protocol):
     def plan(self, seed: int = 0) -> PlanResult:
         """Plan from the scene's start to its goal; the same seed gives the same path."""
         ...
+
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What one call of :meth:`PotentialFieldStepper.step` returns.
+
+    Attributes:
+        waypoint: Next point to fly to [m], shape (3,); the current position when the
+            status is terminal (except ``REACHED``, where it is the goal).
+        direction: Unit vector from the position to ``waypoint`` (zeros if equal).
+        speed: Commanded speed [m/s] within ``scene.speed``.
+        attractive: ``F_att`` at the position [pu/m], shape (3,).
+        repulsive: ``F_rep`` (``F_rep1 + F_rep2``) at the position [pu/m], shape (3,).
+        resultant: ``F_s = F_att + F_rep`` [pu/m], shape (3,).
+        temperature: SA temperature after the step [pu] (0 without SA).
+        escape: Whether ``waypoint`` is an escape target (up to the escape radius away).
+        sa_accepted: Candidate moves accepted during this step.
+        sa_rejected: Candidate moves rejected during this step.
+        status: Terminal reason (``REACHED``, ``STUCK``, ...) or None to go on.
+        potential: ``U_att + U_rep`` at the position [pu].
+        clearance: Clearance of the position to every obstacle [m], exact up to
+            ``max(rho0, clearance_horizon) + ds`` and capped there.
+
+    """
+
+    waypoint: np.ndarray
+    direction: np.ndarray
+    speed: float
+    attractive: np.ndarray
+    repulsive: np.ndarray
+    resultant: np.ndarray
+    temperature: float
+    escape: bool
+    sa_accepted: int
+    sa_rejected: int
+    status: str | None
+    potential: float
+    clearance: float
+
+    @property
+    def done(self) -> bool:
+        """Whether the stepper has stopped (``status`` is set)."""
+        return self.status is not None
 
 
 class Stepper(Protocol):

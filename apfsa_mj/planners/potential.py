@@ -48,7 +48,7 @@ import numpy as np
 from apfsa_mj.config import require
 from apfsa_mj.geometry import flight_box, segment_is_free, segment_mover_clearance
 from apfsa_mj.outcomes import BLOCKED, ENERGY_EXCEEDED, REACHED, STEP_BUDGET, STUCK
-from apfsa_mj.planners.base import PlanResult, StepDiagnostics, path_energy
+from apfsa_mj.planners.base import PlanResult, StepDiagnostics, StepOutput, path_energy
 from apfsa_mj.planners.escape import EscapeStrategy
 from apfsa_mj.planners.fields import Evaluation, FieldEvaluator, PotentialField
 from apfsa_mj.scene import Scene, Vec3
@@ -140,49 +140,6 @@ class PotentialFieldParams:
             self.clearance_horizon >= 0.0,
             f"clearance_horizon = {self.clearance_horizon} must be >= 0",
         )
-
-
-@dataclass(frozen=True)
-class StepOutput:
-    """What one call of :meth:`PotentialFieldStepper.step` returns.
-
-    Attributes:
-        waypoint: Next point to fly to [m], shape (3,); the current position when the
-            status is terminal (except ``REACHED``, where it is the goal).
-        direction: Unit vector from the position to ``waypoint`` (zeros if equal).
-        speed: Commanded speed [m/s] within ``scene.speed``.
-        attractive: ``F_att`` at the position [pu/m], shape (3,).
-        repulsive: ``F_rep`` (``F_rep1 + F_rep2``) at the position [pu/m], shape (3,).
-        resultant: ``F_s = F_att + F_rep`` [pu/m], shape (3,).
-        temperature: SA temperature after the step [pu] (0 without SA).
-        escape: Whether ``waypoint`` is an escape target (up to the escape radius away).
-        sa_accepted: Candidate moves accepted during this step.
-        sa_rejected: Candidate moves rejected during this step.
-        status: Terminal reason (``REACHED``, ``STUCK``, ...) or None to go on.
-        potential: ``U_att + U_rep`` at the position [pu].
-        clearance: Clearance of the position to every obstacle [m], exact up to
-            ``max(rho0, clearance_horizon) + ds`` and capped there.
-
-    """
-
-    waypoint: np.ndarray
-    direction: np.ndarray
-    speed: float
-    attractive: np.ndarray
-    repulsive: np.ndarray
-    resultant: np.ndarray
-    temperature: float
-    escape: bool
-    sa_accepted: int
-    sa_rejected: int
-    status: str | None
-    potential: float
-    clearance: float
-
-    @property
-    def done(self) -> bool:
-        """Whether the stepper has stopped (``status`` is set)."""
-        return self.status is not None
 
 
 class _Raw(NamedTuple):
