@@ -1,5 +1,9 @@
 """Registry of built-in scenes: fixed scenarios and seeded families (``forest:SEED``).
 
+The large families ``area:SEED`` (2 km x 2 km, 10,000 trees) and ``region:SEED``
+(4 km x 4 km, 40,000 trees) are rescue areas; the simulation holds only the trees near
+the UAV (:mod:`apfsa_mj.sim.pool`), so they fly as fast as the small forests.
+
 ``resolve_scene(text)`` turns what a user typed into a :class:`~apfsa_mj.scene.Scene`:
 a registered name, a ``family:SEED`` name, or the path of a scene file.
 """
@@ -108,6 +112,18 @@ FAMILIES: dict[str, Family] = {
             "seeded 200 x 200 x 20 m forest: 120 trees, 4 no-fly zones, 255 m route",
             "apfsa_mj.scenarios.forest",
             "random_forest",
+        ),
+        Family(
+            "area",
+            "seeded 2 x 2 km rescue area: 10,000 trees, 100 no-fly zones, 2.8 km route",
+            "apfsa_mj.scenarios.forest",
+            "area_forest",
+        ),
+        Family(
+            "region",
+            "seeded 4 x 4 km rescue region: 40,000 trees, 400 no-fly zones, 5.6 km route",
+            "apfsa_mj.scenarios.forest",
+            "region_forest",
         ),
         Family(
             "wall",

@@ -190,6 +190,53 @@ def _parse_cylinder(raw: Any, path: str) -> Cylinder:
     )
 
 
+def _plain_length(value: Any) -> bool:
+    """Whether ``value`` is a finite float, or a not too large int, > 0 (fast path only)."""
+    return _plain_number(value) and value > 0.0
+
+
+def _parse_cylinders(items: list[Any]) -> tuple[Cylinder, ...]:
+    """Every tree of ``"cylinders"``; a fast path for well-formed entries.
+
+    An entry that is a plain object with a two-number centre and a positive radius and
+    height is built directly (40,000 trees load in a fraction of a second); anything
+    else goes through :func:`_parse_cylinder`, which names the field that is wrong.
+    """
+    out: list[Cylinder] = []
+    append = out.append
+    for i, raw in enumerate(items):
+        if type(raw) is dict:
+            center = raw.get("center")
+            radius = raw.get("radius")
+            height = raw.get("height")
+            if (
+                type(center) is list
+                and len(center) == 2
+                and _plain_number(center[0])
+                and _plain_number(center[1])
+                and _plain_length(radius)
+                and _plain_length(height)
+            ):
+                append(
+                    Cylinder(
+                        center=(float(center[0]), float(center[1])),
+                        radius=float(radius),
+                        height=float(height),
+                    )
+                )
+                continue
+        append(_parse_cylinder(raw, f"cylinders[{i}]"))
+    return tuple(out)
+
+
+def _plain_number(value: Any) -> bool:
+    """Whether ``value`` is a finite float or an int of at most 2^53 (not a boolean)."""
+    kind = type(value)
+    if kind is float:
+        return -math.inf < value < math.inf
+    return kind is int and -(2**53) <= value <= 2**53
+
+
 def _parse_sphere(raw: Any, path: str) -> Sphere:
     obj = json_object(raw, path)
     return Sphere(
@@ -212,13 +259,22 @@ def _check_free(scene: Scene, point: np.ndarray, label: str) -> None:
     if np.any(point < scene.lower) or np.any(point > scene.upper):
         raise SceneError(label, f"{fmt(point.tolist())} must lie inside bounds")
     r = scene.uav_radius
-    for i, c in enumerate(scene.cylinders):
-        radial = math.hypot(point[0] - c.center[0], point[1] - c.center[1])
-        if radial < c.radius + r and point[2] < c.height + r:
-            raise SceneError(
-                label,
-                f"{fmt(point.tolist())} must lie outside cylinders[{i}] inflated by uav_radius",
-            )
+    if scene.cylinders:
+        # Vectorised pre-selection (with slack for numpy's hypot), then the exact test.
+        centers = scene.cylinder_centers
+        radial = np.hypot(point[0] - centers[:, 0], point[1] - centers[:, 1])
+        maybe = (radial < scene.cylinder_radii + r + 1e-6) & (
+            point[2] < scene.cylinder_heights + r + 1e-6
+        )
+        for i in np.flatnonzero(maybe).tolist():
+            c = scene.cylinders[i]
+            radial_i = math.hypot(point[0] - c.center[0], point[1] - c.center[1])
+            if radial_i < c.radius + r and point[2] < c.height + r:
+                raise SceneError(
+                    label,
+                    f"{fmt(point.tolist())} must lie outside cylinders[{i}] inflated by "
+                    "uav_radius",
+                )
     for i, s in enumerate(scene.spheres):
         if np.linalg.norm(point - np.asarray(s.center)) < s.radius + r:
             raise SceneError(
@@ -269,9 +325,7 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
     start = vec3(required(data, "start", ""), "start")
     goal = vec3(required(data, "goal", ""), "goal")
 
-    cylinders = tuple(
-        _parse_cylinder(c, f"cylinders[{i}]") for i, c in enumerate(_list(data, "cylinders"))
-    )
+    cylinders = _parse_cylinders(_list(data, "cylinders"))
     spheres = tuple(_parse_sphere(s, f"spheres[{i}]") for i, s in enumerate(_list(data, "spheres")))
     movers = tuple(
         _parse_moving_sphere(m, f"moving_spheres[{i}]")
