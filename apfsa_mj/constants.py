@@ -57,6 +57,13 @@ GROUND_CONTACT_SENSOR = "contact_ground"
 MOVER_CONTACT_PREFIX = "contact_mover_"
 NO_FLY_DISTANCE_PREFIX = "distance_nofly_"
 
+# --- The obstacle pool of a culled world (apfsa_mj.sim.pool): slot k holds whichever tree
+# or no-fly sphere is near the UAV now. ---
+TREE_SLOT_PREFIX = "tree_slot_"
+NO_FLY_SLOT_PREFIX = "nofly_slot_"
+TREE_SLOT_CONTACT_PREFIX = "contact_tree_slot_"
+NO_FLY_SLOT_DISTANCE_PREFIX = "distance_nofly_slot_"
+
 # --- Names of arena assets used by apfsa_mj.sim.world (defined in models/arena.xml). ---
 TREE_MATERIAL = "tree_material"
 NO_FLY_MATERIAL = "nofly_material"

@@ -14,7 +14,7 @@ from apfsa_mj import constants
 from apfsa_mj.scene import Cylinder, MovingSphere, Scene, SinusoidMotion, Sphere
 from apfsa_mj.sim.monitor import ContactMonitor, StepStatus, sensor_span, step_status
 from apfsa_mj.sim.simulation import Simulation
-from apfsa_mj.sim.world import build_spec, build_world, compile_spec
+from apfsa_mj.sim.world import WorldConfig, build_spec, build_world, compile_spec
 from controllers.cascaded_pd import CascadedPD, Reference
 from tests.flight import STEPS_PER_CONTROL, fly, open_scene
 
@@ -219,12 +219,36 @@ TREES = [Cylinder((30.0, 30.0), 0.6, 12.0), Cylinder((4.0, 0.0), 0.5, 10.0)]
 START = (0.0, 0.0, 3.0)
 
 
-def tree_scene() -> Simulation:
-    return Simulation.from_scene(open_scene(start=START, cylinders=TREES))
+FULL = WorldConfig(obstacle_pool=False)
+CULLED = WorldConfig()
+WORLDS = pytest.mark.parametrize("config", [FULL, CULLED], ids=["full", "culled"])
 
 
-def test_tree_contact_fires_when_flown_into_a_tree_and_only_for_that_tree() -> None:
-    sim = tree_scene()
+def tree_scene(config: WorldConfig = CULLED) -> Simulation:
+    return Simulation.from_scene(open_scene(start=START, cylinders=TREES), config)
+
+
+def tree_sensor(sim: Simulation, tree: int) -> str:
+    """The contact sensor watching ``tree`` now: its own, or its pool slot's."""
+    if sim.pool is None:
+        return f"{constants.TREE_CONTACT_PREFIX}{tree}"
+    slot = int(np.flatnonzero(sim.pool.tree_of_slot == tree)[0])
+    return f"{constants.TREE_SLOT_CONTACT_PREFIX}{slot}"
+
+
+def nofly_sensor(sim: Simulation, sphere: int) -> str:
+    """The distance sensor watching no-fly ``sphere`` now: its own, or its pool slot's."""
+    if sim.pool is None:
+        return f"{constants.NO_FLY_DISTANCE_PREFIX}{sphere}"
+    slot = int(np.flatnonzero(sim.pool.nofly_of_slot == sphere)[0])
+    return f"{constants.NO_FLY_SLOT_DISTANCE_PREFIX}{slot}"
+
+
+@WORLDS
+def test_tree_contact_fires_when_flown_into_a_tree_and_only_for_that_tree(
+    config: WorldConfig,
+) -> None:
+    sim = tree_scene(config)
     target = Reference.hold((8.0, 0.0, 3.0))
     ctl = CascadedPD(sim.vehicle)
     sensor_values = []
@@ -232,7 +256,8 @@ def test_tree_contact_fires_when_flown_into_a_tree_and_only_for_that_tree() -> N
     for _ in range(300):
         sim.set_motors(ctl.update(sim.state(), target))
         status = sim.step(STEPS_PER_CONTROL)
-        sensor_values.append(sim.monitor.sensor(f"{constants.TREE_CONTACT_PREFIX}1")[0])
+        if sim.pool is None or 1 in sim.pool.tree_of_slot:
+            sensor_values.append(sim.monitor.sensor(tree_sensor(sim, 1))[0])
         if status.tree_contact and first_contact is None:
             first_contact = sim.time
             # The flag is what the named sensor of tree 1 reads.
@@ -279,26 +304,29 @@ def test_tree_flag_is_computed_from_sensordata() -> None:
 
 
 @pytest.mark.parametrize(
-    "sensor",
+    ("sensor", "config"),
     [
-        f"{constants.TREE_CONTACT_PREFIX}1",
-        constants.GROUND_CONTACT_SENSOR,
-        f"{constants.MOVER_CONTACT_PREFIX}0",
-        f"{constants.NO_FLY_DISTANCE_PREFIX}0",
+        (f"{constants.TREE_CONTACT_PREFIX}1", FULL),
+        (constants.GROUND_CONTACT_SENSOR, FULL),
+        (f"{constants.MOVER_CONTACT_PREFIX}0", FULL),
+        (f"{constants.NO_FLY_DISTANCE_PREFIX}0", FULL),
+        (f"{constants.TREE_SLOT_CONTACT_PREFIX}0", CULLED),
+        (f"{constants.NO_FLY_SLOT_DISTANCE_PREFIX}0", CULLED),
+        (constants.GROUND_CONTACT_SENSOR, CULLED),
     ],
 )
-def test_a_missing_sensor_is_reported_by_name(sensor: str) -> None:
+def test_a_missing_sensor_is_reported_by_name(sensor: str, config: WorldConfig) -> None:
     scene = open_scene(
         start=START,
         cylinders=TREES,
         spheres=[Sphere((-10.0, 0.0, 5.0), 2.0)],
         movers=[MovingSphere((0.0, 10.0, 5.0), 1.0, SinusoidMotion((1, 0, 0), 2.0, 1.0))],
     )
-    spec = build_spec(scene)
-    Simulation(compile_spec(scene, spec))  # complete: fine
+    spec = build_spec(scene, config)
+    Simulation(compile_spec(scene, spec, config))  # complete: fine
     spec.delete(spec.sensor(sensor))
     with pytest.raises(ValueError, match=sensor):
-        Simulation(compile_spec(scene, spec))
+        Simulation(compile_spec(scene, spec, config))
 
 
 def mover_sim() -> Simulation:
@@ -340,14 +368,14 @@ def test_mover_flag_is_read_from_its_named_sensor() -> None:
     pytest.fail("the mover never touched the UAV")
 
 
-def nofly_sim() -> Simulation:
+def nofly_sim(config: WorldConfig = CULLED) -> Simulation:
     return Simulation.from_scene(
-        open_scene(start=(0.0, 0.0, 5.0), spheres=[Sphere((6.0, 0.0, 5.0), 2.0)])
+        open_scene(start=(0.0, 0.0, 5.0), spheres=[Sphere((6.0, 0.0, 5.0), 2.0)]), config
     )
 
 
 def test_no_fly_flag_fires_inside_the_sphere_and_not_outside() -> None:
-    sim = nofly_sim()
+    sim = nofly_sim(FULL)  # the full world measures the sphere from afar too
     hold_outside = Reference.hold((0.0, 0.0, 5.0))
     record = fly(sim, lambda t: hold_outside, 1.0)
     assert not any(s.no_fly for s in record.status)
@@ -360,15 +388,16 @@ def test_no_fly_flag_fires_inside_the_sphere_and_not_outside() -> None:
     hold_inside = Reference.hold((6.0, 0.0, 5.0))
     record = fly(sim, lambda t: hold_inside, 0.5)
     assert all(s.no_fly for s in record.status)
-    assert sim.monitor.sensor(f"{constants.NO_FLY_DISTANCE_PREFIX}0")[0] < 0.0
+    assert sim.monitor.sensor(nofly_sensor(sim, 0))[0] < 0.0
     counts = sim.counts()
     assert counts.no_fly_events[0] == 1 and counts.no_fly_steps[0] == counts.steps
     assert not any(s.collision for s in record.status)  # it does not push the UAV
     assert np.linalg.norm(sim.position - hold_inside.position) < 0.02
 
 
-def test_flying_through_a_no_fly_zone_counts_one_event() -> None:
-    sim = nofly_sim()
+@WORLDS
+def test_flying_through_a_no_fly_zone_counts_one_event(config: WorldConfig) -> None:
+    sim = nofly_sim(config)
     target = Reference.hold((12.0, 0.0, 5.0))
     record = fly(sim, lambda t: target, 6.0)
     inside = np.array([s.no_fly for s in record.status])
@@ -398,3 +427,10 @@ def test_ground_contact_fires_when_the_motors_stop() -> None:
     assert any(landed)
     assert sim.monitor.ground_contacts() > 0
     assert sim.counts().ground_events >= 1
+
+
+def test_in_the_culled_world_a_sphere_out_of_the_pool_reads_the_cutoff() -> None:
+    sim = nofly_sim(CULLED)
+    assert sim.monitor.no_fly_distances()[0] == sim.world.config.no_fly_cutoff
+    sim.reset(position=(6.0, 0.0, 5.0))  # now it is in the pool, and the UAV inside it
+    assert sim.monitor.no_fly_distances()[0] < 0.0

@@ -9,10 +9,11 @@ import pytest
 
 from apfsa_mj import constants
 from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.scene import Cylinder
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault
 from apfsa_mj.sim.simulation import Simulation
 from apfsa_mj.sim.vehicle import subtree_bodies, uav_mass, vehicle_params, with_faults
-from apfsa_mj.sim.world import build_world, uav_name
+from apfsa_mj.sim.world import WorldConfig, build_world, uav_name
 from tests.flight import open_scene
 
 
@@ -81,12 +82,16 @@ def test_a_model_without_the_quadrotor_is_rejected_by_name() -> None:
 
 
 def test_without_faults_the_physics_flies_the_world_model_itself() -> None:
-    world = build_world(open_scene())
+    world = build_world(open_scene(), WorldConfig(obstacle_pool=False))
     assert with_faults(world.model, Disturbances.none()) is world.model
     # A fault of scale 1 and a zero payload error change nothing either.
     unchanged = Disturbances(motor_faults=(MotorFault(2, 1.0),), payload_mass_error=0.0)
     assert with_faults(world.model, unchanged) is world.model
     assert Simulation(world).model is world.model
+    # A culled world's simulation owns a copy: its pool writes the slots' geoms.
+    culled = build_world(open_scene(cylinders=[Cylinder((3.0, 0.0), 0.5, 8.0)]))
+    own = Simulation(culled).model
+    assert own is not culled.model and own.ngeom == culled.model.ngeom
 
 
 def test_faults_go_into_a_copy_and_scale_the_gear_the_mass_and_the_inertia() -> None:

@@ -18,6 +18,7 @@ from apfsa_mj.sim.world import WorldConfig, build_spec, build_world, uav_name
 from tests.flight import open_scene
 
 BUILTIN = [*SCENARIOS, "forest:0", "forest:1", "forest:7"]
+FULL = WorldConfig(obstacle_pool=False)  # one geom and one sensor per obstacle
 REGISTERED = [*SCENARIOS, *(f"{prefix}:0" for prefix in FAMILIES)]
 
 NAMED_OBJECTS = (
@@ -34,7 +35,7 @@ NAMED_OBJECTS = (
 @pytest.mark.parametrize("name", BUILTIN)
 def test_builtin_scene_compiles_steps_one_second_cleanly_and_names_everything(name: str) -> None:
     scene = get_scene(name)
-    sim = Simulation.from_scene(scene)
+    sim = Simulation.from_scene(scene, FULL)
     model = sim.model
     for objtype, count in NAMED_OBJECTS:
         for i in range(getattr(model, count)):
@@ -82,7 +83,7 @@ def test_trees_no_fly_zones_and_movers_are_placed_as_the_scene_says() -> None:
             MovingSphere((0.0, 20.0, 4.0), 1.5, SinusoidMotion((1.0, 0.0, 0.0), 3.0, 0.5, 0.25))
         ],
     )
-    model = build_world(scene).model
+    model = build_world(scene, FULL).model
     tree = model.geom(f"{constants.TREE_PREFIX}0")
     assert tree.type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER
     np.testing.assert_allclose(tree.size[:2], [0.7, 6.0])
@@ -169,7 +170,7 @@ def small_world_scene() -> Scene:
 @pytest.mark.parametrize("name", ["small", "forest:0", "paper-complex"])
 def test_the_world_has_exactly_the_scene_s_geoms_sensors_and_collision_bits(name: str) -> None:
     scene = small_world_scene() if name == "small" else get_scene(name)
-    config = WorldConfig()
+    config = FULL
     model = build_world(scene, config).model
     arena = mujoco.MjModel.from_xml_path(str(constants.ARENA_XML))
     quad = mujoco.MjModel.from_xml_path(str(constants.QUADROTOR_XML))

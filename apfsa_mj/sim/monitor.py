@@ -12,6 +12,10 @@ physics step:
 * "out of bounds" when the UAV's centre is outside ``scene.bounds`` (a non-finite
   position is divergence, :mod:`apfsa_mj.sim.divergence`, not out of bounds).
 
+In a culled world (:mod:`apfsa_mj.sim.pool`) the tree and no-fly sensors belong to the
+pool's slots; the monitor counts each reading for the obstacle its slot holds at that
+step (``tree_of_slot``, ``nofly_of_slot``), so the counts stay per obstacle of the scene.
+
 Per obstacle it counts the physics steps in violation and the *events* (a step in
 violation after one that was not), in :class:`ViolationCounts`. What one
 :meth:`Simulation.step <apfsa_mj.sim.simulation.Simulation.step>` call raised is a
@@ -29,6 +33,7 @@ import numpy as np
 from apfsa_mj import constants
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.pool import ObstaclePool
 
 __all__ = ["ContactMonitor", "StepStatus", "ViolationCounts", "sensor_span", "step_status"]
 
@@ -155,7 +160,12 @@ class ContactMonitor:
     """
 
     def __init__(
-        self, model: mujoco.MjModel, data: mujoco.MjData, scene: Scene, position: slice
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        scene: Scene,
+        position: slice,
+        pool: ObstaclePool | None = None,
     ) -> None:
         self._model = model
         self._data = data
@@ -164,18 +174,33 @@ class ContactMonitor:
             len(scene.spheres),
             len(scene.moving_spheres),
         )
-        tree_span = sensor_span(
-            model, [f"{constants.TREE_CONTACT_PREFIX}{i}" for i in range(n_tree)]
-        )
+        if pool is None:  # the full world: sensor i watches obstacle i
+            tree_names = [f"{constants.TREE_CONTACT_PREFIX}{i}" for i in range(n_tree)]
+            nofly_names = [f"{constants.NO_FLY_DISTANCE_PREFIX}{i}" for i in range(n_nofly)]
+            self._tree_of_slot = np.arange(n_tree, dtype=np.int64)
+            self._nofly_of_slot = np.arange(n_nofly, dtype=np.int64)
+        else:
+            tree_names = [
+                f"{constants.TREE_SLOT_CONTACT_PREFIX}{k}" for k in range(pool.size.trees)
+            ]
+            nofly_names = [
+                f"{constants.NO_FLY_SLOT_DISTANCE_PREFIX}{k}" for k in range(pool.size.no_fly)
+            ]
+            # The pool's own arrays: they change in place as it is filled.
+            self._tree_of_slot = pool.tree_of_slot
+            self._nofly_of_slot = pool.nofly_of_slot
+        self._n_tree, self._n_nofly = n_tree, n_nofly
+        tree_span = sensor_span(model, tree_names)
         self._ground_adr = sensor_span(model, [constants.GROUND_CONTACT_SENSOR]).start
         mover_span = sensor_span(
             model, [f"{constants.MOVER_CONTACT_PREFIX}{i}" for i in range(n_mover)]
         )
-        nofly_span = sensor_span(
-            model, [f"{constants.NO_FLY_DISTANCE_PREFIX}{i}" for i in range(n_nofly)]
+        nofly_span = sensor_span(model, nofly_names)
+        self._nofly_cutoff = (
+            float(model.sensor(nofly_names[0]).cutoff[0]) if nofly_names else math.inf
         )
         self._has_movers = n_mover > 0
-        self._has_nofly = n_nofly > 0
+        self._has_nofly = len(nofly_names) > 0
         self._lower = scene.lower.tolist()
         self._upper = scene.upper.tolist()
         # Views into mjData, valid for the lifetime of data (cached: observe() runs
@@ -192,9 +217,11 @@ class ContactMonitor:
         self._mover_events = np.zeros(n_mover, dtype=np.int64)
         self._nofly_steps = np.zeros(n_nofly, dtype=np.int64)
         self._nofly_events = np.zeros(n_nofly, dtype=np.int64)
-        self._tree_prev = np.zeros(n_tree, dtype=bool)
+        self._no_ids = np.zeros(0, dtype=np.int64)
+        # Obstacles in violation at the previous step (tree and no-fly indices).
+        self._tree_prev = self._no_ids
         self._mover_prev = np.zeros(n_mover, dtype=bool)
-        self._nofly_prev = np.zeros(n_nofly, dtype=bool)
+        self._nofly_prev = self._no_ids
         self._ground_prev = False
         self._out_prev = False
         self._in_contact = False
@@ -214,8 +241,8 @@ class ContactMonitor:
             self._nofly_events,
         ):
             array[:] = 0
-        for flags in (self._tree_prev, self._mover_prev, self._nofly_prev):
-            flags[:] = False
+        self._tree_prev = self._nofly_prev = self._no_ids
+        self._mover_prev[:] = False
         self._ground_prev = self._out_prev = self._in_contact = self._in_nofly = False
         self._ground_steps = self._ground_events = 0
         self._out_steps = self._out_events = 0
@@ -251,12 +278,15 @@ class ContactMonitor:
     def _contact_flags(self) -> int:
         """Update contact counts from the contact sensors; return their flag bits."""
         flags = 0
-        tree = self._tree_sensors > 0.0
-        if tree.any():
+        slots = self._tree_sensors > 0.0
+        if slots.any():
             flags |= _TREE
-        self._tree_steps += tree
-        self._tree_events += tree & ~self._tree_prev
-        self._tree_prev = tree
+            trees = self._tree_of_slot[slots]
+            self._tree_steps[trees] += 1
+            self._tree_events[trees[~np.isin(trees, self._tree_prev)]] += 1
+            self._tree_prev = trees
+        else:
+            self._tree_prev = self._no_ids
         ground = bool(self._sensordata[self._ground_adr] > 0.0)
         if ground:
             flags |= _GROUND
@@ -275,17 +305,18 @@ class ContactMonitor:
 
     def _clear_contacts(self) -> None:
         """A step without any contact: every contact flag is off."""
-        self._tree_prev[:] = False
+        self._tree_prev = self._no_ids
         self._mover_prev[:] = False
         self._ground_prev = False
         self._in_contact = False
 
     def _nofly_flags(self, distances: np.ndarray) -> int:
         inside = distances < 0.0
-        self._nofly_steps += inside
-        self._nofly_events += inside & ~self._nofly_prev
-        self._nofly_prev = inside
-        self._in_nofly = bool(inside.any())
+        spheres = self._nofly_of_slot[inside]
+        self._nofly_steps[spheres] += 1
+        self._nofly_events[spheres[~np.isin(spheres, self._nofly_prev)]] += 1
+        self._nofly_prev = spheres
+        self._in_nofly = bool(len(spheres))
         return _NO_FLY if self._in_nofly else 0
 
     # ------------------------------------------------------------------ readings
@@ -321,7 +352,10 @@ class ContactMonitor:
 
     def tree_contacts(self) -> np.ndarray:
         """Contacts found between the UAV and each tree at the last step, shape (N,)."""
-        return self._tree_sensors.copy()
+        out = np.zeros(self._n_tree)
+        held = self._tree_of_slot >= 0
+        out[self._tree_of_slot[held]] = self._tree_sensors[held]
+        return out
 
     def ground_contacts(self) -> int:
         """Contacts found between the UAV and the ground at the last step."""
@@ -334,9 +368,13 @@ class ContactMonitor:
     def no_fly_distances(self) -> np.ndarray:
         """Signed distance of the UAV's geoms to each no-fly sphere [m], shape (M,).
 
-        Negative inside; clamped at the world's ``no_fly_cutoff``.
+        Negative inside; clamped at the world's ``no_fly_cutoff``. In a culled world a
+        sphere that is not in the pool (farther than its radius) reads the cutoff.
         """
-        return self._nofly_sensors.copy()
+        out = np.full(self._n_nofly, self._nofly_cutoff)
+        held = self._nofly_of_slot >= 0
+        out[self._nofly_of_slot[held]] = self._nofly_sensors[held]
+        return out
 
     def out_of_bounds(self) -> bool:
         """Whether the UAV's centre is outside ``scene.bounds`` now."""

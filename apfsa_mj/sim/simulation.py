@@ -16,6 +16,11 @@ Each physics step of :meth:`Simulation.step`:
    the sensors and count them (contacts with trees, the ground and movers, no-fly
    violations, leaving the bounds).
 
+In a culled world (:mod:`apfsa_mj.sim.pool`) each physics step is preceded by the
+pool's check of the UAV's position: once the UAV is more than the pool's skin from
+where the slots were filled, they are filled again around it, so that the step
+collides the UAV with every obstacle it can touch.
+
 After the steps, the :class:`~apfsa_mj.sim.divergence.DivergenceDetector` looks for a new
 MuJoCo warning or a non-finite state. Once diverged, :meth:`Simulation.step` reports
 ``diverged`` and does nothing more: the state is kept as it was (the world disables
@@ -30,6 +35,7 @@ wind's drag through ``data.xfrc_applied`` at the UAV's centre of mass.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 
@@ -42,6 +48,7 @@ from apfsa_mj.scene.disturbances import Disturbances
 from apfsa_mj.sim._mujoco import mujoco
 from apfsa_mj.sim.divergence import DivergenceDetector
 from apfsa_mj.sim.monitor import ContactMonitor, StepStatus, ViolationCounts, step_status
+from apfsa_mj.sim.pool import ObstaclePool
 from apfsa_mj.sim.vehicle import uav_mass, vehicle_params, with_faults
 from apfsa_mj.sim.world import World, WorldConfig, build_world, uav_name
 from controllers.vehicle import (
@@ -81,6 +88,7 @@ class Simulation:
         data: The model's data.
         monitor: The contact / no-fly / bounds monitor of :attr:`data`: per-obstacle
             readings and :meth:`~apfsa_mj.sim.monitor.ContactMonitor.counts`.
+        pool: The obstacle pool of a culled world (None for the full world).
 
     Raises:
         ValueError: When a sensor, actuator or quadrotor element is missing.
@@ -95,6 +103,8 @@ class Simulation:
         # The controller's vehicle: nominal, read before any fault is applied.
         self.vehicle: VehicleParams = vehicle_params(world.model)
         self.model: mujoco.MjModel = with_faults(world.model, self.disturbances)
+        if world.pool is not None and self.model is world.model:
+            self.model = copy.deepcopy(world.model)  # the pool writes its slots' geoms
         self.data: mujoco.MjData = mujoco.MjData(self.model)
         model, scene = self.model, self.scene
         self._body_id = int(model.body(uav_name(constants.UAV_BODY)).id)
@@ -121,7 +131,19 @@ class Simulation:
         self._ctrl_lo = model.actuator_ctrlrange[self._motor_ids, 0].tolist()
         self._ctrl_hi = model.actuator_ctrlrange[self._motor_ids, 1].tolist()
 
-        self.monitor = ContactMonitor(model, self.data, scene, self._position)
+        self.pool: ObstaclePool | None = (
+            ObstaclePool(
+                model,
+                self.data,
+                scene,
+                world.pool,
+                world.config.uav_reach,
+                self._body_id,
+            )
+            if world.pool is not None
+            else None
+        )
+        self.monitor = ContactMonitor(model, self.data, scene, self._position, self.pool)
         n_mover = len(scene.moving_spheres)
         self._mocap_ids = np.array(
             [int(model.body(f"{constants.MOVER_PREFIX}{i}").mocapid[0]) for i in range(n_mover)],
@@ -213,6 +235,10 @@ class Simulation:
         data.time = 0.0
         if self._has_movers:
             self._mocap_pos[self._mocap_ids] = self.scene.mover_centers(0.0)
+        if self.pool is not None:
+            self.pool.reset()
+            self.pool.fill(float(self._qpos[self._position.start]),
+                           float(self._qpos[self._position.start + 1]))
         mujoco.mj_forward(model, data)
         self.monitor.reset()
         self._divergence.reset()
@@ -304,7 +330,11 @@ class Simulation:
         observe = self.monitor.observe
         step = mujoco.mj_step
         flags = 0
+        pool = self.pool
+        qpos, ix = self._qpos, self._position.start
         for _ in range(n):
+            if pool is not None:
+                pool.ensure(float(qpos[ix]), float(qpos[ix + 1]))
             step(model, data)
             if movers:
                 self._mocap_pos[self._mocap_ids] = self.scene.mover_centers(data.time)

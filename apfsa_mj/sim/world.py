@@ -15,6 +15,14 @@ module adds, for a :class:`~apfsa_mj.scene.Scene`:
   mover, and a ``<distance>`` sensor between the UAV body's geoms and each no-fly
   sphere (negative inside).
 
+That is the *full* world (``WorldConfig(obstacle_pool=False)``). The default is the
+*culled* world of :mod:`apfsa_mj.sim.pool`: instead of every tree and no-fly sphere it
+holds a fixed pool of slots (mocap cylinders ``tree_slot_<k>``, spheres
+``nofly_slot_<k>``, each with its sensor) that the simulation fills with the obstacles
+near the UAV, so that a physics step costs the same in a 40,000-tree area as in the
+paper's 120-tree box. The slot geoms are in group 3 (hidden); renderings draw the
+scene's trees themselves (:mod:`apfsa_mj.sim.rendering`), only those a camera sees.
+
 The ground plane, the overview camera, the model's extent and the clipping planes follow
 the scene's bounds. Automatic reset on divergence is disabled, so a diverged state stays
 visible to :mod:`apfsa_mj.sim.simulation` (which reports it) instead of being replaced by
@@ -32,6 +40,7 @@ from apfsa_mj import constants
 from apfsa_mj.config import require
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.pool import PARK_DEPTH, PoolSize, pool_size
 
 __all__ = [
     "World",
@@ -40,6 +49,7 @@ __all__ = [
     "build_world",
     "compile_spec",
     "uav_name",
+    "world_pool",
 ]
 
 # Contact sensor parameters: intprm = (data bits, reduce, num); data bit 0 is "found"
@@ -70,6 +80,14 @@ class WorldConfig:
             world-aligned (it follows the UAV without turning with it) [m]; not
             vertical (the camera keeps the world's ``z`` up).
         chase_fovy: Vertical field of view of the chase camera [rad].
+        obstacle_pool: Build the culled world (a pool of obstacle slots filled around
+            the UAV, :mod:`apfsa_mj.sim.pool`) instead of one geom and sensor per
+            obstacle. Both give the same contacts.
+        pool_skin: The pool is filled again when the UAV has moved this far [m]
+            (horizontally) from where it was last filled; > 0.
+        uav_reach: Bound [m] on how far any UAV geom reaches from the UAV's body origin
+            (checked against the model); the pool holds every obstacle within
+            ``pool_skin + uav_reach`` of its centre.
 
     """
 
@@ -87,6 +105,9 @@ class WorldConfig:
     near_clip: float = 0.05
     chase_offset: tuple[float, float, float] = (-2.0, 0.0, 0.9)
     chase_fovy: float = math.radians(60.0)
+    obstacle_pool: bool = True
+    pool_skin: float = 2.0
+    uav_reach: float = 0.5
 
     def __post_init__(self) -> None:
         finite = math.isfinite
@@ -130,6 +151,14 @@ class WorldConfig:
         require(
             0.0 < self.chase_fovy < math.pi, f"chase_fovy: {self.chase_fovy} must be in (0, pi)"
         )
+        require(
+            self.pool_skin > 0.0 and finite(self.pool_skin),
+            f"pool_skin: {self.pool_skin} must be a finite number > 0",
+        )
+        require(
+            self.uav_reach > 0.0 and finite(self.uav_reach),
+            f"uav_reach: {self.uav_reach} must be a finite number > 0",
+        )
 
 
 @dataclass(frozen=True)
@@ -141,6 +170,7 @@ class World:
         config: The build settings.
         spec: The spec it was compiled from (keep it to recompile after edits).
         model: The compiled model.
+        pool: The slots of a culled world (None for the full world).
 
     """
 
@@ -148,6 +178,7 @@ class World:
     config: WorldConfig
     spec: mujoco.MjSpec = field(repr=False)
     model: mujoco.MjModel = field(repr=False)
+    pool: PoolSize | None = None
 
 
 def uav_name(name: str) -> str:
@@ -219,7 +250,7 @@ def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> 
 
 
 def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
-    """Trees, no-fly spheres and mocap movers."""
+    """Trees, no-fly spheres and mocap movers (the full world)."""
     world = spec.worldbody
     for i, tree in enumerate(scene.cylinders):
         half_h = 0.5 * tree.height
@@ -243,9 +274,16 @@ def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
             conaffinity=0,
             group=1,
         )
+    _add_movers(spec, scene)
+
+
+def _add_movers(spec: mujoco.MjSpec, scene: Scene) -> None:
+    """Mocap movers (the same in the full and the culled world)."""
     rest = scene.mover_centers(0.0)
     for i, mover in enumerate(scene.moving_spheres):
-        body = world.add_body(name=f"{constants.MOVER_PREFIX}{i}", mocap=True, pos=rest[i].tolist())
+        body = spec.worldbody.add_body(
+            name=f"{constants.MOVER_PREFIX}{i}", mocap=True, pos=rest[i].tolist()
+        )
         body.add_geom(
             name=f"{constants.MOVER_PREFIX}{i}",
             type=mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -253,6 +291,42 @@ def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
             material=constants.MOVER_MATERIAL,
             contype=constants.COLLISION_MOVER_BIT,
             conaffinity=0,
+        )
+
+
+def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
+    """The obstacle slots of a culled world, parked (the simulation fills them).
+
+    A tree slot is a mocap body with one cylinder geom, compiled at the largest tree's
+    size; a no-fly slot is a non-colliding world sphere. Both are hidden (group 3).
+    """
+    world = spec.worldbody
+    r_max = float(scene.cylinder_radii.max()) if len(scene.cylinders) else 1.0
+    half_max = 0.5 * float(scene.cylinder_heights.max()) if len(scene.cylinders) else 1.0
+    for k in range(size.trees):
+        body = world.add_body(
+            name=f"{constants.TREE_SLOT_PREFIX}{k}", mocap=True, pos=[0.0, 0.0, -PARK_DEPTH]
+        )
+        body.add_geom(
+            name=f"{constants.TREE_SLOT_PREFIX}{k}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[r_max, half_max, 0.0],
+            material=constants.TREE_MATERIAL,
+            contype=constants.COLLISION_STATIC_BIT,
+            conaffinity=constants.COLLISION_STATIC_BIT,
+            group=3,
+        )
+    s_max = float(scene.sphere_radii.max()) if len(scene.spheres) else 1.0
+    for k in range(size.no_fly):
+        world.add_geom(
+            name=f"{constants.NO_FLY_SLOT_PREFIX}{k}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[s_max, 0.0, 0.0],
+            pos=[0.0, 0.0, -PARK_DEPTH],
+            material=constants.NO_FLY_MATERIAL,
+            contype=0,
+            conaffinity=0,
+            group=3,
         )
 
 
@@ -282,20 +356,40 @@ def _attach_uav(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
     )
 
 
-def _add_sensors(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
-    """Contact sensors (trees, ground, movers) and no-fly distance sensors."""
+def _add_sensors(
+    spec: mujoco.MjSpec, scene: Scene, config: WorldConfig, pool: PoolSize | None = None
+) -> None:
+    """Contact sensors (trees or tree slots, ground, movers) and no-fly distance sensors."""
     uav = uav_name(constants.UAV_BODY)
     contact = mujoco.mjtSensor.mjSENS_CONTACT
     params = [_CONTACT_FOUND, _CONTACT_REDUCE_NONE, 1]
     subtree = mujoco.mjtObj.mjOBJ_XBODY  # "subtree1" in MJCF
-    for i in range(len(scene.cylinders)):
+    if pool is None:
+        trees = [
+            (f"{constants.TREE_CONTACT_PREFIX}{i}", f"{constants.TREE_PREFIX}{i}")
+            for i in range(len(scene.cylinders))
+        ]
+        no_fly = [
+            (f"{constants.NO_FLY_DISTANCE_PREFIX}{i}", f"{constants.NO_FLY_PREFIX}{i}")
+            for i in range(len(scene.spheres))
+        ]
+    else:
+        trees = [
+            (f"{constants.TREE_SLOT_CONTACT_PREFIX}{k}", f"{constants.TREE_SLOT_PREFIX}{k}")
+            for k in range(pool.trees)
+        ]
+        no_fly = [
+            (f"{constants.NO_FLY_SLOT_DISTANCE_PREFIX}{k}", f"{constants.NO_FLY_SLOT_PREFIX}{k}")
+            for k in range(pool.no_fly)
+        ]
+    for name, geom in trees:
         spec.add_sensor(
-            name=f"{constants.TREE_CONTACT_PREFIX}{i}",
+            name=name,
             type=contact,
             objtype=subtree,
             objname=uav,
             reftype=mujoco.mjtObj.mjOBJ_GEOM,
-            refname=f"{constants.TREE_PREFIX}{i}",
+            refname=geom,
             intprm=params,
         )
     spec.add_sensor(
@@ -317,14 +411,14 @@ def _add_sensors(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None
             refname=f"{constants.MOVER_PREFIX}{i}",
             intprm=params,
         )
-    for i in range(len(scene.spheres)):
+    for name, geom in no_fly:
         spec.add_sensor(
-            name=f"{constants.NO_FLY_DISTANCE_PREFIX}{i}",
+            name=name,
             type=mujoco.mjtSensor.mjSENS_GEOMDIST,
             objtype=mujoco.mjtObj.mjOBJ_BODY,
             objname=uav,
             reftype=mujoco.mjtObj.mjOBJ_GEOM,
-            refname=f"{constants.NO_FLY_PREFIX}{i}",
+            refname=geom,
             cutoff=config.no_fly_cutoff,
         )
 
@@ -345,10 +439,22 @@ def build_spec(scene: Scene, config: WorldConfig | None = None) -> mujoco.MjSpec
     spec = mujoco.MjSpec.from_file(str(constants.ARENA_XML))
     spec.modelname = _model_name(scene.name)
     _configure_arena(spec, scene, config)
-    _add_obstacles(spec, scene)
+    pool = world_pool(scene, config)
+    if pool is None:
+        _add_obstacles(spec, scene)
+    else:
+        _add_movers(spec, scene)
+        _add_pool(spec, scene, pool)
     _attach_uav(spec, scene, config)
-    _add_sensors(spec, scene, config)
+    _add_sensors(spec, scene, config, pool)
     return spec
+
+
+def world_pool(scene: Scene, config: WorldConfig) -> PoolSize | None:
+    """The obstacle pool the world of ``scene`` has under ``config`` (None: full world)."""
+    if not config.obstacle_pool:
+        return None
+    return pool_size(scene, config.pool_skin, config.uav_reach)
 
 
 def _model_name(name: str) -> str:
@@ -359,7 +465,14 @@ def _model_name(name: str) -> str:
 
 def compile_spec(scene: Scene, spec: mujoco.MjSpec, config: WorldConfig | None = None) -> World:
     """Compile ``spec`` (built by :func:`build_spec` for ``scene``) into a :class:`World`."""
-    return World(scene=scene, config=config or WorldConfig(), spec=spec, model=spec.compile())
+    config = config or WorldConfig()
+    return World(
+        scene=scene,
+        config=config,
+        spec=spec,
+        model=spec.compile(),
+        pool=world_pool(scene, config),
+    )
 
 
 def build_world(scene: Scene, config: WorldConfig | None = None) -> World:

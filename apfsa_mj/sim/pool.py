@@ -1,0 +1,240 @@
+"""The obstacle pool: MuJoCo holds only the trees and no-fly spheres that can matter now.
+
+A scene of 40,000 trees compiled whole makes every physics step pay for 40,000 geoms
+and sensors. A *culled* world (:class:`~apfsa_mj.sim.world.WorldConfig`'s
+``obstacle_pool``, the default) instead holds a fixed number of *slots*:
+
+* tree slot ``k``: a mocap body ``tree_slot_<k>`` with one cylinder geom (static for the
+  physics, moved by ``mocap_pos`` like any mocap body), the same material, collision
+  bits and contact parameters as a tree of the full world, and a ``<contact>`` sensor
+  ``contact_tree_slot_<k>`` (``data="found"``) between the UAV subtree and it;
+* no-fly slot ``k``: a world sphere geom ``nofly_slot_<k>`` (``contype = conaffinity =
+  0``) with a ``<distance>`` sensor ``distance_nofly_slot_<k>``.
+
+Before every physics step :class:`ObstaclePool` checks how far the UAV's body origin is
+from where the slots were last filled (the pool centre ``c``). Once it is more than
+``pool_skin`` away horizontally the slots are filled again around the UAV. They always
+hold every obstacle whose footprint (a tree's trunk, a sphere's horizontal section)
+comes within ``pool_skin + uav_reach`` of ``c``, where ``uav_reach`` bounds every UAV
+geom's distance from the body origin (checked against the compiled model). So at the
+state a step collides, every obstacle the UAV's geoms can touch is in the physics: no
+speed bound is assumed, and a UAV moved by hand is covered too. Contacts are MuJoCo's
+own, from the slot's sensor; the slot's current obstacle gives the per-tree counts.
+
+Filling a slot moves its body (``data.mocap_pos``) or geom (``model.geom_pos``) and
+writes the obstacle's size into ``model.geom_size`` with the bounds MuJoCo derives from
+it at compile time (``geom_rbound``, ``geom_aabb``); a tree slot is a body of one geom,
+whose bounding-volume hierarchy is that geom's box, so nothing else goes stale. Unused
+slots are parked 1 km under the ground, tiny. The number of slots is a bound computed
+from the scene (the most obstacles any such disc can hold, :meth:`FootprintGrid.max_in_disc
+<apfsa_mj.geometry.spatial.FootprintGrid.max_in_disc>`), so a fill never runs out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from apfsa_mj import constants
+from apfsa_mj.geometry.spatial import FootprintGrid, sphere_grid, tree_grid
+from apfsa_mj.scene import Scene
+from apfsa_mj.sim._mujoco import mujoco
+
+__all__ = ["PARK_DEPTH", "ObstaclePool", "PoolSize", "pool_size"]
+
+PARK_DEPTH = 1000.0
+"""Unused slots wait this far [m] under the ground (a geometric constant, not a tunable)."""
+
+_PARK_SIZE = 0.01  # [m] radius and half height of a parked slot
+
+
+@dataclass(frozen=True)
+class PoolSize:
+    """How many slots a culled world of a scene has, and the disc they cover.
+
+    Attributes:
+        trees: Tree slots.
+        no_fly: No-fly slots.
+        radius: Obstacles whose footprint is within this [m] of the pool centre are held
+            (``pool_skin + uav_reach``).
+        skin: The slots are filled again when the UAV is this far [m] from the centre.
+    """
+
+    trees: int
+    no_fly: int
+    radius: float
+    skin: float
+
+
+def pool_size(scene: Scene, skin: float, uav_reach: float) -> PoolSize:
+    """The slots a culled world of ``scene`` needs for ``skin`` and ``uav_reach`` [m]."""
+    radius = skin + uav_reach
+    trees = min(len(scene.cylinders), tree_grid(scene).max_in_disc(radius))
+    no_fly = min(len(scene.spheres), sphere_grid(scene).max_in_disc(radius))
+    return PoolSize(trees=trees, no_fly=no_fly, radius=radius, skin=skin)
+
+
+class ObstaclePool:
+    """The slots of a culled world, filled around the UAV (see the module docstring).
+
+    Args:
+        model: The compiled culled world (its slot geoms are written to).
+        data: Its data (the tree slots' ``mocap_pos``).
+        scene: The scene it was built from.
+        size: Its :class:`PoolSize`.
+        uav_reach: What ``size`` assumed of the UAV's extent [m].
+        uav_body: Body id of the UAV.
+
+    Raises:
+        ValueError: When a slot is missing or the UAV's geoms reach farther than
+            ``uav_reach`` from its body origin.
+
+    Attributes:
+        tree_of_slot: Tree index held by each tree slot, -1 when parked, shape (K,).
+        nofly_of_slot: No-fly sphere index held by each no-fly slot, -1 when parked.
+        fills: How many times the slots were filled (since the pool was made).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        scene: Scene,
+        size: PoolSize,
+        uav_reach: float,
+        uav_body: int,
+    ) -> None:
+        extent = uav_extent(model, uav_body)
+        if extent > uav_reach:
+            raise ValueError(
+                f"the UAV's geoms reach {extent:.3f} m from its origin, more than the "
+                f"obstacle pool assumes (uav_reach = {uav_reach} m)"
+            )
+        self._model = model
+        self._data = data
+        self.size = size
+        self._radius = size.radius
+        self._skin2 = size.skin * size.skin
+        self._trees: FootprintGrid = tree_grid(scene)
+        self._spheres: FootprintGrid = sphere_grid(scene)
+        self._tree_xy = scene.cylinder_centers
+        self._tree_r = scene.cylinder_radii
+        self._tree_half = 0.5 * scene.cylinder_heights
+        self._sphere_c = scene.sphere_centers
+        self._sphere_r = scene.sphere_radii
+        self._tree_geoms = np.array(
+            [model.geom(f"{constants.TREE_SLOT_PREFIX}{k}").id for k in range(size.trees)],
+            dtype=np.int64,
+        )
+        self._tree_mocap = np.array(
+            [
+                int(model.body(f"{constants.TREE_SLOT_PREFIX}{k}").mocapid[0])
+                for k in range(size.trees)
+            ],
+            dtype=np.int64,
+        )
+        if np.any(self._tree_mocap < 0):
+            raise ValueError("every tree slot must be a mocap body")
+        self._nofly_geoms = np.array(
+            [model.geom(f"{constants.NO_FLY_SLOT_PREFIX}{k}").id for k in range(size.no_fly)],
+            dtype=np.int64,
+        )
+        self.tree_of_slot = np.full(size.trees, -1, dtype=np.int64)
+        self.nofly_of_slot = np.full(size.no_fly, -1, dtype=np.int64)
+        self.center = (math.inf, math.inf)
+        self.fills = 0
+
+    # ------------------------------------------------------------------ per step
+    def ensure(self, x: float, y: float) -> bool:
+        """Fill the slots around ``(x, y)`` [m] if it is past the skin; True if it did."""
+        cx, cy = self.center
+        dx, dy = x - cx, y - cy
+        if dx * dx + dy * dy <= self._skin2:
+            return False
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return False  # a diverged state: the simulation reports it
+        self.fill(x, y)
+        return True
+
+    def fill(self, x: float, y: float) -> None:
+        """Hold every obstacle within the pool radius of ``(x, y)`` [m] (in the slots)."""
+        radius = self._radius
+        trees = self._trees.within(x, y, radius)
+        _assign(self.tree_of_slot, trees, "tree")
+        spheres = self._spheres.within(x, y, radius)
+        _assign(self.nofly_of_slot, spheres, "no-fly")
+        self._write()
+        self.center = (x, y)
+        self.fills += 1
+
+    def reset(self) -> None:
+        """Park every slot and forget the centre (the data was reset); fill again later."""
+        self.tree_of_slot[:] = -1
+        self.nofly_of_slot[:] = -1
+        self._write()
+        self.center = (math.inf, math.inf)
+
+    # ------------------------------------------------------------------ internals
+    def _write(self) -> None:
+        """Write every slot's obstacle (or parking place) into the model and data."""
+        model, data = self._model, self._data
+        held = self.tree_of_slot
+        if len(held):
+            used = held >= 0
+            ids = held[used]
+            r = np.full(len(held), _PARK_SIZE)
+            half = np.full(len(held), _PARK_SIZE)
+            pos = np.zeros((len(held), 3))
+            pos[:, 2] = -PARK_DEPTH
+            r[used] = self._tree_r[ids]
+            half[used] = self._tree_half[ids]
+            pos[used, 0:2] = self._tree_xy[ids]
+            pos[used, 2] = half[used]
+            geoms = self._tree_geoms
+            data.mocap_pos[self._tree_mocap] = pos
+            model.geom_size[geoms, 0] = r
+            model.geom_size[geoms, 1] = half
+            model.geom_rbound[geoms] = np.sqrt(r * r + half * half)
+            model.geom_aabb[geoms, 0:3] = 0.0
+            model.geom_aabb[geoms, 3] = r
+            model.geom_aabb[geoms, 4] = r
+            model.geom_aabb[geoms, 5] = half
+        held = self.nofly_of_slot
+        if len(held):
+            used = held >= 0
+            ids = held[used]
+            r = np.full(len(held), _PARK_SIZE)
+            pos = np.zeros((len(held), 3))
+            pos[:, 2] = -PARK_DEPTH
+            r[used] = self._sphere_r[ids]
+            pos[used] = self._sphere_c[ids]
+            geoms = self._nofly_geoms
+            model.geom_pos[geoms] = pos
+            model.geom_size[geoms, 0] = r
+            model.geom_rbound[geoms] = r
+            model.geom_aabb[geoms, 0:3] = 0.0
+            model.geom_aabb[geoms, 3:6] = r[:, None]
+
+
+def _assign(slots: np.ndarray, wanted: np.ndarray, kind: str) -> None:
+    """Put ``wanted`` obstacles in ``slots``; those already held keep their slot."""
+    if len(wanted) > len(slots):
+        raise RuntimeError(  # the pool size is an upper bound: should not happen
+            f"{len(wanted)} {kind} obstacles near the UAV but {len(slots)} slots"
+        )
+    keep = np.isin(slots, wanted)
+    slots[~keep] = -1
+    new = wanted[~np.isin(wanted, slots[keep])]
+    free = np.flatnonzero(slots < 0)
+    slots[free[: len(new)]] = new
+
+
+def uav_extent(model: mujoco.MjModel, body: int) -> float:
+    """Farthest any geom of ``body`` reaches from the body's origin [m] (bounding spheres)."""
+    geoms = np.flatnonzero(model.geom_bodyid == body)
+    if len(geoms) == 0:
+        return 0.0
+    offsets = np.linalg.norm(model.geom_pos[geoms], axis=1)
+    return float(np.max(offsets + model.geom_rbound[geoms]))

@@ -1,0 +1,163 @@
+"""The culled world's obstacle pool: it holds what can touch the UAV, and misses no contact."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from apfsa_mj import constants, outcomes
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.loop import Flight
+from apfsa_mj.planners.base import PlanResult
+from apfsa_mj.scenarios import get_scene
+from apfsa_mj.scenarios.forest import ForestConfig, make_forest
+from apfsa_mj.scene import Scene
+from apfsa_mj.sim.pool import PARK_DEPTH
+from apfsa_mj.sim.simulation import Simulation
+from apfsa_mj.sim.world import WorldConfig, build_world
+
+FULL = WorldConfig(obstacle_pool=False)
+CULLED = WorldConfig()
+
+
+def small_forest() -> Scene:
+    cfg = ForestConfig(
+        size=(60.0, 60.0, 20.0), start=(3.0, 3.0, 4.0), goal=(57.0, 57.0, 6.0), trees=60,
+        tree_gap=1.0, no_fly=3, no_fly_radius=(2.0, 3.0), no_fly_altitude=(4.0, 6.0),
+        endpoint_clearance=2.0,
+    )
+    return make_forest(11, cfg, name="small")
+
+
+def test_the_culled_world_has_a_few_hidden_slots_with_a_sensor_each() -> None:
+    scene = get_scene("forest:0")
+    world = build_world(scene, CULLED)
+    pool = world.pool
+    assert pool is not None and 0 < pool.trees < len(scene.cylinders)
+    model = world.model
+    for k in range(pool.trees):
+        geom = model.geom(f"{constants.TREE_SLOT_PREFIX}{k}")
+        body = model.body(f"{constants.TREE_SLOT_PREFIX}{k}")
+        assert geom.bodyid[0] == body.id and body.mocapid[0] >= 0
+        assert geom.type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER and geom.group[0] == 3
+        assert geom.contype[0] == constants.COLLISION_STATIC_BIT
+        sensor = model.sensor(f"{constants.TREE_SLOT_CONTACT_PREFIX}{k}")
+        assert sensor.refid[0] == geom.id
+    for k in range(pool.no_fly):
+        geom = model.geom(f"{constants.NO_FLY_SLOT_PREFIX}{k}")
+        assert geom.contype[0] == 0 and geom.conaffinity[0] == 0 and geom.bodyid[0] == 0
+        assert model.sensor(f"{constants.NO_FLY_SLOT_DISTANCE_PREFIX}{k}").refid[0] == geom.id
+    with pytest.raises(KeyError):
+        model.geom(f"{constants.TREE_PREFIX}0")
+    full = build_world(scene, FULL).model
+    assert model.nsensor < full.nsensor and model.ngeom < full.ngeom
+    assert model.nq == full.nq and model.nv == full.nv  # the UAV's state is the same
+
+
+def test_the_pool_holds_every_tree_and_sphere_within_reach_wherever_the_uav_goes() -> None:
+    scene = small_forest()
+    sim = Simulation.from_scene(scene, CULLED)
+    pool = sim.pool
+    assert pool is not None
+    rng = np.random.default_rng(3)
+    reach = CULLED.uav_reach
+    model, data = sim.model, sim.data
+    centers, radii, halves = scene.cylinder_centers, scene.cylinder_radii, 0.5 * scene.cylinder_heights
+    for _ in range(300):
+        x, y = rng.uniform(-5.0, 65.0, 2)
+        pool.ensure(float(x), float(y))
+        gap = np.hypot(centers[:, 0] - x, centers[:, 1] - y) - radii
+        near = set(np.flatnonzero(gap <= reach).tolist())
+        held = pool.tree_of_slot
+        assert near <= set(held[held >= 0].tolist())
+        for k, tree in enumerate(held.tolist()):
+            geom = model.geom(f"{constants.TREE_SLOT_PREFIX}{k}")
+            mocap = model.body(f"{constants.TREE_SLOT_PREFIX}{k}").mocapid[0]
+            if tree < 0:
+                assert data.mocap_pos[mocap][2] <= -PARK_DEPTH + 1.0
+                continue
+            np.testing.assert_array_equal(data.mocap_pos[mocap], [*centers[tree], halves[tree]])
+            np.testing.assert_array_equal(geom.size[:2], [radii[tree], halves[tree]])
+            assert geom.rbound[0] == pytest.approx(math.hypot(radii[tree], halves[tree]))
+        sc, sr = scene.sphere_centers, scene.sphere_radii
+        near_s = set(np.flatnonzero(np.hypot(sc[:, 0] - x, sc[:, 1] - y) - sr <= reach).tolist())
+        held_s = pool.nofly_of_slot
+        assert near_s <= set(held_s[held_s >= 0].tolist())
+
+
+def _scripted_runs(
+    scene: Scene, config: WorldConfig, starts: np.ndarray, velocities: np.ndarray, steps: int
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, object]]:
+    """Each run: (qpos per step, tree contacts per step, no-fly distances sign, counts)."""
+    sim = Simulation.from_scene(scene, config)
+    hover = np.full(4, sim.vehicle.hover_thrust)
+    out = []
+    for start, velocity in zip(starts, velocities, strict=True):
+        sim.reset(start.tolist())
+        sim.data.qvel[0:3] = velocity
+        sim.set_motors(hover)
+        qpos, trees, inside = [], [], []
+        for _ in range(steps):
+            sim.step(1)
+            qpos.append(sim.qpos())
+            trees.append(sim.monitor.tree_contacts())
+            inside.append(sim.monitor.no_fly_distances() < 0.0)
+        out.append((np.array(qpos), np.array(trees), np.array(inside), sim.counts()))
+    return out
+
+
+def test_culled_world_contacts_equal_the_full_world_s_on_a_small_forest() -> None:
+    scene = small_forest()
+    rng = np.random.default_rng(7)
+    starts, velocities = [], []
+    targets = [(*c, 4.0) for c in scene.cylinder_centers[:14]]
+    targets += [tuple(s.center) for s in scene.spheres]
+    for target in targets:
+        target = np.array(target, dtype=float)
+        heading = rng.uniform(0.0, 2.0 * math.pi)
+        start = target + 6.0 * np.array([math.cos(heading), math.sin(heading), 0.0])
+        start[2] = float(np.clip(start[2], 1.0, 15.0))
+        speed = rng.uniform(2.0, 6.0)
+        starts.append(start)
+        velocities.append(speed * (target - start) / np.linalg.norm(target - start))
+    full = _scripted_runs(scene, FULL, np.array(starts), np.array(velocities), 500)
+    culled = _scripted_runs(scene, CULLED, np.array(starts), np.array(velocities), 500)
+    touched = 0
+    for (qf, tf, nf, cf), (qc, tc, nc, cc) in zip(full, culled, strict=True):
+        np.testing.assert_array_equal(tc, tf)  # the same contacts, step by step, per tree
+        np.testing.assert_array_equal(nc, nf)
+        np.testing.assert_array_equal(qc, qf)  # and the same motion, bounces included
+        for name in ("tree_steps", "tree_events", "no_fly_steps", "no_fly_events"):
+            np.testing.assert_array_equal(getattr(cc, name), getattr(cf, name))
+        assert (cc.ground_steps, cc.ground_events) == (cf.ground_steps, cf.ground_events)
+        touched += int(cf.tree_events.sum() > 0)
+    assert touched >= 10  # most runs did hit their tree
+    assert sum(int(c.no_fly_events.sum() > 0) for *_, c in full) >= 2
+
+
+def test_a_flight_into_a_tree_far_out_in_a_40000_tree_region_ends_in_mujoco_s_collision() -> None:
+    region = get_scene("region:0")
+    assert len(region.cylinders) == 40_000
+    centers = region.cylinder_centers
+    target = int(np.argmin(np.hypot(centers[:, 0] - 3600.0, centers[:, 1] - 3300.0)))
+    tree = region.cylinders[target]
+    assert math.hypot(*tree.center) > 4000.0
+    start = (tree.center[0] - tree.radius - 12.0, tree.center[1], 4.0)
+    beyond = (tree.center[0] + tree.radius + 12.0, tree.center[1], 4.0)
+    scene = dataclasses.replace(region, start=start, goal=beyond, name="into a tree")
+    waypoints = np.array([start, beyond])
+    plan = PlanResult(
+        planner="straight", success=True, reason=outcomes.REACHED, waypoints=waypoints,
+        times=np.array([0.0, 10.0]), planning_time_s=0.0, energy_j=0.0,
+    )
+    flight = Flight(scene, "rrt", plan, FlightConfig(mode="track", safety_margin_m=0.0))
+    assert flight.sim.pool is not None and flight.sim.model.nsensor < 100
+    assert flight.run() == outcomes.COLLISION
+    result = flight.finish()
+    assert result.metrics["collided"] is True
+    assert result.metrics["contacts"]["trees"] == {f"tree_{target}": 1}
+    assert result.log.tree_contact[-1] == 1
