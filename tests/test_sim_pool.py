@@ -66,7 +66,8 @@ def test_the_pool_holds_every_tree_and_sphere_within_reach_wherever_the_uav_goes
     rng = np.random.default_rng(3)
     reach = CULLED.uav_reach
     model, data = sim.model, sim.data
-    centers, radii, halves = scene.cylinder_centers, scene.cylinder_radii, 0.5 * scene.cylinder_heights
+    centers, radii = scene.cylinder_centers, scene.cylinder_radii
+    halves = 0.5 * scene.cylinder_heights
     for _ in range(300):
         x, y = rng.uniform(-5.0, 65.0, 2)
         pool.ensure(float(x), float(y))

@@ -26,7 +26,7 @@ import numpy as np
 
 from apfsa_mj.config import require
 from apfsa_mj.flight.tracking import PathTracker
-from apfsa_mj.geometry import free_distance, static_clearance
+from apfsa_mj.geometry import free_distance, static_clearance_within
 from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners.base import Stepper
 from apfsa_mj.scene import Scene
@@ -245,7 +245,8 @@ class FieldGuidance:
         elif status is not None:
             position, v_ref, escape = p, np.zeros(3), False
         else:
-            near = float(static_clearance(self.scene, p)[0])
+            # Capped a metre past the braking horizon, where the cap cannot bind.
+            near = static_clearance_within(self.scene, p, self._horizon + 1.0)
             ahead = free_distance(self.scene, p, step.direction, self._horizon)
             v_ref = step.direction * min(self.speed_limit(step.speed, near),
                                          self.speed_limit(step.speed, ahead, floor=0.0))

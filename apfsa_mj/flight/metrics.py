@@ -16,7 +16,7 @@ import numpy as np
 
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.log import FlightLog
-from apfsa_mj.geometry import cylinder_distance, sphere_distance
+from apfsa_mj.geometry import nearest_sphere_distance, nearest_tree_distance, sphere_distance
 from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import resolve_params
 from apfsa_mj.planners.base import PlanResult
@@ -39,16 +39,12 @@ def clearance_series(scene: Scene, log: FlightLog) -> dict[str, np.ndarray]:
     out = {name: np.full(n, math.inf) for name in ("trees", "no_fly", "movers")}
     if n == 0:
         return out
+    # From the obstacles near each stretch of the flight (exactly the all-obstacle
+    # minima), so a long flight through a big forest costs what its length does.
     if scene.cylinders:
-        # Chunked so that long flights through big forests stay within memory.
-        for lo in range(0, n, 4096):
-            chunk = p[lo : lo + 4096]
-            d = cylinder_distance(
-                chunk, scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
-            )
-            out["trees"][lo : lo + 4096] = d.min(axis=1) - r
+        out["trees"] = nearest_tree_distance(scene, p) - r
     if scene.spheres:
-        out["no_fly"] = sphere_distance(p, scene.sphere_centers, scene.sphere_radii).min(1) - r
+        out["no_fly"] = nearest_sphere_distance(scene, p) - r
     if scene.moving_spheres:
         # Each row against the movers where they were at that row's time.
         d = sphere_distance(p, log.mover_positions, scene.mover_radii)

@@ -13,17 +13,22 @@ agree on where obstacles are.
 * :mod:`~apfsa_mj.geometry.index`: :class:`ClearanceIndex`, fast exact boolean tests;
 * :mod:`~apfsa_mj.geometry.raycast`: :func:`free_distance` along a ray;
 * :mod:`~apfsa_mj.geometry.grid`: :class:`ClearanceGrid`, cell-centre clearances on the
-  paper's grid (eq. 2).
+  paper's grid (eq. 2);
+* :mod:`~apfsa_mj.geometry.spatial`: :class:`FootprintGrid`, the obstacles near a point
+  or a box (every query above asks it first, so none loops over a whole forest).
 """
 
 from apfsa_mj.geometry.clearance import (
     Clearances,
     flight_box,
     inside_bounds,
+    nearest_sphere_distance,
+    nearest_tree_distance,
     point_clearances,
     segment_mover_clearance,
     segment_static_clearance,
     static_clearance,
+    static_clearance_within,
 )
 from apfsa_mj.geometry.index import (
     ClearanceIndex,
@@ -70,6 +75,8 @@ __all__ = [
     "flight_box",
     "free_distance",
     "inside_bounds",
+    "nearest_sphere_distance",
+    "nearest_tree_distance",
     "pairwise_segment_cylinder_distance",
     "path_length",
     "path_mover_clearances",
@@ -88,4 +95,5 @@ __all__ = [
     "sphere_distance_local",
     "sphere_distance_scalar",
     "static_clearance",
+    "static_clearance_within",
 ]

@@ -21,16 +21,20 @@ from apfsa_mj.geometry.primitives import (
     segment_sphere_distance,
     sphere_distance,
 )
+from apfsa_mj.geometry.spatial import exact_minimum, sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 
 __all__ = [
     "Clearances",
     "flight_box",
     "inside_bounds",
+    "nearest_sphere_distance",
+    "nearest_tree_distance",
     "point_clearances",
     "segment_mover_clearance",
     "segment_static_clearance",
     "static_clearance",
+    "static_clearance_within",
 ]
 
 
@@ -101,6 +105,70 @@ def static_clearance(scene: Scene, points: np.ndarray) -> np.ndarray:
         d_s = sphere_distance(p, scene.sphere_centers, scene.sphere_radii)
         best = np.minimum(best, d_s.min(axis=-1))
     return best - scene.uav_radius
+
+
+def static_clearance_within(scene: Scene, point: np.ndarray, horizon: float) -> float:
+    """``min(static_clearance(scene, point), horizon)`` [m], from the nearby obstacles only.
+
+    Exactly the all-obstacle value (the same arithmetic on a subset that holds every
+    obstacle closer than ``horizon``) whenever it is below ``horizon``; ``horizon``
+    otherwise. Its cost does not grow with the number of obstacles.
+    """
+    p = np.asarray(point, dtype=float).reshape(3)
+    x, y = float(p[0]), float(p[1])
+    reach = horizon + scene.uav_radius
+    best = math.inf
+    if scene.cylinders:
+        idx = tree_grid(scene).in_box(x, y, x, y, reach)
+        if len(idx):
+            d = cylinder_distance(
+                p, scene.cylinder_centers[idx], scene.cylinder_radii[idx],
+                scene.cylinder_heights[idx],
+            )
+            best = min(best, float(d.min()))
+    if scene.spheres:
+        idx = sphere_grid(scene).in_box(x, y, x, y, reach)
+        if len(idx):
+            d = sphere_distance(p, scene.sphere_centers[idx], scene.sphere_radii[idx])
+            best = min(best, float(d.min()))
+    return min(best - scene.uav_radius, horizon)
+
+
+def nearest_tree_distance(scene: Scene, points: np.ndarray) -> np.ndarray:
+    """Signed distance [m] of each point ``(N, 3)`` to the nearest tree, ``(N,)``.
+
+    The same values as ``cylinder_distance(points, ...).min(axis=1)`` over every tree
+    (``inf`` without trees), computed from the trees near each chunk of points
+    (:func:`~apfsa_mj.geometry.spatial.exact_minimum`).
+    """
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    if not scene.cylinders:
+        return np.full(len(p), math.inf)
+    c, rr, hh = scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+
+    def evaluate(rows: np.ndarray, trees: np.ndarray) -> np.ndarray:
+        d: np.ndarray = cylinder_distance(p[rows], c[trees], rr[trees], hh[trees]).min(axis=1)
+        return d
+
+    return exact_minimum(tree_grid(scene), p[:, :2], p[:, :2], evaluate)
+
+
+def nearest_sphere_distance(scene: Scene, points: np.ndarray) -> np.ndarray:
+    """Signed distance [m] of each point to the nearest static no-fly sphere, ``(N,)``.
+
+    The same values as ``sphere_distance(points, ...).min(axis=1)`` (``inf`` without
+    spheres), from the spheres near each chunk of points.
+    """
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    if not scene.spheres:
+        return np.full(len(p), math.inf)
+    c, rr = scene.sphere_centers, scene.sphere_radii
+
+    def evaluate(rows: np.ndarray, spheres: np.ndarray) -> np.ndarray:
+        d: np.ndarray = sphere_distance(p[rows], c[spheres], rr[spheres]).min(axis=1)
+        return d
+
+    return exact_minimum(sphere_grid(scene), p[:, :2], p[:, :2], evaluate)
 
 
 def segment_static_clearance(scene: Scene, a: np.ndarray, b: np.ndarray) -> float:

@@ -14,14 +14,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apfsa_mj.geometry.clearance import inside_bounds
+from apfsa_mj.geometry.clearance import inside_bounds, nearest_tree_distance
 from apfsa_mj.geometry.primitives import (
-    cylinder_distance,
     pairwise_segment_cylinder_distance,
     segments_sphere_distance,
     sphere_distance,
 )
+from apfsa_mj.geometry.spatial import exact_minimum, sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
+
+# Up to this many (segment, sphere) pairs are evaluated all at once, as they always were.
+_DIRECT_PAIRS = 2_000_000
 
 __all__ = [
     "PathCheck",
@@ -56,7 +59,10 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
 
     The same rule as :func:`segment_static_clearance`, vectorised over the segments: a
     tree is searched exactly for a segment only when the gap between their bounding
-    boxes does not exceed the smaller of the segment's end-point distances.
+    boxes does not exceed the smaller of the segment's end-point distances. The trees
+    (and, in a scene with many, the spheres) are taken from the scene's spatial grid
+    near each chunk of segments, so the cost grows with the path's length, not with the
+    forest; the selection and every exact value are those of the all-tree loop.
 
     Args:
         scene: The scene.
@@ -70,26 +76,48 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
     b = w[1:] if len(w) > 1 else w
     n_seg = len(a)
     best = np.full(n_seg, math.inf)
+    lo_all, hi_all = np.minimum(a, b), np.maximum(a, b)
     if scene.spheres:
-        d_s = segments_sphere_distance(a, b, scene.sphere_centers, scene.sphere_radii)
-        best = np.minimum(best, d_s.min(axis=1))
+        sc, sr = scene.sphere_centers, scene.sphere_radii
+        if n_seg * len(sr) <= _DIRECT_PAIRS:
+            d_s = segments_sphere_distance(a, b, sc, sr)
+            best = np.minimum(best, d_s.min(axis=1))
+        else:
+
+            def sphere_min(rows: np.ndarray, spheres: np.ndarray) -> np.ndarray:
+                d: np.ndarray = segments_sphere_distance(
+                    a[rows], b[rows], sc[spheres], sr[spheres]
+                ).min(axis=1)
+                return d
+
+            near = exact_minimum(sphere_grid(scene), lo_all[:, :2], hi_all[:, :2], sphere_min)
+            best = np.minimum(best, near)
     if scene.cylinders:
         c, rr, hh = scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
-        chunk = max(1, 2_000_000 // len(rr))
+        grid = tree_grid(scene)
+        # Upper bound of each segment's minimum: the nearer end point's nearest tree.
+        upper = np.minimum(nearest_tree_distance(scene, a), nearest_tree_distance(scene, b))
+        bound_all = np.maximum(upper, 0.0) + 1e-9
+        chunk = max(1, 2_000_000 // len(rr))  # as many segments as before per batch
         for start in range(0, n_seg, chunk):
             sa, sb = a[start : start + chunk], b[start : start + chunk]
-            lo, hi = np.minimum(sa, sb), np.maximum(sa, sb)
+            lo, hi = lo_all[start : start + chunk], hi_all[start : start + chunk]
+            bound = bound_all[start : start + chunk]
+            trees = grid.in_box(
+                float(lo[:, 0].min()), float(lo[:, 1].min()),
+                float(hi[:, 0].max()), float(hi[:, 1].max()), float(bound.max()),
+            )
+            ct, rt, ht = c[trees], rr[trees], hh[trees]
             gap_x = np.maximum(
-                0.0, np.maximum(lo[:, None, 0] - (c[:, 0] + rr), (c[:, 0] - rr) - hi[:, None, 0])
+                0.0, np.maximum(lo[:, None, 0] - (ct[:, 0] + rt), (ct[:, 0] - rt) - hi[:, None, 0])
             )
             gap_y = np.maximum(
-                0.0, np.maximum(lo[:, None, 1] - (c[:, 1] + rr), (c[:, 1] - rr) - hi[:, None, 1])
+                0.0, np.maximum(lo[:, None, 1] - (ct[:, 1] + rt), (ct[:, 1] - rt) - hi[:, None, 1])
             )
-            gap_z = np.maximum(0.0, lo[:, None, 2] - hh)
+            gap_z = np.maximum(0.0, lo[:, None, 2] - ht)
             lower = np.sqrt(gap_x**2 + gap_y**2 + gap_z**2)
-            upper = np.minimum(cylinder_distance(sa, c, rr, hh), cylinder_distance(sb, c, rr, hh))
-            bound = np.maximum(upper.min(axis=1), 0.0) + 1e-9
-            seg_idx, tree_idx = np.nonzero(lower <= bound[:, None])
+            seg_idx, near_idx = np.nonzero(lower <= bound[:, None])
+            tree_idx = trees[near_idx]
             exact = pairwise_segment_cylinder_distance(
                 sa[seg_idx], (sb - sa)[seg_idx], c[tree_idx], rr[tree_idx], hh[tree_idx]
             )

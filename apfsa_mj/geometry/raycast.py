@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
+from apfsa_mj.geometry.spatial import FootprintGrid, sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 
 __all__ = ["free_distance"]
@@ -21,6 +23,10 @@ def free_distance(
     ``h + R`` (``R = uav_radius``), a superset of the exactly inflated tree, so the
     distance errs short; spheres are inflated exactly. An obstacle the origin is already
     inside only counts when the ray heads further in.
+
+    With a finite ``max_distance`` only the obstacles near the ray's first
+    ``max_distance`` metres are tested (:mod:`apfsa_mj.geometry.spatial`); the others
+    cannot come closer, so the result is the same as testing all of them.
 
     Args:
         scene: The scene.
@@ -45,9 +51,11 @@ def free_distance(
         )
     best = min(best, float(np.clip(exits, 0.0, None).min()))
     r_uav = scene.uav_radius
-    if scene.spheres:
-        c = scene.sphere_centers
-        rad = scene.sphere_radii + r_uav
+    near = _near_ray(o, u, max_distance, r_uav)
+    spheres = near(sphere_grid(scene)) if scene.spheres else None
+    if spheres is not None and len(spheres):
+        c = scene.sphere_centers[spheres]
+        rad = scene.sphere_radii[spheres] + r_uav
         oc = o - c
         b = oc @ u
         q = np.einsum("ij,ij->i", oc, oc) - rad**2
@@ -59,10 +67,11 @@ def free_distance(
         deeper = inside & (b < 0.0)  # heading towards the centre
         cand = np.where(entering, s_in, np.where(deeper, 0.0, math.inf))
         best = min(best, float(cand.min()))
-    if scene.cylinders:
-        c = scene.cylinder_centers
-        rad = scene.cylinder_radii + r_uav
-        top = scene.cylinder_heights + r_uav
+    trees = near(tree_grid(scene)) if scene.cylinders else None
+    if trees is not None and len(trees):
+        c = scene.cylinder_centers[trees]
+        rad = scene.cylinder_radii[trees] + r_uav
+        top = scene.cylinder_heights[trees] + r_uav
         dx, dy = o[0] - c[:, 0], o[1] - c[:, 1]
         a2 = u[0] ** 2 + u[1] ** 2
         b2 = dx * u[0] + dy * u[1]
@@ -87,3 +96,20 @@ def free_distance(
         cand = np.where(inside & heading_in, 0.0, cand)
         best = min(best, float(cand.min()))
     return max(best, 0.0)
+
+
+def _near_ray(
+    origin: np.ndarray, unit: np.ndarray, length: float, pad: float
+) -> Callable[[FootprintGrid], np.ndarray]:
+    """Indices of the obstacles of a grid that may come within ``pad`` of the ray."""
+
+    def near(grid: FootprintGrid) -> np.ndarray:
+        if not math.isfinite(length):
+            return np.arange(grid.count)
+        end = origin + length * unit
+        return grid.in_box(
+            float(min(origin[0], end[0])), float(min(origin[1], end[1])),
+            float(max(origin[0], end[0])), float(max(origin[1], end[1])), pad,
+        )
+
+    return near

@@ -17,12 +17,13 @@ far away in ``z``; callers that care filter exactly.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
 from apfsa_mj.scene import Scene
 
-__all__ = ["FootprintGrid", "sphere_grid", "tree_grid"]
+__all__ = ["FootprintGrid", "exact_minimum", "sphere_grid", "tree_grid"]
 
 
 class FootprintGrid:
@@ -156,3 +157,45 @@ def sphere_grid(scene: Scene) -> FootprintGrid:
         grid = FootprintGrid(c[:, 0], c[:, 1], scene.sphere_radii)
         scene.__dict__["_sphere_grid"] = grid
     return grid
+
+
+def exact_minimum(
+    grid: FootprintGrid,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    radius: float = 16.0,
+    chunk: int = 256,
+) -> np.ndarray:
+    """Per row, the minimum over *every* disc of ``evaluate``, from nearby discs only.
+
+    Row ``i`` is a query whose horizontal extent is the box ``lower[i] .. upper[i]``
+    (shape (N, 2) each: a point, a segment's bounding box); ``evaluate(rows, discs)``
+    returns, for each of ``rows``, the minimum over ``discs`` (ascending indices) of a
+    distance that is at least the horizontal gap between the row's box and the disc
+    (the signed distance to a tree or a sphere is). Rows are taken ``chunk`` at a time:
+    the discs within ``radius`` of the chunk's box are evaluated, and a row whose
+    minimum is at most ``radius`` is exact (every other disc is farther); the others
+    are evaluated again with four times the radius, until the grid returns every disc.
+
+    Returns:
+        Shape (N,); ``inf`` for rows with no disc at all.
+    """
+    n = len(lower)
+    out = np.full(n, math.inf)
+    if grid.count == 0:
+        return out
+    for start in range(0, n, chunk):
+        rows = np.arange(start, min(n, start + chunk))
+        reach = radius
+        while len(rows):
+            lo = lower[rows].min(axis=0)
+            hi = upper[rows].max(axis=0)
+            discs = grid.in_box(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]), reach)
+            every = len(discs) == grid.count
+            values = evaluate(rows, discs) if len(discs) else np.full(len(rows), math.inf)
+            done = values <= reach if not every else np.ones(len(rows), dtype=bool)
+            out[rows[done]] = values[done]
+            rows = rows[~done]
+            reach *= 4.0
+    return out

@@ -150,7 +150,7 @@ def write_outputs(
                 video_progress(done, total)
 
         replay = flight_frames(
-            sim.model, result.log, cfg, sim.mover_mocap_ids, result.plan.waypoints
+            sim.model, result.log, cfg, sim.mover_mocap_ids, result.plan.waypoints, scene=scene
         )
         with contextlib.closing(replay):
             files["video"] = write_video(

@@ -53,6 +53,7 @@ from apfsa_mj.geometry import (
     sphere_distance_gradient_scalar,
     sphere_distance_scalar,
 )
+from apfsa_mj.geometry.spatial import sphere_grid, tree_grid
 from apfsa_mj.scene import MotionLaw, Scene, Vec3
 
 # ----------------------------------------------------------------------------------------
@@ -453,8 +454,9 @@ class FieldEvaluator:
 
     Only obstacles whose clearance can be below ``cutoff = exact_below + skin`` at the
     list's centre are evaluated, with ``exact_below = max(rho0, horizon) + reach``. The
-    list is rebuilt (vectorised over every obstacle) whenever a query is more than
-    ``skin`` from the centre it was built at, so for any query point every skipped
+    list is rebuilt (from the obstacles the scene's spatial grid finds near the query,
+    :mod:`apfsa_mj.geometry.spatial`) whenever a query is more than ``skin`` from the
+    centre it was built at, so for any query point every skipped
     obstacle has clearance ``>= exact_below``: skipped obstacles exert no force, no
     segment of length ``<= reach`` from the query point comes closer than ``rho0`` to
     them, and the reported clearance ``min(clearance, exact_below)`` is exact.
@@ -513,8 +515,10 @@ class FieldEvaluator:
         limit = self.cutoff + self.uav_radius
         self.cylinders = []
         if len(self._cyl_r):
-            gap = np.hypot(self._cyl_xy[:, 0] - x, self._cyl_xy[:, 1] - y) - self._cyl_r
-            idx = np.flatnonzero(gap < limit)
+            # The trees near (x, y) from the spatial grid, then the same exact test.
+            near = tree_grid(self.scene).within(x, y, limit)
+            gap = np.hypot(self._cyl_xy[near, 0] - x, self._cyl_xy[near, 1] - y) - self._cyl_r[near]
+            idx = near[gap < limit]
             self.cylinders = [
                 (float(self._cyl_xy[i, 0]), float(self._cyl_xy[i, 1]),
                  float(self._cyl_r[i]), 0.5 * float(self._cyl_h[i]))
@@ -523,8 +527,9 @@ class FieldEvaluator:
         self.spheres = []
         if len(self._sph_r):
             p = np.array([x, y, z])
-            gap = sphere_distance(p, self._sph_c, self._sph_r)
-            idx = np.flatnonzero(gap < limit)
+            near = sphere_grid(self.scene).within(x, y, limit)
+            gap = sphere_distance(p, self._sph_c[near], self._sph_r[near])
+            idx = near[gap < limit]
             self.spheres = [
                 (float(self._sph_c[i, 0]), float(self._sph_c[i, 1]), float(self._sph_c[i, 2]),
                  float(self._sph_r[i]))

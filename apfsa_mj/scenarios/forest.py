@@ -333,7 +333,7 @@ def area_forest(seed: int) -> Scene:
 
 
 def region_forest(seed: int) -> Scene:
-    """The ``region:SEED`` family: 40,000 trees and 400 no-fly zones in 4 km x 4 km, 5.6 km route."""
+    """The ``region:SEED`` family: 40,000 trees, 400 no-fly zones in 4 x 4 km, 5.6 km route."""
     return make_forest(seed, REGION_CONFIG, name=f"region:{seed}")
 
 

@@ -8,6 +8,14 @@
   loop from waiting for the renderer, and an interrupted flight can still be rendered;
   :mod:`apfsa_mj.outputs.video` encodes the frames.
 
+In a culled world (:mod:`apfsa_mj.sim.pool`) the obstacle slots are hidden, and each
+camera draws the scene's trees and no-fly zones itself: only those in its view (inside
+its field of view and within ``VideoConfig.draw_distance_m``, at most
+``max_drawn_obstacles``, nearest first), found through the scene's spatial grid, so a
+frame of a 40,000-tree area costs what a frame of the paper's forest does. When the
+scene is wider than ``VideoConfig.overview_span_m``, the overview camera follows the UAV
+and frames that span around it instead of the whole area.
+
 MuJoCo is imported through :mod:`apfsa_mj.sim._mujoco`, which selects EGL unless
 ``MUJOCO_GL`` is already set.
 """
@@ -16,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -25,9 +34,10 @@ import numpy as np
 from apfsa_mj import constants
 from apfsa_mj.config import require
 from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.geometry.spatial import sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim._mujoco import mujoco
-from apfsa_mj.sim.world import WorldConfig, build_world
+from apfsa_mj.sim.world import WorldConfig, build_world, overview_pose
 
 __all__ = [
     "CAMERAS",
@@ -36,9 +46,11 @@ __all__ = [
     "PLANNED_PATH_RGBA",
     "ReplayLog",
     "VideoConfig",
+    "draw_obstacles",
     "flight_frames",
     "frame_indices",
     "render_still",
+    "visible",
 ]
 
 CAMERAS = (constants.OVERVIEW_CAMERA, constants.CHASE_CAMERA)
@@ -100,6 +112,9 @@ def render_still(
     renderer = mujoco.Renderer(model, height=height, width=width)
     try:
         renderer.update_scene(data, camera=camera)
+        if world.pool is not None:
+            draw_obstacles(renderer.scene, model, data, scene, camera, width / height,
+                           VideoConfig())
         image: np.ndarray = renderer.render().copy()
     finally:
         renderer.close()
@@ -121,6 +136,12 @@ class VideoConfig:
             is drawn thinner, translucent).
         marker_radius: Radius of the UAV marker drawn in the overview [m].
         max_path_points: Each drawn path is decimated to at most this many points.
+        draw_distance_m: In a culled world a camera draws the trees and no-fly zones up
+            to this far [m] (the fixed overview of a scene narrower than
+            ``overview_span_m`` draws all it sees).
+        max_drawn_obstacles: ... and at most this many per camera, the nearest first.
+        overview_span_m: A scene wider than this [m] gets an overview that follows the
+            UAV, framing this span around it.
     """
 
     width: int = 640
@@ -130,6 +151,9 @@ class VideoConfig:
     path_px: float = 5.0
     marker_radius: float = 2.0
     max_path_points: int = 80
+    draw_distance_m: float = 250.0
+    max_drawn_obstacles: int = 3000
+    overview_span_m: float = 400.0
 
     def __post_init__(self) -> None:
         require(self.width >= 16 and self.height >= 16, "video: width and height must be >= 16")
@@ -137,6 +161,9 @@ class VideoConfig:
         require(self.layout in CAMERA_LAYOUTS, f"video: layout must be one of {CAMERA_LAYOUTS}")
         require(self.path_px > 0, "video: path_px must be > 0")
         require(self.max_path_points >= 2, "video: max_path_points must be >= 2")
+        require(self.draw_distance_m > 0, "video: draw_distance_m must be > 0")
+        require(self.max_drawn_obstacles >= 0, "video: max_drawn_obstacles must be >= 0")
+        require(self.overview_span_m > 0, "video: overview_span_m must be > 0")
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -232,6 +259,7 @@ def flight_frames(
     config: VideoConfig | None = None,
     mover_mocap_ids: Sequence[int] = (),
     planned_path: np.ndarray | None = None,
+    scene: Scene | None = None,
 ) -> Generator[np.ndarray, None, None]:
     """Render the frames of ``log``'s video with ``model``'s cameras.
 
@@ -251,6 +279,9 @@ def flight_frames(
         config: Video settings.
         mover_mocap_ids: Mocap index of each moving sphere, in scene order.
         planned_path: Planned waypoints (M, 3) [m].
+        scene: The scene flown; needed to draw the trees and no-fly zones of a culled
+            world (whose slots are hidden) and for the overview that follows the UAV
+            over a wide scene.
 
     Yields:
         RGB frames, shape ``config.frame_size + (3,)``, ``uint8``.
@@ -266,16 +297,31 @@ def flight_frames(
     )
     yellow = np.array(PLANNED_PATH_RGBA, dtype=np.float32)
     blue = np.array(FLOWN_PATH_RGBA, dtype=np.float32)
+    culled = scene is not None and _is_culled(model)
+    follow = scene is not None and float(max(scene.size[0], scene.size[1])) > cfg.overview_span_m
+    overview_id = model.camera(constants.OVERVIEW_CAMERA).id
+    fixed_overview = model.cam_pos[overview_id].copy()
+    overview_fovy = math.radians(float(model.cam_fovy[overview_id]))
+    rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(rotation, model.cam_quat[overview_id])
+    overview_forward = -rotation.reshape(3, 3)[:, 2]  # a camera looks along its -z
+    aspect = cfg.width / cfg.height
     try:
         for row in rows:
             data.qpos[:] = log.qpos[row]
             for k, mocap in enumerate(mover_mocap_ids):
                 data.mocap_pos[mocap] = log.mover_positions[row, k]
+            if follow:
+                model.cam_pos[overview_id] = overview_pose(
+                    log.position[row], cfg.overview_span_m, overview_fovy, overview_forward
+                )
             mujoco.mj_forward(model, data)
             tiles = []
             flown = _decimate(log.position[: row + 1], cfg.max_path_points)
             for camera in cfg.cameras:
                 renderer.update_scene(data, camera=camera)
+                if culled and scene is not None:
+                    draw_obstacles(renderer.scene, model, data, scene, camera, aspect, cfg)
                 if camera == constants.OVERVIEW_CAMERA:  # the chase camera flies on the path
                     if planned is not None:
                         _add_polyline(renderer.scene, planned, yellow, 0.6 * cfg.path_px)
@@ -285,4 +331,97 @@ def flight_frames(
                 tiles.append(renderer.render())
             yield np.concatenate(tiles, axis=1)
     finally:
+        model.cam_pos[overview_id] = fixed_overview
         renderer.close()
+
+
+def _is_culled(model: mujoco.MjModel) -> bool:
+    """Whether ``model`` is a culled world (it has obstacle slots, not obstacles)."""
+    obj = mujoco.mjtObj.mjOBJ_GEOM
+    return (
+        mujoco.mj_name2id(model, obj, f"{constants.TREE_SLOT_PREFIX}0") >= 0
+        or mujoco.mj_name2id(model, obj, f"{constants.NO_FLY_SLOT_PREFIX}0") >= 0
+    )
+
+
+def visible(
+    centers: np.ndarray,
+    radii: np.ndarray,
+    eye: np.ndarray,
+    rotation: np.ndarray,
+    fovy: float,
+    aspect: float,
+    far: float,
+) -> np.ndarray:
+    """Which bounding spheres (``centers`` (N, 3), ``radii`` (N,)) a camera can see.
+
+    The camera is at ``eye`` with orientation ``rotation`` (columns: its x, y, z axes;
+    it looks along ``-z``), vertical field of view ``fovy`` [rad] and width / height
+    ``aspect``; a sphere is kept when it reaches into the view pyramid up to ``far`` [m].
+    """
+    rel = centers - eye
+    local = rel @ rotation  # camera coordinates
+    depth = -local[:, 2]
+    tan_y = math.tan(0.5 * fovy)
+    tan_x = tan_y * aspect
+    # Distance of the centre outside each side plane (normals of unit length).
+    side_x = (np.abs(local[:, 0]) - tan_x * depth) / math.sqrt(1.0 + tan_x * tan_x)
+    side_y = (np.abs(local[:, 1]) - tan_y * depth) / math.sqrt(1.0 + tan_y * tan_y)
+    return (depth > -radii) & (depth < far + radii) & (side_x < radii) & (side_y < radii)
+
+
+def draw_obstacles(
+    scn: mujoco.MjvScene,
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    scene: Scene,
+    camera: str,
+    aspect: float,
+    config: VideoConfig,
+) -> int:
+    """Add the trees and no-fly zones ``camera`` sees to ``scn``; return how many.
+
+    Candidates come from the scene's spatial grid around the camera (within the draw
+    distance, or everything for the fixed overview of a narrow scene), are culled to the
+    view pyramid and drawn nearest first, at most ``config.max_drawn_obstacles`` (and
+    while ``scn`` has room), with the trees' and no-fly zones' materials.
+    """
+    cam = model.camera(camera).id
+    eye = data.cam_xpos[cam].copy()
+    rotation = data.cam_xmat[cam].reshape(3, 3)
+    fovy = math.radians(float(model.cam_fovy[cam]))
+    narrow = float(max(scene.size[0], scene.size[1])) <= config.overview_span_m
+    far = math.inf if (camera == constants.OVERVIEW_CAMERA and narrow) else config.draw_distance_m
+    reach = far if math.isfinite(far) else 2.0 * float(np.linalg.norm(scene.size)) + 1e3
+    budget = min(config.max_drawn_obstacles, scn.maxgeom - scn.ngeom)
+    drawn = 0
+    kinds = []
+    if scene.cylinders:
+        idx = tree_grid(scene).within(float(eye[0]), float(eye[1]), reach)
+        half = 0.5 * scene.cylinder_heights[idx]
+        r = scene.cylinder_radii[idx]
+        centers = np.column_stack([scene.cylinder_centers[idx], half])
+        kinds.append((mujoco.mjtGeom.mjGEOM_CYLINDER, centers, r, half, np.hypot(r, half),
+                      constants.TREE_MATERIAL))
+    if scene.spheres:
+        idx = sphere_grid(scene).within(float(eye[0]), float(eye[1]), reach)
+        r = scene.sphere_radii[idx]
+        kinds.append((mujoco.mjtGeom.mjGEOM_SPHERE, scene.sphere_centers[idx], r, r, r,
+                      constants.NO_FLY_MATERIAL))
+    identity = np.eye(3).ravel()
+    for geom_type, centers, r, half, bound, material in kinds:
+        if not len(r) or drawn >= budget:
+            continue
+        seen = np.flatnonzero(visible(centers, bound, eye, rotation, fovy, aspect, far))
+        order = seen[np.argsort(np.linalg.norm(centers[seen] - eye, axis=1), kind="stable")]
+        mat = model.material(material).id
+        rgba = model.mat_rgba[mat].astype(np.float32)
+        for k in order[: budget - drawn].tolist():
+            geom = scn.geoms[scn.ngeom]
+            mujoco.mjv_initGeom(
+                geom, geom_type, np.array([r[k], half[k], 0.0]), centers[k], identity, rgba
+            )
+            geom.matid = mat
+            scn.ngeom += 1
+            drawn += 1
+    return drawn

@@ -48,6 +48,7 @@ __all__ = [
     "build_spec",
     "build_world",
     "compile_spec",
+    "overview_pose",
     "uav_name",
     "world_pool",
 ]
@@ -202,6 +203,26 @@ def _look_at_quat(forward: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
     return quat
 
 
+def overview_pose(
+    target: np.ndarray, span: float, fovy: float, forward: np.ndarray | None = None
+) -> np.ndarray:
+    """Where an overview camera looking along ``forward`` frames ``span`` metres.
+
+    The camera looks at ``(target_x, target_y, 0)`` from far enough that a square of
+    ``span`` [m] fits its vertical field of view ``fovy`` [rad] (plus half of it again).
+    ``forward`` (unit) defaults to the one of a world built with the default
+    :class:`WorldConfig`.
+    """
+    if forward is None:
+        elevation = WorldConfig.overview_elevation
+        forward = np.array([0.0, math.cos(elevation), -math.sin(elevation)])
+    reach = 0.5 * span
+    distance = reach / math.tan(0.5 * fovy) + 0.5 * reach
+    aim = np.array([float(target[0]), float(target[1]), 0.0])
+    result: np.ndarray = aim - distance * np.asarray(forward, dtype=float)
+    return result
+
+
 def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
     """Size the ground, the overview camera, the extent and the rendering settings."""
     lo, hi = scene.lower, scene.upper
@@ -226,13 +247,13 @@ def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> 
 
     # Overview: from the -y side, tilted down by overview_elevation, far enough that the
     # whole footprint fits the vertical field of view.
-    reach = 0.5 * max(float(size[0]), float(size[1]), float(size[2]))
+    span = max(float(size[0]), float(size[1]), float(size[2]))
+    reach = 0.5 * span
     distance = reach / math.tan(0.5 * config.overview_fovy) + 0.5 * reach
     elevation = config.overview_elevation
     forward = np.array([0.0, math.cos(elevation), -math.sin(elevation)])
-    target = np.array([center[0], center[1], 0.0])
     camera = spec.camera(constants.OVERVIEW_CAMERA)
-    camera.pos = target - distance * forward
+    camera.pos = overview_pose(center, span, config.overview_fovy, forward)
     camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # ignore the XML's xyaxes
     camera.quat = _look_at_quat(forward, np.array([0.0, 0.0, 1.0]))
     camera.fovy = math.degrees(config.overview_fovy)
