@@ -138,3 +138,35 @@ def test_trajectory_csv_has_one_row_per_control_step(recorded: RecordedRun) -> N
     assert flown == pytest.approx(metrics["flown_length_m"], rel=1e-4)
     for column in ("motor1", "ref_x", "tree_contact", "no_fly_violation", "qw"):
         assert column in rows[0]
+
+
+def _recorded(block: int, rows: int, ticks: int) -> FlightRecorder:
+    rng = np.random.default_rng(5)
+    rec = FlightRecorder(nq=7, n_movers=2, block=block)
+    for k in range(rows):
+        v = rng.normal(size=30)
+        rec.control_step(
+            0.01 * k, v[0:3], v[3:6], v[6:10], v[10:13], v[13:17], v[17:20], v[20:23],
+            float(v[23]), (k % 2, 0, 1, 0, k % 3 == 0), rng.normal(size=(2, 3)),
+            rng.normal(size=7),
+        )
+        if k < ticks:
+            rec.guidance_tick(0.04 * k, v[0:3], v[3:6], v[6:9], float(v[9]), bool(k % 2))
+    return rec
+
+
+def test_blocks_of_rows_freeze_and_write_the_same_log_as_one_block(tmp_path: Path) -> None:
+    small = _recorded(block=3, rows=20, ticks=7)
+    whole = _recorded(block=10_000, rows=20, ticks=7)
+    assert len(small) == len(whole) == 20
+    a, b = small.finish(), whole.finish()
+    for name in ("t", "position", "motor", "tree_contact", "mover_positions", "qpos",
+                 "guidance_t", "resultant", "escape"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert len(small._control) < 3  # at most one block waits as Python rows
+    a.write_csv(str(tmp_path / "a.csv"), block=4)
+    b.write_csv(str(tmp_path / "b.csv"))
+    text = (tmp_path / "a.csv").read_text()
+    assert text == (tmp_path / "b.csv").read_text()
+    assert len(text.splitlines()) == 21
+    assert not list(tmp_path.glob(".*.tmp"))  # written through a temporary file, renamed

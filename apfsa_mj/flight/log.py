@@ -3,18 +3,23 @@
 The flight loop appends rows while it flies; :meth:`FlightRecorder.finish` turns them into a
 :class:`FlightLog` of numpy arrays that the metrics, the CSV writer, the Rerun recording
 and the video replay all read. Nothing here imports MuJoCo.
+
+Memory stays proportional to the flight and small per row: the recorder keeps at most
+``block`` rows as Python lists and packs each full block into numpy arrays (about 300
+bytes per control step), and ``trajectory.csv`` is formatted and written a block of
+rows at a time.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from apfsa_mj.io import atomic_write_text
+from apfsa_mj.io import atomic_write_chunks
 
 Vector = Sequence[float] | np.ndarray
 
@@ -109,35 +114,72 @@ class FlightLog:
              self.motor, self.ref_position, self.ref_velocity, self.ref_yaw, flags]
         )
 
-    def write_csv(self, path: str) -> None:
-        """Write ``trajectory.csv`` (header, then one row per control step), atomically."""
+    def write_csv(self, path: str, block: int = 4096) -> None:
+        """Write ``trajectory.csv`` (header, then one row per control step), atomically.
+
+        The text is formatted and written ``block`` rows at a time.
+        """
+        atomic_write_chunks(path, self._csv_chunks(block))
+
+    def _csv_chunks(self, block: int) -> Iterator[str]:
+        n_float = len(CSV_COLUMNS) - 5
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(CSV_COLUMNS)
-        n_float = len(CSV_COLUMNS) - 5
-        for row in self.csv_rows():
-            writer.writerow(
-                [f"{v:.7g}" if i else f"{v:.6f}" for i, v in enumerate(row[:n_float])]
-                + [int(v) for v in row[n_float:]]
-            )
-        atomic_write_text(path, buffer.getvalue())
+        for start in range(0, len(self), block):
+            rows = _csv_block(self, start, start + block)
+            for row in rows.tolist():
+                writer.writerow(
+                    [f"{v:.7g}" if i else f"{v:.6f}" for i, v in enumerate(row[:n_float])]
+                    + [int(v) for v in row[n_float:]]
+                )
+            yield buffer.getvalue()
+            buffer.seek(0)
+            buffer.truncate()
+        yield buffer.getvalue()
+
+
+def _csv_block(log: FlightLog, lo: int, hi: int) -> np.ndarray:
+    """Rows ``lo:hi`` of :meth:`FlightLog.csv_rows`."""
+    flags = np.stack(
+        [log.tree_contact[lo:hi], log.ground_contact[lo:hi], log.mover_contact[lo:hi],
+         log.no_fly_violation[lo:hi], log.out_of_bounds[lo:hi]],
+        axis=1,
+    )
+    return np.column_stack(
+        [log.t[lo:hi], log.position[lo:hi], log.velocity[lo:hi], log.quaternion[lo:hi],
+         log.angular_velocity[lo:hi], log.motor[lo:hi], log.ref_position[lo:hi],
+         log.ref_velocity[lo:hi], log.ref_yaw[lo:hi], flags]
+    )
+
+
+_CONTROL_WIDTH = 30  # floats of one control row (the CSV columns)
+_GUIDANCE_WIDTH = 12  # floats of one guidance tick
 
 
 @dataclass
 class FlightRecorder:
     """Collects rows during a flight; cheap to append to in the control loop.
 
+    Rows wait as Python lists until ``block`` of them have come, then are packed into
+    numpy arrays, so a long flight keeps about 300 bytes per control step.
+
     Args:
         nq: Size of MuJoCo's ``qpos``.
         n_movers: Number of moving spheres.
+        block: Rows packed at a time (>= 1).
     """
 
     nq: int
     n_movers: int
+    block: int = 4096
     _control: list[list[float]] = field(default_factory=list)
     _qpos: list[np.ndarray] = field(default_factory=list)
     _movers: list[np.ndarray] = field(default_factory=list)
     _guidance: list[list[float]] = field(default_factory=list)
+    _packed: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    _packed_guidance: list[np.ndarray] = field(default_factory=list)
+    _rows: int = 0
 
     def control_step(
         self,
@@ -161,6 +203,9 @@ class FlightRecorder:
         )
         self._qpos.append(np.array(qpos, dtype=float))
         self._movers.append(np.array(mover_positions, dtype=float).reshape(self.n_movers, 3))
+        self._rows += 1
+        if len(self._control) >= self.block:
+            self._pack()
 
     def guidance_tick(
         self,
@@ -175,14 +220,42 @@ class FlightRecorder:
         self._guidance.append(
             [t, *attractive, *repulsive, *resultant, temperature, float(escape)]
         )
+        if len(self._guidance) >= self.block:
+            self._packed_guidance.append(
+                np.array(self._guidance, dtype=float).reshape(-1, _GUIDANCE_WIDTH)
+            )
+            self._guidance = []
 
     def __len__(self) -> int:
-        return len(self._control)
+        return self._rows
+
+    def _pack(self) -> None:
+        """Move the waiting control rows into numpy arrays."""
+        if not self._control:
+            return
+        self._packed.append(
+            (
+                np.array(self._control, dtype=float).reshape(-1, _CONTROL_WIDTH),
+                np.array(self._qpos, dtype=float).reshape(len(self._qpos), self.nq),
+                np.array(self._movers, dtype=float).reshape(len(self._movers), self.n_movers, 3),
+            )
+        )
+        self._control, self._qpos, self._movers = [], [], []
 
     def finish(self) -> FlightLog:
-        """Freeze what was recorded into a :class:`FlightLog`."""
-        c = np.array(self._control, dtype=float).reshape(-1, 30)
-        g = np.array(self._guidance, dtype=float).reshape(-1, 12)
+        """Freeze what was recorded into a :class:`FlightLog` (the recorder stays usable)."""
+        self._pack()
+        if self._packed:
+            c = np.concatenate([p[0] for p in self._packed])
+            qpos = np.concatenate([p[1] for p in self._packed])
+            movers = np.concatenate([p[2] for p in self._packed])
+            self._packed = [(c, qpos, movers)]
+        else:
+            c = np.zeros((0, _CONTROL_WIDTH))
+            qpos = np.zeros((0, self.nq))
+            movers = np.zeros((0, self.n_movers, 3))
+        pending = np.array(self._guidance, dtype=float).reshape(-1, _GUIDANCE_WIDTH)
+        g = np.concatenate([*self._packed_guidance, pending])
         return FlightLog(
             t=c[:, 0],
             position=c[:, 1:4],
@@ -198,10 +271,8 @@ class FlightRecorder:
             mover_contact=c[:, 27].astype(int),
             no_fly_violation=c[:, 28].astype(int),
             out_of_bounds=c[:, 29].astype(int),
-            mover_positions=np.array(self._movers, dtype=float).reshape(
-                len(self._movers), self.n_movers, 3
-            ),
-            qpos=np.array(self._qpos, dtype=float).reshape(-1, self.nq),
+            mover_positions=movers,
+            qpos=qpos,
             guidance_t=g[:, 0],
             attractive=g[:, 1:4],
             repulsive=g[:, 4:7],
