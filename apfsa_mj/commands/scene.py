@@ -1,16 +1,17 @@
-"""``apfsa-mj scene``: validate, list and export scenes."""
+"""``apfsa-mj scene``: validate, list, export, generate and render scenes."""
 
 from __future__ import annotations
 
 import argparse
 import json
 
-from apfsa_mj.commands.common import output_file, positive_int
+from apfsa_mj.commands.common import non_negative_int, output_file, positive_float, positive_int
 from apfsa_mj.constants import CHASE_CAMERA, OVERVIEW_CAMERA
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.io import atomic_write_text
 from apfsa_mj.run.spec import check_scene_sections
 from apfsa_mj.scenarios import FAMILIES, SCENARIOS, get_scene, resolve_scene
+from apfsa_mj.scenarios.forest import ForestConfig, make_forest
 from apfsa_mj.scene import Scene, load_scene
 
 
@@ -49,6 +50,27 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _generate(args: argparse.Namespace) -> int:
+    out = output_file(args.out)
+    lx, ly = args.size
+    margin = min(10.0, 0.25 * min(lx, ly))
+    config = ForestConfig(
+        size=(lx, ly, args.height),
+        start=(margin, margin, min(4.0, 0.5 * args.height)),
+        goal=(lx - margin, ly - margin, min(6.0, 0.5 * args.height)),
+        trees=args.trees,
+        density_per_ha=args.density,
+        tree_gap=args.gap,
+        no_fly=args.no_fly,
+        endpoint_clearance=min(5.0, 0.5 * margin),
+    )
+    name = args.name or f"forest {lx:g}x{ly:g} seed {args.seed}"
+    scene = make_forest(args.seed, config, name=name)
+    atomic_write_text(out, json.dumps(scene.to_dict(), indent=1) + "\n")
+    print(f"wrote {out}  ({describe(scene)})")
+    return 0
+
+
 def _render(args: argparse.Namespace) -> int:
     out = output_file(args.out)
     if out.suffix.lower() != ".png":
@@ -81,6 +103,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     export.add_argument("name", help="built-in name, e.g. demo or forest:3")
     export.add_argument("--out", required=True, help="JSON file to write")
     export.set_defaults(handler=_export)
+
+    generate = scene_sub.add_parser(
+        "generate",
+        help="draw a seeded forest of any size and density as a scene file "
+        "(start and goal at opposite corners)",
+    )
+    generate.add_argument(
+        "--size", nargs=2, type=positive_float, metavar=("LX", "LY"), default=(2000.0, 2000.0),
+        help="footprint [m] (default 2000 2000)",
+    )
+    generate.add_argument("--height", type=positive_float, default=20.0, help="box height [m]")
+    count = generate.add_mutually_exclusive_group()
+    count.add_argument("--trees", type=non_negative_int, default=120, help="number of trees")
+    count.add_argument(
+        "--density", type=positive_float, default=0.0, help="trees per hectare (instead of --trees)"
+    )
+    generate.add_argument(
+        "--gap", type=positive_float, default=2.0, help="least gap between trunks [m]"
+    )
+    generate.add_argument("--no-fly", type=non_negative_int, default=0, help="no-fly spheres")
+    generate.add_argument("--seed", type=non_negative_int, default=0)
+    generate.add_argument("--name", default="", help="scene name")
+    generate.add_argument("--out", required=True, help="JSON file to write")
+    generate.set_defaults(handler=_generate)
 
     render = scene_sub.add_parser("render", help="render a still image of a scene (PNG)")
     render.add_argument("scene", metavar="NAME|FILE", help="built-in name or scene JSON file")

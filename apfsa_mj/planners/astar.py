@@ -39,6 +39,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from apfsa_mj.config import require
+from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.geometry import (
     ClearanceIndex,
     check_path,
@@ -58,6 +59,7 @@ from apfsa_mj.planners.shortening import (
     shortcut,
 )
 from apfsa_mj.scene import Scene, Vec3
+from apfsa_mj.scene.capacity import available_memory
 
 __all__ = ["AstarParams", "AstarPlanner"]
 
@@ -108,6 +110,27 @@ class AstarParams:
         require(self.bisection_steps >= 1, f"bisection_steps {self.bisection_steps} must be >= 1")
 
 
+_BYTES_PER_CELL = 160  # clearances, the padded copy, the heuristic list, A*'s bookkeeping
+
+
+def _check_grid_fits(layout: GridLayout) -> None:
+    """Refuse a grid that would not fit in this machine's memory (one line).
+
+    Raises:
+        ConfigError: Naming the grid, what it needs and what is free.
+    """
+    cells = math.prod(layout.shape)
+    need = float(cells) * _BYTES_PER_CELL
+    free = available_memory()
+    if need > free:
+        nx, ny, nz = layout.shape
+        raise ConfigError(
+            f"astar: a {layout.cell:g} m grid of {nx} x {ny} x {nz} cells needs about "
+            f"{need / 1e9:.1f} GB of memory, {free / 1e9:.1f} GB is free: the scene is too "
+            "large for it (a coarser cell_m, or a sampling planner)"
+        )
+
+
 def _octile(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> np.ndarray:
     """26-connected grid distance (in cells) for absolute offsets, any order."""
     a = np.stack([np.abs(d1), np.abs(d2), np.abs(d3)])
@@ -152,6 +175,7 @@ class AstarPlanner:
         index = clearance_index(scene)
         # Clearances are needed exactly up to the margin plus a diagonal step (module doc).
         layout = GridLayout.cells(*flight_box(scene), p.cell_m)
+        _check_grid_fits(layout)
         grid = clearance_grid(scene, layout, p.margin_m + _SQRT3 * p.cell_m)
         t_grid = time.perf_counter() - t0
         extra: dict[str, Any] = {

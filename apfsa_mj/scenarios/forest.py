@@ -31,6 +31,7 @@ from apfsa_mj.scene import (
     SinusoidMotion,
     Sphere,
 )
+from apfsa_mj.scene.capacity import check_obstacles_fit
 
 __all__ = [
     "AREA_CONFIG",
@@ -281,6 +282,7 @@ def make_forest(seed: int, cfg: ForestConfig | None = None, name: str | None = N
         ConfigError: When the trees asked for cannot fit at the minimum gap (before
             drawing, from the packing bound :attr:`ForestConfig.max_trees`), or were not
             all placed within ``attempts_per_tree`` draws each.
+        SceneError: When so many obstacles would not fit in this machine's memory.
     """
     cfg = cfg or ForestConfig()
     lx, ly, lz = cfg.size
@@ -291,6 +293,7 @@ def make_forest(seed: int, cfg: ForestConfig | None = None, name: str | None = N
             f"{cfg.tree_gap:g} m gap and radii from {cfg.tree_radius[0]:g} m "
             f"(at most {cfg.max_trees})"
         )
+    check_obstacles_fit(count + cfg.no_fly, "forest")
     rng = np.random.default_rng(seed)
     trees = _draw_trees(cfg, rng, count)
     spheres = _draw_no_fly(cfg, rng)

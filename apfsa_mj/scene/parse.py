@@ -50,6 +50,7 @@ import numpy as np
 from apfsa_mj.constants import UAV_MOTORS
 from apfsa_mj.exceptions import ConfigError, SceneError
 from apfsa_mj.io import atomic_write_text
+from apfsa_mj.scene.capacity import check_file_fits, check_obstacles_fit
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 from apfsa_mj.scene.model import Cylinder, EnergyModel, MovingSphere, Scene, SpeedLimits, Sphere
 from apfsa_mj.scene.motion import motion_from_dict
@@ -325,8 +326,11 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
     start = vec3(required(data, "start", ""), "start")
     goal = vec3(required(data, "goal", ""), "goal")
 
-    cylinders = _parse_cylinders(_list(data, "cylinders"))
-    spheres = tuple(_parse_sphere(s, f"spheres[{i}]") for i, s in enumerate(_list(data, "spheres")))
+    raw_cylinders = _list(data, "cylinders")
+    raw_spheres = _list(data, "spheres")
+    check_obstacles_fit(len(raw_cylinders) + len(raw_spheres), "cylinders")
+    cylinders = _parse_cylinders(raw_cylinders)
+    spheres = tuple(_parse_sphere(s, f"spheres[{i}]") for i, s in enumerate(raw_spheres))
     movers = tuple(
         _parse_moving_sphere(m, f"moving_spheres[{i}]")
         for i, m in enumerate(_list(data, "moving_spheres"))
@@ -413,6 +417,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         raise SceneError("", "no such file", file=file)
     if file.is_dir():
         raise SceneError("", "is a directory, not a scene file", file=file)
+    check_file_fits(file)
     try:
         text = file.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
