@@ -108,22 +108,7 @@ class ClearanceIndex:
         self._ny = max(1, math.ceil((y1 - y0) / self.cell_size))
         self._x1 = x0 + self._nx * self.cell_size
         self._y1 = y0 + self._ny * self.cell_size
-        cells: list[list[int]] = [[] for _ in range(self._nx * self._ny)]
-        slack = 1e-9 * max(1.0, abs(x0), abs(y0), abs(x1), abs(y1))
-        for k, (cx, cy, rg) in enumerate(feet):
-            rg += slack
-            i_lo = max(0, math.floor((cx - rg - x0) / self.cell_size))
-            i_hi = min(self._nx - 1, math.floor((cx + rg - x0) / self.cell_size))
-            j_lo = max(0, math.floor((cy - rg - y0) / self.cell_size))
-            j_hi = min(self._ny - 1, math.floor((cy + rg - y0) / self.cell_size))
-            for i in range(i_lo, i_hi + 1):
-                gx = max(x0 + i * self.cell_size - cx, 0.0, cx - (x0 + (i + 1) * self.cell_size))
-                for j in range(j_lo, j_hi + 1):
-                    gy = max(
-                        y0 + j * self.cell_size - cy, 0.0, cy - (y0 + (j + 1) * self.cell_size)
-                    )
-                    if gx * gx + gy * gy <= rg * rg:
-                        cells[i * self._ny + j].append(k)
+        cells = self._fill_cells(feet, x0, y0)
         n_trees = len(self._trees)
         # Per cell: (tree indices, sphere indices).
         self._cells: list[tuple[tuple[int, ...], tuple[int, ...]]] = [
@@ -136,6 +121,52 @@ class ClearanceIndex:
         # Query numbers for de-duplicating candidates; next() on a count is atomic in
         # CPython, so concurrent queries never share a number (at worst they re-test).
         self._queries = itertools.count(1)
+
+    def _fill_cells(
+        self, feet: list[tuple[float, float, float]], x0: float, y0: float
+    ) -> list[list[int]]:
+        """Obstacle indices listed in each cell (ascending), vectorised over obstacles.
+
+        Obstacle ``k`` is listed in cell ``(i, j)`` when its grown footprint disc (plus a
+        rounding slack) touches the cell rectangle: the same test, in the same floating
+        point operations, as one obstacle and one cell at a time.
+        """
+        n_cells = self._nx * self._ny
+        if not feet:
+            return [[] for _ in range(n_cells)]
+        c = self.cell_size
+        x1, y1 = self._x1, self._y1
+        slack = 1e-9 * max(1.0, abs(x0), abs(y0), abs(x1), abs(y1))
+        fx = np.array([f[0] for f in feet])
+        fy = np.array([f[1] for f in feet])
+        rg = np.array([f[2] for f in feet]) + slack
+        i_lo = np.maximum(0, np.floor((fx - rg - x0) / c)).astype(np.int64)
+        i_hi = np.minimum(self._nx - 1, np.floor((fx + rg - x0) / c)).astype(np.int64)
+        j_lo = np.maximum(0, np.floor((fy - rg - y0) / c)).astype(np.int64)
+        j_hi = np.minimum(self._ny - 1, np.floor((fy + rg - y0) / c)).astype(np.int64)
+        keys: list[np.ndarray] = []
+        ids: list[np.ndarray] = []
+        index = np.arange(len(feet))
+        for di in range(int((i_hi - i_lo).max()) + 1):
+            i = i_lo + di
+            gx = np.maximum(np.maximum(x0 + i * c - fx, 0.0), fx - (x0 + (i + 1) * c))
+            for dj in range(int((j_hi - j_lo).max()) + 1):
+                j = j_lo + dj
+                gy = np.maximum(np.maximum(y0 + j * c - fy, 0.0), fy - (y0 + (j + 1) * c))
+                ok = (i <= i_hi) & (j <= j_hi) & (gx * gx + gy * gy <= rg * rg)
+                keys.append((i * self._ny + j)[ok])
+                ids.append(index[ok])
+        key = np.concatenate(keys)
+        obstacle = np.concatenate(ids)
+        order = np.lexsort((obstacle, key))
+        listed = obstacle[order].tolist()
+        counts = np.bincount(key, minlength=n_cells).tolist()
+        cells: list[list[int]] = []
+        start = 0
+        for count in counts:
+            cells.append(listed[start : start + count])
+            start += count
+        return cells
 
     # --- candidates -------------------------------------------------------------------
 
