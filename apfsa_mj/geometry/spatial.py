@@ -98,7 +98,7 @@ class FootprintGrid:
         if (i1 - i0 + 1) * (j1 - j0 + 1) >= self._nx * self._ny // 2:
             return np.arange(self.count, dtype=np.int64)  # most of the grid: all of it
         parts = [order[start[i * ny + j0] : start[i * ny + j1 + 1]] for i in range(i0, i1 + 1)]
-        found = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        found = np.concatenate(parts)  # a copy: sorting must not touch the grid's order
         found.sort()
         return found
 
