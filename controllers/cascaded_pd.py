@@ -26,7 +26,9 @@ to four actuator commands:
 The gains of steps 1 and 4 are accelerations per unit error, so they do not depend on
 mass or inertia. All arithmetic is plain Python on floats: for 3-vectors it is several
 times faster than numpy, and the controller runs at 100-250 Hz inside a loop that must
-stay well above real time.
+stay well above real time. :meth:`CascadedPD.update_flat`, the flight loop's path, runs
+a numba-compiled twin of it when numba is installed (:mod:`controllers.compiled`, the
+same operations in the same order, checked bit for bit against this reference).
 """
 
 from __future__ import annotations
@@ -38,6 +40,29 @@ from typing import Any
 
 import numpy as np
 
+from controllers.compiled import (
+    K_BOUND,
+    K_C,
+    K_CTRL_HI,
+    K_CTRL_LO,
+    K_GAINS,
+    K_GRAVITY,
+    K_HI,
+    K_INERTIA,
+    K_KI,
+    K_LO,
+    K_MASS,
+    K_PER_CTRL,
+    K_PERIOD,
+    K_RP,
+    K_SIZE,
+    K_TAN,
+    K_TMAX,
+    K_TMIN,
+    K_YAW,
+    K_ZONE,
+    pd_kernel,
+)
 from controllers.mixer import Mixer, MixResult
 from controllers.vehicle import (
     STATE_BODY_RATES,
@@ -190,11 +215,18 @@ class CascadedPD:
         vehicle: Physical parameters (mass, inertia, gravity, rotors, limits).
         gains: Gains and limits (defaults: :class:`PDGains`).
         period_s: Time between two calls [s] (the control period), for the integral.
+        compiled: Run :meth:`update_flat` through the compiled kernel of
+            :mod:`controllers.compiled` when it is available (bit-for-bit the same
+            commands); False keeps the plain-Python reference.
 
     """
 
     def __init__(
-        self, vehicle: VehicleParams, gains: PDGains | None = None, period_s: float = 0.01
+        self,
+        vehicle: VehicleParams,
+        gains: PDGains | None = None,
+        period_s: float = 0.01,
+        compiled: bool = True,
     ) -> None:
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s: {period_s} must be a finite number > 0")
@@ -225,6 +257,32 @@ class CascadedPD:
             g.max_accel_up,
             g.max_accel_down,
         )
+        self._kernel = pd_kernel() if compiled else None
+        self._constants = self._kernel_constants()
+
+    def _kernel_constants(self) -> np.ndarray:
+        """The gains, limits and vehicle numbers in the compiled kernel's layout."""
+        g, mixer = self.gains, self.mixer
+        k = np.zeros(K_SIZE)
+        k[K_GAINS] = self._k
+        k[K_KI], k[K_ZONE], k[K_BOUND] = g.ki_z, g.integral_zone_m, g.max_integral_accel
+        k[K_PERIOD], k[K_MASS], k[K_TAN] = self.period_s, self._mass, self._tan_tilt
+        k[K_GRAVITY] = self._gravity
+        k[K_INERTIA] = np.asarray(self._inertia, dtype=float).ravel()
+        k[K_C] = mixer._c
+        k[K_RP] = np.asarray(mixer._rp, dtype=float).ravel()
+        k[K_YAW] = mixer._yaw
+        k[K_LO], k[K_HI] = mixer._lo, mixer._hi
+        k[K_TMIN], k[K_TMAX] = mixer.collective_range
+        k[K_PER_CTRL] = self._per_ctrl
+        k[K_CTRL_LO] = [lo for lo, _ in self._ctrl_range]
+        k[K_CTRL_HI] = [hi for _, hi in self._ctrl_range]
+        return k
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`update_flat` runs the compiled kernel."""
+        return self._kernel is not None
 
     def reset(self) -> None:
         """Forget the vertical integral (a new flight)."""
@@ -268,6 +326,19 @@ class CascadedPD:
             Four actuator commands [ctrl units].
 
         """
+        kernel = self._kernel
+        if kernel is not None:
+            px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz = state
+            has_acc = ref_acceleration is not None
+            rax, ray, raz = ref_acceleration if ref_acceleration is not None else (0.0, 0.0, 0.0)
+            c0, c1, c2, c3, self.integral_accel_z = kernel(
+                self._constants, self.integral_accel_z,
+                px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz,
+                ref_position[0], ref_position[1], ref_position[2],
+                ref_velocity[0], ref_velocity[1], ref_velocity[2],
+                ref_yaw, has_acc, rax, ray, raz,
+            )
+            return [c0, c1, c2, c3]
         return self._solve(
             state[STATE_POSITION],
             state[STATE_VELOCITY],
