@@ -153,3 +153,26 @@ def test_field_neighbour_lists_are_those_of_every_obstacle(forest: Scene) -> Non
         gap = sphere_distance(np.array([x, y, z]), forest.sphere_centers, forest.sphere_radii)
         assert len(ev.spheres) == int(np.count_nonzero(gap < limit))
     assert sphere_grid(forest).count == len(forest.spheres)
+
+
+def test_the_compiled_tree_queries_equal_the_numpy_ones(
+    forest: Scene, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from apfsa_mj.geometry import compiled
+
+    if compiled.kernels() is None:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(9)
+    points = random_points(forest, 300, 10)
+    directions = rng.normal(size=(300, 3))
+    with_kernels = [
+        (free_distance(forest, p, u, 6.55), static_clearance_within(forest, p, 7.55))
+        for p, u in zip(points, directions, strict=True)
+    ]
+    monkeypatch.setenv("APFSA_MJ_JIT", "0")
+    assert compiled.kernels() is None
+    numpy_only = [
+        (free_distance(forest, p, u, 6.55), static_clearance_within(forest, p, 7.55))
+        for p, u in zip(points, directions, strict=True)
+    ]
+    assert with_kernels == numpy_only

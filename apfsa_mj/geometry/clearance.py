@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apfsa_mj.geometry.compiled import kernels
 from apfsa_mj.geometry.primitives import (
     cylinder_distance,
     segment_cylinder_distance,
@@ -118,7 +119,14 @@ def static_clearance_within(scene: Scene, point: np.ndarray, horizon: float) -> 
     x, y = float(p[0]), float(p[1])
     reach = horizon + scene.uav_radius
     best = math.inf
-    if scene.cylinders:
+    compiled = kernels() if scene.cylinders else None
+    if compiled is not None:  # the same trees and arithmetic, compiled
+        c = scene.cylinder_centers
+        best = compiled[0](
+            x, y, float(p[2]), float(reach), c[:, 0], c[:, 1], scene.cylinder_radii,
+            scene.cylinder_heights, *tree_grid(scene).cells(),
+        )
+    elif scene.cylinders:
         idx = tree_grid(scene).in_box(x, y, x, y, reach)
         if len(idx):
             d = cylinder_distance(

@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from apfsa_mj.geometry.compiled import kernels
 from apfsa_mj.geometry.spatial import FootprintGrid, sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 
@@ -44,15 +45,17 @@ def free_distance(
         return max_distance
     u = u / norm
     best = max_distance
-    # Leaving the bounds (centre).
-    with np.errstate(divide="ignore", invalid="ignore"):
-        exits = np.where(
-            u > 0, (scene.upper - o) / u, np.where(u < 0, (scene.lower - o) / u, math.inf)
-        )
-    best = min(best, float(np.clip(exits, 0.0, None).min()))
+    # Leaving the bounds (centre): per axis, in plain floats (numpy's arithmetic).
+    for o_k, u_k, lo_k, hi_k in zip(
+        o.tolist(), u.tolist(), scene.lower.tolist(), scene.upper.tolist(), strict=True
+    ):
+        if u_k > 0.0:
+            best = min(best, max((hi_k - o_k) / u_k, 0.0))
+        elif u_k < 0.0:
+            best = min(best, max((lo_k - o_k) / u_k, 0.0))
     r_uav = scene.uav_radius
     near = _near_ray(o, u, max_distance, r_uav)
-    spheres = near(sphere_grid(scene)) if scene.spheres else None
+    spheres = near(sphere_grid(scene)) if scene.spheres else None  # few: numpy
     if spheres is not None and len(spheres):
         c = scene.sphere_centers[spheres]
         rad = scene.sphere_radii[spheres] + r_uav
@@ -67,6 +70,16 @@ def free_distance(
         deeper = inside & (b < 0.0)  # heading towards the centre
         cand = np.where(entering, s_in, np.where(deeper, 0.0, math.inf))
         best = min(best, float(cand.min()))
+    compiled = kernels() if math.isfinite(max_distance) else None
+    if compiled is not None and scene.cylinders:  # the same trees and arithmetic, compiled
+        g = tree_grid(scene)
+        c = scene.cylinder_centers
+        best = min(best, compiled[1](
+            float(o[0]), float(o[1]), float(o[2]), float(u[0]), float(u[1]), float(u[2]),
+            float(max_distance), float(r_uav), c[:, 0], c[:, 1], scene.cylinder_radii,
+            scene.cylinder_heights, *g.cells(),
+        ))
+        return max(best, 0.0)
     trees = near(tree_grid(scene)) if scene.cylinders else None
     if trees is not None and len(trees):
         c = scene.cylinder_centers[trees]

@@ -76,6 +76,16 @@ class FootprintGrid:
         self._start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self._counts = counts
 
+    def cells(self) -> tuple[np.ndarray, np.ndarray, float, float, float, int, int, float]:
+        """The grid as plain arrays, for compiled kernels (:mod:`apfsa_mj.geometry.compiled`).
+
+        ``(order, start, x0, y0, cell, nx, ny, max_radius)``: the discs of cell
+        ``(i, j)`` are ``order[start[i ny + j] : start[i ny + j + 1]]``, cell ``(i, j)``
+        spans ``x0 + i cell .. x0 + (i + 1) cell`` (and likewise in ``y``).
+        """
+        return (self._order, self._start, self._x0, self._y0, self.cell, self._nx,
+                self._ny, self.max_radius)
+
     # --- candidates -----------------------------------------------------------------------
 
     def in_box(self, x_lo: float, y_lo: float, x_hi: float, y_hi: float, pad: float) -> np.ndarray:
