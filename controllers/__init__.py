@@ -7,6 +7,8 @@
 * :mod:`controllers.cascaded_pd`: :class:`CascadedPD`, position PD -> thrust vector ->
   geometric attitude PD -> torques -> motors, with :class:`PDGains` and
   :class:`Reference`.
+* :mod:`controllers.compiled`: the numba twin of the cascaded PD's command path (the
+  same commands, bit for bit), used when numba is installed.
 * :mod:`controllers.base`: :class:`Controller`, the interface the flight loop uses.
 * :mod:`controllers.registry`: :data:`CONTROLLERS` and :func:`make_controller`.
 """

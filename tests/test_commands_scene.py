@@ -73,6 +73,13 @@ def test_export_writes_the_registered_scene(
         (["scene", "export", "demo"], "the following arguments are required: --out"),
         (["scene", "validate", "{tmp}"], "is a directory"),
         (["scene", "frobnicate"], "invalid choice: 'frobnicate'"),
+        (["scene", "generate", "--size", "100", "100", "--trees", "5000", "--out", "{tmp}/f.json"],
+         "5000 trees do not fit in 100 x 100 m"),
+        (["scene", "generate", "--size", "200", "200", "--trees", "3000", "--gap", "2", "--out",
+          "{tmp}/f.json"], "placed only"),
+        (["scene", "generate", "--size", "0", "100", "--out", "{tmp}/f.json"], "--size"),
+        (["scene", "generate", "--trees", "5", "--density", "3", "--out", "{tmp}/f.json"],
+         "not allowed with argument"),
         (["nonsense"], "invalid choice: 'nonsense'"),
     ],
 )
@@ -103,3 +110,19 @@ def test_console_script_has_no_traceback(tmp_path: Path) -> None:
     assert proc.stdout == ""
     assert proc.stderr.strip().endswith("cylinders[0].radius: -1.0 must be > 0")
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_generate_writes_a_seeded_forest_of_the_size_and_density_asked_for(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out_file = tmp_path / "big.json"
+    args = ["scene", "generate", "--size", "800", "500", "--density", "20", "--no-fly", "6",
+            "--seed", "4", "--out", str(out_file)]
+    status, out, _ = run_cli(args, capsys)
+    assert status == 0 and "800 trees" in out
+    scene = load_scene(out_file)
+    assert len(scene.cylinders) == 800 and len(scene.spheres) == 6
+    assert scene.bounds == ((0.0, 0.0, 0.0), (800.0, 500.0, 20.0))
+    again = tmp_path / "again.json"
+    assert run_cli([*args[:-1], str(again)], capsys)[0] == 0
+    assert load_scene(again).cylinders == scene.cylinders  # the seed reproduces it

@@ -65,3 +65,15 @@ def test_astar_keeps_the_margin() -> None:
     assert result.success
     assert check_path(scene, result.waypoints, margin=0.5).ok
     assert result.extra["min_clearance_m"] >= 0.5 - 1e-9
+
+
+def test_a_grid_too_large_for_the_free_memory_is_one_config_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import apfsa_mj.planners.astar as astar_module
+    from apfsa_mj.exceptions import ConfigError
+    from apfsa_mj.scenarios import get_scene
+
+    monkeypatch.setattr(astar_module, "available_memory", lambda: 1e6)
+    with pytest.raises(ConfigError, match=r"astar: a 1 m grid of .* cells needs about .* free"):
+        make_planner("astar", get_scene("forest:0")).plan(0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -193,3 +194,27 @@ def test_thousands_of_obstacles_load() -> None:
     scene = scene_from_dict(data)
     assert len(scene.cylinders) == 5000
     assert scene.cylinder_centers.shape == (5000, 2)
+
+
+def test_well_formed_trees_take_the_fast_path_to_the_same_scene_and_bad_ones_are_named() -> None:
+    from apfsa_mj.scene.parse import _parse_cylinder, _parse_cylinders
+
+    rng = np.random.default_rng(0)
+    items: list[Any] = [
+        {"center": [float(x), int(y)], "radius": float(r), "height": int(h), "note": "x"}
+        for x, y, r, h in zip(rng.uniform(0, 99, 300), rng.integers(0, 99, 300),
+                              rng.uniform(0.2, 2.0, 300), rng.integers(1, 20, 300), strict=True)
+    ]
+    fast = _parse_cylinders(items)
+    slow = tuple(_parse_cylinder(c, f"cylinders[{i}]") for i, c in enumerate(items))
+    assert fast == slow
+    assert all(isinstance(v, float) for c in fast for v in (*c.center, c.radius, c.height))
+    for bad, message in (
+        ({"center": [1.0, 2.0], "radius": -1.0, "height": 3.0}, "cylinders[300].radius: -1.0"),
+        ({"center": [1.0, True], "radius": 1.0, "height": 3.0}, "cylinders[300].center[1]"),
+        ({"center": [1.0], "radius": 1.0, "height": 3.0}, "cylinders[300].center"),
+        ({"center": [1.0, 10**400], "radius": 1.0, "height": 3.0}, "must be finite"),
+        ([1, 2], "cylinders[300]"),
+    ):
+        with pytest.raises(SceneError, match=re.escape(message)):
+            _parse_cylinders([*items, bad])

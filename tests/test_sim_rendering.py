@@ -246,3 +246,54 @@ def test_an_image_larger_than_the_default_buffer_is_rendered() -> None:
     image = render_still(open_scene(), width=700, height=500)
     assert image.shape == (500, 700, 3)
     assert image.astype(float).std() > 10.0
+
+
+def test_the_culled_world_renders_what_the_full_world_renders() -> None:
+    """Its slots are hidden and the trees and no-fly zones in view are drawn instead."""
+    from apfsa_mj.sim.world import WorldConfig
+
+    scene = get_scene("demo")
+    for camera in (constants.OVERVIEW_CAMERA, constants.CHASE_CAMERA):
+        culled = render_still(scene, camera, width=120, height=90)
+        full = render_still(scene, camera, width=120, height=90,
+                            config=WorldConfig(obstacle_pool=False))
+        assert np.abs(culled.astype(float) - full.astype(float)).mean() < 0.5
+
+
+def test_only_what_a_camera_sees_is_drawn() -> None:
+    from apfsa_mj.sim.rendering import visible
+
+    centers = np.array([[0.0, 0.0, -10.0], [0.0, 0.0, 10.0], [30.0, 0.0, -10.0],
+                        [0.0, 0.0, -500.0], [2.5, 0.0, -3.0]])
+    seen = visible(centers, np.full(5, 1.0), np.zeros(3), np.eye(3), np.radians(60.0), 1.0, 100.0)
+    # In front, behind, far to the side, beyond the far distance, at the edge of the view.
+    assert seen.tolist() == [True, False, False, False, True]
+
+
+def test_a_wide_area_s_overview_follows_the_uav_and_draws_a_bounded_number_of_trees() -> None:
+    import mujoco
+
+    from apfsa_mj.scenarios.forest import ForestConfig, make_forest
+    from apfsa_mj.sim.rendering import draw_obstacles
+    from apfsa_mj.sim.world import build_world
+
+    scene = make_forest(2, ForestConfig(size=(1500.0, 1500.0, 20.0), goal=(1490.0, 1490.0, 6.0),
+                                        trees=4000, no_fly=0))
+    sim = Simulation.from_scene(scene)
+    log = line_log(sim, (700.0, 700.0, 5.0), (40.0, 0.0, 0.0), rows=8)
+    config = VideoConfig(width=96, height=72, layout="overview", fps=25, max_drawn_obstacles=500)
+    frames = list(flight_frames(sim.model, log, config, (), None, scene=scene))
+    assert len(frames) == 2
+    # The overview moved with the UAV (2.8 m apart): the ground pattern shifted.
+    assert np.abs(frames[0].astype(float) - frames[1].astype(float)).mean() > 1.0
+    world = build_world(scene)
+    data = mujoco.MjData(world.model)
+    mujoco.mj_forward(world.model, data)
+    renderer = mujoco.Renderer(world.model, height=72, width=96)
+    try:
+        renderer.update_scene(data, camera=constants.OVERVIEW_CAMERA)
+        drawn = draw_obstacles(renderer.scene, world.model, data, scene,
+                               constants.OVERVIEW_CAMERA, 96 / 72, config)
+    finally:
+        renderer.close()
+    assert 0 < drawn <= 500

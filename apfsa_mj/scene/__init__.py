@@ -6,7 +6,8 @@
 * :mod:`~apfsa_mj.scene.parse`: reading, validating and writing scene files;
 * :mod:`~apfsa_mj.scene.validation`: the field checks behind the one-line errors;
 * :mod:`~apfsa_mj.scene.disturbances`: wind, sensor noise and vehicle faults;
-* :mod:`~apfsa_mj.scene.vector`: :data:`Vec3`, the package's plain-float point type.
+* :mod:`~apfsa_mj.scene.vector`: :data:`Vec3`, the package's plain-float point type;
+* :mod:`~apfsa_mj.scene.capacity`: whether a scene fits in this machine's memory.
 """
 
 from apfsa_mj.scene.model import (

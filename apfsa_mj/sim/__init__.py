@@ -1,6 +1,7 @@
 """The simulation layer: the only part of apfsa-mj that imports MuJoCo.
 
-``world`` builds a scene into an ``MjModel`` with ``mujoco.MjSpec``; ``vehicle`` reads the
+``world`` builds a scene into an ``MjModel`` with ``mujoco.MjSpec`` (by default a culled
+world whose ``pool`` of obstacle slots is filled around the UAV); ``vehicle`` reads the
 quadrotor's parameters from it and builds the vehicle faults into a copy; ``simulation``
 steps it with the quadrotor's motors and the movers; ``monitor`` turns its contact and
 distance sensors into collision flags and counts; ``divergence`` notices when the
