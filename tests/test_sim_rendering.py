@@ -280,12 +280,12 @@ def test_a_wide_area_s_overview_follows_the_uav_and_draws_a_bounded_number_of_tr
     scene = make_forest(2, ForestConfig(size=(1500.0, 1500.0, 20.0), goal=(1490.0, 1490.0, 6.0),
                                         trees=4000, no_fly=0))
     sim = Simulation.from_scene(scene)
-    log = line_log(sim, (700.0, 700.0, 5.0), (40.0, 0.0, 0.0), rows=8)
+    log = line_log(sim, (600.0, 700.0, 5.0), (2000.0, 0.0, 0.0), rows=8)  # 80 m a frame
     config = VideoConfig(width=96, height=72, layout="overview", fps=25, max_drawn_obstacles=500)
     frames = list(flight_frames(sim.model, log, config, (), None, scene=scene))
     assert len(frames) == 2
-    # The overview moved with the UAV (2.8 m apart): the ground pattern shifted.
-    assert np.abs(frames[0].astype(float) - frames[1].astype(float)).mean() > 1.0
+    # The overview moved with the UAV: the trees it shows moved by a fifth of the frame.
+    assert np.abs(frames[0].astype(float) - frames[1].astype(float)).mean() > 3.0
     world = build_world(scene)
     data = mujoco.MjData(world.model)
     mujoco.mj_forward(world.model, data)
