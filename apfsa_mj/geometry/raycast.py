@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
+from apfsa_mj.geometry.compiled import kernels
+from apfsa_mj.geometry.spatial import FootprintGrid, sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 
 __all__ = ["free_distance"]
@@ -21,6 +24,10 @@ def free_distance(
     ``h + R`` (``R = uav_radius``), a superset of the exactly inflated tree, so the
     distance errs short; spheres are inflated exactly. An obstacle the origin is already
     inside only counts when the ray heads further in.
+
+    With a finite ``max_distance`` only the obstacles near the ray's first
+    ``max_distance`` metres are tested (:mod:`apfsa_mj.geometry.spatial`); the others
+    cannot come closer, so the result is the same as testing all of them.
 
     Args:
         scene: The scene.
@@ -38,16 +45,20 @@ def free_distance(
         return max_distance
     u = u / norm
     best = max_distance
-    # Leaving the bounds (centre).
-    with np.errstate(divide="ignore", invalid="ignore"):
-        exits = np.where(
-            u > 0, (scene.upper - o) / u, np.where(u < 0, (scene.lower - o) / u, math.inf)
-        )
-    best = min(best, float(np.clip(exits, 0.0, None).min()))
+    # Leaving the bounds (centre): per axis, in plain floats (numpy's arithmetic).
+    for o_k, u_k, lo_k, hi_k in zip(
+        o.tolist(), u.tolist(), scene.lower.tolist(), scene.upper.tolist(), strict=True
+    ):
+        if u_k > 0.0:
+            best = min(best, max((hi_k - o_k) / u_k, 0.0))
+        elif u_k < 0.0:
+            best = min(best, max((lo_k - o_k) / u_k, 0.0))
     r_uav = scene.uav_radius
-    if scene.spheres:
-        c = scene.sphere_centers
-        rad = scene.sphere_radii + r_uav
+    near = _near_ray(o, u, max_distance, r_uav)
+    spheres = near(sphere_grid(scene)) if scene.spheres else None  # few: numpy
+    if spheres is not None and len(spheres):
+        c = scene.sphere_centers[spheres]
+        rad = scene.sphere_radii[spheres] + r_uav
         oc = o - c
         b = oc @ u
         q = np.einsum("ij,ij->i", oc, oc) - rad**2
@@ -59,10 +70,21 @@ def free_distance(
         deeper = inside & (b < 0.0)  # heading towards the centre
         cand = np.where(entering, s_in, np.where(deeper, 0.0, math.inf))
         best = min(best, float(cand.min()))
-    if scene.cylinders:
+    compiled = kernels() if math.isfinite(max_distance) else None
+    if compiled is not None and scene.cylinders:  # the same trees and arithmetic, compiled
+        g = tree_grid(scene)
         c = scene.cylinder_centers
-        rad = scene.cylinder_radii + r_uav
-        top = scene.cylinder_heights + r_uav
+        best = min(best, compiled[1](
+            float(o[0]), float(o[1]), float(o[2]), float(u[0]), float(u[1]), float(u[2]),
+            float(max_distance), float(r_uav), c[:, 0], c[:, 1], scene.cylinder_radii,
+            scene.cylinder_heights, *g.cells(),
+        ))
+        return max(best, 0.0)
+    trees = near(tree_grid(scene)) if scene.cylinders else None
+    if trees is not None and len(trees):
+        c = scene.cylinder_centers[trees]
+        rad = scene.cylinder_radii[trees] + r_uav
+        top = scene.cylinder_heights[trees] + r_uav
         dx, dy = o[0] - c[:, 0], o[1] - c[:, 1]
         a2 = u[0] ** 2 + u[1] ** 2
         b2 = dx * u[0] + dy * u[1]
@@ -87,3 +109,20 @@ def free_distance(
         cand = np.where(inside & heading_in, 0.0, cand)
         best = min(best, float(cand.min()))
     return max(best, 0.0)
+
+
+def _near_ray(
+    origin: np.ndarray, unit: np.ndarray, length: float, pad: float
+) -> Callable[[FootprintGrid], np.ndarray]:
+    """Indices of the obstacles of a grid that may come within ``pad`` of the ray."""
+
+    def near(grid: FootprintGrid) -> np.ndarray:
+        if not math.isfinite(length):
+            return np.arange(grid.count)
+        end = origin + length * unit
+        return grid.in_box(
+            float(min(origin[0], end[0])), float(min(origin[1], end[1])),
+            float(max(origin[0], end[0])), float(max(origin[1], end[1])), pad,
+        )
+
+    return near
