@@ -26,6 +26,11 @@ from apfsa_mj.commands.common import (
     positive_float,
     positive_int,
 )
+from apfsa_mj.commands.executor_args import (
+    add_executor_arguments,
+    executor_from_args,
+    executor_note,
+)
 from apfsa_mj.config import parse_assignments
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.experiments.bench import BenchOutcome, BenchProgress, run_bench
@@ -82,7 +87,9 @@ class _BenchProgress:
             ok = "ok" if p.last["success"] == "1" else "failed"
             last = f" | {p.last['scenario']} {p.last['planner']} #{p.last['seed']} {ok}"
         errors = f", {p.errors} errors" if p.errors else ""
-        text = f"bench [{bar}] {p.done}/{p.total} ({p.reused} reused{errors}){rate}{last}"
+        note = executor_note(p.executor, p.workers, p.retried)
+        where = f"{',' if rate else ''} {note}" if note else ""
+        text = f"bench [{bar}] {p.done}/{p.total} ({p.reused} reused{errors}){rate}{where}{last}"
         self.line.show(text, final=p.done == p.total or p.last is None)
 
     def close(self) -> None:
@@ -116,13 +123,16 @@ def _config(args: argparse.Namespace) -> BenchConfig:
 
 def _run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
+    executor = executor_from_args(args)
     plan = prepare_bench(_config(args), out)  # everything checked; nothing written yet
 
     stop = StopSignals()
     progress = None if args.quiet else _BenchProgress(ProgressLine())
     with stop.installed():
         try:
-            outcome = run_bench(plan, progress=progress, stop=lambda: stop() > 0)
+            outcome = run_bench(
+                plan, progress=progress, stop=lambda: stop() > 0, executor=executor
+            )
         finally:
             if progress is not None:
                 progress.close()
@@ -141,9 +151,12 @@ def _run(args: argparse.Namespace) -> int:
 def _report(outcome: BenchOutcome, out: Any, quiet: bool) -> None:
     if not quiet:
         print((out / "summary.md").read_text(encoding="utf-8"))
+    note = executor_note(outcome.executor, outcome.workers, outcome.retried)
+    where = f" on {note}" if note else ""
     print(
         f"bench: {outcome.total} runs ({outcome.new} new, {outcome.reused} reused) in "
-        f"{outcome.elapsed_s:.1f} s -> {out}/ (runs.csv, summary.csv, summary.md, figures/)"
+        f"{outcome.elapsed_s:.1f} s{where} -> {out}/ (runs.csv, summary.csv, summary.md, "
+        "figures/)"
     )
     if outcome.errors:
         print(
@@ -204,7 +217,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--jobs",
         type=positive_int,
         default=0,
-        help="worker processes (default: one per CPU)",
+        help="worker processes (default: one per CPU); with --executor ray, the most runs "
+        "at once (default: one per CPU of the cluster)",
     )
     parser.add_argument(
         "--budget",
@@ -234,6 +248,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--out", default="recordings/bench", help="output folder (default recordings/bench)"
     )
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    add_executor_arguments(parser)
     parser.add_argument(
         "--quiet", action="store_true", help="no progress line and no summary table"
     )

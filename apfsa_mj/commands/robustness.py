@@ -23,6 +23,11 @@ from apfsa_mj.commands.common import (
     output_dir,
     positive_int,
 )
+from apfsa_mj.commands.executor_args import (
+    add_executor_arguments,
+    executor_from_args,
+    executor_note,
+)
 from apfsa_mj.experiments.bench import BenchProgress
 from apfsa_mj.experiments.robustness import RobustnessConfig, prepare_robustness, run_robustness
 
@@ -87,8 +92,10 @@ class _SweepProgress:
             last = (f" | {p.last['scenario']} {p.last['planner']} #{p.last['seed']} "
                     f"{p.last['end_reason'] or p.last['reason']}")
         errors = f", {p.errors} errors" if p.errors else ""
+        note = executor_note(p.executor, p.workers, p.retried)
+        where = f", {note}" if note else ""
         text = (f"robustness {p.done}/{p.total} runs ({p.reused} reused{errors}) "
-                f"{p.elapsed_s:.0f} s{last}")
+                f"{p.elapsed_s:.0f} s{where}{last}")
         self.line.show(text, final=p.done == p.total or p.last is None)
 
     def close(self) -> None:
@@ -113,12 +120,15 @@ def _config(args: argparse.Namespace) -> RobustnessConfig:
 
 def _run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
+    executor = executor_from_args(args)
     plan = prepare_robustness(_config(args), out)  # everything checked; nothing written
     stop = StopSignals()
     progress = None if args.quiet else _SweepProgress(ProgressLine())
     with stop.installed():
         try:
-            outcome = run_robustness(plan, progress=progress, stop=lambda: stop() > 0)
+            outcome = run_robustness(
+                plan, progress=progress, stop=lambda: stop() > 0, executor=executor
+            )
         finally:
             if progress is not None:
                 progress.close()
@@ -133,9 +143,12 @@ def _run(args: argparse.Namespace) -> int:
         return stop.exit_status
     if not args.quiet:
         print((plan.out / "robustness.md").read_text(encoding="utf-8"))
+    note = executor_note(bench.executor, bench.workers, bench.retried)
+    where = f" on {note}" if note else ""
     print(
         f"robustness: {bench.total} runs ({bench.new} new, {bench.reused} reused) in "
-        f"{bench.elapsed_s:.1f} s -> {plan.out}/ (robustness.csv, robustness.md, runs.csv)"
+        f"{bench.elapsed_s:.1f} s{where} -> {plan.out}/ (robustness.csv, robustness.md, "
+        "runs.csv)"
     )
     if bench.errors:
         print(
@@ -173,7 +186,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help=f"seeds 0..RUNS-1 per scenario, condition and planner "
                         f"(default {d.runs})")
     parser.add_argument("--jobs", type=positive_int, default=0,
-                        help="worker processes (default: one per CPU)")
+                        help="worker processes (default: one per CPU); with --executor ray, "
+                        "the most runs at once (default: one per CPU of the cluster)")
     parser.add_argument("--wind", type=_non_negative_levels, default=d.wind_levels,
                         metavar="LIST", help="mean crosswind speeds [m/s], or none (default: "
                         f"{','.join(f'{v:g}' for v in d.wind_levels)})")
@@ -195,4 +209,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="output folder (default recordings/robustness)")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress line and no table on stdout")
+    add_executor_arguments(parser)
     parser.set_defaults(handler=_run)

@@ -10,7 +10,10 @@ one output folder. The pieces, one module each:
   and which rows of an earlier bench in the folder it reuses
   (:func:`~apfsa_mj.experiments.resume.prepare_bench`);
 * :mod:`~apfsa_mj.experiments.task`: one run (plan, exact check, flight);
-* :mod:`~apfsa_mj.experiments.pool`: the worker processes, stopping, the journal;
+* :mod:`~apfsa_mj.experiments.executor`: where the runs execute (this machine's worker
+  processes, :mod:`~apfsa_mj.experiments.pool`, or Ray,
+  :mod:`~apfsa_mj.experiments.ray_pool`); :mod:`~apfsa_mj.experiments.pool` also has
+  the journal;
 * :mod:`~apfsa_mj.experiments.table`: the CSV columns and files;
 * :mod:`~apfsa_mj.experiments.summary`: the statistics and ``summary.md``;
 * this module: :func:`run_bench`, which runs a prepared bench and writes
@@ -50,6 +53,15 @@ Stopping (the ``stop`` callable of :func:`run_bench`) submits nothing more, term
 the workers (their runs in progress are lost) and writes ``runs.csv`` and the summaries
 for what finished; figures are skipped. No function here prints; progress goes to an
 optional callback.
+
+Executors
+    The runs execute where the ``executor`` argument of :func:`run_bench` says
+    (:class:`~apfsa_mj.experiments.executor.ExecutorConfig`: this machine's worker
+    processes by default, or Ray); the rows are the same either way (see
+    :mod:`~apfsa_mj.experiments.executor`), and every row is recorded here, on the
+    driver, as its run finishes. The executor is started (a Ray instance, or a cluster
+    joined) before anything is written, so one that cannot start leaves the folder as
+    it was.
 """
 
 from __future__ import annotations
@@ -62,7 +74,8 @@ from pathlib import Path
 from typing import Any
 
 from apfsa_mj.exceptions import ApfsaError
-from apfsa_mj.experiments.pool import Journal, run_tasks
+from apfsa_mj.experiments.executor import Executor, ExecutorConfig, open_executor
+from apfsa_mj.experiments.pool import Journal
 from apfsa_mj.experiments.resume import BenchPlan, jsonable, read_runs
 from apfsa_mj.experiments.spec import RunKey, Task
 from apfsa_mj.experiments.summary import summarize, summary_markdown
@@ -89,6 +102,10 @@ class BenchProgress:
         errors: Runs that raised an exception.
         elapsed_s: Seconds since the first new run was submitted [s].
         last: The row just finished (None for the initial report).
+        executor: Where the runs execute (``"local"`` or ``"ray"``).
+        workers: Worker processes the runs execute on now (for Ray, the CPUs the
+            cluster gives, capped by ``jobs``).
+        retried: Runs submitted again because their worker process died (Ray).
 
     """
 
@@ -98,6 +115,9 @@ class BenchProgress:
     errors: int
     elapsed_s: float
     last: Mapping[str, str] | None
+    executor: str = "local"
+    workers: int = 1
+    retried: int = 0
 
 
 @dataclass(frozen=True)
@@ -113,6 +133,10 @@ class BenchOutcome:
         interrupted: Whether ``stop`` ended it early.
         elapsed_s: Wall-clock time of the call [s].
         files: Files written (runs, summaries, figures).
+        executor: Where the runs executed (``"local"`` or ``"ray"``).
+        workers: Worker processes at the end (for Ray, the cluster's CPUs, capped by
+            ``jobs``).
+        retried: Runs submitted again because their worker process died (Ray).
 
     """
 
@@ -124,12 +148,16 @@ class BenchOutcome:
     interrupted: bool
     elapsed_s: float
     files: tuple[Path, ...]
+    executor: str = "local"
+    workers: int = 1
+    retried: int = 0
 
 
 def run_bench(
     plan: BenchPlan,
     progress: Callable[[BenchProgress], None] | None = None,
     stop: Callable[[], bool] | None = None,
+    executor: ExecutorConfig | Executor | None = None,
 ) -> BenchOutcome:
     """Run every task of ``plan`` not finished yet and write the results.
 
@@ -138,15 +166,37 @@ def run_bench(
         progress: Called after every finished run (and once at the start).
         stop: Polled a few times per second; when it returns True the bench stops
             (see the module docstring) and the outcome is marked interrupted.
+        executor: Where the runs execute: a configuration (started here before
+            anything is written, and closed at the end), an executor already open
+            (used and left open), or None for this machine's worker processes
+            (``plan.config.jobs`` of them).
 
     Returns:
         The :class:`BenchOutcome`.
 
     Raises:
-        ApfsaError: When a worker process died (the finished rows are written first).
+        ApfsaError: When a worker process died (the finished rows are written first),
+            or the executor cannot start (nothing is written).
 
     """
     t_start = time.perf_counter()
+    if executor is None or isinstance(executor, ExecutorConfig):
+        opened = open_executor(executor or ExecutorConfig(), plan.config.jobs)
+        try:
+            return _run_bench(plan, progress, stop, opened, t_start)
+        finally:
+            opened.close()
+    return _run_bench(plan, progress, stop, executor, t_start)
+
+
+def _run_bench(
+    plan: BenchPlan,
+    progress: Callable[[BenchProgress], None] | None,
+    stop: Callable[[], bool] | None,
+    executor: Executor,
+    t_start: float,
+) -> BenchOutcome:
+    """:func:`run_bench` on an open executor."""
     should_stop = stop or (lambda: False)
     out = plan.out
     out.mkdir(parents=True, exist_ok=True)
@@ -157,7 +207,7 @@ def run_bench(
     else:
         (out / "stale-runs.csv").unlink(missing_ok=True)
     write_runs(out / "runs.csv", plan.in_order(rows))
-    files = [_write_manifest(plan)]
+    files = [_write_manifest(plan, executor)]
     todo = plan.todo
     total = len(plan.tasks)
     reused = len(plan.finished)
@@ -173,6 +223,9 @@ def run_bench(
                     errors=counts["errors"],
                     elapsed_s=time.perf_counter() - t_start,
                     last=last,
+                    executor=executor.kind,
+                    workers=executor.workers,
+                    retried=executor.retried,
                 )
             )
 
@@ -190,11 +243,10 @@ def run_bench(
 
     report(None)
     try:
-        interrupted, failure = run_tasks(
-            plan.scenes, todo, plan.config.workers, record, should_stop
-        )
+        ran = executor.run(plan.scenes, todo, record, should_stop)
     finally:
         journal.close()
+    interrupted, failure = ran.interrupted, ran.failure
 
     final = plan.in_order(rows)
     files += _write_results(plan, final)
@@ -213,11 +265,18 @@ def run_bench(
         interrupted=interrupted,
         elapsed_s=time.perf_counter() - t_start,
         files=tuple(files),
+        executor=executor.kind,
+        workers=executor.workers,
+        retried=executor.retried,
     )
 
 
-def _write_manifest(plan: BenchPlan) -> Path:
-    """Write ``bench.json`` (the configuration, parameters and hashes) atomically."""
+def _write_manifest(plan: BenchPlan, executor: Executor) -> Path:
+    """Write ``bench.json`` (the configuration, parameters and hashes) atomically.
+
+    A bench on Ray also records ``executor`` (kind, cluster address and workers at the
+    start); ``jobs`` is this machine's worker processes either way.
+    """
     cfg = plan.config
     manifest = {
         "format": ROW_FORMAT,
@@ -236,6 +295,12 @@ def _write_manifest(plan: BenchPlan) -> Path:
         "params": plan.params,
         "wall_clock_columns": list(WALL_CLOCK_COLUMNS),
     }
+    if executor.kind != "local":
+        manifest["executor"] = {
+            "kind": executor.kind,
+            "address": executor.address,
+            "workers": executor.workers,
+        }
     path = plan.out / "bench.json"
     atomic_write_text(path, json.dumps(manifest, indent=2) + "\n")
     return path

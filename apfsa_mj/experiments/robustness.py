@@ -29,7 +29,8 @@ keyed by ``(label, planner, seed, config_hash)`` where the label is
 ``scenario@condition`` and the hash covers the scene *with* its disturbances), the same
 processes (``jobs``), the same resuming of an interrupted sweep and the same atomic
 writes; no paths are stored and no figures drawn. From ``runs.csv`` this module
-writes, atomically:
+writes, atomically (the runs execute on this machine's worker processes or on Ray,
+:mod:`apfsa_mj.experiments.executor`, with the same rows either way):
 
 ``robustness.csv``
     One row per (factor, level, planner): :data:`TABLE_COLUMNS`.
@@ -60,6 +61,7 @@ from typing import Any
 from apfsa_mj.config import require
 from apfsa_mj.constants import UAV_MOTORS
 from apfsa_mj.experiments.bench import BenchOutcome, BenchProgress, run_bench
+from apfsa_mj.experiments.executor import Executor, ExecutorConfig
 from apfsa_mj.experiments.resume import (
     BenchPlan,
     jsonable,
@@ -388,6 +390,7 @@ def run_robustness(
     plan: RobustnessPlan,
     progress: Callable[[BenchProgress], None] | None = None,
     stop: Callable[[], bool] | None = None,
+    executor: ExecutorConfig | Executor | None = None,
 ) -> RobustnessOutcome:
     """Fly every run of ``plan`` not finished yet; write the runs and the tables.
 
@@ -397,11 +400,14 @@ def run_robustness(
             :func:`apfsa_mj.experiments.bench.run_bench`).
         stop: Polled a few times per second; True stops the sweep, keeping every
             finished run, and the tables are written for those.
+        executor: Where the runs execute (see
+            :func:`apfsa_mj.experiments.bench.run_bench`): this machine's worker
+            processes by default, or Ray.
 
     Returns:
         The :class:`RobustnessOutcome`.
     """
-    outcome = run_bench(plan.bench, progress=progress, stop=stop)
+    outcome = run_bench(plan.bench, progress=progress, stop=stop, executor=executor)
     rows = read_runs(plan.out / "runs.csv")
     table = robustness_table(plan, rows)
     files = [*outcome.files]

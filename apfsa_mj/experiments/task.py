@@ -31,7 +31,7 @@ from apfsa_mj.planners import get_spec, make_planner
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene
 
-__all__ = ["FlightOutcome", "RunOutput", "TaskRunner", "fly_plan"]
+__all__ = ["FlightOutcome", "RunOutput", "TaskRunner", "error_row", "fly_plan"]
 
 RunOutput = tuple[dict[str, str], dict[str, Any] | None]
 """What a run gives: its ``runs.csv`` row and, for a representative run, its path
@@ -120,13 +120,11 @@ class TaskRunner:
         try:
             return self._run(task)
         except Exception as err:
-            row = _empty_row(task, self.scenes[task.scenario])
             where = traceback.extract_tb(err.__traceback__)[-1]
-            row["reason"] = (
-                f"{ERROR_PREFIX} {type(err).__name__}: {err} "
-                f"({Path(where.filename).name}:{where.lineno})"
-            ).replace("\n", " ")
-            return row, None
+            message = (
+                f"{type(err).__name__}: {err} ({Path(where.filename).name}:{where.lineno})"
+            )
+            return error_row(task, self.scenes[task.scenario], message), None
 
     def _run(self, task: Task) -> RunOutput:
         scene = self.scenes[task.scenario]
@@ -176,6 +174,17 @@ class TaskRunner:
                 **result.to_json_dict(),
             }
         return row, path
+
+
+def error_row(task: Task, scene: Scene, message: str) -> dict[str, str]:
+    """The row of a run that ended in an error: reason ``"error: " + message`` (one line).
+
+    Used for an exception inside a run and, by an executor, for a run it could not
+    complete (its worker process died every time it was tried).
+    """
+    row = _empty_row(task, scene)
+    row["reason"] = f"{ERROR_PREFIX} {message}".replace("\n", " ")
+    return row
 
 
 def _empty_row(task: Task, scene: Scene) -> dict[str, str]:
