@@ -55,6 +55,7 @@ import contextlib
 import logging
 import os
 import signal
+import socket
 import threading
 import time
 from collections import deque
@@ -74,6 +75,7 @@ _POLL_S = 0.2  # how often the driver looks at stop requests and finished tasks 
 _WORKERS_REFRESH_S = 5.0  # how often the cluster's CPU count is read again [s]
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _REASON_CHARS = 300  # the longest piece of a Ray error message kept in a row's reason
+_CONNECT_S = 5.0  # how long a cluster's address may take to accept a connection [s]
 
 
 class RayExecutor:
@@ -123,6 +125,7 @@ class RayExecutor:
             cpus = self._jobs if self._jobs > 0 else max(1, os.cpu_count() or 1)
             options.update(num_cpus=cpus, include_dashboard=False)
         else:
+            _check_reachable(address)
             options["address"] = address
         try:
             ray.init(**options)
@@ -184,22 +187,29 @@ class RayExecutor:
         ray = self._ray
         from ray.exceptions import RayError, RayTaskError, RuntimeEnvSetupError
 
-        carried = [ray.put(dict(scenes))]  # once per sweep; a list keeps it unresolved
         order = {t.key: i for i, t in enumerate(todo)}
         pending = deque(todo)
         tries: dict[RunKey, int] = {}
         inflight: dict[Any, Task] = {}
         self._retried = 0
         try:
+            try:
+                carried = [ray.put(dict(scenes))]  # once per sweep; a list keeps it unresolved
+            except Exception as err:
+                return self._lost(err, inflight, should_stop)
             while pending or inflight:
                 if should_stop():
                     self._cancel(inflight)
                     return TasksOutcome(interrupted=True)
-                window = 2 * max(1, self.workers)
-                while pending and len(inflight) < window:
-                    task = pending.popleft()
-                    inflight[self._remote.remote(carried, task)] = task
-                for ref in self._finished(inflight, order):
+                try:
+                    window = 2 * max(1, self.workers)
+                    while pending and len(inflight) < window:
+                        task = pending.popleft()
+                        inflight[self._remote.remote(carried, task)] = task
+                    finished = self._finished(inflight, order)
+                except Exception as err:
+                    return self._lost(err, inflight, should_stop)
+                for ref in finished:
                     task = inflight.pop(ref)
                     path: dict[str, Any] | None = None
                     try:
@@ -236,6 +246,24 @@ class RayExecutor:
             ready += more
         return sorted(ready, key=lambda ref: order[inflight[ref].key])
 
+    def _lost(
+        self, err: Exception, inflight: Mapping[Any, Task], should_stop: Callable[[], bool]
+    ) -> TasksOutcome:
+        """The outcome when Ray itself failed (its processes ended, the cluster lost).
+
+        A SIGTERM to the whole process group (a shell job, a batch system) also ends
+        the processes of a local Ray instance; after a stop request that is just the
+        stop.
+        """
+        self._cancel(inflight)
+        if should_stop():
+            return TasksOutcome(interrupted=True)
+        return TasksOutcome(
+            interrupted=False,
+            failure=f"the Ray cluster failed ({type(err).__name__}: {_first_line(err)}); "
+            "finished runs are kept",
+        )
+
     def _cancel(self, inflight: Mapping[Any, Task]) -> None:
         """Cancel the tasks in flight (their worker processes are ended)."""
         for ref in inflight:
@@ -248,6 +276,33 @@ class RayExecutor:
         if self._owned and self._ray.is_initialized():
             self._ray.shutdown()
         self._owned = False
+
+
+def _check_reachable(address: str) -> None:
+    """Check that something listens at a ``HOST:PORT`` (or ``ray://HOST:PORT``) address.
+
+    ``ray.init`` retries an address where nothing listens for minutes, deaf to signals;
+    a plain TCP connection says at once. ``"auto"`` is left to Ray (it fails fast).
+
+    Raises:
+        ConfigError: For an address that is not ``HOST:PORT``, or one where nothing
+            listens.
+
+    """
+    if address == "auto":
+        return
+    target = address.removeprefix("ray://")
+    host, colon, port = target.rpartition(":")
+    if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--ray-address {address}: expected HOST:PORT or auto")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=_CONNECT_S):
+            pass
+    except OSError as err:
+        why = err.strerror or type(err).__name__
+        raise ConfigError(
+            f"--ray-address {address}: no Ray cluster answers there ({why})"
+        ) from None
 
 
 def _gcs_address(ray: Any) -> str | None:
