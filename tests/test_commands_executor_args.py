@@ -39,6 +39,16 @@ def test_ray_without_ray_installed_says_how_to_install_it(
     assert not out.exists()
 
 
+def test_the_local_executor_needs_no_ray(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)
+    out = tmp_path / "out"
+    assert main([*BENCH, "--jobs", "1", "--no-figures", "--out", str(out)]) == 0
+    assert "bench: 1 runs (1 new, 0 reused) in" in capsys.readouterr().out
+    assert (out / "runs.csv").read_text().count("\n") == 2
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

@@ -65,3 +65,13 @@ def test_wheel_ships_every_module_of_the_checkout(wheel: Path) -> None:
         for source in (ROOT / package).rglob("*.py"):
             relative = source.relative_to(ROOT).as_posix()
             assert relative in names, f"{relative} is missing from the wheel"
+
+
+def test_wheel_offers_ray_as_an_optional_extra(wheel: Path) -> None:
+    archive = zipfile.ZipFile(wheel)
+    (metadata,) = [n for n in archive.namelist() if n.endswith(".dist-info/METADATA")]
+    lines = archive.read(metadata).decode().splitlines()
+    assert "Provides-Extra: ray" in lines
+    requires = [line for line in lines if line.startswith("Requires-Dist: ray")]
+    assert requires and all('extra == "ray"' in r or 'extra == "dev"' in r for r in requires)
+    assert "apfsa_mj/experiments/ray_pool.py" in archive.namelist()

@@ -7,7 +7,13 @@ One concept per module, in the order a bench uses them:
   which rows of an earlier bench in the output folder it reuses (``prepare_bench``);
 * :mod:`~apfsa_mj.experiments.task`: one run: plan, exact path check, optional flight
   (``TaskRunner``; ``fly_plan`` is the only call into :mod:`apfsa_mj.flight`);
-* :mod:`~apfsa_mj.experiments.pool`: the worker processes, stopping and the journal;
+* :mod:`~apfsa_mj.experiments.executor`: where the runs execute, the one seam both
+  sweeps use (``ExecutorConfig``, ``Executor``, ``open_executor``): this machine's
+  worker processes or Ray, with the same rows;
+* :mod:`~apfsa_mj.experiments.pool`: the local worker processes, stopping and the
+  journal;
+* :mod:`~apfsa_mj.experiments.ray_pool`: the Ray executor (``--executor ray``; the
+  optional extra ``apfsa-mj[ray]``);
 * :mod:`~apfsa_mj.experiments.table`: the CSV columns, cells and files;
 * :mod:`~apfsa_mj.experiments.summary`: the statistics and ``summary.md``;
 * :mod:`~apfsa_mj.experiments.bench`: ``run_bench``, which runs a prepared bench and
