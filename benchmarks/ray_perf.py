@@ -17,10 +17,16 @@ inside the sweep, and every Ray repeat starts (and stops) its own instance:
   time columns, the stored paths without their planning time, and the path-map
   figures byte for byte.
 
+Ray starts its workers with ``OMP_NUM_THREADS=1`` (one thread per CPU a task asks
+for), so their OpenBLAS runs one thread, while the local pool's workers inherit this
+process's environment (OpenBLAS: one thread per core by default). ``--one-thread`` sets
+``OMP_NUM_THREADS=1`` here first, so both run alike and the difference is the
+executor's own.
+
 Usage::
 
     python benchmarks/ray_perf.py [--scenarios LIST] [--planners LIST] [--runs 10]
-        [--repeats 3]
+        [--repeats 3] [--one-thread]
 """
 
 from __future__ import annotations
@@ -91,14 +97,19 @@ def main() -> None:
     parser.add_argument("--planners", default="apf,apfsa,rrt,astar")
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--one-thread", action="store_true",
+                        help="OMP_NUM_THREADS=1 for the local pool's workers too")
     args = parser.parse_args()
+    if args.one_thread:
+        os.environ["OMP_NUM_THREADS"] = "1"  # read by each spawned worker's OpenBLAS
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     config = BenchConfig(scenarios=tuple(args.scenarios.split(",")),
                          planners=tuple(args.planners.split(",")), runs=args.runs,
                          jobs=WORKERS)  # fmt: skip
     tasks = len(prepare_bench(config, Path(tempfile.mkdtemp())).tasks)
     print(f"{tasks} tasks: {args.scenarios} x {args.planners} x {args.runs} seeds; "
-          f"{WORKERS} workers; {os.cpu_count()} CPUs on this machine")  # fmt: skip
+          f"{WORKERS} workers; {os.cpu_count()} CPUs on this machine; OMP_NUM_THREADS of "
+          f"the local pool: {os.environ.get('OMP_NUM_THREADS', 'unset')}")  # fmt: skip
 
     work = Path(tempfile.mkdtemp(prefix="ray-perf-"))
     sweeps: dict[str, list[float]] = {"local": [], "ray": []}

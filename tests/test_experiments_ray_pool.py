@@ -253,6 +253,31 @@ def test_sigterm_to_the_group_stops_a_bench_on_its_own_ray_instance_in_order(
     assert deterministic_view(read_csv(runs_csv)) == deterministic_view(read_csv(tiny / "runs.csv"))
 
 
+def test_ctrl_c_on_a_driver_of_a_cluster_cancels_its_runs_and_exits_130(
+    cluster: str, tmp_path: Path
+) -> None:
+    out = tmp_path / "interrupted"
+    args = tiny_bench_args(out, "--executor", "ray", "--ray-address", cluster, "--no-figures")
+    proc = subprocess.Popen([sys.executable, "-m", "apfsa_mj", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    runs_csv = out / "runs.csv"
+    deadline = time.monotonic() + PATIENCE_S
+    while time.monotonic() < deadline and proc.poll() is None:
+        if runs_csv.exists() and len(runs_csv.read_text().splitlines()) >= 3:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=PATIENCE_S)
+    assert proc.returncode == 130, err
+    assert len(err.strip().splitlines()) == 1 and "SIGINT" in err, err
+    assert 2 <= len(read_csv(runs_csv)) < TINY_TOTAL
+    deadline = time.monotonic() + 30.0  # the runs it had in flight on the cluster end
+    while task_workers() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not task_workers()
+
+
 ROBUSTNESS = [
     "robustness", "--scenarios", "paper-unreachable-target", "--planners", "apfsa",
     "--runs", "1", "--jobs", "2", "--wind", "0,6", "--noise", "none", "--motor", "none",

@@ -173,7 +173,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="compare planners over many seeded runs (the paper's comparison)",
         description=(
             "Plan every scenario with every planner for seeds 0..runs-1 in parallel "
-            "processes, verify each path exactly, and write runs.csv, summary.csv, "
+            "processes (or as Ray tasks on a cluster: --executor ray), verify each path "
+            "exactly, and write runs.csv, summary.csv, "
             "summary.md, paths/ and figures/ into --out. A re-run with the same --out "
             "skips finished runs (keyed by scenario, planner, seed and a hash of the "
             "scene and the planner's resolved parameters); Ctrl-C or SIGTERM keeps every "

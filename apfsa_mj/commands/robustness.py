@@ -169,7 +169,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=(
             "Fly every scenario with every planner under growing disturbances (one factor "
             "at a time: crosswind with gusts, sensor noise, a weakened motor, plus all "
-            "combined) for seeds 0..runs-1 in parallel processes, and write "
+            "combined) for seeds 0..runs-1 in parallel processes (or as Ray tasks: "
+            "--executor ray), and write "
             "robustness.csv and robustness.md (success and collision-free rates with the "
             "number of runs behind each) and runs.csv into --out. A re-run with the same "
             "--out skips finished runs; Ctrl-C or SIGTERM keeps every finished run. Exit "

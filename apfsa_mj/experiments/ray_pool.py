@@ -76,6 +76,10 @@ _WORKERS_REFRESH_S = 5.0  # how often the cluster's CPU count is read again [s]
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _REASON_CHARS = 300  # the longest piece of a Ray error message kept in a row's reason
 _CONNECT_S = 5.0  # how long a cluster's address may take to accept a connection [s]
+# Ray's errors for a task whose worker process or node went away.
+_WORKER_DEATHS = frozenset(
+    {"WorkerCrashedError", "OutOfMemoryError", "NodeDiedError", "LocalRayletDiedError"}
+)
 
 
 class RayExecutor:
@@ -331,12 +335,15 @@ def _task_error(err: BaseException) -> str:
 
 
 def _worker_died(err: BaseException, tries: int) -> str:
-    """The error-row message of a task whose worker process died on every try."""
+    """The error-row message of a task that Ray could not run on any of its tries."""
     times = "once" if tries == 1 else f"on all {tries} tries"
-    return (
-        f"{type(err).__name__}: the Ray worker process died {times} (killed, out of memory "
-        f"or its node lost): {_first_line(err)}"
-    )
+    name = type(err).__name__
+    if name in _WORKER_DEATHS:
+        return (
+            f"{name}: the Ray worker process died {times} (killed, out of memory or its "
+            f"node lost): {_first_line(err)}"
+        )
+    return f"{name}: Ray could not run it ({times}): {_first_line(err)}"
 
 
 # A worker process's runner: the current sweep's scenes, by object reference.
