@@ -3,6 +3,7 @@ the frames of a flight's video, with the planned and flown paths in the overview
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -275,19 +276,31 @@ def test_a_wide_area_s_overview_follows_the_uav_and_draws_a_bounded_number_of_tr
 
     from apfsa_mj.scenarios.forest import ForestConfig, make_forest
     from apfsa_mj.sim.rendering import draw_obstacles
-    from apfsa_mj.sim.world import build_world
+    from apfsa_mj.sim.world import build_world, overview_pose
 
     scene = make_forest(2, ForestConfig(size=(1500.0, 1500.0, 20.0), goal=(1490.0, 1490.0, 6.0),
                                         trees=4000, no_fly=0))
     sim = Simulation.from_scene(scene)
     log = line_log(sim, (600.0, 700.0, 5.0), (2000.0, 0.0, 0.0), rows=8)  # 80 m a frame
     config = VideoConfig(width=96, height=72, layout="overview", fps=25, max_drawn_obstacles=500)
-    frames = list(flight_frames(sim.model, log, config, (), None, scene=scene))
-    assert len(frames) == 2
-    # The overview moved with the UAV: the trees it shows moved by a fifth of the frame.
-    assert np.abs(frames[0].astype(float) - frames[1].astype(float)).mean() > 3.0
+
+    def change(span_m: float) -> float:
+        cfg = dataclasses.replace(config, overview_span_m=span_m)
+        frames = list(flight_frames(sim.model, log, cfg, (), None, scene=scene))
+        assert len(frames) == 2
+        return float(np.abs(frames[0].astype(float) - frames[1].astype(float)).mean())
+
+    # The overview moved with the UAV (the trees it shows moved by a fifth of the frame):
+    # the frames differ far more than under a fixed camera over the whole area, where
+    # only the marker and the flown line move.
+    assert change(400.0) > 2.5 * change(5000.0) > 0.0
     world = build_world(scene)
     data = mujoco.MjData(world.model)
+    overview = world.model.camera(constants.OVERVIEW_CAMERA).id
+    world.model.cam_pos[overview] = overview_pose(
+        np.array([750.0, 750.0, 5.0]), config.overview_span_m,
+        np.radians(world.model.cam_fovy[overview]),
+    )
     mujoco.mj_forward(world.model, data)
     renderer = mujoco.Renderer(world.model, height=72, width=96)
     try:

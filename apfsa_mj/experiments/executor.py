@@ -34,7 +34,7 @@ from typing import Protocol
 
 from apfsa_mj.config import require
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.experiments.pool import RecordRun, run_tasks
+from apfsa_mj.experiments.pool import RecordRun, TasksOutcome, run_tasks
 from apfsa_mj.experiments.spec import Task
 from apfsa_mj.scene import Scene
 
@@ -92,21 +92,6 @@ class ExecutorConfig:
             "the Ray address is empty (give HOST:PORT or auto)",
         )
         require(self.task_retries >= 0, f"task retries {self.task_retries} must be >= 0")
-
-
-@dataclass(frozen=True)
-class TasksOutcome:
-    """What an executor's :meth:`Executor.run` did.
-
-    Attributes:
-        interrupted: Whether ``should_stop`` ended it before every task finished.
-        failure: Why the executor could not go on (a local worker process died), None
-            otherwise; the finished rows are recorded.
-
-    """
-
-    interrupted: bool
-    failure: str | None = None
 
 
 class Executor(Protocol):

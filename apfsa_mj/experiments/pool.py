@@ -27,6 +27,7 @@ import signal
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,13 +36,28 @@ from apfsa_mj.experiments.table import RUN_COLUMNS, csv_text
 from apfsa_mj.experiments.task import RunOutput, TaskRunner
 from apfsa_mj.scene import Scene
 
-__all__ = ["Journal", "RecordRun", "run_tasks", "terminate"]
+__all__ = ["Journal", "RecordRun", "TasksOutcome", "run_tasks", "terminate"]
 
 RecordRun = Callable[[Task, dict[str, str], dict[str, Any] | None], None]
 """Called with each finished task, its row and its path document (or None)."""
 
 # SIGINT and SIGTERM stop the bench; the workers leave them to the parent.
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+@dataclass(frozen=True)
+class TasksOutcome:
+    """What an executor's ``run`` (:class:`~apfsa_mj.experiments.executor.Executor`) did.
+
+    Attributes:
+        interrupted: Whether ``should_stop`` ended it before every task finished.
+        failure: Why the executor could not go on (a local worker process died), None
+            otherwise; the finished rows are recorded.
+
+    """
+
+    interrupted: bool
+    failure: str | None = None
 
 
 class Journal:

@@ -63,8 +63,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.experiments.executor import TasksOutcome
-from apfsa_mj.experiments.pool import RecordRun
+from apfsa_mj.experiments.pool import RecordRun, TasksOutcome
 from apfsa_mj.experiments.spec import RunKey, Task
 from apfsa_mj.experiments.task import RunOutput, TaskRunner, error_row
 from apfsa_mj.scene import Scene

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -239,7 +239,8 @@ def _draw_trees(cfg: ForestConfig, rng: np.random.Generator, count: int) -> list
                     break
     # Leave the generator just after the last attempt made.
     rng.bit_generator.state = state
-    rng.bit_generator.advance(4 * attempts)
+    # default_rng's PCG64 (what make_forest seeds) can jump ahead; BitGenerator cannot.
+    cast(np.random.PCG64, rng.bit_generator).advance(4 * attempts)
     if len(trees) < count:
         raise ConfigError(
             f"forest: placed only {len(trees)} of {count} trees in {lx:g} x {ly:g} m "

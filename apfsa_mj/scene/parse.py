@@ -43,7 +43,7 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -191,7 +191,7 @@ def _parse_cylinder(raw: Any, path: str) -> Cylinder:
     )
 
 
-def _plain_length(value: Any) -> bool:
+def _plain_length(value: Any) -> TypeGuard[float | int]:
     """Whether ``value`` is a finite float, or a not too large int, > 0 (fast path only)."""
     return _plain_number(value) and value > 0.0
 
@@ -230,7 +230,7 @@ def _parse_cylinders(items: list[Any]) -> tuple[Cylinder, ...]:
     return tuple(out)
 
 
-def _plain_number(value: Any) -> bool:
+def _plain_number(value: Any) -> TypeGuard[float | int]:
     """Whether ``value`` is a finite float or an int of at most 2^53 (not a boolean)."""
     kind = type(value)
     if kind is float:

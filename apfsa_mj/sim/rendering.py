@@ -138,7 +138,8 @@ class VideoConfig:
         max_path_points: Each drawn path is decimated to at most this many points.
         draw_distance_m: In a culled world a camera draws the trees and no-fly zones up
             to this far [m] (the fixed overview of a scene narrower than
-            ``overview_span_m`` draws all it sees).
+            ``overview_span_m`` draws all it sees, the following overview of a wider
+            one what lies within ``overview_span_m`` of the point it aims at).
         max_drawn_obstacles: ... and at most this many per camera, the nearest first.
         overview_span_m: A scene wider than this [m] gets an overview that follows the
             UAV, framing this span around it.
@@ -391,7 +392,13 @@ def draw_obstacles(
     rotation = data.cam_xmat[cam].reshape(3, 3)
     fovy = math.radians(float(model.cam_fovy[cam]))
     narrow = float(max(scene.size[0], scene.size[1])) <= config.overview_span_m
-    far = math.inf if (camera == constants.OVERVIEW_CAMERA and narrow) else config.draw_distance_m
+    if camera != constants.OVERVIEW_CAMERA:
+        far = config.draw_distance_m
+    elif narrow:
+        far = math.inf
+    else:  # the following overview: what lies within its span around the point it aims at
+        down = max(float(rotation[2, 2]), 1e-6)  # -forward_z: a camera looks along its -z
+        far = float(eye[2]) / down + config.overview_span_m
     reach = far if math.isfinite(far) else 2.0 * float(np.linalg.norm(scene.size)) + 1e3
     budget = min(config.max_drawn_obstacles, scn.maxgeom - scn.ngeom)
     drawn = 0
