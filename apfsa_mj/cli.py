@@ -59,6 +59,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ApfsaError as err:
         print(f"apfsa-mj: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        # A file the user named that the commands' own checks did not catch (a full
+        # disk, a name too long, ...): still one line, never a traceback.
+        where = f"{err.filename}: " if getattr(err, "filename", None) else ""
+        print(f"apfsa-mj: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("apfsa-mj: interrupted", file=sys.stderr)
         return 130

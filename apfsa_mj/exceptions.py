@@ -41,5 +41,24 @@ class UnknownNameError(ConfigError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class OutputError(ApfsaError, OSError):
+    """An output could not be written where it was asked for.
+
+    A full disk, a folder that cannot be written, an output path that names something
+    outputs never replace (a symbolic link, a FIFO, a device, a file of another user,
+    the input itself), or a run folder another process is writing. It is an
+    :class:`OSError` too, so that code catching those still does; ``errno`` is the
+    underlying one when there is one.
+    """
+
+    def __init__(self, message: str, errno: int | None = None) -> None:
+        super().__init__(message)
+        if errno is not None:
+            self.errno = errno
+
+    def __str__(self) -> str:  # OSError would format "[Errno n] ..." from its args
+        return str(self.args[0]) if self.args else ""
+
+
 class SimulationError(ApfsaError, RuntimeError):
     """The physics diverged (a MuJoCo warning or a non-finite state)."""

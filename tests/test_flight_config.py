@@ -29,7 +29,7 @@ def test_the_rates_give_whole_steps_per_control_update_and_per_guidance_tick() -
         ({"control_rate_hz": 33.0}, "must divide the physics rate 200 Hz"),
         ({"control_rate_hz": 400.0}, "must divide the physics rate"),  # faster than physics
         ({"guidance_rate_hz": 30.0}, "must divide control_rate_hz 100"),
-        ({"timestep": 0.01}, "timestep: 0.01 must be in (0, 0.005] s"),
+        ({"timestep": 0.01}, "timestep: 0.01 must be in [0.0001, 0.005] s"),
         ({"safety_margin_m": -0.1}, "safety_margin_m: -0.1 must be >= 0"),
         ({"figure_of_merit": 1.5}, "figure_of_merit must be in (0, 1]"),
     ],

@@ -25,7 +25,7 @@ from apfsa_mj.run.fly import fly
 from apfsa_mj.run.options import OutputOptions, RunHooks
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
-from apfsa_mj.scene import Cylinder, EnergyModel, Scene, validated
+from apfsa_mj.scene import Cylinder, EnergyModel, Scene
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 from apfsa_mj.sim.rendering import VideoConfig
 from apfsa_mj.sim.simulation import Simulation
@@ -167,9 +167,10 @@ def hurricane() -> Scene:
     """A deliberately unstable configuration: a 10 km/s wind. Its drag, sampled at the
     100 Hz control rate, is numerically unstable beyond |v_rel| = m / (0.5 rho CdA dt)
     = 4.3 km/s; the bounds and the energy budget are huge so that nothing else ends the
-    run first."""
+    run first. It breaks the scene format's limits on purpose (apfsa_mj.scene.limits), so
+    it is built in code, not validated: the flight must still end cleanly."""
     big = 1e9
-    return validated(
+    return (
         Scene(
             name="hurricane",
             bounds=((-big, -big, 0.0), (big, big, big)),

@@ -22,6 +22,7 @@ from typing import Any
 from apfsa_mj.commands.common import (
     ProgressLine,
     StopSignals,
+    locked_folder,
     output_dir,
     positive_float,
     positive_int,
@@ -29,11 +30,13 @@ from apfsa_mj.commands.common import (
 from apfsa_mj.config import parse_assignments
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.experiments.bench import BenchOutcome, BenchProgress, run_bench
-from apfsa_mj.experiments.resume import prepare_bench
-from apfsa_mj.experiments.spec import BenchConfig
+from apfsa_mj.experiments.resume import prepare_bench, reread
+from apfsa_mj.experiments.spec import BenchConfig, expand_scenarios
 from apfsa_mj.planners import planner_names
 
 _DEFAULTS = BenchConfig()
+# Above this many scenes a line says that they are being built (it takes a while).
+_MANY_SCENES = 50
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -116,11 +119,16 @@ def _config(args: argparse.Namespace) -> BenchConfig:
 
 def _run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
-    plan = prepare_bench(_config(args), out)  # everything checked; nothing written yet
+    config = _config(args)
+    scenes = len(expand_scenarios(config.scenarios))  # refuses a huge range at once
+    if scenes > _MANY_SCENES and not args.quiet:
+        print(f"bench: building {scenes} scenes ...", file=sys.stderr, flush=True)
+    plan = prepare_bench(config, out)  # everything checked; nothing written yet
 
     stop = StopSignals()
     progress = None if args.quiet else _BenchProgress(ProgressLine())
-    with stop.installed():
+    with locked_folder(out), stop.installed():
+        plan = reread(plan)  # the folder's rows as they are, now that it is ours
         try:
             outcome = run_bench(plan, progress=progress, stop=lambda: stop() > 0)
         finally:

@@ -8,28 +8,55 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
 from typing import TextIO
 
-from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.exceptions import ConfigError, OutputError
+from apfsa_mj.io import exclusive_lock, os_reason, replace_refusal, short_name
 
 
-def output_file(text: str, option: str = "--out") -> Path:
+def output_file(
+    text: str, option: str = "--out", inputs: Sequence[str | os.PathLike[str]] = ()
+) -> Path:
     """Check that ``text`` names a file that can be written; return it as a Path.
 
     The check happens before any work, so a bad ``--out`` costs nothing and writes
-    nothing.
+    nothing. An output replaces only a regular file of this user
+    (:func:`apfsa_mj.io.replace_refusal`), never the command's input.
+
+    Args:
+        text: The path given.
+        option: The option that gave it, for the messages.
+        inputs: Files the command reads; the output must not be one of them.
 
     Raises:
-        ConfigError: When the path is a directory, or its folder is missing or not
+        ConfigError: When the path is a directory, a symbolic link, a FIFO, a device or
+            another user's file, one of ``inputs``, or its folder is missing or not
             writable.
     """
+    try:
+        return _output_file(text, option, inputs)
+    except OSError as err:  # e.g. a name too long: pathlib's checks raise it
+        raise ConfigError(f"{option} {text}: cannot be written ({os_reason(err)})") from None
+
+
+def _output_file(text: str, option: str, inputs: Sequence[str | os.PathLike[str]]) -> Path:
     path = Path(text)
-    if path.is_dir():
+    if path.is_dir() and not path.is_symlink():
         raise ConfigError(f"{option} {text}: is a directory, expected a file")
+    refusal = replace_refusal(path)
+    if refusal is not None:
+        raise ConfigError(f"{option} {text}: {refusal}")
+    for item in inputs:
+        try:
+            same = path.exists() and os.path.samefile(path, item)
+        except OSError:
+            same = False
+        if same:
+            raise ConfigError(f"{option} {text}: is the input file; choose another output")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"{option} {text}: folder {parent} does not exist")
@@ -47,6 +74,13 @@ def output_dir(text: str, option: str = "--out") -> Path:
         ConfigError: When the path is an existing file or sits under a file, or the
             nearest existing ancestor is not writable.
     """
+    try:
+        return _output_dir(text, option)
+    except OSError as err:  # e.g. a name too long: pathlib's checks raise it
+        raise ConfigError(f"{option} {text}: cannot be written ({os_reason(err)})") from None
+
+
+def _output_dir(text: str, option: str) -> Path:
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise ConfigError(f"{option} {text}: is a file, expected a folder")
@@ -60,6 +94,28 @@ def output_dir(text: str, option: str = "--out") -> Path:
     if not os.access(probe, os.W_OK):
         raise ConfigError(f"{option} {text}: {probe} is not writable")
     return path
+
+
+@contextmanager
+def locked_folder(out: Path, option: str = "--out") -> Iterator[Path]:
+    """Create the folder ``out`` (with its parents) and own it for the block.
+
+    A lock file beside it (``.<name>.lock``, :func:`apfsa_mj.io.exclusive_lock`) is
+    held, so that a second bench or sweep on the same folder gets one line instead of
+    interleaving its rows with this one's.
+
+    Raises:
+        OutputError: When another process holds the folder, or it cannot be created.
+    """
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"{option} {out}: cannot write there ({os_reason(err)})",
+                          err.errno) from None
+    absolute = Path(os.path.abspath(out))
+    name = short_name(absolute.name or "out", 200)
+    with exclusive_lock(absolute.parent / f".{name}.lock", f"{option} {out}"):
+        yield out
 
 
 def non_negative_int(text: str) -> int:

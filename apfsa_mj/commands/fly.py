@@ -1,10 +1,14 @@
 """``apfsa-mj fly``: fly a planner through a scene in MuJoCo and write the evidence.
 
-Every argument is checked, the scene built and the output folder created (and probed
-with a test write) before the flight starts, so a bad argument prints one line, exits
-with status 2 and leaves nothing behind. SIGINT (Ctrl-C) or SIGTERM ends the flight as
-``interrupted`` and writes the files of what ran (a second signal cuts the video short);
-the exit status is then 130 or 143.
+Every argument is checked, the scene built and the run folder claimed (checked, locked
+and probed with a staging folder beside it, :func:`~apfsa_mj.outputs.run_folder.
+claim_run_folder`) before the flight starts, so a bad argument prints one line, exits
+with status 2 and leaves nothing behind. A second run on the same ``--out`` while the
+first goes on gets one line and exit 2; a rerun replaces the folder whole. SIGINT
+(Ctrl-C) or SIGTERM ends the flight as ``interrupted`` and writes the files of what ran
+(a second signal cuts the video short); the exit status is then 130 or 143. When the
+files cannot be written (a full disk) the summary is still printed, the earlier folder
+is left as it was, and one line says why (exit 2).
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from apfsa_mj.commands.common import (
     ProgressLine,
@@ -41,8 +45,28 @@ DEFAULT_SCENARIO = "demo"
 RECORDINGS = Path("recordings")
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "scene"
+def _slug(text: str, limit: int = 60) -> str:
+    """A file-name form of ``text``, at most ``limit`` characters (a hash keeps it distinct)."""
+    from apfsa_mj.io import short_name
+
+    return short_name(re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-.") or "scene", limit)
+
+
+def _new_folder(base: Path) -> Path:
+    """``base``, or ``base-2``, ``base-3``, ... when it exists (the default run folder)."""
+    path, n = base, 1
+    while path.exists() or path.is_symlink():
+        n += 1
+        path = base.with_name(f"{base.name}-{n}")
+    return path
+
+
+def _inputs(args: argparse.Namespace) -> list[str]:
+    """The files the run reads (a scene file), which its run folder must not hold."""
+    from apfsa_mj.scenarios import is_builtin_name
+
+    text = args.scene or args.scenario
+    return [text] if text and not is_builtin_name(text) else []
 
 
 def _flight_overrides(args: argparse.Namespace) -> dict[str, object]:
@@ -66,6 +90,7 @@ def build_spec(args: argparse.Namespace) -> RunSpec:
     Raises:
         ConfigError: For a bad argument, scene or setting (one line, exit 2).
     """
+    from apfsa_mj.outputs.run_folder import check_run_folder
     from apfsa_mj.run.options import OutputOptions
     from apfsa_mj.run.spec import RunSpec, resolve_checked_scene
     from apfsa_mj.sim.rendering import VideoConfig
@@ -77,11 +102,12 @@ def build_spec(args: argparse.Namespace) -> RunSpec:
         VideoConfig(), {"layout": args.video_layout, "fps": args.video_fps}, "video"
     )
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    out = output_dir(args.out) if args.out else (
+    out = output_dir(args.out) if args.out else _new_folder(
         RECORDINGS / f"{stamp}_{_slug(scene.name)}_{args.planner}_s{args.seed}"
     )
     if args.out is None:
         output_dir(str(RECORDINGS))
+    check_run_folder(out, inputs=_inputs(args))
     return RunSpec.build(
         scene,
         args.planner,
@@ -94,19 +120,14 @@ def build_spec(args: argparse.Namespace) -> RunSpec:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from apfsa_mj.outputs.run_folder import prepare_run_folder
-    from apfsa_mj.run.fly import fly
+    from apfsa_mj.outputs.run_folder import claim_run_folder
+    from apfsa_mj.run.fly import RunFilesError, fly
     from apfsa_mj.run.options import RunHooks
 
     spec = build_spec(args)
     assert spec.outputs is not None
     out = Path(spec.outputs.out_dir)
-    prepare_run_folder(out)  # everything is checked: the only thing left is to fly
     config, scene = spec.flight, spec.scene
-    disturbed = scene.disturbances.describe()
-    print(f"flying {scene.name} with {spec.planner} ({config.mode} mode, "
-          f"seed {spec.seed}, safety margin {config.safety_margin_m:g} m, disturbances: "
-          f"{disturbed}) -> {out}", file=sys.stderr)
     line = ProgressLine()
     stop = StopSignals("finishing and saving what ran (again to cut the video short)")
 
@@ -119,15 +140,37 @@ def _run(args: argparse.Namespace) -> int:
     def video_progress(done: int, total: int) -> None:
         line.show(f"[video] frame {done} / {total}", final=done in (1, total))
 
-    with stop.installed():
-        result = fly(
-            spec,
-            hooks=RunHooks(
-                progress=flight_progress, stop_requests=stop, video_progress=video_progress
-            ),
-        )
+    # Everything is checked and the folder is ours: the only thing left is to fly.
+    with claim_run_folder(out, inputs=_inputs(args)) as folder:
+        disturbed = scene.disturbances.describe()
+        print(f"flying {scene.name} with {spec.planner} ({config.mode} mode, "
+              f"seed {spec.seed}, safety margin {config.safety_margin_m:g} m, disturbances: "
+              f"{disturbed}) -> {out}", file=sys.stderr)
+        with stop.installed():
+            try:
+                result = fly(
+                    spec,
+                    hooks=RunHooks(
+                        progress=flight_progress, stop_requests=stop,
+                        video_progress=video_progress,
+                    ),
+                    run_folder=folder,
+                )
+            except RunFilesError as err:
+                line.close()
+                _summary(err.result.metrics)
+                raise
     line.close()
     m = result.metrics
+    _summary(m)
+    print(f"files: {out}/ ({', '.join(sorted(m['files'].values()))})")
+    if stop():
+        return stop.exit_status
+    return 0
+
+
+def _summary(m: dict[str, Any]) -> None:
+    """The one-line result of a flight, on stdout."""
     clearance = ", ".join(
         f"{k} {v:.2f} m" for k, v in m["min_clearance_m"].items() if v is not None
     )
@@ -137,10 +180,6 @@ def _run(args: argparse.Namespace) -> int:
         f"{m['flight_time_s']:.1f} s; contacts {m['contacts']['total_events']}, no-fly "
         f"violations {m['no_fly_violations']['total_events']}; min clearance {clearance or '-'}"
     )
-    print(f"files: {out}/ ({', '.join(sorted(m['files'].values()))})")
-    if stop():
-        return stop.exit_status
-    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:

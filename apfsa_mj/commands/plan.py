@@ -44,7 +44,7 @@ def _jsonable(value: Any) -> Any:
 
 
 def _plan(args: argparse.Namespace) -> int:
-    out = output_file(args.out) if args.out is not None else None
+    out = output_file(args.out, inputs=[args.scene]) if args.out is not None else None
     overrides = parse_assignments(args.set)
     scene = resolve_checked_scene(args.scene)
     try:

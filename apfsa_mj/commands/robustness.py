@@ -13,20 +13,26 @@ with the same ``--out`` retries them.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 
 from apfsa_mj.commands.common import (
     ProgressLine,
     StopSignals,
+    locked_folder,
     non_negative_int,
     output_dir,
     positive_int,
 )
 from apfsa_mj.experiments.bench import BenchProgress
+from apfsa_mj.experiments.resume import reread
 from apfsa_mj.experiments.robustness import RobustnessConfig, prepare_robustness, run_robustness
+from apfsa_mj.experiments.spec import expand_scenarios
 
 _DEFAULTS = RobustnessConfig()
+# Above this many scenes a line says that they are being built (it takes a while).
+_MANY_SCENES = 50
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -113,10 +119,15 @@ def _config(args: argparse.Namespace) -> RobustnessConfig:
 
 def _run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
-    plan = prepare_robustness(_config(args), out)  # everything checked; nothing written
+    config = _config(args)
+    scenes = len(expand_scenarios(config.scenarios))  # refuses a huge range at once
+    if scenes > _MANY_SCENES and not args.quiet:
+        print(f"robustness: building {scenes} scenes ...", file=sys.stderr, flush=True)
+    plan = prepare_robustness(config, out)  # everything checked; nothing written
     stop = StopSignals()
     progress = None if args.quiet else _SweepProgress(ProgressLine())
-    with stop.installed():
+    with locked_folder(out), stop.installed():
+        plan = dataclasses.replace(plan, bench=reread(plan.bench))  # the rows as they are now
         try:
             outcome = run_robustness(plan, progress=progress, stop=lambda: stop() > 0)
         finally:

@@ -50,7 +50,7 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    out = output_file(args.out)
+    out = output_file(args.out, inputs=[args.scene])
     if out.suffix.lower() != ".png":
         raise ConfigError(f"--out {args.out}: must be a .png file")
     scene = resolve_scene(args.scene)

@@ -12,7 +12,8 @@ Stopping
     nothing more is submitted and the workers are terminated (:func:`terminate`; their
     runs in progress are lost). Ctrl-C in a terminal (or a SIGTERM to the process group)
     reaches the workers too: they ignore it, so that the parent stops in order and
-    keeps every finished row.
+    keeps every finished row. Workers die with their parent, however it ends (a SIGKILL
+    included): :func:`die_with_parent`.
 
 Journal
     Every finished row is appended to ``runs.csv`` at once, flushed and ``fsync``-ed
@@ -24,6 +25,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -106,7 +109,7 @@ def _run_in_processes(
         max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_init_worker,
-        initargs=(dict(scenes),),
+        initargs=(dict(scenes), os.getpid(), threading.current_thread() is threading.main_thread()),
     )
     pending = list(reversed(todo))
     order = {t.key: i for i, t in enumerate(todo)}
@@ -160,20 +163,55 @@ def terminate(executor: ProcessPoolExecutor) -> None:
 _WORKER: list[TaskRunner] = []  # the worker process's runner (set by its initializer)
 
 
-def _init_worker(scenes: Mapping[str, Scene]) -> None:
-    """Worker initializer: keep the scenes; leave SIGINT and SIGTERM to the parent.
+def _init_worker(
+    scenes: Mapping[str, Scene], parent: int | None = None, from_main_thread: bool = False
+) -> None:
+    """Worker initializer: die with the parent; keep the scenes; leave SIGINT and SIGTERM.
 
     Ctrl-C in a terminal (or a SIGTERM to the process group) reaches the workers too;
     they ignore it so that the parent can stop in order and keep every finished row. The
-    parent ends them with SIGKILL (:func:`terminate`); should the parent die first,
-    they exit when their task queue breaks.
+    parent ends them with SIGKILL (:func:`terminate`); should the parent die first (a
+    SIGKILL leaves it no time to), they end with it (:func:`die_with_parent`).
     """
+    if parent is not None:
+        die_with_parent(parent, kernel=from_main_thread)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     # The parent spawned this process with the signals blocked (:func:`_submit`), so
     # none could arrive before they were ignored; a pending one is dropped here.
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     _WORKER[:] = [TaskRunner(scenes)]
+
+
+def die_with_parent(parent: int, *, kernel: bool = True, poll_s: float = 0.5) -> None:
+    """End this process when the process ``parent`` ends, however it ends.
+
+    On Linux the kernel sends this process SIGKILL when its parent dies
+    (``prctl(PR_SET_PDEATHSIG)``; only with ``kernel``, since it acts when the parent's
+    *thread* that started this process ends, which must be the parent's main thread).
+    Everywhere, a daemon thread also checks every ``poll_s`` seconds that the parent is
+    still this process's parent and ends the process when it is not. A parent that is
+    already gone ends it at once.
+    """
+    if kernel and hasattr(os, "getppid"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            pr_set_pdeathsig = 1  # <linux/prctl.h>
+            libc.prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # not Linux: the watcher below does it
+    if os.getppid() != parent:
+        os._exit(1)  # the parent died before the request above was in place
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="apfsa-parent-watch", daemon=True).start()
 
 
 def _submit(executor: ProcessPoolExecutor, task: Task) -> Future[RunOutput]:

@@ -38,6 +38,7 @@ from typing import Any
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.experiments.spec import BenchConfig, RunKey, Task, expand_scenarios
 from apfsa_mj.experiments.table import ROW_FORMAT, RUN_COLUMNS, is_error
+from apfsa_mj.io import short_name
 from apfsa_mj.planners import get_spec, resolve_params
 from apfsa_mj.run.spec import resolve_checked_scene
 from apfsa_mj.scene import Scene
@@ -52,6 +53,7 @@ __all__ = [
     "prepare_runs",
     "read_runs",
     "registered_planners",
+    "reread",
     "row_key",
 ]
 
@@ -106,7 +108,8 @@ class BenchPlan:
 
 def _slug(label: str) -> str:
     text = re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("_.")
-    return text or "scene"
+    # A path file is <slug>__<planner>__<seed>.json: keep it under the 255-byte name limit.
+    return short_name(text or "scene", 120)
 
 
 def file_slugs(labels: Sequence[str]) -> dict[str, str]:
@@ -203,6 +206,11 @@ def output_folder(out: str | os.PathLike[str]) -> Path:
     return out_path
 
 
+def reread(plan: BenchPlan) -> BenchPlan:
+    """``plan`` with the folder's rows read again (after taking the folder's lock)."""
+    return prepare_runs(plan.config, plan.out, plan.scenes)
+
+
 def registered_planners(planners: Sequence[str]) -> list[str]:
     """The planners in order without repeats, each checked to be registered.
 
@@ -262,6 +270,12 @@ def prepare_runs(config: BenchConfig, out: Path, scenes: Mapping[str, Scene]) ->
     """
     labels = tuple(scenes)
     planners = list(dict.fromkeys(config.planners))
+    total = len(labels) * sum(len(config.seeds_for(name)) for name in planners)
+    if total > BenchConfig.MAX_RUNS:
+        raise ConfigError(
+            f"{total} runs ({len(labels)} scenarios x {len(planners)} planners x seeds); a "
+            f"bench takes at most {BenchConfig.MAX_RUNS}"
+        )
     params: dict[str, dict[str, dict[str, Any]]] = {}
     hashes: dict[str, dict[str, str]] = {}
     tasks: list[Task] = []

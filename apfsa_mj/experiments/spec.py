@@ -16,7 +16,7 @@ import os
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from apfsa_mj.config import require
 from apfsa_mj.exceptions import ConfigError
@@ -82,6 +82,12 @@ class BenchConfig:
     representative_seed: int = 0
     paths: bool = True
     figures: bool = True
+
+    # Limits, not settings: a bench builds every scene and every task before its first
+    # run, so more than these is refused at once (one line) instead of working for
+    # minutes (or running out of memory) before it prints anything.
+    MAX_SCENARIOS: ClassVar[int] = 10_000
+    MAX_RUNS: ClassVar[int] = 1_000_000
 
     def __post_init__(self) -> None:
         """Check the ranges (names are checked by the preparation)."""
@@ -170,14 +176,25 @@ class Task:
         return (self.scenario, self.planner, self.seed, self.config_hash)
 
 
-def expand_scenarios(specs: Iterable[str]) -> tuple[str, ...]:
+def expand_scenarios(
+    specs: Iterable[str], limit: int | None = None
+) -> tuple[str, ...]:
     """Expand ``family:A-B`` ranges into ``family:A .. family:B``; drop duplicates.
 
+    Args:
+        specs: Scenario specs.
+        limit: Most scenarios (default :attr:`BenchConfig.MAX_SCENARIOS`): every scene
+            is built before the first run, so a huge range is refused at once instead of
+            building for minutes.
+
     Raises:
-        ConfigError: For an empty spec or a range with ``A > B``.
+        ConfigError: For an empty spec, a range with ``A > B``, or more than ``limit``
+            scenarios.
 
     """
+    cap = BenchConfig.MAX_SCENARIOS if limit is None else limit
     out: list[str] = []
+    seen: set[str] = set()
     for raw in specs:
         spec = raw.strip()
         if not spec:
@@ -187,8 +204,18 @@ def expand_scenarios(specs: Iterable[str]) -> tuple[str, ...]:
             first, last = int(match.group(2)), int(match.group(3))
             if first > last:
                 raise ConfigError(f"scenario range {spec!r}: {first} > {last}")
-            names = [f"{match.group(1)}:{i}" for i in range(first, last + 1)]
+            if last - first + 1 > cap - len(out):
+                raise ConfigError(
+                    f"scenario range {spec!r}: {last - first + 1} scenes; a bench takes at most "
+                    f"{cap} scenarios in all (each scene is built before the first run)"
+                )
+            names: Iterable[str] = (f"{match.group(1)}:{i}" for i in range(first, last + 1))
         else:
             names = [spec]
-        out.extend(n for n in names if n not in out)
+        for name in names:
+            if name not in seen:
+                seen.add(name)
+                out.append(name)
+        if len(out) > cap:
+            raise ConfigError(f"{len(out)} scenarios; a bench takes at most {cap}")
     return tuple(out)

@@ -7,6 +7,7 @@ section fills it in (:func:`scene_flight_config`), the CLI's flags after that.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from apfsa_mj.config import apply_overrides, require
 from apfsa_mj.flight.guidance import GuidanceConfig
@@ -25,13 +26,15 @@ class FlightConfig:
     Attributes:
         mode: ``"guide"`` (online potential-field guidance from the measured state;
             APF and APF-SA only) or ``"track"`` (fly the planner's path).
-        timestep: Physics timestep [s].
-        control_rate_hz: Rate of the PD controller [Hz]; a multiple of it must divide
-            the physics rate.
+        timestep: Physics timestep [s], in ``[MIN_TIMESTEP_S, 0.005]`` (the physics at
+            200 Hz to 10 kHz: a smaller step would make a control step, and a stop
+            request, wait on millions of physics steps).
+        control_rate_hz: Rate of the PD controller [Hz], >= ``MIN_CONTROL_RATE_HZ``; a
+            multiple of it must divide the physics rate.
         guidance_rate_hz: Rate of the guidance [Hz]; must divide the control rate.
         goal_tolerance_m: The goal is reached within this distance [m] ...
         goal_speed_mps: ... and below this speed [m/s].
-        time_limit_s: Simulated-time limit [s]; 0 chooses
+        time_limit_s: Simulated-time limit [s], at most ``MAX_TIME_LIMIT_S``; 0 chooses
             ``60 + 3 L / ((v_min + v_max) / 2)`` for the straight-line length ``L``.
         rotor_radius_m: Rotor radius for the momentum-theory power estimate [m]; 0 reads
             it from the model's propeller geom.
@@ -52,6 +55,10 @@ class FlightConfig:
         gains: PD gains.
     """
 
+    MIN_TIMESTEP_S: ClassVar[float] = 1e-4
+    MIN_CONTROL_RATE_HZ: ClassVar[float] = 10.0
+    MAX_TIME_LIMIT_S: ClassVar[float] = 1e6
+
     mode: str = "guide"
     timestep: float = 0.005
     control_rate_hz: float = 100.0
@@ -71,8 +78,16 @@ class FlightConfig:
 
     def __post_init__(self) -> None:
         require(self.mode in MODES, f"mode: {self.mode!r} must be one of {', '.join(MODES)}")
-        require(0.0 < self.timestep <= 0.005, f"timestep: {self.timestep} must be in (0, 0.005] s")
-        require(self.control_rate_hz > 0, f"control_rate_hz: {self.control_rate_hz} must be > 0")
+        require(
+            self.MIN_TIMESTEP_S <= self.timestep <= 0.005,
+            f"timestep: {self.timestep} must be in [{self.MIN_TIMESTEP_S:g}, 0.005] s "
+            "(the physics at 200 Hz to 10 kHz)",
+        )
+        require(
+            self.control_rate_hz >= self.MIN_CONTROL_RATE_HZ,
+            f"control_rate_hz: {self.control_rate_hz} must be >= "
+            f"{self.MIN_CONTROL_RATE_HZ:g} Hz",
+        )
         require(self.guidance_rate_hz > 0, f"guidance_rate_hz: {self.guidance_rate_hz} must be > 0")
         ratio = 1.0 / (self.timestep * self.control_rate_hz)
         require(
@@ -88,7 +103,10 @@ class FlightConfig:
         )
         require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
         require(self.goal_speed_mps > 0, "goal_speed_mps must be > 0")
-        require(self.time_limit_s >= 0, f"time_limit_s: {self.time_limit_s} must be >= 0")
+        require(
+            0 <= self.time_limit_s <= self.MAX_TIME_LIMIT_S,
+            f"time_limit_s: {self.time_limit_s} must be in [0, {self.MAX_TIME_LIMIT_S:g}] s",
+        )
         require(self.rotor_radius_m >= 0, "rotor_radius_m must be >= 0")
         require(self.safety_margin_m >= 0, f"safety_margin_m: {self.safety_margin_m} must be >= 0")
         require(self.mover_horizon_s >= 0, f"mover_horizon_s: {self.mover_horizon_s} must be >= 0")

@@ -20,7 +20,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from apfsa_mj.io import atomic_write_bytes
 from apfsa_mj.scene import Scene
 
 __all__ = [
@@ -331,16 +331,7 @@ def save_png(fig: Figure, path: str | os.PathLike[str]) -> Path:
     target = Path(path)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=fig.dpi)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(buf.getvalue())
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(target, buf.getvalue())  # OutputError on a full disk, ...
     return target
 
 

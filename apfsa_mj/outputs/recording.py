@@ -24,7 +24,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from apfsa_mj.exceptions import OutputError
 from apfsa_mj.flight.log import FlightLog
+from apfsa_mj.io import atomic_write_bytes, replace_refusal
 from apfsa_mj.scene import Scene
 
 TIMELINE = "sim_time"
@@ -97,7 +99,10 @@ def write_recording(
 ) -> Path:
     """Write ``log`` (and the scene) to an ``.rrd`` file.
 
-    The file is written to a temporary name and renamed, so it is complete or absent.
+    The recording is encoded in memory and written with
+    :func:`apfsa_mj.io.atomic_write_bytes` (a temporary name, then a rename), so the
+    file is complete or absent. Rerun's own file sink is not used: when its disk is
+    full it logs the error and then blocks the process forever in ``flush``.
 
     Args:
         path: Target ``.rrd`` path.
@@ -109,12 +114,19 @@ def write_recording(
 
     Returns:
         The written path.
+
+    Raises:
+        OutputError: When the file cannot be written (a full disk, ...) or ``path`` is
+            not a regular file outputs may replace; nothing is left behind.
     """
     target = Path(path)
-    tmp = target.with_name(f".{target.name}.tmp")
+    refusal = replace_refusal(target)
+    if refusal is not None:
+        raise OutputError(f"{target}: {refusal}")
     series = dict(series or {})
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id or target.parent.name)
-    rec.save(str(tmp), default_blueprint=_blueprint(list(series)))
+    stream = rec.binary_stream()
+    rec.send_blueprint(_blueprint(list(series)), make_active=False, make_default=True)
     try:
         _log_scene(rec, scene)
         time = [rr.TimeColumn(TIMELINE, duration=log.t)]
@@ -165,9 +177,10 @@ def write_recording(
                 columns=rr.Scalars.columns(scalars=v),
             )
         rec.flush()
+        data = stream.read(flush=True) or b""
     finally:
         rec.disconnect()
-    os.replace(tmp, target)
+    atomic_write_bytes(target, data)
     return target
 
 

@@ -14,6 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from apfsa_mj.exceptions import OutputError
+from apfsa_mj.io import os_reason, replace_refusal, short_name
+
 
 def configure_ffmpeg() -> None:
     """Point mediapy at an ffmpeg binary (the system's, else imageio-ffmpeg's)."""
@@ -52,13 +55,21 @@ def write_video(
 
     Returns:
         The written path.
+
+    Raises:
+        OutputError: When the video cannot be written (a full disk, ...) or ``path``
+            is not a regular file outputs may replace; nothing is left behind.
     """
     import mediapy
 
     configure_ffmpeg()
     target = Path(path)
-    tmp = target.with_name(f".{target.name}.tmp.mp4")
+    refusal = replace_refusal(target)
+    if refusal is not None:
+        raise OutputError(f"{target}: {refusal}")
+    tmp = target.with_name(f".{short_name(target.name, 200)}.tmp.mp4")
     iterator = iter(frames)
+    source_failed = False
     try:
         with mediapy.VideoWriter(tmp, shape=shape, fps=fps) as writer:
             done = 0
@@ -66,17 +77,49 @@ def write_video(
                 done += 1
                 if should_stop is not None and should_stop() and done > 1:
                     break
-                frame = next(iterator, None)
+                try:
+                    frame = next(iterator, None)
+                except BaseException:
+                    source_failed = True
+                    raise
                 if frame is None:
                     break
                 writer.add_image(frame)
                 if progress is not None:
                     progress(done, total)
+    except (RuntimeError, OSError) as err:
+        tmp.unlink(missing_ok=True)
+        if source_failed or isinstance(err, OutputError):
+            raise
+        raise OutputError(f"{target}: cannot write the video ({_reason(err)})",
+                          getattr(err, "errno", None)) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    os.replace(tmp, target)
+    try:
+        refusal = replace_refusal(target)
+        if refusal is not None:
+            raise OutputError(f"{target}: {refusal}")
+        os.replace(tmp, target)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        if isinstance(err, OutputError):
+            raise
+        raise OutputError(f"{target}: cannot write ({os_reason(err)})", err.errno) from None
     return target
+
+
+def _reason(err: BaseException) -> str:
+    """One line for an encoder failure: the OS reason when ffmpeg names one."""
+    if isinstance(err, OSError) and err.strerror:
+        return err.strerror
+    text = str(err)
+    for known in ("No space left on device", "Disk quota exceeded", "Read-only file system",
+                  "Permission denied", "Broken pipe"):
+        if known in text:
+            return known
+    first = text.strip().splitlines()[0] if text.strip() else type(err).__name__
+    return first if len(first) <= 120 else first[:117] + "..."
 
 
 def show_video(path: str | os.PathLike[str]) -> None:

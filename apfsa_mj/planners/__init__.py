@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from apfsa_mj.config import apply_overrides, require
-from apfsa_mj.exceptions import UnknownNameError
+from apfsa_mj.exceptions import ConfigError, UnknownNameError
 from apfsa_mj.planners.base import Planner, PlanResult, ReactivePlanner
 from apfsa_mj.scene import Scene
 
@@ -144,7 +144,16 @@ def get_spec(name: str) -> PlannerSpec:
 def resolve_params(
     name: str, scene: Scene | None = None, overrides: Mapping[str, Any] | None = None
 ) -> Any:
-    """Default parameters of planner ``name`` with the scene's, then the caller's, overrides."""
+    """Default parameters of planner ``name`` with the scene's, then the caller's, overrides.
+
+    With a scene, parameters that can only be judged against it are checked too: a
+    parameter class may define ``check_scene(scene)`` (e.g. A*'s grid size), which
+    raises :class:`~apfsa_mj.exceptions.ConfigError` before any work is done.
+
+    Raises:
+        UnknownNameError: For an unknown planner.
+        ConfigError: For an unknown parameter, a bad value, or one the scene rules out.
+    """
     spec = get_spec(name)
     params = spec.default_params()
     if scene is not None and name in scene.planner_overrides:
@@ -153,6 +162,12 @@ def resolve_params(
         )
     if overrides:
         params = apply_overrides(params, overrides, f"planner.{name}")
+    check = getattr(params, "check_scene", None)
+    if scene is not None and callable(check):
+        try:
+            check(scene)
+        except ConfigError as err:
+            raise ConfigError(f"planner.{name}.{err}") from None
     return params
 
 

@@ -141,7 +141,12 @@ class ApfsaPlusParams(ApfsaParams):
         smooth_rounds: Rounds of corner cutting (each vertex replaced by two points on
             its segments), each followed by pull sweeps (>= 0).
 
+    ``MAX_HINT_NODES`` is a limit, not a setting: a hint grid (a slice at the finer
+    cell, or the 3D box at ``hint_cell``) of more nodes is refused by
+    :meth:`check_scene` before anything is allocated.
     """
+
+    MAX_HINT_NODES: ClassVar[int] = 50_000_000
 
     sa_growth: float = 1.6
     sa_radius_max: float = 20.0
@@ -201,6 +206,29 @@ class ApfsaPlusParams(ApfsaParams):
             self.smooth_bisections >= 1,
             f"smooth_bisections = {self.smooth_bisections} must be >= 1",
         )
+
+    def check_scene(self, scene: Scene) -> None:
+        """Refuse hint grids of more than ``MAX_HINT_NODES`` nodes over ``scene``.
+
+        Raises:
+            ConfigError: Naming the cell, the number of nodes and the limit.
+        """
+        lower, upper = flight_box(scene)
+        sides = upper - lower
+        fine = self.hint_fine_cell if 0.0 < self.hint_fine_cell < self.hint_cell else 0.0
+        grids = [("hint_cell", self.hint_cell, 2)]
+        if fine:
+            grids.append(("hint_fine_cell", fine, 2))
+        if self.hint_3d:
+            grids.append(("hint_cell", self.hint_cell, 3))
+        for name, cell, dims in grids:
+            nodes = float(np.prod(np.floor(sides[:dims] / cell + 1e-9) + 1.0))
+            require(
+                nodes <= self.MAX_HINT_NODES,
+                f"{name} = {cell} m gives a {dims}D hint grid of {nodes:.3g} nodes over the "
+                f"{' x '.join(f'{v:g}' for v in sides)} m flight box; at most "
+                f"{self.MAX_HINT_NODES:.0e}: use a coarser cell",
+            )
 
 
 def _scale(v: Vec3, k: float) -> Vec3:

@@ -72,8 +72,8 @@ class AstarParams:
     Attributes:
         cell_m: Cell edge ``dl`` [m] of the occupancy grid (eq. 2), > 0 (default 1 m).
         margin_m: Clearance required beyond ``uav_radius`` [m], >= 0.
-        time_budget_s: Wall-clock limit on the search [s], > 0; A* is complete, this
-            only stops runaway searches on very fine grids.
+        time_budget_s: Wall-clock limit on the search [s], in ``(0, 3600]``; A* is
+            complete, this only stops runaway searches on very fine grids.
         shortcut: Shortcut and tighten the grid path against the exact geometry; False
             returns the raw grid path (start, cell centres, goal).
         tighten_sweeps: Most tightening sweeps per refinement round [-], >= 0.
@@ -82,7 +82,12 @@ class AstarParams:
         tighten_tol_m: Stop tightening when a sweep shortens the path by less [m], > 0.
         bisection_steps: Bisection steps when moving a vertex towards its chord [-], >= 1.
 
+    ``MAX_CELLS`` is a limit, not a setting: the search holds about 120 bytes per cell,
+    so a grid of more cells (a fine ``cell_m`` over a large scene) is refused by
+    :meth:`check_scene` before anything is allocated.
     """
+
+    MAX_CELLS: ClassVar[int] = 10_000_000
 
     cell_m: float = 1.0
     margin_m: float = 0.0
@@ -99,13 +104,29 @@ class AstarParams:
         )
         require(self.margin_m >= 0.0, f"margin_m {self.margin_m} must be >= 0")
         require(
-            math.isfinite(self.time_budget_s) and self.time_budget_s > 0.0,
-            f"time_budget_s {self.time_budget_s} must be > 0",
+            math.isfinite(self.time_budget_s) and 0.0 < self.time_budget_s <= 3600.0,
+            f"time_budget_s {self.time_budget_s} must be in (0, 3600] s",
         )
         require(self.tighten_sweeps >= 0, f"tighten_sweeps {self.tighten_sweeps} must be >= 0")
         require(self.refine_rounds >= 0, f"refine_rounds {self.refine_rounds} must be >= 0")
         require(self.tighten_tol_m > 0.0, f"tighten_tol_m {self.tighten_tol_m} must be > 0")
         require(self.bisection_steps >= 1, f"bisection_steps {self.bisection_steps} must be >= 1")
+
+    def check_scene(self, scene: Scene) -> None:
+        """Refuse a grid of more than ``MAX_CELLS`` cells over ``scene``'s flight box.
+
+        Raises:
+            ConfigError: Naming ``cell_m``, the number of cells and the limit.
+        """
+        lower, upper = flight_box(scene)
+        counts = np.maximum(1.0, np.floor((upper - lower) / self.cell_m + 1e-9))
+        cells = float(np.prod(counts))
+        require(
+            cells <= self.MAX_CELLS,
+            f"cell_m {self.cell_m} m gives {cells:.3g} grid cells over the "
+            f"{' x '.join(f'{v:g}' for v in upper - lower)} m flight box; at most "
+            f"{self.MAX_CELLS:.0e} (about 1 GB of memory): use a coarser cell_m",
+        )
 
 
 def _octile(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> np.ndarray:

@@ -66,7 +66,7 @@ class RrtParams:
     """Parameters of OMPL's RRT.
 
     Attributes:
-        time_budget_s: Wall-clock planning budget [s], > 0 (default 1 s).
+        time_budget_s: Wall-clock planning budget [s], in ``(0, 3600]`` (default 1 s).
         max_iterations: Stop after this many planner iterations [-]; 0 means no limit
             (the time budget alone ends the run). Ending on iterations makes a seeded
             run reproducible.
@@ -90,8 +90,8 @@ class RrtParams:
 
     def __post_init__(self) -> None:
         require(
-            math.isfinite(self.time_budget_s) and self.time_budget_s > 0.0,
-            f"time_budget_s {self.time_budget_s} must be > 0",
+            math.isfinite(self.time_budget_s) and 0.0 < self.time_budget_s <= 3600.0,
+            f"time_budget_s {self.time_budget_s} must be in (0, 3600] s",
         )
         require(self.max_iterations >= 0, f"max_iterations {self.max_iterations} must be >= 0")
         require(self.range_m >= 0.0, f"range_m {self.range_m} must be >= 0")

@@ -128,7 +128,10 @@ class PotentialFieldParams:
             90.0 < self.reversal_angle <= 180.0,
             f"reversal_angle = {self.reversal_angle} must be in (90, 180]",
         )
-        require(self.max_steps >= 1, f"max_steps = {self.max_steps} must be >= 1")
+        require(
+            1 <= self.max_steps <= 10_000_000,
+            f"max_steps = {self.max_steps} must be in [1, 10000000] (a run must end)",
+        )
         require(
             self.speed_force_half > 0.0, f"speed_force_half = {self.speed_force_half} must be > 0"
         )

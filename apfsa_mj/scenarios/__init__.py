@@ -7,6 +7,7 @@ a registered name, a ``family:SEED`` name, or the path of a scene file.
 from __future__ import annotations
 
 import importlib
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -185,7 +186,11 @@ def resolve_scene(text: str) -> Scene:
     if is_builtin_name(text):
         return get_scene(text)
     path = Path(text)
-    if path.exists() or text.endswith(".json") or "/" in text:
+    try:
+        exists = os.path.lexists(path)
+    except (OSError, ValueError):  # a name too long or with a NUL: load_scene says so
+        exists = True
+    if exists or text.endswith(".json") or "/" in text:
         return load_scene(path)
     raise UnknownNameError(
         f"{text!r} is neither a scene file nor a built-in scenario "

@@ -13,7 +13,9 @@ and never writes the formula itself:
   and times), which :attr:`apfsa_mj.scene.Scene.mover_motions` holds;
 * :attr:`SinusoidMotion.max_speed` and :attr:`SinusoidMotion.max_excursion`, bounds
   for culling and inflation, and :meth:`SinusoidMotion.swept_segment`, the segment the
-  centre sweeps.
+  centre sweeps;
+* :meth:`SinusoidMotion.check_limits`, the scene format's limits on the law
+  (:class:`~apfsa_mj.scene.limits.SceneLimits`: amplitude, angular frequency, speed).
 
 The scalar methods use :func:`math.sin`, the vectorised ones :func:`numpy.sin` (the two
 may differ in the last bit, so each caller keeps the one it has always used).
@@ -33,7 +35,16 @@ from typing import Any, ClassVar
 import numpy as np
 
 from apfsa_mj.exceptions import SceneError
-from apfsa_mj.scene.validation import fmt, json_object, number, positive, required, vec3
+from apfsa_mj.scene.limits import SceneLimits
+from apfsa_mj.scene.validation import (
+    at_most,
+    fmt,
+    json_object,
+    number,
+    positive,
+    required,
+    vec3,
+)
 from apfsa_mj.scene.vector import Vec3
 
 __all__ = ["MOTION_LAWS", "MotionLaw", "MoverMotions", "SinusoidMotion", "motion_from_dict"]
@@ -99,6 +110,27 @@ class SinusoidMotion:
         """Ends ``c0 -/+ A u / |u|`` [m] of the segment swept from rest centre ``center``."""
         c0 = np.asarray(center, dtype=float)
         return c0 - self.amplitude * self.unit_direction, c0 + self.amplitude * self.unit_direction
+
+    def check_limits(self, path: str, limits: SceneLimits) -> None:
+        """Check the law against the scene format's ``limits`` (the law is at ``path``).
+
+        The amplitude is a length (``max_length_m``), ``|w|`` at most ``max_omega``
+        and the top speed ``A |w|`` at most ``max_mover_speed``.
+
+        Raises:
+            SceneError: Naming the field and the limit.
+        """
+        at_most(self.amplitude, self.amplitude, f"{path}.amplitude", limits.max_length_m,
+                "largest length, m")
+        at_most(self.omega, self.omega, f"{path}.omega", limits.max_omega,
+                "largest angular frequency, rad/s")
+        if self.max_speed > limits.max_mover_speed:
+            raise SceneError(
+                f"{path}.omega",
+                f"{fmt(self.omega)} with amplitude {fmt(self.amplitude)} gives a top speed of "
+                f"{self.max_speed:g} m/s; it must be <= {limits.max_mover_speed:g} m/s "
+                "(fastest mover)",
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """The law in the scene file format (``"motion"`` of a moving sphere)."""

@@ -41,6 +41,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import stat
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -51,9 +52,11 @@ from apfsa_mj.constants import UAV_MOTORS
 from apfsa_mj.exceptions import ConfigError, SceneError
 from apfsa_mj.io import atomic_write_text
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
+from apfsa_mj.scene.limits import SceneLimits
 from apfsa_mj.scene.model import Cylinder, EnergyModel, MovingSphere, Scene, SpeedLimits, Sphere
 from apfsa_mj.scene.motion import motion_from_dict
 from apfsa_mj.scene.validation import (
+    at_most,
     fields,
     fmt,
     json_object,
@@ -88,6 +91,19 @@ def _list(obj: Mapping[str, Any], key: str) -> list[Any]:
     return value
 
 
+def _point(value: Any, path: str, limits: SceneLimits) -> tuple[float, float, float]:
+    """A point of three finite coordinates, each within ``limits.max_coordinate_m``."""
+    point = vec3(value, path)
+    for i, (v, raw) in enumerate(zip(point, value, strict=True)):
+        at_most(v, raw, f"{path}[{i}]", limits.max_coordinate_m, "largest coordinate, m")
+    return point
+
+
+def _length(value: Any, path: str, limits: SceneLimits) -> float:
+    """A length > 0 and at most ``limits.max_length_m``."""
+    return at_most(positive(value, path), value, path, limits.max_length_m, "largest length, m")
+
+
 def _own_section(
     data: Mapping[str, Any], key: str, allowed: Sequence[str]
 ) -> Mapping[str, Any] | None:
@@ -100,15 +116,24 @@ def _own_section(
     return section
 
 
-def _parse_wind(raw: Any, path: str) -> WindConfig:
+def _parse_wind(raw: Any, path: str, limits: SceneLimits) -> WindConfig:
     obj = fields(raw, path, WIND_FIELDS)
     d = WindConfig()
+    air, air_what = limits.max_air_speed_mps, "largest wind speed, m/s"
+    mean = d.mean
+    if "mean" in obj:
+        mean = vec3(obj["mean"], f"{path}.mean")
+        for i, (v, r) in enumerate(zip(mean, obj["mean"], strict=True)):
+            at_most(v, r, f"{path}.mean[{i}]", air, air_what)
+    gust = non_negative(obj.get("gust", d.gust), f"{path}.gust")
+    at_most(gust, obj.get("gust"), f"{path}.gust", air, air_what)
+    tau = positive(obj.get("correlation_time", d.correlation_time), f"{path}.correlation_time")
+    at_most(tau, obj.get("correlation_time"), f"{path}.correlation_time", limits.max_time_s,
+            "longest correlation time, s")
     return WindConfig(
-        mean=vec3(obj["mean"], f"{path}.mean") if "mean" in obj else d.mean,
-        gust=non_negative(obj.get("gust", d.gust), f"{path}.gust"),
-        correlation_time=positive(
-            obj.get("correlation_time", d.correlation_time), f"{path}.correlation_time"
-        ),
+        mean=mean,
+        gust=gust,
+        correlation_time=tau,
         vertical_ratio=non_negative(
             obj.get("vertical_ratio", d.vertical_ratio), f"{path}.vertical_ratio"
         ),
@@ -117,11 +142,18 @@ def _parse_wind(raw: Any, path: str) -> WindConfig:
     )
 
 
-def _parse_noise(raw: Any, path: str) -> SensorNoiseConfig:
+def _parse_noise(raw: Any, path: str, limits: SceneLimits) -> SensorNoiseConfig:
     obj = fields(raw, path, NOISE_FIELDS)
-    return SensorNoiseConfig(
-        **{name: non_negative(obj.get(name, 0.0), f"{path}.{name}") for name in NOISE_FIELDS}
-    )
+    values: dict[str, float] = {}
+    for name in NOISE_FIELDS:
+        value = non_negative(obj.get(name, 0.0), f"{path}.{name}")
+        if name == "correlation_time":
+            at_most(value, obj.get(name), f"{path}.{name}", limits.max_time_s,
+                    "longest correlation time, s")
+        else:
+            at_most(value, obj.get(name), f"{path}.{name}", limits.max_noise, "largest noise")
+        values[name] = value
+    return SensorNoiseConfig(**values)
 
 
 def _parse_motor_faults(raw: Any, path: str) -> tuple[MotorFault, ...]:
@@ -149,11 +181,17 @@ def _parse_motor_faults(raw: Any, path: str) -> tuple[MotorFault, ...]:
     return tuple(faults)
 
 
-def _parse_disturbances(raw: Any, path: str = "disturbances") -> Disturbances:
+def _parse_disturbances(
+    raw: Any, path: str = "disturbances", limits: SceneLimits | None = None
+) -> Disturbances:
     """Validate the ``"disturbances"`` section (every part optional)."""
+    lim = limits or SceneLimits()
     obj = fields(raw, path, DISTURBANCE_FIELDS)
-    wind = _parse_wind(obj["wind"], f"{path}.wind") if "wind" in obj else WindConfig()
-    noise = _parse_noise(obj["noise"], f"{path}.noise") if "noise" in obj else SensorNoiseConfig()
+    wind = _parse_wind(obj["wind"], f"{path}.wind", lim) if "wind" in obj else WindConfig()
+    noise = (
+        _parse_noise(obj["noise"], f"{path}.noise", lim) if "noise" in obj
+        else SensorNoiseConfig()
+    )
     faults = (
         _parse_motor_faults(obj["motor_faults"], f"{path}.motor_faults")
         if "motor_faults" in obj
@@ -171,39 +209,45 @@ def _parse_disturbances(raw: Any, path: str = "disturbances") -> Disturbances:
         raise SceneError(path, str(err)) from None
 
 
-def disturbances_from_dict(data: Any) -> Disturbances:
+def disturbances_from_dict(data: Any, limits: SceneLimits | None = None) -> Disturbances:
     """Validate a ``"disturbances"`` section on its own (e.g. from a separate file).
 
     Raises:
         SceneError: Naming the field path, e.g. ``disturbances.wind.gust: -1.0 must be >= 0``.
     """
-    return _parse_disturbances(data)
+    return _parse_disturbances(data, limits=limits)
 
 
-def _parse_cylinder(raw: Any, path: str) -> Cylinder:
+def _parse_cylinder(raw: Any, path: str, limits: SceneLimits) -> Cylinder:
     obj = json_object(raw, path)
-    cx, cy = vector(required(obj, "center", path), f"{path}.center", 2)
+    raw_center = required(obj, "center", path)
+    cx, cy = vector(raw_center, f"{path}.center", 2)
+    for i, v in enumerate((cx, cy)):
+        at_most(v, raw_center[i], f"{path}.center[{i}]", limits.max_coordinate_m,
+                "largest coordinate, m")
     return Cylinder(
         center=(cx, cy),
-        radius=positive(required(obj, "radius", path), f"{path}.radius"),
-        height=positive(required(obj, "height", path), f"{path}.height"),
+        radius=_length(required(obj, "radius", path), f"{path}.radius", limits),
+        height=_length(required(obj, "height", path), f"{path}.height", limits),
     )
 
 
-def _parse_sphere(raw: Any, path: str) -> Sphere:
+def _parse_sphere(raw: Any, path: str, limits: SceneLimits) -> Sphere:
     obj = json_object(raw, path)
     return Sphere(
-        center=vec3(required(obj, "center", path), f"{path}.center"),
-        radius=positive(required(obj, "radius", path), f"{path}.radius"),
+        center=_point(required(obj, "center", path), f"{path}.center", limits),
+        radius=_length(required(obj, "radius", path), f"{path}.radius", limits),
     )
 
 
-def _parse_moving_sphere(raw: Any, path: str) -> MovingSphere:
+def _parse_moving_sphere(raw: Any, path: str, limits: SceneLimits) -> MovingSphere:
     obj = json_object(raw, path)
+    motion = motion_from_dict(required(obj, "motion", path), f"{path}.motion")
+    motion.check_limits(f"{path}.motion", limits)
     return MovingSphere(
-        center=vec3(required(obj, "center", path), f"{path}.center"),
-        radius=positive(required(obj, "radius", path), f"{path}.radius"),
-        motion=motion_from_dict(required(obj, "motion", path), f"{path}.motion"),
+        center=_point(required(obj, "center", path), f"{path}.center", limits),
+        radius=_length(required(obj, "radius", path), f"{path}.radius", limits),
+        motion=motion,
     )
 
 
@@ -234,12 +278,16 @@ def _check_free(scene: Scene, point: np.ndarray, label: str) -> None:
             )
 
 
-def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
+def scene_from_dict(
+    data: Any, *, default_name: str = "scene", limits: SceneLimits | None = None
+) -> Scene:
     """Validate a scene in the interchange format and build a :class:`Scene`.
 
     Args:
         data: The decoded JSON value.
         default_name: Name used when the file has no ``name``.
+        limits: The size and number limits (:mod:`apfsa_mj.scene.limits`; default
+            :class:`~apfsa_mj.scene.limits.SceneLimits`).
 
     Returns:
         The validated scene.
@@ -248,6 +296,7 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
         SceneError: Naming the field path, the value and the broken rule, e.g.
             ``cylinders[3].radius: -1.0 must be > 0``.
     """
+    lim = limits or SceneLimits()
     if not isinstance(data, dict):
         raise SceneError("", f"top level must be a JSON object, got {type(data).__name__}")
     name = data.get("name", default_name)
@@ -257,25 +306,41 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
     raw_bounds = required(data, "bounds", "")
     if not isinstance(raw_bounds, list) or len(raw_bounds) != 2:
         raise SceneError("bounds", f"{fmt(raw_bounds)} must be [[x0, y0, z0], [x1, y1, z1]]")
-    lo = vec3(raw_bounds[0], "bounds[0]")
-    hi = vec3(raw_bounds[1], "bounds[1]")
+    lo = _point(raw_bounds[0], "bounds[0]", lim)
+    hi = _point(raw_bounds[1], "bounds[1]", lim)
     for axis, (a, b) in enumerate(zip(lo, hi, strict=True)):
         if not a < b:
             raise SceneError(f"bounds[0][{axis}]", f"{a} must be < bounds[1][{axis}] = {b}")
+        if b - a > lim.max_extent_m:
+            raise SceneError(
+                f"bounds[1][{axis}]",
+                f"{fmt(raw_bounds[1][axis])} is {b - a:g} m from bounds[0][{axis}]; a side "
+                f"of bounds must be <= {lim.max_extent_m:g} m (largest scene)",
+            )
 
     uav_radius = number(required(data, "uav_radius", ""), "uav_radius")
     if uav_radius < 0.0:
         raise SceneError("uav_radius", f"{fmt(data['uav_radius'])} must be >= 0")
-    start = vec3(required(data, "start", ""), "start")
-    goal = vec3(required(data, "goal", ""), "goal")
+    at_most(uav_radius, data["uav_radius"], "uav_radius", lim.max_length_m, "largest length, m")
+    start = _point(required(data, "start", ""), "start", lim)
+    goal = _point(required(data, "goal", ""), "goal", lim)
 
+    raw_lists = {key: _list(data, key) for key in ("cylinders", "spheres", "moving_spheres")}
+    count = sum(len(items) for items in raw_lists.values())
+    if count > lim.max_obstacles:
+        raise SceneError(
+            "", f"{count} obstacles (cylinders, spheres and moving_spheres) must be at most "
+            f"{lim.max_obstacles} (largest scene)"
+        )
     cylinders = tuple(
-        _parse_cylinder(c, f"cylinders[{i}]") for i, c in enumerate(_list(data, "cylinders"))
+        _parse_cylinder(c, f"cylinders[{i}]", lim) for i, c in enumerate(raw_lists["cylinders"])
     )
-    spheres = tuple(_parse_sphere(s, f"spheres[{i}]") for i, s in enumerate(_list(data, "spheres")))
+    spheres = tuple(
+        _parse_sphere(s, f"spheres[{i}]", lim) for i, s in enumerate(raw_lists["spheres"])
+    )
     movers = tuple(
-        _parse_moving_sphere(m, f"moving_spheres[{i}]")
-        for i, m in enumerate(_list(data, "moving_spheres"))
+        _parse_moving_sphere(m, f"moving_spheres[{i}]", lim)
+        for i, m in enumerate(raw_lists["moving_spheres"])
     )
 
     energy = EnergyModel()
@@ -292,6 +357,13 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
             min=positive(section.get("min", speed.min), "speed.min"),
             max=positive(section.get("max", speed.max), "speed.max"),
         )
+        if speed.min < lim.min_speed_mps:
+            raise SceneError(
+                "speed.min", f"{fmt(section.get('min'))} must be >= {lim.min_speed_mps:g} "
+                "(slowest cruise, m/s)"
+            )
+        at_most(speed.max, section.get("max"), "speed.max", lim.max_speed_mps,
+                "fastest cruise, m/s")
         if speed.min > speed.max:
             raise SceneError("speed.min", f"{speed.min} must be <= speed.max = {speed.max}")
 
@@ -311,7 +383,9 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
             for key, value in json_object(data["flight"], "flight").items()
         }
     disturbances = (
-        _parse_disturbances(data["disturbances"]) if "disturbances" in data else Disturbances.none()
+        _parse_disturbances(data["disturbances"], limits=lim)
+        if "disturbances" in data
+        else Disturbances.none()
     )
 
     scene = Scene(
@@ -347,34 +421,102 @@ def _reject_constant(token: str) -> float:
     raise ValueError(f"{token} is not allowed, numbers must be finite")
 
 
-def load_scene(path: str | os.PathLike[str]) -> Scene:
-    """Read and validate a scene file.
+_FILE_KINDS = (
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def _read_scene_file(file: Path, limits: SceneLimits) -> str:
+    """The text of the regular file ``file``, read whole, at most ``max_file_bytes`` long.
+
+    The file is checked before it is read (a FIFO would block, a device never end), and
+    opened without blocking and checked again, so that nothing swapped in between the
+    two can make the read hang or run without end.
 
     Raises:
-        SceneError: For a missing file, a directory, unreadable or non-JSON content, a
-            non-object top level, or any broken field rule (see :func:`scene_from_dict`).
+        SceneError: For a missing file, a directory, anything that is not a regular
+            file, a file over the size limit, or one that cannot be read or decoded.
     """
-    file = Path(path)
-    if not file.exists():
-        raise SceneError("", "no such file", file=file)
-    if file.is_dir():
-        raise SceneError("", "is a directory, not a scene file", file=file)
     try:
-        text = file.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise SceneError("", f"cannot read ({err.__class__.__name__})", file=file) from None
+        info = os.stat(file)
+    except FileNotFoundError:
+        raise SceneError("", "no such file", file=file) from None
+    except OSError as err:
+        raise SceneError("", f"cannot read ({err.strerror or type(err).__name__})",
+                         file=file) from None
+    if stat.S_ISDIR(info.st_mode):
+        raise SceneError("", "is a directory, not a scene file", file=file)
+    cap = limits.max_file_bytes
+
+    def refuse(mode: int, size: int) -> None:
+        for test, kind in _FILE_KINDS:
+            if test(mode):
+                raise SceneError("", f"is {kind}, not a regular file (a scene file is read "
+                                 "whole)", file=file)
+        if not stat.S_ISREG(mode):
+            raise SceneError("", "is not a regular file", file=file)
+        if size > cap:
+            raise SceneError("", f"is {size} bytes; a scene file must be at most {cap} bytes "
+                             "(largest scene file)", file=file)
+
+    refuse(info.st_mode, info.st_size)
+    try:
+        fd = os.open(file, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as err:
+        raise SceneError("", f"cannot read ({err.strerror or type(err).__name__})",
+                         file=file) from None
+    try:
+        opened = os.fstat(fd)
+        refuse(opened.st_mode, opened.st_size)
+        with os.fdopen(fd, "rb") as handle:
+            fd = -1
+            raw = handle.read(cap + 1)
+    except OSError as err:
+        raise SceneError("", f"cannot read ({err.strerror or type(err).__name__})",
+                         file=file) from None
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if len(raw) > cap:
+        raise SceneError("", f"is over {cap} bytes; a scene file must be at most {cap} bytes "
+                         "(largest scene file)", file=file)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SceneError("", "cannot read (UnicodeDecodeError)", file=file) from None
+
+
+def load_scene(path: str | os.PathLike[str], limits: SceneLimits | None = None) -> Scene:
+    """Read and validate a scene file.
+
+    Args:
+        path: The scene file: a regular file of at most ``limits.max_file_bytes``.
+        limits: The limits (:class:`~apfsa_mj.scene.limits.SceneLimits` by default).
+
+    Raises:
+        SceneError: For a missing file, a directory, a FIFO, a device or anything else
+            that is not a regular file, a file over the size limit, unreadable or
+            non-JSON content, a non-object top level, or any broken field rule (see
+            :func:`scene_from_dict`).
+    """
+    lim = limits or SceneLimits()
+    file = Path(path)
+    text = _read_scene_file(file, lim)
     try:
         data = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as err:
         raise SceneError(
             "", f"not valid JSON ({err.msg} at line {err.lineno})", file=file
         ) from None
-    except ValueError as err:  # NaN / Infinity literals
+    except ValueError as err:  # NaN / Infinity literals, integers of more than 4300 digits
         raise SceneError("", f"not valid JSON ({err})", file=file) from None
     except RecursionError:
         raise SceneError("", "not valid JSON (nested too deeply)", file=file) from None
     try:
-        return scene_from_dict(data, default_name=file.stem)
+        return scene_from_dict(data, default_name=file.stem, limits=lim)
     except SceneError as err:
         raise SceneError(err.path, err.message, file=file) from None
 

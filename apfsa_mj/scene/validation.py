@@ -16,6 +16,7 @@ from apfsa_mj.exceptions import SceneError
 from apfsa_mj.scene.vector import Vec3
 
 __all__ = [
+    "at_most",
     "fields",
     "fmt",
     "json_object",
@@ -49,10 +50,24 @@ def number(value: Any, path: str) -> float:
     try:
         result = float(value)
     except OverflowError:  # an integer too large for a float
-        raise SceneError(path, f"{fmt(value)} must be finite") from None
+        raise SceneError(
+            path, f"{fmt(value)} must be finite (it is larger than a float holds, 1.8e308)"
+        ) from None
     if not math.isfinite(result):
         raise SceneError(path, f"{fmt(value)} must be finite")
     return result
+
+
+def at_most(value: float, raw: Any, path: str, limit: float, what: str) -> float:
+    """``value`` (read from ``raw``), checked to be at most ``limit`` in magnitude.
+
+    The message names the limit and what it is, e.g.
+    ``bounds[1][0]: 1e+308 must be within +-100000 (largest coordinate, m)``.
+    """
+    if abs(value) > limit:
+        bound = f"<= {limit:g}" if value >= 0.0 else f">= {-limit:g}"
+        raise SceneError(path, f"{fmt(raw)} must be {bound} ({what})")
+    return value
 
 
 def positive(value: Any, path: str) -> float:

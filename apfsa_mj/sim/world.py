@@ -53,7 +53,7 @@ class WorldConfig:
     """How a scene becomes a MuJoCo model.
 
     Attributes:
-        timestep: Physics timestep ``dt`` [s]; 0 < dt <= 0.005.
+        timestep: Physics timestep ``dt`` [s]; 1e-4 <= dt <= 0.005.
         render_width: Offscreen framebuffer width [px] (largest image one can render).
         render_height: Offscreen framebuffer height [px].
         max_render_size: Largest width or height of a rendered image [px].
@@ -90,7 +90,9 @@ class WorldConfig:
 
     def __post_init__(self) -> None:
         finite = math.isfinite
-        require(0.0 < self.timestep <= 0.005, f"timestep: {self.timestep} must be in (0, 0.005] s")
+        require(
+            1e-4 <= self.timestep <= 0.005, f"timestep: {self.timestep} must be in [1e-4, 0.005] s"
+        )
         require(self.render_width >= 1, f"render_width: {self.render_width} must be >= 1")
         require(self.render_height >= 1, f"render_height: {self.render_height} must be >= 1")
         require(self.max_render_size >= 1, f"max_render_size: {self.max_render_size} must be >= 1")
