@@ -15,6 +15,10 @@
                     reaction yaw moment 0.0201 N m per N of thrust; the front-left and
                     rear-right rotors spin so that their reaction is +z, the other two -z
     hover           ctrl = m g / 4 = 3.2495625 N per motor (keyframe "hover")
+    motor lag       none here: the thrust follows ctrl at once. A flight may ask for a
+                    first-order lag (apfsa_mj.sim.vehicle.with_motor_lag adds actuator
+                    dynamics dyntype="filterexact", dynprm = tau, unknown to the
+                    controller); X2-class motors: tau about 0.05 s (20 to 80 ms)
     collision       a central box and four rotor-guard cylinders, all inside a sphere of
                     radius 0.29 m about the origin (the scene's uav_radius is 0.3 m)
 

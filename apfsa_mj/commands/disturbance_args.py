@@ -13,6 +13,11 @@ others as the scene file has them:
 ``--noise-rate R``     body-rate noise [rad/s]
 ``--motor-fault I:S``  motor ``I`` gives ``S`` (in [0, 1]) of its thrust (repeatable)
 ``--payload F``        mass (and inertia) error as a fraction, e.g. 0.2 for +20 %
+``--motor-lag [S]``    first-order thrust lag of every motor [s] (alone: 0.05, the X2
+                       class's typical value)
+``--linear-drag C``    drag force ``C (w - v)`` [N s/m], wind or not
+``--turbulence I``     Dryden turbulence as the gusts: ``light``, ``moderate``,
+                       ``severe`` or ``W20`` [m/s]; ``none`` for Gauss-Markov again
 =====================  ===================================================================
 """
 
@@ -25,7 +30,13 @@ from typing import Any
 
 from apfsa_mj.commands.common import positive_float
 from apfsa_mj.constants import UAV_MOTORS
-from apfsa_mj.scene.disturbances import Disturbances, MotorFault
+from apfsa_mj.scene.disturbances import (
+    DRYDEN_INTENSITIES,
+    X2_MOTOR_LAG_S,
+    Disturbances,
+    DrydenConfig,
+    MotorFault,
+)
 
 __all__ = [
     "add_disturbance_arguments",
@@ -94,6 +105,41 @@ def payload_fraction(text: str) -> float:
     return value
 
 
+def motor_lag(text: str) -> float:
+    """Argparse type: a thrust time constant in [0, 10] s."""
+    value = non_negative_float(text)
+    if value > 10.0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be <= 10 s")
+    return value
+
+
+def linear_drag(text: str) -> float:
+    """Argparse type: a drag coefficient in [0, 1000] N s/m."""
+    value = non_negative_float(text)
+    if value > 1000.0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be <= 1000 N s/m")
+    return value
+
+
+def turbulence(text: str) -> float | None:
+    """Argparse type: ``light``/``moderate``/``severe``, a ``W20`` [m/s], or ``none``."""
+    name = text.strip().lower()
+    if name == "none":
+        return None
+    if name in DRYDEN_INTENSITIES:
+        return DRYDEN_INTENSITIES[name]
+    try:
+        value = float(name)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected {', '.join(DRYDEN_INTENSITIES)}, a wind speed at 20 ft "
+            "[m/s] or none"
+        ) from None
+    if not (math.isfinite(value) and 0.0 < value <= 100.0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a wind speed in (0, 100] m/s")
+    return value
+
+
 def add_disturbance_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the disturbance flags (see the module docstring) to ``parser``."""
     group = parser.add_argument_group(
@@ -117,10 +163,24 @@ def add_disturbance_arguments(parser: argparse.ArgumentParser) -> None:
                        help="motor I produces S (0..1) of its commanded thrust (repeatable)")
     group.add_argument("--payload", type=payload_fraction, metavar="F",
                        help="true mass = (1 + F) x the mass the controller knows, e.g. 0.2")
+    group.add_argument("--motor-lag", type=motor_lag, nargs="?", const=X2_MOTOR_LAG_S,
+                       metavar="S", help="first-order thrust lag of every motor [s], unknown "
+                       f"to the controller (alone: {X2_MOTOR_LAG_S:g}, typical of the X2 class)")
+    group.add_argument("--linear-drag", type=linear_drag, metavar="C",
+                       help="drag force C (w - v) [N s/m] (rotor and body drag), wind or not")
+    group.add_argument("--turbulence", type=turbulence, metavar="I", default=False,
+                       help="Dryden turbulence (MIL-F-8785C) as the gusts: light, moderate, "
+                       "severe or W20 [m/s] (at the mean of the start and goal altitudes, "
+                       "airspeed the scene's mean cruise speed); none: Gauss-Markov gusts")
 
 
-def disturbances_from_args(base: Disturbances, args: argparse.Namespace) -> Disturbances:
+def disturbances_from_args(
+    base: Disturbances, args: argparse.Namespace, altitude: float = 5.0, airspeed: float = 3.0
+) -> Disturbances:
     """``base`` with the parts given on the command line replaced.
+
+    ``altitude`` [m] and ``airspeed`` [m/s] are those of a ``--turbulence`` given here
+    (the flight's: the mean altitude of its start and goal, its mean cruise speed).
 
     Raises:
         ConfigError: For a combination the models reject (e.g. a motor twice, a zero
@@ -134,6 +194,12 @@ def disturbances_from_args(base: Disturbances, args: argparse.Namespace) -> Dist
         wind_changes["gust"] = args.gust
     if args.gust_time is not None:
         wind_changes["correlation_time"] = args.gust_time
+    w20 = getattr(args, "turbulence", False)
+    if w20 is None:
+        wind_changes["dryden"] = None
+    elif w20 is not False:
+        wind_changes["dryden"] = DrydenConfig(w20=w20, altitude=altitude, airspeed=airspeed)
+        wind_changes["gust"] = 0.0  # Dryden is the gust model now
     noise_changes = {
         field: value
         for field, value in (
@@ -149,4 +215,8 @@ def disturbances_from_args(base: Disturbances, args: argparse.Namespace) -> Dist
         noise=dataclasses.replace(noise, **noise_changes),
         motor_faults=tuple(args.motor_fault) if args.motor_fault else base.motor_faults,
         payload_mass_error=base.payload_mass_error if args.payload is None else args.payload,
+        motor_lag=base.motor_lag if getattr(args, "motor_lag", None) is None else args.motor_lag,
+        linear_drag=(
+            base.linear_drag if getattr(args, "linear_drag", None) is None else args.linear_drag
+        ),
     )

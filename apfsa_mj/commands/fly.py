@@ -114,7 +114,12 @@ def build_spec(args: argparse.Namespace) -> RunSpec:
         seed=args.seed,
         planner_overrides=parse_assignments(args.set),
         flight_overrides=_flight_overrides(args),
-        disturbances=disturbances_from_args(scene.disturbances, args),
+        disturbances=disturbances_from_args(
+            scene.disturbances,
+            args,
+            altitude=max(0.5 * (scene.start[2] + scene.goal[2]), 3.048),  # >= 10 ft
+            airspeed=0.5 * (scene.speed.min + scene.speed.max),
+        ),
         outputs=OutputOptions(out, video=not args.no_video, video_config=video_config),
     )
 

@@ -29,6 +29,7 @@ from apfsa_mj.experiments.bench import BenchProgress
 from apfsa_mj.experiments.resume import reread
 from apfsa_mj.experiments.robustness import RobustnessConfig, prepare_robustness, run_robustness
 from apfsa_mj.experiments.spec import expand_scenarios
+from apfsa_mj.scene.disturbances import DRYDEN_INTENSITIES
 
 _DEFAULTS = RobustnessConfig()
 # Above this many scenes a line says that they are being built (it takes a while).
@@ -73,6 +74,25 @@ def _scale_levels(text: str) -> tuple[float, ...]:
     return _levels(text, upper=1.0)
 
 
+def _lag_levels(text: str) -> tuple[float, ...]:
+    """Argparse type: comma-separated motor time constants in [0, 10] s, or ``none``."""
+    return _levels(text, upper=10.0)
+
+
+def _turbulence_levels(text: str) -> tuple[str, ...]:
+    """Argparse type: comma-separated Dryden intensities, or ``none``."""
+    if text.strip().lower() == "none":
+        return ()
+    names = tuple(item.strip().lower() for item in text.split(","))
+    for name in names:
+        if name not in DRYDEN_INTENSITIES:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: {name!r} is not a turbulence intensity "
+                f"({', '.join(DRYDEN_INTENSITIES)})"
+            )
+    return names
+
+
 def _non_negative(text: str) -> float:
     """Argparse type: one finite number >= 0."""
     values = _levels(text) if text.strip().lower() != "none" else ()
@@ -114,6 +134,8 @@ def _config(args: argparse.Namespace) -> RobustnessConfig:
         motor_levels=args.motor,
         faulty_motor=args.faulty_motor,
         combined=not args.no_combined,
+        motor_lag_levels=args.motor_lag,
+        dryden_levels=args.turbulence,
     )
 
 
@@ -163,7 +185,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     d = _DEFAULTS
     parser = sub.add_parser(
         "robustness",
-        help="success and collision-free rates against wind, sensor noise and motor faults",
+        help="success and collision-free rates against wind, sensor noise, motor faults, "
+        "motor lag and turbulence",
         description=(
             "Fly every scenario with every planner under growing disturbances (one factor "
             "at a time: crosswind with gusts, sensor noise, a weakened motor, plus all "
@@ -200,6 +223,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         f"{','.join(f'{v:g}' for v in d.motor_levels)})")
     parser.add_argument("--faulty-motor", type=non_negative_int, default=d.faulty_motor,
                         metavar="I", help=f"which motor weakens (default {d.faulty_motor})")
+    parser.add_argument("--motor-lag", type=_lag_levels, default=d.motor_lag_levels,
+                        metavar="LIST", help="motor lag time constants [s], e.g. "
+                        "0.02,0.05,0.08 (default: none)")
+    parser.add_argument("--turbulence", type=_turbulence_levels, default=d.dryden_levels,
+                        metavar="LIST", help="Dryden turbulence intensities, of "
+                        f"{','.join(DRYDEN_INTENSITIES)} (default: none)")
     parser.add_argument("--no-combined", action="store_true",
                         help="skip the combined condition (gusts 3 m/s, 5 cm noise, motor 70 %%)")
     parser.add_argument("--out", default="recordings/robustness",

@@ -13,9 +13,19 @@ nominal:
     ``attitude_noise_ratio * N`` rad.
 ``motor``
     Motor ``faulty_motor`` produces ``S`` times its commanded thrust.
+``motor-lag``
+    Every motor's thrust follows its command through a first-order lag of time
+    constant ``tau`` s (MuJoCo actuator dynamics), unknown to the controller.
+``dryden``
+    Dryden turbulence of MIL-F-8785C (light, moderate or severe) as the gusts, with no
+    mean wind, at the mean altitude of the scene's start and goal and its mean cruise
+    speed as the airspeed (:class:`~apfsa_mj.scene.disturbances.DrydenConfig`).
 ``combined``
     All at once (``combined``: gusts, position noise and a motor fault, by default
     gusts of 3 m/s, 5 cm of position noise and one motor at 70 %).
+
+The vehicle factors (``motor-lag``, ``dryden``) have no levels unless asked for, so the
+default sweep is the one it has always been.
 
 The nominal condition (no disturbance) is flown once and is the first level of every
 factor. Reactive planners (APF, APF-SA) guide the UAV online from the noisy state;
@@ -74,7 +84,14 @@ from apfsa_mj.experiments.table import csv_text, is_error
 from apfsa_mj.io import atomic_write_text
 from apfsa_mj.run.spec import resolve_checked_scene
 from apfsa_mj.scene import Scene
-from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
+from apfsa_mj.scene.disturbances import (
+    DRYDEN_INTENSITIES,
+    Disturbances,
+    DrydenConfig,
+    MotorFault,
+    SensorNoiseConfig,
+    WindConfig,
+)
 
 __all__ = [
     "FACTORS",
@@ -89,7 +106,7 @@ __all__ = [
     "run_robustness",
 ]
 
-FACTORS = ("wind", "noise", "motor", "combined")
+FACTORS = ("wind", "noise", "motor", "motor-lag", "dryden", "combined")
 # Column layout of robustness.csv (a file format, not a tunable).
 TABLE_COLUMNS: tuple[str, ...] = (
     "factor",
@@ -106,7 +123,11 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "clearance_min_m",
     "clearance_median_m",
 )
-_UNITS = {"wind": "m/s", "noise": "m", "motor": "thrust scale", "combined": ""}
+_UNITS = {"wind": "m/s", "noise": "m", "motor": "thrust scale", "motor-lag": "s",
+          "dryden": "W20 m/s", "combined": ""}
+# Fields of RobustnessConfig added after its first release: robustness.json lists them only
+# when they are used, so the manifest of a sweep without them is what it always was.
+_LATER_FIELDS = ("motor_lag_levels", "dryden_levels")
 _NOMINAL = "nominal"
 
 
@@ -134,6 +155,9 @@ class RobustnessConfig:
         combined_gust: Its gust intensity [m/s] (no mean wind).
         combined_noise: Its position noise [m] (velocity and attitude noise 0).
         combined_motor: Its faulty motor's thrust scale.
+        motor_lag_levels: Motor lag time constants [s], in [0, 10] (empty: none).
+        dryden_levels: Dryden turbulence intensities (``light``, ``moderate``,
+            ``severe``; empty: none).
     """
 
     scenarios: tuple[str, ...] = (
@@ -157,6 +181,8 @@ class RobustnessConfig:
     combined_gust: float = 3.0
     combined_noise: float = 0.05
     combined_motor: float = 0.7
+    motor_lag_levels: tuple[float, ...] = ()
+    dryden_levels: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         """Check the ranges (names are checked by :func:`prepare_robustness`)."""
@@ -165,8 +191,20 @@ class RobustnessConfig:
         require(self.runs >= 1, f"runs {self.runs} must be >= 1")
         require(self.jobs >= 0, f"jobs {self.jobs} must be >= 1 (0: one per CPU)")
         require(
-            bool(self.wind_levels or self.noise_levels or self.motor_levels or self.combined),
-            "nothing to fly: give levels of wind, noise or motor, or the combined condition",
+            bool(self.wind_levels or self.noise_levels or self.motor_levels or self.combined
+                 or self.motor_lag_levels or self.dryden_levels),
+            "nothing to fly: give levels of wind, noise, motor, motor lag or turbulence, or "
+            "the combined condition",
+        )
+        require(
+            all(math.isfinite(v) and 0.0 <= v <= 10.0 for v in self.motor_lag_levels),
+            f"motor_lag_levels: {list(self.motor_lag_levels)} must be time constants in "
+            "[0, 10] s",
+        )
+        require(
+            all(name in DRYDEN_INTENSITIES for name in self.dryden_levels),
+            f"dryden_levels: {list(self.dryden_levels)} must be of "
+            f"{', '.join(DRYDEN_INTENSITIES)}",
         )
         for name in ("wind_levels", "noise_levels", "motor_levels"):
             levels = getattr(self, name)
@@ -224,7 +262,8 @@ def conditions(config: RobustnessConfig) -> tuple[Condition, ...]:
     0 or thrust scale 1).
     """
     out: list[Condition] = []
-    if 0.0 in config.wind_levels or 0.0 in config.noise_levels or 1.0 in config.motor_levels:
+    if (0.0 in config.wind_levels or 0.0 in config.noise_levels or 1.0 in config.motor_levels
+            or 0.0 in config.motor_lag_levels):
         out.append(Condition(_NOMINAL, _NOMINAL, 0.0, "no disturbance"))
     seen = {_NOMINAL}
 
@@ -250,6 +289,14 @@ def conditions(config: RobustnessConfig) -> tuple[Condition, ...]:
         if s < 1.0:
             add(Condition(f"motor={_num(s)}", "motor", s,
                           f"motor {config.faulty_motor} at {_num(100 * s)} %"))
+    for tau in config.motor_lag_levels:
+        if tau > 0.0:
+            add(Condition(f"motor-lag={_num(tau)}", "motor-lag", tau,
+                          f"motor lag {_num(1000 * tau)} ms"))
+    for name in config.dryden_levels:
+        w20 = DRYDEN_INTENSITIES[name]
+        add(Condition(f"dryden={name}", "dryden", w20,
+                      f"Dryden {name} turbulence (W20 {w20:.1f} m/s)"))
     if config.combined:
         add(Condition(
             "combined", "combined", 0.0,
@@ -288,6 +335,14 @@ def disturbances_for(scene: Scene, condition: Condition, config: RobustnessConfi
         ))
     if condition.factor == "motor":
         return Disturbances(motor_faults=(MotorFault(config.faulty_motor, condition.level),))
+    if condition.factor == "motor-lag":
+        return Disturbances(motor_lag=condition.level)
+    if condition.factor == "dryden":
+        altitude = max(0.5 * (scene.start[2] + scene.goal[2]), 3.048)  # >= 10 ft
+        airspeed = 0.5 * (scene.speed.min + scene.speed.max)
+        return Disturbances(wind=WindConfig(
+            dryden=DrydenConfig(w20=condition.level, altitude=altitude, airspeed=airspeed)
+        ))
     if condition.factor == "combined":
         return Disturbances(
             wind=WindConfig(gust=config.combined_gust,
@@ -415,8 +470,12 @@ def run_robustness(
 
 
 def _manifest(plan: RobustnessPlan) -> dict[str, Any]:
+    config = dataclasses.asdict(plan.config)
+    for name in _LATER_FIELDS:
+        if not config[name]:
+            del config[name]
     return {
-        "config": jsonable(dataclasses.asdict(plan.config)),
+        "config": jsonable(config),
         "scenarios": list(plan.scenarios),
         "conditions": [dataclasses.asdict(c) for c in plan.conditions],
         "disturbances": {
@@ -449,6 +508,16 @@ def robustness_table(
         if factor == "combined":
             if "combined" in by_cond:
                 levels.append(("combined", 0.0, by_cond["combined"]))
+            continue
+        if factor in ("motor-lag", "dryden"):
+            given = cfg.motor_lag_levels if factor == "motor-lag" else cfg.dryden_levels
+            if not given:
+                continue
+            if _NOMINAL in by_cond:  # the vehicle factors start from the nominal runs
+                levels.append((factor, 0.0, by_cond[_NOMINAL]))
+            for cond in plan.conditions:
+                if cond.factor == factor:
+                    levels.append((factor, cond.level, cond))
             continue
         factor_levels = {"wind": cfg.wind_levels, "noise": cfg.noise_levels,
                          "motor": cfg.motor_levels}[factor]
@@ -530,9 +599,14 @@ def table_markdown(
         "noise": f"Sensor noise: position N [m], velocity {_num(cfg.velocity_noise_ratio)} N "
                  f"[m/s], attitude {_num(cfg.attitude_noise_ratio)} N [rad]",
         "motor": f"Motor fault: motor {cfg.faulty_motor} produces S of its thrust",
+        "motor-lag": "Motor lag: every motor's thrust follows its command with a first-order "
+                     "lag of time constant tau [s], unknown to the controller",
+        "dryden": "Dryden turbulence (MIL-F-8785C, low altitude) as the gusts, no mean wind",
         "combined": "Combined",
     }
-    heads = {"wind": "W [m/s]", "noise": "N [m]", "motor": "S", "combined": "condition"}
+    heads = {"wind": "W [m/s]", "noise": "N [m]", "motor": "S", "motor-lag": "tau [s]",
+             "dryden": "turbulence", "combined": "condition"}
+    dryden_names = {value: name for name, value in DRYDEN_INTENSITIES.items()}
     for factor in FACTORS:
         entries = [r for r in table if r["factor"] == factor]
         if not entries:
@@ -547,7 +621,12 @@ def table_markdown(
             if entry["level"] in seen:
                 continue
             seen.append(entry["level"])
-            level = entry["condition"] if factor == "combined" else _num(entry["level"])
+            if factor == "combined":
+                level = entry["condition"]
+            elif factor == "dryden":
+                level = dryden_names.get(entry["level"], "none")
+            else:
+                level = _num(entry["level"])
             cells = []
             for p in planners:
                 r = next(x for x in entries if x["level"] == entry["level"] and x["planner"] == p)
@@ -556,13 +635,17 @@ def table_markdown(
                              f"| {_rate(r['collision_free'], r['runs'])} |")
             lines.append(f"| {level} |" + "".join(cells))
         lines.append("")
+    nominal = ("The level 0 of wind and noise and S = 1 of the motor are the same nominal "
+               "runs.")
+    if cfg.motor_lag_levels or cfg.dryden_levels:
+        nominal = ("The level 0 of wind and noise, S = 1 of the motor, tau = 0 of the motor "
+                   "lag and no turbulence are the same nominal runs.")
     lines += [
         "Success: the UAV reached the goal (a contact or a no-fly violation ends a run, so "
         "a success is also free of both). Collision-free: no MuJoCo contact sensor (trees, "
         "ground, moving spheres) fired. Each figure is over the runs given after it "
         "(scenarios x seeds); runs that raised an exception count in neither and are "
-        "retried by the next sweep. The level 0 of wind and noise and S = 1 of the motor "
-        "are the same nominal runs.",
+        f"retried by the next sweep. {nominal}",
         "",
     ]
     return "\n".join(lines)

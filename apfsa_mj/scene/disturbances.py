@@ -22,6 +22,38 @@ Wind
     0.0306 N per (m/s)^2: 0.28 N in a 3 m/s wind (2 % of the 13 N weight), 1.1 N at
     6 m/s, 2.5 N in a 9 m/s gust. The drag is applied only while a wind is configured
     (``mean != 0`` or ``gust > 0``); the nominal vehicle has no aerodynamic drag.
+Dryden turbulence
+    Instead of the Gauss-Markov gusts, the gust ``g`` may be Dryden turbulence
+    (:class:`DrydenConfig`, :class:`DrydenGusts`): the continuous low-altitude model of
+    MIL-F-8785C (also in MIL-HDBK-1797), with the spectra
+
+    ``Phi_u(W) = sigma_u^2 (2 L_u / pi) / (1 + (L_u W)^2)``,
+    ``Phi_v(W) = sigma_v^2 (L_v / pi) (1 + 3 (L_v W)^2) / (1 + (L_v W)^2)^2``
+    (``Phi_w`` likewise with ``L_w``, ``sigma_w``)
+
+    over the spatial frequency ``W`` [rad/m], turned into time by the airspeed ``V``
+    (Taylor's frozen turbulence, ``w = W V``). Below 1000 ft (304.8 m) the scale lengths
+    and intensities follow the altitude ``h`` (in feet in the formulas, clamped to
+    10..1000 ft): ``L_w = h``, ``L_u = L_v = h / (0.177 + 0.000823 h)^1.2``,
+    ``sigma_w = 0.1 W20``, ``sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4``,
+    with ``W20`` the wind speed at 20 ft: 15 kt for light, 30 kt for moderate and 45 kt
+    for severe turbulence. ``u`` is along the mean wind (world ``x`` without one), ``v``
+    horizontal across it, ``w`` vertical. Each component is sampled exactly at the
+    control period: ``u`` is the first-order process with ``tau = L_u / V``; ``v`` and
+    ``w`` are the state-space form of the second-order filter
+    ``sigma sqrt(L / (pi V)) (1 + sqrt(3) (L / V) s) / (1 + (L / V) s)^2``, stepped with
+    its exact transition matrix and process noise, so the samples have the spectra's
+    autocorrelations ``R_u(t) = sigma_u^2 exp(-t / T_u)`` and
+    ``R_v(t) = sigma_v^2 exp(-t / T_v) (1 - t / (2 T_v))`` (``T = L / V``).
+Linear drag
+    Besides the wind's quadratic drag, the vehicle may feel a force proportional to its
+    velocity relative to the air, ``F = c (w - v_uav)`` (rotor drag and body drag at low
+    speed; ``c`` [N s/m], ``linear_drag``). It acts whenever ``c > 0``, wind or not.
+Motor lag
+    Each rotor's thrust follows its command through a first-order lag with time constant
+    ``motor_lag`` [s] (MuJoCo actuator dynamics, :func:`apfsa_mj.sim.vehicle.with_motor_lag`);
+    the controller does not know it. :data:`X2_MOTOR_LAG_S` is the value used when one is
+    asked for without a number.
 Sensor noise
     The guidance and the controller see the true state plus zero-mean Gaussian noise:
     position [m], velocity [m/s], body rates [rad/s] added per component, and the
@@ -37,6 +69,10 @@ Payload mass error
     The vehicle's mass and inertia are ``1 + payload_mass_error`` times what the
     controller believes (``0.2``: an unmodelled payload of 20 % of the mass).
 
+Everything defaults to today's vehicle: no motor lag, no linear drag, Gauss-Markov gusts
+(none unless asked); the new settings appear in :meth:`Disturbances.to_dict` only when
+set, so the scene files (and the hashes of runs) of earlier work stay as they were.
+
 Everything random comes from one :class:`numpy.random.SeedSequence` of the run's seed,
 split into independent streams for the wind and for the noise, so a seeded run is
 reproducible and turning the noise on or off does not change the wind.
@@ -45,7 +81,7 @@ reproducible and turning the noise on or off does not change the wind.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -62,12 +98,35 @@ from controllers.vehicle import (
 )
 
 __all__ = [
+    "DRYDEN_INTENSITIES",
+    "X2_MOTOR_LAG_S",
     "DisturbanceGenerator",
     "Disturbances",
+    "DrydenConfig",
+    "DrydenGusts",
     "MotorFault",
     "SensorNoiseConfig",
     "WindConfig",
 ]
+
+X2_MOTOR_LAG_S = 0.05
+"""A typical first-order thrust time constant [s] of the motors of a 1.3 kg, 13 N per
+rotor quadrotor of the Skydio X2 class (about 9-inch propellers). MuJoCo Menagerie's X2
+model has no motor dynamics and Skydio publishes none; published identifications of
+brushless motors with propellers of this size give about 20 to 80 ms, the range the
+robustness sweep covers, and 50 ms is its middle. Used when a motor lag is asked for
+without a value (``--motor-lag``)."""
+
+_KNOT = 1852.0 / 3600.0  # m/s
+_FOOT = 0.3048  # m
+
+DRYDEN_INTENSITIES: dict[str, float] = {
+    "light": 15.0 * _KNOT,
+    "moderate": 30.0 * _KNOT,
+    "severe": 45.0 * _KNOT,
+}
+"""The wind speed at 20 ft, ``W20`` [m/s], of MIL-F-8785C's low-altitude turbulence
+intensities (15, 30 and 45 knots)."""
 
 # Indices of the flat state's elements (the slices of controllers.vehicle), for the
 # element-wise additions of DisturbanceGenerator.measure.
@@ -84,16 +143,97 @@ def _finite(value: float) -> bool:
 
 
 @dataclass(frozen=True)
+class DrydenConfig:
+    """Dryden turbulence of MIL-F-8785C at low altitude (see the module docstring).
+
+    Attributes:
+        w20: Wind speed at 20 ft ``W20`` [m/s], > 0: 7.72 (light), 15.43 (moderate),
+            23.15 (severe; :data:`DRYDEN_INTENSITIES`).
+        altitude: Altitude ``h`` [m] of the scale lengths and intensities, > 0 (used
+            clamped to 10..1000 ft, 3.048..304.8 m).
+        airspeed: Airspeed ``V`` [m/s] that turns the spatial spectra into time, > 0
+            (the cruise speed of the flight).
+    """
+
+    w20: float = DRYDEN_INTENSITIES["moderate"]
+    altitude: float = 5.0
+    airspeed: float = 3.0
+
+    def __post_init__(self) -> None:
+        require(_finite(self.w20) and self.w20 > 0.0, f"wind.dryden.w20: {self.w20} must be > 0")
+        require(
+            _finite(self.altitude) and self.altitude > 0.0,
+            f"wind.dryden.altitude: {self.altitude} must be > 0",
+        )
+        require(
+            _finite(self.airspeed) and self.airspeed > 0.0,
+            f"wind.dryden.airspeed: {self.airspeed} must be > 0",
+        )
+
+    @classmethod
+    def of(cls, intensity: str, altitude: float = 5.0, airspeed: float = 3.0) -> DrydenConfig:
+        """The turbulence of a named intensity (``light``, ``moderate``, ``severe``).
+
+        Raises:
+            ConfigError: For another name.
+        """
+        require(
+            intensity in DRYDEN_INTENSITIES,
+            f"Dryden intensity {intensity!r} must be one of {', '.join(DRYDEN_INTENSITIES)}",
+        )
+        return cls(w20=DRYDEN_INTENSITIES[intensity], altitude=altitude, airspeed=airspeed)
+
+    @property
+    def intensity(self) -> str:
+        """The intensity's name when ``w20`` is one of them, else ``W20 = x m/s``."""
+        for name, value in DRYDEN_INTENSITIES.items():
+            if abs(self.w20 - value) < 1e-9:
+                return name
+        return f"W20 = {self.w20:g} m/s"
+
+    @property
+    def _h_ft(self) -> float:
+        return min(max(self.altitude / _FOOT, 10.0), 1000.0)
+
+    @property
+    def scale_lengths(self) -> tuple[float, float, float]:
+        """``(L_u, L_v, L_w)`` [m]."""
+        h = self._h_ft
+        horizontal = h / (0.177 + 0.000823 * h) ** 1.2
+        return horizontal * _FOOT, horizontal * _FOOT, h * _FOOT
+
+    @property
+    def sigmas(self) -> tuple[float, float, float]:
+        """``(sigma_u, sigma_v, sigma_w)`` [m/s]."""
+        h = self._h_ft
+        sigma_w = 0.1 * self.w20
+        horizontal = sigma_w / (0.177 + 0.000823 * h) ** 0.4
+        return horizontal, horizontal, sigma_w
+
+    @property
+    def time_constants(self) -> tuple[float, float, float]:
+        """``(T_u, T_v, T_w) = L / V`` [s]."""
+        lu, lv, lw = self.scale_lengths
+        return lu / self.airspeed, lv / self.airspeed, lw / self.airspeed
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``"dryden"`` object of the scene format."""
+        return {"w20": self.w20, "altitude": self.altitude, "airspeed": self.airspeed}
+
+
+@dataclass(frozen=True)
 class WindConfig:
-    """Mean wind plus Gauss-Markov gusts, felt as drag (see the module docstring).
+    """Mean wind plus gusts (Gauss-Markov, or Dryden), felt as drag (module docstring).
 
     Attributes:
         mean: Mean air velocity in the world frame [m/s].
-        gust: Standard deviation of each horizontal gust component [m/s], >= 0.
+        gust: Standard deviation of each horizontal Gauss-Markov gust component [m/s],
+            >= 0 (0 with ``dryden``).
         correlation_time: Correlation time ``tau`` of the gusts [s], > 0.
         vertical_ratio: Vertical gust standard deviation over ``gust``, >= 0.
         drag_area: Drag coefficient times reference area ``CdA`` [m^2], > 0.
         air_density: Air density ``rho`` [kg/m^3], > 0.
+        dryden: Dryden turbulence as the gusts instead (None: Gauss-Markov).
     """
 
     mean: Vec3 = (0.0, 0.0, 0.0)
@@ -102,6 +242,7 @@ class WindConfig:
     vertical_ratio: float = 0.5
     drag_area: float = 0.05
     air_density: float = 1.225
+    dryden: DrydenConfig | None = None
 
     def __post_init__(self) -> None:
         require(
@@ -126,11 +267,15 @@ class WindConfig:
             _finite(self.air_density) and self.air_density > 0.0,
             f"wind.air_density: {self.air_density} must be > 0",
         )
+        require(
+            self.dryden is None or self.gust == 0.0,
+            "wind.dryden: the gusts are either Gauss-Markov (gust > 0) or Dryden, not both",
+        )
 
     @property
     def active(self) -> bool:
         """Whether any wind blows (a mean or gusts)."""
-        return self.gust > 0.0 or any(v != 0.0 for v in self.mean)
+        return self.gust > 0.0 or self.dryden is not None or any(v != 0.0 for v in self.mean)
 
     @property
     def drag_constant(self) -> float:
@@ -208,12 +353,17 @@ class Disturbances:
         motor_faults: Weakened motors (at most one entry per motor).
         payload_mass_error: Fractional error of the mass (and inertia) the controller
             believes, > -1: the true mass is ``(1 + e)`` times the nominal one.
+        motor_lag: Time constant of every rotor's first-order thrust lag [s], >= 0
+            (0: the thrust follows the command at once, today's vehicle).
+        linear_drag: Coefficient ``c`` of the drag force ``c (w - v)`` [N s/m], >= 0.
     """
 
     wind: WindConfig = field(default_factory=WindConfig)
     noise: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
     motor_faults: tuple[MotorFault, ...] = ()
     payload_mass_error: float = 0.0
+    motor_lag: float = 0.0
+    linear_drag: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "motor_faults", tuple(self.motor_faults))
@@ -223,6 +373,14 @@ class Disturbances:
         require(
             _finite(self.payload_mass_error) and self.payload_mass_error > -1.0,
             f"payload: {self.payload_mass_error} must be > -1 (the mass stays positive)",
+        )
+        require(
+            _finite(self.motor_lag) and 0.0 <= self.motor_lag <= 10.0,
+            f"motor_lag: {self.motor_lag} must be in [0, 10] s",
+        )
+        require(
+            _finite(self.linear_drag) and 0.0 <= self.linear_drag <= 1000.0,
+            f"linear_drag: {self.linear_drag} must be in [0, 1000] N s/m",
         )
 
     @classmethod
@@ -238,6 +396,8 @@ class Disturbances:
             or self.noise.active
             or any(f.thrust_scale != 1.0 for f in self.motor_faults)
             or self.payload_mass_error != 0.0
+            or self.motor_lag > 0.0
+            or self.linear_drag > 0.0
         )
 
     @property
@@ -257,15 +417,18 @@ class Disturbances:
     def to_dict(self) -> dict[str, Any]:
         """The ``"disturbances"`` section of the scene format."""
         w, n = self.wind, self.noise
-        return {
-            "wind": {
-                "mean": list(w.mean),
-                "gust": w.gust,
-                "correlation_time": w.correlation_time,
-                "vertical_ratio": w.vertical_ratio,
-                "drag_area": w.drag_area,
-                "air_density": w.air_density,
-            },
+        wind: dict[str, Any] = {
+            "mean": list(w.mean),
+            "gust": w.gust,
+            "correlation_time": w.correlation_time,
+            "vertical_ratio": w.vertical_ratio,
+            "drag_area": w.drag_area,
+            "air_density": w.air_density,
+        }
+        if w.dryden is not None:  # new settings appear only when set (module docstring)
+            wind["dryden"] = w.dryden.to_dict()
+        out: dict[str, Any] = {
+            "wind": wind,
             "noise": {
                 "position": n.position,
                 "velocity": n.velocity,
@@ -278,6 +441,11 @@ class Disturbances:
             ],
             "payload": self.payload_mass_error,
         }
+        if self.motor_lag > 0.0:
+            out["motor_lag"] = self.motor_lag
+        if self.linear_drag > 0.0:
+            out["linear_drag"] = self.linear_drag
+        return out
 
     def describe(self) -> str:
         """A short human-readable summary, e.g. ``wind 3.0 m/s + gusts 3.0 m/s``."""
@@ -286,6 +454,10 @@ class Disturbances:
             text = f"wind {self.wind.mean_speed:g} m/s"
             if self.wind.gust > 0:
                 text += f" + gusts {self.wind.gust:g} m/s"
+            dryden = self.wind.dryden
+            if dryden is not None:
+                turbulence = f"Dryden {dryden.intensity} turbulence"
+                text = f"{text} + {turbulence}" if self.wind.mean_speed > 0 else turbulence
             parts.append(text)
         n = self.noise
         for label, value, unit in (
@@ -303,6 +475,10 @@ class Disturbances:
         ]
         if self.payload_mass_error:
             parts.append(f"payload {100 * self.payload_mass_error:+g} % mass")
+        if self.motor_lag > 0.0:
+            parts.append(f"motor lag {1000 * self.motor_lag:g} ms")
+        if self.linear_drag > 0.0:
+            parts.append(f"linear drag {self.linear_drag:g} N s/m")
         return ", ".join(parts) if parts else "none"
 
 
@@ -310,6 +486,102 @@ def _gauss_markov(dt: float, tau: float) -> tuple[float, float]:
     """``(a, sqrt(1 - a^2))`` of a first-order Gauss-Markov step of ``dt`` [s]."""
     a = math.exp(-dt / tau)
     return a, math.sqrt(max(1.0 - a * a, 0.0))
+
+
+_SQRT3 = math.sqrt(3.0)
+
+
+def _second_order(dt: float, tau: float) -> tuple[float, float, float, float, float, float]:
+    """The exact step of the Dryden ``v``/``w`` filter of time constant ``tau`` [s].
+
+    The filter ``(1 + sqrt(3) tau s) / (1 + tau s)^2`` in state-space form, with states
+    ``x1`` (after the first lag) and ``x2`` (after the second) scaled for a unit
+    stationary output variance, has the stationary covariance
+    ``P = [[1/2, 1/4], [1/4, 1/4]]`` and output ``y = sqrt(3) x1 + (1 - sqrt(3)) x2``.
+    One step of ``dt`` is ``x <- Phi x + L n`` with ``Phi = e^(-dt/tau) [[1, 0],
+    [dt/tau, 1]]`` and ``L`` the Cholesky factor of ``P - Phi P Phi^T``.
+
+    Returns:
+        ``(phi11, phi21, phi22, l11, l21, l22)``.
+    """
+    e = math.exp(-dt / tau)
+    f11, f21, f22 = e, e * dt / tau, e
+    p11, p12, p22 = 0.5, 0.25, 0.25
+    # Phi P Phi^T with Phi lower triangular.
+    m11 = f11 * f11 * p11
+    m21 = f21 * f11 * p11 + f22 * f11 * p12
+    m22 = f21 * f21 * p11 + 2.0 * f21 * f22 * p12 + f22 * f22 * p22
+    q11, q21, q22 = p11 - m11, p12 - m21, p22 - m22
+    l11 = math.sqrt(max(q11, 0.0))
+    l21 = q21 / l11 if l11 > 0.0 else 0.0
+    l22 = math.sqrt(max(q22 - l21 * l21, 0.0))
+    return f11, f21, f22, l11, l21, l22
+
+
+class DrydenGusts:
+    """Dryden turbulence (:class:`DrydenConfig`) sampled every ``dt`` seconds.
+
+    The process starts from its stationary distribution; :attr:`gust` is the gust now
+    (world frame) and :meth:`step` advances it by ``dt``.
+
+    Args:
+        config: The turbulence.
+        dt: Sampling period [s], > 0.
+        heading: Unit horizontal direction ``(x, y)`` of the ``u`` component.
+        normals: Returns five independent standard normal numbers per call.
+    """
+
+    def __init__(
+        self,
+        config: DrydenConfig,
+        dt: float,
+        heading: tuple[float, float],
+        normals: Callable[[], list[float]],
+    ) -> None:
+        require(dt > 0.0, f"dt: {dt} must be > 0")
+        self.config = config
+        self.dt = dt
+        self._normals = normals
+        self._hx, self._hy = heading
+        tu, tv, tw = config.time_constants
+        self._su, self._sv, self._sw = config.sigmas
+        self._a_u, self._b_u = _gauss_markov(dt, tu)
+        self._fv = _second_order(dt, tv)
+        self._fw = _second_order(dt, tw)
+        n = normals()
+        self._u = n[0]
+        # Stationary start: the Cholesky factor of [[1/2, 1/4], [1/4, 1/4]] is
+        # [[1/sqrt2, 0], [1/(2 sqrt2), 1/(2 sqrt2)]].
+        r = 1.0 / math.sqrt(2.0)
+        self._v = [r * n[1], 0.5 * r * (n[1] + n[2])]
+        self._w = [r * n[3], 0.5 * r * (n[3] + n[4])]
+        self.gust = self._world()
+
+    def components(self) -> tuple[float, float, float]:
+        """``(u, v, w)`` now [m/s]: along the heading, across it, vertical."""
+        v, w = self._v, self._w
+        return (
+            self._su * self._u,
+            self._sv * (_SQRT3 * v[0] + (1.0 - _SQRT3) * v[1]),
+            self._sw * (_SQRT3 * w[0] + (1.0 - _SQRT3) * w[1]),
+        )
+
+    def _world(self) -> list[float]:
+        u, v, w = self.components()
+        hx, hy = self._hx, self._hy
+        return [u * hx - v * hy, u * hy + v * hx, w]
+
+    def step(self) -> list[float]:
+        """Advance by ``dt``; return the new gust (world frame) [m/s]."""
+        n = self._normals()
+        self._u = self._a_u * self._u + self._b_u * n[0]
+        for state, (f11, f21, f22, l11, l21, l22), k in ((self._v, self._fv, 1),
+                                                         (self._w, self._fw, 3)):
+            x1, x2 = state
+            state[0] = f11 * x1 + l11 * n[k]
+            state[1] = f21 * x1 + f22 * x2 + l21 * n[k] + l22 * n[k + 1]
+        self.gust = self._world()
+        return self.gust
 
 
 class DisturbanceGenerator:
@@ -339,9 +611,11 @@ class DisturbanceGenerator:
         self._noise_buf: list[list[float]] = []
 
         w = disturbances.wind
-        self.wind_active = w.active
+        self._linear = disturbances.linear_drag
+        self.wind_active = w.active or self._linear > 0.0
         self._mean = list(w.mean)
-        self._k_drag = w.drag_constant
+        # The quadratic drag acts only while a wind is configured (module docstring).
+        self._k_drag = w.drag_constant if w.active else 0.0
         self._sigma_w = [w.gust, w.gust, w.gust * w.vertical_ratio]
         self._a_w, self._b_w = _gauss_markov(dt, w.correlation_time)
         self._gust_on = w.gust > 0.0
@@ -350,6 +624,14 @@ class DisturbanceGenerator:
             if self._gust_on
             else [0.0, 0.0, 0.0]
         )
+        self.dryden: DrydenGusts | None = None
+        if w.dryden is not None:
+            mx, my = w.mean[0], w.mean[1]
+            norm = math.hypot(mx, my)
+            heading = (mx / norm, my / norm) if norm > 0.0 else (1.0, 0.0)
+            self._dryden_buf: list[list[float]] = []
+            self.dryden = DrydenGusts(w.dryden, dt, heading, self._dryden_normals)
+            self._gust = self.dryden.gust
 
         n = disturbances.noise
         self.noise_active = n.active
@@ -377,6 +659,12 @@ class DisturbanceGenerator:
             self._wind_buf.reverse()
         return self._wind_buf.pop()
 
+    def _dryden_normals(self) -> list[float]:
+        if not self._dryden_buf:
+            self._dryden_buf = self._wind_rng.standard_normal((self._block, 5)).tolist()
+            self._dryden_buf.reverse()
+        return self._dryden_buf.pop()
+
     def _noise_normals(self) -> list[float]:
         if not self._noise_buf:
             self._noise_buf = self._noise_rng.standard_normal((self._block, 12)).tolist()
@@ -395,8 +683,9 @@ class DisturbanceGenerator:
             velocity: The UAV's true velocity [m/s] (world frame).
 
         Returns:
-            ``0.5 rho CdA |v_rel| v_rel`` with ``v_rel = w - velocity``; zeros when no
-            wind is configured.
+            ``0.5 rho CdA |v_rel| v_rel + c v_rel`` with ``v_rel = w - velocity`` (the
+            first term only while a wind is configured, the second with a linear drag
+            ``c``); zeros when neither is.
         """
         if not self.wind_active:
             return [0.0, 0.0, 0.0]
@@ -406,6 +695,8 @@ class DisturbanceGenerator:
         rz = m[2] + g[2] - velocity[2]
         speed = math.sqrt(rx * rx + ry * ry + rz * rz)
         k = self._k_drag * speed
+        if self._linear > 0.0:
+            k += self._linear
         force = [k * rx, k * ry, k * rz]
         magnitude = k * speed
         if magnitude > self.wind_force_max or not math.isfinite(magnitude):
@@ -419,6 +710,8 @@ class DisturbanceGenerator:
             s = self._sigma_w
             self._gust = [a * g[0] + b * s[0] * n[0], a * g[1] + b * s[1] * n[1],
                           a * g[2] + b * s[2] * n[2]]
+        elif self.dryden is not None:
+            self._gust = self.dryden.step()
         return force
 
     # ------------------------------------------------------------------ noise

@@ -29,11 +29,17 @@ the disturbances of a flight
 
     "disturbances": {
         "wind": {"mean": [wx, wy, wz], "gust": m/s, "correlation_time": s,
-                 "vertical_ratio": r, "drag_area": m^2, "air_density": kg/m^3},
+                 "vertical_ratio": r, "drag_area": m^2, "air_density": kg/m^3,
+                 "dryden": {"intensity": "light|moderate|severe" or "w20": m/s,
+                            "altitude": m, "airspeed": m/s}},
         "noise": {"position": m, "velocity": m/s, "attitude": rad, "rate": rad/s,
                   "correlation_time": s},
         "motor_faults": [{"motor": 0, "thrust_scale": 0.7}],
-        "payload": 0.2}
+        "payload": 0.2,
+        "motor_lag": s,
+        "linear_drag": N s/m}
+
+The size and number limits of every field are :class:`~apfsa_mj.scene.limits.SceneLimits`.
 """
 
 from __future__ import annotations
@@ -51,7 +57,14 @@ import numpy as np
 from apfsa_mj.constants import UAV_MOTORS
 from apfsa_mj.exceptions import ConfigError, SceneError
 from apfsa_mj.io import atomic_write_text
-from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
+from apfsa_mj.scene.disturbances import (
+    DRYDEN_INTENSITIES,
+    Disturbances,
+    DrydenConfig,
+    MotorFault,
+    SensorNoiseConfig,
+    WindConfig,
+)
 from apfsa_mj.scene.limits import SceneLimits
 from apfsa_mj.scene.model import Cylinder, EnergyModel, MovingSphere, Scene, SpeedLimits, Sphere
 from apfsa_mj.scene.motion import motion_from_dict
@@ -78,8 +91,11 @@ __all__ = [
 ]
 
 # Field names of apfsa-mj's own sections (the file format, not tunables).
-DISTURBANCE_FIELDS = ("wind", "noise", "motor_faults", "payload")
-WIND_FIELDS = ("mean", "gust", "correlation_time", "vertical_ratio", "drag_area", "air_density")
+DISTURBANCE_FIELDS = ("wind", "noise", "motor_faults", "payload", "motor_lag", "linear_drag")
+WIND_FIELDS = (
+    "mean", "gust", "correlation_time", "vertical_ratio", "drag_area", "air_density", "dryden",
+)
+DRYDEN_FIELDS = ("intensity", "w20", "altitude", "airspeed")
 NOISE_FIELDS = ("position", "velocity", "attitude", "rate", "correlation_time")
 MOTOR_FAULT_FIELDS = ("motor", "thrust_scale")
 
@@ -130,7 +146,12 @@ def _parse_wind(raw: Any, path: str, limits: SceneLimits) -> WindConfig:
     tau = positive(obj.get("correlation_time", d.correlation_time), f"{path}.correlation_time")
     at_most(tau, obj.get("correlation_time"), f"{path}.correlation_time", limits.max_time_s,
             "longest correlation time, s")
+    dryden = _parse_dryden(obj["dryden"], f"{path}.dryden", limits) if "dryden" in obj else None
+    if dryden is not None and gust > 0.0:
+        raise SceneError(f"{path}.dryden", "the gusts are either Gauss-Markov (gust > 0) or "
+                         "Dryden, not both: drop one")
     return WindConfig(
+        dryden=dryden,
         mean=mean,
         gust=gust,
         correlation_time=tau,
@@ -140,6 +161,29 @@ def _parse_wind(raw: Any, path: str, limits: SceneLimits) -> WindConfig:
         drag_area=positive(obj.get("drag_area", d.drag_area), f"{path}.drag_area"),
         air_density=positive(obj.get("air_density", d.air_density), f"{path}.air_density"),
     )
+
+
+def _parse_dryden(raw: Any, path: str, limits: SceneLimits) -> DrydenConfig:
+    obj = fields(raw, path, DRYDEN_FIELDS)
+    d = DrydenConfig()
+    if "intensity" in obj and "w20" in obj:
+        raise SceneError(f"{path}.w20", "give intensity or w20, not both")
+    w20 = d.w20
+    if "intensity" in obj:
+        name = obj["intensity"]
+        if not isinstance(name, str) or name not in DRYDEN_INTENSITIES:
+            raise SceneError(f"{path}.intensity",
+                             f"{fmt(name)} must be one of {', '.join(DRYDEN_INTENSITIES)}")
+        w20 = DRYDEN_INTENSITIES[name]
+    elif "w20" in obj:
+        w20 = positive(obj["w20"], f"{path}.w20")
+        at_most(w20, obj["w20"], f"{path}.w20", limits.max_air_speed_mps,
+                "largest wind speed, m/s")
+    altitude = _length(obj.get("altitude", d.altitude), f"{path}.altitude", limits)
+    airspeed = positive(obj.get("airspeed", d.airspeed), f"{path}.airspeed")
+    at_most(airspeed, obj.get("airspeed"), f"{path}.airspeed", limits.max_air_speed_mps,
+            "largest wind speed, m/s")
+    return DrydenConfig(w20=w20, altitude=altitude, airspeed=airspeed)
 
 
 def _parse_noise(raw: Any, path: str, limits: SceneLimits) -> SensorNoiseConfig:
@@ -197,6 +241,12 @@ def _parse_disturbances(
         if "motor_faults" in obj
         else ()
     )
+    motor_lag = non_negative(obj.get("motor_lag", 0.0), f"{path}.motor_lag")
+    at_most(motor_lag, obj.get("motor_lag"), f"{path}.motor_lag", 10.0,
+            "slowest motor, s")
+    linear_drag = non_negative(obj.get("linear_drag", 0.0), f"{path}.linear_drag")
+    at_most(linear_drag, obj.get("linear_drag"), f"{path}.linear_drag", 1000.0,
+            "largest drag coefficient, N s/m")
     payload = number(obj.get("payload", 0.0), f"{path}.payload")
     if payload <= -1.0:
         raise SceneError(
@@ -204,7 +254,10 @@ def _parse_disturbances(
             f"{fmt(obj['payload'])} must be > -1 (a fraction of the mass; the mass stays positive)",
         )
     try:
-        return Disturbances(wind=wind, noise=noise, motor_faults=faults, payload_mass_error=payload)
+        return Disturbances(
+            wind=wind, noise=noise, motor_faults=faults, payload_mass_error=payload,
+            motor_lag=motor_lag, linear_drag=linear_drag,
+        )
     except ConfigError as err:  # pragma: no cover - the checks above come first
         raise SceneError(path, str(err)) from None
 

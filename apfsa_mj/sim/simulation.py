@@ -25,7 +25,9 @@ Disturbances (:mod:`apfsa_mj.scene.disturbances`) act inside the simulation, unk
 controller: :attr:`Simulation.vehicle` holds the *nominal* parameters read from the
 world's model, and the physics flies a copy with the faults built in
 (:func:`~apfsa_mj.sim.vehicle.with_faults`); :meth:`Simulation.set_wind_force` applies the
-wind's drag through ``data.xfrc_applied`` at the UAV's centre of mass.
+wind's drag through ``data.xfrc_applied`` at the UAV's centre of mass. A motor lag
+(:func:`~apfsa_mj.sim.vehicle.with_motor_lag`) is compiled into the model; the lagging
+motors start each reset at the keyframe's hover thrust.
 """
 
 from __future__ import annotations
@@ -42,8 +44,15 @@ from apfsa_mj.scene.disturbances import Disturbances
 from apfsa_mj.sim._mujoco import mujoco
 from apfsa_mj.sim.divergence import DivergenceDetector
 from apfsa_mj.sim.monitor import ContactMonitor, StepStatus, ViolationCounts, step_status
-from apfsa_mj.sim.vehicle import uav_mass, vehicle_params, with_faults
-from apfsa_mj.sim.world import World, WorldConfig, build_world, uav_name
+from apfsa_mj.sim.vehicle import uav_mass, vehicle_params, with_faults, with_motor_lag
+from apfsa_mj.sim.world import (
+    World,
+    WorldConfig,
+    build_spec,
+    build_world,
+    compile_spec,
+    uav_name,
+)
 from controllers.vehicle import (
     STATE_BODY_RATES,
     STATE_POSITION,
@@ -120,6 +129,9 @@ class Simulation:
         )
         self._ctrl_lo = model.actuator_ctrlrange[self._motor_ids, 0].tolist()
         self._ctrl_hi = model.actuator_ctrlrange[self._motor_ids, 1].tolist()
+        # Motors with a thrust lag (actuator dynamics) have a thrust state: its address.
+        act_adr = [int(model.actuator_actadr[i]) for i in motor_ids]
+        self._motor_act = np.array(act_adr, dtype=int) if min(act_adr) >= 0 else None
 
         self.monitor = ContactMonitor(model, self.data, scene, self._position)
         n_mover = len(scene.moving_spheres)
@@ -150,8 +162,17 @@ class Simulation:
         config: WorldConfig | None = None,
         disturbances: Disturbances | None = None,
     ) -> Simulation:
-        """Build the world of ``scene`` and wrap it (faults: ``disturbances`` or the scene's)."""
-        return cls(build_world(scene, config), disturbances)
+        """Build the world of ``scene`` and wrap it (faults: ``disturbances`` or the scene's).
+
+        A motor lag of the disturbances is built into the world's spec before it is
+        compiled (:func:`~apfsa_mj.sim.vehicle.with_motor_lag`).
+        """
+        lag = (scene.disturbances if disturbances is None else disturbances).motor_lag
+        if lag == 0.0:
+            return cls(build_world(scene, config), disturbances)
+        config = config or WorldConfig()
+        spec = with_motor_lag(build_spec(scene, config), lag)
+        return cls(compile_spec(scene, spec, config), disturbances)
 
     @property
     def true_mass(self) -> float:
@@ -213,6 +234,8 @@ class Simulation:
         data.time = 0.0
         if self._has_movers:
             self._mocap_pos[self._mocap_ids] = self.scene.mover_centers(0.0)
+        if self._motor_act is not None:  # lagging motors start at the hover thrust
+            data.act[self._motor_act] = data.ctrl[self._motor_ids]
         mujoco.mj_forward(model, data)
         self.monitor.reset()
         self._divergence.reset()

@@ -10,6 +10,13 @@ know about them:
 * a weakened motor's gear (thrust and reaction torque per unit of command) is scaled by
   its ``thrust_scale``;
 * every body of the UAV gets ``1 + payload_mass_error`` times its mass and inertia.
+
+The motor lag is part of the vehicle too, but it adds a state (the thrust of each
+rotor), so it is built into the world's spec before it is compiled
+(:func:`with_motor_lag`): each motor becomes a first-order filter, MuJoCo's actuator
+dynamics ``dyntype="filterexact"`` with ``dynprm = tau``, so the thrust ``T`` follows the
+command ``u`` as ``dT/dt = (u - T) / tau``, integrated exactly over each physics step:
+``T(t + dt) = u + (T(t) - u) exp(-dt / tau)``. The controller is not told.
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ from apfsa_mj.sim._mujoco import mujoco
 from apfsa_mj.sim.world import uav_name
 from controllers.vehicle import VehicleParams
 
-__all__ = ["subtree_bodies", "uav_mass", "vehicle_params", "with_faults"]
+__all__ = ["subtree_bodies", "uav_mass", "vehicle_params", "with_faults", "with_motor_lag"]
 
 
 def subtree_bodies(model: mujoco.MjModel, root: int) -> list[int]:
@@ -152,3 +159,31 @@ def with_faults(model: mujoco.MjModel, disturbances: Disturbances) -> mujoco.MjM
             faulty.body_inertia[body] *= factor
         mujoco.mj_setConst(faulty, mujoco.MjData(faulty))
     return faulty
+
+
+def with_motor_lag(spec: mujoco.MjSpec, time_constant: float) -> mujoco.MjSpec:
+    """Give every motor of the UAV in ``spec`` a first-order thrust lag (module docstring).
+
+    Args:
+        spec: A world's spec (:func:`apfsa_mj.sim.world.build_spec`), not yet compiled;
+            edited in place.
+        time_constant: The lag ``tau`` [s]; 0 leaves the motors as they are (the
+            thrust follows the command at once).
+
+    Returns:
+        ``spec``.
+
+    Raises:
+        ConfigError: For a negative or non-finite time constant.
+    """
+    if not (time_constant >= 0.0 and np.isfinite(time_constant)):
+        raise ConfigError(f"motor_lag: {time_constant} must be a finite number >= 0 s")
+    if time_constant == 0.0:
+        return spec
+    for motor in constants.UAV_MOTORS:
+        actuator = spec.actuator(uav_name(motor))
+        actuator.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+        prm = np.zeros(len(actuator.dynprm))
+        prm[0] = time_constant
+        actuator.dynprm = prm
+    return spec
