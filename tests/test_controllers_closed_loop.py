@@ -119,3 +119,23 @@ def test_the_vertical_integral_removes_the_offset_a_payload_leaves_a_pure_pd() -
         assert not any(st.violation or st.diverged for st in record.status)
     assert 3.0 - settled[0.0] == pytest.approx(0.2 * 9.81 / PDGains().kp_z, rel=0.05)
     assert abs(3.0 - settled[PDGains().ki_z]) < 0.01
+
+
+# --- a vehicle whose motors lag (the controller is not told) ------------------------------
+
+
+@pytest.mark.parametrize("tau", [0.02, 0.05])
+def test_with_lagging_motors_the_pd_still_hovers_and_settles_a_step(tau: float) -> None:
+    lagging = Simulation.from_scene(
+        open_scene(start=START), disturbances=Disturbances(motor_lag=tau)
+    )
+    assert lagging.model.na == 4
+    hold = Reference.hold(START)
+    record = fly(lagging, lambda t: hold, 10.0)
+    assert np.linalg.norm(record.position - START, axis=1).max() < 0.02
+    goal = START + np.array([5.0, 0.0, 0.0])
+    step = Reference.hold(goal)
+    record = fly(lagging, lambda t: step, 6.0)
+    after = record.t - record.t[0] >= 4.0
+    assert np.linalg.norm(record.position[after] - goal, axis=1).max() < 0.1
+    assert not any(s.violation or s.diverged for s in record.status)

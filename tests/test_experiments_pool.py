@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -111,3 +112,62 @@ def test_signal_keeps_finished_rows_and_resume_completes(
     expected = read_csv(reference / "runs.csv")
     assert sum(r["reproducible"] == "1" for r in expected) >= total - 6
     assert deterministic_view(resumed) == deterministic_view(expected)
+
+
+def children(pid: int) -> list[int]:
+    """Process ids whose parent is ``pid`` (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system) process ``pid`` has used [s] (0 once it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_workers_die_with_a_parent_killed_by_sigkill(tmp_path: Path) -> None:
+    """SIGKILL leaves the parent no time to end its workers: they must end on their own,
+    at once, not when their 30 s RRT* runs finish."""
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "apfsa_mj", "bench", "--scenarios", "paper-local-minimum",
+         "--planners", "rrtstar", "--runs", "4", "--jobs", "2", "--budget", "30", "--quiet",
+         "--no-figures", "--out", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120.0
+        workers: list[int] = []
+        while time.monotonic() < deadline and proc.poll() is None:
+            workers = [p for p in children(proc.pid)
+                       if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text(errors="replace")]
+            if len(workers) >= 2 and (out / "runs.csv").exists():
+                break
+            time.sleep(0.1)
+        assert len(workers) >= 2, "the bench did not start its workers"
+        # Kill the parent once the workers are well inside their runs (a worker still
+        # starting would end anyway, at its first read of the parent's task queue).
+        while time.monotonic() < deadline and min(cpu_seconds(w) for w in workers) < 4.0:
+            time.sleep(0.2)
+        assert min(cpu_seconds(w) for w in workers) >= 4.0
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        assert group_ends(proc.pid, timeout=10.0), "a worker outlived its killed parent"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)

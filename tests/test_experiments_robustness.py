@@ -22,7 +22,14 @@ from apfsa_mj.experiments.robustness import (
     run_robustness,
 )
 from apfsa_mj.scenarios import get_scene
-from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
+from apfsa_mj.scene.disturbances import (
+    DRYDEN_INTENSITIES,
+    Disturbances,
+    DrydenConfig,
+    MotorFault,
+    SensorNoiseConfig,
+    WindConfig,
+)
 
 PAPER_AND_FORESTS = ("paper-local-minimum", "paper-unreachable-target", "paper-complex",
                      "forest:0-9")
@@ -179,3 +186,72 @@ def test_sigterm_keeps_finished_runs_and_the_rerun_completes_the_same_table(
     assert f"Runs: {len(partial)} of {SWEEP_RUNS}" in (out / "robustness.md").read_text()
     assert main([*SWEEP, "--out", str(out)]) == 0
     assert (out / "robustness.csv").read_text() == (swept / "robustness.csv").read_text()
+
+
+# --- the vehicle factors: motor lag and Dryden turbulence ---------------------------------
+
+
+def test_motor_lag_and_dryden_conditions_and_their_disturbances() -> None:
+    config = RobustnessConfig(wind_levels=(), noise_levels=(), motor_levels=(), combined=False,
+                              motor_lag_levels=(0.0, 0.02, 0.08),
+                              dryden_levels=("light", "severe"))  # fmt: skip
+    conds = {c.key: c for c in conditions(config)}
+    assert list(conds) == ["nominal", "motor-lag=0.02", "motor-lag=0.08", "dryden=light",
+                           "dryden=severe"]  # fmt: skip
+    scene = get_scene("paper-local-minimum")
+    lag = disturbances_for(scene, conds["motor-lag=0.08"], config)
+    assert lag.motor_lag == 0.08 and not lag.wind.active
+    severe = disturbances_for(scene, conds["dryden=severe"], config).wind
+    assert severe.dryden == DrydenConfig(
+        w20=DRYDEN_INTENSITIES["severe"],
+        altitude=0.5 * (scene.start[2] + scene.goal[2]),
+        airspeed=0.5 * (scene.speed.min + scene.speed.max),
+    )
+    assert severe.mean == (0.0, 0.0, 0.0) and severe.gust == 0.0
+    assert conds["dryden=light"].description == "Dryden light turbulence (W20 7.7 m/s)"
+
+
+def test_the_vehicle_factors_are_off_by_default_and_leave_the_manifest_as_it_was(
+    tmp_path: Path,
+) -> None:
+    default = RobustnessConfig()
+    assert default.motor_lag_levels == () and default.dryden_levels == ()
+    assert all(c.factor not in ("motor-lag", "dryden") for c in conditions(default))
+    from apfsa_mj.experiments.robustness import _manifest
+
+    plan = prepare_robustness(
+        RobustnessConfig(scenarios=("paper-local-minimum",), runs=1), tmp_path / "a"
+    )
+    assert "motor_lag_levels" not in _manifest(plan)["config"]
+    used = prepare_robustness(
+        RobustnessConfig(scenarios=("paper-local-minimum",), runs=1, motor_lag_levels=(0.05,)),
+        tmp_path / "b",
+    )
+    assert _manifest(used)["config"]["motor_lag_levels"] == [0.05]
+
+
+def test_a_vehicle_sweep_tables_lag_and_turbulence_after_the_nominal_runs(tmp_path: Path) -> None:
+    out = tmp_path / "vehicle"
+    assert main([
+        "robustness", "--scenarios", "paper-unreachable-target", "--planners", "apfsa",
+        "--runs", "1", "--jobs", "2", "--wind", "none", "--noise", "none", "--motor", "none",
+        "--no-combined", "--motor-lag", "0,0.05", "--turbulence", "moderate", "--quiet",
+        "--out", str(out),
+    ]) == 0  # fmt: skip
+    table = read_csv(out / "robustness.csv")
+    assert [(r["factor"], r["level"], r["condition"]) for r in table] == [
+        ("motor-lag", "0", "no disturbance"),
+        ("motor-lag", "0.05", "motor lag 50 ms"),
+        ("dryden", "0", "no disturbance"),
+        ("dryden", f"{DRYDEN_INTENSITIES['moderate']:.6g}",
+         "Dryden moderate turbulence (W20 15.4 m/s)"),
+    ]  # fmt: skip
+    assert all(r["runs"] == "1" and r["errors"] == "0" for r in table)
+    md = (out / "robustness.md").read_text()
+    assert "## Motor lag:" in md and "| 0.05 |" in md
+    assert "## Dryden turbulence" in md and "| moderate |" in md and "| none |" in md
+    runs = read_csv(out / "runs.csv")
+    assert sorted(r["scenario"] for r in runs) == [
+        "paper-unreachable-target@dryden=moderate", "paper-unreachable-target@motor-lag=0.05",
+        "paper-unreachable-target@nominal",
+    ]  # fmt: skip

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -14,10 +15,17 @@ from typing import Any
 import numpy as np
 import pytest
 
+from apfsa_mj.exceptions import OutputError
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.loop import Flight
 from apfsa_mj.flight.result import FlightResult
-from apfsa_mj.outputs.run_folder import time_series, write_json, write_outputs
+from apfsa_mj.outputs.run_folder import (
+    check_run_folder,
+    claim_run_folder,
+    time_series,
+    write_json,
+    write_outputs,
+)
 from apfsa_mj.scene import Cylinder, Scene
 from apfsa_mj.sim.rendering import VideoConfig
 from apfsa_mj.sim.simulation import Simulation
@@ -186,3 +194,107 @@ def test_write_json_is_strict_and_takes_numpy_values(tmp_path: Path) -> None:
     with pytest.raises(TypeError, match="not JSON serialisable: object"):
         write_json(tmp_path / "y.json", {"a": object()})
     assert not (tmp_path / "y.json").exists()
+
+
+# --- the run folder as one run's: checked, locked, written aside, replaced whole ----------
+
+
+def hidden(folder: Path) -> list[str]:
+    """The hidden entries of ``folder`` (locks, staging folders, temporaries)."""
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+def test_a_claimed_folder_is_written_aside_and_swapped_in_whole(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("metrics.json", "video.mp4", "trajectory.csv"):
+        (out / name).write_text("earlier run")
+    with claim_run_folder(out) as folder:
+        assert folder.staging.parent == tmp_path and folder.staging.is_dir()
+        assert ".run.lock" in hidden(tmp_path)
+        (folder.staging / "metrics.json").write_text("this run")
+        assert (out / "video.mp4").read_text() == "earlier run"  # untouched until commit
+        folder.commit()
+    # The rerun wrote no video: the earlier one is gone with the rest of the earlier run.
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]
+    assert (out / "metrics.json").read_text() == "this run"
+    assert hidden(tmp_path) == []
+
+
+def test_a_run_that_fails_leaves_the_earlier_folder_as_it_was(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "metrics.json").write_text("earlier run")
+    with pytest.raises(OutputError, match="No space left"), claim_run_folder(out) as folder:
+        (folder.staging / "scene.json").write_text("half of this run")
+        raise OutputError("run.rrd: cannot write (No space left on device)")
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]
+    assert (out / "metrics.json").read_text() == "earlier run"
+    assert hidden(tmp_path) == []
+    # Parents created for a run that wrote nothing are removed again.
+    deep = tmp_path / "a" / "b" / "run"
+    with claim_run_folder(deep):
+        assert deep.parent.is_dir()
+    assert not (tmp_path / "a").exists()
+
+
+def test_a_second_run_on_a_claimed_folder_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with claim_run_folder(out) as folder:
+        refused = rf"--out {out}: process {os.getpid()} is writing"
+        with pytest.raises(OutputError, match=refused), claim_run_folder(out):
+            pass
+        (folder.staging / "metrics.json").write_text("{}")
+        folder.commit()
+    assert (out / "metrics.json").is_file()
+
+
+def test_what_a_killed_run_left_beside_its_folder_is_cleared(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    stale = tmp_path / ".run.partial-killed"
+    stale.mkdir()
+    (stale / "trajectory.csv").write_text("half")
+    (tmp_path / ".run.lock").write_text("99999\n")  # a lock file whose holder is gone
+    with claim_run_folder(out) as folder:
+        assert not stale.exists()
+        folder.commit()
+    assert hidden(tmp_path) == []
+
+
+@pytest.mark.parametrize(
+    ("setup", "message"),
+    [
+        ("symlink", "is a symbolic link"),
+        ("file", "is a file, expected a folder"),
+        ("foreign", r"holds files that are not a run's \(notes\.txt\)"),
+        ("input", "holds the input file"),
+        ("cwd", "is the current folder or holds it"),
+    ],
+)
+def test_folders_a_run_must_not_replace_are_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, setup: str, message: str
+) -> None:
+    out = tmp_path / "out"
+    inputs: list[Path] = []
+    if setup == "symlink":
+        (tmp_path / "real").mkdir()
+        out.symlink_to(tmp_path / "real")
+    elif setup == "file":
+        out.write_text("not a folder")
+    elif setup == "foreign":
+        out.mkdir()
+        (out / "notes.txt").write_text("mine")
+        (out / "metrics.json").write_text("{}")
+    elif setup == "input":
+        out.mkdir()
+        inputs = [out / "scene.json"]
+        inputs[0].write_text("{}")
+    else:
+        out.mkdir()
+        monkeypatch.chdir(out)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    with pytest.raises(OutputError, match=message):
+        check_run_folder(out, inputs=inputs)
+    with pytest.raises(OutputError, match=message), claim_run_folder(out, inputs=inputs):
+        pass
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before

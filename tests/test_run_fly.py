@@ -254,3 +254,29 @@ def test_a_nan_in_the_state_ends_the_run_as_diverged_with_finite_files(
         check=False,
     )
     assert verify.returncode == 0, verify.stderr
+
+
+# --- the vehicle with lagging motors flies demo ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("tau", "gains"),
+    [
+        (0.02, {}),
+        # At 50 ms the default attitude gains (k_attitude 220, k_rate 26) let demo's
+        # low passes touch the ground (README, robustness); softer ones fly it clean.
+        (0.05, {"gains.k_attitude": 120.0, "gains.k_rate": 20.0}),
+    ],
+)
+def test_with_lagging_motors_apfsa_flies_demo_to_the_goal_without_contact(
+    tau: float, gains: dict[str, float]
+) -> None:
+    spec = RunSpec.build(
+        get_scene("demo"), "apfsa", flight_overrides=gains,
+        disturbances=Disturbances(motor_lag=tau),
+    )
+    m = fly(spec).metrics
+    assert m["end_reason"] == outcomes.REACHED
+    assert m["contacts"]["total_events"] == 0 and m["no_fly_violations"]["total_events"] == 0
+    assert m["configuration"]["disturbances"]["motor_lag"] == tau
+    assert m["disturbances"]["summary"] == f"motor lag {1000 * tau:g} ms"

@@ -8,9 +8,13 @@ import numpy as np
 import pytest
 
 from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.scene import disturbances_from_dict
 from apfsa_mj.scene.disturbances import (
+    DRYDEN_INTENSITIES,
     DisturbanceGenerator,
     Disturbances,
+    DrydenConfig,
+    DrydenGusts,
     MotorFault,
     SensorNoiseConfig,
     WindConfig,
@@ -144,4 +148,112 @@ def test_describe_and_thrust_scales() -> None:
     assert d.thrust_scales(4) == [1.0, 1.0, 0.7, 1.0]
     assert d.describe() == (
         "wind 3 m/s + gusts 3 m/s, position noise 0.05 m, motor 2 at 70 %, payload +20 % mass"
+    )
+
+
+# --- Dryden turbulence (MIL-F-8785C) and the linear drag ----------------------------------
+
+# Short time constants (T_u = 0.61 s, T_v = 0.61 s, T_w = 0.083 s at 60 m/s), so that a
+# 2000 s sample holds thousands of correlation times.
+FAST_DRYDEN = DrydenConfig(w20=DRYDEN_INTENSITIES["moderate"], altitude=5.0, airspeed=60.0)
+
+
+def dryden_samples(config: DrydenConfig, steps: int, seed: int = 3) -> np.ndarray:
+    """``(u, v, w)`` of Dryden turbulence, one row per step of DT."""
+    rng = np.random.default_rng(seed)
+    process = DrydenGusts(config, DT, (1.0, 0.0), lambda: rng.standard_normal(5).tolist())
+    rows = []
+    for _ in range(steps):
+        process.step()
+        rows.append(process.components())
+    return np.array(rows)
+
+
+def test_dryden_scale_lengths_and_intensities_follow_mil_f_8785c() -> None:
+    cfg = DrydenConfig.of("moderate", altitude=50 * 0.3048, airspeed=5.0)
+    h = cfg.altitude / 0.3048  # 50 ft
+    lu, lv, lw = cfg.scale_lengths
+    su, sv, sw = cfg.sigmas
+    assert lw == pytest.approx(h * 0.3048)
+    assert lu == lv == pytest.approx(h / (0.177 + 0.000823 * h) ** 1.2 * 0.3048)
+    assert sw == pytest.approx(0.1 * 30 * 1852 / 3600)  # 0.1 W20, W20 = 30 knots
+    assert su == sv == pytest.approx(sw / (0.177 + 0.000823 * h) ** 0.4)
+    assert cfg.time_constants == pytest.approx((lu / 5.0, lv / 5.0, lw / 5.0))
+    # Below 10 ft the model holds its 10 ft values.
+    assert DrydenConfig(altitude=1.0).scale_lengths == DrydenConfig(altitude=3.048).scale_lengths
+    assert [DrydenConfig.of(n).w20 for n in ("light", "moderate", "severe")] == pytest.approx(
+        [15 * 1852 / 3600, 30 * 1852 / 3600, 45 * 1852 / 3600]
+    )
+
+
+def test_dryden_gusts_have_the_variances_and_correlations_of_the_spectra() -> None:
+    """The autocorrelations are the spectra's Fourier transforms (module docstring):
+    R_u = s_u^2 exp(-t/T_u), R_v = s_v^2 exp(-t/T_v) (1 - t/(2 T_v)), likewise w. Each
+    estimate must lie within 4 standard errors of a sample of N dt seconds."""
+    steps = 200_000
+    x = dryden_samples(FAST_DRYDEN, steps)
+    span = steps * DT
+    sigmas = FAST_DRYDEN.sigmas
+    for i, tau in enumerate(FAST_DRYDEN.time_constants):
+        sigma2 = sigmas[i] ** 2
+        series = x[:, i]
+        # Sampling error of a variance: sqrt(2 * (2 int_0^inf rho^2) / span); the integral
+        # is T/2 for the first-order u and 5T/16 for the second-order v and w.
+        integral = tau / 2 if i == 0 else 5 * tau / 16
+        se_var = math.sqrt(4 * integral / span)
+        assert abs(series.var() / sigma2 - 1.0) < 4 * se_var, (i, series.var() / sigma2)
+        assert abs(series.mean()) < 4 * sigmas[i] * math.sqrt(2 * tau / span)
+        for frac in (0.25, 0.5, 1.0, 2.0):
+            lag = max(1, round(frac * tau / DT))
+            t = lag * DT
+            rho = float(np.mean(series[:-lag] * series[lag:]) / sigma2)
+            theory = math.exp(-t / tau) * (1.0 if i == 0 else 1.0 - t / (2 * tau))
+            assert abs(rho - theory) < 4 * se_var + 0.01, (i, frac, rho, theory)
+
+
+def test_dryden_axes_follow_the_mean_wind_and_drive_the_drag() -> None:
+    wind = WindConfig(mean=(0.0, 2.0, 0.0), dryden=FAST_DRYDEN)
+    gen = DisturbanceGenerator(Disturbances(wind=wind), seed=1, dt=DT)
+    assert gen.wind_active and gen.dryden is not None
+    u, v, w = gen.dryden.components()
+    # u along the mean wind (+y), v across it (-x), w vertical.
+    assert gen.wind_velocity() == pytest.approx([-v, 2.0 + u, w])
+    force = gen.wind_force([0.0, 0.0, 0.0])
+    rel = np.array([-v, 2.0 + u, w])
+    assert force == pytest.approx(list(wind.drag_constant * np.linalg.norm(rel) * rel))
+    again = DisturbanceGenerator(Disturbances(wind=wind), seed=1, dt=DT)
+    assert again.wind_velocity() == pytest.approx([-v, 2.0 + u, w])  # seeded
+
+
+def test_dryden_replaces_gauss_markov_gusts_it_does_not_add_to_them() -> None:
+    with pytest.raises(ConfigError, match=r"either Gauss-Markov .* or Dryden, not both"):
+        WindConfig(gust=1.0, dryden=FAST_DRYDEN)
+
+
+def test_the_linear_drag_is_c_times_the_air_relative_velocity() -> None:
+    still = DisturbanceGenerator(Disturbances(linear_drag=0.3), seed=0, dt=DT)
+    assert still.wind_active
+    assert still.wind_force([2.0, -1.0, 0.5]) == pytest.approx([-0.6, 0.3, -0.15])
+    windy = Disturbances(wind=WindConfig(mean=(3.0, 0.0, 0.0)), linear_drag=0.3)
+    gen = DisturbanceGenerator(windy, seed=0, dt=DT)
+    k = windy.wind.drag_constant
+    assert gen.wind_force([1.0, 0.0, 0.0]) == pytest.approx([k * 2.0 * 2.0 + 0.3 * 2.0, 0, 0])
+
+
+def test_new_vehicle_settings_are_off_by_default_and_absent_from_old_files() -> None:
+    nominal = Disturbances()
+    assert nominal.motor_lag == 0.0 and nominal.linear_drag == 0.0
+    assert nominal.wind.dryden is None and not nominal.active
+    old = nominal.to_dict()
+    assert "motor_lag" not in old and "linear_drag" not in old and "dryden" not in old["wind"]
+    full = Disturbances(wind=WindConfig(dryden=FAST_DRYDEN), motor_lag=0.05, linear_drag=0.2)
+    data = full.to_dict()
+    assert data["motor_lag"] == 0.05 and data["linear_drag"] == 0.2
+    assert data["wind"]["dryden"] == {"w20": FAST_DRYDEN.w20, "altitude": 5.0, "airspeed": 60.0}
+    assert disturbances_from_dict(data) == full
+    assert full.describe() == (
+        "Dryden moderate turbulence, motor lag 50 ms, linear drag 0.2 N s/m"
+    )
+    assert disturbances_from_dict({"wind": {"dryden": {"intensity": "severe"}}}).wind.dryden == (
+        DrydenConfig.of("severe")
     )

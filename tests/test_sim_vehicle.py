@@ -152,3 +152,67 @@ def test_a_fault_on_a_motor_the_vehicle_lacks_is_a_config_error() -> None:
         Simulation.from_scene(
             open_scene(), disturbances=Disturbances(motor_faults=(MotorFault(4, 0.5),))
         )
+
+
+# --- motor lag: first-order actuator dynamics the controller does not know about ----------
+
+
+def test_without_a_motor_lag_the_thrust_follows_the_command_at_once() -> None:
+    sim = Simulation.from_scene(open_scene())
+    assert sim.model.na == 0
+    spec_motor = sim.model.actuator(uav_name(constants.UAV_MOTORS[0]))
+    assert int(spec_motor.dyntype[0]) == int(mujoco.mjtDyn.mjDYN_NONE)
+
+
+@pytest.mark.parametrize("tau", [0.02, 0.05, 0.08])
+def test_a_thrust_step_follows_the_first_order_law_within_one_percent(tau: float) -> None:
+    """The UAV hovers; all four commands step up by 2 N. The thrust, measured as the
+    vertical specific force on the IMU times the mass, follows
+    T(t) = T_c + (T_0 - T_c) exp(-t / tau) to 1 % of the step."""
+    sim = Simulation.from_scene(open_scene(), disturbances=Disturbances(motor_lag=tau))
+    model, data = sim.model, sim.data
+    assert model.na == 4  # one thrust state per rotor
+    accel = model.sensor(uav_name("accelerometer"))
+    adr = int(accel.adr[0])
+    mass = sim.vehicle.mass
+    hover = sim.motors.copy()
+    mujoco.mj_forward(model, data)
+    assert data.sensordata[adr + 2] * mass == pytest.approx(hover.sum(), rel=1e-6)  # steady
+    step = 2.0
+    sim.set_motors(hover + step)
+    dt = sim.timestep
+    worst = 0.0
+    for k in range(1, round(4 * tau / dt) + 1):
+        sim.step(1)
+        mujoco.mj_forward(model, data)  # the sensors at the state after the step
+        t = k * dt
+        law = 4 * (hover[0] + step - step * np.exp(-t / tau))
+        worst = max(worst, abs(data.sensordata[adr + 2] * mass - law) / (4 * step))
+        if k == round(tau / dt):
+            reached = (data.sensordata[adr + 2] * mass - hover.sum()) / (4 * step)
+    assert worst < 0.01
+    assert reached == pytest.approx(1 - np.exp(-1.0), abs=0.01)  # 63 % after one tau
+    # The controller is given the nominal vehicle: the same parameters as without lag.
+    nominal = Simulation.from_scene(open_scene()).vehicle
+    assert np.array_equal(sim.vehicle.thrust_max, nominal.thrust_max)
+    assert sim.vehicle.mass == nominal.mass
+
+
+def test_lagging_motors_start_at_the_hover_thrust_and_hover() -> None:
+    sim = Simulation.from_scene(open_scene(), disturbances=Disturbances(motor_lag=0.05))
+    assert np.array_equal(sim.data.act, sim.motors)
+    start = sim.position
+    sim.step(200)  # one second at the keyframe's commands
+    assert np.linalg.norm(sim.position - start) < 1e-6
+
+
+def test_a_motor_lag_goes_into_the_spec_before_it_is_compiled() -> None:
+    from apfsa_mj.sim.vehicle import with_motor_lag
+    from apfsa_mj.sim.world import build_spec
+
+    spec = with_motor_lag(build_spec(open_scene()), 0.03)
+    motor = spec.actuator(uav_name(constants.UAV_MOTORS[2]))
+    assert motor.dyntype == mujoco.mjtDyn.mjDYN_FILTEREXACT and motor.dynprm[0] == 0.03
+    assert with_motor_lag(build_spec(open_scene()), 0.0).compile().na == 0
+    with pytest.raises(ConfigError, match="motor_lag"):
+        with_motor_lag(build_spec(open_scene()), float("nan"))
