@@ -298,3 +298,15 @@ def test_folders_a_run_must_not_replace_are_refused(
     with pytest.raises(OutputError, match=message), claim_run_folder(out, inputs=inputs):
         pass
     assert sorted(p.name for p in tmp_path.rglob("*")) == before
+
+
+def test_a_folder_with_run_file_names_but_no_metrics_is_not_taken_for_a_run(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "project"
+    out.mkdir()
+    (out / "scene.json").write_text("a scene of mine, not a run's")
+    with pytest.raises(OutputError, match=r"holds files that are not a run's \(scene\.json\)"):
+        check_run_folder(out)
+    (out / "metrics.json").write_text("{}")  # now it is a finished run's folder
+    assert check_run_folder(out) == out

@@ -125,7 +125,7 @@ def write_recording(
         raise OutputError(f"{target}: {refusal}")
     series = dict(series or {})
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id or target.parent.name)
-    stream = rec.binary_stream()
+    stream = rr.binary_stream(recording=rec)
     rec.send_blueprint(_blueprint(list(series)), make_active=False, make_default=True)
     try:
         _log_scene(rec, scene)

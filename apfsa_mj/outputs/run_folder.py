@@ -12,8 +12,8 @@
 
 * **Checked first** (:func:`check_run_folder`): ``--out`` must not be a symbolic link or
   a file, must not hold the run's input (the scene file), and, when it exists, must be
-  empty or an earlier run's folder (only run files in it): a folder of other files is
-  never replaced.
+  empty or an earlier run's folder (its ``metrics.json`` and only run files): a folder
+  of other files is never replaced.
 * **Locked**: a lock file beside it (``.<name>.lock``, :func:`apfsa_mj.io.exclusive_lock`)
   is held while the run goes on, so a second run on the same folder gets one line
   saying so instead of mixing its files with the first's.
@@ -93,8 +93,9 @@ def _foreign_entries(path: Path) -> list[str]:
         return []
     known = set(RUN_FILES)
     foreign = [n for n in names if n not in known and not _LEFTOVER.match(n)]
-    if not foreign and "metrics.json" not in names and "scene.json" not in names:
-        foreign = names  # only leftovers and no run file: not recognisably a run's
+    if not foreign and "metrics.json" not in names:
+        # No metrics.json: not a finished run's folder (a user's own scene.json, say).
+        foreign = [n for n in names if not _LEFTOVER.match(n)] or names
     return foreign
 
 

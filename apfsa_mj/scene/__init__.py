@@ -5,7 +5,9 @@
 * :mod:`~apfsa_mj.scene.motion`: the moving spheres' motion laws;
 * :mod:`~apfsa_mj.scene.parse`: reading, validating and writing scene files;
 * :mod:`~apfsa_mj.scene.validation`: the field checks behind the one-line errors;
-* :mod:`~apfsa_mj.scene.disturbances`: wind, sensor noise and vehicle faults;
+* :mod:`~apfsa_mj.scene.limits`: the size and number limits of a valid scene;
+* :mod:`~apfsa_mj.scene.disturbances`: wind (Gauss-Markov gusts or Dryden turbulence),
+  sensor noise, vehicle faults, motor lag and linear drag;
 * :mod:`~apfsa_mj.scene.vector`: :data:`Vec3`, the package's plain-float point type.
 """
 
