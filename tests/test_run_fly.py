@@ -25,7 +25,7 @@ from apfsa_mj.run.fly import fly
 from apfsa_mj.run.options import OutputOptions, RunHooks
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
-from apfsa_mj.scene import Cylinder, EnergyModel, Scene, validated
+from apfsa_mj.scene import Cylinder, EnergyModel, Scene
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 from apfsa_mj.sim.rendering import VideoConfig
 from apfsa_mj.sim.simulation import Simulation
@@ -167,9 +167,10 @@ def hurricane() -> Scene:
     """A deliberately unstable configuration: a 10 km/s wind. Its drag, sampled at the
     100 Hz control rate, is numerically unstable beyond |v_rel| = m / (0.5 rho CdA dt)
     = 4.3 km/s; the bounds and the energy budget are huge so that nothing else ends the
-    run first."""
+    run first. It breaks the scene format's limits on purpose (apfsa_mj.scene.limits), so
+    it is built in code, not validated: the flight must still end cleanly."""
     big = 1e9
-    return validated(
+    return (
         Scene(
             name="hurricane",
             bounds=((-big, -big, 0.0), (big, big, big)),
@@ -253,3 +254,29 @@ def test_a_nan_in_the_state_ends_the_run_as_diverged_with_finite_files(
         check=False,
     )
     assert verify.returncode == 0, verify.stderr
+
+
+# --- the vehicle with lagging motors flies demo ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("tau", "gains"),
+    [
+        (0.02, {}),
+        # At 50 ms the default attitude gains (k_attitude 220, k_rate 26) let demo's
+        # low passes touch the ground (README, robustness); softer ones fly it clean.
+        (0.05, {"gains.k_attitude": 120.0, "gains.k_rate": 20.0}),
+    ],
+)
+def test_with_lagging_motors_apfsa_flies_demo_to_the_goal_without_contact(
+    tau: float, gains: dict[str, float]
+) -> None:
+    spec = RunSpec.build(
+        get_scene("demo"), "apfsa", flight_overrides=gains,
+        disturbances=Disturbances(motor_lag=tau),
+    )
+    m = fly(spec).metrics
+    assert m["end_reason"] == outcomes.REACHED
+    assert m["contacts"]["total_events"] == 0 and m["no_fly_violations"]["total_events"] == 0
+    assert m["configuration"]["disturbances"]["motor_lag"] == tau
+    assert m["disturbances"]["summary"] == f"motor lag {1000 * tau:g} ms"
