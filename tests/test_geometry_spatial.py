@@ -24,7 +24,7 @@ from apfsa_mj.geometry.primitives import (
 from apfsa_mj.geometry.spatial import FootprintGrid, exact_minimum, sphere_grid, tree_grid
 from apfsa_mj.planners.fields import FieldEvaluator, ModifiedField
 from apfsa_mj.scenarios.forest import ForestConfig, make_forest
-from apfsa_mj.scene import Scene
+from apfsa_mj.scene import Cylinder, Scene
 
 
 @pytest.fixture(scope="module")
@@ -176,3 +176,42 @@ def test_the_compiled_tree_queries_equal_the_numpy_ones(
         for p, u in zip(points, directions, strict=True)
     ]
     assert with_kernels == numpy_only
+
+
+@pytest.mark.parametrize("trees", [1, 7])
+def test_the_compiled_queries_hold_for_queries_beside_and_outside_the_grid(
+    trees: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Queries whose reach overlaps the grid on one side only, or misses it, in every
+    direction (a one-cell grid included): the same answer as numpy, no read outside the
+    grid's arrays (a flight of this project once crashed on such a ray)."""
+    from apfsa_mj.geometry import compiled
+
+    if compiled.kernels() is None:
+        pytest.skip("numba is not installed")
+    cylinders = tuple(
+        Cylinder(center=(20.0 + 3.0 * k, 20.0 + 2.0 * (k % 3)), radius=1.5, height=12.0)
+        for k in range(trees)
+    )
+    scene = Scene(name="beside", bounds=((0.0, 0.0, 0.0), (50.0, 40.0, 20.0)),
+                  uav_radius=0.3, start=(2.0, 2.0, 3.0), goal=(45.0, 35.0, 5.0),
+                  cylinders=cylinders)  # fmt: skip
+    rng = np.random.default_rng(3)
+    points = np.column_stack(
+        [rng.uniform(-10.0, 60.0, 400), rng.uniform(-10.0, 50.0, 400), rng.uniform(0, 20, 400)]
+    )
+    # The ray that crashed: from below-left of a one-cell grid, ending below it in y.
+    points[0] = (12.781787347699783, 10.27439494125797, 3.5479456719974642)
+    directions = rng.normal(size=(400, 3))
+    directions[0] = (0.7928027503497452, 0.6084300177102706, 0.035731115109374746)
+
+    def answers() -> list[tuple[float, float]]:
+        return [
+            (free_distance(scene, p, u, 6.55), static_clearance_within(scene, p, 8.15))
+            for p, u in zip(points, directions, strict=True)
+        ]
+
+    with_kernels = answers()
+    monkeypatch.setenv("APFSA_MJ_JIT", "0")
+    assert compiled.kernels() is None
+    assert with_kernels == answers()

@@ -197,7 +197,10 @@ def test_thousands_of_obstacles_load() -> None:
 
 
 def test_well_formed_trees_take_the_fast_path_to_the_same_scene_and_bad_ones_are_named() -> None:
+    from apfsa_mj.scene.limits import SceneLimits
     from apfsa_mj.scene.parse import _parse_cylinder, _parse_cylinders
+
+    limits = SceneLimits()
 
     rng = np.random.default_rng(0)
     items: list[Any] = [
@@ -205,8 +208,8 @@ def test_well_formed_trees_take_the_fast_path_to_the_same_scene_and_bad_ones_are
         for x, y, r, h in zip(rng.uniform(0, 99, 300), rng.integers(0, 99, 300),
                               rng.uniform(0.2, 2.0, 300), rng.integers(1, 20, 300), strict=True)
     ]
-    fast = _parse_cylinders(items)
-    slow = tuple(_parse_cylinder(c, f"cylinders[{i}]") for i, c in enumerate(items))
+    fast = _parse_cylinders(items, limits)
+    slow = tuple(_parse_cylinder(c, f"cylinders[{i}]", limits) for i, c in enumerate(items))
     assert fast == slow
     assert all(isinstance(v, float) for c in fast for v in (*c.center, c.radius, c.height))
     for bad, message in (
@@ -215,6 +218,10 @@ def test_well_formed_trees_take_the_fast_path_to_the_same_scene_and_bad_ones_are
         ({"center": [1.0], "radius": 1.0, "height": 3.0}, "cylinders[300].center"),
         ({"center": [1.0, 10**400], "radius": 1.0, "height": 3.0}, "must be finite"),
         ([1, 2], "cylinders[300]"),
+        # Within the fast path's number checks, beyond the scene limits:
+        ({"center": [1.0, 2e5], "radius": 1.0, "height": 3.0}, "cylinders[300].center[1]"),
+        ({"center": [1.0, 2.0], "radius": 2e4, "height": 3.0}, "cylinders[300].radius"),
+        ({"center": [1.0, 2.0], "radius": 1.0, "height": 20001}, "cylinders[300].height"),
     ):
         with pytest.raises(SceneError, match=re.escape(message)):
-            _parse_cylinders([*items, bad])
+            _parse_cylinders([*items, bad], limits)

@@ -31,6 +31,7 @@ from apfsa_mj.commands.executor_args import (
     add_executor_arguments,
     executor_from_args,
     executor_note,
+    started_executor,
 )
 from apfsa_mj.config import parse_assignments
 from apfsa_mj.exceptions import ConfigError
@@ -126,7 +127,7 @@ def _config(args: argparse.Namespace) -> BenchConfig:
 
 def _run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
-    executor = executor_from_args(args)
+    executor_config = executor_from_args(args)
     config = _config(args)
     scenes = len(expand_scenarios(config.scenarios))  # refuses a huge range at once
     if scenes > _MANY_SCENES and not args.quiet:
@@ -135,7 +136,11 @@ def _run(args: argparse.Namespace) -> int:
 
     stop = StopSignals()
     progress = None if args.quiet else _BenchProgress(ProgressLine())
-    with locked_folder(out), stop.installed():
+    with (
+        started_executor(executor_config, plan.config.jobs) as executor,
+        locked_folder(out),
+        stop.installed(),
+    ):
         plan = reread(plan)  # the folder's rows as they are, now that it is ours
         try:
             outcome = run_bench(

@@ -14,12 +14,25 @@ argument: one line, exit status 2, before anything is built or written.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 from apfsa_mj.commands.common import non_negative_int
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.experiments.executor import EXECUTORS, ExecutorConfig, require_ray
+from apfsa_mj.experiments.executor import (
+    EXECUTORS,
+    Executor,
+    ExecutorConfig,
+    open_executor,
+    require_ray,
+)
 
-__all__ = ["add_executor_arguments", "executor_from_args", "executor_note"]
+__all__ = [
+    "add_executor_arguments",
+    "executor_from_args",
+    "executor_note",
+    "started_executor",
+]
 
 _DEFAULTS = ExecutorConfig()
 
@@ -79,3 +92,21 @@ def executor_note(kind: str, workers: int, retried: int) -> str:
     plural = "" if workers == 1 else "s"
     again = f", {retried} retried" if retried else ""
     return f"{kind}: {workers} worker{plural}{again}"
+
+
+@contextmanager
+def started_executor(config: ExecutorConfig, jobs: int) -> Iterator[Executor]:
+    """The executor of ``config``, started (or joined) for the block and closed after it.
+
+    A sweep starts it before it creates or locks its output folder, so that a cluster
+    that cannot be joined costs one line and leaves nothing on disk.
+
+    Raises:
+        ConfigError: When the executor cannot start (see
+            :func:`~apfsa_mj.experiments.executor.open_executor`).
+    """
+    executor = open_executor(config, jobs)
+    try:
+        yield executor
+    finally:
+        executor.close()

@@ -29,6 +29,7 @@ from apfsa_mj.commands.executor_args import (
     add_executor_arguments,
     executor_from_args,
     executor_note,
+    started_executor,
 )
 from apfsa_mj.experiments.bench import BenchProgress
 from apfsa_mj.experiments.resume import reread
@@ -148,7 +149,7 @@ def _config(args: argparse.Namespace) -> RobustnessConfig:
 
 def _run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
-    executor = executor_from_args(args)
+    executor_config = executor_from_args(args)
     config = _config(args)
     scenes = len(expand_scenarios(config.scenarios))  # refuses a huge range at once
     if scenes > _MANY_SCENES and not args.quiet:
@@ -156,7 +157,11 @@ def _run(args: argparse.Namespace) -> int:
     plan = prepare_robustness(config, out)  # everything checked; nothing written
     stop = StopSignals()
     progress = None if args.quiet else _SweepProgress(ProgressLine())
-    with locked_folder(out), stop.installed():
+    with (
+        started_executor(executor_config, plan.bench.config.jobs) as executor,
+        locked_folder(out),
+        stop.installed(),
+    ):
         plan = dataclasses.replace(plan, bench=reread(plan.bench))  # the rows as they are now
         try:
             outcome = run_robustness(

@@ -32,6 +32,10 @@ def _build() -> Any:
     def cell_range(  # pragma: no cover - compiled
         lo: float, hi: float, origin: float, cell: float, count: int
     ) -> tuple[int, int]:
+        """Cells ``first..last`` of an axis that ``[lo, hi]`` overlaps; empty if first > last.
+
+        numba does not check indices: callers must not index with an empty range.
+        """
         first = max(0, math.floor((lo - origin) / cell))
         last = min(count - 1, math.floor((hi - origin) / cell))
         return first, last
@@ -48,6 +52,8 @@ def _build() -> Any:
         pad = reach + max_radius
         i0, i1 = cell_range(px - pad, px + pad, x0, cell, nx)
         j0, j1 = cell_range(py - pad, py + pad, y0, cell, ny)
+        if i0 > i1 or j0 > j1:  # no cell of the grid within reach (start[] unguarded)
+            return best
         for i in range(i0, i1 + 1):
             for k in range(start[i * ny + j0], start[i * ny + j1 + 1]):
                 t = order[k]
@@ -74,6 +80,8 @@ def _build() -> Any:
         pad = r_uav + max_radius
         i0, i1 = cell_range(min(ox, ex) - pad, max(ox, ex) + pad, x0, cell, nx)
         j0, j1 = cell_range(min(oy, ey) - pad, max(oy, ey) + pad, y0, cell, ny)
+        if i0 > i1 or j0 > j1:  # the ray passes no cell of the grid (start[] unguarded)
+            return best
         a2 = ux * ux + uy * uy
         for i in range(i0, i1 + 1):
             for k in range(start[i * ny + j0], start[i * ny + j1 + 1]):
