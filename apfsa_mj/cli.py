@@ -1,4 +1,6 @@
-"""The ``apfsa-mj`` command line: ``scene``, ``plan``, ``fly`` and ``bench``.
+"""The ``apfsa-mj`` command line: ``scene``, ``plan``, ``fly``, ``bench``, ``robustness``, ...
+
+Each sub-command is a module of :mod:`apfsa_mj.commands` (``evaluate-policy`` too).
 
 Every user error (bad file, bad argument, bad setting) ends in one line on stderr that
 names the problem and exit status 2, with no traceback and nothing half-written.
@@ -11,11 +13,11 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
-from apfsa_mj.commands import bench, fly, plan, robustness, scene
+from apfsa_mj.commands import bench, evaluate_policy, fly, plan, robustness, scene
 from apfsa_mj.exceptions import ApfsaError, ConfigError
 
 # The sub-commands, in the order of ``--help``; each module defines register(subparsers).
-COMMANDS = (scene, plan, fly, bench, robustness)
+COMMANDS = (scene, plan, fly, bench, robustness, evaluate_policy)
 
 
 class UsageError(ConfigError):

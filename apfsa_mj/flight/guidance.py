@@ -205,6 +205,11 @@ class FieldGuidance:
         self._ref_t = 0.0  # and its time [s]
         self._estimate: tuple[np.ndarray, float] | None = None  # filtered position, time
 
+    @property
+    def holding(self) -> bool:
+        """Whether the guidance holds the goal now (within ``final_approach_m`` of it)."""
+        return self._holding
+
     def filtered_position(self, position: np.ndarray, velocity: np.ndarray, t: float) -> np.ndarray:
         """The alpha filter's position [m] after the measurement ``position`` at ``t``."""
         k = self.config.position_filter_gain

@@ -65,8 +65,14 @@ from apfsa_mj.scene import Scene
 from apfsa_mj.scene.disturbances import DisturbanceGenerator
 from apfsa_mj.sim.simulation import Simulation, StepStatus
 from apfsa_mj.sim.world import WorldConfig
-from controllers import CascadedPD
-from controllers.vehicle import STATE_BODY_RATES, STATE_POSITION, STATE_QUATERNION, STATE_VELOCITY
+from controllers import CascadedPD, Controller
+from controllers.vehicle import (
+    STATE_BODY_RATES,
+    STATE_POSITION,
+    STATE_QUATERNION,
+    STATE_VELOCITY,
+    VehicleParams,
+)
 
 _NO_FLAGS = (0, 0, 0, 0, 0)
 
@@ -123,6 +129,12 @@ class Flight:
             in to share its spatial index).
         render_size: ``(width, height)`` [px] of the largest image that will be rendered
             of this flight; the model's offscreen buffer is made at least this big.
+        guidance: A guidance to fly with instead of the one of ``config.mode`` and
+            ``planner`` (:func:`make_guidance`), e.g. the commands of a policy from
+            outside (:mod:`apfsa_mj.envs`); ``planner`` is then only the flight's label.
+        controller: Builds the controller (:class:`controllers.base.Controller`) from
+            the nominal vehicle of the simulation, instead of the cascaded PD of
+            ``config.gains``; e.g. one that gives the rotors a policy's commands.
 
     Attributes:
         sim: The simulation.
@@ -146,6 +158,8 @@ class Flight:
         overrides: Mapping[str, Any] | None = None,
         planning_scene: Scene | None = None,
         render_size: tuple[int, int] = (WorldConfig.render_width, WorldConfig.render_height),
+        guidance: Guidance | None = None,
+        controller: Callable[[VehicleParams], Controller] | None = None,
     ) -> None:
         cfg = config
         self.scene = scene
@@ -171,16 +185,22 @@ class Flight:
         to_goal = scene.goal_array - start
         yaw = math.atan2(float(to_goal[1]), float(to_goal[0]))
         sim.reset(start.tolist(), yaw=yaw)
-        self.controller = CascadedPD(sim.vehicle, cfg.gains, period_s=1.0 / cfg.control_rate_hz)
+        self.controller: Controller = (
+            controller(sim.vehicle)
+            if controller is not None
+            else CascadedPD(sim.vehicle, cfg.gains, period_s=1.0 / cfg.control_rate_hz)
+        )
         self.recorder = FlightRecorder(nq=sim.model.nq, n_movers=len(scene.moving_spheres))
         self.time_limit = cfg.time_limit(scene)
         self.end_reason: str | None = None
         if cfg.mode == "track" and not plan.success:
             self.end_reason = outcomes.no_plan(plan.reason)
-        view = planning_scene if planning_scene is not None else planning_view(scene, cfg)
-        self.guidance = make_guidance(
-            view, planner, plan, cfg, seed=seed, overrides=overrides, yaw=yaw
-        )
+        if guidance is None:
+            view = planning_scene if planning_scene is not None else planning_view(scene, cfg)
+            guidance = make_guidance(
+                view, planner, plan, cfg, seed=seed, overrides=overrides, yaw=yaw
+            )
+        self.guidance: Guidance = guidance
         self._physics_per_control = cfg.physics_per_control
         self._control_per_guidance = cfg.control_per_guidance
         self._goal = scene.goal_array.tolist()
@@ -201,6 +221,7 @@ class Flight:
         self._sim_start = sim.time
         self._control_fault = ""
         self.state: list[float] = sim.state_flat()
+        self._seen: list[float] | None = None  # a measurement drawn ahead (measurement())
         self.loop_wall_s = 0.0
 
     # ---------------------------------------------------------------- the named steps
@@ -218,8 +239,13 @@ class Flight:
         state = self.state
         t = sim.time
         end_reason = None
-        # What the guidance and the PD see: the true state, or a noisy measurement of it.
-        seen = self.disturbance_generator.measure(state) if self._noisy else state
+        # What the guidance and the PD see: the true state, or a noisy measurement of it
+        # (drawn ahead when measurement() was asked for it).
+        seen = self._seen
+        if seen is None:
+            seen = self.disturbance_generator.measure(state) if self._noisy else state
+        else:
+            self._seen = None
         if self.control_steps % self._control_per_guidance == 0:
             g = self.guidance.update(
                 np.array(seen[STATE_POSITION]), np.array(seen[STATE_VELOCITY]), t
@@ -263,6 +289,23 @@ class Flight:
             sim.qpos(),
         )
         return end_reason
+
+    def measurement(self) -> list[float]:
+        """The state the guidance and the PD will see at the next :meth:`control_tick`.
+
+        The true state, or with sensor noise a measurement of it, drawn once per
+        control step: asking ahead draws the same numbers the tick would have drawn,
+        and the tick then uses them.
+        """
+        if self._seen is None:
+            state = self.state
+            self._seen = self.disturbance_generator.measure(state) if self._noisy else state
+        return self._seen
+
+    @property
+    def reference(self) -> tuple[list[float], list[float], float]:
+        """The reference of the last control step: position [m], velocity [m/s], yaw [rad]."""
+        return self._ref_position, self._ref_velocity, self._ref_yaw
 
     def step(self) -> StepStatus:
         """The physics: ``physics_per_control`` MuJoCo steps; then the new true state."""
@@ -342,28 +385,60 @@ class Flight:
             end_reason = termination(step(), stop_requests)
             if progress is not None and self.control_steps % progress_every == 0:
                 progress(self.progress())
-            state = self.state
-            if end_reason is not None and math.isfinite(sum(state)):
-                # Record the final state so the log ends where the run ended (a non-finite
-                # state of a diverged run is left out: the log ends at the last finite one).
-                sim = self.sim
-                self.recorder.control_step(
-                    sim.time,
-                    state[STATE_POSITION],
-                    state[STATE_VELOCITY],
-                    state[STATE_QUATERNION],
-                    state[STATE_BODY_RATES],
-                    sim.motors,
-                    self._ref_position,
-                    self._ref_velocity,
-                    self._ref_yaw,
-                    self._flags,
-                    sim.mover_positions(),
-                    sim.qpos(),
-                )
+            if end_reason is not None:
+                self._record_final_state()
         self.end_reason = end_reason
         self.loop_wall_s = time.perf_counter() - loop_start
         return end_reason
+
+    def advance(self, control_steps: int) -> str | None:
+        """Fly at most ``control_steps`` control steps, as :meth:`run` does; stepping from outside.
+
+        For a caller that drives the flight a few steps at a time (an environment's
+        ``step``). The wall time adds to :attr:`loop_wall_s`.
+
+        Returns:
+            The end reason when the flight ended (then also :attr:`end_reason`), else None.
+        """
+        start = time.perf_counter()
+        end_reason = self.end_reason
+        for _ in range(control_steps):
+            if end_reason is not None:
+                break
+            end_reason = self.control_tick()
+            if end_reason is not None:
+                break
+            end_reason = self.termination(self.step())
+            if end_reason is not None:
+                self._record_final_state()
+        self.end_reason = end_reason
+        self.loop_wall_s += time.perf_counter() - start
+        return end_reason
+
+    def _record_final_state(self) -> None:
+        """Log the final state, so the log ends where the run ended.
+
+        A non-finite state of a diverged run is left out: the log ends at the last
+        finite one.
+        """
+        state = self.state
+        if not math.isfinite(sum(state)):
+            return
+        sim = self.sim
+        self.recorder.control_step(
+            sim.time,
+            state[STATE_POSITION],
+            state[STATE_VELOCITY],
+            state[STATE_QUATERNION],
+            state[STATE_BODY_RATES],
+            sim.motors,
+            self._ref_position,
+            self._ref_velocity,
+            self._ref_yaw,
+            self._flags,
+            sim.mover_positions(),
+            sim.qpos(),
+        )
 
     def progress(self) -> Progress:
         """Where the flight is now."""

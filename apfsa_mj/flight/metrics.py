@@ -18,7 +18,7 @@ from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.log import FlightLog
 from apfsa_mj.geometry import cylinder_distance, sphere_distance
 from apfsa_mj.outcomes import REACHED
-from apfsa_mj.planners import resolve_params
+from apfsa_mj.planners import PLANNERS, resolve_params
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene
 from apfsa_mj.version import __version__
@@ -88,7 +88,8 @@ def flight_metrics(
         scene: The scene flown.
         log: The flight log.
         plan: The planner's offline result.
-        planner: Planner name.
+        planner: Planner name; a name the registry does not have (a policy flying
+            through :mod:`apfsa_mj.envs`) is reported with ``planner_params`` None.
         seed: Seed of the run.
         config: The flight's settings.
         end_reason: Why the run ended.
@@ -115,7 +116,7 @@ def flight_metrics(
     tree_events = counts.tree_events
     mover_events = counts.mover_events
     collided = bool(counts.collision_events > 0)
-    params = resolve_params(planner, scene, overrides)
+    params = resolve_params(planner, scene, overrides) if planner in PLANNERS else None
     return {
         "reached": end_reason == REACHED,
         "end_reason": end_reason,
@@ -170,7 +171,7 @@ def flight_metrics(
         "planner": planner,
         "configuration": {
             "flight": dataclasses.asdict(config),
-            "planner_params": dataclasses.asdict(params),
+            "planner_params": dataclasses.asdict(params) if params is not None else None,
             "planner_overrides": overrides,
             "disturbances": scene.disturbances.to_dict(),
         },

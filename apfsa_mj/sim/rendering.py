@@ -2,6 +2,8 @@
 
 * :func:`render_still`: one still, the UAV hovering at the scene's start and every mover
   at its position at ``t = 0``;
+* :class:`FrameRenderer`: frames of a running simulation (an environment's ``render``),
+  with the cameras of a :class:`VideoConfig` and the path flown so far;
 * :func:`flight_frames`: the frames of a flight's video, replayed from its log (``qpos``
   and mover positions, sampled at the video's frame rate), with the planned and flown
   paths drawn into the overview camera. Rendering after the flight keeps the control
@@ -34,6 +36,7 @@ __all__ = [
     "CAMERA_LAYOUTS",
     "FLOWN_PATH_RGBA",
     "PLANNED_PATH_RGBA",
+    "FrameRenderer",
     "ReplayLog",
     "VideoConfig",
     "flight_frames",
@@ -286,3 +289,46 @@ def flight_frames(
             yield np.concatenate(tiles, axis=1)
     finally:
         renderer.close()
+
+
+class FrameRenderer:
+    """Frames of a running simulation's data with the cameras of a :class:`VideoConfig`.
+
+    The overview camera also shows the path flown so far (blue) and a marker at the UAV,
+    as in :func:`flight_frames`.
+
+    Args:
+        model: The model (its offscreen buffer at least ``config.width`` x
+            ``config.height``).
+        config: Camera layout and size.
+    """
+
+    def __init__(self, model: mujoco.MjModel, config: VideoConfig | None = None) -> None:
+        self.config = cfg = config or VideoConfig()
+        self._renderer = mujoco.Renderer(model, height=cfg.height, width=cfg.width)
+        self._blue = np.array(FLOWN_PATH_RGBA, dtype=np.float32)
+
+    def render(self, data: mujoco.MjData, flown: np.ndarray | None = None) -> np.ndarray:
+        """One RGB frame of ``data`` now, shape ``config.frame_size + (3,)``, ``uint8``.
+
+        Args:
+            data: The simulation's data (its positions as the last step left them).
+            flown: Positions flown so far [m], shape (M, 3); the last one is the UAV.
+        """
+        cfg = self.config
+        renderer = self._renderer
+        path = _decimate(np.asarray(flown, dtype=float), cfg.max_path_points) if flown is not None \
+            and len(flown) else None
+        tiles = []
+        for camera in cfg.cameras:
+            renderer.update_scene(data, camera=camera)
+            if camera == constants.OVERVIEW_CAMERA and path is not None:
+                if len(path) > 1:
+                    _add_polyline(renderer.scene, path, self._blue, cfg.path_px)
+                _add_marker(renderer.scene, path[-1], self._blue, cfg.marker_radius)
+            tiles.append(renderer.render())
+        return np.concatenate(tiles, axis=1)
+
+    def close(self) -> None:
+        """Free the renderer."""
+        self._renderer.close()

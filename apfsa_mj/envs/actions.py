@@ -1,0 +1,152 @@
+"""The two action modes, as the flight loop's own interfaces (pure numpy).
+
+An action enters the flight where a planner's guidance or the cascaded PD would, so the
+physics, the controller, the disturbances and the end reasons stay those of
+:class:`~apfsa_mj.flight.loop.Flight`:
+
+* ``action="velocity"``: :class:`VelocityCommand` is the flight's
+  :class:`~apfsa_mj.flight.guidance.Guidance`. At each guidance tick it turns the latest
+  action, a reference velocity ``v_r`` [m/s] and a yaw rate ``r`` [rad/s], into the
+  reference ``(p_r, v_r, psi_r)`` the cascaded PD tracks, the way online APF-SA
+  guidance does (:class:`~apfsa_mj.flight.guidance.FieldGuidance`): ``p_r`` is the last
+  tick's reference moved on with its velocity, kept within ``reference_leash_m`` of the
+  measured position (the measured position itself at the first tick, or with a leash of
+  0), and ``psi_r`` turns by ``r T`` per guidance period ``T``. ``v_r`` is limited to
+  the scene's top speed.
+* ``action="motors"``: :class:`MotorCommand` is the flight's
+  :class:`~controllers.base.Controller`: it ignores the reference and gives the four
+  rotor commands of the action, mapped from [-1, 1] onto each motor's
+  ``[ctrl_min, ctrl_max]``; :class:`HoldGuidance` fills in the logged reference.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from apfsa_mj.flight.guidance import GuidanceOutput
+from controllers.cascaded_pd import Reference
+from controllers.vehicle import VehicleParams, VehicleState
+
+__all__ = ["HoldGuidance", "MotorCommand", "VelocityCommand", "normalised_to_ctrl"]
+
+
+class VelocityCommand:
+    """A :class:`~apfsa_mj.flight.guidance.Guidance` that flies the latest velocity action.
+
+    Args:
+        yaw: Initial heading reference [rad].
+        period_s: Guidance period ``T`` [s] (the yaw rate acts over it).
+        leash_m: ``reference_leash_m`` of the flight's guidance settings [m].
+        max_speed: Largest reference speed [m/s] (the scene's ``speed.max``).
+
+    Attributes:
+        escapes: Always 0 (counted by a planner's guidance, not here).
+        yaw: The heading reference of the last tick [rad].
+    """
+
+    def __init__(self, yaw: float, period_s: float, leash_m: float, max_speed: float) -> None:
+        self.escapes = 0
+        self.yaw = yaw
+        self.period_s = period_s
+        self.leash_m = leash_m
+        self.max_speed = max_speed
+        self._velocity = np.zeros(3)
+        self._yaw_rate = 0.0
+        self._ref: np.ndarray | None = None
+        self._ref_v = np.zeros(3)
+        self._ref_t = 0.0
+
+    def command(self, velocity: Sequence[float] | np.ndarray, yaw_rate: float) -> None:
+        """Fly ``velocity`` [m/s] (capped at ``max_speed``) and ``yaw_rate`` [rad/s] from now on."""
+        v = np.array(velocity, dtype=float).reshape(3)
+        speed = float(np.linalg.norm(v))
+        if speed > self.max_speed:
+            v *= self.max_speed / speed
+        self._velocity = v
+        self._yaw_rate = float(yaw_rate)
+
+    def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
+        """The reference at the guidance tick ``t`` [s] of the UAV measured at ``position``."""
+        del velocity  # the reference follows the action, not the measured velocity
+        p = np.asarray(position, dtype=float)
+        if self._ref is None or self.leash_m <= 0.0:
+            ref = p
+        else:
+            ref = self._ref + self._ref_v * max(t - self._ref_t, 0.0)
+            gap = ref - p
+            distance = float(np.linalg.norm(gap))
+            if distance > self.leash_m:
+                ref = p + gap * (self.leash_m / distance)
+        v = self._velocity
+        self.yaw = math.remainder(self.yaw + self._yaw_rate * self.period_s, math.tau)
+        self._ref, self._ref_v, self._ref_t = ref, v, t
+        return GuidanceOutput(position=ref.copy(), velocity=v.copy(), yaw=self.yaw)
+
+
+class HoldGuidance:
+    """A :class:`~apfsa_mj.flight.guidance.Guidance` for the motor actions: a reference to log.
+
+    It reports the measured position, zero velocity and the initial heading; the
+    :class:`MotorCommand` controller ignores it.
+    """
+
+    def __init__(self, yaw: float) -> None:
+        self.escapes = 0
+        self.yaw = yaw
+
+    def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
+        """Hold where the UAV is."""
+        del velocity, t
+        return GuidanceOutput(
+            position=np.array(position, dtype=float), velocity=np.zeros(3), yaw=self.yaw
+        )
+
+
+def normalised_to_ctrl(action: np.ndarray, vehicle: VehicleParams) -> list[float]:
+    """Rotor commands [ctrl units] of ``action`` in [-1, 1]: -1 is ``ctrl_min``, 1 ``ctrl_max``."""
+    a = np.clip(np.asarray(action, dtype=float).reshape(-1), -1.0, 1.0)
+    lo, hi = vehicle.ctrl_min, vehicle.ctrl_max
+    out: list[float] = (lo + 0.5 * (a + 1.0) * (hi - lo)).tolist()
+    return out
+
+
+class MotorCommand:
+    """A :class:`~controllers.base.Controller` that gives the rotors the latest motor action.
+
+    Args:
+        vehicle: The vehicle (its actuator ranges map the normalised action).
+        period_s: Control period [s].
+    """
+
+    def __init__(self, vehicle: VehicleParams, period_s: float) -> None:
+        self.vehicle = vehicle
+        self.period_s = period_s
+        self._ctrl = normalised_to_ctrl(np.full(len(vehicle.ctrl_min), -1.0), vehicle)
+
+    def command(self, action: Sequence[float] | np.ndarray) -> None:
+        """Give the rotors ``action`` (normalised, clipped to [-1, 1]) from now on."""
+        self._ctrl = normalised_to_ctrl(np.asarray(action, dtype=float), self.vehicle)
+
+    def reset(self) -> None:
+        """Nothing to forget but the command: the rotors get their minimum."""
+        self._ctrl = normalised_to_ctrl(np.full(len(self.vehicle.ctrl_min), -1.0), self.vehicle)
+
+    def update(self, state: VehicleState, reference: Reference) -> np.ndarray:
+        """The commanded rotor commands [ctrl units] (state and reference are ignored)."""
+        del state, reference
+        return np.array(self._ctrl)
+
+    def update_flat(
+        self,
+        state: Sequence[float],
+        ref_position: Sequence[float],
+        ref_velocity: Sequence[float],
+        ref_yaw: float,
+        ref_acceleration: Sequence[float] | None = None,
+    ) -> list[float]:
+        """The commanded rotor commands [ctrl units] (the flight loop's call)."""
+        del state, ref_position, ref_velocity, ref_yaw, ref_acceleration
+        return list(self._ctrl)

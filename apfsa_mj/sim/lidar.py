@@ -1,0 +1,205 @@
+"""A simulated lidar: range readings along fixed directions, by MuJoCo's own ray casting.
+
+:class:`Lidar` casts ``N`` rays from the UAV's body origin with ``mujoco.mj_multiRay``
+against the geoms of the compiled world: the trees, the ground and the moving spheres
+(geom group 0; the no-fly spheres, group 1, are measured only on request, since a real
+sensor would not see them) and never the UAV itself. A ray that hits nothing within
+``max_range_m`` reads ``max_range_m``.
+
+The beams are a grid of ``azimuths`` evenly spaced around the vertical axis (the first
+one straight ahead) times ``elevations_deg`` layers, laid out elevation-major:
+reading ``i * azimuths + j`` is layer ``i``, azimuth ``j``. They turn with the UAV's
+heading (``frame="heading"``: a gimballed sensor, level whatever the tilt), with its
+full attitude (``"body"``: a strapped-down one) or not at all (``"world"``: azimuth 0
+is world ``+x``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from apfsa_mj import constants
+from apfsa_mj.config import require
+from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.simulation import Simulation
+from apfsa_mj.sim.world import uav_name
+from controllers.vehicle import STATE_POSITION, STATE_QUATERNION
+
+__all__ = ["LIDAR_FRAMES", "Lidar", "LidarConfig"]
+
+LIDAR_FRAMES = ("heading", "body", "world")
+
+# Geom groups the rays see: 0 holds the trees, the ground and the movers; 1 the no-fly
+# spheres (see apfsa_mj.sim.world); the UAV's own geoms are excluded by body.
+_OBSTACLE_GROUP = 0
+_NO_FLY_GROUP = 1
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """The beams of a :class:`Lidar`.
+
+    Attributes:
+        azimuths: Beams per layer, evenly spaced over 360 degrees, the first straight
+            ahead (>= 1).
+        elevations_deg: Elevation of each layer above the horizontal plane [deg], in
+            (-90, 90).
+        max_range_m: Range of the sensor [m] (> 0): farther hits, and no hit, read this.
+        frame: ``"heading"``, ``"body"`` or ``"world"`` (see the module docstring).
+        see_no_fly: Whether the rays also stop at the no-fly spheres.
+    """
+
+    azimuths: int = 16
+    elevations_deg: tuple[float, ...] = (-20.0, 0.0, 20.0)
+    max_range_m: float = 20.0
+    frame: str = "heading"
+    see_no_fly: bool = False
+
+    def __post_init__(self) -> None:
+        require(
+            isinstance(self.azimuths, int) and self.azimuths >= 1,
+            f"lidar.azimuths: {self.azimuths!r} must be an integer >= 1",
+        )
+        object.__setattr__(self, "elevations_deg", tuple(float(e) for e in self.elevations_deg))
+        require(len(self.elevations_deg) >= 1, "lidar.elevations_deg: give at least one layer")
+        require(
+            all(-90.0 < e < 90.0 for e in self.elevations_deg),
+            f"lidar.elevations_deg: {list(self.elevations_deg)} must be in (-90, 90) deg",
+        )
+        require(
+            math.isfinite(self.max_range_m) and self.max_range_m > 0.0,
+            f"lidar.max_range_m: {self.max_range_m} must be a finite number > 0",
+        )
+        require(
+            self.frame in LIDAR_FRAMES,
+            f"lidar.frame: {self.frame!r} must be one of {', '.join(LIDAR_FRAMES)}",
+        )
+
+    @property
+    def beams(self) -> int:
+        """Number of readings, ``azimuths * len(elevations_deg)``."""
+        return self.azimuths * len(self.elevations_deg)
+
+    def directions(self) -> np.ndarray:
+        """Unit beam directions in the sensor's frame, shape (beams, 3), elevation-major."""
+        az = np.arange(self.azimuths) * (2.0 * math.pi / self.azimuths)
+        rows = []
+        for elevation in np.radians(self.elevations_deg):
+            c, s = math.cos(elevation), math.sin(elevation)
+            rows.append(np.column_stack([c * np.cos(az), c * np.sin(az), np.full_like(az, s)]))
+        return np.concatenate(rows, axis=0)
+
+
+def _yaw(quaternion: Sequence[float]) -> float:
+    """Heading [rad] of the attitude ``(w, x, y, z)``: its body ``x`` axis about world ``z``."""
+    w, x, y, z = quaternion
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class Lidar:
+    """Range readings of the UAV in a :class:`~apfsa_mj.sim.simulation.Simulation`.
+
+    Args:
+        sim: The simulation (its model and data are read live).
+        config: The beams.
+    """
+
+    def __init__(self, sim: Simulation, config: LidarConfig | None = None) -> None:
+        self.config = cfg = config or LidarConfig()
+        self._model = sim.model
+        self._data = sim.data
+        self._sim = sim
+        self._body = int(sim.model.body(uav_name(constants.UAV_BODY)).id)
+        self._local = cfg.directions()
+        groups = np.zeros(6, dtype=np.uint8)
+        groups[_OBSTACLE_GROUP] = 1
+        if cfg.see_no_fly:
+            groups[_NO_FLY_GROUP] = 1
+        self._groups = groups
+        n = cfg.beams
+        self._geom = np.zeros(n, dtype=np.int32)
+        self._dist = np.zeros(n, dtype=np.float64)
+        self._origin = np.zeros(3)
+        self._dirs = np.zeros(3 * n)
+
+    @property
+    def beams(self) -> int:
+        """Number of readings."""
+        return self.config.beams
+
+    def world_directions(self, quaternion: Sequence[float] | None = None) -> np.ndarray:
+        """Beam directions in the world frame for the attitude ``quaternion`` (w, x, y, z).
+
+        None uses the UAV's attitude in the simulation now.
+        """
+        frame = self.config.frame
+        local = self._local
+        if frame == "world":
+            return local.copy()
+        q = list(self._sim.state_flat()[STATE_QUATERNION] if quaternion is None else quaternion)
+        if frame == "heading":
+            yaw = _yaw(q)
+            c, s = math.cos(yaw), math.sin(yaw)
+            x, y = local[:, 0], local[:, 1]
+            return np.column_stack([c * x - s * y, s * x + c * y, local[:, 2]])
+        flat = np.zeros(9)
+        quat = np.asarray(q, dtype=float)
+        mujoco.mju_quat2Mat(flat, quat / np.linalg.norm(quat))
+        out: np.ndarray = local @ flat.reshape(3, 3).T
+        return out
+
+    def read(
+        self,
+        position: Sequence[float] | None = None,
+        quaternion: Sequence[float] | None = None,
+    ) -> np.ndarray:
+        """Range along each beam [m], shape (beams,), in ``[0, max_range_m]``.
+
+        Args:
+            position: Origin of the rays [m]; None: the UAV's body origin now.
+            quaternion: Attitude that turns the beams (``frame`` "heading" or "body");
+                None: the UAV's attitude now.
+
+        The geoms are where the last physics step put them: the static ones exactly, a
+        moving sphere where it was at the start of that step (at most one timestep
+        behind its motion law).
+        """
+        cfg = self.config
+        if position is None or quaternion is None:
+            state = self._sim.state_flat()
+            position = state[STATE_POSITION] if position is None else position
+            quaternion = state[STATE_QUATERNION] if quaternion is None else quaternion
+        self._origin[:] = position
+        self._dirs[:] = self.world_directions(quaternion).reshape(-1)
+        mujoco.mj_multiRay(
+            self._model,
+            self._data,
+            self._origin,
+            self._dirs,
+            self._groups,
+            1,
+            self._body,
+            self._geom,
+            self._dist,
+            None,
+            cfg.beams,
+            cfg.max_range_m,
+        )
+        dist = self._dist
+        out: np.ndarray = np.where(
+            (self._geom < 0) | (dist < 0.0) | (dist > cfg.max_range_m), cfg.max_range_m, dist
+        )
+        return out
+
+    def hit_geoms(self) -> np.ndarray:
+        """MuJoCo geom id each beam of the last :meth:`read` hit (-1: none), shape (beams,)."""
+        return self._geom.copy()
+
+    def geom_names(self) -> list[str]:
+        """Name of the geom each beam of the last :meth:`read` hit (``""``: none)."""
+        model = self._model
+        return [model.geom(int(g)).name if g >= 0 else "" for g in self._geom]
