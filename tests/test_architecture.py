@@ -58,6 +58,12 @@ def test_every_import_contract_is_kept() -> None:
         # controllers stand alone
         ("controllers/_uses_apfsa.py", "import apfsa_mj.scene\n",
          "controllers is not allowed to import apfsa_mj"),
+        # the environment sits above the bench and the run: never the other way round
+        ("apfsa_mj/experiments/_uses_env.py", "import apfsa_mj.envs\n",
+         "apfsa_mj.experiments is not allowed to import apfsa_mj.envs"),
+        # and only apfsa_mj.sim talks to MuJoCo, the lidar included
+        ("apfsa_mj/envs/_mujoco_here.py", "import mujoco\n",
+         "apfsa_mj.envs is not allowed to import mujoco"),
     ],
 )
 def test_a_deliberate_violation_breaks_a_contract(

@@ -274,3 +274,61 @@ def test_guidance_and_controller_see_the_noisy_state_and_the_log_the_true_one(
     assert np.array_equal(ticks, seen[::4, 0:3][: len(ticks)])
     reported = result.metrics["disturbances"]["position_error_rms_m"]
     assert reported == pytest.approx(float(np.sqrt((position_error**2).sum(1).mean())), rel=1e-6)
+
+
+# --- stepping from outside (apfsa_mj.envs) ----------------------------------------------
+
+
+def _noisy_corridor() -> Scene:
+    noise = Disturbances(noise=SensorNoiseConfig(position=0.05, velocity=0.05))
+    return dataclasses.replace(corridor(cylinders=(TREE,)), disturbances=noise)
+
+
+def test_advancing_in_chunks_with_measurements_asked_ahead_is_the_same_flight() -> None:
+    scene = _noisy_corridor()
+    whole = flight(scene, "apfsa", GUIDE)
+    whole.run()
+    chunked = flight(scene, "apfsa", GUIDE)
+    seen = []
+    while chunked.end_reason is None:
+        seen.append(chunked.measurement())
+        assert chunked.measurement() is seen[-1]  # drawn once per control step
+        chunked.advance(3)
+    assert chunked.end_reason == whole.end_reason == outcomes.REACHED
+    a, b = whole.finish(), chunked.finish()
+    np.testing.assert_array_equal(a.log.position, b.log.position)
+    np.testing.assert_array_equal(a.log.ref_position, b.log.ref_position)
+    assert a.metrics["flown_length_m"] == b.metrics["flown_length_m"]
+    assert chunked.advance(5) == outcomes.REACHED  # an ended flight stays ended
+    assert len(chunked.finish().log) == len(b.log)
+    # what was asked ahead is what the guidance saw at that tick
+    assert not np.array_equal(seen[0][0:3], scene.start)
+    np.testing.assert_array_equal(b.log.ref_position[0], seen[0][0:3])
+
+
+def test_an_outside_guidance_and_controller_fly_instead_of_the_planner_s() -> None:
+    from apfsa_mj.flight.guidance import GuidanceOutput
+
+    class Hold:
+        escapes = 0
+
+        def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
+            return GuidanceOutput(np.array([5.0, 10.0, 4.0]), np.zeros(3), 0.0)
+
+    scene = corridor()
+    config = dataclasses.replace(GUIDE, time_limit_s=3.0)
+    f = Flight(scene, "my policy", straight_plan(scene), config, guidance=Hold())
+    assert f.run() == outcomes.TIME_LIMIT
+    result = f.finish()
+    assert result.log.position[-1, 2] == pytest.approx(4.0, abs=0.1)  # climbed to the hold
+    assert result.metrics["planner"] == "my policy"
+    assert result.metrics["configuration"]["planner_params"] is None
+    built = []
+
+    def idle(vehicle: Any) -> CascadedPD:
+        pd = CascadedPD(vehicle, config.gains, period_s=0.01)
+        built.append(pd)
+        return pd
+
+    g = Flight(scene, "apfsa", straight_plan(scene), config, controller=idle)
+    assert g.controller is built[0] and built[0].vehicle is g.sim.vehicle

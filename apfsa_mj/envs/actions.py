@@ -53,37 +53,42 @@ class VelocityCommand:
         self.period_s = period_s
         self.leash_m = leash_m
         self.max_speed = max_speed
-        self._velocity = np.zeros(3)
+        self._velocity = [0.0, 0.0, 0.0]
         self._yaw_rate = 0.0
-        self._ref: np.ndarray | None = None
-        self._ref_v = np.zeros(3)
+        self._ref: list[float] | None = None
+        self._ref_v = [0.0, 0.0, 0.0]
         self._ref_t = 0.0
 
     def command(self, velocity: Sequence[float] | np.ndarray, yaw_rate: float) -> None:
         """Fly ``velocity`` [m/s] (capped at ``max_speed``) and ``yaw_rate`` [rad/s] from now on."""
-        v = np.array(velocity, dtype=float).reshape(3)
-        speed = float(np.linalg.norm(v))
+        vx, vy, vz = (float(v) for v in velocity)
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if speed > self.max_speed:
-            v *= self.max_speed / speed
-        self._velocity = v
+            scale = self.max_speed / speed
+            vx, vy, vz = vx * scale, vy * scale, vz * scale
+        self._velocity = [vx, vy, vz]
         self._yaw_rate = float(yaw_rate)
 
     def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
         """The reference at the guidance tick ``t`` [s] of the UAV measured at ``position``."""
         del velocity  # the reference follows the action, not the measured velocity
-        p = np.asarray(position, dtype=float)
-        if self._ref is None or self.leash_m <= 0.0:
-            ref = p
+        px, py, pz = (float(v) for v in position)
+        last = self._ref
+        if last is None or self.leash_m <= 0.0:
+            ref = [px, py, pz]
         else:
-            ref = self._ref + self._ref_v * max(t - self._ref_t, 0.0)
-            gap = ref - p
-            distance = float(np.linalg.norm(gap))
+            lag = max(t - self._ref_t, 0.0)
+            v0 = self._ref_v
+            ref = [last[0] + v0[0] * lag, last[1] + v0[1] * lag, last[2] + v0[2] * lag]
+            gx, gy, gz = ref[0] - px, ref[1] - py, ref[2] - pz
+            distance = math.sqrt(gx * gx + gy * gy + gz * gz)
             if distance > self.leash_m:
-                ref = p + gap * (self.leash_m / distance)
+                k = self.leash_m / distance
+                ref = [px + gx * k, py + gy * k, pz + gz * k]
         v = self._velocity
         self.yaw = math.remainder(self.yaw + self._yaw_rate * self.period_s, math.tau)
         self._ref, self._ref_v, self._ref_t = ref, v, t
-        return GuidanceOutput(position=ref.copy(), velocity=v.copy(), yaw=self.yaw)
+        return GuidanceOutput(position=np.array(ref), velocity=np.array(v), yaw=self.yaw)
 
 
 class HoldGuidance:

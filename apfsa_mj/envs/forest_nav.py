@@ -67,8 +67,8 @@ from apfsa_mj.envs.observation import (
     action_space,
     flat_observation,
     nearest_obstacles,
+    observation_dict,
     observation_layout,
-    observation_parts,
     observation_space,
 )
 from apfsa_mj.exceptions import ApfsaError, ConfigError
@@ -221,6 +221,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             raise ConfigError("flight.mode: not a setting of the environment (the policy guides)")
         self.run_spec = self._spec(prototype, 0)  # checks every setting now
         self.scene: Scene = self.run_spec.scene
+        self._goal_list = [float(v) for v in self.scene.goal]
         self.record_dir = None if record_dir is None else Path(record_dir)
         self.record_video = bool(record_video)
         if self.record_dir is not None:
@@ -306,18 +307,21 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         """Start an episode (seeded by ``seed``, else by the environment's generator)."""
-        super().reset(seed=seed)
         del options
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ConfigError(f"seed: {seed!r} must be an integer >= 0")
-            episode_seed = int(seed)
+            seed = int(seed)
+        super().reset(seed=seed)
+        if seed is not None:
+            episode_seed = seed
         else:
             episode_seed = int(self.np_random.integers(0, _MAX_SEED))
         self.episode_seed = episode_seed
         scene = self._fixed if self._fixed is not None else self._family_member(episode_seed)
         self.run_spec = spec = self._spec(scene, episode_seed)
         self.scene = scene = spec.scene
+        self._goal_list = [float(v) for v in scene.goal]
         cfg = spec.flight
         if self._renderer is not None:
             self._renderer.close()
@@ -425,10 +429,6 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         super().close()
 
     # ---------------------------------------------------------------- pieces
-    @property
-    def _goal_list(self) -> list[float]:
-        return [float(v) for v in self.scene.goal]
-
     def _observation(self) -> Any:
         flight, lidar = self.flight, self.lidar
         assert flight is not None and lidar is not None
@@ -447,10 +447,10 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             if k
             else None
         )
-        parts = observation_parts(seen, self.scene.goal_array, ranges, obstacles)
+        flat = flat_observation(seen, self._goal_list, ranges, obstacles, self.layout)
         if self.config.observation == "dict":
-            return parts
-        return flat_observation(parts)
+            return observation_dict(flat, self.layout, k)
+        return flat
 
     def _reward_terms(
         self, reason: str | None, progress_m: float, flown_m: float

@@ -46,6 +46,7 @@ __all__ = [
     "action_space",
     "flat_observation",
     "nearest_obstacles",
+    "observation_dict",
     "observation_layout",
     "observation_space",
 ]
@@ -165,25 +166,32 @@ def nearest_obstacles(
     return out
 
 
-def observation_parts(
+def flat_observation(
     seen: list[float],
-    goal: np.ndarray,
+    goal: list[float],
     lidar: np.ndarray,
     obstacles: np.ndarray | None,
-) -> dict[str, np.ndarray]:
-    """The parts of an observation (float32) from the measured flat state ``seen``."""
-    parts = {
-        "position_error": (np.asarray(seen[STATE_POSITION]) - goal).astype(_DTYPE),
-        "velocity": np.asarray(seen[STATE_VELOCITY], dtype=_DTYPE),
-        "attitude": np.clip(np.asarray(seen[STATE_QUATERNION], dtype=_DTYPE), -1.0, 1.0),
-        "body_rates": np.asarray(seen[STATE_BODY_RATES], dtype=_DTYPE),
-        "lidar": np.asarray(lidar, dtype=_DTYPE),
-    }
+    layout: Mapping[str, slice],
+) -> np.ndarray:
+    """The flat observation (float32, the parts in ``layout``) from the measured flat state."""
+    size = max(part.stop for part in layout.values())
+    out = np.empty(size, dtype=_DTYPE)
+    x, y, z = seen[STATE_POSITION]
+    out[layout["position_error"]] = (x - goal[0], y - goal[1], z - goal[2])
+    out[layout["velocity"]] = seen[STATE_VELOCITY]
+    out[layout["attitude"]] = seen[STATE_QUATERNION]
+    out[layout["body_rates"]] = seen[STATE_BODY_RATES]
+    out[layout["lidar"]] = lidar
     if obstacles is not None:
-        parts["obstacles"] = np.asarray(obstacles, dtype=_DTYPE)
+        out[layout["obstacles"]] = obstacles.reshape(-1)
+    return out
+
+
+def observation_dict(
+    flat: np.ndarray, layout: Mapping[str, slice], obstacles: int
+) -> dict[str, np.ndarray]:
+    """The ``Dict`` observation: the parts of the flat one (obstacles as (K, 5))."""
+    parts = {name: flat[part].copy() for name, part in layout.items()}
+    if "obstacles" in parts:
+        parts["obstacles"] = parts["obstacles"].reshape(obstacles, len(OBSTACLE_FIELDS))
     return parts
-
-
-def flat_observation(parts: Mapping[str, np.ndarray]) -> np.ndarray:
-    """The flat observation: the parts concatenated in layout order."""
-    return np.concatenate([np.ravel(v) for v in parts.values()]).astype(_DTYPE, copy=False)

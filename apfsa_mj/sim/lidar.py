@@ -124,7 +124,10 @@ class Lidar:
         self._geom = np.zeros(n, dtype=np.int32)
         self._dist = np.zeros(n, dtype=np.float64)
         self._origin = np.zeros(3)
-        self._dirs = np.zeros(3 * n)
+        self._dirs = self._local.reshape(-1).copy()  # the rays MuJoCo casts, (beams * 3,)
+        self._dirs3 = self._dirs.reshape(n, 3)  # a view
+        self._local_x = self._local[:, 0].copy()
+        self._local_y = self._local[:, 1].copy()
 
     @property
     def beams(self) -> int:
@@ -134,23 +137,29 @@ class Lidar:
     def world_directions(self, quaternion: Sequence[float] | None = None) -> np.ndarray:
         """Beam directions in the world frame for the attitude ``quaternion`` (w, x, y, z).
 
-        None uses the UAV's attitude in the simulation now.
+        None uses the UAV's attitude in the simulation now. Shape (beams, 3), a copy.
         """
+        return self._turned(quaternion).copy()
+
+    def _turned(self, quaternion: Sequence[float] | None) -> np.ndarray:
+        """The beams turned into the world frame, in the ray buffer (beams, 3)."""
         frame = self.config.frame
-        local = self._local
+        dirs = self._dirs3
         if frame == "world":
-            return local.copy()
+            return dirs
         q = list(self._sim.state_flat()[STATE_QUATERNION] if quaternion is None else quaternion)
         if frame == "heading":
             yaw = _yaw(q)
             c, s = math.cos(yaw), math.sin(yaw)
-            x, y = local[:, 0], local[:, 1]
-            return np.column_stack([c * x - s * y, s * x + c * y, local[:, 2]])
+            x, y = self._local_x, self._local_y
+            dirs[:, 0] = c * x - s * y
+            dirs[:, 1] = s * x + c * y
+            return dirs
         flat = np.zeros(9)
         quat = np.asarray(q, dtype=float)
         mujoco.mju_quat2Mat(flat, quat / np.linalg.norm(quat))
-        out: np.ndarray = local @ flat.reshape(3, 3).T
-        return out
+        dirs[:] = self._local @ flat.reshape(3, 3).T
+        return dirs
 
     def read(
         self,
@@ -174,7 +183,7 @@ class Lidar:
             position = state[STATE_POSITION] if position is None else position
             quaternion = state[STATE_QUATERNION] if quaternion is None else quaternion
         self._origin[:] = position
-        self._dirs[:] = self.world_directions(quaternion).reshape(-1)
+        self._turned(quaternion)
         mujoco.mj_multiRay(
             self._model,
             self._data,
@@ -189,10 +198,9 @@ class Lidar:
             cfg.beams,
             cfg.max_range_m,
         )
-        dist = self._dist
-        out: np.ndarray = np.where(
-            (self._geom < 0) | (dist < 0.0) | (dist > cfg.max_range_m), cfg.max_range_m, dist
-        )
+        out = self._dist.copy()
+        out[self._geom < 0] = cfg.max_range_m  # no hit (MuJoCo reads -1)
+        np.minimum(out, cfg.max_range_m, out=out)
         return out
 
     def hit_geoms(self) -> np.ndarray:

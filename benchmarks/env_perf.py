@@ -1,0 +1,143 @@
+"""Steps per second of the Gymnasium environment, against the flight loop of ``fly``.
+
+1. **Environment vs fly.** On each scene: the flight loop of ``apfsa-mj fly`` (physics,
+   PD and online APF-SA guidance; ``Flight.run``), as guidance ticks per second, beside
+   the environment flown by the expert (``GuidancePolicy``: the same guidance, one
+   velocity action per guidance tick, lidar and observations included), as environment
+   steps per second; and the environment alone with a constant action. The target is an
+   environment with the expert at 0.8x or more of the fly loop.
+2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
+   as environment steps per second summed over the environments (constant actions,
+   episodes reset automatically). The target is 1.6x or more for ``AsyncVectorEnv`` of
+   2 on a 2-core machine.
+
+Each measurement is repeated ``--rounds`` times, the variants interleaved, and the
+median is reported, so a load that changes during the run touches every variant alike.
+Speeds are ratios measured in one run; the absolute figures depend on the machine.
+
+Usage::
+
+    python benchmarks/env_perf.py [--scenes forest:0,demo] [--rounds 3] [--steps 1500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from collections.abc import Callable
+
+import gymnasium
+import numpy as np
+
+import apfsa_mj.envs
+from apfsa_mj.envs import ForestNavEnv, GuidancePolicy
+from apfsa_mj.flight.loop import Flight
+from apfsa_mj.flight.view import planning_view
+from apfsa_mj.planners import make_planner
+from apfsa_mj.run.spec import RunSpec
+from apfsa_mj.scenarios import get_scene
+
+CRUISE = np.array([2.0, 0.0, 0.0, 0.0])  # 2 m/s along +x, no turn
+
+
+def fly_ticks_per_s(name: str) -> float:
+    """Guidance ticks per second of fly's flight loop (``Flight.run``, no files)."""
+    spec = RunSpec.build(get_scene(name), "apfsa", seed=0)
+    view = planning_view(spec.scene, spec.flight)
+    plan = make_planner("apfsa", view).plan(0)
+    flight = Flight(spec.scene, "apfsa", plan, spec.flight, seed=0, planning_scene=view)
+    flight.run()
+    return flight.control_steps / spec.flight.control_per_guidance / flight.loop_wall_s
+
+
+def expert_steps_per_s(name: str) -> float:
+    """Environment steps per second with the expert choosing every action."""
+    env = ForestNavEnv(name)
+    obs, info = env.reset(seed=0)
+    policy = GuidancePolicy(env)
+    start = time.perf_counter()
+    steps = 0
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy(obs, info))
+        steps += 1
+        if terminated or truncated:
+            break
+    return steps / (time.perf_counter() - start)
+
+
+def constant_steps_per_s(name: str, steps: int) -> float:
+    """Environment steps per second with a constant action (resets not timed)."""
+    env = ForestNavEnv(name)
+    env.reset(seed=0)
+    elapsed = 0.0
+    for _ in range(steps):
+        t = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(CRUISE)
+        elapsed += time.perf_counter() - t
+        if terminated or truncated:
+            env.reset(seed=0)
+    return steps / elapsed
+
+
+def vector_steps_per_s(make: Callable[[], gymnasium.vector.VectorEnv], steps: int) -> float:
+    """Environment steps per second summed over a vector env (autoreset, constant action)."""
+    envs = make()
+    try:
+        envs.reset(seed=0)
+        actions = np.tile(CRUISE, (envs.num_envs, 1)).astype(np.float32)
+        envs.step(actions)  # the first step starts the workers' loops
+        start = time.perf_counter()
+        for _ in range(steps):
+            envs.step(actions)
+        return steps * envs.num_envs / (time.perf_counter() - start)
+    finally:
+        envs.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", default="forest:0,demo")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=1500,
+                        help="environment steps of the constant-action and vector runs")
+    args = parser.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
+    print("1. environment vs the fly loop (steps or guidance ticks per second, "
+          f"median of {args.rounds})")
+    print(f"{'scene':<10} {'fly loop':>9} {'env+expert':>11} {'ratio':>6} {'env const':>10}")
+    for name in args.scenes.split(","):
+        fly_s, expert_s, const_s = [], [], []
+        for _ in range(args.rounds):
+            fly_s.append(fly_ticks_per_s(name))
+            expert_s.append(expert_steps_per_s(name))
+            const_s.append(constant_steps_per_s(name, args.steps))
+        f, e, c = (statistics.median(v) for v in (fly_s, expert_s, const_s))
+        print(f"{name:<10} {f:9.0f} {e:11.0f} {e / f:6.2f} {c:10.0f}")
+
+    scene = args.scenes.split(",")[0]
+
+    def make_env() -> gymnasium.Env:
+        return gymnasium.make(apfsa_mj.envs.ENV_ID, scene=scene)
+
+    variants: dict[str, Callable[[], gymnasium.vector.VectorEnv]] = {
+        "one env (SyncVectorEnv of 1)": lambda: gymnasium.vector.SyncVectorEnv([make_env]),
+        "SyncVectorEnv of 2": lambda: gymnasium.vector.SyncVectorEnv([make_env] * 2),
+        "AsyncVectorEnv of 2": lambda: gymnasium.vector.AsyncVectorEnv([make_env] * 2),
+    }
+    rates: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(args.rounds):
+        for label, make in variants.items():
+            rates[label].append(vector_steps_per_s(make, args.steps))
+    print(f"\n2. vectorised, {scene}, constant action, {args.steps} steps "
+          f"(environment steps per second, median of {args.rounds})")
+    one = statistics.median(rates["one env (SyncVectorEnv of 1)"])
+    for label, values in rates.items():
+        rate = statistics.median(values)
+        print(f"{label:<30} {rate:8.0f}  {rate / one:5.2f}x")
+
+
+if __name__ == "__main__":
+    main()

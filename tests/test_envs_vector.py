@@ -1,0 +1,52 @@
+"""The environment under Gymnasium's vector environments (``SyncVectorEnv``, ``AsyncVectorEnv``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+import apfsa_mj.envs
+from tests.flight import corridor
+
+
+def make() -> gymnasium.Env[Any, Any]:
+    return gymnasium.make(apfsa_mj.envs.ENV_ID, scene=corridor(), flight={"time_limit_s": 2.0})
+
+
+def rollout(envs: gymnasium.vector.VectorEnv, steps: int) -> tuple[list[np.ndarray], list[Any]]:
+    """Observations and final infos of ``steps`` steps from ``reset(seed=[0, 1])``."""
+    obs, _ = envs.reset(seed=[0, 1])
+    seen = [obs.copy()]
+    ends: list[Any] = []
+    actions = np.array([[2.0, 0.0, 0.0, 0.0], [1.0, 0.5, 0.0, 0.2]], dtype=np.float32)
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = envs.step(actions)
+        seen.append(obs.copy())
+        if np.any(terminated | truncated):
+            ends.append((terminated.tolist(), truncated.tolist(), info["end_reason"].tolist(),
+                         info["flown_length_m"].tolist()))
+    return seen, ends
+
+
+def test_sync_and_async_vector_envs_give_the_same_episodes() -> None:
+    sync = gymnasium.vector.SyncVectorEnv([make, make])
+    asynchronous = gymnasium.vector.AsyncVectorEnv([make, make])
+    try:
+        assert sync.single_observation_space == asynchronous.single_observation_space
+        a_obs, a_ends = rollout(sync, 60)
+        b_obs, b_ends = rollout(asynchronous, 60)
+    finally:
+        sync.close()
+        asynchronous.close()
+    assert a_obs[0].shape == (2, 61)
+    for a, b in zip(a_obs, b_obs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a_obs[10][0], a_obs[10][1])  # two different episodes
+    # Both episodes end at the 2 s time limit (50 steps), with their metrics in the info.
+    assert a_ends == b_ends and len(a_ends) == 1
+    terminated, truncated, reasons, flown = a_ends[0]
+    assert truncated == [True, True] and terminated == [False, False]
+    assert reasons == ["time limit", "time limit"]
+    assert flown[0] > flown[1] > 0.0

@@ -1,0 +1,109 @@
+"""The simulated lidar (``apfsa_mj.sim.lidar``): MuJoCo's ray casting against exact geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.geometry import cylinder_distance, sphere_distance
+from apfsa_mj.scene import Cylinder, Sphere
+from apfsa_mj.sim.lidar import Lidar, LidarConfig
+from apfsa_mj.sim.simulation import Simulation
+from tests.flight import open_scene
+
+TREE = Cylinder(center=(10.0, 0.0), radius=1.5, height=12.0)
+LEVEL = LidarConfig(azimuths=8, elevations_deg=(0.0,), max_range_m=30.0)
+
+
+def test_beam_layout_is_elevation_major_with_the_first_straight_ahead() -> None:
+    cfg = LidarConfig(azimuths=4, elevations_deg=(-30.0, 0.0), max_range_m=10.0)
+    dirs = cfg.directions()
+    assert dirs.shape == (8, 3) == (cfg.beams, 3)
+    np.testing.assert_allclose(np.linalg.norm(dirs, axis=1), 1.0)
+    np.testing.assert_allclose(dirs[4], [1.0, 0.0, 0.0], atol=1e-12)  # layer 1, azimuth 0
+    np.testing.assert_allclose(dirs[5], [0.0, 1.0, 0.0], atol=1e-12)  # quarter turn left
+    assert dirs[0, 2] == pytest.approx(-0.5)  # 30 degrees down
+
+
+@pytest.mark.parametrize("x", [0.0, 3.0, 6.5])
+def test_range_to_a_tree_agrees_with_the_exact_geometry(x: float) -> None:
+    sim = Simulation.from_scene(open_scene(start=(x, 0.0, 5.0), cylinders=[TREE]))
+    lidar = Lidar(sim, LEVEL)
+    ranges = lidar.read()
+    exact = float(cylinder_distance(
+        np.array([[x, 0.0, 5.0]]), np.array([TREE.center]), np.array([TREE.radius]),
+        np.array([TREE.height]),
+    )[0, 0])
+    assert ranges[0] == pytest.approx(exact, abs=1e-6)
+    assert lidar.geom_names()[0] == "tree_0"
+    assert ranges[4] == 30.0  # straight back: nothing within range
+    assert lidar.hit_geoms()[4] == -1
+
+
+def test_downward_beam_sees_the_ground_and_range_caps_far_hits() -> None:
+    sim = Simulation.from_scene(open_scene(start=(0.0, 0.0, 5.0)))
+    down = LidarConfig(azimuths=1, elevations_deg=(-30.0,), max_range_m=30.0)
+    assert Lidar(sim, down).read()[0] == pytest.approx(5.0 / math.sin(math.radians(30.0)), abs=1e-6)
+    short = LidarConfig(azimuths=1, elevations_deg=(-30.0,), max_range_m=4.0)
+    assert Lidar(sim, short).read()[0] == 4.0
+
+
+def test_the_uav_does_not_see_itself() -> None:
+    sim = Simulation.from_scene(open_scene(start=(0.0, 0.0, 5.0)))
+    ranges = Lidar(sim, LidarConfig(azimuths=16, elevations_deg=(0.0, 45.0))).read()
+    assert np.all(ranges == 20.0)
+
+
+def test_heading_frame_turns_with_yaw_and_world_frame_does_not() -> None:
+    scene = open_scene(start=(0.0, 0.0, 5.0), cylinders=[TREE])
+    sim = Simulation.from_scene(scene)
+    sim.reset(scene.start, yaw=math.pi / 2)  # facing +y: the tree is on the right
+    heading = Lidar(sim, LEVEL).read()
+    world = Lidar(sim, LidarConfig(azimuths=8, elevations_deg=(0.0,), max_range_m=30.0,
+                                   frame="world")).read()
+    exact = 10.0 - TREE.radius
+    assert world[0] == pytest.approx(exact, abs=1e-6)
+    assert heading[6] == pytest.approx(exact, abs=1e-6)  # three quarters left = right
+    assert heading[0] == 30.0
+
+
+def test_body_frame_tilts_with_the_attitude() -> None:
+    scene = open_scene(start=(0.0, 0.0, 5.0))
+    sim = Simulation.from_scene(scene)
+    lidar = Lidar(sim, LidarConfig(azimuths=1, elevations_deg=(0.0,), frame="body"))
+    pitch = math.radians(30.0)  # nose down: body x points 30 degrees below the horizon
+    q = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
+    assert lidar.read(scene.start, q)[0] == pytest.approx(5.0 / math.sin(pitch), abs=1e-6)
+    heading = Lidar(sim, LidarConfig(azimuths=1, elevations_deg=(0.0,)))
+    assert heading.read(scene.start, q)[0] == 20.0  # gimballed: stays level
+
+
+def test_no_fly_spheres_are_seen_only_on_request() -> None:
+    sphere = Sphere(center=(8.0, 0.0, 5.0), radius=2.0)
+    scene = open_scene(start=(0.0, 0.0, 5.0), spheres=[sphere])
+    sim = Simulation.from_scene(scene)
+    assert Lidar(sim, LEVEL).read()[0] == 30.0
+    seen = Lidar(sim, LidarConfig(azimuths=8, elevations_deg=(0.0,), max_range_m=30.0,
+                                  see_no_fly=True)).read()[0]
+    exact = float(sphere_distance(
+        np.array([scene.start]), np.array([sphere.center]), np.array([sphere.radius])
+    )[0, 0])
+    assert seen == pytest.approx(exact, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"azimuths": 0}, "azimuths"),
+        ({"elevations_deg": ()}, "at least one layer"),
+        ({"elevations_deg": (90.0,)}, "elevations_deg"),
+        ({"max_range_m": 0.0}, "max_range_m"),
+        ({"frame": "camera"}, "frame"),
+    ],
+)
+def test_bad_settings_are_rejected(changes: dict[str, object], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        LidarConfig(**changes)  # type: ignore[arg-type]
