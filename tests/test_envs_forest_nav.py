@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import warnings
@@ -166,7 +167,7 @@ def test_flying_into_a_tree_ends_in_a_collision_with_the_lidar_closing_in() -> N
     errors = []
     assert env.lidar is not None and env.flight is not None
     while True:
-        obs, reward, terminated, truncated, info = env.step(np.array([2.0, 0.0, 0.0, 0.0]))
+        obs, _reward, terminated, truncated, info = env.step(np.array([2.0, 0.0, 0.0, 0.0]))
         if terminated or truncated:
             break
         reading = float(obs[env.layout["lidar"]][0])
@@ -181,7 +182,7 @@ def test_flying_into_a_tree_ends_in_a_collision_with_the_lidar_closing_in() -> N
     assert info["collided"] and not info["reached"]
     assert info["reward_terms"]["collision"] == -100.0
     assert len(ahead) > 50
-    assert all(b < a for a, b in zip(ahead, ahead[1:], strict=False))  # strictly closing in
+    assert all(b < a for a, b in itertools.pairwise(ahead))  # strictly closing in
     assert ahead[-1] < 0.5
     assert max(errors) < 0.01  # MuJoCo's ray and the exact geometry agree to 1 cm
 
@@ -205,12 +206,12 @@ def test_reward_terms_add_up_and_progress_is_the_distance_gained() -> None:
 
 def test_reaching_the_goal_terminates_with_the_metrics_of_fly() -> None:
     env = ForestNavEnv(corridor())
-    obs, info = env.reset(seed=0)
+    _, info = env.reset(seed=0)
     goal = np.array(env.scene.goal)
     while True:
         to_goal = goal - info["position"]
         v = to_goal * min(3.0 / np.linalg.norm(to_goal), 1.0)
-        obs, reward, terminated, truncated, info = env.step(np.array([*v, 0.0]))
+        _obs, _reward, terminated, truncated, info = env.step(np.array([*v, 0.0]))
         if terminated or truncated:
             break
     assert terminated and info["end_reason"] == outcomes.REACHED
@@ -262,7 +263,7 @@ def test_motor_actions_reach_the_rotors() -> None:
     env.reset(seed=0)
     infos = fly_to_end(env, np.full(4, -1.0))  # motors off: it falls onto the ground
     heights = [i["position"][2] for i in infos]
-    assert all(b < a for a, b in zip(heights, heights[1:], strict=False))
+    assert all(b < a for a, b in itertools.pairwise(heights))
     assert heights[-1] < 0.1 and infos[-1]["terminated"]
     # At 7 m/s the centre can pass z = 0 within the physics step in which the box
     # reaches the ground, before the contact sensor (read at a step's start) sees it.

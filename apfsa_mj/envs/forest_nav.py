@@ -313,10 +313,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
                 raise ConfigError(f"seed: {seed!r} must be an integer >= 0")
             seed = int(seed)
         super().reset(seed=seed)
-        if seed is not None:
-            episode_seed = seed
-        else:
-            episode_seed = int(self.np_random.integers(0, _MAX_SEED))
+        episode_seed = seed if seed is not None else int(self.np_random.integers(0, _MAX_SEED))
         self.episode_seed = episode_seed
         scene = self._fixed if self._fixed is not None else self._family_member(episode_seed)
         self.run_spec = spec = self._spec(scene, episode_seed)
