@@ -11,9 +11,12 @@
    episodes reset automatically). The target is 1.6x or more for ``AsyncVectorEnv`` of
    2 on a 2-core machine.
 
-Each measurement is repeated ``--rounds`` times, the variants interleaved, and the
-median is reported, so a load that changes during the run touches every variant alike.
-Speeds are ratios measured in one run; the absolute figures depend on the machine.
+Part 1 counts CPU time of the process (``time.process_time``), which other programs on
+a shared machine disturb far less than the wall clock; part 2 needs the wall clock
+(its point is running in parallel). Each measurement is repeated ``--rounds`` times,
+the variants interleaved, and the median is reported, so a load that changes during
+the run touches every variant alike. Speeds are ratios measured in one run; the
+absolute figures depend on the machine and its load (printed first).
 
 Usage::
 
@@ -43,39 +46,41 @@ CRUISE = np.array([2.0, 0.0, 0.0, 0.0])  # 2 m/s along +x, no turn
 
 
 def fly_ticks_per_s(name: str) -> float:
-    """Guidance ticks per second of fly's flight loop (``Flight.run``, no files)."""
+    """Guidance ticks per CPU second of fly's flight loop (``Flight.run``, no files)."""
     spec = RunSpec.build(get_scene(name), "apfsa", seed=0)
     view = planning_view(spec.scene, spec.flight)
     plan = make_planner("apfsa", view).plan(0)
     flight = Flight(spec.scene, "apfsa", plan, spec.flight, seed=0, planning_scene=view)
+    start = time.process_time()
     flight.run()
-    return flight.control_steps / spec.flight.control_per_guidance / flight.loop_wall_s
+    cpu = time.process_time() - start
+    return flight.control_steps / spec.flight.control_per_guidance / cpu
 
 
 def expert_steps_per_s(name: str) -> float:
-    """Environment steps per second with the expert choosing every action."""
+    """Environment steps per CPU second with the expert choosing every action."""
     env = ForestNavEnv(name)
     obs, info = env.reset(seed=0)
     policy = GuidancePolicy(env)
-    start = time.perf_counter()
+    start = time.process_time()
     steps = 0
     while True:
         obs, _, terminated, truncated, info = env.step(policy(obs, info))
         steps += 1
         if terminated or truncated:
             break
-    return steps / (time.perf_counter() - start)
+    return steps / (time.process_time() - start)
 
 
 def constant_steps_per_s(name: str, steps: int) -> float:
-    """Environment steps per second with a constant action (resets not timed)."""
+    """Environment steps per CPU second with a constant action (resets not timed)."""
     env = ForestNavEnv(name)
     env.reset(seed=0)
     elapsed = 0.0
     for _ in range(steps):
-        t = time.perf_counter()
+        t = time.process_time()
         _, _, terminated, truncated, _ = env.step(CRUISE)
-        elapsed += time.perf_counter() - t
+        elapsed += time.process_time() - t
         if terminated or truncated:
             env.reset(seed=0)
     return steps / elapsed
@@ -105,7 +110,7 @@ def main() -> None:
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
-    print("1. environment vs the fly loop (steps or guidance ticks per second, "
+    print("1. environment vs the fly loop (steps or guidance ticks per CPU second, "
           f"median of {args.rounds})")
     print(f"{'scene':<10} {'fly loop':>9} {'env+expert':>11} {'ratio':>6} {'env const':>10}")
     for name in args.scenes.split(","):

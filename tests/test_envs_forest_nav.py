@@ -122,6 +122,14 @@ def test_reset_without_a_seed_follows_the_environment_generator() -> None:
     assert env.scene.name == f"forest:{drawn[-1]}"
 
 
+def test_settings_as_mappings_reach_the_sensor_and_the_reward() -> None:
+    env = ForestNavEnv(corridor(), lidar={"azimuths": 6, "elevations_deg": [0.0, 30.0]},
+                       config={"reward.goal": 5.0, "observe.nearest_obstacles": 2})
+    assert env.config.observe.lidar.beams == 12 and env.config.reward.goal == 5.0
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (13 + 12 + 10,) == env.observation_space.shape
+
+
 def test_disturbance_mapping_changes_only_the_parts_it_names() -> None:
     base = corridor(disturbances=apfsa_mj.scene.disturbances_from_dict(
         {"noise": {"position": 0.1}, "payload": 0.2}))

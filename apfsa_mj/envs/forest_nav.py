@@ -103,7 +103,15 @@ def _merged(base: Any, value: Any, where: str) -> Any:
     if isinstance(value, type(base)):
         return value
     if isinstance(value, Mapping):
-        return apply_overrides(base, dict(value), where)
+        # Tuple settings (the lidar's elevations) are given whole; the rest by name or
+        # dotted path, coerced as --set values are.
+        whole = {
+            k: tuple(v) for k, v in value.items()
+            if isinstance(getattr(base, k, None), tuple) and isinstance(v, (list, tuple))
+        }
+        rest = {k: v for k, v in value.items() if k not in whole}
+        merged = dataclasses.replace(base, **whole) if whole else base
+        return apply_overrides(merged, rest, where) if rest else merged
     raise ConfigError(
         f"{where}: expected a {type(base).__name__} or a mapping of its settings, "
         f"got {type(value).__name__}"
@@ -220,6 +228,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         if "mode" in self._flight_overrides:
             raise ConfigError("flight.mode: not a setting of the environment (the policy guides)")
         self.run_spec = self._spec(prototype, 0)  # checks every setting now
+        self._ticks = self._ticks_of(self.run_spec)
         self.scene: Scene = self.run_spec.scene
         self._goal_list = [float(v) for v in self.scene.goal]
         self.record_dir = None if record_dir is None else Path(record_dir)
@@ -294,7 +303,10 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
     @property
     def ticks_per_step(self) -> int:
         """Control steps per environment step (a guidance period for velocity actions)."""
-        flight = self.run_spec.flight
+        return self._ticks
+
+    def _ticks_of(self, spec: RunSpec) -> int:
+        flight = spec.flight
         return flight.control_per_guidance if self.config.action == "velocity" else 1
 
     @property
@@ -317,6 +329,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         self.episode_seed = episode_seed
         scene = self._fixed if self._fixed is not None else self._family_member(episode_seed)
         self.run_spec = spec = self._spec(scene, episode_seed)
+        self._ticks = self._ticks_of(spec)
         self.scene = scene = spec.scene
         self._goal_list = [float(v) for v in scene.goal]
         cfg = spec.flight
@@ -383,7 +396,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         elif command is not None:
             command.command(a)
         with captured_warnings() as warnings:
-            reason = flight.advance(self.ticks_per_step)
+            reason = flight.advance(self._ticks)
         self._warnings += warnings
         self._steps += 1
         state = flight.state

@@ -5,7 +5,8 @@ quadrotor's parameters from it and builds the vehicle faults into a copy; ``simu
 steps it with the quadrotor's motors and the movers; ``monitor`` turns its contact and
 distance sensors into collision flags and counts; ``divergence`` notices when the
 physics comes apart and captures MuJoCo's warnings; ``rendering`` draws offscreen images
-with ``mujoco.Renderer``.
+with ``mujoco.Renderer``; ``lidar`` casts range readings with ``mujoco.mj_multiRay`` (the
+environment's simulated lidar, :mod:`apfsa_mj.envs`).
 """
 
 from __future__ import annotations

@@ -120,7 +120,8 @@ class Lidar:
         if cfg.see_no_fly:
             groups[_NO_FLY_GROUP] = 1
         self._groups = groups
-        n = cfg.beams
+        self._n = n = cfg.beams
+        self._range = cfg.max_range_m
         self._geom = np.zeros(n, dtype=np.int32)
         self._dist = np.zeros(n, dtype=np.float64)
         self._origin = np.zeros(3)
@@ -132,7 +133,7 @@ class Lidar:
     @property
     def beams(self) -> int:
         """Number of readings."""
-        return self.config.beams
+        return self._n
 
     def world_directions(self, quaternion: Sequence[float] | None = None) -> np.ndarray:
         """Beam directions in the world frame for the attitude ``quaternion`` (w, x, y, z).
@@ -177,7 +178,6 @@ class Lidar:
         moving sphere where it was at the start of that step (at most one timestep
         behind its motion law).
         """
-        cfg = self.config
         if position is None or quaternion is None:
             state = self._sim.state_flat()
             position = state[STATE_POSITION] if position is None else position
@@ -195,12 +195,12 @@ class Lidar:
             self._geom,
             self._dist,
             None,
-            cfg.beams,
-            cfg.max_range_m,
+            self._n,
+            self._range,
         )
         out = self._dist.copy()
-        out[self._geom < 0] = cfg.max_range_m  # no hit (MuJoCo reads -1)
-        np.minimum(out, cfg.max_range_m, out=out)
+        out[self._geom < 0] = self._range  # no hit (MuJoCo reads -1)
+        np.minimum(out, self._range, out=out)
         return out
 
     def hit_geoms(self) -> np.ndarray:
