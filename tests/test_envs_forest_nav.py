@@ -257,6 +257,8 @@ def test_leaving_the_bounds_terminates() -> None:
 def test_motor_actions_reach_the_rotors() -> None:
     env = ForestNavEnv(corridor(), action="motors", flight={"time_limit_s": 1.0})
     assert env.ticks_per_step == 1  # one step per control period
+    assert env.metadata["render_fps"] == 100
+    assert ForestNavEnv(corridor()).metadata["render_fps"] == 25
     env.reset(seed=0)
     assert env.flight is not None
     vehicle = env.flight.sim.vehicle

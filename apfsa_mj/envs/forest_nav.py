@@ -229,6 +229,8 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             raise ConfigError("flight.mode: not a setting of the environment (the policy guides)")
         self.run_spec = self._spec(prototype, 0)  # checks every setting now
         self._ticks = self._ticks_of(self.run_spec)
+        # Frames come one per step: a video of them plays in real time at this rate.
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.step_period_s)}
         self.scene: Scene = self.run_spec.scene
         self._goal_list = [float(v) for v in self.scene.goal]
         self.record_dir = None if record_dir is None else Path(record_dir)
