@@ -61,6 +61,14 @@ NO_FLY_DISTANCE_PREFIX = "distance_nofly_"
 # or no-fly sphere is near the UAV now. ---
 TREE_SLOT_PREFIX = "tree_slot_"
 NO_FLY_SLOT_PREFIX = "nofly_slot_"
+# Geom groups: obstacles of the full world are in group 0 (trees) and 1 (no-fly zones);
+# the culled world's slots are hidden from MuJoCo's renderer (groups 3-5 are off by
+# default; the video draws what the slots stand for) in groups of their own, so that a
+# ray cast can still tell trees from no-fly zones. The UAV's collision geoms are group 3.
+TREE_GROUP = 0
+NO_FLY_GROUP = 1
+TREE_SLOT_GROUP = 4
+NO_FLY_SLOT_GROUP = 5
 TREE_SLOT_CONTACT_PREFIX = "contact_tree_slot_"
 NO_FLY_SLOT_DISTANCE_PREFIX = "distance_nofly_slot_"
 

@@ -277,6 +277,33 @@ def _remove_empty(folders: list[Path]) -> None:
             break
 
 
+def prepare_output_folder(out: Path, option: str = "--out") -> None:
+    """Create the folder ``out`` (and missing parents) and prove it writable.
+
+    For a folder that collects runs (an environment's ``record_dir``, the episodes of
+    ``evaluate-policy``), called before the first one, so that an unwritable folder
+    costs nothing; a single run's folder is claimed instead (:func:`claim_run_folder`).
+
+    Raises:
+        OutputError: When it cannot be created or written (the message names
+            ``option``); whatever this call created is removed again.
+    """
+    created: list[Path] = []
+    probe = Path(os.path.abspath(out))
+    while not probe.exists() and probe.parent != probe:
+        created.append(probe)
+        probe = probe.parent
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=".write-test.", dir=out)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as err:
+        _remove_empty(created)
+        raise OutputError(f"{option} {out}: cannot write there ({os_reason(err)})",
+                          err.errno) from None  # fmt: skip
+
+
 def write_json(path: Path, data: Any) -> None:
     """Write ``data`` as indented JSON (atomically)."""
     atomic_write_text(path, json.dumps(data, indent=2, default=_json_default) + "\n")

@@ -2,6 +2,8 @@
 
 * :func:`render_still`: one still, the UAV hovering at the scene's start and every mover
   at its position at ``t = 0``;
+* :class:`FrameRenderer`: frames of a running simulation (an environment's ``render``),
+  with the cameras of a :class:`VideoConfig` and the path flown so far;
 * :func:`flight_frames`: the frames of a flight's video, replayed from its log (``qpos``
   and mover positions, sampled at the video's frame rate), with the planned and flown
   paths drawn into the overview camera. Rendering after the flight keeps the control
@@ -44,6 +46,7 @@ __all__ = [
     "CAMERA_LAYOUTS",
     "FLOWN_PATH_RGBA",
     "PLANNED_PATH_RGBA",
+    "FrameRenderer",
     "ReplayLog",
     "VideoConfig",
     "draw_obstacles",
@@ -432,3 +435,55 @@ def draw_obstacles(
             scn.ngeom += 1
             drawn += 1
     return drawn
+
+
+class FrameRenderer:
+    """Frames of a running simulation's data with the cameras of a :class:`VideoConfig`.
+
+    The overview camera also shows the path flown so far (blue) and a marker at the UAV,
+    as in :func:`flight_frames`.
+
+    Args:
+        model: The model (its offscreen buffer at least ``config.width`` x
+            ``config.height``).
+        config: Camera layout and size.
+        scene: The scene of a culled world (whose obstacle slots are hidden): each
+            camera then draws the trees and no-fly zones it sees (:func:`draw_obstacles`).
+    """
+
+    def __init__(
+        self, model: mujoco.MjModel, config: VideoConfig | None = None, scene: Scene | None = None
+    ) -> None:
+        self.config = cfg = config or VideoConfig()
+        self._model = model
+        self._scene = scene if scene is not None and _is_culled(model) else None
+        self._renderer = mujoco.Renderer(model, height=cfg.height, width=cfg.width)
+        self._blue = np.array(FLOWN_PATH_RGBA, dtype=np.float32)
+
+    def render(self, data: mujoco.MjData, flown: np.ndarray | None = None) -> np.ndarray:
+        """One RGB frame of ``data`` now, shape ``config.frame_size + (3,)``, ``uint8``.
+
+        Args:
+            data: The simulation's data (its positions as the last step left them).
+            flown: Positions flown so far [m], shape (M, 3); the last one is the UAV.
+        """
+        cfg = self.config
+        renderer = self._renderer
+        path = _decimate(np.asarray(flown, dtype=float), cfg.max_path_points) if flown is not None \
+            and len(flown) else None
+        tiles = []
+        for camera in cfg.cameras:
+            renderer.update_scene(data, camera=camera)
+            if self._scene is not None:
+                draw_obstacles(renderer.scene, self._model, data, self._scene, camera,
+                               cfg.width / cfg.height, cfg)  # fmt: skip
+            if camera == constants.OVERVIEW_CAMERA and path is not None:
+                if len(path) > 1:
+                    _add_polyline(renderer.scene, path, self._blue, cfg.path_px)
+                _add_marker(renderer.scene, path[-1], self._blue, cfg.marker_radius)
+            tiles.append(renderer.render())
+        return np.concatenate(tiles, axis=1)
+
+    def close(self) -> None:
+        """Free the renderer."""
+        self._renderer.close()
