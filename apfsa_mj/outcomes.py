@@ -19,6 +19,9 @@ constant                       the plan or flight ended because ...
 :data:`TEMPERATURE_EXHAUSTED`  the SA escape cooled below its final temperature
 :data:`NO_PATH`                a search planner (A*, OMPL) found no path
 :data:`TIME_BUDGET`            a search planner ran out of its time budget
+:func:`mover_in_the_way`       the path, at its own times, meets a moving sphere (a
+                               static planner's path that no speed profile clears, or
+                               any planner's path failing the timed check)
 :data:`COLLISION`              a contact sensor fired (tree, ground or moving sphere)
 :data:`NO_FLY`                 a distance sensor to a no-fly sphere went negative
 :data:`LEFT_BOUNDS`            the UAV's centre left the scene's bounds
@@ -51,6 +54,9 @@ TEMPERATURE_EXHAUSTED = "SA temperature exhausted"
 NO_PATH = "no path found"
 TIME_BUDGET = "time budget exhausted"
 
+# Plans (any planner): the timed check with the moving spheres.
+MOVER_IN_THE_WAY = "moving sphere in the way"
+
 # Flights.
 COLLISION = "collision"
 NO_FLY = "no-fly violation"
@@ -68,3 +74,11 @@ def planner_stopped(status: str) -> str:
 def no_plan(reason: str) -> str:
     """The end reason of a tracked flight whose planner found no path (``reason``)."""
     return f"no plan: {reason}"
+
+
+def mover_in_the_way(detail: str) -> str:
+    """The reason of a plan whose path meets a moving sphere at its own times.
+
+    ``detail`` names the sphere and the time (``"moving sphere 2 at t = 14.20 s, ..."``).
+    """
+    return f"{MOVER_IN_THE_WAY}: {detail}"

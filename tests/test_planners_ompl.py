@@ -1,4 +1,5 @@
-"""OMPL's RRT, RRT* and Informed RRT*: seeding, termination, simplification, exact checks."""
+"""OMPL's planners (RRT, RRT-Connect, RRT*, Informed RRT*, BIT*, AORRTC): seeding,
+termination, simplification, exact checks, and AORRTC's crashes kept to a child process."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from tests.planner_cases import (
     small_scene,
 )
 
-OMPL = ("rrt", "rrtstar", "informed_rrtstar")
+OMPL = ("rrt", "rrtstar", "informed_rrtstar", "rrtconnect", "bitstar", "aorrtc")
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -90,7 +91,7 @@ def test_seeded_rrt_matches_a_fresh_process() -> None:
     np.testing.assert_array_equal(here.waypoints, there)
 
 
-@pytest.mark.parametrize("name", ["rrt", "informed_rrtstar"])
+@pytest.mark.parametrize("name", ["rrt", "informed_rrtstar", "rrtconnect", "bitstar", "aorrtc"])
 def test_simplified_path_is_reported_next_to_the_raw_one(name: str) -> None:
     scene = small_scene()
     overrides = {**budget_overrides(name), "simplify": True}
@@ -111,3 +112,41 @@ def test_ompl_uses_the_exact_motion_validator_and_margin() -> None:
     assert result.success
     assert result.extra["motion_checks"] > 0
     assert check_path(scene, result.waypoints, margin=0.5).ok
+
+
+@pytest.mark.parametrize("name", ["rrtconnect", "bitstar", "aorrtc"])
+def test_new_ompl_planners_are_seeded_like_the_others(name: str) -> None:
+    scene = small_scene()
+    first = make_planner(name, scene, budget_overrides(name)).plan(seed=3)
+    again = make_planner(name, scene, budget_overrides(name)).plan(seed=3)
+    assert first.extra["ompl_seed"] == ompl_seed(3)
+    np.testing.assert_array_equal(first.waypoints, again.waypoints)
+    assert not first.extra["simplified"]  # raw planner quality by default
+
+
+def test_a_crash_in_the_child_process_is_an_honest_failure(monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+    import signal
+
+    from apfsa_mj.planners.ompl_planners import AorrtcPlanner
+
+    def crash(self: AorrtcPlanner, seed: int) -> None:
+        os.kill(os.getpid(), signal.SIGSEGV)
+
+    monkeypatch.setattr(AorrtcPlanner, "_plan", crash)
+    scene = small_scene()
+    result = make_planner("aorrtc", scene, budget_overrides("aorrtc")).plan(seed=0)
+    assert result.success is False
+    assert "crashed" in result.reason and "SIGSEGV" in result.reason
+    assert result.extra["crashed"] == "signal SIGSEGV"
+    np.testing.assert_array_equal(result.waypoints, scene.start_array[None, :])
+
+
+def test_a_path_that_does_not_join_start_and_goal_is_no_success() -> None:
+    from apfsa_mj.planners.ompl_planners import _joins
+
+    scene = small_scene()
+    s, g = scene.start_array, scene.goal_array
+    assert _joins(np.stack([s, g]), s, g)
+    assert not _joins(np.stack([g, g]), s, g)  # what OMPL 2.0.1's AORRTC can report
+    assert not _joins(s[None, :], s, g)

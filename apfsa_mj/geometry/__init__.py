@@ -8,8 +8,8 @@ agree on where obstacles are.
   gradient (vectorised and scalar twins) and segment minima;
 * :mod:`~apfsa_mj.geometry.clearance`: clearance of points and segments to a scene
   (:class:`Clearances`, :func:`static_clearance`, ...) and :func:`flight_box`;
-* :mod:`~apfsa_mj.geometry.paths`: per-segment clearances of a path and
-  :func:`check_path`;
+* :mod:`~apfsa_mj.geometry.paths`: per-segment clearances of a path,
+  :func:`check_path` and :func:`first_mover_conflict` (which moving sphere, when);
 * :mod:`~apfsa_mj.geometry.index`: :class:`ClearanceIndex`, fast exact boolean tests;
 * :mod:`~apfsa_mj.geometry.raycast`: :func:`free_distance` along a ray;
 * :mod:`~apfsa_mj.geometry.grid`: :class:`ClearanceGrid`, cell-centre clearances on the
@@ -32,8 +32,10 @@ from apfsa_mj.geometry.index import (
     segment_is_free,
 )
 from apfsa_mj.geometry.paths import (
+    MoverConflict,
     PathCheck,
     check_path,
+    first_mover_conflict,
     path_length,
     path_mover_clearances,
     path_static_clearances,
@@ -59,6 +61,7 @@ from apfsa_mj.geometry.raycast import free_distance
 __all__ = [
     "ClearanceIndex",
     "Clearances",
+    "MoverConflict",
     "PathCheck",
     "check_path",
     "clearance_index",
@@ -67,6 +70,7 @@ __all__ = [
     "cylinder_distance_gradient_scalar",
     "cylinder_distance_local",
     "cylinder_distance_scalar",
+    "first_mover_conflict",
     "flight_box",
     "free_distance",
     "inside_bounds",

@@ -24,8 +24,10 @@ from apfsa_mj.geometry.primitives import (
 from apfsa_mj.scene import Scene
 
 __all__ = [
+    "MoverConflict",
     "PathCheck",
     "check_path",
+    "first_mover_conflict",
     "path_length",
     "path_mover_clearances",
     "path_static_clearances",
@@ -99,6 +101,33 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
     return best - scene.uav_radius
 
 
+def _mover_samples(
+    scene: Scene, waypoints: np.ndarray, times: np.ndarray, mover_step: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Samples of a polyline flown in time, for the moving-sphere checks.
+
+    Each segment is flown linearly from its start time to its end time and sampled no
+    more than ``mover_step`` metres of relative motion apart (both ends included).
+
+    Returns:
+        ``(points (S, 3) [m], times (S,) [s], segment of each sample (S,), index of each
+        segment's first sample (n_seg,))``.
+    """
+    w = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    tt = np.atleast_1d(np.asarray(times, dtype=float))
+    a, b = (w[:-1], w[1:]) if len(w) > 1 else (w, w)
+    ta, tb = (tt[:-1], tt[1:]) if len(w) > 1 else (tt, tt)
+    n_seg = len(a)
+    span = np.linalg.norm(b - a, axis=1) + scene.mover_motions.max_speed * np.abs(tb - ta)
+    counts = np.maximum(2, np.ceil(span / mover_step).astype(int) + 1)
+    seg = np.repeat(np.arange(n_seg), counts)
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    frac = (np.arange(len(seg)) - offsets[seg]) / (counts[seg] - 1)
+    points = a[seg] + frac[:, None] * (b - a)[seg]
+    t = ta[seg] + frac * (tb - ta)[seg]
+    return points, t, seg, offsets
+
+
 def path_mover_clearances(
     scene: Scene, waypoints: np.ndarray, times: np.ndarray, mover_step: float = 0.05
 ) -> np.ndarray:
@@ -112,22 +141,80 @@ def path_mover_clearances(
         Shape (max(N - 1, 1),); ``inf`` without moving spheres.
     """
     w = np.atleast_2d(np.asarray(waypoints, dtype=float))
-    tt = np.atleast_1d(np.asarray(times, dtype=float))
-    a, b = (w[:-1], w[1:]) if len(w) > 1 else (w, w)
-    ta, tb = (tt[:-1], tt[1:]) if len(w) > 1 else (tt, tt)
-    n_seg = len(a)
+    n_seg = max(len(w) - 1, 1)
     if not scene.moving_spheres:
         return np.full(n_seg, math.inf)
-    span = np.linalg.norm(b - a, axis=1) + scene.mover_motions.max_speed * np.abs(tb - ta)
-    counts = np.maximum(2, np.ceil(span / mover_step).astype(int) + 1)
-    seg = np.repeat(np.arange(n_seg), counts)
-    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    frac = (np.arange(len(seg)) - offsets[seg]) / (counts[seg] - 1)
-    points = a[seg] + frac[:, None] * (b - a)[seg]
-    t = ta[seg] + frac * (tb - ta)[seg]
+    points, t, _, offsets = _mover_samples(scene, w, times, mover_step)
     centers = scene.mover_rest_centers + scene.mover_motions.offsets(t)
     d = sphere_distance(points, centers, scene.mover_radii).min(axis=1)
     return np.minimum.reduceat(d, offsets) - scene.uav_radius
+
+
+@dataclass(frozen=True)
+class MoverConflict:
+    """Where a path flown in time first comes too close to a moving sphere.
+
+    Attributes:
+        sphere: Index of the moving sphere in ``scene.moving_spheres``.
+        time_s: Time of the conflict [s] (the first sample below the margin).
+        position: UAV position then [m], shape (3,).
+        distance_m: Distance flown along the path until then [m].
+        clearance_m: Clearance to that sphere then [m] (below the margin).
+        segment: Index ``i`` of the segment ``w[i] -> w[i+1]`` it lies on.
+
+    """
+
+    sphere: int
+    time_s: float
+    position: np.ndarray
+    distance_m: float
+    clearance_m: float
+    segment: int
+
+    def describe(self) -> str:
+        """One line: which sphere, when, where along the path, how close."""
+        return (
+            f"moving sphere {self.sphere} at t = {self.time_s:.2f} s, "
+            f"{self.distance_m:.1f} m along the path (clearance {self.clearance_m:.2f} m)"
+        )
+
+
+def first_mover_conflict(
+    scene: Scene,
+    waypoints: np.ndarray,
+    times: np.ndarray,
+    margin: float = 0.0,
+    mover_step: float = 0.05,
+) -> MoverConflict | None:
+    """The first sample of a timed path whose clearance to a moving sphere is below ``margin``.
+
+    The path is sampled as :func:`path_mover_clearances` samples it, so a path whose
+    moving-sphere clearances all reach ``margin`` has no conflict and one that
+    :func:`check_path` rejects for a moving sphere has one.
+
+    Returns:
+        The :class:`MoverConflict`, or None when there is none (or no moving sphere).
+    """
+    if not scene.moving_spheres:
+        return None
+    w = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    points, t, seg, _ = _mover_samples(scene, w, times, mover_step)
+    centers = scene.mover_rest_centers + scene.mover_motions.offsets(t)
+    clearance = sphere_distance(points, centers, scene.mover_radii) - scene.uav_radius
+    bad = clearance.min(axis=1) < margin
+    if not bad.any():
+        return None
+    k = int(np.argmax(bad))
+    sphere = int(np.argmin(clearance[k]))
+    before = path_length(w[: seg[k] + 1])
+    return MoverConflict(
+        sphere=sphere,
+        time_s=float(t[k]),
+        position=points[k].copy(),
+        distance_m=before + float(np.linalg.norm(points[k] - w[seg[k]])),
+        clearance_m=float(clearance[k, sphere]),
+        segment=int(seg[k]),
+    )
 
 
 def check_path(

@@ -24,6 +24,7 @@ __all__ = [
     "Planner",
     "PlannerSpec",
     "ReactivePlanner",
+    "anytime_planners",
     "make_planner",
     "make_reactive_planner",
     "planner_names",
@@ -42,6 +43,9 @@ class PlannerSpec:
         planner_class: Name of the planner class in ``module``.
         params_class: Name of its parameter dataclass in ``module``.
         reactive: Whether it can run as online guidance (one step at a time).
+        anytime: Whether it keeps improving its path for its whole time budget
+            (``time_budget_s``), so that its result depends on the budget
+            (``bench --budgets`` runs it at each).
     """
 
     name: str
@@ -50,6 +54,7 @@ class PlannerSpec:
     planner_class: str
     params_class: str
     reactive: bool = False
+    anytime: bool = False
 
     def load(self) -> tuple[type[Any], type[Any]]:
         """Import and return ``(planner class, params class)``."""
@@ -102,6 +107,7 @@ PLANNERS: dict[str, PlannerSpec] = {
             "apfsa_mj.planners.ompl_planners",
             "RrtStarPlanner",
             "RrtStarParams",
+            anytime=True,
         ),
         PlannerSpec(
             "informed_rrtstar",
@@ -109,6 +115,32 @@ PLANNERS: dict[str, PlannerSpec] = {
             "apfsa_mj.planners.ompl_planners",
             "InformedRrtStarPlanner",
             "RrtStarParams",
+            anytime=True,
+        ),
+        PlannerSpec(
+            "rrtconnect",
+            "RRT-Connect from OMPL (two trees, first path found, exact segment checks)",
+            "apfsa_mj.planners.ompl_planners",
+            "RrtConnectPlanner",
+            "RrtConnectParams",
+        ),
+        PlannerSpec(
+            "bitstar",
+            "BIT* from OMPL (batch informed trees) minimising path length within the "
+            "time budget",
+            "apfsa_mj.planners.ompl_planners",
+            "BitstarPlanner",
+            "BitstarParams",
+            anytime=True,
+        ),
+        PlannerSpec(
+            "aorrtc",
+            "AORRTC from OMPL (asymptotically optimal RRT-Connect) minimising path "
+            "length within the time budget",
+            "apfsa_mj.planners.ompl_planners",
+            "AorrtcPlanner",
+            "AorrtcParams",
+            anytime=True,
         ),
         PlannerSpec(
             "astar",
@@ -125,6 +157,11 @@ PLANNERS: dict[str, PlannerSpec] = {
 def planner_names() -> list[str]:
     """Registered planner names, in registry order."""
     return list(PLANNERS)
+
+
+def anytime_planners() -> list[str]:
+    """Registered planners that refine their path for their whole time budget."""
+    return [name for name, spec in PLANNERS.items() if spec.anytime]
 
 
 def get_spec(name: str) -> PlannerSpec:

@@ -4,16 +4,27 @@
 planner that can also guide a flight online, one :class:`Stepper` step at a time. The
 reasons a plan ends with (``REACHED``, ``STUCK``, ...) are defined, with the flight's end
 reasons, in :mod:`apfsa_mj.outcomes`.
+
+The one rule of success
+    A result is a success only if its path reaches the goal and
+    :func:`apfsa_mj.geometry.check_path` passes it with the moving spheres at the
+    result's own ``times``. Planners that ignore the moving spheres (A*, OMPL's) end in
+    :func:`static_plan_result`, which times the path by velocity tuning
+    (:mod:`apfsa_mj.planners.timing`); the potential-field planners, which step with the
+    spheres where they are, end in :func:`timed_verdict`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from apfsa_mj.geometry import path_length
+from apfsa_mj.geometry import check_path, first_mover_conflict, path_length
+from apfsa_mj.outcomes import mover_in_the_way
+from apfsa_mj.planners.timing import VelocityTuning, tune_velocity
 from apfsa_mj.scene import Scene
 
 if TYPE_CHECKING:
@@ -30,6 +41,7 @@ __all__ = [
     "path_energy",
     "static_plan_result",
     "timed_path",
+    "timed_verdict",
 ]
 
 
@@ -65,7 +77,9 @@ class PlanResult:
 
     Attributes:
         planner: Registry name of the planner.
-        success: Whether the path reaches the goal.
+        success: Whether the path reaches the goal and passes
+            :func:`apfsa_mj.geometry.check_path` with the moving spheres at ``times``
+            (the one rule, module docstring).
         reason: Why planning ended (``"reached goal"`` on success).
         waypoints: Path from the start, shape (N, 3) [m]; on failure, the part planned.
         times: Time at each waypoint from the start, shape (N,) [s].
@@ -171,23 +185,67 @@ def static_plan_result(
     planning_time_s: float,
     seed: int,
     extra: dict[str, Any],
+    tuning: VelocityTuning | None = None,
 ) -> PlanResult:
-    """The result of a planner that does not time its path (grid A*, OMPL's).
+    """The result of a planner that plans without the moving spheres (grid A*, OMPL's).
 
-    The path is timed as flown at the scene's top speed (:func:`timed_path`) and its
-    energy is that of eq. (5).
+    ``success`` says whether the static path reaches the goal clear of the static
+    obstacles. The path is timed as flown at the scene's top speed (:func:`timed_path`);
+    on a scene with moving spheres a successful path is then timed again by velocity
+    tuning (:func:`~apfsa_mj.planners.timing.tune_velocity`: speeds within
+    ``scene.speed``, hovering where needed), which the result keeps when it passes the
+    timed check. When no timing clears the spheres, the result fails with
+    :func:`~apfsa_mj.outcomes.mover_in_the_way` (the sphere and the time), keeping the
+    static path at the top speed. The tuning's time counts in ``planning_time_s``;
+    ``extra["velocity_tuning"]`` reports it
+    (:meth:`~apfsa_mj.planners.timing.TimingOutcome.summary` plus ``tuning_time_s``).
+    The energy is that of eq. (5).
     """
+    times = timed_path(waypoints, scene.speed.max)
+    if success and scene.moving_spheres:
+        started = time.perf_counter()
+        timing = tune_velocity(scene, waypoints, tuning)
+        elapsed = time.perf_counter() - started
+        planning_time_s += elapsed
+        extra["velocity_tuning"] = {**timing.summary(), "tuning_time_s": elapsed}
+        if timing.ok:
+            waypoints, times = timing.waypoints, timing.times
+        else:
+            success, reason = False, timing.reason
     return PlanResult(
         planner=planner,
         success=success,
         reason=reason,
         waypoints=waypoints,
-        times=timed_path(waypoints, scene.speed.max),
+        times=times,
         planning_time_s=planning_time_s,
         energy_j=path_energy(scene, waypoints),
         seed=seed,
         extra=extra,
     )
+
+
+def timed_verdict(scene: Scene, result: PlanResult) -> PlanResult:
+    """``result`` as the one rule judges it: a success only if it passes the timed check.
+
+    A successful result whose path fails :func:`apfsa_mj.geometry.check_path` with the
+    moving spheres at its own times becomes a failure: for a moving sphere, with
+    :func:`~apfsa_mj.outcomes.mover_in_the_way` naming the sphere and the time; for a
+    static obstacle or the bounds, with the check's reason. Any other result is
+    returned as it is (the same object).
+    """
+    if not result.success:
+        return result
+    check = check_path(scene, result.waypoints, result.times)
+    if check.ok:
+        return result
+    conflict = first_mover_conflict(scene, result.waypoints, result.times)
+    static = check_path(scene, result.waypoints)
+    if static.ok and conflict is not None:
+        reason = mover_in_the_way(conflict.describe())
+    else:
+        reason = f"path fails the exact check: {check.reason}"
+    return replace(result, success=False, reason=reason)
 
 
 def path_energy(scene: Scene, waypoints: np.ndarray) -> float:

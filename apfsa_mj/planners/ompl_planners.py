@@ -1,14 +1,21 @@
-"""Sampling-based baselines from OMPL: RRT, RRT* and Informed RRT*.
+"""Sampling-based baselines from OMPL: RRT, RRT-Connect, RRT*, Informed RRT*, BIT*, AORRTC.
 
-The planners are OMPL's own (``ompl.geometric.RRT``, ``RRTstar``, ``InformedRRTstar``
-from the PyPI ``ompl`` 2.x bindings), run in a 3D real-vector space over the scene's
+The planners are OMPL's own (``ompl.geometric.RRT``, ``RRTConnect``, ``RRTstar``,
+``InformedRRTstar``, ``BITstar``, ``AORRTC`` from the PyPI ``ompl`` 2.x bindings): RRT and
+RRT-Connect return the first path found; RRT*, Informed RRT*, BIT* (batch informed trees,
+Gammell et al. 2015) and AORRTC (asymptotically optimal RRT-Connect, Wilson et al. 2025)
+are anytime planners that keep shortening the path for the whole budget. They run in a
+3D real-vector space over the scene's
 flight box (:func:`apfsa_mj.geometry.flight_box`). Validity is the project's one exact
 checker: states by :meth:`ClearanceIndex.point_is_free_xyz` and motions by a custom OMPL
 ``MotionValidator`` calling :meth:`ClearanceIndex.segment_is_free_xyz`, so a motion is
 accepted only if the whole segment clears every tree and no-fly sphere (inflated by
-``uav_radius`` plus ``margin_m``), not just samples along it. RRT* and Informed RRT*
-minimise OMPL's ``PathLengthOptimizationObjective``. Moving spheres are not planned
-around (these are static planners, as in the paper's comparison).
+``uav_radius`` plus ``margin_m``), not just samples along it. Every planner is given
+OMPL's ``PathLengthOptimizationObjective`` (the anytime ones minimise it). Moving spheres
+are not planned around (these are static planners, as in the paper's comparison): a
+solved path is timed afterwards by velocity tuning
+(:func:`~apfsa_mj.planners.base.static_plan_result`), and fails when no timing clears
+the spheres.
 
 Raw or simplified path
     By default the result is the planner's raw output (the tree path), which is what the
@@ -33,12 +40,24 @@ Seeding scheme (reproducibility)
     generator is shared.
 
 OMPL's own console logging is silenced while a plan runs (and restored afterwards).
+
+AORRTC in a child process
+    OMPL 2.0.1's AORRTC can crash the process (a segmentation fault in
+    ``AOXRRTConnect::findNeighbour``, which reads past its list of neighbours, seen on
+    ``forest:0`` within a few hundred iterations). It therefore plans in a forked child
+    process (where ``os.fork`` exists): the result comes back through a pipe, and a
+    crash becomes a failed result whose reason names the signal (``extra["crashed"]``),
+    so a bench counts it as a failure instead of losing its worker. The fork costs a
+    few milliseconds, counted in ``planning_time_s``.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import os
+import pickle
+import signal
 import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -52,7 +71,13 @@ from apfsa_mj.planners.base import PlanResult, static_plan_result
 from apfsa_mj.scene import Scene
 
 __all__ = [
+    "AorrtcParams",
+    "AorrtcPlanner",
+    "BitstarParams",
+    "BitstarPlanner",
     "InformedRrtStarPlanner",
+    "RrtConnectParams",
+    "RrtConnectPlanner",
     "RrtParams",
     "RrtPlanner",
     "RrtStarParams",
@@ -116,6 +141,91 @@ class RrtStarParams(RrtParams):
         require(self.rewire_factor >= 1.0, f"rewire_factor {self.rewire_factor} must be >= 1")
 
 
+def _check_common(time_budget_s: float, max_iterations: int, margin_m: float) -> None:
+    """The checks every OMPL planner's parameters share."""
+    require(
+        math.isfinite(time_budget_s) and time_budget_s > 0.0,
+        f"time_budget_s {time_budget_s} must be > 0",
+    )
+    require(max_iterations >= 0, f"max_iterations {max_iterations} must be >= 0")
+    require(margin_m >= 0.0, f"margin_m {margin_m} must be >= 0")
+
+
+@dataclass(frozen=True)
+class RrtConnectParams:
+    """Parameters of OMPL's RRT-Connect.
+
+    Attributes:
+        time_budget_s: Wall-clock planning budget [s], > 0 (default 1 s).
+        max_iterations: Stop after this many planner iterations [-]; 0 means no limit.
+        range_m: Longest extension per iteration [m]; 0 lets OMPL choose.
+        margin_m: Clearance required beyond ``uav_radius`` [m], >= 0.
+        simplify: Return OMPL's simplified path instead of the raw planner output.
+
+    """
+
+    time_budget_s: float = 1.0
+    max_iterations: int = 0
+    range_m: float = 0.0
+    margin_m: float = 0.0
+    simplify: bool = False
+
+    def __post_init__(self) -> None:
+        _check_common(self.time_budget_s, self.max_iterations, self.margin_m)
+        require(self.range_m >= 0.0, f"range_m {self.range_m} must be >= 0")
+
+
+@dataclass(frozen=True)
+class AorrtcParams(RrtConnectParams):
+    """Parameters of OMPL's AORRTC (those of :class:`RrtConnectParams`).
+
+    AORRTC is anytime: it refines its path until ``time_budget_s`` or
+    ``max_iterations`` ends the run. ``range_m`` defaults to 2 m: with OMPL's own
+    choice (a fifth of the box's diagonal, 57 m in the paper's forests) OMPL 2.0.1's
+    AORRTC crashed on every ``forest:0`` run tried (module docstring), with 2 m on
+    none of 18 runs over three scenes and two budgets.
+    """
+
+    range_m: float = 2.0
+
+
+@dataclass(frozen=True)
+class BitstarParams:
+    """Parameters of OMPL's BIT* (batch informed trees).
+
+    Attributes:
+        time_budget_s: Wall-clock planning budget [s], > 0 (default 1 s).
+        max_iterations: Stop after this many planner iterations [-]; 0 means no limit.
+        samples_per_batch: States sampled per batch [-], >= 1 (OMPL's default 100).
+        rewire_factor: Factor on the connection radius (or k) above the minimum for
+            asymptotic optimality [-], >= 1 (OMPL's default 1.1).
+        use_k_nearest: Connect to the k nearest states instead of those within a radius.
+        margin_m: Clearance required beyond ``uav_radius`` [m], >= 0.
+        simplify: Return OMPL's simplified path instead of the raw planner output.
+
+    """
+
+    time_budget_s: float = 1.0
+    max_iterations: int = 0
+    samples_per_batch: int = 100
+    rewire_factor: float = 1.1
+    use_k_nearest: bool = True
+    margin_m: float = 0.0
+    simplify: bool = False
+
+    def __post_init__(self) -> None:
+        _check_common(self.time_budget_s, self.max_iterations, self.margin_m)
+        require(
+            self.samples_per_batch >= 1,
+            f"samples_per_batch {self.samples_per_batch} must be >= 1",
+        )
+        require(self.rewire_factor >= 1.0, f"rewire_factor {self.rewire_factor} must be >= 1")
+
+
+OmplParams = RrtParams | RrtConnectParams | BitstarParams
+"""The parameters of any of the OMPL planners."""
+
+
 def ompl_seed(seed: int) -> int:
     """OMPL seed used for ``plan(seed)``: ``seed + 1`` folded into ``[1, 2**32 - 1]``.
 
@@ -166,12 +276,14 @@ class _OmplPlanner:
 
     name: ClassVar[str] = ""
     ompl_class: ClassVar[str] = ""
+    # Whether OMPL's implementation can crash the process (then it plans in a child).
+    crash_isolated: ClassVar[bool] = False
 
-    def __init__(self, scene: Scene, params: RrtParams | None = None) -> None:
+    def __init__(self, scene: Scene, params: Any = None) -> None:
         self.scene = scene
-        self.params = params if params is not None else self._default_params()
+        self.params: Any = params if params is not None else self._default_params()
 
-    def _default_params(self) -> RrtParams:
+    def _default_params(self) -> OmplParams:
         return RrtParams()
 
     def _configure(self, planner: Any) -> None:
@@ -181,7 +293,66 @@ class _OmplPlanner:
         planner.setGoalBias(p.goal_bias)
 
     def plan(self, seed: int = 0) -> PlanResult:
-        """Plan from the start to the goal within the budget.
+        """Plan from the start to the goal within the budget (:meth:`_plan`).
+
+        A planner whose OMPL implementation can crash the process
+        (:attr:`crash_isolated`) plans in a forked child process; a crash there becomes
+        a failed result whose reason names the signal.
+        """
+        if self.crash_isolated and hasattr(os, "fork"):
+            return self._plan_in_child(seed)
+        return self._plan(seed)
+
+    def _plan_in_child(self, seed: int) -> PlanResult:
+        """:meth:`_plan` in a forked child; its result comes back pickled through a pipe."""
+        started = time.perf_counter()
+        read_end, write_end = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: plan, send the result, leave without cleanup
+            code = 0
+            try:
+                os.close(read_end)
+                try:
+                    payload = pickle.dumps(("ok", self._plan(seed)))
+                except Exception as err:  # sent to the parent, raised there
+                    payload = pickle.dumps(("error", f"{type(err).__name__}: {err}"))
+                with os.fdopen(write_end, "wb") as pipe:
+                    pipe.write(payload)
+            except BaseException:
+                code = 1
+            os._exit(code)
+        os.close(write_end)
+        with os.fdopen(read_end, "rb") as pipe:
+            payload = pipe.read()
+        _, status = os.waitpid(pid, 0)
+        if payload and os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0:
+            kind, value = pickle.loads(payload)
+            if kind == "ok":
+                result: PlanResult = value  # pickled by the child above
+                return result
+            raise RuntimeError(f"{self.name}: {value}")
+        if os.WIFSIGNALED(status):
+            what = f"signal {signal.Signals(os.WTERMSIG(status)).name}"
+        else:
+            what = f"exit status {os.WEXITSTATUS(status)}"
+        reason = (
+            f"OMPL's {self.ompl_class} crashed ({what}; OMPL 2.0.1's AORRTC reads past "
+            "its neighbour list in AOXRRTConnect::findNeighbour)"
+        )
+        start = self.scene.start_array[None, :].copy()
+        return static_plan_result(
+            self.name,
+            self.scene,
+            False,
+            reason,
+            start,
+            time.perf_counter() - started,
+            seed,
+            {"crashed": what, "reproducible": True, "termination": "crash"},
+        )
+
+    def _plan(self, seed: int) -> PlanResult:
+        """Plan from the start to the goal within the budget, in this process.
 
         Args:
             seed: Seed of OMPL's random generators (see the module docstring).
@@ -303,6 +474,12 @@ class _OmplPlanner:
         check = check_path(scene, waypoints, margin=0.0)
         extra["verify_time_s"] = time.perf_counter() - t_verify
         extra["min_clearance_m"] = check.min_clearance
+        # OMPL's word is not enough (AORRTC can report an exact path [goal, goal], or an
+        # approximate one from the goal's tree): what is returned starts at the start.
+        exact = exact and _joins(waypoints, scene.start_array, scene.goal_array)
+        if not np.allclose(waypoints[0], scene.start_array, rtol=0.0, atol=1e-9):
+            waypoints = scene.start_array[None, :].copy()
+            check = check_path(scene, waypoints, margin=0.0)
         if exact and check.ok:
             success, reason = True, REACHED
         elif exact:
@@ -321,6 +498,15 @@ def _path_array(path: Any) -> np.ndarray:
         state = path.getState(i)
         out[i] = (state[0], state[1], state[2])
     return out
+
+
+def _joins(waypoints: np.ndarray, start: np.ndarray, goal: np.ndarray) -> bool:
+    """Whether a path runs from ``start`` to ``goal`` (to 1e-9 m)."""
+    return (
+        len(waypoints) >= 2
+        and bool(np.allclose(waypoints[0], start, rtol=0.0, atol=1e-9))
+        and bool(np.allclose(waypoints[-1], goal, rtol=0.0, atol=1e-9))
+    )
 
 
 def _length(waypoints: np.ndarray) -> float:
@@ -352,7 +538,7 @@ class RrtStarPlanner(_OmplPlanner):
     name: ClassVar[str] = "rrtstar"
     ompl_class: ClassVar[str] = "RRTstar"
 
-    def _default_params(self) -> RrtParams:
+    def _default_params(self) -> OmplParams:
         return RrtStarParams()
 
     def _configure(self, planner: Any) -> None:
@@ -372,3 +558,64 @@ class InformedRrtStarPlanner(RrtStarPlanner):
 
     name: ClassVar[str] = "informed_rrtstar"
     ompl_class: ClassVar[str] = "InformedRRTstar"
+
+
+class RrtConnectPlanner(_OmplPlanner):
+    """OMPL's RRT-Connect (Kuffner and LaValle): two trees, returns the first path found.
+
+    Args:
+        scene: The scene.
+        params: :class:`RrtConnectParams` (defaults when None).
+
+    """
+
+    name: ClassVar[str] = "rrtconnect"
+    ompl_class: ClassVar[str] = "RRTConnect"
+
+    def _default_params(self) -> OmplParams:
+        return RrtConnectParams()
+
+    def _configure(self, planner: Any) -> None:
+        if self.params.range_m > 0.0:
+            planner.setRange(self.params.range_m)
+
+
+class AorrtcPlanner(RrtConnectPlanner):
+    """OMPL's AORRTC: asymptotically optimal RRT-Connect, refining for the whole budget.
+
+    Args:
+        scene: The scene.
+        params: :class:`AorrtcParams` (defaults when None).
+
+    """
+
+    name: ClassVar[str] = "aorrtc"
+    ompl_class: ClassVar[str] = "AORRTC"
+    # OMPL 2.0.1's AORRTC can read past its neighbour list and crash (segmentation
+    # fault in AOXRRTConnect::findNeighbour), so it plans in a forked child process.
+    crash_isolated: ClassVar[bool] = True
+
+    def _default_params(self) -> OmplParams:
+        return AorrtcParams()
+
+
+class BitstarPlanner(_OmplPlanner):
+    """OMPL's BIT* (Gammell et al.): batches of informed samples searched in order of cost.
+
+    Args:
+        scene: The scene.
+        params: :class:`BitstarParams` (defaults when None).
+
+    """
+
+    name: ClassVar[str] = "bitstar"
+    ompl_class: ClassVar[str] = "BITstar"
+
+    def _default_params(self) -> OmplParams:
+        return BitstarParams()
+
+    def _configure(self, planner: Any) -> None:
+        p = self.params
+        planner.setSamplesPerBatch(p.samples_per_batch)
+        planner.setRewireFactor(p.rewire_factor)
+        planner.setUseKNearest(p.use_k_nearest)

@@ -48,7 +48,7 @@ import numpy as np
 from apfsa_mj.config import require
 from apfsa_mj.geometry import flight_box, segment_is_free, segment_mover_clearance
 from apfsa_mj.outcomes import BLOCKED, ENERGY_EXCEEDED, REACHED, STEP_BUDGET, STUCK
-from apfsa_mj.planners.base import PlanResult, StepDiagnostics, path_energy
+from apfsa_mj.planners.base import PlanResult, StepDiagnostics, path_energy, timed_verdict
 from apfsa_mj.planners.escape import EscapeStrategy
 from apfsa_mj.planners.fields import Evaluation, FieldEvaluator, PotentialField
 from apfsa_mj.scene import Scene, Vec3
@@ -603,7 +603,11 @@ class PotentialFieldPlanner:
     def plan(self, seed: int = 0) -> PlanResult:
         """Plan from the scene's start by stepping until a terminal status.
 
-        The same scene, parameters and seed give the identical path.
+        The same scene, parameters and seed give the identical path. The result follows
+        the one rule of success (:func:`~apfsa_mj.planners.base.timed_verdict`): a path
+        that reached the goal but fails the check with the moving spheres at its times
+        is a failure (the steps are checked as they are taken, so this does not happen
+        unless the two checks disagree).
         """
         started = time.perf_counter()
         stepper = self.stepper(seed)
@@ -637,7 +641,7 @@ class PotentialFieldPlanner:
         )
         status = raw.status or STUCK
         elapsed = time.perf_counter() - started
-        return PlanResult(
+        result = PlanResult(
             planner=self.name,
             success=status == REACHED,
             reason=status,
@@ -656,3 +660,4 @@ class PotentialFieldPlanner:
                 "neighbour_rebuilds": stepper.evaluator.rebuilds,
             },
         )
+        return timed_verdict(self.scene, result)  # the one rule (planners.base)
