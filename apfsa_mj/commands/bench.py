@@ -31,7 +31,7 @@ from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.experiments.bench import BenchOutcome, BenchProgress, run_bench
 from apfsa_mj.experiments.resume import prepare_bench
 from apfsa_mj.experiments.spec import BenchConfig
-from apfsa_mj.planners import planner_names
+from apfsa_mj.planners import anytime_planners, planner_names
 
 _DEFAULTS = BenchConfig()
 
@@ -42,6 +42,24 @@ def _names(text: str) -> tuple[str, ...]:
     if not items or any(not item for item in items):
         raise argparse.ArgumentTypeError(f"{text!r}: expected a comma-separated list of names")
     return items
+
+
+def _budgets(text: str) -> tuple[float, ...]:
+    """Argparse type: comma-separated distinct budgets in seconds, each > 0."""
+    out: list[float] = []
+    for item in text.split(","):
+        try:
+            value = float(item)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: expected comma-separated seconds, e.g. 0.05,0.2,1,5"
+            ) from None
+        if not (value > 0.0 and value < float("inf")):
+            raise argparse.ArgumentTypeError(f"{text!r}: budget {item} must be > 0 seconds")
+        if value in out:
+            raise argparse.ArgumentTypeError(f"{text!r}: budget {item} is given twice")
+        out.append(value)
+    return tuple(out)
 
 
 def _overrides(items: list[str]) -> dict[str, dict[str, str]]:
@@ -106,6 +124,7 @@ def _config(args: argparse.Namespace) -> BenchConfig:
         runs=args.runs,
         jobs=args.jobs,
         budget_s=args.budget,
+        budgets=args.budgets,
         overrides=_overrides(args.set or []),
         fly=args.fly,
         fly_mode=args.fly_mode,
@@ -143,7 +162,8 @@ def _report(outcome: BenchOutcome, out: Any, quiet: bool) -> None:
         print((out / "summary.md").read_text(encoding="utf-8"))
     print(
         f"bench: {outcome.total} runs ({outcome.new} new, {outcome.reused} reused) in "
-        f"{outcome.elapsed_s:.1f} s -> {out}/ (runs.csv, summary.csv, summary.md, figures/)"
+        f"{outcome.elapsed_s:.1f} s -> {out}/ (runs.csv, summary.csv, paired.csv, "
+        "summary.md, figures/)"
     )
     if outcome.errors:
         print(
@@ -213,6 +233,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="SECONDS",
         help="time budget of the sampling planners "
         f"({','.join(_DEFAULTS.budgeted_planners)}) (default: their own, 1 s)",
+    )
+    parser.add_argument(
+        "--budgets",
+        type=_budgets,
+        default=None,
+        metavar="LIST",
+        help="run every anytime planner "
+        f"({','.join(anytime_planners())}) at each of these time budgets [s], e.g. "
+        "0.05,0.2,1,5: the summary and figures/length_time.png then give length against "
+        "planning time (the others run once, at --budget)",
     )
     parser.add_argument(
         "--set",

@@ -1,4 +1,8 @@
-"""``apfsa-mj scene``: validate, list and export scenes."""
+"""``apfsa-mj scene``: validate, list and export scenes.
+
+``scene validate`` prints one line: the scene and how hard it is (straight-line
+obstruction, obstacle density, and the narrowest passage on grid A*'s path).
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,9 @@ import json
 from apfsa_mj.commands.common import output_file, positive_int
 from apfsa_mj.constants import CHASE_CAMERA, OVERVIEW_CAMERA
 from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.geometry.difficulty import narrowest_passage, scene_difficulty
 from apfsa_mj.io import atomic_write_text
+from apfsa_mj.planners import make_planner
 from apfsa_mj.run.spec import check_scene_sections
 from apfsa_mj.scenarios import FAMILIES, SCENARIOS, get_scene, resolve_scene
 from apfsa_mj.scene import Scene, load_scene
@@ -25,10 +31,25 @@ def describe(scene: Scene) -> str:
     )
 
 
+def difficulty_line(scene: Scene) -> str:
+    """How hard ``scene`` is, in a few words (:mod:`apfsa_mj.geometry.difficulty`).
+
+    The narrowest passage is measured on grid A*'s path (the near-optimal reference);
+    where A* finds none within its default settings, the line says so.
+    """
+    hard = scene_difficulty(scene)
+    result = make_planner("astar", scene).plan()
+    if result.success or result.extra.get("velocity_tuning") is not None:
+        route = f"narrowest passage on A*'s path {narrowest_passage(scene, result.waypoints):.1f} m"
+    else:
+        route = f"A* finds no path ({result.reason})"
+    return f"{hard.describe()}, {route}"
+
+
 def _validate(args: argparse.Namespace) -> int:
     scene = load_scene(args.file)
     check_scene_sections(scene, file=args.file)  # planner and flight settings, as runs read them
-    print(f"ok  {describe(scene)}")
+    print(f"ok  {describe(scene)}; {difficulty_line(scene)}")
     return 0
 
 

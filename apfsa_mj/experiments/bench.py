@@ -23,7 +23,12 @@ one output folder. The pieces, one module each:
 ``summary.csv``, ``summary.md``
     Per scenario and planner (:data:`~apfsa_mj.experiments.table.SUMMARY_COLUMNS`),
     computed from the rows as they read back from ``runs.csv``
-    (:func:`~apfsa_mj.experiments.summary.summarize`).
+    (:func:`~apfsa_mj.experiments.summary.summarize`), with confidence intervals and
+    each scene's difficulty (:mod:`apfsa_mj.geometry.difficulty`); ``summary.md`` also
+    has the paired comparisons and length against planning time.
+``paired.csv``
+    Paired length ratios of ``compare_to`` against every other planner, per scenario
+    and over all (:func:`~apfsa_mj.experiments.summary.paired_comparisons`).
 ``paths/<scenario>__<planner>__<seed>.json``
     The path of every planner's representative run (seed
     :attr:`~apfsa_mj.experiments.spec.BenchConfig.representative_seed`), in the
@@ -31,6 +36,9 @@ one output folder. The pieces, one module each:
 ``figures/map__<scenario>.png``, ``figures/performance__<scenario>.png``
     The paper's path comparison map and performance comparison
     (:mod:`apfsa_mj.outputs.figures`).
+``figures/length_time.png`` (and ``.svg``), ``figures/length_time__<scenario>.png``
+    Length (mean ratio to the best path, 95 % interval) against median planning time,
+    every planner as a point, anytime planners as a line over their budgets.
 ``bench.json``
     The configuration: scenarios, planners, seeds, resolved parameters and hashes.
 ``stale-runs.csv``
@@ -65,14 +73,24 @@ from apfsa_mj.exceptions import ApfsaError
 from apfsa_mj.experiments.pool import Journal, run_tasks
 from apfsa_mj.experiments.resume import BenchPlan, jsonable, read_runs
 from apfsa_mj.experiments.spec import RunKey, Task
-from apfsa_mj.experiments.summary import summarize, summary_markdown
+from apfsa_mj.experiments.summary import (
+    comparison_pairs,
+    length_time_points,
+    paired_comparisons,
+    summarize,
+    summary_markdown,
+)
 from apfsa_mj.experiments.table import (
+    PAIRED_COLUMNS,
     ROW_FORMAT,
     WALL_CLOCK_COLUMNS,
     is_error,
+    summary_cell,
+    write_csv,
     write_runs,
     write_summary,
 )
+from apfsa_mj.geometry.difficulty import SceneDifficulty, scene_difficulty
 from apfsa_mj.io import atomic_write_text
 
 __all__ = ["BenchOutcome", "BenchProgress", "run_bench"]
@@ -226,6 +244,8 @@ def _write_manifest(plan: BenchPlan) -> Path:
         "runs": cfg.runs,
         "seeds": {p: len(cfg.seeds_for(p)) for p in plan.planners},
         "budget_s": cfg.budget_s,
+        "budgets": None if cfg.budgets is None else list(cfg.budgets),
+        "labels": plan.labels,
         "budgeted_planners": list(cfg.budgeted_planners),
         "overrides": jsonable({k: dict(v) for k, v in cfg.overrides.items()}),
         "fly": cfg.fly,
@@ -241,21 +261,39 @@ def _write_manifest(plan: BenchPlan) -> Path:
     return path
 
 
+def _difficulty(plan: BenchPlan) -> dict[str, SceneDifficulty]:
+    """The difficulty of every scenario's scene (:func:`scene_difficulty`)."""
+    return {label: scene_difficulty(plan.scenes[label]) for label in plan.scenarios}
+
+
 def _write_results(plan: BenchPlan, rows: Sequence[Mapping[str, str]]) -> list[Path]:
-    """Write runs.csv, summary.csv and summary.md atomically; return their paths."""
+    """Write runs.csv, summary.csv, paired.csv and summary.md atomically; return them."""
     out = plan.out
     write_runs(out / "runs.csv", rows)
     parsed = read_runs(out / "runs.csv")  # summaries use exactly what the file says
-    summary = summarize(parsed, plan.scenarios, plan.planners)
+    difficulty = _difficulty(plan)
+    summary = summarize(parsed, plan.scenarios, plan.labels, difficulty)
     write_summary(out / "summary.csv", summary)
-    atomic_write_text(out / "summary.md", summary_markdown(plan, summary))
-    return [out / "runs.csv", out / "summary.csv", out / "summary.md"]
+    pairs = comparison_pairs(plan.labels, plan.config.compare_to)
+    paired = paired_comparisons(parsed, plan.scenarios, pairs)
+    write_csv(
+        out / "paired.csv",
+        PAIRED_COLUMNS,
+        ({k: summary_cell(v) for k, v in p.items()} for p in paired),
+    )
+    atomic_write_text(
+        out / "summary.md", summary_markdown(plan, summary, paired, difficulty)
+    )
+    return [out / "runs.csv", out / "summary.csv", out / "paired.csv", out / "summary.md"]
 
 
 def _write_figures(
     plan: BenchPlan, rows: Sequence[Mapping[str, str]], stop: Callable[[], bool]
 ) -> list[Path]:
-    """Write ``figures/map__<scenario>.png`` and ``figures/performance__<scenario>.png``.
+    """Write the figures (the module docstring).
+
+    Per scenario ``map__``, ``performance__`` and ``length_time__``; over all scenarios
+    ``length_time.png`` and ``length_time.svg``.
 
     Args:
         plan: The bench (scenes, representative runs, output folder).
@@ -266,14 +304,20 @@ def _write_figures(
         The files written.
 
     """
-    from apfsa_mj.outputs.figures import load_map_path, write_scenario_figures
+    from apfsa_mj.outputs.figures import (
+        length_time_figure,
+        load_map_path,
+        save_figure,
+        write_scenario_figures,
+    )
 
     folder = plan.out / "figures"
     folder.mkdir(parents=True, exist_ok=True)
-    planners = plan.planners
-    summary = summarize(rows, plan.scenarios, planners)
+    labels = plan.labels
+    summary = summarize(rows, plan.scenarios, labels)
     finished = {(r["scenario"], r["planner"], r["seed"], r["config_hash"]) for r in rows}
     written: list[Path] = []
+    panels: dict[str, list[dict[str, Any]]] = {}
     for scenario in plan.scenarios:
         if stop():
             break
@@ -283,17 +327,25 @@ def _write_figures(
                 continue
             if (task.scenario, task.planner, str(task.seed), task.config_hash) not in finished:
                 continue
-            loaded = load_map_path(plan.path_file(task), task.planner)
+            loaded = load_map_path(plan.path_file(task), task.label)
             if loaded is not None:
                 paths.append(loaded)
+        entries = [s for s in summary if s["scenario"] == scenario]
         written += write_scenario_figures(
             folder,
             plan.slugs[scenario],
             scenario,
             plan.scenes[scenario],
             paths,
-            [s for s in summary if s["scenario"] == scenario],
-            planners,
+            entries,
+            labels,
             plan.config.representative_seed,
         )
+        panels[scenario] = length_time_points(entries)
+    if panels and not stop():
+        fig = length_time_figure(panels, plan.planners)
+        written += [
+            save_figure(fig, folder / "length_time.png"),
+            save_figure(fig, folder / "length_time.svg"),
+        ]
     return written

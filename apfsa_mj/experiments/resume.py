@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.experiments.spec import BenchConfig, RunKey, Task, expand_scenarios
+from apfsa_mj.experiments.spec import BenchConfig, RunKey, Task, expand_scenarios, run_label
 from apfsa_mj.experiments.table import ROW_FORMAT, RUN_COLUMNS, is_error
 from apfsa_mj.planners import get_spec, resolve_params
 from apfsa_mj.run.spec import resolve_checked_scene
@@ -67,8 +67,9 @@ class BenchPlan:
         scenes: Scene of each label.
         slugs: File-name form of each label.
         tasks: Every run, in ``runs.csv`` order.
-        params: Resolved parameters, ``{scenario: {planner: dict}}``.
-        hashes: ``{scenario: {planner: config_hash}}``.
+        params: Resolved parameters, ``{scenario: {label: dict}}`` (the label is the
+            planner's name, ``planner@Bs`` in a budget sweep).
+        hashes: ``{scenario: {label: config_hash}}``.
         finished: Rows in the folder that this bench reuses, by key.
         stale: Rows in the folder that do not belong to this bench.
 
@@ -95,9 +96,20 @@ class BenchPlan:
         """The planners, in order, without repeats."""
         return list(dict.fromkeys(self.config.planners))
 
+    @property
+    def labels(self) -> list[str]:
+        """The planners as the summary names them, in order.
+
+        With a budget sweep, an anytime planner once per budget (``rrtstar@0.2s``,
+        :func:`run_label`).
+        """
+        return [
+            run_label(p, b) for p in self.planners for b in self.config.budgets_for(p)
+        ]
+
     def path_file(self, task: Task) -> Path:
         """Where the path of a representative run is stored."""
-        return self.out / "paths" / f"{self.slugs[task.scenario]}__{task.planner}__{task.seed}.json"
+        return self.out / "paths" / f"{self.slugs[task.scenario]}__{task.label}__{task.seed}.json"
 
     def in_order(self, rows: Mapping[RunKey, Mapping[str, str]]) -> list[Mapping[str, str]]:
         """The rows of this bench's tasks, in task (``runs.csv``) order."""
@@ -269,25 +281,28 @@ def prepare_runs(config: BenchConfig, out: Path, scenes: Mapping[str, Scene]) ->
         scene = scenes[label]
         params[label], hashes[label] = {}, {}
         for name in planners:
-            overrides = config.planner_overrides(name)
-            resolved = resolve_params(name, scene, overrides)
-            params[label][name] = jsonable(dataclasses.asdict(resolved))
-            digest = config_hash(scene, name, resolved, config.flown_as)
-            hashes[label][name] = digest
-            rep = config.representative_for(name)
-            tasks.extend(
-                Task(
-                    label,
-                    name,
-                    seed,
-                    digest,
-                    overrides,
-                    seed == rep,
-                    config.fly,
-                    config.fly_mode,
+            for budget in config.budgets_for(name):
+                overrides = config.planner_overrides(name, budget)
+                resolved = resolve_params(name, scene, overrides)
+                run_as = run_label(name, budget)
+                params[label][run_as] = jsonable(dataclasses.asdict(resolved))
+                digest = config_hash(scene, name, resolved, config.flown_as)
+                hashes[label][run_as] = digest
+                rep = config.representative_for(name)
+                tasks.extend(
+                    Task(
+                        label,
+                        name,
+                        seed,
+                        digest,
+                        overrides,
+                        seed == rep,
+                        config.fly,
+                        config.fly_mode,
+                        budget,
+                    )
+                    for seed in config.seeds_for(name)
                 )
-                for seed in config.seeds_for(name)
-            )
 
     existing = read_runs(out / "stale-runs.csv") + read_runs(out / "runs.csv")
     wanted = {t.key: t for t in tasks}

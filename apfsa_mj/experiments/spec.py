@@ -20,8 +20,9 @@ from typing import Any
 
 from apfsa_mj.config import require
 from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.planners import get_spec
 
-__all__ = ["BenchConfig", "RunKey", "Task", "expand_scenarios"]
+__all__ = ["BenchConfig", "RunKey", "Task", "expand_scenarios", "run_label"]
 
 RunKey = tuple[str, str, int, str]
 """What identifies a run: ``(scenario, planner, seed, config_hash)``."""
@@ -43,6 +44,10 @@ class BenchConfig:
         jobs: Worker processes, >= 1; 0 means ``os.cpu_count()``.
         budget_s: Time budget [s] of the sampling planners (``time_budget_s`` of the
             planners in ``budgeted_planners``); None keeps their defaults.
+        budgets: Time budgets [s] at which every anytime planner
+            (:func:`apfsa_mj.planners.anytime_planners`; RRT*, BIT*, ...) runs, each a
+            planner of its own in the summary (``rrtstar@0.2s``); None runs them once,
+            at ``budget_s``. The equal-budget comparison of length against time.
         overrides: ``{planner: {parameter: value}}`` applied after ``budget_s`` (the
             CLI's ``--set PLANNER.PARAM=VALUE``).
         fly: Also fly each plan in MuJoCo
@@ -60,6 +65,9 @@ class BenchConfig:
         paths: Store the representative runs' paths (``paths/``); False stores none
             (and no run is representative).
         figures: Draw the figures at the end.
+        compare_to: Planners (labels) whose paired length ratios against every other
+            planner ``paired.csv`` and ``summary.md`` report (the first planner when
+            none of them is benchmarked).
 
     """
 
@@ -73,15 +81,24 @@ class BenchConfig:
     runs: int = 100
     jobs: int = 0
     budget_s: float | None = None
+    budgets: tuple[float, ...] | None = None
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     fly: bool = False
     fly_mode: str = "track"
-    budgeted_planners: tuple[str, ...] = ("rrt", "rrtstar", "informed_rrtstar")
+    budgeted_planners: tuple[str, ...] = (
+        "rrt",
+        "rrtstar",
+        "informed_rrtstar",
+        "rrtconnect",
+        "bitstar",
+        "aorrtc",
+    )
     seedless_planners: tuple[str, ...] = ("astar",)
     seedless_runs: int | None = None
     representative_seed: int = 0
     paths: bool = True
     figures: bool = True
+    compare_to: tuple[str, ...] = ("apfsa", "apfsa-plus")
 
     def __post_init__(self) -> None:
         """Check the ranges (names are checked by the preparation)."""
@@ -96,6 +113,15 @@ class BenchConfig:
         require(
             self.budget_s is None or (math.isfinite(self.budget_s) and self.budget_s > 0.0),
             f"budget {self.budget_s} must be a finite number of seconds > 0",
+        )
+        require(
+            self.budgets is None
+            or (
+                len(self.budgets) > 0
+                and all(math.isfinite(b) and b > 0.0 for b in self.budgets)
+                and len(set(self.budgets)) == len(self.budgets)
+            ),
+            f"budgets {self.budgets} must be distinct finite numbers of seconds > 0",
         )
         require(
             self.seedless_runs is None or self.seedless_runs >= 1,
@@ -129,12 +155,29 @@ class BenchConfig:
         seeds = self.seeds_for(planner)
         return self.representative_seed if self.representative_seed in seeds else seeds[0]
 
-    def planner_overrides(self, planner: str) -> dict[str, Any]:
-        """``budget_s`` (for a budgeted planner), then the ``overrides`` of ``planner``."""
+    def budgets_for(self, planner: str) -> tuple[float | None, ...]:
+        """The budgets of ``planner``'s runs.
+
+        Each of ``budgets`` for an anytime planner in a budget sweep, else ``(None,)``
+        (one set of runs at ``budget_s``).
+        """
+        if self.budgets is not None and get_spec(planner).anytime:
+            return tuple(self.budgets)
+        return (None,)
+
+    def planner_overrides(self, planner: str, budget: float | None = None) -> dict[str, Any]:
+        """The budget, then the ``overrides`` of ``planner``.
+
+        The budget is ``budget`` (a sweep's, for an anytime planner) or ``budget_s`` (for
+        a budgeted planner); an override of ``time_budget_s`` in ``overrides`` wins
+        over ``budget_s`` but not over a sweep's budget.
+        """
         merged: dict[str, Any] = {}
         if self.budget_s is not None and planner in self.budgeted_planners:
             merged["time_budget_s"] = self.budget_s
         merged.update(self.overrides.get(planner, {}))
+        if budget is not None:
+            merged["time_budget_s"] = budget
         return merged
 
 
@@ -152,6 +195,7 @@ class Task:
         representative: Whether the path is stored and drawn.
         fly: Whether to fly the plan.
         fly_mode: How to fly it (see :attr:`BenchConfig.fly_mode`).
+        budget_s: The time budget of a budget sweep's run [s] (None outside a sweep).
 
     """
 
@@ -163,11 +207,22 @@ class Task:
     representative: bool
     fly: bool
     fly_mode: str = "track"
+    budget_s: float | None = None
+
+    @property
+    def label(self) -> str:
+        """The planner as the summary names it (:func:`run_label`)."""
+        return run_label(self.planner, self.budget_s)
 
     @property
     def key(self) -> RunKey:
         """``(scenario, planner, seed, config_hash)``."""
         return (self.scenario, self.planner, self.seed, self.config_hash)
+
+
+def run_label(planner: str, sweep_budget: float | None) -> str:
+    """``planner``, or ``planner@Bs`` for a run of a budget sweep at ``B`` seconds."""
+    return planner if sweep_budget is None else f"{planner}@{sweep_budget:g}s"
 
 
 def expand_scenarios(specs: Iterable[str]) -> tuple[str, ...]:

@@ -1,7 +1,8 @@
 """The bench's CSV files: their columns, how a cell is written, how a file is written.
 
 ``runs.csv`` has one row per run (:data:`RUN_COLUMNS`), ``summary.csv`` one per scenario
-and planner (:data:`SUMMARY_COLUMNS`). Every cell is text: floats with six decimals
+and planner (:data:`SUMMARY_COLUMNS`), ``paired.csv`` one per scenario and pair of
+planners (:data:`PAIRED_COLUMNS`). Every cell is text: floats with six decimals
 (:func:`float_cell`), flags ``"0"`` / ``"1"`` (:func:`flag_cell`), ``""`` for none. A
 run that raised an exception has a ``reason`` starting with :data:`ERROR_PREFIX`
 (:func:`is_error`). Files are written whole and atomically (:func:`write_csv`); the
@@ -22,6 +23,7 @@ from apfsa_mj.io import atomic_write_text
 __all__ = [
     "ERROR_PREFIX",
     "FLIGHT_COLUMNS",
+    "PAIRED_COLUMNS",
     "ROW_FORMAT",
     "RUN_COLUMNS",
     "SUMMARY_COLUMNS",
@@ -51,6 +53,8 @@ RUN_COLUMNS: tuple[str, ...] = (
     "planner",
     "seed",
     "config_hash",
+    "label",
+    "budget_s",
     "success",
     "reason",
     "length_m",
@@ -61,7 +65,11 @@ RUN_COLUMNS: tuple[str, ...] = (
     "waypoints",
     "path_verified",
     "path_clearance_m",
+    "static_success",
     "movers_clear",
+    "retimed",
+    "arrival_s",
+    "passage_m",
     "reproducible",
     *FLIGHT_COLUMNS,
 )
@@ -70,27 +78,52 @@ WALL_CLOCK_COLUMNS: tuple[str, ...] = ("planning_time_s",)
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "scenario",
     "planner",
+    "label",
+    "budget_s",
     "runs",
     "successes",
     "success_rate",
+    "success_ci_low",
+    "success_ci_high",
+    "static_success_rate",
     "length_best_m",
     "length_mean_m",
+    "length_mean_ci_low_m",
+    "length_mean_ci_high_m",
     "length_worst_m",
     "length_over_straight_mean",
     "ratio_to_best_best",
     "ratio_to_best_mean",
+    "ratio_to_best_mean_ci_low",
+    "ratio_to_best_mean_ci_high",
     "ratio_to_best_worst",
     "time_median_s",
     "time_p95_s",
     "sa_escapes_mean",
     "movers_clear_rate",
+    "retimed",
+    "straight_obstruction",
+    "obstacle_density",
+    "narrowest_passage_m",
     "errors",
     "flown",
     "collision_free_rate",
     "flight_success_rate",
 )
-# Version of the row semantics, part of every config hash and of bench.json.
-ROW_FORMAT = 2
+# Version of the row semantics, part of every config hash and of bench.json (3: success
+# is the timed verdict, with the static-only one beside it).
+ROW_FORMAT = 3
+# Columns of paired.csv: one paired comparison of two planners' lengths.
+PAIRED_COLUMNS: tuple[str, ...] = (
+    "scenario",
+    "a",
+    "b",
+    "pairs",
+    "ratio_mean",
+    "ratio_ci_low",
+    "ratio_ci_high",
+    "differs",
+)
 # Start of the ``reason`` of a run that raised an exception.
 ERROR_PREFIX = "error:"
 

@@ -5,10 +5,16 @@ scenes (in a worker process or in the caller's), keeping one planner per configu
 A run
 
 1. plans with the task's planner and seed;
-2. checks the path against the static obstacles with
-   :func:`apfsa_mj.geometry.check_path` (``path_verified``, ``path_clearance_m``) and,
-   on a scene with moving spheres, against them at the path's own waypoint times
-   (``movers_clear``);
+2. records the planner's verdict (``success``: the one rule, safe at the path's own
+   times, :mod:`apfsa_mj.planners.base`) and checks the path against the static
+   obstacles with :func:`apfsa_mj.geometry.check_path` (``path_verified``,
+   ``path_clearance_m``): ``static_success`` is the paper's verdict, the goal reached
+   clear of the static obstacles with the moving spheres ignored; on a scene with
+   moving spheres, such a path is checked against them at its own times
+   (``movers_clear``); ``retimed`` says whether velocity tuning changed a static
+   planner's times, ``arrival_s`` is the plan's arrival time and ``passage_m`` the
+   narrowest passage along a successful path
+   (:func:`~apfsa_mj.geometry.difficulty.narrowest_passage`);
 3. when the task says so, flies it in MuJoCo (:func:`fly_plan`, the bench's one call
    into the flight layer: the flight columns).
 
@@ -24,9 +30,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from apfsa_mj.experiments.spec import Task
 from apfsa_mj.experiments.table import ERROR_PREFIX, RUN_COLUMNS, flag_cell, float_cell
 from apfsa_mj.geometry import check_path
+from apfsa_mj.geometry.difficulty import narrowest_passage
 from apfsa_mj.planners import get_spec, make_planner
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene
@@ -137,13 +146,19 @@ class TaskRunner:
             self.planners[key] = planner
         result: PlanResult = planner.plan(seed=task.seed)
         check = check_path(scene, result.waypoints)
+        static_success = check.ok and _reaches(result.waypoints, scene.goal_array)
         movers = (
             check_path(scene, result.waypoints, result.times)
-            if scene.moving_spheres and result.success
+            if scene.moving_spheres and static_success
             else None
         )
+        tuning = result.extra.get("velocity_tuning")
+        budget = task.budget_s
+        if budget is None:
+            budget = getattr(planner.params, "time_budget_s", None)
         row = _empty_row(task, scene)
         row.update(
+            budget_s=float_cell(budget),
             success=flag_cell(result.success),
             reason=result.reason.replace("\n", " "),
             length_m=float_cell(result.length_m),
@@ -153,7 +168,13 @@ class TaskRunner:
             waypoints=str(len(result.waypoints)),
             path_verified=flag_cell(check.ok),
             path_clearance_m=float_cell(check.min_clearance),
+            static_success=flag_cell(static_success),
             movers_clear="" if movers is None else flag_cell(movers.ok),
+            retimed="" if not isinstance(tuning, dict) else flag_cell(bool(tuning["retimed"])),
+            arrival_s=float_cell(float(result.times[-1])) if result.success else "",
+            passage_m=(
+                float_cell(narrowest_passage(scene, result.waypoints)) if result.success else ""
+            ),
             reproducible=flag_cell(bool(result.extra.get("reproducible", True))),
         )
         flight = fly_plan(scene, task, result) if task.fly else None
@@ -178,6 +199,12 @@ class TaskRunner:
         return row, path
 
 
+def _reaches(waypoints: np.ndarray, goal: np.ndarray) -> bool:
+    """Whether a path ends at ``goal`` (to 1e-9 m)."""
+    w = np.asarray(waypoints, dtype=float).reshape(-1, 3)
+    return len(w) > 0 and bool(np.allclose(w[-1], goal, rtol=0.0, atol=1e-9))
+
+
 def _empty_row(task: Task, scene: Scene) -> dict[str, str]:
     """The row of ``task`` before it ran: its key, the straight line, zero counts."""
     row = dict.fromkeys(RUN_COLUMNS, "")
@@ -186,11 +213,14 @@ def _empty_row(task: Task, scene: Scene) -> dict[str, str]:
         planner=task.planner,
         seed=str(task.seed),
         config_hash=task.config_hash,
+        label=task.label,
+        budget_s=float_cell(task.budget_s),
         success="0",
         straight_line_m=float_cell(scene.straight_line_length),
         sa_escapes="0",
         waypoints="0",
         path_verified="0",
+        static_success="0",
         reproducible="1",
         flown="0",
     )

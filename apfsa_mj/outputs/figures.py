@@ -4,7 +4,10 @@
   the scene, top view and 3D.
 * :func:`performance_figure`: the paper's performance comparison, best / mean / worst
   path length and planning time per planner, as bar charts.
-* :func:`write_scenario_figures`: both, for one scenario of a bench, as PNG files.
+* :func:`length_time_figure`: length (mean ratio to the best path, with its interval)
+  against median planning time, one panel per scenario: anytime planners as a line
+  over their budgets, every other planner as a point at its own time.
+* :func:`write_scenario_figures`: the three, for one scenario of a bench, as PNG files.
 
 Figures take plain data: a scene, paths (:class:`MapPath`, or path files read by
 :func:`load_map_path`) and summary rows (dicts); the bench
@@ -37,9 +40,11 @@ from apfsa_mj.scene import Scene
 __all__ = [
     "FigureStyle",
     "MapPath",
+    "length_time_figure",
     "load_map_path",
     "path_map_figure",
     "performance_figure",
+    "save_figure",
     "save_png",
     "write_scenario_figures",
 ]
@@ -251,7 +256,7 @@ def performance_figure(
 
     """
     st = style or FigureStyle()
-    planners = [s["planner"] for s in summary]
+    planners = [s.get("label") or s["planner"] for s in summary]
     colors = planner_colors(planners, st)
     fig = Figure(figsize=st.performance_size, dpi=st.dpi)
     FigureCanvasAgg(fig)
@@ -326,11 +331,92 @@ def performance_figure(
     return fig
 
 
-def save_png(fig: Figure, path: str | os.PathLike[str]) -> Path:
-    """Render ``fig`` to a PNG file atomically; return the path."""
+def length_time_figure(
+    panels: Mapping[str, Sequence[Mapping[str, Any]]],
+    planners: Sequence[str],
+    style: FigureStyle | None = None,
+) -> Figure:
+    """Length against planning time: one panel per scenario.
+
+    Args:
+        panels: Per scenario title, its points: dicts with ``planner``, ``label``,
+            ``budget_s`` (None outside a budget sweep), ``time_s`` (median planning
+            time [s]), ``ratio`` (mean length over the best path found) and
+            ``ratio_low``, ``ratio_high`` (its interval), as
+            :func:`apfsa_mj.experiments.summary.length_time_points` gives them.
+        planners: Planner order for the colours and the legend.
+        style: Look (defaults when None).
+
+    Returns:
+        The figure; one axes per panel, time on a log scale. A planner with several
+        budgets is a line through its points in budget order; APF-SA and APF-SA+ are
+        stars.
+    """
+    st = style or FigureStyle()
+    colors = planner_colors(planners, st)
+    n = max(1, len(panels))
+    cols = min(n, 4)
+    rows = (n + cols - 1) // cols
+    fig = Figure(figsize=(4.2 * cols, 3.6 * rows + 0.6), dpi=st.dpi)
+    FigureCanvasAgg(fig)
+    for k, (title, points) in enumerate(panels.items()):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        for planner in planners:
+            mine = [p for p in points if p["planner"] == planner]
+            if not mine:
+                continue
+            mine.sort(key=lambda p: (p["budget_s"] is None, p["budget_s"] or 0.0))
+            t = np.array([max(float(p["time_s"]), 1e-4) for p in mine])
+            r = np.array([float(p["ratio"]) for p in mine])
+            err = np.array(
+                [
+                    [float(p["ratio"]) - float(p["ratio_low"]) for p in mine],
+                    [float(p["ratio_high"]) - float(p["ratio"]) for p in mine],
+                ]
+            )
+            marker = "*" if planner in ("apfsa", "apfsa-plus") else "o"
+            ax.errorbar(
+                t,
+                r,
+                yerr=np.maximum(err, 0.0),
+                color=colors[planner],
+                marker=marker,
+                markersize=10 if marker == "*" else 5,
+                ls="-" if len(mine) > 1 else "none",
+                lw=1.2,
+                capsize=3,
+                label=planner,
+            )
+        ax.set_xscale("log")
+        ax.set_xlabel("median planning time [s]")
+        ax.set_ylabel("mean length / best path found")
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+    handles, names = [], []
+    for ax in fig.axes:
+        for h, name in zip(*ax.get_legend_handles_labels(), strict=True):
+            if name not in names:
+                handles.append(h)
+                names.append(name)
+    if handles:
+        fig.legend(handles, names, loc="lower center", ncol=min(len(names), 6), fontsize=8)
+    fig.suptitle("path length against planning time (95% intervals)")
+    fig.tight_layout(rect=(0.0, 0.08 if handles else 0.0, 1.0, 0.96))
+    return fig
+
+
+def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
+    """Render ``fig`` to a PNG or SVG file (by the suffix) atomically; return the path."""
     target = Path(path)
+    kind = "svg" if target.suffix.lower() == ".svg" else "png"
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=fig.dpi)
+    if kind == "svg":
+        import matplotlib
+
+        with matplotlib.rc_context({"svg.hashsalt": "apfsa-mj", "svg.fonttype": "none"}):
+            fig.savefig(buf, format="svg", metadata={"Date": None})
+    else:
+        fig.savefig(buf, format="png", dpi=fig.dpi)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
         with os.fdopen(fd, "wb") as handle:
@@ -342,6 +428,11 @@ def save_png(fig: Figure, path: str | os.PathLike[str]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return target
+
+
+def save_png(fig: Figure, path: str | os.PathLike[str]) -> Path:
+    """Render ``fig`` to a PNG file atomically; return the path."""
+    return save_figure(fig, path)
 
 
 def load_map_path(path: Path, planner: str) -> MapPath | None:
@@ -376,7 +467,9 @@ def write_scenario_figures(
     seed: int,
     style: FigureStyle | None = None,
 ) -> list[Path]:
-    """Write ``map__<slug>.png`` and (given summary rows) ``performance__<slug>.png``.
+    """Write ``map__<slug>.png`` and, given summary rows, the performance figures.
+
+    These are ``performance__<slug>.png`` and ``length_time__<slug>.png``.
 
     Args:
         folder: Existing folder to write into.
@@ -409,4 +502,21 @@ def write_scenario_figures(
     if summary:
         fig = performance_figure(summary, title=f"{scenario}: performance", style=style)
         written.append(save_png(fig, folder / f"performance__{slug}.png"))
+        points = [
+            {
+                "planner": s["planner"],
+                "label": s.get("label") or s["planner"],
+                "budget_s": s.get("budget_s"),
+                "time_s": s["time_median_s"],
+                "ratio": s.get("ratio_to_best_mean"),
+                "ratio_low": s.get("ratio_to_best_mean_ci_low"),
+                "ratio_high": s.get("ratio_to_best_mean_ci_high"),
+            }
+            for s in summary
+            if s.get("ratio_to_best_mean") is not None and s["time_median_s"] is not None
+        ]
+        if points:
+            order = list(dict.fromkeys(p["planner"] for p in points))
+            fig = length_time_figure({scenario: points}, order, style)
+            written.append(save_png(fig, folder / f"length_time__{slug}.png"))
     return written

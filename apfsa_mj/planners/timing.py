@@ -285,8 +285,7 @@ class _PathTime:
             t[..., None] * motions.omegas[spheres] + motions.phases[spheres]
         )
         centers = (
-            self.scene.mover_rest_centers[spheres]
-            + offsets[..., None] * motions.units[spheres]
+            self.scene.mover_rest_centers[spheres] + offsets[..., None] * motions.units[spheres]
         )  # (E, S, k, 3)
         diff = centers - points[None, :, None, :]
         d = np.sqrt(np.einsum("eskj,eskj->esk", diff, diff)) - self.radii[spheres]
@@ -372,9 +371,7 @@ class _PathTime:
             if len(there):
                 first = int(np.argmax(arrive)) if arrive.any() else ticks
                 c_there = self.node_clearance(i + 1, there)
-                waits = self.edges(
-                    c_there, c_there, s_b, s_b, 1, np.arange(ticks) >= first, there
-                )
+                waits = self.edges(c_there, c_there, s_b, s_b, 1, np.arange(ticks) >= first, there)
             else:
                 waits = everywhere
             wait_ok.append(waits)
