@@ -388,7 +388,8 @@ BAD_BENCH: list[list[str]] = [
     ["--budget", "nan"], ["--planners", "nope"], ["--planners", "apf,,rrt"],
     ["--scenarios", "nope"], ["--scenarios", "forest:5-2"], ["--set", "apf.nope=1"],
     ["--set", "eta=1"], ["--set", "apfsa.eta=1"], ["--out", "{file}"], ["--fly-mode", "x"],
-    ["--seedless-runs", "0"], ["--bogus"],
+    ["--seedless-runs", "0"], ["--budgets", "0.1,0"], ["--budgets", "x"],
+    ["--budgets", "0.2,0.2"], ["--budgets", "inf"], ["--bogus"],
 ]  # fmt: skip
 BAD_ROBUSTNESS: list[list[str]] = [
     ["--runs", "0"], ["--jobs", "0"], ["--wind", "-1"], ["--wind", "x"], ["--wind", "nan"],

@@ -43,6 +43,10 @@ def test_validate_accepts_a_valid_file(tmp_path: Path, capsys: pytest.CaptureFix
     status, out, _ = run_cli(["scene", "validate", str(file)], capsys)
     assert status == 0
     assert out.startswith("ok  fine:")
+    # One line, with how hard the scene is.
+    assert out.count("\n") == 1
+    assert "straight line" in out and "% blocked" in out and "obstacle density" in out
+    assert "narrowest passage on A*'s path" in out or "A* finds no path" in out
 
 
 def test_list_names_every_builtin(capsys: pytest.CaptureFixture[str]) -> None:

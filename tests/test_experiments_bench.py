@@ -42,7 +42,7 @@ def test_tiny_bench_writes_every_row_in_order(tiny: Path) -> None:
     assert [(s["scenario"], s["planner"]) for s in summary] == [
         (s, p) for s in SCENES for p in PLANNERS
     ]
-    assert (tiny / "summary.md").read_text().count("| apfsa |") == len(SCENES)
+    assert (tiny / "summary.md").read_text().count(f"| apfsa | {RUNS} |") == len(SCENES)
     paths = sorted(p.name for p in (tiny / "paths").iterdir())
     assert paths == sorted(f"{s}__{p}__0.json" for s in SCENES for p in PLANNERS)
     manifest = json.loads((tiny / "bench.json").read_text())
@@ -105,3 +105,34 @@ def test_a_bench_stopped_before_its_first_run_writes_empty_results(tmp_path: Pat
     assert not (tmp_path / "out" / "figures").exists()  # figures are skipped when stopped
     manifest = json.loads((tmp_path / "out" / "bench.json").read_text())
     assert manifest["seeds"] == dict.fromkeys(PLANNERS, RUNS) and manifest["fly_mode"] is None
+
+
+def test_budgets_run_every_anytime_planner_at_each_budget(tmp_path: Path) -> None:
+    out = tmp_path / "budgets"
+    args = ["bench", "--scenarios", "paper-unreachable-target", "--planners",
+            "apfsa,rrt,rrtstar", "--runs", "2", "--jobs", "1", "--budgets", "0.05,0.1",
+            "--budget", "0.2", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(args) == 0
+    rows = read_csv(out / "runs.csv")
+    labels = [r["label"] for r in rows]
+    assert labels == ["apfsa"] * 2 + ["rrt"] * 2 + ["rrtstar@0.05s"] * 2 + ["rrtstar@0.1s"] * 2
+    budgets = {r["label"]: r["budget_s"] for r in rows}
+    # The anytime planner runs at each budget; RRT (not anytime) once, at --budget.
+    assert budgets == {"apfsa": "", "rrt": "0.200000", "rrtstar@0.05s": "0.050000",
+                       "rrtstar@0.1s": "0.100000"}  # fmt: skip
+    assert len({r["config_hash"] for r in rows if r["planner"] == "rrtstar"}) == 2
+    summary = read_csv(out / "summary.csv")
+    assert [s["label"] for s in summary] == ["apfsa", "rrt", "rrtstar@0.05s", "rrtstar@0.1s"]
+    assert {s["planner"] for s in summary} == {"apfsa", "rrt", "rrtstar"}
+    text = (out / "summary.md").read_text()
+    assert "anytime planners at 0.05, 0.1 s" in text
+    assert "| rrtstar@0.1s |" in text and "## Length against planning time" in text
+    manifest = json.loads((out / "bench.json").read_text())
+    assert manifest["budgets"] == [0.05, 0.1]
+    assert set(manifest["params"]["paper-unreachable-target"]) == set(labels)
+    names = sorted(p.name for p in (out / "paths").iterdir())
+    assert "paper-unreachable-target__rrtstar@0.05s__0.json" in names
+    figures = out / "figures"
+    assert (figures / "length_time.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (figures / "length_time.svg").read_text().lstrip().startswith("<?xml")
+    assert (figures / "length_time__paper-unreachable-target.png").is_file()

@@ -19,6 +19,7 @@ from apfsa_mj.experiments.resume import (
     row_key,
 )
 from apfsa_mj.experiments.spec import BenchConfig, Task
+from apfsa_mj.experiments.table import RUN_COLUMNS
 from apfsa_mj.experiments.task import TaskRunner
 from apfsa_mj.planners import resolve_params
 from apfsa_mj.scenarios import get_scene
@@ -81,7 +82,7 @@ def test_cut_last_line_and_error_rows_are_run_again(
     text = (out / "runs.csv").read_text()
     lines = text.splitlines(keepends=True)
     erred = lines[1].split(",")
-    erred[5] = "error: RuntimeError: boom"
+    erred[RUN_COLUMNS.index("reason")] = "error: RuntimeError: boom"
     # Row 1 becomes an error row; the last row is cut mid-line as by a kill.
     (out / "runs.csv").write_text("".join([lines[0], ",".join(erred), *lines[2:-1]])
                                   + lines[-1][:20])  # fmt: skip

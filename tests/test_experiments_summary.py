@@ -7,7 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from apfsa_mj.experiments.summary import quantile, summarize
+from apfsa_mj.experiments.statistics import bootstrap_mean, wilson_interval
+from apfsa_mj.experiments.summary import (
+    IntervalSettings,
+    paired_comparisons,
+    quantile,
+    summarize,
+)
 from apfsa_mj.experiments.table import RUN_COLUMNS
 from tests.tiny_bench import PLANNERS, SCENES, read_csv
 
@@ -70,7 +76,69 @@ def test_summary_markdown_shows_the_summary(tiny: Path) -> None:
     text = (tiny / "summary.md").read_text()
     for s in read_csv(tiny / "summary.csv"):
         if s["length_mean_m"]:
-            assert f"{float(s['length_best_m']):.1f} / {float(s['length_mean_m']):.1f}" in text
+            assert f"{float(s['length_best_m']):.1f} / {float(s['length_worst_m']):.1f}" in text
+            mean = (
+                f"{float(s['length_mean_m']):.1f} [{float(s['length_mean_ci_low_m']):.1f}, "
+                f"{float(s['length_mean_ci_high_m']):.1f}]"
+            )
+            assert mean in text
+        low, high = float(s["success_ci_low"]), float(s["success_ci_high"])
+        assert f"[{100 * low:.0f}%, {100 * high:.0f}%]" in text
+    assert "## Paired comparisons" in text and "## Length against planning time" in text
+    assert "straight line" in text and "obstacle density" in text
+
+
+def test_summary_intervals_are_those_of_the_statistics_module(tiny: Path) -> None:
+    rows = read_csv(tiny / "runs.csv")
+    for s in read_csv(tiny / "summary.csv"):
+        group = [r for r in rows if (r["scenario"], r["planner"]) == (s["scenario"], s["planner"])]
+        ok = [r for r in group if r["success"] == "1" and r["path_verified"] == "1"]
+        wilson = wilson_interval(len(ok), len(group))
+        assert float(s["success_ci_low"]) == pytest.approx(wilson.low, abs=2e-6)
+        assert float(s["success_ci_high"]) == pytest.approx(wilson.high, abs=2e-6)
+        if ok:
+            mean = bootstrap_mean([float(r["length_m"]) for r in ok], resamples=4000, seed=0)
+            assert float(s["length_mean_ci_low_m"]) == pytest.approx(mean.low, abs=2e-6)
+            assert float(s["length_mean_ci_high_m"]) == pytest.approx(mean.high, abs=2e-6)
+            assert float(s["length_mean_ci_low_m"]) <= float(s["length_mean_m"])
+            assert float(s["length_mean_m"]) <= float(s["length_mean_ci_high_m"])
+        # The scene's difficulty is reported beside every planner's row.
+        assert 0.0 <= float(s["straight_obstruction"]) <= 1.0
+        assert 0.0 < float(s["obstacle_density"]) < 1.0
+        assert float(s["narrowest_passage_m"]) > 0.0
+
+
+def test_paired_csv_marks_a_difference_only_when_the_interval_excludes_1(tiny: Path) -> None:
+    paired = read_csv(tiny / "paired.csv")
+    assert paired, "the tiny bench compares apfsa with the others"
+    assert {p["a"] for p in paired} == {"apfsa"}
+    for p in paired:
+        low, high = float(p["ratio_ci_low"]), float(p["ratio_ci_high"])
+        assert low <= float(p["ratio_mean"]) <= high
+        assert p["differs"] == ("1" if low > 1.0 or high < 1.0 else "0")
+    table = [line for line in (tiny / "summary.md").read_text().splitlines()
+             if line.startswith("| apfsa |")]  # fmt: skip
+    marked = sum(line.count("**shorter**") + line.count("**longer**") for line in table)
+    assert marked == sum(p["differs"] == "1" for p in paired)
+
+
+def test_paired_comparisons_pair_by_seed_and_broadcast_a_seedless_planner() -> None:
+    def row(planner: str, seed: int, length: float, ok: str = "1") -> dict[str, str]:
+        return {"scenario": "s", "planner": planner, "label": planner, "seed": str(seed),
+                "success": ok, "path_verified": ok, "length_m": str(length)}  # fmt: skip
+
+    rows = [row("a", 0, 10.0), row("a", 1, 12.0), row("a", 2, 11.0, ok="0"),
+            row("b", 0, 10.0), row("b", 1, 10.0), row("b", 2, 10.0),
+            row("c", 0, 8.0)]  # fmt: skip
+    found = paired_comparisons(rows, ["s"], [("a", "b"), ("a", "c")], IntervalSettings())
+    out = {(p["a"], p["b"], p["scenario"]): p for p in found}
+    ab = out[("a", "b", "s")]
+    assert ab["pairs"] == 2  # seed 2 failed for a
+    assert ab["ratio_mean"] == pytest.approx((1.0 + 1.2) / 2)
+    ac = out[("a", "c", "s")]  # c ran one seed only: it pairs with every seed of a
+    assert ac["pairs"] == 2 and ac["ratio_mean"] == pytest.approx((10 / 8 + 12 / 8) / 2)
+    assert ac["differs"] == 1  # both ratios are above 1
+    assert out[("a", "b", "all")]["pairs"] == 2
 
 
 def test_quantile_is_linear_interpolation() -> None:

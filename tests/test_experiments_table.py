@@ -10,6 +10,7 @@ from pathlib import Path
 from apfsa_mj.experiments.resume import read_runs
 from apfsa_mj.experiments.table import (
     FLIGHT_COLUMNS,
+    PAIRED_COLUMNS,
     RUN_COLUMNS,
     SUMMARY_COLUMNS,
     csv_text,
@@ -26,7 +27,9 @@ from tests.tiny_bench import EXPECTED_COLUMNS, FLIGHT
 def test_runs_csv_columns_are_the_file_format() -> None:
     assert list(RUN_COLUMNS) == EXPECTED_COLUMNS
     assert list(FLIGHT_COLUMNS) == ["flown", *FLIGHT]
-    assert SUMMARY_COLUMNS[:2] == ("scenario", "planner") and len(set(SUMMARY_COLUMNS)) == 20
+    assert SUMMARY_COLUMNS[:4] == ("scenario", "planner", "label", "budget_s")
+    assert len(set(SUMMARY_COLUMNS)) == len(SUMMARY_COLUMNS) == 33
+    assert PAIRED_COLUMNS[:3] == ("scenario", "a", "b") and "differs" in PAIRED_COLUMNS
 
 
 def test_cells() -> None:

@@ -67,7 +67,8 @@ def test_movers_clear_tells_which_paths_a_moving_sphere_crosses_in_time(
     tmp_path: Path,
 ) -> None:
     """A sphere crosses the straight line just when a path flown at top speed passes:
-    grid A* (blind to movers) flies into it, APF-SA (which sees it) does not."""
+    grid A* (blind to movers) would fly into it at the top speed; velocity tuning times
+    its path so that it does not, and APF-SA (which sees the sphere) never does."""
     from apfsa_mj.planners.base import timed_path
 
     scene_file = tmp_path / "crossing.json"
@@ -88,12 +89,17 @@ def test_movers_clear_tells_which_paths_a_moving_sphere_crosses_in_time(
     path = json.loads(astar_path.read_text())
     waypoints = np.array(path["waypoints"])
     flown = check_path(scene, waypoints, timed_path(waypoints, scene.speed.max))
-    assert not flown.ok and rows["astar"]["movers_clear"] == "0"
-    assert rows["apfsa"]["movers_clear"] == "1"
+    assert not flown.ok  # at the top speed, the static path meets the sphere
+    assert check_path(scene, waypoints, np.array(path["times"])).ok  # at its own times not
+    assert rows["astar"]["movers_clear"] == "1" and rows["astar"]["retimed"] == "1"
+    assert rows["astar"]["static_success"] == "1"
+    assert float(rows["astar"]["arrival_s"]) > float(rows["astar"]["length_m"]) / 5.0
+    assert rows["apfsa"]["movers_clear"] == "1" and rows["apfsa"]["retimed"] == ""
     summary = {s["planner"]: s for s in read_csv(out / "summary.csv")}
     assert float(summary["apfsa"]["movers_clear_rate"]) == 1.0
-    assert float(summary["astar"]["movers_clear_rate"]) == 0.0
-    assert "| astar | 1 | 100% |" in (out / "summary.md").read_text()
+    assert float(summary["astar"]["movers_clear_rate"]) == 1.0
+    assert summary["astar"]["retimed"] == "1"
+    assert "| astar | 1 | 100% [21%, 100%] | 100% |" in (out / "summary.md").read_text()
 
 
 # Small scenes for flown runs: an open one (every planner must arrive, clear of the tree

@@ -129,3 +129,41 @@ def test_check_path_sees_movers_only_with_times() -> None:
 def test_path_length_sums_the_segments() -> None:
     assert path_length(np.array([[0.0, 0.0, 0.0], [3.0, 4.0, 0.0], [3.0, 4.0, 2.0]])) == 7.0
     assert path_length(np.zeros((1, 3))) == 0.0
+
+
+def test_first_mover_conflict_names_the_sphere_and_the_time() -> None:
+    from apfsa_mj.geometry.paths import first_mover_conflict
+
+    scene = mover_scene()
+    # Hover at the first mover's rest centre's height, right in its sweep.
+    path = np.array([[20.0, 20.0, 5.0], [20.0, 20.0, 5.0]])
+    times = np.array([0.0, 1.0])
+    conflict = first_mover_conflict(scene, path, times)
+    assert conflict is not None
+    assert conflict.sphere == 0 and conflict.time_s == 0.0 and conflict.segment == 0
+    assert conflict.clearance_m < 0.0 and conflict.distance_m == 0.0
+    assert "moving sphere 0 at t = 0.00 s" in conflict.describe()
+    assert not check_path(scene, path, times).ok
+    # A path the timed check passes has no conflict.
+    far = np.array([[1.0, 1.0, 1.0], [1.0, 5.0, 1.0]])
+    assert check_path(scene, far, np.array([0.0, 2.0])).ok
+    assert first_mover_conflict(scene, far, np.array([0.0, 2.0])) is None
+
+
+def test_first_mover_conflict_is_the_first_sample_check_path_rejects() -> None:
+    from apfsa_mj.geometry.paths import first_mover_conflict
+
+    scene = mover_scene()
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        path = rng.uniform([0, 0, 0], [40, 40, 10], (4, 3))
+        times = np.concatenate([[0.0], np.cumsum(rng.uniform(1.0, 6.0, 3))])
+        check = check_path(scene, path, times)
+        conflict = first_mover_conflict(scene, path, times)
+        movers = path_mover_clearances(scene, path, times)
+        assert (conflict is None) == bool(np.all(movers >= 0.0))
+        if conflict is not None:
+            assert conflict.segment == int(np.argmax(movers < 0.0))
+            assert times[conflict.segment] <= conflict.time_s <= times[conflict.segment + 1]
+            if "moving-sphere" in check.reason:
+                assert check.first_bad_segment == conflict.segment

@@ -76,9 +76,14 @@ def test_scenario_figures_are_written_as_png(tiny: Path, tmp_path: Path) -> None
     summary = [s for s in summarize(read_csv(tiny / "runs.csv"), SCENES, PLANNERS)
                if s["scenario"] == SCENES[0]]  # fmt: skip
     written = write_scenario_figures(tmp_path, "x", SCENES[0], scene, paths, summary, PLANNERS, 0)
-    assert written == [tmp_path / "map__x.png", tmp_path / "performance__x.png"]
+    assert written == [
+        tmp_path / "map__x.png",
+        tmp_path / "performance__x.png",
+        tmp_path / "length_time__x.png",
+    ]
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in written)
     only_map = write_scenario_figures(tmp_path, "y", SCENES[0], scene, paths, [], PLANNERS, 0)
     assert only_map == [tmp_path / "map__y.png"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["map__x.png", "map__y.png",
-                                                         "performance__x.png"]  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "length_time__x.png", "map__x.png", "map__y.png", "performance__x.png",
+    ]  # fmt: skip

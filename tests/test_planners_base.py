@@ -79,3 +79,30 @@ def test_plan_result_length_and_json_form() -> None:
     # Plain Python types: json writes it, and reads back the same values.
     assert type(d["success"]) is bool and type(d["sa_escapes"]) is int and type(d["seed"]) is int
     assert json.loads(json.dumps(d)) == d
+
+
+def test_timed_verdict_turns_a_success_through_a_moving_sphere_into_a_named_failure() -> None:
+    import dataclasses
+
+    from apfsa_mj.outcomes import MOVER_IN_THE_WAY
+    from apfsa_mj.planners.base import timed_verdict
+    from apfsa_mj.scene import MovingSphere, SinusoidMotion
+
+    base = small_scene()
+    sweep = MovingSphere((2.0, 16.0, 3.0), 1.0, SinusoidMotion((0.0, 1.0, 0.0), 6.0, 1.0))
+    scene = dataclasses.replace(base, cylinders=(), spheres=(), moving_spheres=(sweep,))
+    path = np.array([base.start, (2.0, 16.0, 3.0), base.goal])
+    # At t = pi the UAV is at the sphere's rest centre, and so is the sphere.
+    result = PlanResult("x", True, REACHED, path, np.array([0.0, np.pi, 10.0]), 0.0, 0.0)
+    judged = timed_verdict(scene, result)
+    assert judged.success is False
+    assert judged.reason.startswith(MOVER_IN_THE_WAY) and "moving sphere 0 at t = " in judged.reason
+    # At t = pi / 2 the sphere is 6 m away, at the end of its sweep: clear all along.
+    clear = dataclasses.replace(result, times=np.array([0.0, np.pi / 2, 10.0]))
+    assert timed_verdict(scene, clear) is clear
+    failed = dataclasses.replace(result, success=False, reason="stuck in local minimum")
+    assert timed_verdict(scene, failed) is failed
+    # A static obstacle in the way is named by the exact check.
+    blocked = timed_verdict(base, PlanResult("x", True, REACHED, np.array([base.start, base.goal]),
+                                              np.array([0.0, 5.2]), 0.0, 0.0))  # fmt: skip
+    assert not blocked.success and blocked.reason.startswith("path fails the exact check")

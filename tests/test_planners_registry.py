@@ -284,3 +284,11 @@ def test_an_unknown_parameter_is_named(name: str) -> None:
     message = re.escape(f"planner.{name}.no_such_parameter: unknown parameter")
     with pytest.raises(ConfigError, match=message):
         make_planner(name, small_scene(), {"no_such_parameter": 1.0})
+
+
+def test_the_anytime_planners_are_the_asymptotically_optimal_ones() -> None:
+    from apfsa_mj.planners import anytime_planners
+
+    assert anytime_planners() == ["rrtstar", "informed_rrtstar", "bitstar", "aorrtc"]
+    for name in anytime_planners():
+        assert "time_budget_s" in {f.name for f in dataclasses.fields(resolve(name))}

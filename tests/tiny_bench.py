@@ -13,10 +13,11 @@ SCENES = ("paper-local-minimum", "paper-unreachable-target")
 PLANNERS = ("apf", "apfsa", "astar")
 RUNS = 3
 EXPECTED_COLUMNS = [
-    "scenario", "planner", "seed", "config_hash", "success", "reason", "length_m",
-    "straight_line_m", "planning_time_s", "energy_j", "sa_escapes", "waypoints",
-    "path_verified", "path_clearance_m", "movers_clear", "reproducible", "flown", "reached",
-    "collided", "contacts", "no_fly_violations", "end_reason", "min_clearance_m",
+    "scenario", "planner", "seed", "config_hash", "label", "budget_s", "success", "reason",
+    "length_m", "straight_line_m", "planning_time_s", "energy_j", "sa_escapes", "waypoints",
+    "path_verified", "path_clearance_m", "static_success", "movers_clear", "retimed",
+    "arrival_s", "passage_m", "reproducible", "flown", "reached", "collided", "contacts",
+    "no_fly_violations", "end_reason", "min_clearance_m",
 ]  # fmt: skip
 FLIGHT = ["reached", "collided", "contacts", "no_fly_violations", "end_reason",
           "min_clearance_m"]  # fmt: skip

@@ -91,7 +91,9 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> Interva
     denom = 1.0 + z * z / n
     center = (p + z * z / (2.0 * n)) / denom
     half = z / denom * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
-    return Interval(p, max(0.0, center - half), min(1.0, center + half), n, confidence)
+    low = 0.0 if successes == 0 else max(0.0, center - half)  # exact ends, not rounded
+    high = 1.0 if successes == n else min(1.0, center + half)
+    return Interval(p, low, high, n, confidence)
 
 
 def bootstrap_mean(
