@@ -116,3 +116,41 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     assert message in lines[0]
     assert "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def corridor_file(tmp_path: Path, motion: dict[str, object]) -> Path:
+    """A 60 x 20 x 10 m box with one moving sphere of radius 1.5 m at (30, 10, 5)."""
+    file = tmp_path / "corridor.json"
+    file.write_text(json.dumps({
+        "name": "corridor", "bounds": [[0, 0, 0], [60, 20, 10]], "uav_radius": 0.3,
+        "start": [2, 10, 5], "goal": [58, 10, 5], "cylinders": [], "spheres": [],
+        "moving_spheres": [{"center": [30, 10, 5], "radius": 1.5,
+                            "motion": {"type": "sinusoid", **motion}}],
+    }))  # fmt: skip
+    return file
+
+
+def test_plan_json_says_success_only_for_a_path_safe_at_its_own_times(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Across the line, just when a top-speed flight passes: A* is timed around it.
+    crossing = corridor_file(tmp_path, {"direction": [0, 1, 0], "amplitude": 6.0,
+                                        "omega": 0.5, "phase": -0.5 * 28.0 / 5.0})  # fmt: skip
+    out = tmp_path / "crossing.json"
+    status, stdout, _ = run(["plan", str(crossing), "--planner", "astar", "--out", str(out)],
+                            capsys)  # fmt: skip
+    assert status == 0 and "reached goal (timed around the moving spheres" in stdout
+    doc = json.loads(out.read_text())
+    scene = load_scene(crossing)
+    assert doc["success"] is True and doc["extra"]["velocity_tuning"]["retimed"] is True
+    assert check_path(scene, np.array(doc["waypoints"]), np.array(doc["times"])).ok
+    # Sliding along the line: no timing avoids it, and the reason names it and when.
+    along = corridor_file(tmp_path, {"direction": [1, 0, 0], "amplitude": 3.0, "omega": 0.7})
+    out = tmp_path / "along.json"
+    status, stdout, _ = run(["plan", str(along), "--planner", "astar", "--out", str(out)],
+                            capsys)  # fmt: skip
+    assert status == 0 and "FAILED (moving sphere in the way: moving sphere 0 at t = " in stdout
+    doc = json.loads(out.read_text())
+    assert doc["success"] is False and doc["reason"].startswith("moving sphere in the way")
+    scene = load_scene(along)
+    assert not check_path(scene, np.array(doc["waypoints"]), np.array(doc["times"])).ok

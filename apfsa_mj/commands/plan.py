@@ -1,7 +1,8 @@
 """``apfsa-mj plan``: plan a path in a scene with any registered planner and write it as JSON.
 
 The output file is :meth:`~apfsa_mj.planners.base.PlanResult.to_json_dict` (``planner``,
-``success``, ``reason``, ``waypoints``, ``times``, ``length_m``, ``planning_time_s``,
+``success`` (the one rule: safe at the path's own ``times``, moving spheres included),
+``reason``, ``waypoints``, ``times``, ``length_m``, ``planning_time_s``,
 ``energy``, ``sa_escapes``, ``seed``) plus ``scene`` (the scene's name), ``params`` (the
 parameters the planner ran with) and ``extra`` (planner-specific figures). An honest
 failure (e.g. classic APF stuck in a local minimum) is a result, written with exit status
@@ -61,6 +62,12 @@ def _plan(args: argparse.Namespace) -> int:
     if out is not None:
         atomic_write_text(out, json.dumps(_jsonable(document), indent=1) + "\n")
     verdict = "reached goal" if result.success else f"FAILED ({result.reason})"
+    tuning = result.extra.get("velocity_tuning")
+    if result.success and isinstance(tuning, dict) and tuning.get("retimed"):
+        verdict += (
+            f" (timed around the moving spheres: {tuning['delay_s']:.1f} s late, "
+            f"{tuning['hover_s']:.1f} s hovering)"
+        )
     ratio = result.length_m / scene.straight_line_length if scene.straight_line_length else 0.0
     print(
         f"{args.planner} on {scene.name} (seed {args.seed}): {verdict}, "

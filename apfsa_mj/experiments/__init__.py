@@ -9,7 +9,9 @@ One concept per module, in the order a bench uses them:
   (``TaskRunner``; ``fly_plan`` is the only call into :mod:`apfsa_mj.flight`);
 * :mod:`~apfsa_mj.experiments.pool`: the worker processes, stopping and the journal;
 * :mod:`~apfsa_mj.experiments.table`: the CSV columns, cells and files;
-* :mod:`~apfsa_mj.experiments.summary`: the statistics and ``summary.md``;
+* :mod:`~apfsa_mj.experiments.statistics`: confidence intervals on plain numbers (Wilson,
+  percentile bootstrap, paired ratios), for the summary and any other caller;
+* :mod:`~apfsa_mj.experiments.summary`: the statistics, ``paired.csv`` and ``summary.md``;
 * :mod:`~apfsa_mj.experiments.bench`: ``run_bench``, which runs a prepared bench and
   writes its files (figures through :mod:`apfsa_mj.outputs.figures`);
 * :mod:`~apfsa_mj.experiments.robustness`: the robustness sweep (disturbance conditions

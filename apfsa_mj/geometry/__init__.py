@@ -11,7 +11,10 @@ agree on where obstacles are.
 * :mod:`~apfsa_mj.geometry.paths`: per-segment clearances of a path,
   :func:`check_path` and :func:`first_mover_conflict` (which moving sphere, when);
 * :mod:`~apfsa_mj.geometry.index`: :class:`ClearanceIndex`, fast exact boolean tests;
-* :mod:`~apfsa_mj.geometry.raycast`: :func:`free_distance` along a ray;
+* :mod:`~apfsa_mj.geometry.raycast`: :func:`free_distance` along a ray (and
+  :func:`~apfsa_mj.geometry.raycast.free_distances` of many rays);
+* :mod:`~apfsa_mj.geometry.difficulty`: how hard a scene is (straight-line obstruction,
+  obstacle density, narrowest passage along a path);
 * :mod:`~apfsa_mj.geometry.grid`: :class:`ClearanceGrid`, cell-centre clearances on the
   paper's grid (eq. 2).
 """

@@ -61,6 +61,8 @@ class FigureStyle:
         colormap: Matplotlib colormap the planner colours are drawn from.
         z_exaggeration: Vertical exaggeration of the 3D view [-] (the paper's scenes
             are flat: 200 x 200 x 20 m).
+        length_time_top: Top of the length axis of the length-against-time figure
+            [-] (ratio to the best path); longer means are written at the top instead.
 
     """
 
@@ -69,6 +71,7 @@ class FigureStyle:
     performance_size: tuple[float, float] = (12.0, 4.8)
     colormap: str = "tab10"
     z_exaggeration: float = 3.0
+    length_time_top: float = 1.10
 
 
 @dataclass(frozen=True)
@@ -387,6 +390,22 @@ def length_time_figure(
                 capsize=3,
                 label=planner,
             )
+        ratios = [float(p["ratio"]) for p in points]
+        if ratios and max(ratios) > st.length_time_top:  # keep the near-optimal ones legible
+            ax.set_ylim(min(0.998, min(ratios) - 0.002), st.length_time_top)
+            above = [p for p in points if float(p["ratio"]) > st.length_time_top]
+            for k, p in enumerate(above):
+                x = max(float(p["time_s"]), 1e-4)
+                ax.plot([x], [st.length_time_top], marker="^", color=colors[p["planner"]],
+                        clip_on=False, ls="none")  # fmt: skip
+                ax.annotate(
+                    f"{float(p['ratio']):.2f}",
+                    (x, st.length_time_top),
+                    textcoords="offset points",
+                    xytext=(4, -10 - 9 * k),
+                    fontsize=7,
+                    color=colors[p["planner"]],
+                )
         ax.set_xscale("log")
         ax.set_xlabel("median planning time [s]")
         ax.set_ylabel("mean length / best path found")

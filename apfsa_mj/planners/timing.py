@@ -69,19 +69,22 @@ class VelocityTuning:
 
     Attributes:
         station_m: Largest step between stations along the path [m], > 0.
-        clearance_m: Clearance kept from every moving sphere, beyond ``uav_radius``, by
-            the tuned timing [m], >= 0. A little above 0 so that the final check, which
-            samples differently, passes what the search accepted.
+        clearance_m: Clearance kept from every moving sphere, beyond ``uav_radius``, at
+            the samples of the tuned timing [m], >= 0.
         max_delay_s: Latest arrival searched, beyond the top-speed flight ``L / v_max``
             [s], >= 0 (the search's horizon).
         mover_step_m: Sample spacing of relative motion in the sampled checks [m], > 0.
+            Clearance changes by at most the relative displacement, so between samples
+            it dips at most ``mover_step_m / 2`` below them: with the defaults
+            (``mover_step_m <= 2 clearance_m``) every accepted motion keeps a clearance
+            of at least 0, and the final check passes what the search accepted.
 
     """
 
     station_m: float = 0.5
     clearance_m: float = 0.05
     max_delay_s: float = 30.0
-    mover_step_m: float = 0.05
+    mover_step_m: float = 0.1
 
     def __post_init__(self) -> None:
         require(
