@@ -11,7 +11,7 @@ from apfsa_mj.geometry.compiled import kernels
 from apfsa_mj.geometry.spatial import FootprintGrid, sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 
-__all__ = ["free_distance"]
+__all__ = ["free_distance", "free_distances"]
 
 
 def free_distance(
@@ -126,3 +126,27 @@ def _near_ray(
         )
 
     return near
+
+
+def free_distances(
+    scene: Scene, origins: np.ndarray, directions: np.ndarray, max_distance: float = math.inf
+) -> np.ndarray:
+    """:func:`free_distance` of many rays [m], shape (M,).
+
+    Each ray is cast by :func:`free_distance` (the spatial grid, the compiled kernels),
+    so the cost grows with the rays and the obstacles near each, not with the whole
+    forest: a 2.8 km path through 10,000 trees is a few thousand grid queries.
+
+    Args:
+        scene: The scene.
+        origins: Starts of the rays [m], shape (M, 3).
+        directions: Directions, shape (M, 3) (normalised there; zero gives
+            ``max_distance``).
+        max_distance: Cap of the results [m].
+    """
+    o = np.atleast_2d(np.asarray(origins, dtype=float))
+    u = np.atleast_2d(np.asarray(directions, dtype=float))
+    return np.array(
+        [free_distance(scene, oi, ui, max_distance) for oi, ui in zip(o, u, strict=True)],
+        dtype=float,
+    ).reshape(len(o))
