@@ -24,6 +24,7 @@ FORMAT = {
     "TIME_LIMIT": "time limit",
     "DIVERGED": "simulation diverged",
     "INTERRUPTED": "interrupted",
+    "MOVER_IN_THE_WAY": "moving sphere in the way",
 }
 
 
