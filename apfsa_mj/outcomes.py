@@ -22,6 +22,8 @@ constant                       the plan or flight ended because ...
 :data:`COLLISION`              a contact sensor fired (tree, ground or moving sphere)
 :data:`NO_FLY`                 a distance sensor to a no-fly sphere went negative
 :data:`LEFT_BOUNDS`            the UAV's centre left the scene's bounds
+:data:`BELOW_FLOOR`            the UAV's centre sank more than ``floor_tolerance_m``
+                               below the flight's floor (``min_agl_m``)
 :data:`TIME_LIMIT`             simulated time passed the flight's time limit
 :data:`DIVERGED`               the physics diverged (a MuJoCo warning, a non-finite
                                state or motor command)
@@ -55,6 +57,7 @@ TIME_BUDGET = "time budget exhausted"
 COLLISION = "collision"
 NO_FLY = "no-fly violation"
 LEFT_BOUNDS = "left bounds"
+BELOW_FLOOR = "below minimum height"
 TIME_LIMIT = "time limit"
 DIVERGED = "simulation diverged"
 INTERRUPTED = "interrupted"

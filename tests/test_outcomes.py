@@ -21,6 +21,7 @@ FORMAT = {
     "COLLISION": "collision",
     "NO_FLY": "no-fly violation",
     "LEFT_BOUNDS": "left bounds",
+    "BELOW_FLOOR": "below minimum height",
     "TIME_LIMIT": "time limit",
     "DIVERGED": "simulation diverged",
     "INTERRUPTED": "interrupted",

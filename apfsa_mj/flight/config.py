@@ -6,10 +6,12 @@ section fills it in (:func:`scene_flight_config`), the CLI's flags after that.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from apfsa_mj.config import apply_overrides, require
 from apfsa_mj.flight.guidance import GuidanceConfig
+from apfsa_mj.flight.reference import ReferenceConfig
 from apfsa_mj.flight.tracking import TrackerConfig
 from apfsa_mj.planners import get_spec, require_reactive
 from apfsa_mj.scene import Scene
@@ -44,9 +46,19 @@ class FlightConfig:
         ignore_movers: Plan and guide as if there were no moving spheres (they still fly
             and collide in the simulation): an ablation that shows what reacting to them
             is worth.
+        min_agl_m: The floor: the UAV centre keeps at least this height above the
+            ground [m] (0: no floor beyond the ground). Planning sees it as the floor of
+            its flight box and the field planners are repelled by it
+            (:attr:`apfsa_mj.scene.Scene.floor_m`); guidance brakes any descent to stop
+            above it (with ``guidance.safe_clearance_m`` in reserve) and climbs back
+            when below. A start or a goal lower than the floor lowers it to theirs.
+        floor_tolerance_m: A flight whose UAV centre sinks more than this below the floor
+            [m] ends as ``below minimum height`` (it cannot keep the floor).
         air_density: Air density for the power estimate [kg/m^3].
         figure_of_merit: Rotor figure of merit for the power estimate (0, 1].
         guidance: Guidance settings.
+        reference: The reference generator between guidance and the PD (jerk-limited by
+            default, ``reference.mode="direct"`` for the guidance's target as it is).
         tracker: Path-tracking settings (``mode="track"``); its cruise speed is capped
             at the scene's ``speed.max``.
         gains: PD gains.
@@ -63,9 +75,12 @@ class FlightConfig:
     safety_margin_m: float = 0.3
     mover_horizon_s: float = 1.0
     ignore_movers: bool = False
+    min_agl_m: float = 2.0
+    floor_tolerance_m: float = 0.5
     air_density: float = 1.225
     figure_of_merit: float = 0.6
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     gains: PDGains = field(default_factory=PDGains)
 
@@ -92,6 +107,14 @@ class FlightConfig:
         require(self.rotor_radius_m >= 0, "rotor_radius_m must be >= 0")
         require(self.safety_margin_m >= 0, f"safety_margin_m: {self.safety_margin_m} must be >= 0")
         require(self.mover_horizon_s >= 0, f"mover_horizon_s: {self.mover_horizon_s} must be >= 0")
+        require(
+            math.isfinite(self.min_agl_m) and self.min_agl_m >= 0,
+            f"min_agl_m: {self.min_agl_m} must be >= 0",
+        )
+        require(
+            math.isfinite(self.floor_tolerance_m) and self.floor_tolerance_m > 0,
+            f"floor_tolerance_m: {self.floor_tolerance_m} must be > 0",
+        )
         require(self.air_density > 0, "air_density must be > 0")
         require(0 < self.figure_of_merit <= 1, "figure_of_merit must be in (0, 1]")
 
@@ -104,6 +127,16 @@ class FlightConfig:
     def control_per_guidance(self) -> int:
         """Controller updates per guidance tick."""
         return round(self.control_rate_hz / self.guidance_rate_hz)
+
+    def floor(self, scene: Scene) -> float:
+        """The floor [m] of a flight through ``scene`` (0 without a floor).
+
+        It is ``min_agl_m``, lowered to the start's or the goal's height where one is
+        lower.
+        """
+        if self.min_agl_m <= 0:
+            return 0.0
+        return min(self.min_agl_m, float(scene.start_array[2]), float(scene.goal_array[2]))
 
     def time_limit(self, scene: Scene) -> float:
         """The simulated-time limit for ``scene`` [s]."""

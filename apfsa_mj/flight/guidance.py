@@ -13,7 +13,14 @@ the planned direction at the planned speed, the position ``p_r`` where the UAV i
 guidance) or its projection on the path (tracking), and the heading of ``v_r``. Between
 ticks the flight loop advances ``p_r`` by ``v_r`` so the position loop does not hold the UAV
 back. Within ``final_approach_m`` of the goal both switch to holding the goal, which the
-PD settles onto.
+PD settles onto. Between guidance and the PD, the reference generator
+(:mod:`apfsa_mj.flight.reference`) turns these targets into a jerk-limited reference.
+
+Field guidance keeps the flight's floor (``min_agl_m``, when it has one): it caps a
+descent so that the UAV could stop above the floor with ``safe_clearance_m`` to spare,
+``v_z >= -v_brake(z - floor - d_safe)``, and climbs back at ``1/s`` times the depth when
+below. With the jerk-limited generator, every stop-within-distance rule uses the
+jerk-limited stopping distance (:func:`~apfsa_mj.flight.reference.braking_speed`).
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from apfsa_mj.config import require
+from apfsa_mj.flight.reference import braking_speed, stopping_distance
 from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.geometry import free_distance, static_clearance
 from apfsa_mj.outcomes import REACHED
@@ -109,6 +117,12 @@ class GuidanceOutput:
         status: A terminal reason from the planner (e.g. ``"stuck in local minimum"``),
             or None while it goes on. ``"reached goal"`` is not terminal here: the run
             ends when the UAV itself is at the goal.
+        hold: Whether the target is a position to stop at (the goal) rather than a
+            velocity to fly.
+        stop_point: Field guidance: the farthest point [m] along the direction of flight
+            at which the UAV can still stop short of what is ahead (the free distance
+            less ``safe_clearance_m``, above the floor); the jerk-limited reference
+            flies towards it and can always stop there. None from path tracking.
     """
 
     position: np.ndarray
@@ -120,6 +134,8 @@ class GuidanceOutput:
     temperature: float = 0.0
     escape: bool = False
     status: str | None = None
+    hold: bool = False
+    stop_point: np.ndarray | None = None
 
 
 class Guidance(Protocol):
@@ -182,6 +198,10 @@ class FieldGuidance:
         scene: The scene the stepper plans in (for the static clearance).
         config: Settings.
         yaw: Initial heading [rad].
+        floor: The flight's floor [m] (None: none), kept as the module docstring says.
+        braking_jerk: The jerk [m/s^3] the reference brakes with in any direction (the
+            jerk-limited generator's smallest axis limit); None brakes with no jerk
+            limit (``v^2 / (2 a)``, the direct reference).
     """
 
     def __init__(
@@ -190,13 +210,25 @@ class FieldGuidance:
         scene: Scene,
         config: GuidanceConfig | None = None,
         yaw: float = 0.0,
+        *,
+        floor: float | None = None,
+        braking_jerk: float | None = None,
     ) -> None:
         self.stepper = stepper
         self.scene = scene
         self.goal = scene.goal_array
         self.config = cfg = config or GuidanceConfig()
+        self.floor = floor
+        self.braking_jerk = braking_jerk
         # Beyond this free distance the speed cap cannot bind.
-        self._horizon = scene.speed.max**2 / (2 * cfg.braking_deceleration) + cfg.safe_clearance_m
+        if braking_jerk is None:
+            self._horizon = (
+                scene.speed.max**2 / (2 * cfg.braking_deceleration) + cfg.safe_clearance_m
+            )
+        else:
+            self._horizon = stopping_distance(
+                scene.speed.max, cfg.braking_deceleration, braking_jerk
+            ) + cfg.safe_clearance_m
         self._heading = HeadingFilter(yaw, cfg.yaw_min_speed, cfg.max_yaw_rate)
         self._holding = False
         self.escapes = 0
@@ -232,6 +264,8 @@ class FieldGuidance:
         """Run one stepper step from ``position`` and turn it into a reference."""
         cfg = self.config
         p = self.filtered_position(position, velocity, t)
+        hold = False
+        stop_point = None
         before = self.stepper.escapes
         step = self.stepper.step(p, t)
         status = step.status
@@ -242,6 +276,7 @@ class FieldGuidance:
             self._holding = True
         if self._holding:
             position, v_ref, status, escape = self.goal.copy(), np.zeros(3), None, False
+            hold = True
         elif status is not None:
             position, v_ref, escape = p, np.zeros(3), False
         else:
@@ -249,6 +284,10 @@ class FieldGuidance:
             ahead = free_distance(self.scene, p, step.direction, self._horizon)
             v_ref = step.direction * min(self.speed_limit(step.speed, near),
                                          self.speed_limit(step.speed, ahead, floor=0.0))
+            stop_point = p + step.direction * max(ahead - cfg.safe_clearance_m, 0.0)
+            if self.floor is not None:
+                v_ref[2] = max(float(v_ref[2]), self.lowest_vertical_speed(float(p[2])))
+                stop_point[2] = max(float(stop_point[2]), self.floor + cfg.safe_clearance_m)
             position = self._reference(p, t)
         if self._holding or status is not None:
             self._ref = None
@@ -265,18 +304,38 @@ class FieldGuidance:
             temperature=step.temperature,
             escape=escape,
             status=status,
+            hold=hold,
+            stop_point=stop_point,
         )
-
 
     def speed_limit(self, speed: float, free: float, floor: float | None = None) -> float:
         """The planner's ``speed`` [m/s] capped by stopping within ``free`` metres.
 
-        The cap does not go below ``floor`` (default ``min_speed``).
+        The stop is jerk-limited with ``braking_jerk`` (see
+        :func:`~apfsa_mj.flight.reference.braking_speed`). The cap does not go below
+        ``floor`` (default ``min_speed``).
         """
         cfg = self.config
         room = max(free - cfg.safe_clearance_m, 0.0)
         low = cfg.min_speed if floor is None else floor
-        return min(speed, max(math.sqrt(2.0 * cfg.braking_deceleration * room), low))
+        if self.braking_jerk is None:
+            return min(speed, max(math.sqrt(2.0 * cfg.braking_deceleration * room), low))
+        cap = braking_speed(room, cfg.braking_deceleration, self.braking_jerk)
+        return min(speed, max(cap, low))
+
+    def lowest_vertical_speed(self, z: float) -> float:
+        """The lowest vertical reference speed [m/s] at height ``z`` [m] that keeps the floor.
+
+        Above the floor plus ``safe_clearance_m`` it is minus the speed that can still
+        stop above that reserve; below it, a climb at ``1/s`` times the depth.
+        """
+        if self.floor is None:
+            return -math.inf
+        cfg = self.config
+        room = z - self.floor - cfg.safe_clearance_m
+        if room < 0.0:
+            return -room
+        return -braking_speed(room, cfg.braking_deceleration, self.braking_jerk)
 
 
 class TrackGuidance:
@@ -301,5 +360,5 @@ class TrackGuidance:
         ref = self.tracker.reference(np.asarray(position, dtype=float))
         if ref.remaining < self.config.final_approach_m:
             end = self.tracker.waypoints[-1]
-            return GuidanceOutput(end.copy(), np.zeros(3), ref.yaw)
+            return GuidanceOutput(end.copy(), np.zeros(3), ref.yaw, hold=True)
         return GuidanceOutput(ref.position, ref.velocity, ref.yaw)

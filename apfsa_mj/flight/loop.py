@@ -6,8 +6,9 @@ controller and the guidance each at its own rate. Like dm_control's
 named parts, and :meth:`Flight.run` loops over them until the flight ends:
 
 1. :meth:`Flight.control_tick`: the guidance tick (every ``control_per_guidance``
-   steps) or the reference moved on with its velocity, the PD, the motors, the wind,
-   and the step's log row;
+   steps) retargets the reference generator (:mod:`apfsa_mj.flight.reference`:
+   jerk-limited, or the target as it is), whose reference the PD tracks at every step;
+   the motors, the wind, and the step's log row;
 2. :meth:`Flight.step`: ``physics_per_control`` MuJoCo steps; the new state;
 3. :meth:`Flight.termination`: the end reason, if any, from the step's status, the
    energy flown, the goal, the time limit and the caller's stop requests.
@@ -23,6 +24,9 @@ end reason             condition
 ``collision``          a contact sensor (tree, ground or moving sphere) fired
 ``no-fly violation``   a distance sensor to a no-fly sphere went negative
 ``left bounds``        the UAV centre left the scene's bounds
+``below minimum        the UAV centre sank more than ``floor_tolerance_m`` below
+height``               the floor (``min_agl_m``, lowered to the start's or goal's
+                       height if one is lower)
 ``energy budget
 exceeded``             the flown energy (eq. 5) passed ``W_max``
 ``time limit``         simulated time passed the limit
@@ -56,6 +60,8 @@ from apfsa_mj.flight.energy import propeller_radius, rotor_power
 from apfsa_mj.flight.guidance import FieldGuidance, Guidance, TrackGuidance
 from apfsa_mj.flight.log import FlightRecorder
 from apfsa_mj.flight.metrics import flight_metrics
+from apfsa_mj.flight.quality import flight_quality
+from apfsa_mj.flight.reference import make_reference
 from apfsa_mj.flight.result import FlightResult, Progress
 from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.flight.view import planning_view
@@ -98,7 +104,12 @@ def make_guidance(
     """
     if config.mode == "guide":
         stepper = make_reactive_planner(planner, planning_scene, overrides).stepper(seed)
-        return FieldGuidance(stepper, planning_scene, config.guidance, yaw=yaw)
+        jerk_limited = config.reference.mode == "jerk"
+        return FieldGuidance(
+            stepper, planning_scene, config.guidance, yaw=yaw,
+            floor=config.floor(planning_scene) if config.min_agl_m > 0 else None,
+            braking_jerk=min(config.reference.axis_jerk) if jerk_limited else None,
+        )
     tracker_cfg = config.tracker
     if tracker_cfg.cruise_speed > planning_scene.speed.max:
         tracker_cfg = dataclasses.replace(tracker_cfg, cruise_speed=planning_scene.speed.max)
@@ -190,10 +201,13 @@ class Flight:
         self._w_max = scene.energy.w_max
         self.flown_m = 0.0
         self._flags = _NO_FLAGS  # the contact, no-fly and bounds flags of the last step
-        # The reference: of the last guidance tick (position, time), and now.
-        self._ref_tick: list[float] = start.tolist()
-        self._t_tick = 0.0
-        self._ref_position: list[float] = self._ref_tick
+        # Below this height the flight cannot keep its floor (-inf: no floor).
+        self._floor_end = (
+            cfg.floor(scene) - cfg.floor_tolerance_m if cfg.min_agl_m > 0 else -math.inf
+        )
+        # The reference generator, and its reference now.
+        self.reference = make_reference(cfg.reference, start.tolist())
+        self._ref_position: list[float] = start.tolist()
         self._ref_velocity = [0.0, 0.0, 0.0]
         self._ref_yaw = yaw
         self._last_position: list[float] = start.tolist()
@@ -207,8 +221,8 @@ class Flight:
     def control_tick(self) -> str | None:
         """Before the physics step: reference, PD, motors, wind, and the step's log row.
 
-        At a guidance tick the guidance turns the measured state into a new reference;
-        between ticks the reference position moves on with the reference velocity.
+        At a guidance tick the guidance turns the measured state into a new target for
+        the reference generator; at every step the PD tracks the generator's reference.
 
         Returns:
             An end reason when the control ends the flight here (the online planner
@@ -227,20 +241,15 @@ class Flight:
             self.recorder.guidance_tick(
                 t, g.attractive, g.repulsive, g.resultant, g.temperature, g.escape
             )
-            ref_p = self._ref_tick = g.position.tolist()
-            ref_v = self._ref_velocity = g.velocity.tolist()
-            ref_yaw = self._ref_yaw = g.yaw
-            self._t_tick = t
+            self.reference.retarget(t, g, seen[STATE_POSITION])
+            self._ref_yaw = g.yaw
             if g.status is not None:
                 end_reason = outcomes.planner_stopped(g.status)
-        else:  # the reference moves on with its velocity between guidance ticks
-            lag = t - self._t_tick
-            tick = self._ref_tick
-            ref_v = self._ref_velocity
-            ref_p = [tick[0] + ref_v[0] * lag, tick[1] + ref_v[1] * lag, tick[2] + ref_v[2] * lag]
-            ref_yaw = self._ref_yaw
+        ref_p, ref_v, ref_a = self.reference.sample(t)
+        ref_yaw = self._ref_yaw
         self._ref_position = ref_p
-        ctrl = self.controller.update_flat(seen, ref_p, ref_v, ref_yaw)
+        self._ref_velocity = ref_v
+        ctrl = self.controller.update_flat(seen, ref_p, ref_v, ref_yaw, ref_a)
         try:
             sim.set_motors(ctrl)
         except ValueError:  # a non-finite command: the loop has come apart
@@ -287,10 +296,10 @@ class Flight:
     ) -> str | None:
         """The end reason after a physics step with ``status``, or None to go on.
 
-        In this order: divergence, collision, no-fly violation, leaving the bounds, the
-        energy of eq. (5) past ``W_max``, the goal reached (within the tolerance and
-        below the goal speed), the time limit, and a stop request (``stop_requests()``
-        > 0).
+        In this order: divergence, collision, no-fly violation, leaving the bounds,
+        sinking below the floor (more than ``floor_tolerance_m``), the energy of eq. (5)
+        past ``W_max``, the goal reached (within the tolerance and below the goal
+        speed), the time limit, and a stop request (``stop_requests()`` > 0).
         """
         if status.diverged:
             return outcomes.DIVERGED
@@ -300,6 +309,8 @@ class Flight:
             return outcomes.NO_FLY
         if status.out_of_bounds:
             return outcomes.LEFT_BOUNDS
+        if self.state[2] < self._floor_end:  # state[2]: the UAV centre's height z
+            return outcomes.BELOW_FLOOR
         if self.flown_m * self._w_per_m > self._w_max:
             return outcomes.ENERGY_EXCEEDED
         state = self.state
@@ -394,6 +405,10 @@ class Flight:
             log.motor * sim.vehicle.thrust_per_ctrl, radius, cfg.air_density, cfg.figure_of_merit
         )
         total_wall_s = time.perf_counter() - started if started is not None else self.loop_wall_s
+        quality = flight_quality(
+            log.t, log.position, log.velocity, log.ref_velocity, log.angular_velocity,
+            log.motor, sim.vehicle.ctrl_min, sim.vehicle.ctrl_max, self.scene.uav_radius,
+        )
         metrics = flight_metrics(
             scene=self.scene,
             log=log,
@@ -404,6 +419,7 @@ class Flight:
             end_reason=self.end_reason,
             counts=sim.counts(),
             rotor_power_w=power,
+            quality=quality,
             divergence=_divergence_text(sim.divergence or self._control_fault, warnings),
             sa_escapes=self.guidance.escapes,
             loop_wall_s=self.loop_wall_s,

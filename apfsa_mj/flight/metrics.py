@@ -16,6 +16,7 @@ import numpy as np
 
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.log import FlightLog
+from apfsa_mj.flight.quality import FlightQuality
 from apfsa_mj.geometry import cylinder_distance, sphere_distance
 from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import resolve_params
@@ -81,6 +82,7 @@ def flight_metrics(
     total_wall_s: float,
     overrides: dict[str, Any],
     disturbance_effects: dict[str, Any] | None = None,
+    quality: FlightQuality | None = None,
 ) -> dict[str, Any]:
     """Assemble ``metrics.json``.
 
@@ -103,6 +105,8 @@ def flight_metrics(
             speed, RMS position error seen, nominal and true mass), reported as
             ``disturbances``; the configured disturbances (``scene.disturbances``) are
             reported in ``configuration.disturbances``.
+        quality: The flight-quality figures (:mod:`apfsa_mj.flight.quality`), reported
+            as ``flight_quality`` beside the flight's ``floor_m``; None leaves both out.
 
     Returns:
         A JSON-ready dict.
@@ -153,6 +157,10 @@ def flight_metrics(
         "energy_paper_j": flown * scene.energy.w_per_m,
         "energy_budget_j": scene.energy.w_max,
         "energy_rotor_j": rotor_energy,
+        **({} if quality is None else {
+            "floor_m": config.floor(scene),
+            "flight_quality": quality.to_dict(),
+        }),
         "sa_escapes": int(sa_escapes),
         "plan_sa_escapes": int(plan.sa_escapes),
         "sim_time_s": sim_time,

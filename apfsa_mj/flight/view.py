@@ -16,7 +16,9 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
     Obstacles are inflated, and the bounds shrunk, by the safety margin
     ``config.safety_margin_m`` [m] (never so far that the start or the goal is cut off);
     moving spheres are inflated by their reach ``A |w| tau`` over
-    ``tau = config.mover_horizon_s`` [s] (or dropped when ``config.ignore_movers``).
+    ``tau = config.mover_horizon_s`` [s] (or dropped when ``config.ignore_movers``);
+    the floor ``config.min_agl_m`` [m] becomes the view's ``floor_m`` (the planners'
+    bound and the fields' repulsion from the ground).
     """
     view = with_margin(scene, config.safety_margin_m)
     if config.safety_margin_m > 0:
@@ -27,6 +29,8 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
         lo = np.minimum(scene.lower + m, ends.min(axis=0))
         hi = np.maximum(scene.upper - m, ends.max(axis=0))
         view = dataclasses.replace(view, bounds=(tuple(lo.tolist()), tuple(hi.tolist())))
+    if config.min_agl_m > 0:
+        view = dataclasses.replace(view, floor_m=config.floor(scene))
     if config.ignore_movers:
         return dataclasses.replace(view, moving_spheres=())
     if config.mover_horizon_s > 0 and view.moving_spheres:

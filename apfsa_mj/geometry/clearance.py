@@ -171,11 +171,12 @@ def flight_box(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """Return the box ``(lower, upper)`` [m] in which planners place the UAV centre.
 
     It is ``scene.bounds`` with the floor raised to ``uav_radius`` above the ground
-    (``z = 0``), so the UAV's bounding sphere never touches the ground, unless the start
-    or the goal is lower (then the floor is the lower of the two, and never below
-    ``bounds``).
+    (``z = 0``), so the UAV's bounding sphere never touches the ground, or to
+    ``scene.floor_m`` where that is higher, unless the start or the goal is lower (then
+    the floor is the lower of the two, and never below ``bounds``).
     """
     lower = scene.lower.copy()
-    floor = min(scene.uav_radius, float(scene.start_array[2]), float(scene.goal_array[2]))
+    floor = min(max(scene.uav_radius, scene.floor_m), float(scene.start_array[2]),
+                float(scene.goal_array[2]))
     lower[2] = max(lower[2], floor)
     return lower, scene.upper.copy()

@@ -263,7 +263,11 @@ def obstacle_clearances(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Clearance ``rho_i`` of ``position`` to every obstacle and its gradient.
 
-    Trees first, then static spheres, then moving spheres at time ``t``.
+    Trees first, then static spheres, then moving spheres at time ``t``, then, when the
+    scene has a floor (``scene.floor_m > 0``), the floor: the plane ``z = floor_m``,
+    whose clearance is ``z - floor_m`` (the floor is a height of the UAV centre, so
+    ``uav_radius`` is not taken off) and whose gradient is ``+z``. The ground repels
+    like any obstacle surface (eq. 11 or 13), so the field keeps the UAV above the floor.
 
     Args:
         scene: The scene.
@@ -292,6 +296,9 @@ def obstacle_clearances(
         d, g = sphere_distance_gradient(p, scene.mover_centers(t), scene.mover_radii)
         rhos.append(d[0])
         grads.append(g[0])
+    if scene.floor_m > 0.0:
+        rhos.append(np.array([p[0, 2] - scene.floor_m + scene.uav_radius]))
+        grads.append(np.array([[0.0, 0.0, 1.0]]))
     if not rhos:
         return np.zeros(0), np.zeros((0, 3))
     return np.concatenate(rhos) - scene.uav_radius, np.concatenate(grads)
@@ -459,6 +466,9 @@ class FieldEvaluator:
     segment of length ``<= reach`` from the query point comes closer than ``rho0`` to
     them, and the reported clearance ``min(clearance, exact_below)`` is exact.
     Moving spheres are culled by their swept ball (rest centre, radius + amplitude).
+    The floor of a scene with ``floor_m > 0`` is always evaluated (one plane); it repels
+    but is not part of ``static_clearance`` (it is a bound, not an obstacle to slow
+    down for).
 
     Args:
         scene: The scene.
@@ -486,6 +496,7 @@ class FieldEvaluator:
         self.exact_below = max(field.rho0, horizon) + reach
         self.cutoff = self.exact_below + skin
         self.rho_floor = rho_floor
+        self.floor_m = scene.floor_m
         self.uav_radius = scene.uav_radius
         self.goal: Vec3 = (float(scene.goal[0]), float(scene.goal[1]), float(scene.goal[2]))
         self._cyl_xy = scene.cylinder_centers
@@ -594,6 +605,12 @@ class FieldEvaluator:
                 sgx += du * gx
                 sgy += du * gy
                 sgz += du * gz
+        if self.floor_m > 0.0:
+            rho = z - self.floor_m
+            if rho < rho0:
+                u, du = classic_repulsion_kernel(rho if rho > floor else floor, beta, rho0)
+                s_u += u
+                sgz += du
         mover_min = self.exact_below
         for i in self.mover_ids:
             cx, cy, cz = self.mover_center(i, t)

@@ -127,6 +127,11 @@ class Scene:
         flight_overrides: ``{setting or dotted path: value}`` of the flight (``"flight"``
             section; groups as nested mappings), e.g. ``{"safety_margin_m": 0.5}``.
         disturbances: Wind, sensor noise and vehicle faults of a flight.
+        floor_m: Height [m] above the ground (``z = 0``) that the UAV centre keeps: the
+            floor of the planners' flight box, and a surface the potential fields repel
+            from like an obstacle's (0: no floor beyond the ground itself). Not part of
+            the scene file: a flight sets it on the scene as planning sees it, from its
+            ``min_agl_m``.
     """
 
     bounds: tuple[Vec3, Vec3]
@@ -142,6 +147,7 @@ class Scene:
     planner_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     flight_overrides: Mapping[str, Any] = field(default_factory=dict)
     disturbances: Disturbances = field(default_factory=Disturbances.none)
+    floor_m: float = 0.0
 
     # --- numpy views for vectorised geometry (computed once) ---
     @cached_property

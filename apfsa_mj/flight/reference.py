@@ -1,0 +1,335 @@
+"""The reference the PD tracks, between guidance and the controller (pure numpy + Ruckig).
+
+Guidance commands a target at 25 Hz (:class:`~apfsa_mj.flight.guidance.GuidanceOutput`:
+a position, a velocity, and whether to hold the position); the PD runs at 100 Hz. A
+reference generator turns the targets into what the PD tracks at each control step,
+``(p_r, v_r, a_r)``. Two modes (:attr:`ReferenceConfig.mode`):
+
+* ``"jerk"`` (default), :class:`JerkLimitedReference`: a motion that is continuous in
+  acceleration and bounded in velocity, acceleration and jerk, computed by Ruckig
+  (Berscheid and Kroeger, "Jerk-limited Real-time Trajectory Generation with Arbitrary
+  Target States", RSS 2021), the time-optimal jerk-limited motion from the reference's
+  current state to the target. A moving target is a velocity target (Ruckig's velocity
+  interface): ``v_target = v_g + k_p (p_g - p)`` with the guidance's velocity ``v_g``,
+  its position ``p_g`` and the measured position ``p``, so a path is still converged
+  onto; a hold is a position target with zero velocity (the position interface), which
+  the reference reaches and stops at. The acceleration ``a_r`` is fed forward to the
+  PD. The reference position stays within ``leash_m`` of the measured position (the
+  position alone is pulled in; velocity and acceleration stay continuous).
+* ``"direct"``, :class:`DirectReference`: the guidance's target as it is, the position
+  moved on with the velocity between ticks and no acceleration; the reference velocity
+  jumps at every guidance tick. This was the only mode before the generator.
+
+**Limits.** Ruckig bounds each axis. The two horizontal axes share the horizontal
+limits so that the horizontal *norm* stays within them: each horizontal axis gets the
+acceleration and jerk limits over ``sqrt(2)``, so ``|a_xy| <= max_accel_xy`` and
+``|j_xy| <= max_jerk_xy`` always hold. The horizontal speed is bounded per axis by
+``max_speed_xy``, and the target velocity's horizontal norm is scaled to at most
+``max_speed_xy`` (direction kept); the reference passes from one target velocity to the
+next along the straight line between them where Ruckig can synchronise the axes' phases
+(its ``Synchronization.Phase``), so its speed norm stays within the larger of the two.
+The vertical axis has its own limits.
+
+**Stopping distance.** From speed ``v`` at zero acceleration, the jerk-limited stop at
+deceleration ``a`` and jerk ``j`` takes ``d = v^2 / (2 a) + v a / (2 j)`` when the
+deceleration reaches ``a`` (``v >= a^2 / j``), and ``v sqrt(v / j) <= d`` below; guidance
+keeps this ``d`` within the free distance ahead (:func:`braking_speed` inverts it).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
+
+from apfsa_mj.config import require
+
+MODES = ("jerk", "direct")
+# Speed [m/s] an axis may still creep at towards a stop point (Ruckig needs a limit > 0).
+_CREEP = 0.05
+GRAVITY = 9.81  # [m/s^2], for the documented defaults ("0.5 g")
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Settings of the reference generator; defaults for an X2-class quadrotor (1.3 kg).
+
+    The horizontal defaults, 5 m/s, 0.5 g and 10 m/s^3, are gentle for a vehicle of
+    this class (its PD allows 8 m/s^2 and 40 degrees of tilt): half a g tilts it by
+    27 degrees, and 10 m/s^3 takes half a second to reach it. Vertically, 2 m/s, 3 m/s^2
+    and 10 m/s^3 keep the thrust within about a third of hover's either way.
+
+    Attributes:
+        mode: ``"jerk"`` (the jerk-limited generator) or ``"direct"`` (the guidance's
+            target as it is, as before the generator; for comparison).
+        max_speed_xy: Largest horizontal reference speed [m/s] (per axis, and the
+            target velocity's norm).
+        max_speed_z: Largest vertical reference speed [m/s].
+        max_accel_xy: Largest horizontal reference acceleration, as a norm [m/s^2].
+        max_accel_z: Largest vertical reference acceleration [m/s^2].
+        max_jerk_xy: Largest horizontal reference jerk, as a norm [m/s^3].
+        max_jerk_z: Largest vertical reference jerk [m/s^3].
+        position_gain: ``k_p`` [1/s] of the velocity target ``v_g + k_p (p_g - p)``
+            (0: the guidance's velocity alone).
+        leash_m: The reference position is kept within this distance of the measured
+            position [m] (> 0).
+        feedforward: Feed the reference acceleration forward to the PD.
+    """
+
+    mode: str = "jerk"
+    max_speed_xy: float = 5.0
+    max_speed_z: float = 2.0
+    max_accel_xy: float = 0.5 * GRAVITY
+    max_accel_z: float = 3.0
+    max_jerk_xy: float = 10.0
+    max_jerk_z: float = 10.0
+    position_gain: float = 0.5
+    leash_m: float = 1.0
+    feedforward: bool = True
+
+    def __post_init__(self) -> None:
+        require(self.mode in MODES, f"reference.mode: {self.mode!r} must be one of "
+                f"{', '.join(MODES)}")
+        for name in ("max_speed_xy", "max_speed_z", "max_accel_xy", "max_accel_z",
+                     "max_jerk_xy", "max_jerk_z", "leash_m"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0.0,
+                    f"reference.{name}: {value} must be a finite number > 0")
+        require(math.isfinite(self.position_gain) and self.position_gain >= 0.0,
+                f"reference.position_gain: {self.position_gain} must be >= 0")
+
+    @property
+    def axis_speed(self) -> tuple[float, float, float]:
+        """Per-axis speed limits [m/s]."""
+        return (self.max_speed_xy, self.max_speed_xy, self.max_speed_z)
+
+    @property
+    def axis_accel(self) -> tuple[float, float, float]:
+        """Per-axis acceleration limits [m/s^2] (horizontal ones over sqrt 2)."""
+        xy = self.max_accel_xy / math.sqrt(2.0)
+        return (xy, xy, self.max_accel_z)
+
+    @property
+    def axis_jerk(self) -> tuple[float, float, float]:
+        """Per-axis jerk limits [m/s^3] (horizontal ones over sqrt 2)."""
+        xy = self.max_jerk_xy / math.sqrt(2.0)
+        return (xy, xy, self.max_jerk_z)
+
+
+def stopping_distance(speed: float, accel: float, jerk: float | None = None) -> float:
+    """Distance [m] to stop from ``speed`` [m/s] at zero acceleration.
+
+    At deceleration ``accel`` [m/s^2] with no jerk limit (``jerk`` None): ``v^2 / (2 a)``;
+    with a jerk limit ``j`` [m/s^3]: ``v^2 / (2 a) + v a / (2 j)``, exact once the
+    deceleration reaches ``a`` and an upper bound below that.
+    """
+    v = max(speed, 0.0)
+    d = v * v / (2.0 * accel)
+    return d if jerk is None else d + v * accel / (2.0 * jerk)
+
+
+def braking_speed(room: float, accel: float, jerk: float | None = None) -> float:
+    """The largest speed [m/s] whose :func:`stopping_distance` fits within ``room`` [m]."""
+    room = max(room, 0.0)
+    if jerk is None:
+        return math.sqrt(2.0 * accel * room)
+    b = accel * accel / jerk  # v^2 + b v - 2 a room = 0
+    return 0.5 * (-b + math.sqrt(b * b + 8.0 * accel * room))
+
+
+class Target(Protocol):
+    """What a guidance tick asks of the reference.
+
+    A :class:`~apfsa_mj.flight.guidance.GuidanceOutput` is one.
+    """
+
+    @property
+    def position(self) -> np.ndarray:
+        """Target position [m], shape (3,)."""
+        ...
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Target velocity [m/s], shape (3,)."""
+        ...
+
+    @property
+    def hold(self) -> bool:
+        """Whether ``position`` is a point to stop at."""
+        ...
+
+    @property
+    def stop_point(self) -> np.ndarray | None:
+        """The farthest point [m] ahead at which the UAV can still stop, or None."""
+        ...
+
+
+class Reference(Protocol):
+    """The reference generator the flight loop drives (both modes)."""
+
+    def retarget(self, t: float, target: Target, measured: Sequence[float]) -> None:
+        """A guidance tick at ``t`` [s]: the new target, and where the UAV is measured."""
+        ...
+
+    def sample(self, t: float) -> tuple[list[float], list[float], list[float] | None]:
+        """``(p_r, v_r, a_r)`` at ``t`` [s]; ``a_r`` None when nothing is fed forward."""
+        ...
+
+
+class DirectReference:
+    """The guidance's target as it is (``mode="direct"``, see the module docstring).
+
+    Args:
+        position: Initial reference position [m].
+    """
+
+    def __init__(self, position: Sequence[float]) -> None:
+        self._tick = [float(v) for v in position]
+        self._velocity = [0.0, 0.0, 0.0]
+        self._t_tick = 0.0
+
+    def retarget(self, t: float, target: Target, measured: Sequence[float]) -> None:
+        """Take the target as the reference from ``t`` on."""
+        del measured
+        self._tick = target.position.tolist()
+        self._velocity = target.velocity.tolist()
+        self._t_tick = t
+
+    def sample(self, t: float) -> tuple[list[float], list[float], None]:
+        """The target's position moved on with its velocity since the tick."""
+        v = self._velocity
+        if t == self._t_tick:
+            return self._tick, v, None
+        lag = t - self._t_tick
+        tick = self._tick
+        return [tick[0] + v[0] * lag, tick[1] + v[1] * lag, tick[2] + v[2] * lag], v, None
+
+
+class JerkLimitedReference:
+    """Jerk-limited reference by Ruckig (``mode="jerk"``, see the module docstring).
+
+    It starts at rest at ``position``.
+
+    Args:
+        config: Limits and gains.
+        position: Initial position [m].
+    """
+
+    def __init__(self, config: ReferenceConfig, position: Sequence[float]) -> None:
+        self.config = config
+        self._otg = Ruckig(3)
+        self._input = inp = InputParameter(3)
+        inp.max_velocity = list(config.axis_speed)
+        inp.max_acceleration = list(config.axis_accel)
+        inp.max_jerk = list(config.axis_jerk)
+        inp.synchronization = Synchronization.Phase
+        self._trajectory = Trajectory(3)
+        self._t0 = 0.0
+        self._rest = [float(v) for v in position]
+        self._moving = False  # whether a trajectory has been computed
+        self._target: tuple[str, tuple[float, ...]] | None = None
+        self.recalculations = 0
+        self.failures = 0  # Ruckig calculations that failed (the reference then stops)
+
+    def state(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """``(p, v, a)`` of the reference at ``t`` [s]."""
+        if not self._moving:
+            return list(self._rest), [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        p, v, a = self._trajectory.at_time(max(t - self._t0, 0.0))
+        return list(p), list(v), list(a)
+
+    def velocity_target(
+        self, position: np.ndarray, velocity: np.ndarray, measured: Sequence[float]
+    ) -> list[float]:
+        """``v_g + k_p (p_g - p)``, scaled (direction kept) into the speed limits [m/s]."""
+        cfg = self.config
+        target = np.asarray(velocity, dtype=float) + cfg.position_gain * (
+            np.asarray(position, dtype=float) - np.asarray(measured, dtype=float)
+        )
+        horizontal = math.hypot(float(target[0]), float(target[1]))
+        scale = 1.0
+        if horizontal > cfg.max_speed_xy:
+            scale = cfg.max_speed_xy / horizontal
+        if abs(float(target[2])) * scale > cfg.max_speed_z:
+            scale = cfg.max_speed_z / abs(float(target[2]))
+        return (target * scale).tolist()
+
+    def retarget(self, t: float, target: Target, measured: Sequence[float]) -> None:
+        """Plan the jerk-limited motion from the reference's state at ``t`` to ``target``.
+
+        A hold is a position target at rest. A target with a ``stop_point`` is a
+        position target at rest there, flown at no more than the target's speed per
+        axis (so the reference can always stop short of what guidance saw ahead, its
+        own acceleration included); a new tick moves the stop point on. Any other
+        target is a velocity target, ``v_g + k_p (p_g - p)``.
+        """
+        p, v, a = self.state(t)
+        leashed = self._leash(p, measured)
+        cfg = self.config
+        if target.hold:
+            key: tuple[str, tuple[float, ...]] = ("hold", tuple(target.position.tolist()))
+        elif target.stop_point is not None:
+            key = ("stop", (*target.stop_point.tolist(), *np.abs(target.velocity).tolist()))
+        else:
+            key = ("velocity", tuple(self.velocity_target(
+                target.position, target.velocity, measured)))
+        if key == self._target and not leashed and self._moving:
+            return  # the motion under way already goes there
+        inp = self._input
+        inp.current_position, inp.current_velocity, inp.current_acceleration = p, v, a
+        inp.target_velocity = [0.0, 0.0, 0.0]
+        inp.target_acceleration = [0.0, 0.0, 0.0]
+        inp.max_velocity = list(cfg.axis_speed)
+        if key[0] == "velocity":
+            inp.control_interface = ControlInterface.Velocity
+            inp.target_velocity = list(key[1])
+        else:
+            inp.control_interface = ControlInterface.Position
+            inp.target_position = list(key[1][:3])
+            if key[0] == "stop":
+                inp.max_velocity = [
+                    min(max(speed, _CREEP), limit)
+                    for speed, limit in zip(key[1][3:], cfg.axis_speed, strict=True)
+                ]
+        result = self._otg.calculate(inp, self._trajectory)
+        if result not in (Result.Working, Result.Finished):
+            # Should not happen for a state within the limits; stop rather than jump.
+            self.failures += 1
+            inp.control_interface = ControlInterface.Velocity
+            inp.target_velocity = [0.0, 0.0, 0.0]
+            inp.max_velocity = list(cfg.axis_speed)
+            result = self._otg.calculate(inp, self._trajectory)
+            key = ("velocity", (0.0, 0.0, 0.0))
+            if result not in (Result.Working, Result.Finished):
+                raise RuntimeError(f"Ruckig cannot stop the reference from {p}, {v}, {a}")
+        self.recalculations += 1
+        self._t0 = t
+        self._target = key
+        self._moving = True
+
+    def _leash(self, p: list[float], measured: Sequence[float]) -> bool:
+        """Pull ``p`` (in place) within ``leash_m`` of ``measured``; whether it moved."""
+        gap = [p[0] - measured[0], p[1] - measured[1], p[2] - measured[2]]
+        distance = math.sqrt(gap[0] ** 2 + gap[1] ** 2 + gap[2] ** 2)
+        leash = self.config.leash_m
+        if distance <= leash:
+            return False
+        for i in range(3):
+            p[i] = measured[i] + gap[i] * (leash / distance)
+        return True
+
+    def sample(self, t: float) -> tuple[list[float], list[float], list[float] | None]:
+        """``(p_r, v_r, a_r)`` at ``t`` [s] (``a_r`` None without feed-forward)."""
+        p, v, a = self.state(t)
+        return p, v, (a if self.config.feedforward else None)
+
+
+def make_reference(config: ReferenceConfig, position: Sequence[float]) -> Reference:
+    """The generator of ``config.mode``, starting at rest at ``position`` [m]."""
+    if config.mode == "direct":
+        return DirectReference(position)
+    return JerkLimitedReference(config, position)
