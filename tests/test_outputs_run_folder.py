@@ -158,15 +158,29 @@ def test_time_series_holds_the_plots_of_the_recording() -> None:
         "speed",
         "altitude",
         "motors",
-        "energy_paper_j",
+        "motor_at_limit",
+        "energy_j",
+        "body_rate",
+        "acceleration",
+        "jerk",
         "clearance_trees",
         "sa_temperature",
     }
-    t, energy = series["energy_paper_j"]
+    t, energy = series["energy_j"]  # the paper's energy (eq. 5), the rotor energy beside it
     np.testing.assert_array_equal(t, result.log.t)
-    assert energy[0] == 0.0
-    assert energy[-1] == pytest.approx(result.log.flown_length * scene.energy.w_per_m)
+    assert energy.shape == (len(t), 2) and np.all(energy[0] == 0.0)
+    assert energy[-1, 0] == pytest.approx(result.log.flown_length * scene.energy.w_per_m)
+    assert energy[-1, 1] == pytest.approx(result.metrics["energy_rotor_j"])
     assert series["motors"][1].shape == (len(result.log), 4)
+    # The commanded and flown acceleration are what metrics.json's flight quality sums up.
+    t_accel, accel = series["acceleration"]
+    quality = result.metrics["flight_quality"]
+    assert accel.shape == (len(result.log) - 1, 2) and len(t_accel) == len(accel)
+    assert accel[:, 0].max() == pytest.approx(quality["reference_accel_max"])
+    assert accel[:, 1].max() == pytest.approx(quality["flown_accel_max"])
+    # The altitude has the flight's floor beside it.
+    altitude = series["altitude"][1]
+    assert np.all(altitude[:, 1] == result.metrics["floor_m"]) and result.metrics["floor_m"] > 0
     # The SA temperature, one value per guidance tick (0 when tracking a path) ...
     ticks, temperature = series["sa_temperature"]
     np.testing.assert_array_equal(ticks, result.log.guidance_t)

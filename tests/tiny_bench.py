@@ -17,9 +17,15 @@ EXPECTED_COLUMNS = [
     "straight_line_m", "planning_time_s", "energy_j", "sa_escapes", "waypoints",
     "path_verified", "path_clearance_m", "movers_clear", "reproducible", "flown", "reached",
     "collided", "contacts", "no_fly_violations", "end_reason", "min_clearance_m",
+    "flight_time_s", "ref_accel_p99", "ref_accel_max", "flown_accel_p99", "flown_accel_max",
+    "ref_jerk_p99", "flown_jerk_p99", "body_rate_p99", "motor_limit_fraction", "min_height_m",
+    "energy_paper_j", "energy_rotor_j",
 ]  # fmt: skip
 FLIGHT = ["reached", "collided", "contacts", "no_fly_violations", "end_reason",
-          "min_clearance_m"]  # fmt: skip
+          "min_clearance_m", "flight_time_s", "ref_accel_p99", "ref_accel_max",
+          "flown_accel_p99", "flown_accel_max", "ref_jerk_p99", "flown_jerk_p99",
+          "body_rate_p99", "motor_limit_fraction", "min_height_m", "energy_paper_j",
+          "energy_rotor_j"]  # fmt: skip
 
 
 def tiny_args(out: Path, *extra: str, jobs: int = 2) -> list[str]:

@@ -105,6 +105,13 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "errors",
     "clearance_min_m",
     "clearance_median_m",
+    # Flight quality: medians over the flown runs, and the lowest height of any.
+    "flight_time_median_s",
+    "ref_accel_p99_median",
+    "ref_accel_max_max",
+    "body_rate_p99_median",
+    "motor_limit_fraction_median",
+    "min_height_min_m",
 )
 _UNITS = {"wind": "m/s", "noise": "m", "motor": "thrust scale", "combined": ""}
 _NOMINAL = "nominal"
@@ -466,6 +473,7 @@ def robustness_table(
             clearances = [float(r["min_clearance_m"]) for r in flown if r["min_clearance_m"]]
             finite = [c for c in clearances if math.isfinite(c)]
             n = len(flown)
+            quality = _quality(flown)
             successes = sum(r["reached"] == "1" for r in flown)
             free = sum(r["collided"] == "0" for r in flown)
             out.append({
@@ -482,8 +490,31 @@ def robustness_table(
                 "errors": len(errors),
                 "clearance_min_m": min(finite) if finite else None,
                 "clearance_median_m": statistics.median(finite) if finite else None,
+                **quality,
             })
     return out
+
+
+def _column(rows: Sequence[Mapping[str, str]], name: str) -> list[float]:
+    return [float(r[name]) for r in rows if r.get(name)]
+
+
+def _quality(flown: Sequence[Mapping[str, str]]) -> dict[str, float | None]:
+    """The flight-quality columns of :data:`TABLE_COLUMNS` over ``flown`` rows."""
+    def median(name: str) -> float | None:
+        values = _column(flown, name)
+        return statistics.median(values) if values else None
+
+    peaks = _column(flown, "ref_accel_max")
+    heights = _column(flown, "min_height_m")
+    return {
+        "flight_time_median_s": median("flight_time_s"),
+        "ref_accel_p99_median": median("ref_accel_p99"),
+        "ref_accel_max_max": max(peaks) if peaks else None,
+        "body_rate_p99_median": median("body_rate_p99"),
+        "motor_limit_fraction_median": median("motor_limit_fraction"),
+        "min_height_min_m": min(heights) if heights else None,
+    }
 
 
 def _cell(value: Any) -> str:
@@ -504,6 +535,39 @@ def _rate(count: int, runs: int) -> str:
     if not runs:
         return "–"
     return f"{100.0 * count / runs:.0f}% of {runs}"
+
+
+def _fmt(value: float | None, spec: str, scale: float = 1.0) -> str:
+    return "–" if value is None else format(value * scale, spec)
+
+
+def _quality_markdown(table: Sequence[Mapping[str, Any]], planners: list[str]) -> list[str]:
+    """The flight-quality table of ``robustness.md``: one line per condition and planner."""
+    lines = [
+        "## Flight quality",
+        "",
+        "Medians over the flown runs of the reference (commanded) acceleration's p99, the "
+        "body rate's p99, the share of control steps with a motor at a limit and the "
+        "flight time; the largest reference acceleration and the lowest height of the UAV "
+        "centre above the ground of any run.",
+        "",
+        "| condition | planner | ref. accel p99 [m/s^2] | ref. accel max [m/s^2] | body rate "
+        "p99 [rad/s] | motor at a limit | lowest height [m] | flight time [s] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    seen: set[tuple[str, str]] = set()
+    for r in table:
+        key = (r["condition"], r["planner"])
+        if key in seen or r["planner"] not in planners:
+            continue
+        seen.add(key)
+        lines.append(
+            f"| {r['condition']} | {r['planner']} | {_fmt(r['ref_accel_p99_median'], '.1f')} "
+            f"| {_fmt(r['ref_accel_max_max'], '.1f')} | {_fmt(r['body_rate_p99_median'], '.2f')} "
+            f"| {_fmt(r['motor_limit_fraction_median'], '.2f', 100.0)} % "
+            f"| {_fmt(r['min_height_min_m'], '.2f')} | {_fmt(r['flight_time_median_s'], '.1f')} |"
+        )
+    return [*lines, ""]
 
 
 def table_markdown(
@@ -556,6 +620,7 @@ def table_markdown(
                              f"| {_rate(r['collision_free'], r['runs'])} |")
             lines.append(f"| {level} |" + "".join(cells))
         lines.append("")
+    lines += _quality_markdown(table, planners)
     lines += [
         "Success: the UAV reached the goal (a contact or a no-fly violation ends a run, so "
         "a success is also free of both). Collision-free: no MuJoCo contact sensor (trees, "

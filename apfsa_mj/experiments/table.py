@@ -45,6 +45,19 @@ FLIGHT_COLUMNS: tuple[str, ...] = (
     "no_fly_violations",
     "end_reason",
     "min_clearance_m",
+    # Flight quality (metrics.json's flight_quality, apfsa_mj.flight.quality).
+    "flight_time_s",
+    "ref_accel_p99",
+    "ref_accel_max",
+    "flown_accel_p99",
+    "flown_accel_max",
+    "ref_jerk_p99",
+    "flown_jerk_p99",
+    "body_rate_p99",
+    "motor_limit_fraction",
+    "min_height_m",
+    "energy_paper_j",
+    "energy_rotor_j",
 )
 RUN_COLUMNS: tuple[str, ...] = (
     "scenario",

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import traceback
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,11 @@ class FlightOutcome:
             ``"guide: ..."``).
         min_clearance_m: Smallest clearance along the flight [m] (``inf`` when none
             was measured).
+        flight_time_s: Simulated flight time [s].
+        quality: ``metrics.json``'s ``flight_quality`` (accelerations, jerk, body
+            rate, motors at a limit, lowest height; :mod:`apfsa_mj.flight.quality`).
+        energy_paper_j: The paper's energy of the flight (eq. 5) [J].
+        energy_rotor_j: The rotor energy by momentum theory [J].
 
     """
 
@@ -61,6 +66,28 @@ class FlightOutcome:
     no_fly_violations: int
     end_reason: str
     min_clearance_m: float
+    flight_time_s: float = 0.0
+    quality: Mapping[str, float] = field(default_factory=dict)
+    energy_paper_j: float = 0.0
+    energy_rotor_j: float = 0.0
+
+    def quality_cells(self) -> dict[str, str]:
+        """The flight-quality cells of ``runs.csv``."""
+        q = self.quality
+        return {
+            "flight_time_s": float_cell(self.flight_time_s),
+            "ref_accel_p99": float_cell(q.get("reference_accel_p99")),
+            "ref_accel_max": float_cell(q.get("reference_accel_max")),
+            "flown_accel_p99": float_cell(q.get("flown_accel_p99")),
+            "flown_accel_max": float_cell(q.get("flown_accel_max")),
+            "ref_jerk_p99": float_cell(q.get("reference_jerk_p99")),
+            "flown_jerk_p99": float_cell(q.get("flown_jerk_p99")),
+            "body_rate_p99": float_cell(q.get("body_rate_p99")),
+            "motor_limit_fraction": float_cell(q.get("motor_limit_fraction")),
+            "min_height_m": float_cell(q.get("min_height_m")),
+            "energy_paper_j": float_cell(self.energy_paper_j),
+            "energy_rotor_j": float_cell(self.energy_rotor_j),
+        }
 
 
 def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | None:
@@ -104,6 +131,10 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
         no_fly_violations=int(m["no_fly_violations"]["total_events"]),
         end_reason=f"{mode}: {m['end_reason']}",
         min_clearance_m=min(clearances) if clearances else math.inf,
+        flight_time_s=float(m["flight_time_s"]),
+        quality=dict(m.get("flight_quality", {})),
+        energy_paper_j=float(m["energy_paper_j"]),
+        energy_rotor_j=float(m["energy_rotor_j"]),
     )
 
 
@@ -166,6 +197,7 @@ class TaskRunner:
                 no_fly_violations=str(int(flight.no_fly_violations)),
                 end_reason=flight.end_reason.replace("\n", " "),
                 min_clearance_m=float_cell(flight.min_clearance_m),
+                **flight.quality_cells(),
             )
         path = None
         if task.representative:

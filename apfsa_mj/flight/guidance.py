@@ -285,6 +285,14 @@ class FieldGuidance:
             v_ref = step.direction * min(self.speed_limit(step.speed, near),
                                          self.speed_limit(step.speed, ahead, floor=0.0))
             stop_point = p + step.direction * max(ahead - cfg.safe_clearance_m, 0.0)
+            if self.braking_jerk is not None and near < cfg.safe_clearance_m and (
+                float(np.linalg.norm(v_ref)) < cfg.min_speed
+            ):
+                # The smooth reference stops the UAV dead where guidance says stop; facing
+                # an obstacle within the reserve, that would be for good. Back off.
+                away = self.away_from_obstacles(p)
+                v_ref = v_ref + cfg.min_speed * away
+                stop_point = p + away * (cfg.safe_clearance_m - near)
             if self.floor is not None:
                 v_ref[2] = max(float(v_ref[2]), self.lowest_vertical_speed(float(p[2])))
                 stop_point[2] = max(float(stop_point[2]), self.floor + cfg.safe_clearance_m)
@@ -323,6 +331,14 @@ class FieldGuidance:
         cap = braking_speed(room, cfg.braking_deceleration, self.braking_jerk)
         return min(speed, max(cap, low))
 
+    def away_from_obstacles(self, p: np.ndarray, step: float = 0.01) -> np.ndarray:
+        """The unit gradient of the static clearance at ``p`` (central differences)."""
+        offsets = np.vstack([np.eye(3), -np.eye(3)]) * step
+        values = static_clearance(self.scene, p + offsets)
+        gradient = values[:3] - values[3:]
+        norm = float(np.linalg.norm(gradient))
+        return gradient / norm if norm > 0.0 else np.zeros(3)
+
     def lowest_vertical_speed(self, z: float) -> float:
         """The lowest vertical reference speed [m/s] at height ``z`` [m] that keeps the floor.
 
@@ -341,18 +357,25 @@ class FieldGuidance:
 class TrackGuidance:
     """Follow a precomputed path (``--mode track``).
 
+    A path planned below the flight's floor (a plan made without it, as the bench's
+    are) is flown at the floor: the reference is raised to ``floor + safe_clearance_m``
+    and does not descend there.
+
     Args:
         tracker: The path tracker (its path should end at the goal).
         goal: Goal position [m].
         config: Settings.
+        floor: The flight's floor [m] (None: none).
     """
 
     def __init__(
-        self, tracker: PathTracker, goal: np.ndarray, config: GuidanceConfig | None = None
+        self, tracker: PathTracker, goal: np.ndarray, config: GuidanceConfig | None = None,
+        *, floor: float | None = None,
     ) -> None:
         self.tracker = tracker
         self.goal = np.asarray(goal, dtype=float)
         self.config = config or GuidanceConfig()
+        self.floor = floor
         self.escapes = 0  # a tracked path has no SA escapes
 
     def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
@@ -361,4 +384,10 @@ class TrackGuidance:
         if ref.remaining < self.config.final_approach_m:
             end = self.tracker.waypoints[-1]
             return GuidanceOutput(end.copy(), np.zeros(3), ref.yaw, hold=True)
+        if self.floor is not None:
+            lowest = self.floor + self.config.safe_clearance_m
+            if ref.position[2] < lowest:
+                p, v = ref.position.copy(), ref.velocity.copy()
+                p[2], v[2] = lowest, max(float(v[2]), 0.0)
+                return GuidanceOutput(p, v, ref.yaw)
         return GuidanceOutput(ref.position, ref.velocity, ref.yaw)

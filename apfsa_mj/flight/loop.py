@@ -102,19 +102,20 @@ def make_guidance(
     Raises:
         ConfigError: ``mode="guide"`` with a planner that cannot guide online.
     """
+    floor = config.floor(planning_scene) if config.min_agl_m > 0 else None
     if config.mode == "guide":
         stepper = make_reactive_planner(planner, planning_scene, overrides).stepper(seed)
         jerk_limited = config.reference.mode == "jerk"
         return FieldGuidance(
-            stepper, planning_scene, config.guidance, yaw=yaw,
-            floor=config.floor(planning_scene) if config.min_agl_m > 0 else None,
+            stepper, planning_scene, config.guidance, yaw=yaw, floor=floor,
             braking_jerk=min(config.reference.axis_jerk) if jerk_limited else None,
         )
     tracker_cfg = config.tracker
     if tracker_cfg.cruise_speed > planning_scene.speed.max:
         tracker_cfg = dataclasses.replace(tracker_cfg, cruise_speed=planning_scene.speed.max)
     return TrackGuidance(
-        PathTracker(plan.waypoints, tracker_cfg), planning_scene.goal_array, config.guidance
+        PathTracker(plan.waypoints, tracker_cfg), planning_scene.goal_array, config.guidance,
+        floor=floor,
     )
 
 
@@ -431,7 +432,10 @@ class Flight:
                 "true_mass_kg": sim.true_mass,
             },
         )
-        return FlightResult(metrics=metrics, log=log, plan=self.plan)
+        return FlightResult(
+            metrics=metrics, log=log, plan=self.plan, rotor_power_w=power,
+            motor_limits=(sim.vehicle.ctrl_min, sim.vehicle.ctrl_max),
+        )
 
 
 def _divergence_text(reason: str, warnings: Sequence[str]) -> str:

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from apfsa_mj.flight.log import FlightLog
 from apfsa_mj.planners.base import PlanResult
 
@@ -38,6 +40,10 @@ class FlightResult:
         out_dir: Where the run folder was written (None without one).
         files: Written files by kind (``metrics``, ``trajectory``, ``recording``,
             ``video``, ``plan``, ``scene``); empty without a run folder.
+        rotor_power_w: Rotor power per control step [W] (momentum theory), (N,), or
+            None when not computed.
+        motor_limits: ``(ctrl_min, ctrl_max)`` of the motor commands, (4,) each, or
+            None when not known.
     """
 
     metrics: dict[str, Any]
@@ -45,6 +51,8 @@ class FlightResult:
     plan: PlanResult
     out_dir: Path | None = None
     files: dict[str, Path] = field(default_factory=dict)
+    rotor_power_w: np.ndarray | None = None
+    motor_limits: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def reached(self) -> bool:

@@ -23,6 +23,7 @@ import numpy as np
 
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.flight.metrics import clearance_series
+from apfsa_mj.flight.quality import derivative_norms
 from apfsa_mj.flight.result import FlightResult
 from apfsa_mj.io import atomic_write_text
 from apfsa_mj.outputs.recording import write_recording
@@ -75,17 +76,43 @@ def write_json(path: Path, data: Any) -> None:
 
 
 def time_series(scene: Scene, result: FlightResult) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The plots of ``run.rrd``: speed, altitude, clearance, motors, SA temperature, energy."""
+    """The plots of ``run.rrd``.
+
+    Speed; altitude (with the flight's floor beside it when it has one); clearance per
+    obstacle class; motors, and whether one is at a limit; the commanded (reference)
+    and flown acceleration and jerk (:func:`apfsa_mj.flight.quality.derivative_norms`);
+    the body rate; the SA temperature; the paper's energy (eq. 5) and, beside it, the
+    rotor energy.
+    """
     log = result.log
     clear = clearance_series(scene, log)
     step = np.linalg.norm(np.diff(log.position, axis=0), axis=1) if len(log) > 1 else np.zeros(0)
     flown = np.concatenate([[0.0], np.cumsum(step)]) if len(log) else np.zeros(0)
+    altitude = log.position[:, 2]
+    floor = float(result.metrics.get("floor_m") or 0.0)
+    paper = flown * scene.energy.w_per_m
+    energy = paper
+    if result.rotor_power_w is not None and len(log):
+        power = np.asarray(result.rotor_power_w, dtype=float)
+        rotor = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(log.t))])
+        energy = np.column_stack([paper, rotor])
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {
         "speed": (log.t, log.speed),
-        "altitude": (log.t, log.position[:, 2]),
+        "altitude": (log.t, np.column_stack([altitude, np.full(len(log), floor)])
+                     if floor > 0 else altitude),
         "motors": (log.t, log.motor),
-        "energy_paper_j": (log.t, flown * scene.energy.w_per_m),
+        "energy_j": (log.t, energy),
+        "body_rate": (log.t, np.linalg.norm(log.angular_velocity, axis=1)),
     }
+    if len(log) > 2 and np.all(np.diff(log.t) > 0):
+        ref_accel, ref_jerk = derivative_norms(log.t, log.ref_velocity)
+        accel, jerk = derivative_norms(log.t, log.velocity)
+        series["acceleration"] = (log.t[1:], np.column_stack([ref_accel, accel]))
+        series["jerk"] = (log.t[1:-1], np.column_stack([ref_jerk, jerk]))
+    if result.motor_limits is not None and len(log):
+        low, high = result.motor_limits
+        at_limit = np.any((log.motor <= low + 1e-6) | (log.motor >= high - 1e-6), axis=1)
+        series["motor_at_limit"] = (log.t, at_limit.astype(float))
     for name, values in clear.items():
         if np.isfinite(values).any():
             series[f"clearance_{name}"] = (log.t, values)
