@@ -18,6 +18,9 @@ from apfsa_mj.flight.view import planning_view
 from apfsa_mj.geometry import cylinder_distance, sphere_distance
 from apfsa_mj.planners import make_planner
 from apfsa_mj.planners.base import PlanResult, timed_path
+from apfsa_mj.run.fly import fly
+from apfsa_mj.run.spec import RunSpec
+from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, EnergyModel, Scene, Sphere
 from apfsa_mj.scene.disturbances import Disturbances, SensorNoiseConfig
 from apfsa_mj.sim.simulation import StepStatus
@@ -167,6 +170,24 @@ def test_a_path_out_of_the_bounds_ends_as_left_bounds() -> None:
     assert m["out_of_bounds_events"] == 1 and m["collided"] is False
 
 
+def test_a_flight_that_cannot_keep_the_floor_ends_below_minimum_height() -> None:
+    """A payload four times the UAV's mass: the motors cannot hold it up, and it sinks."""
+    scene = dataclasses.replace(corridor(), disturbances=Disturbances(payload_mass_error=3.0))
+    result = flown(scene, "astar", TRACK, straight_plan(scene))
+    m = result.metrics
+    assert m["end_reason"] == outcomes.BELOW_FLOOR == "below minimum height"
+    floor = TRACK.floor(scene)
+    assert m["floor_m"] == floor == 2.0
+    # It ended on the first step below the floor less its tolerance, before any contact.
+    z = result.log.position[:, 2]
+    assert z[-1] < floor - TRACK.floor_tolerance_m <= z[:-1].min()
+    assert m["collided"] is False
+    # Without a floor the same flight sinks on to the ground.
+    grounded = flown(scene, "astar", dataclasses.replace(TRACK, min_agl_m=0.0),
+                     straight_plan(scene)).metrics
+    assert grounded["end_reason"] == outcomes.COLLISION and grounded["contacts"]["ground"] >= 1
+
+
 def test_the_energy_budget_ends_the_flight_once_the_flown_energy_passes_it() -> None:
     scene = corridor(energy=EnergyModel(w_per_m=40.0, w_max=400.0))  # 10 m of flight
     m = flown(scene, "astar", TRACK, straight_plan(scene)).metrics
@@ -274,3 +295,32 @@ def test_guidance_and_controller_see_the_noisy_state_and_the_log_the_true_one(
     assert np.array_equal(ticks, seen[::4, 0:3][: len(ticks)])
     reported = result.metrics["disturbances"]["position_error_rms_m"]
     assert reported == pytest.approx(float(np.sqrt((position_error**2).sum(1).mean())), rel=1e-6)
+
+
+# --- what a real quadrotor could follow -------------------------------------------------
+
+QUALITY_FLIGHTS = [("demo", "apfsa")] + [
+    (name, planner)
+    for planner in ("apfsa", "apfsa-plus")
+    for name in ("paper-local-minimum", "paper-unreachable-target", "paper-complex",
+                 "forest:0", "forest:1", "forest:2", "forest:3", "forest:4")
+]
+
+
+@pytest.mark.parametrize(("name", "planner"), QUALITY_FLIGHTS)
+def test_default_flights_keep_the_floor_without_contact_within_the_reference_limits(
+    name: str, planner: str
+) -> None:
+    """The default ``apfsa-mj fly`` (demo), and the paper scenes and forests, guided."""
+    spec = RunSpec.build(get_scene(name), planner)
+    cfg = spec.flight
+    assert cfg.mode == "guide" and cfg.reference.mode == "jerk" and cfg.min_agl_m == 2.0
+    result = fly(spec)
+    m, log = result.metrics, result.log
+    assert m["contacts"]["total_events"] == 0 and m["no_fly_violations"]["total_events"] == 0
+    assert log.position[:, 2].min() >= cfg.min_agl_m
+    assert m["flight_quality"]["min_height_m"] >= cfg.min_agl_m
+    accel = np.diff(log.ref_velocity, axis=0) / np.diff(log.t)[:, None]
+    assert np.hypot(accel[:, 0], accel[:, 1]).max() <= cfg.reference.max_accel_xy + 1e-6
+    assert np.abs(accel[:, 2]).max() <= cfg.reference.max_accel_z + 1e-6
+    assert m["reached"], m["end_reason"]

@@ -10,6 +10,8 @@ import pytest
 
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.view import planning_view
+from apfsa_mj.geometry import flight_box
+from apfsa_mj.planners import make_planner
 from apfsa_mj.run.fly import fly
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scene import Cylinder, MovingSphere, SinusoidMotion
@@ -35,9 +37,24 @@ def test_the_margin_inflates_obstacles_and_shrinks_the_bounds_but_keeps_start_an
     assert view.cylinders == scene.cylinders and view.start == scene.start
 
 
-def test_no_margin_leaves_the_scene_as_it_is() -> None:
+def test_no_margin_and_no_floor_leave_the_scene_as_it_is() -> None:
     scene = corridor(cylinders=(TREE,))
-    assert planning_view(scene, FlightConfig(safety_margin_m=0.0)) is scene
+    assert planning_view(scene, FlightConfig(safety_margin_m=0.0, min_agl_m=0.0)) is scene
+
+
+def test_the_floor_is_the_views_floor_and_the_planners_flight_box() -> None:
+    scene = corridor(start=(5.0, 10.0, 4.0), goal=(55.0, 10.0, 3.0))
+    view = planning_view(scene, FlightConfig(min_agl_m=2.0))
+    assert view.floor_m == 2.0 and scene.floor_m == 0.0
+    assert flight_box(view)[0][2] == 2.0
+    assert flight_box(scene)[0][2] == pytest.approx(scene.uav_radius)
+    # A goal below the floor lowers it to the goal's height.
+    low_goal = planning_view(dataclasses.replace(scene, goal=(55.0, 10.0, 1.2)),
+                             FlightConfig(min_agl_m=2.0))
+    assert low_goal.floor_m == 1.2 and flight_box(low_goal)[0][2] == 1.2
+    # Every planner keeps to the flight box: A* plans above the floor.
+    plan = make_planner("astar", view, None).plan(seed=0)
+    assert plan.success and plan.waypoints[:, 2].min() >= 2.0 - 1e-9
 
 
 def test_movers_are_inflated_by_their_reach_over_the_horizon_or_dropped() -> None:

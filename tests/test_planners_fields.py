@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Callable
 
@@ -250,14 +251,42 @@ def test_goal_is_the_minimum_of_the_modified_potential_only() -> None:
     assert min(total_potential(classic, scene, x) for x in samples) < c_goal
 
 
+@pytest.mark.parametrize("field", [ModifiedField(1.0, 1.0, RHO0, 1.0, 1.0, 0.25),
+                                   ClassicField(1.0, 125.0, RHO0)])
+def test_a_floor_repels_like_an_obstacle_surface(field: ClassicField | ModifiedField) -> None:
+    """The floor ``z = floor_m`` is one more obstacle: clearance ``z - floor_m``, force up."""
+    open_field = validated(Scene(name="open", bounds=((0.0, 0.0, 0.0), (40.0, 40.0, 20.0)),
+                                 uav_radius=0.3, start=(2.0, 2.0, 5.0), goal=(30.0, 22.0, 7.0)))
+    floored = dataclasses.replace(open_field, floor_m=2.0)
+    x = np.array([10.0, 10.0, 3.5])
+    rho, grad = obstacle_clearances(floored, x)
+    assert rho == pytest.approx([1.5]) and grad.tolist() == [[0.0, 0.0, 1.0]]
+    assert obstacle_clearances(open_field, x)[0].size == 0  # no floor, no ground term
+
+    def potential(p: np.ndarray) -> float:
+        return total_potential(field, floored, p) - total_potential(field, open_field, p)
+
+    evaluator = FieldEvaluator(floored, field, skin=3.0, reach=0.25, rho_floor=1e-9)
+    ev = evaluator.evaluate(*x, 0.0)
+    away = np.array(ev.f_rep1)
+    assert away[2] > 0.0 and away[:2] == pytest.approx([0.0, 0.0])  # straight up
+    # Eq. (11) or (13)-(16): the ground's repulsion is the negative gradient of its potential.
+    assert_force_is_negative_gradient(away + np.array(ev.f_rep2), potential, x)
+    assert ev.static_clearance == evaluator.exact_below  # the floor is a bound, not an obstacle
+    # Beyond rho0 above the floor it no longer repels.
+    high = evaluator.evaluate(10.0, 10.0, 2.0 + RHO0 + 0.5, 0.0)
+    assert high.u_rep == 0.0 and high.f_rep1 == (0.0, 0.0, 0.0)
+
+
 # ----------------------------------------------------------------------------------------
 # The fast evaluator agrees with the vectorised functions
 # ----------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["paper-complex", "forest:4"])
-def test_field_evaluator_matches_vectorised_fields(name: str) -> None:
-    scene = get_scene(name)
+@pytest.mark.parametrize(("name", "floor"), [("paper-complex", 0.0), ("forest:4", 0.0),
+                                             ("forest:4", 2.0)])
+def test_field_evaluator_matches_vectorised_fields(name: str, floor: float) -> None:
+    scene = dataclasses.replace(get_scene(name), floor_m=floor)
     fields = [ModifiedField(1.0, 1.0, RHO0, 1.0, 1.0, 0.25), ClassicField(1.0, 125.0, RHO0)]
     rng = np.random.default_rng(8)
     for field in fields:
