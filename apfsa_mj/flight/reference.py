@@ -58,10 +58,14 @@ GRAVITY = 9.81  # [m/s^2], for the documented defaults ("0.5 g")
 class ReferenceConfig:
     """Settings of the reference generator; defaults for an X2-class quadrotor (1.3 kg).
 
-    The horizontal defaults, 5 m/s, 0.5 g and 10 m/s^3, are gentle for a vehicle of
+    The horizontal defaults, 5 m/s, 0.5 g and 20 m/s^3, are gentle for a vehicle of
     this class (its PD allows 8 m/s^2 and 40 degrees of tilt): half a g tilts it by
-    27 degrees, and 10 m/s^3 takes half a second to reach it. Vertically, 2 m/s, 3 m/s^2
-    and 10 m/s^3 keep the thrust within about a third of hover's either way.
+    27 degrees, and 20 m/s^3 takes a quarter of a second to reach it (a tilt rate of
+    about 2 rad/s). Vertically, 2 m/s, 3 m/s^2 and 20 m/s^3 keep the thrust within about
+    a third of hover's either way and change it by at most 27 N/s. With 10 m/s^3 the
+    default flight (``demo``) took 85 s instead of 48 s (measured with
+    ``benchmarks/flight_quality.py``): the reference could not slow down and speed up
+    again between the trees fast enough.
 
     Attributes:
         mode: ``"jerk"`` (the jerk-limited generator) or ``"direct"`` (the guidance's
@@ -85,8 +89,8 @@ class ReferenceConfig:
     max_speed_z: float = 2.0
     max_accel_xy: float = 0.5 * GRAVITY
     max_accel_z: float = 3.0
-    max_jerk_xy: float = 10.0
-    max_jerk_z: float = 10.0
+    max_jerk_xy: float = 20.0
+    max_jerk_z: float = 20.0
     position_gain: float = 0.5
     leash_m: float = 1.0
     feedforward: bool = True
