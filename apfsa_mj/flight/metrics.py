@@ -16,7 +16,12 @@ import numpy as np
 
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.log import FlightLog
-from apfsa_mj.geometry import nearest_sphere_distance, nearest_tree_distance, sphere_distance
+from apfsa_mj.flight.quality import FlightQuality
+from apfsa_mj.geometry import (
+    nearest_sphere_distance,
+    nearest_tree_distance,
+    sphere_distance,
+)
 from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import PLANNERS, resolve_params
 from apfsa_mj.planners.base import PlanResult
@@ -77,6 +82,7 @@ def flight_metrics(
     total_wall_s: float,
     overrides: dict[str, Any],
     disturbance_effects: dict[str, Any] | None = None,
+    quality: FlightQuality | None = None,
 ) -> dict[str, Any]:
     """Assemble ``metrics.json``.
 
@@ -100,6 +106,8 @@ def flight_metrics(
             speed, RMS position error seen, nominal and true mass), reported as
             ``disturbances``; the configured disturbances (``scene.disturbances``) are
             reported in ``configuration.disturbances``.
+        quality: The flight-quality figures (:mod:`apfsa_mj.flight.quality`), reported
+            as ``flight_quality`` beside the flight's ``floor_m``; None leaves both out.
 
     Returns:
         A JSON-ready dict.
@@ -150,6 +158,10 @@ def flight_metrics(
         "energy_paper_j": flown * scene.energy.w_per_m,
         "energy_budget_j": scene.energy.w_max,
         "energy_rotor_j": rotor_energy,
+        **({} if quality is None else {
+            "floor_m": config.floor(scene),
+            "flight_quality": quality.to_dict(),
+        }),
         "sa_escapes": int(sa_escapes),
         "plan_sa_escapes": int(plan.sa_escapes),
         "sim_time_s": sim_time,
