@@ -271,7 +271,14 @@ def test_motor_actions_reach_the_rotors() -> None:
     assert infos[-1]["end_reason"] == outcomes.TIME_LIMIT and len(infos) == 100
     assert abs(infos[-1]["position"][2] - 3.0) < 0.2  # the hover thrust holds it up
     env.reset(seed=0)
-    infos = fly_to_end(env, np.full(4, -1.0))  # motors off: it falls onto the ground
+    infos = fly_to_end(env, np.full(4, -1.0))  # motors off: it falls through the floor
+    floor = env.run_spec.flight.min_agl_m - env.run_spec.flight.floor_tolerance_m
+    assert infos[-1]["end_reason"] == outcomes.BELOW_FLOOR and infos[-1]["terminated"]
+    assert floor - 0.2 < infos[-1]["position"][2] < floor
+    # Without a floor it falls onto the ground.
+    env = ForestNavEnv(corridor(), action="motors", flight={"time_limit_s": 1.0, "min_agl_m": 0.0})
+    env.reset(seed=0)
+    infos = fly_to_end(env, np.full(4, -1.0))
     heights = [i["position"][2] for i in infos]
     assert all(b < a for a, b in itertools.pairwise(heights))
     assert heights[-1] < 0.1 and infos[-1]["terminated"]
@@ -358,7 +365,7 @@ def test_a_non_finite_action_ends_as_diverged() -> None:
     env.reset(seed=0)
     _, _, terminated, _, info = env.step(np.array([math.nan, 0.0, 0.0, 0.0]))
     assert terminated and info["end_reason"] == outcomes.DIVERGED
-    assert "non-finite motor command" in info["divergence"]
+    assert "non-finite guidance target" in info["divergence"]  # the velocity action
 
 
 def test_scene_objects_and_files_are_accepted(tmp_path: Path) -> None:

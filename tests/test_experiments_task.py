@@ -113,7 +113,9 @@ OPEN_SCENE: dict[str, Any] = {
 }  # fmt: skip
 FLIGHT_SCENES: dict[str, dict[str, Any]] = {
     "open": OPEN_SCENE,
-    "crippled": {**OPEN_SCENE, "name": "crippled",
+    # No floor: the crippled UAV falls onto the ground (a collision) instead of ending
+    # its flight when it sinks below the floor.
+    "crippled": {**OPEN_SCENE, "name": "crippled", "flight": {"min_agl_m": 0.0},
                  "disturbances": {"motor_faults": [{"motor": 0, "thrust_scale": 0.2}]}},
     "walled": {**OPEN_SCENE, "name": "walled", "spheres": [],
                "cylinders": [{"center": [30, y], "radius": 1.6, "height": 15}
@@ -123,12 +125,12 @@ FLIGHT_SCENES: dict[str, dict[str, Any]] = {
 
 def direct_flight(scene_file: Path, planner: str, seed: int, plan: Any) -> dict[str, Any]:
     """The metrics of flying ``plan`` in track mode straight through the flight layer."""
-    from apfsa_mj.flight.config import FlightConfig
     from apfsa_mj.run.fly import fly
     from apfsa_mj.run.spec import RunSpec
 
     scene = resolve_scene(str(scene_file))
-    spec = RunSpec.build(scene, planner, seed=seed, flight=FlightConfig(mode="track"))
+    # As the bench does: track mode over the scene file's own flight section.
+    spec = RunSpec.build(scene, planner, seed=seed, flight_overrides={"mode": "track"})
     return fly(spec, plan=plan).metrics
 
 

@@ -138,7 +138,7 @@ def test_scenes_with_movers_are_flown_without_contacts_for_every_seed(name: str)
 
 
 def crossing_scene() -> Scene:
-    """A sphere sweeps across the corridor, reaching the centre line at t = 8.5 s,
+    """A sphere sweeps across the corridor, reaching the centre line at t = 8.85 s,
     about when a UAV flying the straight line arrives there."""
     omega = 0.5
     return validated(
@@ -156,7 +156,7 @@ def crossing_scene() -> Scene:
                         direction=(0.0, 1.0, 0.0),
                         amplitude=8.0,
                         omega=omega,
-                        phase=math.pi - omega * 8.5,
+                        phase=math.pi - omega * 8.85,
                     ),
                 ),
             ),

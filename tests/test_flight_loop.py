@@ -13,6 +13,7 @@ from apfsa_mj import outcomes
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.guidance import FieldGuidance
 from apfsa_mj.flight.loop import Flight
+from apfsa_mj.flight.reference import ReferenceConfig
 from apfsa_mj.flight.result import FlightResult, Progress
 from apfsa_mj.flight.view import planning_view
 from apfsa_mj.geometry import cylinder_distance, sphere_distance
@@ -307,9 +308,11 @@ def _noisy_corridor() -> Scene:
 
 def test_advancing_in_chunks_with_measurements_asked_ahead_is_the_same_flight() -> None:
     scene = _noisy_corridor()
-    whole = flight(scene, "apfsa", GUIDE)
+    # The direct reference: the first reference is then the first tick's measurement.
+    direct = dataclasses.replace(GUIDE, reference=ReferenceConfig(mode="direct"))
+    whole = flight(scene, "apfsa", direct)
     whole.run()
-    chunked = flight(scene, "apfsa", GUIDE)
+    chunked = flight(scene, "apfsa", direct)
     seen = []
     while chunked.end_reason is None:
         seen.append(chunked.measurement())
@@ -337,7 +340,7 @@ def test_an_outside_guidance_and_controller_fly_instead_of_the_planner_s() -> No
             return GuidanceOutput(np.array([5.0, 10.0, 4.0]), np.zeros(3), 0.0)
 
     scene = corridor()
-    config = dataclasses.replace(GUIDE, time_limit_s=3.0)
+    config = dataclasses.replace(GUIDE, time_limit_s=6.0)  # the smooth reference climbs in ~4 s
     f = Flight(scene, "my policy", straight_plan(scene), config, guidance=Hold())
     assert f.run() == outcomes.TIME_LIMIT
     result = f.finish()

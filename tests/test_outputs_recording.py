@@ -57,7 +57,8 @@ def test_recording_holds_the_scene_the_flight_and_the_plots(recorded: RecordedRu
         "/plots/altitude",
         "/plots/motors",
         "/plots/clearance_trees",
-        "/plots/energy_paper_j",
+        "/plots/energy_j",  # the paper's energy (eq. 5) beside the rotor energy
+        "/plots/body_rate",
     ):
         assert entity in chunks, entity
         assert any("sim_time" in c.timeline_names for c in chunks[entity]), entity

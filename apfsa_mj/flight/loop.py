@@ -274,8 +274,18 @@ class Flight:
             self.recorder.guidance_tick(
                 t, g.attractive, g.repulsive, g.resultant, g.temperature, g.escape
             )
-            self.reference_generator.retarget(t, g, seen[STATE_POSITION])
-            self._ref_yaw = g.yaw
+            finite = (
+                math.isfinite(g.yaw)
+                and np.isfinite(g.position).all()
+                and np.isfinite(g.velocity).all()
+                and all(math.isfinite(v) for v in seen[STATE_POSITION])
+            )
+            if finite:
+                self.reference_generator.retarget(t, g, seen[STATE_POSITION])
+                self._ref_yaw = g.yaw
+            else:  # a policy's NaN action, a diverged state: the loop has come apart
+                self._control_fault = f"non-finite guidance target at t = {t:.3f} s"
+                end_reason = outcomes.DIVERGED
             if g.status is not None:
                 end_reason = outcomes.planner_stopped(g.status)
         ref_p, ref_v, ref_a = self.reference_generator.sample(t)

@@ -92,6 +92,8 @@ def derivative_norms(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.
         Shapes (N', ) and (N'', ) with ``N' <= N - 1`` and ``N'' <= N - 2``.
     """
     t = np.asarray(t, dtype=float)
+    if len(t) < 2:  # no step to differentiate (a flight that ended before its first)
+        return np.zeros(0), np.zeros(0)
     values = np.asarray(values, dtype=float).reshape(len(t), -1)
     first = _rates(t, values)
     if len(t) < 2:

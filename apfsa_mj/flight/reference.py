@@ -299,21 +299,38 @@ class JerkLimitedReference:
                     min(max(speed, _CREEP), limit)
                     for speed, limit in zip(key[1][3:], cfg.axis_speed, strict=True)
                 ]
-        result = self._otg.calculate(inp, self._trajectory)
+        result = self._calculate()
         if result not in (Result.Working, Result.Finished):
             # Should not happen for a state within the limits; stop rather than jump.
             self.failures += 1
             inp.control_interface = ControlInterface.Velocity
             inp.target_velocity = [0.0, 0.0, 0.0]
             inp.max_velocity = list(cfg.axis_speed)
-            result = self._otg.calculate(inp, self._trajectory)
+            result = self._calculate()
             key = ("velocity", (0.0, 0.0, 0.0))
             if result not in (Result.Working, Result.Finished):
-                raise RuntimeError(f"Ruckig cannot stop the reference from {p}, {v}, {a}")
+                # Nothing Ruckig can plan from here (a state blown far out of its
+                # limits by a diverging flight): the reference holds where it is, and
+                # the flight's own checks end it.
+                self._rest = p
+                self._moving = False
+                self._target = None
+                return
         self.recalculations += 1
         self._t0 = t
         self._target = key
         self._moving = True
+
+    def _calculate(self) -> Result | None:
+        """Ruckig's result for the input as set; None for an input it rejects outright.
+
+        Ruckig's Python binding raises ``ValueError`` for result codes it has no name
+        for (e.g. -101, an input it cannot read, such as values beyond its range).
+        """
+        try:
+            return self._otg.calculate(self._input, self._trajectory)
+        except (ValueError, RuntimeError):
+            return None
 
     def _leash(self, p: list[float], measured: Sequence[float]) -> bool:
         """Pull ``p`` (in place) within ``leash_m`` of ``measured``; whether it moved."""
