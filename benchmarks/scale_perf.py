@@ -7,11 +7,16 @@ For each size it prints:
   (``nstep``): what physics alone costs when the whole forest is in the model;
 * **physics step**: microseconds per step of the project's simulation
   (:class:`~apfsa_mj.sim.simulation.Simulation`, the culled world with its obstacle
-  pool, contact and no-fly sensors and per-step checks) while the UAV flies a line;
+  pool, contact and no-fly sensors and per-step checks) while the PD flies the UAV
+  along the planned route at 2 m/s (steps spent in contact are printed: a flight into
+  a tree would time MuJoCo's contact solver instead);
 * **closed-loop RTF**: simulated over wall time of physics + PD + APF-SA guidance
   (:class:`~apfsa_mj.flight.loop.Flight`, no video, no files) on a 250 m route;
 * **plan / 100 m**: APF-SA+ and APF-SA planning time per 100 m of that route;
 * **.rrd**: size and write time of ``run.rrd`` for that flight.
+
+The closed loop is the best of ``--repeats`` flights, like every other timing. Then the
+load (parse and validate) time of a 40,000-tree scene file, wall and CPU.
 
 Then the peak memory (``ru_maxrss`` of a child process running ``apfsa-mj fly ...
 --no-video`` to the end, files included) of a 400 m flight through the 40,000-tree
@@ -48,7 +53,7 @@ from apfsa_mj.outputs.recording import write_recording
 from apfsa_mj.planners import make_planner
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scenarios.forest import ForestConfig, make_forest
-from apfsa_mj.scene import Scene
+from apfsa_mj.scene import Scene, load_scene
 from apfsa_mj.sim._mujoco import mujoco
 from apfsa_mj.sim.simulation import Simulation
 from controllers.cascaded_pd import CascadedPD
@@ -127,37 +132,75 @@ def minimal_world_step_us(scene: Scene, steps: int, repeats: int) -> float:
     return best / steps * 1e6
 
 
-def project_step_us(scene: Scene, steps: int, repeats: int) -> float:
-    """Microseconds per physics step of the project's simulation, flying a 5 m/s line."""
+def along(waypoints: np.ndarray, distance: float) -> np.ndarray:
+    """The point ``distance`` [m] along a polyline (its end beyond it)."""
+    seg = np.diff(waypoints, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    ends = np.cumsum(lengths)
+    k = int(np.searchsorted(ends, distance))
+    if k >= len(seg):
+        return waypoints[-1]
+    before = ends[k] - lengths[k]
+    return waypoints[k] + seg[k] * ((distance - before) / max(lengths[k], 1e-12))
+
+
+def project_step_us(scene: Scene, path: np.ndarray, steps: int, repeats: int) -> tuple[float, int]:
+    """Microseconds per physics step of the project's simulation, flying ``path`` at 2 m/s.
+
+    The PD follows a point that moves along the planned path, so the UAV flies between
+    the trees (a flight into one would time the contact solver instead). Returns the
+    best time and the number of physics steps with a contact in the last repeat.
+    """
     sim = Simulation.from_scene(scene)
     ctl = CascadedPD(sim.vehicle)
-    goal = scene.goal_array
-    best = math.inf
+    best, touching = math.inf, 0
     for _ in range(repeats):
         sim.reset()
-        start = sim.position
-        direction = (goal - start) / np.linalg.norm(goal - start)
-        wall = 0.0
+        wall, touching = 0.0, 0
         for k in range(steps // 2):
             t = 2 * k * sim.timestep
-            ref = (start + direction * min(5.0 * t, 100.0)).tolist()
-            ctrl = ctl.update_flat(sim.state_flat(), ref, (5.0 * direction).tolist(), 0.0)
+            ref = along(path, 2.0 * t)
+            ahead = along(path, 2.0 * t + 0.2)
+            velocity = (ahead - ref) / 0.1
+            ctrl = ctl.update_flat(sim.state_flat(), ref.tolist(), velocity.tolist(), 0.0)
             sim.set_motors(ctrl)
             began = time.perf_counter()
             sim.step(2)
             wall += time.perf_counter() - began
+            touching += sim.data.ncon > 0
         best = min(best, wall)
-    return best / steps * 1e6
+    return best / steps * 1e6, touching
 
 
-def closed_loop(scene: Scene) -> tuple[float, Flight]:
-    """Real-time factor of physics + PD + APF-SA guidance on ``scene``'s route."""
+def closed_loop(scene: Scene, repeats: int) -> tuple[float, Flight]:
+    """Best real-time factor of physics + PD + APF-SA guidance on ``scene``'s route."""
     cfg = FlightConfig()
     view = planning_view(scene, cfg)
     plan = make_planner("apfsa", view).plan(0)
-    flight = Flight(scene, "apfsa", plan, cfg, planning_scene=view)
-    flight.run()
-    return (flight.sim.time / flight.loop_wall_s, flight)
+    best, kept = 0.0, None
+    for _ in range(repeats):
+        flight = Flight(scene, "apfsa", plan, cfg, planning_scene=view)
+        flight.run()
+        rtf = flight.sim.time / flight.loop_wall_s
+        if kept is None or rtf > best:
+            best, kept = rtf, flight
+    assert kept is not None
+    return best, kept
+
+
+def load_and_validate_s(scene: Scene, repeats: int) -> tuple[float, float]:
+    """Best wall and CPU time [s] of ``load_scene`` (parse and validate) of ``scene``'s file."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "scene.json"
+        path.write_text(json.dumps(scene.to_dict()))
+        wall = cpu = math.inf
+        for _ in range(repeats):
+            began, began_cpu = time.perf_counter(), time.process_time()
+            loaded = load_scene(path)
+            wall = min(wall, time.perf_counter() - began)
+            cpu = min(cpu, time.process_time() - began_cpu)
+        assert len(loaded.cylinders) == len(scene.cylinders)
+        return wall, cpu
 
 
 def planning_per_100m(scene: Scene, planner: str, repeats: int) -> tuple[float, bool]:
@@ -234,17 +277,21 @@ def main() -> None:
         far = label != "120"
         flown = route(scene, ROUTE_M, far)
         bare = minimal_world_step_us(scene, args.steps, args.repeats)
-        step = project_step_us(flown, args.steps, args.repeats)
-        rtf, flight = closed_loop(flown)
+        rtf, flight = closed_loop(flown, args.repeats)
+        step, touching = project_step_us(flown, flight.plan.waypoints, args.steps, args.repeats)
         plus, plus_ok = planning_per_100m(flown, "apfsa-plus", args.repeats)
         paper, paper_ok = planning_per_100m(flown, "apfsa", args.repeats)
         size, wall = rrd(flown, flight)
         rows[label] = {"bare": bare, "step": step, "rtf": rtf, "plus": plus, "paper": paper}
         print(f"{label:>7} {bare:10.1f} us {step:10.1f} us {rtf:8.0f}x {plus:10.2f} ms "
               f"{paper:9.2f} ms {size:8.2f} {wall:7.2f}"
-              f"   ({flight.end_reason}{'' if plus_ok and paper_ok else ', a plan failed'})")
+              f"   ({flight.end_reason}{'' if plus_ok and paper_ok else ', a plan failed'}"
+              f"{f', {touching} steps in contact while timing' if touching else ''})")
     bare_rtf = 0.005 / (rows["120"]["bare"] * 1e-6)
     print(f"\nbare mj_step at 120 trees: {bare_rtf:.0f}x real time (minimal world, dt 5 ms)")
+
+    wall, cpu = load_and_validate_s(get_scene("region:0"), args.repeats)
+    print(f"load and validate a 40,000-tree scene file: {wall:.2f} s wall, {cpu:.2f} s CPU")
 
     memory = None
     if not args.skip_memory:

@@ -141,6 +141,57 @@ def test_path_verification_from_nearby_trees_equals_the_all_tree_rule(forest: Sc
         )
 
 
+def test_path_verification_batches_follow_the_path_in_a_large_forest(
+    forest: Scene, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # 1,200 segments across the whole 3,000-tree forest: a batch of 1,000 would hold
+    # every tree, so batches are halved to at most _DIRECT_PAIRS pairs each; the values
+    # are the all-tree rule's to the search's tolerance (the batches differ from it).
+    from apfsa_mj.geometry import paths
+
+    sizes: list[int] = []
+    real = paths.pairwise_segment_cylinder_distance
+
+    def spy(a: np.ndarray, *rest: np.ndarray) -> np.ndarray:
+        sizes.append(len(a))
+        return real(a, *rest)
+
+    monkeypatch.setattr(paths, "pairwise_segment_cylinder_distance", spy)
+    monkeypatch.setattr(paths, "_DIRECT_PAIRS", 200_000)
+    rng = np.random.default_rng(5)
+    w = rng.uniform([0, 0, 1], [1000, 1000, 10], size=(1201, 3))
+    got = path_static_clearances(forest, w)
+    assert len(sizes) > 1  # more than one batch
+    np.testing.assert_allclose(got, _reference_path_clearances(forest, w), rtol=0, atol=2e-7)
+
+
+@pytest.mark.parametrize("spheres_direct", [64, 0])
+def test_path_verification_of_many_spheres_from_the_sphere_grid_equals_all_pairs(
+    forest: Scene, spheres_direct: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A scene with more than 64 no-fly spheres (cup:0 has 87, a rescue area hundreds)
+    # takes them from the sphere grid near the path: the same values, bit for bit.
+    from apfsa_mj.geometry import paths
+    from apfsa_mj.scenarios import get_scene
+
+    monkeypatch.setattr(paths, "_DIRECT_SPHERES", spheres_direct)
+    cup = get_scene("cup:0")
+    assert len(cup.spheres) > 64
+    rng = np.random.default_rng(9)
+    for scene in (cup, forest):
+        lo, hi = scene.lower, scene.upper
+        for _ in range(3):
+            w = rng.uniform(lo + np.array([0, 0, 1]), hi - np.array([0, 0, 1]), size=(60, 3))
+            expect = segments_sphere_distance(
+                w[:-1], w[1:], scene.sphere_centers, scene.sphere_radii
+            ).min(axis=1)
+            if scene.cylinders:
+                trees = _reference_path_clearances(scene, w) + scene.uav_radius
+                expect = np.minimum(expect, trees)
+            got = path_static_clearances(scene, w)
+            np.testing.assert_array_equal(got, expect - scene.uav_radius)
+
+
 def test_field_neighbour_lists_are_those_of_every_obstacle(forest: Scene) -> None:
     field = ModifiedField(eta=1.0, beta=1.0, rho0=5.0, mu=2.0, eps=1.0, ds=0.25)
     ev = FieldEvaluator(forest, field, skin=5.0, reach=0.25, rho_floor=0.01, horizon=10.0)

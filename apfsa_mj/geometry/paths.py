@@ -23,8 +23,12 @@ from apfsa_mj.geometry.primitives import (
 from apfsa_mj.geometry.spatial import exact_minimum, sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 
-# Up to this many (segment, sphere) pairs are evaluated all at once, as they always were.
+# Up to this many (segment, sphere) pairs are evaluated all at once, as they always were,
+# when the scene has at most _DIRECT_SPHERES spheres; more spheres (a rescue area has
+# hundreds) are taken from the sphere grid near the path, so the cost follows the path.
 _DIRECT_PAIRS = 2_000_000
+_DIRECT_SPHERES = 64
+_BATCH_TREES = 2_000
 
 __all__ = [
     "MoverConflict",
@@ -62,7 +66,7 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
     The same rule as :func:`segment_static_clearance`, vectorised over the segments: a
     tree is searched exactly for a segment only when the gap between their bounding
     boxes does not exceed the smaller of the segment's end-point distances. The trees
-    (and, in a scene with many, the spheres) are taken from the scene's spatial grid
+    (and, in a scene with more than 64, the spheres) are taken from the scene's spatial grid
     near each chunk of segments, so the cost grows with the path's length, not with the
     forest; the selection and every exact value are those of the all-tree loop.
 
@@ -81,7 +85,7 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
     lo_all, hi_all = np.minimum(a, b), np.maximum(a, b)
     if scene.spheres:
         sc, sr = scene.sphere_centers, scene.sphere_radii
-        if n_seg * len(sr) <= _DIRECT_PAIRS:
+        if len(sr) <= _DIRECT_SPHERES and n_seg * len(sr) <= _DIRECT_PAIRS:
             d_s = segments_sphere_distance(a, b, sc, sr)
             best = np.minimum(best, d_s.min(axis=1))
         else:
@@ -100,15 +104,25 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
         # Upper bound of each segment's minimum: the nearer end point's nearest tree.
         upper = np.minimum(nearest_tree_distance(scene, a), nearest_tree_distance(scene, b))
         bound_all = np.maximum(upper, 0.0) + 1e-9
-        chunk = max(1, 2_000_000 // len(rr))  # as many segments as before per batch
-        for start in range(0, n_seg, chunk):
+        # Up to 2,000 trees, as many segments per batch as always (every batch then has
+        # at most _DIRECT_PAIRS segment-tree pairs). In a larger forest a batch starts at
+        # 1,000 segments and is halved until the trees near it make at most that many
+        # pairs: the batches follow the path, not the size of the forest.
+        widest = max(1, _DIRECT_PAIRS // min(len(rr), _BATCH_TREES))
+        start = 0
+        while start < n_seg:
+            chunk = widest
+            while True:
+                lo, hi = lo_all[start : start + chunk], hi_all[start : start + chunk]
+                bound = bound_all[start : start + chunk]
+                trees = grid.in_box(
+                    float(lo[:, 0].min()), float(lo[:, 1].min()),
+                    float(hi[:, 0].max()), float(hi[:, 1].max()), float(bound.max()),
+                )
+                if chunk == 1 or len(lo) * len(trees) <= _DIRECT_PAIRS:
+                    break
+                chunk = max(1, chunk // 2)
             sa, sb = a[start : start + chunk], b[start : start + chunk]
-            lo, hi = lo_all[start : start + chunk], hi_all[start : start + chunk]
-            bound = bound_all[start : start + chunk]
-            trees = grid.in_box(
-                float(lo[:, 0].min()), float(lo[:, 1].min()),
-                float(hi[:, 0].max()), float(hi[:, 1].max()), float(bound.max()),
-            )
             ct, rt, ht = c[trees], rr[trees], hh[trees]
             gap_x = np.maximum(
                 0.0, np.maximum(lo[:, None, 0] - (ct[:, 0] + rt), (ct[:, 0] - rt) - hi[:, None, 0])
@@ -126,6 +140,7 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
             part = np.full(len(sa), math.inf)
             np.minimum.at(part, seg_idx, exact)
             best[start : start + chunk] = np.minimum(best[start : start + chunk], part)
+            start += chunk
     return best - scene.uav_radius
 
 
