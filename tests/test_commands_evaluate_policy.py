@@ -9,6 +9,7 @@ import pytest
 
 from apfsa_mj.cli import main
 from apfsa_mj.experiments.resume import read_runs
+from apfsa_mj.io import exclusive_lock
 from apfsa_mj.scene import save_scene
 from tests.flight import corridor
 
@@ -62,3 +63,47 @@ def test_bad_input_is_one_line_and_exit_2(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("apfsa-mj") and message in err[0]
     assert not out.exists()
+
+
+def test_a_folder_that_is_not_an_evaluation_is_refused_untouched(
+    scene_file: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "runs.csv").write_text("name,value\na,1\n")
+    status = main(["evaluate-policy", "tests.policies:straight", "--scenarios", scene_file,
+                   "--episodes", "1", "--out", str(out)])
+    assert status == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a bench results file" in err[0]
+    assert (out / "runs.csv").read_text() == "name,value\na,1\n"
+    assert sorted(p.name for p in out.iterdir()) == ["runs.csv"]
+
+
+def test_a_folder_in_use_is_one_line_and_exit_2(
+    scene_file: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "busy"
+    out.mkdir()
+    with exclusive_lock(tmp_path / ".busy.lock", "test"):
+        status = main(["evaluate-policy", "tests.policies:straight", "--scenarios",
+                       scene_file, "--episodes", "1", "--out", str(out)])
+    assert status == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "is writing there" in err[-1] and err[-1].startswith("apfsa-mj")
+    assert list(out.iterdir()) == []
+
+
+def test_the_same_command_again_resumes(
+    scene_file: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "eval"
+    args = ["evaluate-policy", "tests.policies:straight", "--scenarios", scene_file,
+            "--set", "speed=5", "--out", str(out), "--quiet"]
+    assert main([*args, "--episodes", "1"]) == 0
+    (first,) = read_runs(out / "runs.csv")
+    capsys.readouterr()
+    assert main([*args, "--episodes", "2"]) == 0
+    assert "(1 finished episodes there reused)" in capsys.readouterr().err
+    rows = read_runs(out / "runs.csv")
+    assert rows[0] == first and [r["seed"] for r in rows] == ["0", "1"]

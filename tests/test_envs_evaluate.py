@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
 
-from apfsa_mj.envs.evaluate import EvaluationConfig, evaluate_policy, load_policy
+from apfsa_mj.envs.evaluate import (
+    EpisodeProgress,
+    EvaluationConfig,
+    evaluate_policy,
+    load_policy,
+)
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.experiments.resume import read_runs
 from apfsa_mj.experiments.summary import summarize
@@ -113,3 +119,57 @@ def test_bad_configurations_fail_before_any_episode(scenes: tuple[str, str],
                                          env_kwargs={"observation": "pixels"}),
                         out=tmp_path / "y")
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_a_rerun_reuses_the_finished_episodes_and_keeps_other_rows(
+    scenes: tuple[str, str], tmp_path: Path
+) -> None:
+    out = tmp_path / "eval"
+    one = EvaluationConfig(policy="tests.policies:straight", scenarios=(scenes[0],),
+                           episodes=1, policy_kwargs={"speed": 5.0})
+    seen: list[int] = []
+
+    def durable(p: EpisodeProgress) -> None:
+        # Each row is in runs.csv as soon as its episode ends (a kill keeps it).
+        seen.append(len(read_runs(out / "runs.csv")))
+
+    first = evaluate_policy(one, out=out, progress=durable)
+    assert seen == [1] and first.reused == 0
+    (row0,) = read_runs(out / "runs.csv")
+    # More episodes of the same configuration: seed 0 is reused as written (its wall
+    # time included), only seed 1 is flown.
+    two = dataclasses.replace(one, episodes=2)
+    again = evaluate_policy(two, out=out)
+    assert again.reused == 1 and len(again.rows) == 2
+    rows = read_runs(out / "runs.csv")
+    assert rows[0] == row0 and rows[1]["seed"] == "1" and rows[1]["success"] == "1"
+    # Another configuration in the same folder: the earlier rows are kept aside, not lost,
+    # and come back when that configuration is asked for again.
+    faster = dataclasses.replace(one, policy_kwargs={"speed": 4.0})
+    other = evaluate_policy(faster, out=out)
+    assert other.reused == 0 and read_runs(out / "runs.csv")[0]["config_hash"] != row0[
+        "config_hash"]
+    assert read_runs(out / "stale-runs.csv") == rows
+    back = evaluate_policy(two, out=out)
+    assert back.reused == 2 and read_runs(out / "runs.csv") == rows
+    # Where the episodes are recorded is not part of the key.
+    recorded = dataclasses.replace(two, env_kwargs={"record_dir": str(tmp_path / "episodes")})
+    assert evaluate_policy(recorded, out=out).reused == 2
+
+
+def test_an_edited_scene_file_is_flown_again(tmp_path: Path) -> None:
+    scene = tmp_path / "open.json"
+    save_scene(corridor(name="open"), scene)
+    config = EvaluationConfig(policy="tests.policies:straight", scenarios=(str(scene),),
+                              episodes=1, policy_kwargs={"speed": 5.0})
+    evaluate_policy(config, out=tmp_path / "eval")
+    save_scene(corridor(name="open", goal=(45.0, 10.0, 3.0)), scene)
+    assert evaluate_policy(config, out=tmp_path / "eval").reused == 0
+
+
+def test_error_rows_are_flown_again(scenes: tuple[str, str], tmp_path: Path) -> None:
+    config = EvaluationConfig(policy="tests.policies:crashing", scenarios=(scenes[0],),
+                              episodes=1)
+    assert evaluate_policy(config, out=tmp_path).errors == 1
+    again = evaluate_policy(config, out=tmp_path)
+    assert again.reused == 0 and again.errors == 1

@@ -2,23 +2,34 @@
 
 Parsing, progress display and printing only; the work is
 :func:`apfsa_mj.envs.evaluate.evaluate_policy`. The policy, every scenario and every
-setting are checked (each scenario's environment and the policy are built) before the
-output folder is created, so a bad argument prints one line, exits with status 2 and
-writes nothing. SIGINT (Ctrl-C) and SIGTERM stop after the current step: the episode in
-progress is dropped, the files are written for the episodes that finished, and the exit
-status is 130 or 143. When some episodes raised an exception (``reason`` ``error:
+setting are checked (each scenario's environment and the policy are built, the rows of
+``--out`` read) before the output folder is created, so a bad argument prints one line,
+exits with status 2 and writes nothing. ``--out`` is locked while the evaluation runs
+(a second one on the same folder gets one line), every finished episode is appended to
+``runs.csv`` at once, and a re-run with the same ``--out`` reuses the finished episodes
+it asks for (as ``bench`` does; rows it does not ask for go to ``stale-runs.csv``).
+SIGINT (Ctrl-C) and SIGTERM stop after the current step: the episode in progress is
+dropped, the files are written for the episodes that finished, and the exit status is
+130 or 143. When some episodes raised an exception (``reason`` ``error:
 ...``), the exit status is 1. Needs the ``gym`` extra (``pip install 'apfsa-mj[gym]'``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
 from typing import Any
 
-from apfsa_mj.commands.common import ProgressLine, StopSignals, output_dir, positive_int
+from apfsa_mj.commands.common import (
+    ProgressLine,
+    StopSignals,
+    locked_folder,
+    output_dir,
+    positive_int,
+)
 from apfsa_mj.commands.disturbance_args import add_disturbance_arguments
 from apfsa_mj.config import parse_assignments
 from apfsa_mj.exceptions import ConfigError
@@ -120,9 +131,21 @@ def _run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(
             config, env_kwargs={**config.env_kwargs, "record_dir": str(record)}
         )
-    from apfsa_mj.envs.evaluate import EpisodeProgress, evaluate_policy, prepare_evaluation
+    from apfsa_mj.envs.evaluate import (
+        EpisodeProgress,
+        evaluate_policy,
+        folder_rows,
+        prepare_evaluation,
+    )
 
     prepared = prepare_evaluation(config)  # every scenario, setting and the policy checked
+    reusable = 0
+    if out is not None:
+        try:
+            reusable = len(folder_rows(prepared, out)[0])  # refuses a foreign runs.csv
+        except BaseException:
+            prepared.close()
+            raise
 
     line = ProgressLine()
     stop = StopSignals("stopping after this step and writing the finished episodes")
@@ -130,18 +153,27 @@ def _run(args: argparse.Namespace) -> int:
     def progress(p: EpisodeProgress) -> None:
         last = p.last
         verdict = "reached" if last["success"] == "1" else (last["reason"] or "?")
+        again = f" ({p.reused} reused)" if p.reused else ""
         line.show(
-            f"[evaluate] {p.done}/{p.total} episodes, {p.elapsed_s:.0f} s | "
+            f"[evaluate] {p.done}/{p.total} episodes{again}, {p.elapsed_s:.0f} s | "
             f"{last['scenario']} #{last['seed']}: {verdict}",
             final=p.done == p.total,
         )
 
     print(
         f"evaluating {config.name} ({config.policy}) on {', '.join(config.scenarios)}, "
-        f"{config.episodes} episodes each" + (f" -> {out}" if out else ""),
+        f"{config.episodes} episodes each" + (f" -> {out}" if out else "")
+        + (f" ({reusable} finished episodes there reused)" if reusable else ""),
         file=sys.stderr,
     )
-    with stop.installed():
+    held = contextlib.ExitStack()
+    try:
+        if out is not None:
+            held.enter_context(locked_folder(out))
+    except BaseException:
+        prepared.close()
+        raise
+    with held, stop.installed():
         outcome = evaluate_policy(
             prepared, out=out, progress=None if args.quiet else progress, stop=lambda: stop() > 0
         )
@@ -160,7 +192,11 @@ def _run(args: argparse.Namespace) -> int:
     if out is not None:
         print(f"files: {out}/ ({', '.join(p.name for p in outcome.files)})")
     if outcome.interrupted or stop():
-        print(f"apfsa-mj: stopped; {len(outcome.rows)} finished episodes kept", file=sys.stderr)
+        print(
+            f"apfsa-mj: stopped; {len(outcome.rows)} finished episodes kept"
+            + (f" in {out}; run the same command again to resume" if out else ""),
+            file=sys.stderr,
+        )
         return stop.exit_status if stop() else 130
     return 1 if outcome.errors else 0
 
@@ -194,7 +230,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--flight-set", action="append", default=[], metavar="NAME=VALUE",
                         help="flight setting by dotted path (repeatable), as for fly")
     parser.add_argument("--label", help="the policy's name in the tables (default: CALLABLE)")
-    parser.add_argument("--out", help="folder for runs.csv, summary.csv, summary.md "
+    parser.add_argument("--out", help="folder for runs.csv, summary.csv, summary.md; a "
+                        "re-run with the same folder reuses its finished episodes "
                         "(default: print the summary only)")
     parser.add_argument("--record", metavar="DIR",
                         help="also write every episode's run folder (metrics.json, "

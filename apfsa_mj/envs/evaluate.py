@@ -22,6 +22,17 @@ the same table:
     The same per scenario, with the mean energy.
 ``evaluation.json``
     The policy, its arguments, the environment's settings and the scenarios.
+``stale-runs.csv``
+    Rows the folder held that this evaluation does not ask for (kept, as the bench
+    keeps them, and reused when a later evaluation asks for them again).
+
+Resuming, as the bench does: an episode's key is ``(scenario, policy name, seed,
+config_hash)``, the hash covering the policy, its arguments, the environment's
+settings (not where episodes are recorded) and the scene's content. Every row is
+appended to ``runs.csv`` as its episode ends, so a stopped or killed evaluation keeps
+what finished; a re-run with the same ``out`` reuses every finished row it asks for
+and flies only the others (rows that ended in an exception are flown again). A
+``runs.csv`` that is not a bench results file is refused before anything is written.
 
 A policy is given as ``"module:callable"``: ``callable(env, **policy_kwargs)`` returns
 the policy, which is called as ``action = policy(obs, info)`` after each ``reset`` and
@@ -47,7 +58,8 @@ from typing import Any
 
 from apfsa_mj.envs.forest_nav import ForestNavEnv
 from apfsa_mj.exceptions import ApfsaError, ConfigError
-from apfsa_mj.experiments.resume import jsonable, read_runs
+from apfsa_mj.experiments.pool import Journal
+from apfsa_mj.experiments.resume import jsonable, read_runs, row_key
 from apfsa_mj.experiments.spec import expand_scenarios
 from apfsa_mj.experiments.summary import summarize
 from apfsa_mj.experiments.table import (
@@ -103,6 +115,10 @@ def load_policy(text: str) -> Callable[..., Policy]:
     return factory
 
 
+# Environment settings that change where an episode is written, not how it flies.
+_NOT_HASHED = frozenset({"record_dir", "record_video"})
+
+
 def _frozen(mapping: Mapping[str, Any] | None) -> Mapping[str, Any]:
     return MappingProxyType(dict(mapping or {}))
 
@@ -144,15 +160,23 @@ class EvaluationConfig:
         """The policy's name in the tables."""
         return self.label or self.policy.partition(":")[2].split(".")[-1]
 
-    def config_hash(self, scenario: str) -> str:
-        """12 hex digits keying the configuration of ``scenario``'s rows."""
+    def config_hash(self, scenario: str, scene: Mapping[str, Any] | None = None) -> str:
+        """12 hex digits keying the configuration of ``scenario``'s rows.
+
+        Args:
+            scenario: The scenario label.
+            scene: The scene's content (``Scene.to_dict()``; a family's first member
+                for a family), so that an edited scene file is not reused.
+        """
+        env_kwargs = {k: v for k, v in self.env_kwargs.items() if k not in _NOT_HASHED}
         text = json.dumps(
             jsonable(
                 {
                     "policy": self.policy,
                     "policy_kwargs": dict(self.policy_kwargs),
-                    "env_kwargs": dict(self.env_kwargs),
+                    "env_kwargs": env_kwargs,
                     "scenario": scenario,
+                    "scene": None if scene is None else dict(scene),
                 }
             ),
             sort_keys=True,
@@ -165,16 +189,18 @@ class EpisodeProgress:
     """What the progress callback is told after every episode.
 
     Attributes:
-        done: Episodes finished.
+        done: Episodes finished (reused ones included).
         total: Episodes in the evaluation.
         last: The row just finished.
         elapsed_s: Wall time since the start [s].
+        reused: Episodes whose row an earlier evaluation in the folder had written.
     """
 
     done: int
     total: int
     last: Mapping[str, str]
     elapsed_s: float
+    reused: int = 0
 
 
 @dataclass(frozen=True)
@@ -187,6 +213,7 @@ class EvaluationOutcome:
         interrupted: Whether ``stop`` ended it early (the episode in progress is lost).
         errors: Episodes that raised an exception.
         files: Files written.
+        reused: Rows reused from an earlier evaluation in ``out``.
     """
 
     rows: tuple[Mapping[str, str], ...]
@@ -194,6 +221,7 @@ class EvaluationOutcome:
     interrupted: bool
     errors: int
     files: tuple[Path, ...]
+    reused: int = 0
 
 
 def episode_row(
@@ -268,11 +296,13 @@ class PreparedEvaluation:
         config: The configuration.
         envs: The environment of each scenario.
         policies: The policy of each scenario (one per environment).
+        hashes: The ``config_hash`` of each scenario's rows.
     """
 
     config: EvaluationConfig
     envs: dict[str, ForestNavEnv]
     policies: dict[str, Policy]
+    hashes: dict[str, str] = field(default_factory=dict)
 
     def close(self) -> None:
         """Close the environments."""
@@ -293,6 +323,7 @@ def prepare_evaluation(config: EvaluationConfig) -> PreparedEvaluation:
         for scenario in config.scenarios:
             env = ForestNavEnv(scenario, label=config.name, **dict(config.env_kwargs))
             prepared.envs[scenario] = env
+            prepared.hashes[scenario] = config.config_hash(scenario, env.scene.to_dict())
             try:
                 policy = factory(env, **dict(config.policy_kwargs))
             except ApfsaError:
@@ -311,6 +342,40 @@ def prepare_evaluation(config: EvaluationConfig) -> PreparedEvaluation:
     return prepared
 
 
+def folder_rows(
+    prepared: PreparedEvaluation, out: Path
+) -> tuple[dict[tuple[str, str, int, str], dict[str, str]], list[dict[str, str]]]:
+    """The rows of ``out`` that this evaluation reuses (by key), and the others.
+
+    Rows that ended in an exception are neither (they are flown again).
+
+    Raises:
+        ConfigError: When ``out`` holds a ``runs.csv`` or ``stale-runs.csv`` that is
+            not a bench results file.
+    """
+    cfg = prepared.config
+    wanted = {
+        (scenario, cfg.name, seed, prepared.hashes[scenario])
+        for scenario in cfg.scenarios
+        for seed in range(cfg.episodes)
+    }
+    finished: dict[tuple[str, str, int, str], dict[str, str]] = {}
+    stale: dict[tuple[str, str, int, str], dict[str, str]] = {}
+    for row in read_runs(out / "stale-runs.csv") + read_runs(out / "runs.csv"):
+        key = row_key(row)
+        if key is None:
+            continue
+        if key in wanted:
+            stale.pop(key, None)
+            if is_error(row):
+                finished.pop(key, None)
+            else:
+                finished[key] = row
+        else:
+            stale[key] = row
+    return finished, list(stale.values())
+
+
 def evaluate_policy(
     config: EvaluationConfig | PreparedEvaluation,
     out: Path | None = None,
@@ -320,8 +385,10 @@ def evaluate_policy(
     """Fly every episode of ``config`` and, with ``out``, write the files (see the module).
 
     Every scenario's environment and the policy are built (:func:`prepare_evaluation`)
-    and ``out`` is checked before the first episode, so a bad name or setting costs
-    nothing and writes nothing. The environments are closed at the end.
+    and ``out`` is checked (and its rows read) before the first episode, so a bad name,
+    setting or folder costs nothing and writes nothing. With ``out``, the episodes whose
+    rows the folder already holds are reused, not flown (see the module). The
+    environments are closed at the end.
 
     Raises:
         ConfigError: For a bad policy name, scenario, environment setting, policy
@@ -333,17 +400,32 @@ def evaluate_policy(
     name = cfg.name
     rows: list[dict[str, str]] = []
     interrupted = False
+    journal: Journal | None = None
+    reused = 0
     try:
+        finished: dict[tuple[str, str, int, str], dict[str, str]] = {}
         if out is not None:
             from apfsa_mj.outputs.run_folder import prepare_output_folder
 
+            finished, stale = folder_rows(prepared, out)  # refuses a foreign runs.csv now
             prepare_output_folder(out)
+            if stale:
+                write_runs(out / "stale-runs.csv", stale)
+            else:
+                (out / "stale-runs.csv").unlink(missing_ok=True)
+            write_runs(out / "runs.csv", list(finished.values()))
+            journal = Journal(out / "runs.csv")
         t_start = time.perf_counter()
         total = len(cfg.scenarios) * cfg.episodes
         for scenario in cfg.scenarios:
             env, policy = prepared.envs[scenario], prepared.policies[scenario]
-            digest = cfg.config_hash(scenario)
+            digest = prepared.hashes[scenario]
             for seed in range(cfg.episodes):
+                earlier = finished.get((scenario, name, seed, digest))
+                if earlier is not None:
+                    rows.append(earlier)
+                    reused += 1
+                    continue
                 try:
                     info, wall = _run_episode(env, policy, seed, should_stop)
                 except Exception as err:  # the policy's own failure is a row, as in the bench
@@ -354,18 +436,24 @@ def evaluate_policy(
                         break
                     escapes = int(getattr(policy, "escapes", 0) or 0)
                     rows.append(episode_row(scenario, name, seed, digest, info, wall, escapes))
+                if journal is not None:
+                    journal.append(rows[-1])
                 if progress is not None:
                     progress(
-                        EpisodeProgress(len(rows), total, rows[-1], time.perf_counter() - t_start)
+                        EpisodeProgress(
+                            len(rows), total, rows[-1], time.perf_counter() - t_start, reused
+                        )
                     )
             if interrupted:
                 break
     finally:
+        if journal is not None:
+            journal.close()
         prepared.close()
     files: list[Path] = []
     parsed: Sequence[Mapping[str, str]] = rows
     if out is not None:
-        files = _write(cfg, out, rows)
+        files = _write(prepared, out, rows)
         parsed = read_runs(out / "runs.csv")
     summary = summarize(parsed, cfg.scenarios, [name])
     return EvaluationOutcome(
@@ -374,11 +462,15 @@ def evaluate_policy(
         interrupted=interrupted,
         errors=sum(is_error(r) for r in rows),
         files=tuple(files),
+        reused=reused,
     )
 
 
-def _write(config: EvaluationConfig, out: Path, rows: Sequence[Mapping[str, str]]) -> list[Path]:
+def _write(
+    prepared: PreparedEvaluation, out: Path, rows: Sequence[Mapping[str, str]]
+) -> list[Path]:
     """runs.csv, summary.csv, summary.md, evaluation.json (atomically); their paths."""
+    config = prepared.config
     write_runs(out / "runs.csv", rows)
     parsed = read_runs(out / "runs.csv")  # the summaries use exactly what the file says
     summary = summarize(parsed, config.scenarios, [config.name])
@@ -391,7 +483,7 @@ def _write(config: EvaluationConfig, out: Path, rows: Sequence[Mapping[str, str]
         "env_kwargs": jsonable(dict(config.env_kwargs)),
         "scenarios": list(config.scenarios),
         "episodes": config.episodes,
-        "config_hashes": {s: config.config_hash(s) for s in config.scenarios},
+        "config_hashes": dict(prepared.hashes),
     }
     atomic_write_text(out / "evaluation.json", json.dumps(manifest, indent=2) + "\n")
     return [out / name for name in ("runs.csv", "summary.csv", "summary.md", "evaluation.json")]
