@@ -4,7 +4,8 @@
    PD and online APF-SA guidance; ``Flight.run``), as guidance ticks per second, beside
    the environment flown by the expert (``GuidancePolicy``: the same guidance, one
    velocity action per guidance tick, lidar and observations included), as environment
-   steps per second; and the environment alone with a constant action. The target is an
+   steps per second, with ``action="velocity"`` and ``"velocity_stop"`` (the expert's
+   stop points too); and the environment alone with a constant action. The target is an
    environment with the expert at 0.8x or more of the fly loop.
 2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
    as environment steps per second summed over the environments (constant actions,
@@ -57,9 +58,9 @@ def fly_ticks_per_s(name: str) -> float:
     return flight.control_steps / spec.flight.control_per_guidance / cpu
 
 
-def expert_steps_per_s(name: str) -> float:
+def expert_steps_per_s(name: str, action: str = "velocity") -> float:
     """Environment steps per CPU second with the expert choosing every action."""
-    env = ForestNavEnv(name)
+    env = ForestNavEnv(name, action=action)
     obs, info = env.reset(seed=0)
     policy = GuidancePolicy(env)
     start = time.process_time()
@@ -112,15 +113,17 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
     print("1. environment vs the fly loop (steps or guidance ticks per CPU second, "
           f"median of {args.rounds})")
-    print(f"{'scene':<10} {'fly loop':>9} {'env+expert':>11} {'ratio':>6} {'env const':>10}")
+    print(f"{'scene':<10} {'fly loop':>9} {'env+expert':>11} {'ratio':>6} "
+          f"{'+stop expert':>13} {'ratio':>6} {'env const':>10}")
     for name in args.scenes.split(","):
-        fly_s, expert_s, const_s = [], [], []
+        fly_s, expert_s, stop_s, const_s = [], [], [], []
         for _ in range(args.rounds):
             fly_s.append(fly_ticks_per_s(name))
             expert_s.append(expert_steps_per_s(name))
+            stop_s.append(expert_steps_per_s(name, "velocity_stop"))
             const_s.append(constant_steps_per_s(name, args.steps))
-        f, e, c = (statistics.median(v) for v in (fly_s, expert_s, const_s))
-        print(f"{name:<10} {f:9.0f} {e:11.0f} {e / f:6.2f} {c:10.0f}")
+        f, e, st, c = (statistics.median(v) for v in (fly_s, expert_s, stop_s, const_s))
+        print(f"{name:<10} {f:9.0f} {e:11.0f} {e / f:6.2f} {st:13.0f} {st / f:6.2f} {c:10.0f}")
 
     scene = args.scenes.split(",")[0]
 

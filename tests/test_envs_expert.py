@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -29,23 +30,30 @@ def expert_episode(env: ForestNavEnv, seed: int, **kwargs: Any) -> tuple[dict[st
             return info, steps
 
 
-# How close the expert's flown length comes to fly's. On demo fly's guidance hands the
-# jerk-limited reference stop points (brake short of what it saw ahead, around the no-fly
-# spheres) that a velocity action cannot carry: the expert flies it 11 % longer there
-# (163.5 m against 147.9 m, seed 0); the forests agree within 1 %.
+@functools.cache
+def fly_metrics(name: str) -> dict[str, Any]:
+    """``apfsa-mj fly NAME --seed 0``'s metrics (once per scene)."""
+    return fly(RunSpec.build(get_scene(name), "apfsa", seed=0)).metrics
+
+
+# How close the expert's flown length comes to fly's with velocity actions. On demo fly's
+# guidance hands the jerk-limited reference stop points (brake short of what it saw ahead,
+# around the no-fly spheres) that a velocity action cannot carry: the expert flies it 11 %
+# longer there (163.5 m against 147.9 m, seed 0); the forests agree within 1 %. With
+# velocity_stop actions the expert gives the stop points too: within 1 % everywhere.
 LENGTH_TOLERANCE = {"demo": 0.15, "forest:0": 0.01, "forest:1": 0.01, "forest:2": 0.01}
 
 
+@pytest.mark.parametrize("action", ["velocity_stop", "velocity"])
 @pytest.mark.parametrize("name", list(LENGTH_TOLERANCE))
-def test_expert_reaches_the_goal_as_fly_does(name: str) -> None:
-    info, _ = expert_episode(ForestNavEnv(name), seed=0)
-    flown = fly(RunSpec.build(get_scene(name), "apfsa", seed=0)).metrics
+def test_expert_reaches_the_goal_as_fly_does(name: str, action: str) -> None:
+    info, _ = expert_episode(ForestNavEnv(name, action=action), seed=0)
+    flown = fly_metrics(name)
     assert info["end_reason"] == outcomes.REACHED == flown["end_reason"]
     assert info["contacts"]["total_events"] == 0 and not info["collided"]
     assert info["no_fly_violations"]["total_events"] == 0
-    assert info["flown_length_m"] == pytest.approx(
-        flown["flown_length_m"], rel=LENGTH_TOLERANCE[name]
-    )
+    tolerance = 0.01 if action == "velocity_stop" else LENGTH_TOLERANCE[name]
+    assert info["flown_length_m"] == pytest.approx(flown["flown_length_m"], rel=tolerance)
 
 
 def test_expert_through_a_family_and_with_sensor_noise_follows_fly() -> None:

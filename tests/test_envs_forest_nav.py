@@ -60,13 +60,15 @@ def fly_to_end(env: ForestNavEnv, action: np.ndarray, limit: int = 5000) -> list
     [
         {"scene": corridor(cylinders=(TREE,))},
         {"scene": corridor(), "action": "motors"},
+        {"scene": corridor(cylinders=(TREE,)), "action": "velocity_stop"},
         {"scene": corridor(spheres=(Sphere(center=(40.0, 14.0, 4.0), radius=2.0),)),
          "observation": "dict", "nearest_obstacles": 3, "action": "motors"},
         {"scene": "paper-local-minimum", "observation": "dict"},
         {"scene": "forest", "nearest_obstacles": 2, "render_mode": "rgb_array",
          "render_size": (64, 48)},
     ],
-    ids=["corridor", "corridor-motors", "dict-motors-obstacles", "paper", "forest-family"],
+    ids=["corridor", "corridor-motors", "corridor-velocity-stop", "dict-motors-obstacles",
+         "paper", "forest-family"],
 )
 def test_check_env_passes(kwargs: dict[str, Any]) -> None:
     env = ForestNavEnv(**kwargs)
@@ -335,6 +337,7 @@ def test_record_dir_writes_a_run_folder_like_fly(tmp_path: Path) -> None:
         ({"disturbances": 3}, ConfigError, "disturbances"),
         ({"render_mode": "human"}, ConfigError, "render_mode"),
         ({"camera": "top"}, ConfigError, "camera"),
+        ({"config": {"stop_offset_max_m": 0.0}}, ConfigError, "stop_offset_max_m"),
     ],
 )
 def test_bad_settings_are_one_error_at_construction(
@@ -354,6 +357,10 @@ def test_bad_calls_are_errors(tmp_path: Path) -> None:
         env.step(np.zeros(3))
     with pytest.raises(ConfigError, match="seed"):
         env.reset(seed=-1)
+    stopping = ForestNavEnv(corridor(), action="velocity_stop")
+    stopping.reset(seed=0)
+    with pytest.raises(ConfigError, match="7 numbers"):
+        stopping.step(np.zeros(4))
     blocker = tmp_path / "file"
     blocker.write_text("")
     with pytest.raises(OutputError, match="record_dir"):
@@ -377,3 +384,25 @@ def test_scene_objects_and_files_are_accepted(tmp_path: Path) -> None:
     from_file = ForestNavEnv(str(path))
     from_file.reset(seed=0)
     assert from_file.scene.cylinders == scene.cylinders
+
+
+def test_a_stop_point_action_brakes_the_reference_short_of_it() -> None:
+    """velocity_stop: the reference flies at the action's speed and stops at the point."""
+    env = ForestNavEnv(corridor(), action="velocity_stop")
+    space = env.action_space
+    assert space.shape == (7,)
+    assert np.allclose(space.high[4:], env.config.stop_offset_max_m)
+    _, info = env.reset(seed=0)
+    target = np.asarray(info["position"]) + np.array([6.0, 0.0, 0.0])
+    free = ForestNavEnv(corridor())
+    free.reset(seed=0)
+    for _ in range(150):  # 6 s at 3 m/s would be 18 m; the stop point is 6 m ahead
+        offset = target - np.asarray(info["position"])
+        _, _, terminated, truncated, info = env.step(np.array([3.0, 0, 0, 0, *offset]))
+        free.step(np.array([3.0, 0.0, 0.0, 0.0]))
+        assert not (terminated or truncated)
+    assert env.flight is not None and free.flight is not None
+    x = float(env.flight.state[0])
+    assert abs(x - target[0]) < 0.3  # at rest at the stop point
+    assert float(np.linalg.norm(env.flight.state[7:10])) < 0.2
+    assert float(free.flight.state[0]) > target[0] + 10.0  # the velocity action flew on

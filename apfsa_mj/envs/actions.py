@@ -12,7 +12,10 @@ physics, the controller, the disturbances and the end reasons stay those of
   tick's reference moved on with its velocity, kept within ``reference_leash_m`` of the
   measured position (the measured position itself at the first tick, or with a leash of
   0), and ``psi_r`` turns by ``r T`` per guidance period ``T``. ``v_r`` is limited to
-  the scene's top speed.
+  the scene's top speed. With ``action="velocity_stop"`` the action also gives a stop
+  point (an offset from the measured position): the tick's target then carries it as
+  ``stop_point``, the point the jerk-limited reference flies to at no more than the
+  action's speed per axis and can always stop at, as for ``fly``'s field guidance.
 * ``action="motors"``: :class:`MotorCommand` is the flight's
   :class:`~controllers.base.Controller`: it ignores the reference and gives the four
   rotor commands of the action, mapped from [-1, 1] onto each motor's
@@ -55,12 +58,23 @@ class VelocityCommand:
         self.max_speed = max_speed
         self._velocity = [0.0, 0.0, 0.0]
         self._yaw_rate = 0.0
+        self._stop_offset: list[float] | None = None
         self._ref: list[float] | None = None
         self._ref_v = [0.0, 0.0, 0.0]
         self._ref_t = 0.0
 
-    def command(self, velocity: Sequence[float] | np.ndarray, yaw_rate: float) -> None:
-        """Fly ``velocity`` [m/s] (capped at ``max_speed``) and ``yaw_rate`` [rad/s] from now on."""
+    def command(
+        self,
+        velocity: Sequence[float] | np.ndarray,
+        yaw_rate: float,
+        stop_offset: Sequence[float] | np.ndarray | None = None,
+    ) -> None:
+        """Fly ``velocity`` [m/s] (capped at ``max_speed``) and ``yaw_rate`` [rad/s] from now on.
+
+        ``stop_offset`` [m]: the stop point, relative to the position measured at the
+        next tick (None: no stop point, a velocity target).
+        """
+        self._stop_offset = None if stop_offset is None else [float(v) for v in stop_offset]
         vx, vy, vz = (float(v) for v in velocity)
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if speed > self.max_speed:
@@ -88,7 +102,12 @@ class VelocityCommand:
         v = self._velocity
         self.yaw = math.remainder(self.yaw + self._yaw_rate * self.period_s, math.tau)
         self._ref, self._ref_v, self._ref_t = ref, v, t
-        return GuidanceOutput(position=np.array(ref), velocity=np.array(v), yaw=self.yaw)
+        offset = self._stop_offset
+        stop = None if offset is None else np.array(
+            [px + offset[0], py + offset[1], pz + offset[2]])
+        return GuidanceOutput(
+            position=np.array(ref), velocity=np.array(v), yaw=self.yaw, stop_point=stop
+        )
 
 
 class HoldGuidance:

@@ -16,9 +16,18 @@ from dataclasses import dataclass, field
 from apfsa_mj.config import require
 from apfsa_mj.sim.lidar import LidarConfig
 
-__all__ = ["ACTIONS", "OBSERVATIONS", "EnvConfig", "ObservationConfig", "RewardConfig"]
+__all__ = [
+    "ACTIONS",
+    "OBSERVATIONS",
+    "VELOCITY_ACTIONS",
+    "EnvConfig",
+    "ObservationConfig",
+    "RewardConfig",
+]
 
-ACTIONS = ("velocity", "motors")
+ACTIONS = ("velocity", "velocity_stop", "motors")
+# The action modes that command the reference velocity (one step per guidance period).
+VELOCITY_ACTIONS = ("velocity", "velocity_stop")
 OBSERVATIONS = ("flat", "dict")
 
 
@@ -95,17 +104,24 @@ class EnvConfig:
     Attributes:
         action: ``"velocity"``: a reference velocity [m/s] and yaw rate [rad/s] for the
             cascaded PD, one step per guidance period (the level APF-SA guidance
-            commands); ``"motors"``: the four rotor commands, normalised to [-1, 1]
-            over each motor's range, one step per control period.
+            commands); ``"velocity_stop"``: the same and a stop point, the farthest
+            point [m, relative to the measured position of ``info``] the reference
+            may fly to and must be able to stop at, which the jerk-limited reference
+            brakes towards as it does for ``fly``'s guidance (so the expert flies as
+            ``fly`` does); ``"motors"``: the four rotor commands, normalised to
+            [-1, 1] over each motor's range, one step per control period.
         observation: ``"flat"`` (one ``Box``) or ``"dict"`` (a ``Dict`` of ``Box`` es).
         observe: The surroundings observed (lidar, nearest obstacles).
         reward: The weights of the reward terms.
+        stop_offset_max_m: ``"velocity_stop"``: the largest stop-point offset per axis
+            [m] (the action's bound; > 0).
     """
 
     action: str = "velocity"
     observation: str = "flat"
     observe: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    stop_offset_max_m: float = 20.0
 
     def __post_init__(self) -> None:
         require(
@@ -115,4 +131,8 @@ class EnvConfig:
         require(
             self.observation in OBSERVATIONS,
             f"observation: {self.observation!r} must be one of {', '.join(OBSERVATIONS)}",
+        )
+        require(
+            math.isfinite(self.stop_offset_max_m) and self.stop_offset_max_m > 0.0,
+            f"stop_offset_max_m: {self.stop_offset_max_m} must be a finite number > 0",
         )

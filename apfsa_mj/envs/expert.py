@@ -14,6 +14,13 @@ Within ``final_approach_m`` of the goal the guidance holds the goal, which a vel
 action cannot say; the expert then commands ``approach_gain * (goal - p)`` [m/s]
 (capped at the top speed), which brings the UAV to rest at the goal.
 
+With ``action="velocity"`` the expert's reference is a velocity target, while ``fly``'s
+guidance also hands its jerk-limited reference a stop point (the farthest point ahead at
+which the UAV can still stop short of what it saw): in the paper's forests the two fly
+within 1 % of each other, on ``demo``, among its no-fly spheres, the expert flies
+farther. With ``action="velocity_stop"`` the expert gives the guidance's stop point as
+well (and the goal as the stop point of the final approach), and flies as ``fly`` does.
+
 It is called like any policy, ``action = policy(obs, info)`` after each ``reset`` and
 ``step``, and starts a new stepper (seeded with the episode's seed) when an episode
 starts, so the same harness evaluates it and a learned policy, and its steps can be
@@ -30,6 +37,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from apfsa_mj.envs.config import VELOCITY_ACTIONS
 from apfsa_mj.envs.forest_nav import ForestNavEnv
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.flight.guidance import FieldGuidance
@@ -71,7 +79,7 @@ class GuidancePolicy:
         base = env.unwrapped
         if not isinstance(base, ForestNavEnv):
             raise ConfigError(f"GuidancePolicy flies a ForestNavEnv, not {type(base).__name__}")
-        if base.config.action != "velocity":
+        if base.config.action not in VELOCITY_ACTIONS:
             raise ConfigError(
                 f"GuidancePolicy commands velocity actions; the environment has "
                 f"action={base.config.action!r}"
@@ -113,7 +121,12 @@ class GuidancePolicy:
         return guidance
 
     def __call__(self, obs: Any, info: Mapping[str, Any]) -> np.ndarray:
-        """The velocity action ``(vx, vy, vz, yaw_rate)`` for the step after ``info``."""
+        """The velocity action ``(vx, vy, vz, yaw_rate)`` for the step after ``info``.
+
+        With ``action="velocity_stop"``, followed by the stop point's offset from the
+        measured position, ``(sx, sy, sz)`` [m] (the guidance's stop point; the goal
+        in the final approach; the position itself when the planner has stopped).
+        """
         del obs  # the guidance reads the measured state of ``info`` (float64)
         if self._guidance is None or info["step"] == 0:
             self._guidance = self._start(info)
@@ -133,4 +146,12 @@ class GuidancePolicy:
             velocity = g.velocity
         period = self.env.step_period_s
         yaw_rate = math.remainder(g.yaw - float(info["reference_yaw"]), math.tau) / period
-        return np.array([*velocity, yaw_rate], dtype=float)
+        if self.env.config.action != "velocity_stop":
+            return np.array([*velocity, yaw_rate], dtype=float)
+        if guidance.holding:
+            stop = self.env.scene.goal_array
+        elif g.stop_point is not None:
+            stop = g.stop_point
+        else:
+            stop = position
+        return np.array([*velocity, yaw_rate, *(stop - position)], dtype=float)

@@ -17,7 +17,8 @@ Seeds
     noise (as ``fly --seed s``). ``reset()`` without a seed draws the episode's seed
     from the environment's generator (itself seeded by the first seeded reset).
 Actions
-    ``action="velocity"`` (one step per guidance period, 25 Hz by default) or
+    ``action="velocity"`` (one step per guidance period, 25 Hz by default),
+    ``"velocity_stop"`` (the same with a stop point for the jerk-limited reference) or
     ``"motors"`` (one step per control period, 100 Hz); see
     :mod:`apfsa_mj.envs.actions` and :func:`~apfsa_mj.envs.observation.action_space`.
 Observations
@@ -62,7 +63,7 @@ import numpy as np
 from apfsa_mj import outcomes
 from apfsa_mj.config import apply_overrides
 from apfsa_mj.envs.actions import HoldGuidance, MotorCommand, VelocityCommand
-from apfsa_mj.envs.config import EnvConfig, ObservationConfig, RewardConfig
+from apfsa_mj.envs.config import VELOCITY_ACTIONS, EnvConfig, ObservationConfig, RewardConfig
 from apfsa_mj.envs.observation import (
     action_space,
     flat_observation,
@@ -142,7 +143,8 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
 
     Args:
         scene: A built-in scene name, a family name, a scene file, or a Scene.
-        action: ``"velocity"`` or ``"motors"`` (default: ``config``'s).
+        action: ``"velocity"``, ``"velocity_stop"`` or ``"motors"`` (default:
+            ``config``'s).
         observation: ``"flat"`` or ``"dict"`` (default: ``config``'s).
         lidar: A :class:`~apfsa_mj.sim.lidar.LidarConfig` or a mapping of its settings.
         nearest_obstacles: K nearest obstacles to observe (0: none).
@@ -309,7 +311,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
 
     def _ticks_of(self, spec: RunSpec) -> int:
         flight = spec.flight
-        return flight.control_per_guidance if self.config.action == "velocity" else 1
+        return flight.control_per_guidance if self.config.action in VELOCITY_ACTIONS else 1
 
     @property
     def step_period_s(self) -> float:
@@ -340,7 +342,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             self._renderer = None
         guidance: VelocityCommand | HoldGuidance
         controller = None
-        if self.config.action == "velocity":
+        if self.config.action in VELOCITY_ACTIONS:
             guidance = VelocityCommand(
                 yaw=0.0,
                 period_s=1.0 / cfg.guidance_rate_hz,
@@ -391,12 +393,16 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         if flight.end_reason is not None:
             raise ConfigError("step() after the episode ended: call reset()")
         a = np.asarray(action, dtype=float).reshape(-1)
-        expected = (4,)
-        if a.shape != expected:
-            raise ConfigError(f"action: expected 4 numbers, got shape {np.shape(action)}")
+        size = 7 if self.config.action == "velocity_stop" else 4
+        if a.shape != (size,):
+            raise ConfigError(f"action: expected {size} numbers, got shape {np.shape(action)}")
         command = self._command
         if isinstance(command, VelocityCommand):
-            command.command(a[:3], float(a[3]))
+            stop = None
+            if size == 7:
+                bound = self.config.stop_offset_max_m
+                stop = np.clip(a[4:7], -bound, bound)
+            command.command(a[:3], float(a[3]), stop)
         elif command is not None:
             command.command(a)
         with captured_warnings() as warnings:

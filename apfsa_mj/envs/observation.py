@@ -108,12 +108,16 @@ def action_space(config: EnvConfig, max_speed: float, max_yaw_rate: float) -> sp
     """The action ``Box``.
 
     ``"velocity"``: ``(vx, vy, vz, yaw_rate)`` in ``[-max_speed, max_speed]`` [m/s] and
-    ``[-max_yaw_rate, max_yaw_rate]`` [rad/s]; ``"motors"``: four rotor commands in
-    ``[-1, 1]``.
+    ``[-max_yaw_rate, max_yaw_rate]`` [rad/s]; ``"velocity_stop"``: those and the stop
+    point's offset ``(sx, sy, sz)`` in ``[-stop_offset_max_m, stop_offset_max_m]`` [m];
+    ``"motors"``: four rotor commands in ``[-1, 1]``.
     """
     if config.action == "motors":
         return spaces.Box(low=-1.0, high=1.0, shape=(4,), dtype=_DTYPE)
-    bound = np.array([max_speed, max_speed, max_speed, max_yaw_rate], dtype=_DTYPE)
+    limits = [max_speed, max_speed, max_speed, max_yaw_rate]
+    if config.action == "velocity_stop":
+        limits += [config.stop_offset_max_m] * 3
+    bound = np.array(limits, dtype=_DTYPE)
     return spaces.Box(low=-bound, high=bound, dtype=_DTYPE)
 
 

@@ -183,7 +183,9 @@ class AorrtcParams(RrtConnectParams):
     ``max_iterations`` ends the run. ``range_m`` defaults to 2 m: with OMPL's own
     choice (a fifth of the box's diagonal, 57 m in the paper's forests) OMPL 2.0.1's
     AORRTC crashed on every ``forest:0`` run tried (module docstring), with 2 m on
-    none of 18 runs over three scenes and two budgets.
+    none of 18 runs over three scenes and two budgets. It still crashes at longer
+    budgets: 19 of 160 runs of the README's bench (the paper's 8 scenes, 5 seeds,
+    budgets 0.05 to 5 s) crashed, 5 at 1 s and 14 at 5 s, none below 1 s.
     """
 
     range_m: float = 2.0
