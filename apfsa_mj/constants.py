@@ -45,6 +45,7 @@ UAV_PROP_GEOM = "prop_fl_visual"  # its radius is the rotor radius of the power 
 
 # --- Names of scene elements created by apfsa_mj.sim.world. ---
 GROUND_GEOM = "ground"
+TERRAIN_GEOM = "terrain"  # the heightfield geom of a scene with terrain (and its hfield)
 TREE_PREFIX = "tree_"
 NO_FLY_PREFIX = "nofly_"
 MOVER_PREFIX = "mover_"
@@ -54,6 +55,7 @@ CHASE_CAMERA = "chase"
 # --- Sensors created by apfsa_mj.sim.world (one per obstacle; the index follows the scene). ---
 TREE_CONTACT_PREFIX = "contact_tree_"
 GROUND_CONTACT_SENSOR = "contact_ground"
+TERRAIN_CONTACT_SENSOR = "contact_terrain"
 MOVER_CONTACT_PREFIX = "contact_mover_"
 NO_FLY_DISTANCE_PREFIX = "distance_nofly_"
 
@@ -66,6 +68,7 @@ NO_FLY_SLOT_DISTANCE_PREFIX = "distance_nofly_slot_"
 
 # --- Names of arena assets used by apfsa_mj.sim.world (defined in models/arena.xml). ---
 TREE_MATERIAL = "tree_material"
+TERRAIN_MATERIAL = "terrain_material"  # created in code: a texture coloured by height
 NO_FLY_MATERIAL = "nofly_material"
 MOVER_MATERIAL = "mover_material"
 UAV_ATTACH_FRAME = "uav_frame"

@@ -20,6 +20,7 @@ constant                       the plan or flight ended because ...
 :data:`NO_PATH`                a search planner (A*, OMPL) found no path
 :data:`TIME_BUDGET`            a search planner ran out of its time budget
 :data:`COLLISION`              a contact sensor fired (tree, ground or moving sphere)
+:data:`TERRAIN_COLLISION`      the contact sensor of the terrain fired (and no other)
 :data:`NO_FLY`                 a distance sensor to a no-fly sphere went negative
 :data:`LEFT_BOUNDS`            the UAV's centre left the scene's bounds
 :data:`TIME_LIMIT`             simulated time passed the flight's time limit
@@ -53,6 +54,7 @@ TIME_BUDGET = "time budget exhausted"
 
 # Flights.
 COLLISION = "collision"
+TERRAIN_COLLISION = "terrain collision"
 NO_FLY = "no-fly violation"
 LEFT_BOUNDS = "left bounds"
 TIME_LIMIT = "time limit"

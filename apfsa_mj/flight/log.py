@@ -13,6 +13,7 @@ rows at a time.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from apfsa_mj.io import atomic_write_chunks
+from apfsa_mj.scene.terrain import Terrain
 
 Vector = Sequence[float] | np.ndarray
 
@@ -33,6 +35,11 @@ CSV_COLUMNS: tuple[str, ...] = (
     "ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz", "ref_yaw",
     "tree_contact", "ground_contact", "mover_contact", "no_fly_violation", "out_of_bounds",
 )
+
+TERRAIN_COLUMNS: tuple[str, ...] = ("agl", "terrain_contact")
+"""Columns that ``trajectory.csv`` adds, after :data:`CSV_COLUMNS`, for a scene with
+terrain: the UAV centre's height above the ground beneath it [m], and the terrain contact
+flag (contact sensor)."""
 
 
 @dataclass(frozen=True)
@@ -62,6 +69,9 @@ class FlightLog:
         resultant: Resultant force at each tick, (G, 3).
         temperature: SA temperature at each tick, (G,).
         escape: Whether the tick started an SA escape, (G,) bool.
+        agl: Height of the UAV centre above the ground beneath it [m], (N,), for a
+            scene with terrain (None without: the height is ``z``).
+        terrain_contact: Terrain contact flag (contact sensor), (N,) int, with ``agl``.
     """
 
     t: np.ndarray
@@ -86,6 +96,8 @@ class FlightLog:
     resultant: np.ndarray
     temperature: np.ndarray
     escape: np.ndarray
+    agl: np.ndarray | None = None
+    terrain_contact: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -103,16 +115,8 @@ class FlightLog:
         return float(np.linalg.norm(np.diff(self.position, axis=0), axis=1).sum())
 
     def csv_rows(self) -> np.ndarray:
-        """The trajectory table, one row per control step, columns :data:`CSV_COLUMNS`."""
-        flags = np.stack(
-            [self.tree_contact, self.ground_contact, self.mover_contact,
-             self.no_fly_violation, self.out_of_bounds],
-            axis=1,
-        )
-        return np.column_stack(
-            [self.t, self.position, self.velocity, self.quaternion, self.angular_velocity,
-             self.motor, self.ref_position, self.ref_velocity, self.ref_yaw, flags]
-        )
+        """The trajectory table, one row per control step, columns :attr:`columns`."""
+        return _csv_block(self, 0, len(self))
 
     def write_csv(self, path: str, block: int = 4096) -> None:
         """Write ``trajectory.csv`` (header, then one row per control step), atomically.
@@ -121,18 +125,25 @@ class FlightLog:
         """
         atomic_write_chunks(path, self._csv_chunks(block))
 
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The columns of :meth:`csv_rows` (and ``trajectory.csv``)."""
+        return CSV_COLUMNS + (TERRAIN_COLUMNS if self.agl is not None else ())
+
     def _csv_chunks(self, block: int) -> Iterator[str]:
         n_float = len(CSV_COLUMNS) - 5
+        terrain = self.agl is not None
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
-        writer.writerow(CSV_COLUMNS)
+        writer.writerow(self.columns)
         for start in range(0, len(self), block):
             rows = _csv_block(self, start, start + block)
             for row in rows.tolist():
-                writer.writerow(
-                    [f"{v:.7g}" if i else f"{v:.6f}" for i, v in enumerate(row[:n_float])]
-                    + [int(v) for v in row[n_float:]]
-                )
+                out = [f"{v:.7g}" if i else f"{v:.6f}" for i, v in enumerate(row[:n_float])]
+                out += [int(v) for v in row[n_float : n_float + 5]]
+                if terrain:
+                    out += [f"{row[n_float + 5]:.7g}", int(row[n_float + 6])]
+                writer.writerow(out)
             yield buffer.getvalue()
             buffer.seek(0)
             buffer.truncate()
@@ -146,11 +157,28 @@ def _csv_block(log: FlightLog, lo: int, hi: int) -> np.ndarray:
          log.no_fly_violation[lo:hi], log.out_of_bounds[lo:hi]],
         axis=1,
     )
-    return np.column_stack(
-        [log.t[lo:hi], log.position[lo:hi], log.velocity[lo:hi], log.quaternion[lo:hi],
-         log.angular_velocity[lo:hi], log.motor[lo:hi], log.ref_position[lo:hi],
-         log.ref_velocity[lo:hi], log.ref_yaw[lo:hi], flags]
-    )
+    parts = [log.t[lo:hi], log.position[lo:hi], log.velocity[lo:hi], log.quaternion[lo:hi],
+             log.angular_velocity[lo:hi], log.motor[lo:hi], log.ref_position[lo:hi],
+             log.ref_velocity[lo:hi], log.ref_yaw[lo:hi], flags]
+    if log.agl is not None and log.terrain_contact is not None:
+        parts += [log.agl[lo:hi], log.terrain_contact[lo:hi]]
+    return np.column_stack(parts)
+
+
+def with_terrain(log: FlightLog, terrain: Terrain, contact_rows: Sequence[int]) -> FlightLog:
+    """``log`` with its height above ``terrain`` and the terrain contact flag per row.
+
+    Args:
+        log: The flight log.
+        terrain: The scene's terrain.
+        contact_rows: Rows whose step touched the terrain (contact sensor).
+    """
+    p = log.position
+    agl = p[:, 2] - terrain.height(p[:, 0], p[:, 1]) if len(p) else np.zeros(0)
+    flag = np.zeros(len(p), dtype=int)
+    rows = np.asarray(contact_rows, dtype=np.int64)
+    flag[rows[rows < len(p)]] = 1
+    return dataclasses.replace(log, agl=agl, terrain_contact=flag)
 
 
 _CONTROL_WIDTH = 30  # floats of one control row (the CSV columns)

@@ -21,6 +21,7 @@ end reason             condition
 ``reached goal``       within ``goal_tolerance_m`` of the goal and slower than
                        ``goal_speed_mps``
 ``collision``          a contact sensor (tree, ground or moving sphere) fired
+``terrain collision``  the terrain's contact sensor fired (and no other)
 ``no-fly violation``   a distance sensor to a no-fly sphere went negative
 ``left bounds``        the UAV centre left the scene's bounds
 ``energy budget
@@ -54,7 +55,7 @@ from apfsa_mj import outcomes
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.energy import propeller_radius, rotor_power
 from apfsa_mj.flight.guidance import FieldGuidance, Guidance, TrackGuidance
-from apfsa_mj.flight.log import FlightRecorder
+from apfsa_mj.flight.log import FlightRecorder, with_terrain
 from apfsa_mj.flight.metrics import flight_metrics
 from apfsa_mj.flight.result import FlightResult, Progress
 from apfsa_mj.flight.tracking import PathTracker
@@ -190,6 +191,8 @@ class Flight:
         self._w_max = scene.energy.w_max
         self.flown_m = 0.0
         self._flags = _NO_FLAGS  # the contact, no-fly and bounds flags of the last step
+        self._terrain_flag = False  # the terrain contact flag of the last step
+        self._terrain_rows: list[int] = []  # log rows that carry a terrain contact
         # The reference: of the last guidance tick (position, time), and now.
         self._ref_tick: list[float] = start.tolist()
         self._t_tick = 0.0
@@ -240,6 +243,8 @@ class Flight:
             ref_p = [tick[0] + ref_v[0] * lag, tick[1] + ref_v[1] * lag, tick[2] + ref_v[2] * lag]
             ref_yaw = self._ref_yaw
         self._ref_position = ref_p
+        if self._terrain_flag:
+            self._terrain_rows.append(len(self.recorder))
         ctrl = self.controller.update_flat(seen, ref_p, ref_v, ref_yaw)
         try:
             sim.set_motors(ctrl)
@@ -280,6 +285,7 @@ class Flight:
             int(status.no_fly),
             int(status.out_of_bounds),
         )
+        self._terrain_flag = status.terrain_contact
         return status
 
     def termination(
@@ -287,7 +293,8 @@ class Flight:
     ) -> str | None:
         """The end reason after a physics step with ``status``, or None to go on.
 
-        In this order: divergence, collision, no-fly violation, leaving the bounds, the
+        In this order: divergence, collision (``terrain collision`` when the terrain is
+        all the UAV touched), no-fly violation, leaving the bounds, the
         energy of eq. (5) past ``W_max``, the goal reached (within the tolerance and
         below the goal speed), the time limit, and a stop request (``stop_requests()``
         > 0).
@@ -295,6 +302,10 @@ class Flight:
         if status.diverged:
             return outcomes.DIVERGED
         if status.collision:
+            if status.terrain_contact and not (
+                status.tree_contact or status.ground_contact or status.mover_contact
+            ):
+                return outcomes.TERRAIN_COLLISION
             return outcomes.COLLISION
         if status.no_fly:
             return outcomes.NO_FLY
@@ -347,6 +358,8 @@ class Flight:
                 # Record the final state so the log ends where the run ended (a non-finite
                 # state of a diverged run is left out: the log ends at the last finite one).
                 sim = self.sim
+                if self._terrain_flag:
+                    self._terrain_rows.append(len(self.recorder))
                 self.recorder.control_step(
                     sim.time,
                     state[STATE_POSITION],
@@ -389,6 +402,8 @@ class Flight:
         cfg = self.config
         sim = self.sim
         log = self.recorder.finish()
+        if self.scene.terrain is not None:
+            log = with_terrain(log, self.scene.terrain, self._terrain_rows)
         radius = cfg.rotor_radius_m or propeller_radius(sim)
         power = rotor_power(
             log.motor * sim.vehicle.thrust_per_ctrl, radius, cfg.air_density, cfg.figure_of_merit

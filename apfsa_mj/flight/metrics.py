@@ -17,6 +17,7 @@ import numpy as np
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.log import FlightLog
 from apfsa_mj.geometry import nearest_sphere_distance, nearest_tree_distance, sphere_distance
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import resolve_params
 from apfsa_mj.planners.base import PlanResult
@@ -27,11 +28,16 @@ from apfsa_mj.version import __version__
 WALL_CLOCK_KEYS = ("wall_time_s", "loop_wall_time_s", "real_time_factor", "planning_time_s")
 
 
-def clearance_series(scene: Scene, log: FlightLog) -> dict[str, np.ndarray]:
+def clearance_series(
+    scene: Scene, log: FlightLog, terrain_horizon: float = 50.0
+) -> dict[str, np.ndarray]:
     """Per-row clearance of the UAV to each obstacle class [m] (``inf`` for empty classes).
 
+    With terrain also ``"terrain"``: the exact clearance to its surface, capped at
+    ``terrain_horizon`` [m] (exact below it; the rows higher up cost one bound each).
+
     Returns:
-        ``{"trees", "no_fly", "movers"}`` -> arrays of shape (N,).
+        ``{"trees", "no_fly", "movers"}`` (and ``"terrain"``) -> arrays of shape (N,).
     """
     p = log.position
     r = scene.uav_radius
@@ -49,6 +55,9 @@ def clearance_series(scene: Scene, log: FlightLog) -> dict[str, np.ndarray]:
         # Each row against the movers where they were at that row's time.
         d = sphere_distance(p, log.mover_positions, scene.mover_radii)
         out["movers"] = d.min(axis=1) - r
+    index = terrain_index(scene)
+    if index is not None:
+        out["terrain"] = index.points_distance(p, terrain_horizon + r) - r
     return out
 
 
@@ -124,6 +133,10 @@ def flight_metrics(
             "tree_steps": int(counts.tree_steps.sum()),
             "ground_steps": int(counts.ground_steps),
             "mover_steps": int(counts.mover_steps.sum()),
+            **({} if scene.terrain is None else {
+                "terrain": int(counts.terrain_events),
+                "terrain_steps": int(counts.terrain_steps),
+            }),
         },
         "no_fly_violations": {
             "total_events": int(counts.no_fly_events.sum()),
@@ -136,6 +149,9 @@ def flight_metrics(
             for name, values in clear.items()
         },
         "min_altitude_m": float(log.position[:, 2].min()) if len(t) else None,
+        **({} if log.agl is None else {
+            "min_height_above_ground_m": float(log.agl.min()) if len(t) else None,
+        }),
         "planned_length_m": plan.length_m,
         "plan_success": bool(plan.success),
         "plan_reason": plan.reason,

@@ -3,10 +3,12 @@
 A scene is a box ``bounds`` that the UAV centre must stay inside, a start and a goal,
 trees (vertical cylinders standing on the ground, ``z`` in ``[0, h]``), static no-fly
 spheres, and moving spheres whose centre follows a motion law
-(:mod:`apfsa_mj.scene.motion`). Units are metres, seconds and radians; ``z`` points up
-and the ground is ``z = 0``. :class:`Scene` also holds numpy views of its obstacles for
-the vectorised geometry, computed once. Build a validated scene with
-:func:`apfsa_mj.scene.scene_from_dict` or :func:`apfsa_mj.scene.load_scene`.
+(:mod:`apfsa_mj.scene.motion`), and optionally a heightfield terrain
+(:mod:`apfsa_mj.scene.terrain`). Units are metres, seconds and radians; ``z`` points up
+and the ground is ``z = 0`` (without terrain; with it, the terrain's surface).
+:class:`Scene` also holds numpy views of its obstacles for the vectorised geometry,
+computed once. Build a validated scene with :func:`apfsa_mj.scene.scene_from_dict` or
+:func:`apfsa_mj.scene.load_scene`.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 
 from apfsa_mj.scene.disturbances import Disturbances
 from apfsa_mj.scene.motion import MotionLaw, MoverMotions
+from apfsa_mj.scene.terrain import Terrain
 from apfsa_mj.scene.vector import Vec3
 
 __all__ = [
@@ -41,12 +44,23 @@ class Cylinder:
     Attributes:
         center: Axis position ``(x, y)`` [m].
         radius: Radius [m], > 0.
-        height: Height [m], > 0; the tree occupies ``z`` in ``[0, height]``.
+        height: Height [m], > 0, above the ground at its centre: the tree occupies ``z``
+            in ``[base, ground + height]``.
+        ground: The ground's height at the centre [m] (0 without terrain).
+        base: The lowest ground under the tree's footprint [m] (0 without terrain): its
+            trunk reaches down to it, so it never floats on a slope.
     """
 
     center: tuple[float, float]
     radius: float
     height: float
+    ground: float = 0.0
+    base: float = 0.0
+
+    @property
+    def top(self) -> float:
+        """Height of the tree's top [m] (absolute ``z``)."""
+        return self.ground + self.height
 
 
 @dataclass(frozen=True)
@@ -127,6 +141,7 @@ class Scene:
         flight_overrides: ``{setting or dotted path: value}`` of the flight (``"flight"``
             section; groups as nested mappings), e.g. ``{"safety_margin_m": 0.5}``.
         disturbances: Wind, sensor noise and vehicle faults of a flight.
+        terrain: The heightfield ground (None: the plane ``z = 0``).
     """
 
     bounds: tuple[Vec3, Vec3]
@@ -142,6 +157,7 @@ class Scene:
     planner_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     flight_overrides: Mapping[str, Any] = field(default_factory=dict)
     disturbances: Disturbances = field(default_factory=Disturbances.none)
+    terrain: Terrain | None = None
 
     # --- numpy views for vectorised geometry (computed once) ---
     @cached_property
@@ -176,8 +192,14 @@ class Scene:
 
     @cached_property
     def cylinder_heights(self) -> np.ndarray:
-        """Tree heights [m], shape (N,)."""
-        return np.array([c.height for c in self.cylinders], dtype=float)
+        """Tree tops [m] (absolute ``z``; the heights without terrain), shape (N,).
+
+        The geometry takes a tree as the cylinder ``z`` in ``[0, top]``. With terrain its
+        trunk starts at ``base``; the part below lies inside the terrain (under the
+        ground of its whole footprint), so every clearance that also counts the terrain
+        is the same, and the plain cylinder keeps one kernel for all trees.
+        """
+        return np.array([c.top for c in self.cylinders], dtype=float)
 
     @cached_property
     def sphere_centers(self) -> np.ndarray:
@@ -257,6 +279,8 @@ class Scene:
             out["flight"] = dict(self.flight_overrides)
         if self.disturbances != Disturbances.none():
             out["disturbances"] = self.disturbances.to_dict()
+        if self.terrain is not None:
+            out["terrain"] = self.terrain.to_dict()
         return out
 
 

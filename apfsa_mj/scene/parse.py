@@ -17,6 +17,10 @@ The JSON format is shared with other tools, so its fields are read exactly as wr
          "motion": {"type": "sinusoid", "direction": [ux, uy, uz],
                     "amplitude": A, "omega": w, "phase": p}}]}
 
+An optional ``"terrain"`` section makes the ground a heightfield (its format and checks:
+:mod:`apfsa_mj.scene.terrain`); a tree's ``height`` is then measured from the ground at
+its centre, while ``start``, ``goal``, sphere centres and ``bounds`` stay absolute.
+
 Unknown top-level keys are ignored. apfsa-mj adds optional sections of its own:
 ``"energy": {"w_per_m", "w_max"}`` (J/m, J; eq. 5 of the paper), ``"speed": {"min", "max"}``
 (m/s), ``"planner": {NAME: {PARAM: value}}`` (overrides of planner parameters, checked
@@ -54,6 +58,7 @@ from apfsa_mj.scene.capacity import check_file_fits, check_obstacles_fit
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 from apfsa_mj.scene.model import Cylinder, EnergyModel, MovingSphere, Scene, SpeedLimits, Sphere
 from apfsa_mj.scene.motion import motion_from_dict
+from apfsa_mj.scene.terrain import Terrain, check_covers, surface_distance_within, terrain_from_dict
 from apfsa_mj.scene.validation import (
     fields,
     fmt,
@@ -270,12 +275,21 @@ def _check_free(scene: Scene, point: np.ndarray, label: str) -> None:
         for i in np.flatnonzero(maybe).tolist():
             c = scene.cylinders[i]
             radial_i = math.hypot(point[0] - c.center[0], point[1] - c.center[1])
-            if radial_i < c.radius + r and point[2] < c.height + r:
+            if radial_i < c.radius + r and point[2] < c.top + r:
                 raise SceneError(
                     label,
                     f"{fmt(point.tolist())} must lie outside cylinders[{i}] inflated by "
                     "uav_radius",
                 )
+    terrain = scene.terrain
+    if terrain is not None:
+        ground = terrain.height_at(float(point[0]), float(point[1]))
+        if point[2] < ground:
+            raise SceneError(label, f"{fmt(point.tolist())} lies below the ground ({ground:.3f} m)")
+        if surface_distance_within(terrain, point, r) < r:
+            raise SceneError(
+                label, f"{fmt(point.tolist())} must be at least uav_radius = {r} from the ground"
+            )
     for i, s in enumerate(scene.spheres):
         if np.linalg.norm(point - np.asarray(s.center)) < s.radius + r:
             raise SceneError(
@@ -291,12 +305,45 @@ def _check_free(scene: Scene, point: np.ndarray, label: str) -> None:
             )
 
 
-def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
+def _on_terrain(
+    terrain: Terrain, cylinders: tuple[Cylinder, ...], spheres: tuple[Sphere, ...]
+) -> tuple[Cylinder, ...]:
+    """Trees standing on ``terrain`` (ground and base filled in); spheres checked above it."""
+    for i, sphere in enumerate(spheres):
+        ground = terrain.height_at(sphere.center[0], sphere.center[1])
+        if sphere.center[2] < ground:
+            raise SceneError(
+                f"spheres[{i}].center",
+                f"{fmt(list(sphere.center))} lies below the ground ({ground:.3f} m)",
+            )
+    if not cylinders:
+        return cylinders
+    centers = np.array([c.center for c in cylinders], dtype=float)
+    grounds = terrain.height(centers[:, 0], centers[:, 1]).tolist()
+    return tuple(
+        Cylinder(
+            center=c.center, radius=c.radius, height=c.height, ground=g,
+            base=min(g, terrain.lowest_under_disc(c.center[0], c.center[1], c.radius)),
+        )
+        for c, g in zip(cylinders, grounds, strict=True)
+    )
+
+
+def scene_from_dict(
+    data: Any,
+    *,
+    default_name: str = "scene",
+    base_dir: str | os.PathLike[str] | None = None,
+) -> Scene:
     """Validate a scene in the interchange format and build a :class:`Scene`.
 
     Args:
-        data: The decoded JSON value.
+        data: The decoded JSON value. Its ``"terrain"`` may also be a
+            :class:`~apfsa_mj.scene.terrain.Terrain` (a scene built in code, re-checked
+            against the bounds).
         default_name: Name used when the file has no ``name``.
+        base_dir: Where a terrain's ``elevation_file`` is looked for (the scene file's
+            folder; None: the working directory).
 
     Returns:
         The validated scene.
@@ -326,6 +373,14 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
     start = vec3(required(data, "start", ""), "start")
     goal = vec3(required(data, "goal", ""), "goal")
 
+    terrain: Terrain | None = None
+    if "terrain" in data:
+        raw_terrain = data["terrain"]
+        if isinstance(raw_terrain, Terrain):
+            terrain = check_covers(raw_terrain, (lo, hi), "terrain")
+        else:
+            terrain = terrain_from_dict(raw_terrain, (lo, hi), base_dir)
+
     raw_cylinders = _list(data, "cylinders")
     raw_spheres = _list(data, "spheres")
     check_obstacles_fit(len(raw_cylinders) + len(raw_spheres), "cylinders")
@@ -335,6 +390,8 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
         _parse_moving_sphere(m, f"moving_spheres[{i}]")
         for i, m in enumerate(_list(data, "moving_spheres"))
     )
+    if terrain is not None:
+        cylinders = _on_terrain(terrain, cylinders, spheres)
 
     energy = EnergyModel()
     section = _own_section(data, "energy", ("w_per_m", "w_max"))
@@ -386,6 +443,7 @@ def scene_from_dict(data: Any, *, default_name: str = "scene") -> Scene:
         planner_overrides=overrides,
         flight_overrides=flight,
         disturbances=disturbances,
+        terrain=terrain,
     )
     _check_free(scene, scene.start_array, "start")
     _check_free(scene, scene.goal_array, "goal")
@@ -398,7 +456,10 @@ def validated(scene: Scene) -> Scene:
     Raises:
         SceneError: As :func:`scene_from_dict` would for the same content.
     """
-    return scene_from_dict(scene.to_dict(), default_name=scene.name)
+    data = scene.to_dict()
+    if scene.terrain is not None:
+        data["terrain"] = scene.terrain  # already checked; not turned into lists again
+    return scene_from_dict(data, default_name=scene.name)
 
 
 def _reject_constant(token: str) -> float:
@@ -433,11 +494,15 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
     except RecursionError:
         raise SceneError("", "not valid JSON (nested too deeply)", file=file) from None
     try:
-        return scene_from_dict(data, default_name=file.stem)
+        return scene_from_dict(data, default_name=file.stem, base_dir=file.parent)
     except SceneError as err:
         raise SceneError(err.path, err.message, file=file) from None
 
 
 def save_scene(scene: Scene, path: str | os.PathLike[str]) -> None:
-    """Write ``scene`` as JSON (atomically)."""
+    """Write ``scene`` as JSON (atomically).
+
+    A terrain that came from an ``elevation_file`` is written by that name: the file
+    must be beside the saved scene too.
+    """
     atomic_write_text(path, json.dumps(scene.to_dict(), indent=2) + "\n")

@@ -5,8 +5,9 @@
 physics step:
 
 * the ``<contact>`` sensors (``data="found"``) between the UAV subtree and each tree,
-  the ground and each mover: ``found > 0`` is a contact. A step with no contact at all
-  (``data.ncon == 0``) skips reading them; they are then all zero;
+  the ground, the terrain (a scene with one) and each mover: ``found > 0`` is a contact.
+  A step with no contact at all (``data.ncon == 0``) skips reading them; they are then
+  all zero;
 * the ``<distance>`` sensors between the UAV body's geoms and each no-fly sphere:
   ``d < 0`` is a violation;
 * "out of bounds" when the UAV's centre is outside ``scene.bounds`` (a non-finite
@@ -45,6 +46,7 @@ class StepStatus:
     Attributes:
         tree_contact: The UAV touched a tree.
         ground_contact: The UAV touched the ground.
+        terrain_contact: The UAV touched the terrain (MuJoCo's contact with the hfield).
         mover_contact: A moving sphere touched the UAV.
         no_fly: Some UAV geometry was inside a no-fly sphere.
         out_of_bounds: The UAV's centre was outside ``scene.bounds``.
@@ -58,11 +60,15 @@ class StepStatus:
     no_fly: bool = False
     out_of_bounds: bool = False
     diverged: bool = False
+    terrain_contact: bool = False
 
     @property
     def collision(self) -> bool:
-        """Any physical contact (tree, ground or mover)."""
-        return self.tree_contact or self.ground_contact or self.mover_contact
+        """Any physical contact (tree, ground, terrain or mover)."""
+        return (
+            self.tree_contact or self.ground_contact or self.mover_contact
+            or self.terrain_contact
+        )
 
     @property
     def violation(self) -> bool:
@@ -89,6 +95,8 @@ class ViolationCounts:
         no_fly_events: Shape (M,).
         out_of_bounds_steps: Steps with the centre outside the bounds.
         out_of_bounds_events: Exits from the bounds.
+        terrain_steps: Steps touching the terrain (0 without one).
+        terrain_events: Touch-downs on the terrain.
 
     """
 
@@ -103,18 +111,23 @@ class ViolationCounts:
     no_fly_events: np.ndarray
     out_of_bounds_steps: int
     out_of_bounds_events: int
+    terrain_steps: int = 0
+    terrain_events: int = 0
 
     @property
     def collision_events(self) -> int:
-        """Contact events with trees, the ground and movers."""
-        return int(self.tree_events.sum() + self.ground_events + self.mover_events.sum())
+        """Contact events with trees, the ground, the terrain and movers."""
+        return int(
+            self.tree_events.sum() + self.ground_events + self.mover_events.sum()
+            + self.terrain_events
+        )
 
 
 _CLEAR = StepStatus()
 _DIVERGED = StepStatus(diverged=True)
 
 # Bits of the per-step flag word that ContactMonitor.observe returns.
-_TREE, _GROUND, _MOVER, _NO_FLY, _OUT = 1, 2, 4, 8, 16
+_TREE, _GROUND, _MOVER, _NO_FLY, _OUT, _TERRAIN = 1, 2, 4, 8, 16, 32
 
 
 def sensor_span(model: mujoco.MjModel, names: Sequence[str]) -> slice:
@@ -192,6 +205,11 @@ class ContactMonitor:
         self._n_tree, self._n_nofly = n_tree, n_nofly
         tree_span = sensor_span(model, tree_names)
         self._ground_adr = sensor_span(model, [constants.GROUND_CONTACT_SENSOR]).start
+        self._terrain_adr = (
+            sensor_span(model, [constants.TERRAIN_CONTACT_SENSOR]).start
+            if scene.terrain is not None
+            else -1
+        )
         mover_span = sensor_span(
             model, [f"{constants.MOVER_CONTACT_PREFIX}{i}" for i in range(n_mover)]
         )
@@ -223,6 +241,8 @@ class ContactMonitor:
         self._mover_prev = np.zeros(n_mover, dtype=bool)
         self._nofly_prev = self._no_ids
         self._ground_prev = False
+        self._terrain_prev = False
+        self._terrain_steps = self._terrain_events = 0
         self._out_prev = False
         self._in_contact = False
         self._in_nofly = False
@@ -244,7 +264,9 @@ class ContactMonitor:
         self._tree_prev = self._nofly_prev = self._no_ids
         self._mover_prev[:] = False
         self._ground_prev = self._out_prev = self._in_contact = self._in_nofly = False
+        self._terrain_prev = False
         self._ground_steps = self._ground_events = 0
+        self._terrain_steps = self._terrain_events = 0
         self._out_steps = self._out_events = 0
         self._steps = 0
 
@@ -293,6 +315,13 @@ class ContactMonitor:
             self._ground_steps += 1
             self._ground_events += not self._ground_prev
         self._ground_prev = ground
+        if self._terrain_adr >= 0:
+            terrain = bool(self._sensordata[self._terrain_adr] > 0.0)
+            if terrain:
+                flags |= _TERRAIN
+                self._terrain_steps += 1
+                self._terrain_events += not self._terrain_prev
+            self._terrain_prev = terrain
         if self._has_movers:
             mover = self._mover_sensors > 0.0
             if mover.any():
@@ -308,6 +337,7 @@ class ContactMonitor:
         self._tree_prev = self._no_ids
         self._mover_prev[:] = False
         self._ground_prev = False
+        self._terrain_prev = False
         self._in_contact = False
 
     def _nofly_flags(self, distances: np.ndarray) -> int:
@@ -334,6 +364,8 @@ class ContactMonitor:
             no_fly_events=self._nofly_events.copy(),
             out_of_bounds_steps=self._out_steps,
             out_of_bounds_events=self._out_events,
+            terrain_steps=self._terrain_steps,
+            terrain_events=self._terrain_events,
         )
 
     def sensor(self, name: str) -> np.ndarray:
@@ -360,6 +392,10 @@ class ContactMonitor:
     def ground_contacts(self) -> int:
         """Contacts found between the UAV and the ground at the last step."""
         return int(self._sensordata[self._ground_adr])
+
+    def terrain_contacts(self) -> int:
+        """Contacts found between the UAV and the terrain at the last step (0 without one)."""
+        return int(self._sensordata[self._terrain_adr]) if self._terrain_adr >= 0 else 0
 
     def mover_contacts(self) -> np.ndarray:
         """Contacts found between the UAV and each mover at the last step, shape (K,)."""
@@ -394,4 +430,5 @@ def step_status(flags: int, diverged: bool) -> StepStatus:
         no_fly=bool(flags & _NO_FLY),
         out_of_bounds=bool(flags & _OUT),
         diverged=diverged,
+        terrain_contact=bool(flags & _TERRAIN),
     )

@@ -9,10 +9,15 @@ module adds, for a :class:`~apfsa_mj.scene.Scene`:
   ``contype = conaffinity = 0``: it exerts no force, it is only measured;
 * every moving sphere as a mocap body ``mover_<i>`` holding a sphere geom ``mover_<i>``
   that collides with the UAV (and with nothing else);
+* the terrain, when the scene has one, as an ``hfield`` geom ``terrain`` (static, the
+  samples of :attr:`Terrain.normalized <apfsa_mj.scene.terrain.Terrain.normalized>`
+  at the terrain's lowest sample, so MuJoCo's surface is the geometry's), textured by
+  height so that relief reads in renderings; trees then stand on it, their trunks
+  reaching down to the lowest ground under their footprints;
 * the quadrotor of ``models/quadrotor.xml``, attached with the prefix ``uav/``;
 * the sensors that the simulation reads its collision flags from: a ``<contact>``
-  sensor (``data="found"``) between the UAV subtree and each tree, the ground and each
-  mover, and a ``<distance>`` sensor between the UAV body's geoms and each no-fly
+  sensor (``data="found"``) between the UAV subtree and each tree, the ground, the
+  terrain and each mover, and a ``<distance>`` sensor between the UAV body's geoms and each no-fly
   sphere (negative inside).
 
 That is the *full* world (``WorldConfig(obstacle_pool=False)``). The default is the
@@ -39,6 +44,7 @@ import numpy as np
 from apfsa_mj import constants
 from apfsa_mj.config import require
 from apfsa_mj.scene import Scene
+from apfsa_mj.scene.terrain import Terrain
 from apfsa_mj.sim._mujoco import mujoco
 from apfsa_mj.sim.pool import PARK_DEPTH, PoolSize, pool_size
 
@@ -49,6 +55,7 @@ __all__ = [
     "build_world",
     "compile_spec",
     "overview_pose",
+    "terrain_texture",
     "uav_name",
     "world_pool",
 ]
@@ -274,12 +281,12 @@ def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
     """Trees, no-fly spheres and mocap movers (the full world)."""
     world = spec.worldbody
     for i, tree in enumerate(scene.cylinders):
-        half_h = 0.5 * tree.height
+        half_h = 0.5 * (tree.top - tree.base)
         world.add_geom(
             name=f"{constants.TREE_PREFIX}{i}",
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
             size=[tree.radius, half_h, 0.0],
-            pos=[tree.center[0], tree.center[1], half_h],
+            pos=[tree.center[0], tree.center[1], tree.base + half_h],
             material=constants.TREE_MATERIAL,
             contype=constants.COLLISION_STATIC_BIT,
             conaffinity=constants.COLLISION_STATIC_BIT,
@@ -296,6 +303,70 @@ def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
             group=1,
         )
     _add_movers(spec, scene)
+
+
+def terrain_texture(terrain: Terrain, max_size: int = 1024) -> np.ndarray:
+    """RGB texture [0-255] of ``terrain``, coloured by height, shape (rows, cols, 3).
+
+    Low ground green, slopes brown, the highest tenth pale, with a darker band every
+    tenth of the height range (contour lines), so relief reads from above and in a
+    chase view. At most ``max_size`` texels a side (the samples are strided).
+    """
+    h = terrain.heights
+    step = max(1, math.ceil(max(h.shape) / max_size))
+    h = h[::step, ::step]
+    lo, hi = float(h.min()), float(h.max())
+    s = (h - lo) / (hi - lo) if hi > lo else np.zeros_like(h)
+    stops = np.array([0.0, 0.45, 0.8, 1.0])
+    colours = np.array([[70, 120, 55], [120, 140, 70], [130, 105, 75], [225, 225, 215]], float)
+    rgb = np.stack([np.interp(s, stops, colours[:, k]) for k in range(3)], axis=-1)
+    band = (s * 10.0) % 1.0
+    rgb *= np.where((band < 0.06)[..., None], 0.8, 1.0)
+    out: np.ndarray = np.clip(rgb, 0, 255).astype(np.uint8)
+    return out
+
+
+def _add_terrain(spec: mujoco.MjSpec, scene: Scene) -> None:
+    """The terrain as an hfield geom ``terrain`` (static) with a height-coloured texture.
+
+    The geom sits at the grid's centre and the terrain's lowest sample; MuJoCo's
+    ``size`` is (half the grid's x and y extent, the height span, a base reaching
+    below ``z = 0``). Row ``i`` of the hfield is row ``i`` of the elevation (along +y).
+    """
+    terrain = scene.terrain
+    if terrain is None:
+        return
+    half_x = 0.5 * (terrain.cols - 1) * terrain.cell
+    half_y = 0.5 * (terrain.rows - 1) * terrain.cell
+    spec.add_hfield(
+        name=constants.TERRAIN_GEOM,
+        nrow=terrain.rows,
+        ncol=terrain.cols,
+        size=[half_x, half_y, terrain.span, terrain.base_z + 1.0],
+        userdata=terrain.normalized.ravel().tolist(),
+    )
+    texture = terrain_texture(terrain)
+    # A 2D texture's first row is drawn at the far (+y) side: flip so row 0 lies at -y.
+    image = np.ascontiguousarray(texture[::-1])
+    spec.add_texture(
+        name=constants.TERRAIN_MATERIAL,
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        width=image.shape[1],
+        height=image.shape[0],
+        nchannel=3,
+        data=image.ravel().tolist(),
+    )
+    material = spec.add_material(name=constants.TERRAIN_MATERIAL, reflectance=0.0)
+    material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = constants.TERRAIN_MATERIAL
+    spec.worldbody.add_geom(
+        name=constants.TERRAIN_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_HFIELD,
+        hfieldname=constants.TERRAIN_GEOM,
+        pos=[terrain.origin[0] + half_x, terrain.origin[1] + half_y, terrain.base_z],
+        material=constants.TERRAIN_MATERIAL,
+        contype=constants.COLLISION_STATIC_BIT,
+        conaffinity=constants.COLLISION_STATIC_BIT,
+    )
 
 
 def _add_movers(spec: mujoco.MjSpec, scene: Scene) -> None:
@@ -422,6 +493,16 @@ def _add_sensors(
         refname=constants.GROUND_GEOM,
         intprm=params,
     )
+    if scene.terrain is not None:
+        spec.add_sensor(
+            name=constants.TERRAIN_CONTACT_SENSOR,
+            type=contact,
+            objtype=subtree,
+            objname=uav,
+            reftype=mujoco.mjtObj.mjOBJ_GEOM,
+            refname=constants.TERRAIN_GEOM,
+            intprm=params,
+        )
     for i in range(len(scene.moving_spheres)):
         spec.add_sensor(
             name=f"{constants.MOVER_CONTACT_PREFIX}{i}",
@@ -460,6 +541,7 @@ def build_spec(scene: Scene, config: WorldConfig | None = None) -> mujoco.MjSpec
     spec = mujoco.MjSpec.from_file(str(constants.ARENA_XML))
     spec.modelname = _model_name(scene.name)
     _configure_arena(spec, scene, config)
+    _add_terrain(spec, scene)
     pool = world_pool(scene, config)
     if pool is None:
         _add_obstacles(spec, scene)

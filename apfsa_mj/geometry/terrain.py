@@ -1,0 +1,379 @@
+"""Exact clearance to a heightfield terrain: points, segments, rays (pure numpy).
+
+The terrain's surface is the triangulated heightfield of :mod:`apfsa_mj.scene.terrain`
+(MuJoCo's hfield triangles, from the samples as MuJoCo stores them). Below the surface is
+solid ground, so the *signed distance* of a point is its Euclidean distance to the
+surface, positive above and negative below; the *clearance* is that minus
+``uav_radius``, as for every obstacle (:mod:`apfsa_mj.geometry.clearance`).
+
+:class:`TerrainIndex` (one per scene, :func:`terrain_index`) answers the queries from the
+cells near them only: a max-pyramid over the cells (level ``k`` holds the highest sample
+of each block of ``2^k x 2^k`` cells) bounds the ground under any rectangle with at most
+3 x 3 blocks, so a query far above the ground is answered from the pyramid and one near
+it evaluates the triangles of the few cells within reach. A 1,000 x 1,000 terrain costs
+no more per query than a 100 x 100 one.
+
+* :meth:`TerrainIndex.point_distance`: exact. The vertical gap ``g = z - h(x, y)`` bounds
+  the distance from above, so only the triangles of cells within ``|g|`` whose highest
+  sample can be that close are tested (closest point on a triangle, Ericson 5.1.5).
+* :meth:`TerrainIndex.segment_distance`: exact for a segment above the surface: the
+  minimum over candidate triangles of the segment-triangle distance (its end points to
+  the triangle, the segment to the triangle's edges), candidates from the segment's
+  pieces as for a point. A segment that dips below the surface gets the (negative)
+  signed distance of its deepest point below the surface (the vertical gap is linear
+  between the segment's crossings of the grid lines and diagonals, so it is taken at
+  those), which is what a collision test needs.
+* :meth:`TerrainIndex.segment_is_free`: the fast boolean form (``>= margin``).
+* :meth:`TerrainIndex.free_distance`: how far along a ray before the inflated terrain
+  (sphere tracing on the exact distance: conservative, it errs short by at most 1 mm).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from apfsa_mj.scene import Scene
+from apfsa_mj.scene.terrain import Terrain, cell_triangles, closest_on_triangles
+
+__all__ = ["TerrainIndex", "index_of", "segment_triangle_distance", "terrain_index"]
+
+
+def _segments_distance(
+    p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray
+) -> np.ndarray:
+    """Distance between segments ``p1 q1`` and ``p2[k] q2[k]`` [m] (Ericson 5.1.9), (K,)."""
+    d1 = q1 - p1
+    d2 = q2 - p2
+    r = p1 - p2
+    a = float(d1 @ d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", d2, r)
+    c = r @ d1
+    b = d2 @ d1
+    k = len(p2)
+    if a <= 1e-24:  # the first segment is a point
+        s = np.zeros(k)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(e > 1e-24, np.clip(f / e, 0.0, 1.0), 0.0)
+    else:
+        denom = a * e - b * b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(denom > 1e-24 * a * np.maximum(e, 1e-300),
+                         np.clip((b * f - c * e) / denom, 0.0, 1.0), 0.0)
+            t = np.where(e > 1e-24, (b * s + f) / e, 0.0)
+            low = t < 0.0
+            high = t > 1.0
+            s = np.where(low, np.clip(-c / a, 0.0, 1.0), s)
+            s = np.where(high, np.clip((b - c) / a, 0.0, 1.0), s)
+            t = np.clip(t, 0.0, 1.0)
+    c1 = p1 + s[:, None] * d1
+    c2 = p2 + t[:, None] * d2
+    out: np.ndarray = np.sqrt(((c1 - c2) ** 2).sum(axis=1))
+    return out
+
+
+def segment_triangle_distance(
+    p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+) -> np.ndarray:
+    """Distance [m] of segment ``p q`` to each triangle ``(a[k], b[k], c[k])`` it does not cross.
+
+    The smallest of its end points' distances to the triangle and its distances to the
+    triangle's three edges (for a segment that crosses a triangle the true distance is
+    0; callers know it does not). Shape (K,).
+    """
+    best = np.sqrt(((closest_on_triangles(p, a, b, c) - p) ** 2).sum(axis=1))
+    best = np.minimum(best, np.sqrt(((closest_on_triangles(q, a, b, c) - q) ** 2).sum(axis=1)))
+    for u, v in ((a, b), (b, c), (c, a)):
+        best = np.minimum(best, _segments_distance(p, q, u, v))
+    return best
+
+
+class TerrainIndex:
+    """Distances to one terrain's surface, asked of the cells near each query.
+
+    Args:
+        terrain: The terrain.
+    """
+
+    def __init__(self, terrain: Terrain) -> None:
+        self.terrain = terrain
+        h = terrain.heights
+        self._x0, self._y0 = terrain.origin
+        self._c = terrain.cell
+        self._nx = terrain.cols - 1  # cells along x
+        self._ny = terrain.rows - 1  # cells along y
+        corners = np.stack([h[:-1, :-1], h[:-1, 1:], h[1:, :-1], h[1:, 1:]])
+        self.cell_max = corners.max(axis=0)  # (ny, nx)
+        self.cell_min = corners.min(axis=0)
+        # Max-pyramid: level k holds the highest sample of each 2^k x 2^k block of cells.
+        levels = [self.cell_max]
+        while levels[-1].shape[0] > 1 or levels[-1].shape[1] > 1:
+            top = levels[-1]
+            ny, nx = top.shape
+            padded = np.full((ny + ny % 2, nx + nx % 2), -np.inf)
+            padded[:ny, :nx] = top
+            levels.append(padded.reshape(padded.shape[0] // 2, 2, padded.shape[1] // 2, 2)
+                          .max(axis=(1, 3)))
+        self._levels = levels
+        self._level_lists = [lv.tolist() for lv in levels[: min(len(levels), 12)]]
+
+    # --- bounds from the pyramid ---------------------------------------------------------
+
+    def _cell_range(
+        self, x_lo: float, y_lo: float, x_hi: float, y_hi: float
+    ) -> tuple[int, int, int, int] | None:
+        c = self._c
+        j0 = max(0, math.floor((x_lo - self._x0) / c))
+        j1 = min(self._nx - 1, math.floor((x_hi - self._x0) / c))
+        i0 = max(0, math.floor((y_lo - self._y0) / c))
+        i1 = min(self._ny - 1, math.floor((y_hi - self._y0) / c))
+        if j0 > j1 or i0 > i1:
+            return None
+        return i0, i1, j0, j1
+
+    def max_height(self, x_lo: float, y_lo: float, x_hi: float, y_hi: float) -> float:
+        """An upper bound [m] of the ground over the rectangle (``-inf`` off the grid).
+
+        The highest sample of at most 3 x 3 pyramid blocks that cover the rectangle's
+        cells (exact per cell at level 0).
+        """
+        cells = self._cell_range(x_lo, y_lo, x_hi, y_hi)
+        if cells is None:
+            return -math.inf
+        i0, i1, j0, j1 = cells
+        span = max(i1 - i0, j1 - j0) + 1
+        k = max(0, (span - 1).bit_length() - 1)  # blocks of 2^k cells: at most 3 per axis
+        k = min(k, len(self._levels) - 1)
+        i0, i1, j0, j1 = i0 >> k, i1 >> k, j0 >> k, j1 >> k
+        if k < len(self._level_lists):
+            rows = self._level_lists[k]
+            return max(max(rows[i][j0 : j1 + 1]) for i in range(i0, i1 + 1))
+        return float(self._levels[k][i0 : i1 + 1, j0 : j1 + 1].max())
+
+    # --- points -----------------------------------------------------------------------------
+
+    def height(self, x: float, y: float) -> float:
+        """Ground height [m] at ``(x, y)`` (0 off the grid)."""
+        return self.terrain.height_at(x, y)
+
+    def _candidates(
+        self, x_lo: float, y_lo: float, x_hi: float, y_hi: float, z_floor: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Cells meeting the rectangle whose highest sample is at least ``z_floor``."""
+        cells = self._cell_range(x_lo, y_lo, x_hi, y_hi)
+        if cells is None:
+            empty = np.zeros(0, dtype=np.int64)
+            return empty, empty
+        i0, i1, j0, j1 = cells
+        block = self.cell_max[i0 : i1 + 1, j0 : j1 + 1]
+        ii, jj = np.nonzero(block >= z_floor)
+        return ii + i0, jj + j0
+
+    def _vertical_bound(self, x: float, y: float, z: float) -> tuple[float, bool]:
+        """``(|g|, below)``: an upper bound of the distance, and whether below the surface.
+
+        On the grid ``g = z - h(x, y)``; off it the horizontal gap to the grid plus the
+        vertical gap at the nearest grid point (the point is then above the terrain's
+        solid, or beside it).
+        """
+        t = self.terrain
+        xc = min(max(x, t.origin[0]), t.x_max)
+        yc = min(max(y, t.origin[1]), t.y_max)
+        g = z - t.height_at(xc, yc)
+        if xc == x and yc == y:
+            return abs(g), g < 0.0
+        return math.hypot(x - xc, y - yc) + abs(g), False
+
+    def point_distance(self, point: np.ndarray, horizon: float = math.inf) -> float:
+        """Signed distance [m] of ``point`` to the surface (negative below it).
+
+        With a finite ``horizon`` the result is ``min(distance, horizon)`` (exact when
+        below it), from the cells within ``horizon`` only.
+        """
+        return self.point_distance_gradient(point, horizon)[0]
+
+    def point_distance_gradient(
+        self, point: np.ndarray, horizon: float = math.inf
+    ) -> tuple[float, np.ndarray]:
+        """Signed distance [m] (as :meth:`point_distance`) and its gradient (unit, (3,)).
+
+        The gradient points away from the closest surface point (up where the distance
+        is only bounded by ``horizon``).
+        """
+        x, y, z = (float(v) for v in np.asarray(point, dtype=float).reshape(3))
+        bound, below = self._vertical_bound(x, y, z)
+        reach = min(bound, horizon)
+        up = np.array([0.0, 0.0, 1.0])
+        if not below and z - self.max_height(x - reach, y - reach, x + reach, y + reach) >= reach:
+            return reach, up
+        z_floor = -math.inf if below else z - reach
+        rows, cols = self._candidates(x - reach, y - reach, x + reach, y + reach, z_floor)
+        if not len(rows):
+            return (-reach if below else reach), up
+        a, b, c = cell_triangles(self.terrain, rows, cols)
+        p = np.array([x, y, z])
+        q = closest_on_triangles(p, a, b, c)
+        d = np.sqrt(((q - p) ** 2).sum(axis=1))
+        k = int(np.argmin(d))
+        dist = float(d[k])
+        if dist >= reach:
+            return (-reach if below else reach), up
+        grad = (p - q[k]) / dist if dist > 0.0 else up
+        if below:
+            return -dist, -grad
+        return dist, grad
+
+    def points_distance(self, points: np.ndarray, horizon: float = math.inf) -> np.ndarray:
+        """:meth:`point_distance` of each point ``(N, 3)``, shape (N,)."""
+        p = np.atleast_2d(np.asarray(points, dtype=float))
+        return np.array([self.point_distance(row, horizon) for row in p], dtype=float)
+
+    # --- segments ---------------------------------------------------------------------------
+
+    def _breakpoints(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Parameters in [0, 1] where ``a -> b`` crosses grid lines or diagonals, with 0, 1."""
+        c = self._c
+        ua, va = (a[0] - self._x0) / c, (a[1] - self._y0) / c
+        ub, vb = (b[0] - self._x0) / c, (b[1] - self._y0) / c
+        ts = [np.array([0.0, 1.0])]
+        for s0, s1 in ((ua, ub), (va, vb), (ua - va, ub - vb)):
+            if s1 != s0:
+                lo, hi = math.ceil(min(s0, s1)), math.floor(max(s0, s1))
+                if hi >= lo:
+                    ts.append((np.arange(lo, hi + 1, dtype=float) - s0) / (s1 - s0))
+        t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
+        return t
+
+    def _lowest_gap(self, a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray]:
+        """The smallest vertical gap ``z - h`` [m] along ``a -> b`` on the grid, and where."""
+        t = self._breakpoints(a, b)
+        pts = a + t[:, None] * (b - a)
+        tr = self.terrain
+        on = (
+            (pts[:, 0] >= tr.origin[0]) & (pts[:, 0] <= tr.x_max)
+            & (pts[:, 1] >= tr.origin[1]) & (pts[:, 1] <= tr.y_max)
+        )
+        if not on.any():
+            return math.inf, pts[0]
+        pts = pts[on]
+        gap = pts[:, 2] - tr.height(pts[:, 0], pts[:, 1])
+        k = int(np.argmin(gap))
+        return float(gap[k]), pts[k]
+
+    def segment_distance(
+        self, a: np.ndarray, b: np.ndarray, horizon: float = math.inf
+    ) -> float:
+        """Smallest signed distance [m] along segment ``a -> b`` (see the module docstring).
+
+        With a finite ``horizon``: ``min(distance, horizon)``, exact when below it.
+        """
+        a = np.asarray(a, dtype=float).reshape(3)
+        b = np.asarray(b, dtype=float).reshape(3)
+        lo = np.minimum(a, b)
+        hi = np.maximum(a, b)
+        if math.isfinite(horizon):
+            top = self.max_height(lo[0] - horizon, lo[1] - horizon,
+                                  hi[0] + horizon, hi[1] + horizon)
+            if lo[2] - top >= horizon:
+                return horizon
+        gap, deepest = self._lowest_gap(a, b)
+        if gap < 0.0:
+            return self.point_distance(deepest)
+        ends = min(self._vertical_bound(*a.tolist())[0], self._vertical_bound(*b.tolist())[0])
+        reach = min(gap, ends, horizon)
+        if reach <= 0.0:
+            return 0.0 if gap >= 0.0 else reach
+        best = reach
+        pieces = self._pieces(a, b)
+        d = b - a
+        for s0, s1 in pieces:
+            pa, pb = a + s0 * d, a + s1 * d
+            plo = np.minimum(pa, pb)
+            phi = np.maximum(pa, pb)
+            r = best
+            x_lo, y_lo, x_hi, y_hi = plo[0] - r, plo[1] - r, phi[0] + r, phi[1] + r
+            if plo[2] - self.max_height(x_lo, y_lo, x_hi, y_hi) >= r:
+                continue
+            rows, cols = self._candidates(x_lo, y_lo, x_hi, y_hi, plo[2] - r)
+            if not len(rows):
+                continue
+            ta, tb, tc = cell_triangles(self.terrain, rows, cols)
+            best = min(best, float(segment_triangle_distance(pa, pb, ta, tb, tc).min()))
+        return best
+
+    def _pieces(self, a: np.ndarray, b: np.ndarray) -> list[tuple[float, float]]:
+        """``a -> b`` cut into pieces of at most two cells horizontally (parameters)."""
+        length = math.hypot(float(b[0] - a[0]), float(b[1] - a[1]))
+        n = max(1, math.ceil(length / (2.0 * self._c)))
+        return [(k / n, (k + 1) / n) for k in range(n)]
+
+    def segment_is_free(self, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
+        """Whether every point of ``a -> b`` is at least ``clearance`` [m] from the surface."""
+        return self.segment_distance(a, b, horizon=clearance) >= clearance
+
+    def segment_is_free_xyz(
+        self, ax: float, ay: float, az: float, bx: float, by: float, bz: float,
+        clearance: float,
+    ) -> bool:
+        """:meth:`segment_is_free` in plain floats, with the pyramid's answer first."""
+        r = clearance
+        top = self.max_height(min(ax, bx) - r, min(ay, by) - r, max(ax, bx) + r, max(ay, by) + r)
+        if min(az, bz) - top >= r:
+            return True
+        return self.segment_distance(np.array([ax, ay, az]), np.array([bx, by, bz]), r) >= r
+
+    def point_is_free_xyz(self, x: float, y: float, z: float, clearance: float) -> bool:
+        """Whether ``(x, y, z)`` is at least ``clearance`` [m] from the surface."""
+        r = clearance
+        if z - self.max_height(x - r, y - r, x + r, y + r) >= r:
+            return True
+        return self.point_distance(np.array([x, y, z]), r) >= r
+
+    # --- rays -------------------------------------------------------------------------------
+
+    def free_distance(
+        self, origin: np.ndarray, direction: np.ndarray, clearance: float, max_distance: float
+    ) -> float:
+        """How far [m] from ``origin`` along unit ``direction`` the distance stays >= ``clearance``.
+
+        Sphere tracing on the exact distance (each step is the distance minus the
+        clearance, so it never passes the surface): it stops within 1 mm of the inflated
+        surface, so it errs short by at most that. A ray starting closer than
+        ``clearance`` counts only when it heads closer.
+        """
+        o = np.asarray(origin, dtype=float)
+        u = np.asarray(direction, dtype=float)
+        t = 0.0
+        d0, grad = self.point_distance_gradient(o, clearance + max_distance)
+        if d0 - clearance < 1e-3:
+            return 0.0 if float(grad @ u) < 0.0 else max_distance
+        for _ in range(200):
+            if t >= max_distance:
+                return max_distance
+            d = self.point_distance(o + t * u, clearance + max_distance - t) - clearance
+            if d < 1e-3:
+                return t
+            t += d
+        return t
+
+
+def terrain_index(scene: Scene) -> TerrainIndex | None:
+    """The scene's :class:`TerrainIndex`, built on first use and kept (None without terrain)."""
+    if scene.terrain is None:
+        return None
+    return index_of(scene.terrain)
+
+
+def index_of(terrain: Terrain) -> TerrainIndex:
+    """The :class:`TerrainIndex` of ``terrain``, built on first use and kept with it.
+
+    Stored in the terrain's instance dictionary, so the scenes that share a terrain (a
+    scene and its planning views) share one index.
+    """
+    index = terrain.__dict__.get("_index")
+    if not isinstance(index, TerrainIndex):
+        index = TerrainIndex(terrain)
+        terrain.__dict__["_index"] = index
+    return index
