@@ -139,7 +139,9 @@ class FlightLog:
         for start in range(0, len(self), block):
             rows = _csv_block(self, start, start + block)
             for row in rows.tolist():
-                out = [f"{v:.7g}" if i else f"{v:.6f}" for i, v in enumerate(row[:n_float])]
+                out: list[str | int] = [
+                    f"{v:.7g}" if i else f"{v:.6f}" for i, v in enumerate(row[:n_float])
+                ]
                 out += [int(v) for v in row[n_float : n_float + 5]]
                 if terrain:
                     out += [f"{row[n_float + 5]:.7g}", int(row[n_float + 6])]

@@ -5,7 +5,8 @@
 space, zero on contact of the UAV's bounding sphere, negative in penetration. Moving
 spheres are taken at a time ``t`` or, along a segment flown in time, at the segment's
 end times and at samples of their relative motion (every ``mover_step`` metres of
-relative displacement).
+relative displacement). A scene's terrain is a static obstacle like the trees
+(:mod:`apfsa_mj.geometry.terrain`): its clearance is part of every static clearance.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from apfsa_mj.geometry.primitives import (
     sphere_distance,
 )
 from apfsa_mj.geometry.spatial import exact_minimum, sphere_grid, tree_grid
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import Scene
 
 __all__ = [
@@ -47,7 +49,8 @@ class Clearances:
         trees: Minimum clearance to the trees.
         no_fly: Minimum clearance to the static no-fly spheres.
         movers: Minimum clearance to the moving spheres (at the given time).
-        ground: Height of the UAV's bounding sphere above the ground.
+        ground: Height of the UAV's bounding sphere above the plane ``z = 0``.
+        terrain: Minimum clearance to the terrain (``inf`` without one).
 
     """
 
@@ -55,11 +58,12 @@ class Clearances:
     no_fly: float
     movers: float
     ground: float
+    terrain: float = math.inf
 
     @property
     def minimum(self) -> float:
-        """Smallest clearance over every class (ground excluded: it is a bound)."""
-        return min(self.trees, self.no_fly, self.movers)
+        """Smallest clearance over every class (the plane excluded: it is a bound)."""
+        return min(self.trees, self.no_fly, self.movers, self.terrain)
 
 
 def _min_or_inf(values: np.ndarray) -> float:
@@ -85,16 +89,18 @@ def point_clearances(scene: Scene, point: np.ndarray, t: float | None = 0.0) -> 
         if t is not None
         else np.zeros(0)
     )
+    index = terrain_index(scene)
     return Clearances(
         trees=_min_or_inf(trees) - r,
         no_fly=_min_or_inf(no_fly) - r,
         movers=_min_or_inf(movers) - r,
         ground=float(p[2]) - r,
+        terrain=index.point_distance(p) - r if index is not None else math.inf,
     )
 
 
 def static_clearance(scene: Scene, points: np.ndarray) -> np.ndarray:
-    """Clearance of points ``(N, 3)`` to the static obstacles (trees, no-fly), ``(N,)`` [m]."""
+    """Clearance of points ``(N, 3)`` to the static obstacles (trees, no-fly, terrain) [m], (N,)."""
     p = np.atleast_2d(np.asarray(points, dtype=float))
     best = np.full(len(p), math.inf)
     if scene.cylinders:
@@ -105,6 +111,9 @@ def static_clearance(scene: Scene, points: np.ndarray) -> np.ndarray:
     if scene.spheres:
         d_s = sphere_distance(p, scene.sphere_centers, scene.sphere_radii)
         best = np.minimum(best, d_s.min(axis=-1))
+    index = terrain_index(scene)
+    if index is not None:
+        best = np.minimum(best, index.points_distance(p))
     return best - scene.uav_radius
 
 
@@ -139,6 +148,9 @@ def static_clearance_within(scene: Scene, point: np.ndarray, horizon: float) -> 
         if len(idx):
             d = sphere_distance(p, scene.sphere_centers[idx], scene.sphere_radii[idx])
             best = min(best, float(d.min()))
+    index = terrain_index(scene)
+    if index is not None:
+        best = min(best, index.point_distance(p, reach))
     return min(best - scene.uav_radius, horizon)
 
 
@@ -210,6 +222,9 @@ def segment_static_clearance(scene: Scene, a: np.ndarray, b: np.ndarray) -> floa
         # absorbs rounding where a bound is tight (an end point level with a box face).
         near = np.flatnonzero(lower_bound <= max(upper_bound, 0.0) + 1e-9)
         best = min(best, float(segment_cylinder_distance(a, b, c[near], rr[near], hh[near]).min()))
+    index = terrain_index(scene)
+    if index is not None:
+        best = min(best, index.segment_distance(a, b))
     return best - scene.uav_radius
 
 

@@ -18,6 +18,9 @@ clearance is 1-Lipschitz, so with ``tau = margin + sqrt(3)/2 dl`` (the half-diag
 through free cells' interiors is collision-free whatever its shape inside them. Moving
 spheres are time-dependent and left out unless asked for (``movers=True``), which takes
 the ball each one sweeps over all time (rest centre, radius plus its largest excursion).
+A scene's terrain enters as a lower bound of its clearance (the cap, or the height above
+the highest ground within the cap): never above the exact value, so free cells stay
+free of the terrain too.
 
 The grid is filled by stencils around each obstacle, vectorised over every obstacle of a
 kind, so its cost grows with the obstacles' volume, not with the number of cells times
@@ -33,6 +36,7 @@ import numpy as np
 
 from apfsa_mj.config import require
 from apfsa_mj.geometry.primitives import cylinder_distance_local, sphere_distance_local
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import Scene, Vec3
 
 __all__ = ["ClearanceGrid", "GridLayout", "clearance_grid"]
@@ -256,4 +260,16 @@ def clearance_grid(
             np.broadcast_to(ck, shape).ravel(),
             d.ravel(),
         )
+    index = terrain_index(scene)
+    if index is not None:
+        # A lower bound of the clearance to the terrain: within ``reach`` horizontally
+        # the ground is at most ``H``, so no surface point is closer than min(reach,
+        # z - H). Conservative (a cell may read blocked that is free by less than the
+        # slope hides), which every user of the grid accepts: each edge it keeps is
+        # still tested exactly.
+        xs = x0 + cell * np.arange(nx)
+        ys = y0 + cell * np.arange(ny)
+        high = index.max_height_columns(xs, ys, reach)  # (nx, ny)
+        lower = np.minimum(reach, zs[None, None, :] - high[:, :, None]) - r_uav
+        flat = np.minimum(flat, np.minimum(lower, cap).ravel())
     return ClearanceGrid(layout.origin, cell, layout.shape, flat.reshape(nx, ny, nz), float(cap))

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from apfsa_mj.geometry.primitives import GOLDEN, cylinder_distance_scalar, sphere_distance_scalar
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import Scene
 
 __all__ = ["ClearanceIndex", "clearance_index", "point_is_free", "segment_is_free"]
@@ -46,6 +47,9 @@ class ClearanceIndex:
     floating-point rounding); ``False`` means a violation was found or the clearance is
     within ``tol`` metres of ``margin`` and could not be told apart from it.
 
+    The scene's terrain, when it has one, is tested too (after the trees and spheres),
+    by :class:`~apfsa_mj.geometry.terrain.TerrainIndex` (exact, with its max-pyramid).
+
     Moving spheres and the scene bounds are not part of these tests (as
     :func:`segment_static_clearance`); planners bound their samples to the box
     themselves.
@@ -75,6 +79,7 @@ class ClearanceIndex:
         self.pad = float(pad)
         self.tol = float(tol)
         self._uav_radius = float(scene.uav_radius)
+        self._terrain = terrain_index(scene)
         # (cx, cy, r, h/2) per tree and (cx, cy, cz, r) per sphere, as Python floats.
         self._trees: list[tuple[float, float, float, float]] = [
             (float(c.center[0]), float(c.center[1]), float(c.radius), 0.5 * float(c.height))
@@ -364,7 +369,8 @@ class ClearanceIndex:
             cx, cy, cz, r = self._spheres[k]
             if sphere_distance_scalar(x - cx, y - cy, z - cz, r) < rho:
                 return False
-        return True
+        terrain = self._terrain
+        return terrain is None or terrain.point_is_free_xyz(x, y, z, rho)
 
     def segment_is_free_xyz(
         self,
@@ -409,7 +415,10 @@ class ClearanceIndex:
         for k in tree_ids:
             if not self._tree_segment_free(k, ax, ay, az, dx, dy, dz, rho):
                 return False
-        return all(self._sphere_segment_free(k, ax, ay, az, dx, dy, dz, rho) for k in sphere_ids)
+        if not all(self._sphere_segment_free(k, ax, ay, az, dx, dy, dz, rho) for k in sphere_ids):
+            return False
+        terrain = self._terrain
+        return terrain is None or terrain.segment_is_free_xyz(ax, ay, az, bx, by, bz, rho)
 
     def point_is_free(self, point: np.ndarray, margin: float = 0.0) -> bool:
         """Whether ``point`` (3,) [m] has static clearance ``>= margin`` [m]."""

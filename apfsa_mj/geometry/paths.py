@@ -21,6 +21,7 @@ from apfsa_mj.geometry.primitives import (
     sphere_distance,
 )
 from apfsa_mj.geometry.spatial import exact_minimum, sphere_grid, tree_grid
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import Scene
 
 # Up to this many (segment, sphere) pairs are evaluated all at once, as they always were.
@@ -62,7 +63,8 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
     boxes does not exceed the smaller of the segment's end-point distances. The trees
     (and, in a scene with many, the spheres) are taken from the scene's spatial grid
     near each chunk of segments, so the cost grows with the path's length, not with the
-    forest; the selection and every exact value are those of the all-tree loop.
+    forest; the selection and every exact value are those of the all-tree loop. The
+    terrain, when the scene has one, counts as a static obstacle.
 
     Args:
         scene: The scene.
@@ -124,6 +126,10 @@ def path_static_clearances(scene: Scene, waypoints: np.ndarray) -> np.ndarray:
             part = np.full(len(sa), math.inf)
             np.minimum.at(part, seg_idx, exact)
             best[start : start + chunk] = np.minimum(best[start : start + chunk], part)
+    index = terrain_index(scene)
+    if index is not None:  # the terrain: exact per segment (apfsa_mj.geometry.terrain)
+        ground = np.array([index.segment_distance(a[k], b[k]) for k in range(n_seg)])
+        best = np.minimum(best, ground)
     return best - scene.uav_radius
 
 

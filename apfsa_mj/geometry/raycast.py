@@ -9,6 +9,7 @@ import numpy as np
 
 from apfsa_mj.geometry.compiled import kernels
 from apfsa_mj.geometry.spatial import FootprintGrid, sphere_grid, tree_grid
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import Scene
 
 __all__ = ["free_distance"]
@@ -22,8 +23,10 @@ def free_distance(
     Trouble is the UAV's bounding sphere touching a static obstacle or its centre
     leaving ``bounds``. Trees are taken as cylinders of radius ``r + R`` and height
     ``h + R`` (``R = uav_radius``), a superset of the exactly inflated tree, so the
-    distance errs short; spheres are inflated exactly. An obstacle the origin is already
-    inside only counts when the ray heads further in.
+    distance errs short; spheres are inflated exactly; the terrain's surface is traced on
+    its exact distance (:meth:`~apfsa_mj.geometry.terrain.TerrainIndex.free_distance`,
+    short by at most 1 mm). An obstacle the origin is already inside only counts when
+    the ray heads further in.
 
     With a finite ``max_distance`` only the obstacles near the ray's first
     ``max_distance`` metres are tested (:mod:`apfsa_mj.geometry.spatial`); the others
@@ -70,6 +73,9 @@ def free_distance(
         deeper = inside & (b < 0.0)  # heading towards the centre
         cand = np.where(entering, s_in, np.where(deeper, 0.0, math.inf))
         best = min(best, float(cand.min()))
+    terrain = terrain_index(scene)
+    if terrain is not None and best > 0.0:  # sphere tracing on the exact distance
+        best = min(best, terrain.free_distance(o, u, r_uav, best))
     compiled = kernels() if math.isfinite(max_distance) else None
     if compiled is not None and scene.cylinders:  # the same trees and arithmetic, compiled
         g = tree_grid(scene)

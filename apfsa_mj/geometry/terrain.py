@@ -43,32 +43,28 @@ __all__ = ["TerrainIndex", "index_of", "segment_triangle_distance", "terrain_ind
 def _segments_distance(
     p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray
 ) -> np.ndarray:
-    """Distance between segments ``p1 q1`` and ``p2[k] q2[k]`` [m] (Ericson 5.1.9), (K,)."""
-    d1 = q1 - p1
+    """Distance between segments ``p1[k] q1[k]`` and ``p2[k] q2[k]`` [m] (Ericson 5.1.9), (K,).
+
+    ``p1``, ``q1`` may also be one segment, shape (3,).
+    """
+    d1 = np.broadcast_to(q1 - p1, p2.shape)
     d2 = q2 - p2
-    r = p1 - p2
-    a = float(d1 @ d1)
+    r = np.broadcast_to(p1, p2.shape) - p2
+    a = np.einsum("ij,ij->i", d1, d1)
     e = np.einsum("ij,ij->i", d2, d2)
     f = np.einsum("ij,ij->i", d2, r)
-    c = r @ d1
-    b = d2 @ d1
-    k = len(p2)
-    if a <= 1e-24:  # the first segment is a point
-        s = np.zeros(k)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(e > 1e-24, np.clip(f / e, 0.0, 1.0), 0.0)
-    else:
+    c = np.einsum("ij,ij->i", d1, r)
+    b = np.einsum("ij,ij->i", d1, d2)
+    tiny = 1e-24
+    with np.errstate(divide="ignore", invalid="ignore"):
         denom = a * e - b * b
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(denom > 1e-24 * a * np.maximum(e, 1e-300),
-                         np.clip((b * f - c * e) / denom, 0.0, 1.0), 0.0)
-            t = np.where(e > 1e-24, (b * s + f) / e, 0.0)
-            low = t < 0.0
-            high = t > 1.0
-            s = np.where(low, np.clip(-c / a, 0.0, 1.0), s)
-            s = np.where(high, np.clip((b - c) / a, 0.0, 1.0), s)
-            t = np.clip(t, 0.0, 1.0)
-    c1 = p1 + s[:, None] * d1
+        s = np.where(denom > tiny * np.maximum(a * e, 1e-300),
+                     np.clip((b * f - c * e) / denom, 0.0, 1.0), 0.0)
+        t = np.where(e > tiny, (b * s + f) / e, 0.0)
+        s = np.where(t < 0.0, np.where(a > tiny, np.clip(-c / a, 0.0, 1.0), 0.0), s)
+        s = np.where(t > 1.0, np.where(a > tiny, np.clip((b - c) / a, 0.0, 1.0), 0.0), s)
+        t = np.clip(t, 0.0, 1.0)
+    c1 = np.broadcast_to(p1, p2.shape) + s[:, None] * d1
     c2 = p2 + t[:, None] * d2
     out: np.ndarray = np.sqrt(((c1 - c2) ** 2).sum(axis=1))
     return out
@@ -79,15 +75,64 @@ def segment_triangle_distance(
 ) -> np.ndarray:
     """Distance [m] of segment ``p q`` to each triangle ``(a[k], b[k], c[k])`` it does not cross.
 
-    The smallest of its end points' distances to the triangle and its distances to the
-    triangle's three edges (for a segment that crosses a triangle the true distance is
-    0; callers know it does not). Shape (K,).
+    ``p`` and ``q`` are one segment (3,) or one per triangle (K, 3). The smallest of its
+    end points' distances to the triangle and its distances to the triangle's three
+    edges (for a segment that crosses a triangle the true distance is 0; callers know
+    it does not). Shape (K,).
     """
     best = np.sqrt(((closest_on_triangles(p, a, b, c) - p) ** 2).sum(axis=1))
     best = np.minimum(best, np.sqrt(((closest_on_triangles(q, a, b, c) - q) ** 2).sum(axis=1)))
     for u, v in ((a, b), (b, c), (c, a)):
         best = np.minimum(best, _segments_distance(p, q, u, v))
     return best
+
+
+def _pyramid(base: np.ndarray) -> list[np.ndarray]:
+    """Level ``k`` holds the maximum of ``base`` over each ``2^k x 2^k`` block."""
+    levels = [base]
+    while levels[-1].shape[0] > 1 or levels[-1].shape[1] > 1:
+        top = levels[-1]
+        ny, nx = top.shape
+        padded = np.full((ny + ny % 2, nx + nx % 2), -np.inf)
+        padded[:ny, :nx] = top
+        levels.append(
+            padded.reshape(padded.shape[0] // 2, 2, padded.shape[1] // 2, 2).max(axis=(1, 3))
+        )
+    return levels
+
+
+def _block_max(
+    levels: list[np.ndarray], lists: list[list[list[float]]], cells: tuple[int, int, int, int]
+) -> float:
+    """An upper bound of a pyramid's base over cells ``i0..i1 x j0..j1`` (<= 3 x 3 blocks)."""
+    i0, i1, j0, j1 = cells
+    span = max(i1 - i0, j1 - j0) + 1
+    k = min(max(0, (span - 1).bit_length() - 1), len(levels) - 1)
+    i0, i1, j0, j1 = i0 >> k, i1 >> k, j0 >> k, j1 >> k
+    if k < len(lists):
+        rows = lists[k]
+        return max(max(rows[i][j0 : j1 + 1]) for i in range(i0, i1 + 1))
+    return float(levels[k][i0 : i1 + 1, j0 : j1 + 1].max())
+
+
+def _sliding_max(a: np.ndarray, width: int, axis: int) -> np.ndarray:
+    """``out[k] = max(a[k : k + width])`` along ``axis`` (``-inf`` padding past the end)."""
+    m = np.moveaxis(a, axis, 0).copy()
+    n = m.shape[0]
+
+    def shifted(x: np.ndarray, by: int) -> np.ndarray:
+        out = np.full_like(x, -np.inf)
+        if by < n:
+            out[: n - by] = x[by:]
+        return out
+
+    span = 1
+    while span * 2 <= width:
+        m = np.maximum(m, shifted(m, span))
+        span *= 2
+    if span < width:
+        m = np.maximum(m, shifted(m, width - span))
+    return np.moveaxis(m, 0, axis)
 
 
 class TerrainIndex:
@@ -107,17 +152,16 @@ class TerrainIndex:
         corners = np.stack([h[:-1, :-1], h[:-1, 1:], h[1:, :-1], h[1:, 1:]])
         self.cell_max = corners.max(axis=0)  # (ny, nx)
         self.cell_min = corners.min(axis=0)
-        # Max-pyramid: level k holds the highest sample of each 2^k x 2^k block of cells.
-        levels = [self.cell_max]
-        while levels[-1].shape[0] > 1 or levels[-1].shape[1] > 1:
-            top = levels[-1]
-            ny, nx = top.shape
-            padded = np.full((ny + ny % 2, nx + nx % 2), -np.inf)
-            padded[:ny, :nx] = top
-            levels.append(padded.reshape(padded.shape[0] // 2, 2, padded.shape[1] // 2, 2)
-                          .max(axis=(1, 3)))
-        self._levels = levels
-        self._level_lists = [lv.tolist() for lv in levels[: min(len(levels), 12)]]
+        c = self._c
+        h00, h01, h10, h11 = h[:-1, :-1], h[:-1, 1:], h[1:, :-1], h[1:, 1:]
+        # The steepest slope |grad h| of each cell's two triangles (dimensionless).
+        self.cell_slope = np.maximum(
+            np.hypot(h01 - h00, h11 - h01), np.hypot(h11 - h10, h10 - h00)
+        ) / c
+        self._levels = _pyramid(self.cell_max)
+        self._level_lists = [lv.tolist() for lv in self._levels[:12]]
+        self._slopes = _pyramid(self.cell_slope)
+        self._slope_lists = [lv.tolist() for lv in self._slopes[:12]]
 
     # --- bounds from the pyramid ---------------------------------------------------------
 
@@ -142,15 +186,38 @@ class TerrainIndex:
         cells = self._cell_range(x_lo, y_lo, x_hi, y_hi)
         if cells is None:
             return -math.inf
-        i0, i1, j0, j1 = cells
-        span = max(i1 - i0, j1 - j0) + 1
-        k = max(0, (span - 1).bit_length() - 1)  # blocks of 2^k cells: at most 3 per axis
-        k = min(k, len(self._levels) - 1)
-        i0, i1, j0, j1 = i0 >> k, i1 >> k, j0 >> k, j1 >> k
-        if k < len(self._level_lists):
-            rows = self._level_lists[k]
-            return max(max(rows[i][j0 : j1 + 1]) for i in range(i0, i1 + 1))
-        return float(self._levels[k][i0 : i1 + 1, j0 : j1 + 1].max())
+        return _block_max(self._levels, self._level_lists, cells)
+
+    def max_slope(self, x_lo: float, y_lo: float, x_hi: float, y_hi: float) -> float:
+        """An upper bound of the ground's slope ``|grad h|`` over the rectangle (0 off it)."""
+        cells = self._cell_range(x_lo, y_lo, x_hi, y_hi)
+        if cells is None:
+            return 0.0
+        return _block_max(self._slopes, self._slope_lists, cells)
+
+    def max_height_columns(self, xs: np.ndarray, ys: np.ndarray, reach: float) -> np.ndarray:
+        """Upper bounds [m] of the ground within ``reach`` of each column ``(xs[i], ys[j])``.
+
+        The highest sample of the cells meeting the square of half-side ``reach`` around
+        each column (a sliding maximum over the cells, vectorised); ``-inf`` for a
+        column whose square misses the grid. Shape ``(len(xs), len(ys))``.
+        """
+        c = self._c
+        width = math.ceil(2.0 * reach / c) + 2
+        by_y = _sliding_max(self.cell_max, width, axis=0)
+        both = _sliding_max(by_y, width, axis=1)  # both[i, j]: cells i.., j.. (ny, nx)
+        j0 = np.floor((np.asarray(xs, dtype=float) - reach - self._x0) / c).astype(np.int64)
+        i0 = np.floor((np.asarray(ys, dtype=float) - reach - self._y0) / c).astype(np.int64)
+        # A square that starts before the grid starts at cell 0 (the window still covers).
+        j_hi = j0 + width - 1
+        i_hi = i0 + width - 1
+        jx = np.clip(j0, 0, self._nx - 1)
+        iy = np.clip(i0, 0, self._ny - 1)
+        out = both[iy[None, :], jx[:, None]]  # (len(xs), len(ys))
+        miss_x = (j_hi < 0) | (j0 > self._nx - 1)
+        miss_y = (i_hi < 0) | (i0 > self._ny - 1)
+        result: np.ndarray = np.where(miss_x[:, None] | miss_y[None, :], -np.inf, out)
+        return result
 
     # --- points -----------------------------------------------------------------------------
 
@@ -232,35 +299,22 @@ class TerrainIndex:
 
     # --- segments ---------------------------------------------------------------------------
 
-    def _breakpoints(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Parameters in [0, 1] where ``a -> b`` crosses grid lines or diagonals, with 0, 1."""
+    def _breakpoints(self, a: np.ndarray, b: np.ndarray, n_pieces: int) -> np.ndarray:
+        """Parameters in [0, 1] where ``a -> b`` crosses grid lines or diagonals.
+
+        With the ends of the ``n_pieces`` equal pieces of the segment.
+        """
         c = self._c
         ua, va = (a[0] - self._x0) / c, (a[1] - self._y0) / c
         ub, vb = (b[0] - self._x0) / c, (b[1] - self._y0) / c
-        ts = [np.array([0.0, 1.0])]
+        ts = [np.linspace(0.0, 1.0, n_pieces + 1)]
         for s0, s1 in ((ua, ub), (va, vb), (ua - va, ub - vb)):
             if s1 != s0:
                 lo, hi = math.ceil(min(s0, s1)), math.floor(max(s0, s1))
                 if hi >= lo:
                     ts.append((np.arange(lo, hi + 1, dtype=float) - s0) / (s1 - s0))
-        t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
+        t: np.ndarray = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
         return t
-
-    def _lowest_gap(self, a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray]:
-        """The smallest vertical gap ``z - h`` [m] along ``a -> b`` on the grid, and where."""
-        t = self._breakpoints(a, b)
-        pts = a + t[:, None] * (b - a)
-        tr = self.terrain
-        on = (
-            (pts[:, 0] >= tr.origin[0]) & (pts[:, 0] <= tr.x_max)
-            & (pts[:, 1] >= tr.origin[1]) & (pts[:, 1] <= tr.y_max)
-        )
-        if not on.any():
-            return math.inf, pts[0]
-        pts = pts[on]
-        gap = pts[:, 2] - tr.height(pts[:, 0], pts[:, 1])
-        k = int(np.argmin(gap))
-        return float(gap[k]), pts[k]
 
     def segment_distance(
         self, a: np.ndarray, b: np.ndarray, horizon: float = math.inf
@@ -268,6 +322,13 @@ class TerrainIndex:
         """Smallest signed distance [m] along segment ``a -> b`` (see the module docstring).
 
         With a finite ``horizon``: ``min(distance, horizon)``, exact when below it.
+
+        The segment is cut into pieces of at most two cells horizontally. The vertical
+        gap is linear between its crossings of the grid lines and diagonals, so its
+        minimum over each piece is taken at those; a piece whose gap ``g`` and the
+        steepest slope ``L`` near it give ``g / sqrt(1 + L^2) >= reach`` cannot come
+        closer than ``reach`` (the surface rises at most ``L r`` within ``r``), the
+        others are evaluated on the triangles of their cells within ``reach``.
         """
         a = np.asarray(a, dtype=float).reshape(3)
         b = np.asarray(b, dtype=float).reshape(3)
@@ -278,36 +339,48 @@ class TerrainIndex:
                                   hi[0] + horizon, hi[1] + horizon)
             if lo[2] - top >= horizon:
                 return horizon
-        gap, deepest = self._lowest_gap(a, b)
-        if gap < 0.0:
-            return self.point_distance(deepest)
-        ends = min(self._vertical_bound(*a.tolist())[0], self._vertical_bound(*b.tolist())[0])
-        reach = min(gap, ends, horizon)
-        if reach <= 0.0:
-            return 0.0 if gap >= 0.0 else reach
-        best = reach
-        pieces = self._pieces(a, b)
-        d = b - a
-        for s0, s1 in pieces:
-            pa, pb = a + s0 * d, a + s1 * d
-            plo = np.minimum(pa, pb)
-            phi = np.maximum(pa, pb)
-            r = best
-            x_lo, y_lo, x_hi, y_hi = plo[0] - r, plo[1] - r, phi[0] + r, phi[1] + r
-            if plo[2] - self.max_height(x_lo, y_lo, x_hi, y_hi) >= r:
-                continue
-            rows, cols = self._candidates(x_lo, y_lo, x_hi, y_hi, plo[2] - r)
-            if not len(rows):
-                continue
-            ta, tb, tc = cell_triangles(self.terrain, rows, cols)
-            best = min(best, float(segment_triangle_distance(pa, pb, ta, tb, tc).min()))
-        return best
-
-    def _pieces(self, a: np.ndarray, b: np.ndarray) -> list[tuple[float, float]]:
-        """``a -> b`` cut into pieces of at most two cells horizontally (parameters)."""
         length = math.hypot(float(b[0] - a[0]), float(b[1] - a[1]))
-        n = max(1, math.ceil(length / (2.0 * self._c)))
-        return [(k / n, (k + 1) / n) for k in range(n)]
+        n_pieces = max(1, math.ceil(length / (2.0 * self._c)))
+        t = self._breakpoints(a, b, n_pieces)
+        pts = a + t[:, None] * (b - a)
+        tr = self.terrain
+        gap = pts[:, 2] - tr.height(pts[:, 0], pts[:, 1])
+        on = (
+            (pts[:, 0] >= tr.origin[0]) & (pts[:, 0] <= tr.x_max)
+            & (pts[:, 1] >= tr.origin[1]) & (pts[:, 1] <= tr.y_max)
+        )
+        gap = np.where(on, gap, math.inf)
+        k = int(np.argmin(gap))
+        if gap[k] < 0.0:
+            return self.point_distance(pts[k])  # below the surface: its deepest point
+        ends = min(self._vertical_bound(*a.tolist())[0], self._vertical_bound(*b.tolist())[0])
+        best = min(float(gap[k]), ends, horizon)
+        if best <= 0.0:
+            return best
+        # Per piece: the lowest gap (at the breakpoints within it).
+        # A breakpoint bounds the piece it lies in, and both pieces at a piece's end.
+        tn = t * n_pieces
+        first = np.clip(np.floor(tn - 1e-9), 0, n_pieces - 1).astype(np.int64)
+        last = np.clip(np.floor(tn + 1e-9), 0, n_pieces - 1).astype(np.int64)
+        piece_gap = np.full(n_pieces, math.inf)
+        bound = np.where(on, gap, -math.inf)  # off the grid the slope bound says nothing
+        np.minimum.at(piece_gap, first, bound)
+        np.minimum.at(piece_gap, last, bound)
+        d = b - a
+        for j in np.argsort(piece_gap).tolist():
+            r = best
+            pa, pb = a + (j / n_pieces) * d, a + ((j + 1) / n_pieces) * d
+            x_lo, x_hi = min(pa[0], pb[0]) - r, max(pa[0], pb[0]) + r
+            y_lo, y_hi = min(pa[1], pb[1]) - r, max(pa[1], pb[1]) + r
+            slope = self.max_slope(x_lo, y_lo, x_hi, y_hi)
+            if piece_gap[j] >= r * math.sqrt(1.0 + slope * slope):
+                continue
+            z_lo = min(pa[2], pb[2])
+            rows, cols = self._candidates(x_lo, y_lo, x_hi, y_hi, z_lo - r)
+            if len(rows):
+                ta, tb, tc = cell_triangles(self.terrain, rows, cols)
+                best = min(best, float(segment_triangle_distance(pa, pb, ta, tb, tc).min()))
+        return best
 
     def segment_is_free(self, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
         """Whether every point of ``a -> b`` is at least ``clearance`` [m] from the surface."""

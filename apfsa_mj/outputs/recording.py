@@ -2,7 +2,8 @@
 
 Entities (all under the ``sim_time`` time line, scene entities static):
 
-* ``world/trees`` (``Cylinders3D``), ``world/no_fly`` (translucent ``Ellipsoids3D``),
+* ``world/terrain`` (``Mesh3D``, coloured by height; at most 256 x 256 samples, strided),
+  ``world/trees`` (``Cylinders3D``), ``world/no_fly`` (translucent ``Ellipsoids3D``),
   ``world/bounds`` (``Boxes3D``), ``world/start_goal`` (``Points3D``);
 * ``world/movers/<i>``: ``Transform3D`` per control step, child ``sphere`` (``Ellipsoids3D``);
 * ``world/uav``: ``Transform3D`` per control step, child ``body`` (a ``Boxes3D`` marker);
@@ -26,6 +27,8 @@ import rerun.blueprint as rrb
 
 from apfsa_mj.flight.log import FlightLog
 from apfsa_mj.scene import Scene
+from apfsa_mj.scene.terrain import Terrain
+from apfsa_mj.sim.world import terrain_texture
 
 TIMELINE = "sim_time"
 APPLICATION_ID = "apfsa-mj"
@@ -49,7 +52,41 @@ def _quat_xyzw(wxyz: np.ndarray) -> np.ndarray:
     return np.asarray(wxyz, dtype=float)[:, [1, 2, 3, 0]]
 
 
+def terrain_mesh(
+    terrain: Terrain, max_samples: int = 256
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(vertices (V, 3), triangles (T, 3), colours (V, 3) uint8)`` of ``terrain``.
+
+    The samples strided to at most ``max_samples`` a side, triangulated along MuJoCo's
+    diagonal, coloured as the video's texture (:func:`apfsa_mj.sim.world.terrain_texture`).
+    """
+    step = max(1, -(-max(terrain.rows, terrain.cols) // max_samples))
+    h = terrain.heights[::step, ::step]
+    rows, cols = h.shape
+    ys = terrain.origin[1] + terrain.cell * step * np.arange(rows)
+    xs = terrain.origin[0] + terrain.cell * step * np.arange(cols)
+    gx, gy = np.meshgrid(xs, ys)
+    vertices = np.column_stack([gx.ravel(), gy.ravel(), h.ravel()])
+    i, j = np.meshgrid(np.arange(rows - 1), np.arange(cols - 1), indexing="ij")
+    v00 = (i * cols + j).ravel()
+    v01, v10, v11 = v00 + 1, v00 + cols, v00 + cols + 1
+    triangles = np.concatenate(
+        [np.column_stack([v00, v01, v11]), np.column_stack([v00, v11, v10])]
+    )
+    colours = terrain_texture(terrain, max_size=max_samples).reshape(-1, 3)
+    return vertices, triangles, colours
+
+
 def _log_scene(rec: rr.RecordingStream, scene: Scene) -> None:
+    if scene.terrain is not None:
+        vertices, triangles, colours = terrain_mesh(scene.terrain)
+        rec.log(
+            "world/terrain",
+            rr.Mesh3D(
+                vertex_positions=vertices, triangle_indices=triangles, vertex_colors=colours
+            ),
+            static=True,
+        )
     if scene.cylinders:
         h = scene.cylinder_heights
         centers = np.column_stack([scene.cylinder_centers, 0.5 * h])

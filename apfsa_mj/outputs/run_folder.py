@@ -86,6 +86,8 @@ def time_series(scene: Scene, result: FlightResult) -> dict[str, tuple[np.ndarra
         "motors": (log.t, log.motor),
         "energy_paper_j": (log.t, flown * scene.energy.w_per_m),
     }
+    if log.agl is not None:
+        series["height_above_ground"] = (log.t, log.agl)
     for name, values in clear.items():
         if np.isfinite(values).any():
             series[f"clearance_{name}"] = (log.t, values)

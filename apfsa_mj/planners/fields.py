@@ -54,6 +54,7 @@ from apfsa_mj.geometry import (
     sphere_distance_scalar,
 )
 from apfsa_mj.geometry.spatial import sphere_grid, tree_grid
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import MotionLaw, Scene, Vec3
 
 # ----------------------------------------------------------------------------------------
@@ -264,7 +265,9 @@ def obstacle_clearances(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Clearance ``rho_i`` of ``position`` to every obstacle and its gradient.
 
-    Trees first, then static spheres, then moving spheres at time ``t``.
+    Trees first, then static spheres, then moving spheres at time ``t``, then the
+    terrain (one obstacle: ``rho`` is the clearance to its surface, the gradient points
+    away from the closest surface point).
 
     Args:
         scene: The scene.
@@ -293,6 +296,11 @@ def obstacle_clearances(
         d, g = sphere_distance_gradient(p, scene.mover_centers(t), scene.mover_radii)
         rhos.append(d[0])
         grads.append(g[0])
+    terrain = terrain_index(scene)
+    if terrain is not None:
+        d_t, g_t = terrain.point_distance_gradient(p[0])
+        rhos.append(np.array([d_t]))
+        grads.append(g_t[None, :])
     if not rhos:
         return np.zeros(0), np.zeros((0, 3))
     return np.concatenate(rhos) - scene.uav_radius, np.concatenate(grads)
@@ -432,7 +440,7 @@ class Evaluation(NamedTuple):
         f_rep1: ``F_rep1`` (away from obstacles) [pu/m].
         f_rep2: ``F_rep2`` (towards the goal) [pu/m].
         rho_g: Distance to the goal [m].
-        static_clearance: ``min(clearance to trees and no-fly spheres, exact_below)`` [m]
+        static_clearance: ``min(clearance to trees, no-fly spheres and terrain, exact_below)`` [m]
             with the evaluator's ``exact_below``: exact when smaller, and never above the
             true clearance.
         mover_clearance: Same for the moving spheres at the query time.
@@ -461,6 +469,8 @@ class FieldEvaluator:
     segment of length ``<= reach`` from the query point comes closer than ``rho0`` to
     them, and the reported clearance ``min(clearance, exact_below)`` is exact.
     Moving spheres are culled by their swept ball (rest centre, radius + amplitude).
+    A scene's terrain is one more static obstacle, asked of its own index
+    (:mod:`apfsa_mj.geometry.terrain`) within ``exact_below`` at every evaluation.
 
     Args:
         scene: The scene.
@@ -503,6 +513,7 @@ class FieldEvaluator:
             for m in scene.moving_spheres
         ]
         self.mover_speeds = [m.motion.max_speed for m in scene.moving_spheres]
+        self._terrain = terrain_index(scene)
         self._center: Vec3 | None = None
         # Neighbours: (x, y, radius, half height) per tree, (x, y, z, radius) per sphere.
         self.cylinders: list[tuple[float, float, float, float]] = []
@@ -599,6 +610,20 @@ class FieldEvaluator:
                 sgx += du * gx
                 sgy += du * gy
                 sgz += du * gz
+        terrain = self._terrain
+        if terrain is not None:  # one more static obstacle: the terrain's surface
+            d, (gx, gy, gz) = terrain.point_distance_gradient(
+                np.array([x, y, z]), self.exact_below + r_uav
+            )
+            rho = d - r_uav
+            if rho < static_min:
+                static_min = rho
+            if rho < rho0:
+                u, du = classic_repulsion_kernel(rho if rho > floor else floor, beta, rho0)
+                s_u += u
+                sgx += du * float(gx)
+                sgy += du * float(gy)
+                sgz += du * float(gz)
         mover_min = self.exact_below
         for i in self.mover_ids:
             cx, cy, cz = self.mover_center(i, t)
