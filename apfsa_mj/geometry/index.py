@@ -82,7 +82,7 @@ class ClearanceIndex:
         self._terrain = terrain_index(scene)
         # (cx, cy, r, h/2) per tree and (cx, cy, cz, r) per sphere, as Python floats.
         self._trees: list[tuple[float, float, float, float]] = [
-            (float(c.center[0]), float(c.center[1]), float(c.radius), 0.5 * float(c.height))
+            (float(c.center[0]), float(c.center[1]), float(c.radius), 0.5 * float(c.top))
             for c in scene.cylinders
         ]
         self._spheres: list[tuple[float, float, float, float]] = [

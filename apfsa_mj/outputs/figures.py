@@ -195,7 +195,7 @@ def path_map_figure(
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     trunks = [
-        [(c.center[0], c.center[1], 0.0), (c.center[0], c.center[1], c.height)]
+        [(c.center[0], c.center[1], c.base), (c.center[0], c.center[1], c.top)]
         for c in scene.cylinders
     ]
     if trunks:

@@ -1,7 +1,9 @@
 """Registry of built-in scenes: fixed scenarios and seeded families (``forest:SEED``).
 
-The large families ``area:SEED`` (2 km x 2 km, 10,000 trees) and ``region:SEED``
-(4 km x 4 km, 40,000 trees) are rescue areas; the simulation holds only the trees near
+``mountain:SEED`` and ``paper-mountain`` have heightfield terrain
+(:mod:`apfsa_mj.scenarios.mountain`). The large families ``area:SEED`` (2 km x 2 km,
+10,000 trees) and ``region:SEED`` (4 km x 4 km, 40,000 trees) are rescue areas; the
+simulation holds only the trees near
 the UAV (:mod:`apfsa_mj.sim.pool`), so they fly as fast as the small forests.
 
 ``resolve_scene(text)`` turns what a user typed into a :class:`~apfsa_mj.scene.Scene`:
@@ -101,6 +103,12 @@ SCENARIOS: dict[str, Scenario] = {
             "apfsa_mj.scenarios.paper",
             "complex_scene",
         ),
+        Scenario(
+            "paper-mountain",
+            "paper-complex on a slope rising 16 m along the route (heightfield terrain)",
+            "apfsa_mj.scenarios.mountain",
+            "paper_mountain_scene",
+        ),
     )
 }
 
@@ -124,6 +132,13 @@ FAMILIES: dict[str, Family] = {
             "seeded 4 x 4 km rescue region: 40,000 trees, 400 no-fly zones, 5.6 km route",
             "apfsa_mj.scenarios.forest",
             "region_forest",
+        ),
+        Family(
+            "mountain",
+            "seeded 2 x 1 km range: a ridge with a saddle between two valleys, 2,000 trees "
+            "on the slopes, 10 no-fly zones",
+            "apfsa_mj.scenarios.mountain",
+            "mountain_scene",
         ),
         Family(
             "wall",
