@@ -319,6 +319,8 @@ def _load_png(file: Path, path: str) -> np.ndarray:
                     path, f"{name}: is a {image.mode} image, not a 16-bit greyscale PNG"
                 )
             grid = np.asarray(image, dtype=float)
+    except SceneError:
+        raise
     except (OSError, UnidentifiedImageError, ValueError) as err:
         raise SceneError(path, f"{name}: cannot read ({err.__class__.__name__})") from None
     return grid.reshape(height, width)
