@@ -257,7 +257,8 @@ class TerrainIndex:
         """Signed distance [m] of ``point`` to the surface (negative below it).
 
         With a finite ``horizon`` the result is ``min(distance, horizon)`` (exact when
-        below it), from the cells within ``horizon`` only.
+        below it), from the cells within ``horizon`` only (a point below the surface
+        gets its exact negative distance).
         """
         return self.point_distance_gradient(point, horizon)[0]
 
@@ -271,7 +272,7 @@ class TerrainIndex:
         """
         x, y, z = (float(v) for v in np.asarray(point, dtype=float).reshape(3))
         bound, below = self._vertical_bound(x, y, z)
-        reach = min(bound, horizon)
+        reach = bound if below else min(bound, horizon)  # below: the exact depth
         up = np.array([0.0, 0.0, 1.0])
         if not below and z - self.max_height(x - reach, y - reach, x + reach, y + reach) >= reach:
             return reach, up
