@@ -25,7 +25,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from apfsa_mj.exceptions import OutputError
 from apfsa_mj.flight.log import FlightLog
+from apfsa_mj.io import atomic_write_bytes, replace_refusal
 from apfsa_mj.scene import Scene
 from apfsa_mj.scene.terrain import Terrain
 from apfsa_mj.sim.world import terrain_texture
@@ -134,7 +136,10 @@ def write_recording(
 ) -> Path:
     """Write ``log`` (and the scene) to an ``.rrd`` file.
 
-    The file is written to a temporary name and renamed, so it is complete or absent.
+    The recording is encoded in memory and written with
+    :func:`apfsa_mj.io.atomic_write_bytes` (a temporary name, then a rename), so the
+    file is complete or absent. Rerun's own file sink is not used: when its disk is
+    full it logs the error and then blocks the process forever in ``flush``.
 
     Args:
         path: Target ``.rrd`` path.
@@ -146,12 +151,19 @@ def write_recording(
 
     Returns:
         The written path.
+
+    Raises:
+        OutputError: When the file cannot be written (a full disk, ...) or ``path`` is
+            not a regular file outputs may replace; nothing is left behind.
     """
     target = Path(path)
-    tmp = target.with_name(f".{target.name}.tmp")
+    refusal = replace_refusal(target)
+    if refusal is not None:
+        raise OutputError(f"{target}: {refusal}")
     series = dict(series or {})
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id or target.parent.name)
-    rec.save(str(tmp), default_blueprint=_blueprint(list(series)))
+    stream = rr.binary_stream(recording=rec)
+    rec.send_blueprint(_blueprint(list(series)), make_active=False, make_default=True)
     try:
         _log_scene(rec, scene)
         time = [rr.TimeColumn(TIMELINE, duration=log.t)]
@@ -202,9 +214,10 @@ def write_recording(
                 columns=rr.Scalars.columns(scalars=v),
             )
         rec.flush()
+        data = stream.read(flush=True) or b""
     finally:
         rec.disconnect()
-    os.replace(tmp, target)
+    atomic_write_bytes(target, data)
     return target
 
 
