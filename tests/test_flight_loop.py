@@ -274,3 +274,26 @@ def test_guidance_and_controller_see_the_noisy_state_and_the_log_the_true_one(
     assert np.array_equal(ticks, seen[::4, 0:3][: len(ticks)])
     reported = result.metrics["disturbances"]["position_error_rms_m"]
     assert reported == pytest.approx(float(np.sqrt((position_error**2).sum(1).mean())), rel=1e-6)
+
+
+def test_flying_straight_into_a_slope_ends_in_a_terrain_collision() -> None:
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    result = flown(scene, "astar", TRACK, straight_plan(scene))
+    m = result.metrics
+    assert m["end_reason"] == outcomes.TERRAIN_COLLISION == "terrain collision"
+    assert m["collided"] is True
+    assert m["contacts"]["terrain"] == 1 and m["contacts"]["ground"] == 0
+    log = result.log
+    assert log.terrain_contact is not None and log.agl is not None
+    assert log.terrain_contact[-1] == 1 and log.terrain_contact[:-1].sum() == 0
+    # The sensor fired when the UAV reached the slope: its centre is within its
+    # bounding radius of the surface at the end, and was clear before.
+    clear = m["min_clearance_m"]["terrain"]
+    assert -0.2 < clear < 0.05
+    terrain = scene.terrain
+    assert terrain is not None
+    p = log.position
+    np.testing.assert_allclose(log.agl, p[:, 2] - terrain.height(p[:, 0], p[:, 1]))
+    assert m["min_height_above_ground_m"] == pytest.approx(log.agl.min())

@@ -46,6 +46,7 @@ def test_builtin_scene_compiles_steps_one_second_cleanly_and_names_everything(na
     assert model.ngeom >= len(scene.cylinders) + len(scene.spheres) + len(scene.moving_spheres)
     assert model.nsensor == (
         3 + len(scene.cylinders) + 1 + len(scene.moving_spheres) + len(scene.spheres)
+        + (scene.terrain is not None)  # the terrain's contact sensor
     )
     sim.set_motors(np.full(4, sim.vehicle.hover_thrust))
     steps = round(1.0 / sim.timestep)
@@ -292,3 +293,29 @@ def test_the_chase_camera_has_a_unit_quaternion_for_any_accepted_offset() -> Non
 def test_timestep_comes_from_the_config() -> None:
     spec = build_spec(open_scene(), WorldConfig(timestep=0.002))
     assert spec.compile().opt.timestep == pytest.approx(0.002)
+
+
+def test_the_hfield_surface_is_the_projects_terrain_to_1e_6_m() -> None:
+    """10,000 rays straight down onto the hfield land where the geometry says the ground is."""
+    from apfsa_mj.sim.world import build_world
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    terrain = scene.terrain
+    assert terrain is not None
+    world = build_world(scene, WorldConfig(obstacle_pool=False))
+    model = world.model
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    hfield = model.geom(constants.TERRAIN_GEOM).id
+    groups = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # group 0: the terrain (no trees here)
+    hit = np.zeros(1, dtype=np.int32)
+    rng = np.random.default_rng(0)
+    x = rng.uniform(terrain.origin[0], terrain.x_max, 10_000)
+    y = rng.uniform(terrain.origin[1], terrain.y_max, 10_000)
+    ours = terrain.height(x, y)
+    down = np.array([0.0, 0.0, -1.0])
+    for xi, yi, zi in zip(x.tolist(), y.tolist(), ours.tolist(), strict=True):
+        dist = mujoco.mj_ray(model, data, np.array([xi, yi, 100.0]), down, groups, 1, -1, hit)
+        assert hit[0] == hfield
+        assert abs((100.0 - dist) - zi) < 1e-6
