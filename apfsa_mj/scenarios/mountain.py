@@ -150,6 +150,9 @@ def make_mountain(seed: int, cfg: MountainConfig | None = None, name: str | None
         cylinders=trees,
         spheres=tuple(spheres),
         terrain=terrain,
+        # The 3D hint grid of APF-SA+ over a 2 km x 1 km x 250 m box at its default 2 m
+        # cell would be refused (6e7 nodes); 5 m cells are 4e6.
+        planner_overrides={"apfsa-plus": {"hint_cell": 5.0, "hint_fine_cell": 2.5}},
     )
 
 

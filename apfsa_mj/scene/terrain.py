@@ -176,9 +176,29 @@ class Terrain:
         )
         return np.where(inside, z, 0.0)
 
+    @cached_property
+    def _rows_list(self) -> list[list[float]]:
+        """:attr:`heights` as nested Python lists (for :meth:`height_at`)."""
+        rows: list[list[float]] = self.heights.tolist()
+        return rows
+
     def height_at(self, x: float, y: float) -> float:
-        """:meth:`height` of one point, as a float."""
-        return float(self.height(x, y))
+        """:meth:`height` of one point, in plain floats (the same operations)."""
+        u = (x - self.origin[0]) / self.cell
+        v = (y - self.origin[1]) / self.cell
+        eps = 1e-9 * max(1.0, self.cell)
+        if not (-eps <= u <= self.cols - 1 + eps and -eps <= v <= self.rows - 1 + eps):
+            return 0.0
+        j = min(max(math.floor(u), 0), self.cols - 2)
+        i = min(max(math.floor(v), 0), self.rows - 2)
+        fu = u - j
+        fv = v - i
+        h = self._rows_list
+        h00, h01 = h[i][j], h[i][j + 1]
+        h10, h11 = h[i + 1][j], h[i + 1][j + 1]
+        if fu >= fv:
+            return h00 + fu * (h01 - h00) + fv * (h11 - h01)
+        return h00 + fu * (h11 - h10) + fv * (h10 - h00)
 
     def lowest_under_disc(self, x: float, y: float, radius: float) -> float:
         """A lower bound [m] of the ground under the disc: the lowest sample of its cells.
