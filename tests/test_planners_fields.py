@@ -16,10 +16,12 @@ from apfsa_mj.planners.fields import (
     FieldEvaluator,
     ModifiedField,
     classic_attraction,
+    classic_repulsion_kernel,
     classic_repulsion,
     modified_attraction,
     modified_repulsion,
     obstacle_clearances,
+    repulsion,
     total_potential,
 )
 from apfsa_mj.scenarios import get_scene
@@ -255,7 +257,7 @@ def test_goal_is_the_minimum_of_the_modified_potential_only() -> None:
 # ----------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["paper-complex", "forest:4"])
+@pytest.mark.parametrize("name", ["paper-complex", "forest:4", "paper-mountain"])
 def test_field_evaluator_matches_vectorised_fields(name: str) -> None:
     scene = get_scene(name)
     fields = [ModifiedField(1.0, 1.0, RHO0, 1.0, 1.0, 0.25), ClassicField(1.0, 125.0, RHO0)]
@@ -285,7 +287,27 @@ def test_field_evaluator_matches_vectorised_fields(name: str) -> None:
             c = point_clearances(scene, x, t)
             cutoff = evaluator.exact_below
             assert ev.static_clearance == pytest.approx(
-                min(c.trees, c.no_fly, cutoff), abs=1e-9
+                min(c.trees, c.no_fly, c.terrain, cutoff), abs=1e-9
             )
             assert ev.mover_clearance == pytest.approx(min(c.movers, cutoff), abs=1e-9)
         assert evaluator.rebuilds > 1
+
+
+def test_the_terrain_repels_like_an_obstacle_with_rho_its_clearance() -> None:
+    from apfsa_mj.geometry.terrain import terrain_index
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    ridge = terrain_index(scene)
+    assert ridge is not None
+    p = np.array([24.0, 20.0, 9.0])  # on the ridge's west slope, within rho0 of it
+    rho, grad = obstacle_clearances(scene, p)
+    d, g = ridge.point_distance_gradient(p)
+    assert rho[-1] == pytest.approx(d - scene.uav_radius) and rho[-1] < RHO0
+    np.testing.assert_allclose(grad[-1], g)
+    field = ClassicField(1.0, 125.0, RHO0)
+    rep = repulsion(field, scene, p)
+    # One obstacle: eq. (11)'s force is -dU/drho grad(rho), away from the slope.
+    _, du = classic_repulsion_kernel(rho[-1], field.beta, RHO0)
+    np.testing.assert_allclose(rep.force, -du * g)
+    assert rep.force[0] < 0.0 and rep.force[2] > 0.0  # back and up, off the west slope

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from apfsa_mj.exceptions import ConfigError, UnknownNameError
+from apfsa_mj.geometry import check_path
 from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import (
     PLANNERS,
@@ -280,3 +281,28 @@ def test_an_unknown_parameter_is_named(name: str) -> None:
     message = re.escape(f"planner.{name}.no_such_parameter: unknown parameter")
     with pytest.raises(ConfigError, match=message):
         make_planner(name, small_scene(), {"no_such_parameter": 1.0})
+
+
+@pytest.mark.parametrize("name", list(PLANNERS))
+def test_every_planner_keeps_off_the_terrain(name: str) -> None:
+    """Over a ridge across the whole box: every path passes the one exact check.
+
+    A* runs without its shortcut pass here (sliding a path along a slope is thousands of
+    exact terrain tests, seconds; it is the same checker either way).
+    """
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    overrides = budget_overrides(name)
+    if name == "astar":
+        overrides = {**overrides, "shortcut": False}
+    result = make_planner(name, scene, overrides).plan(seed=0)
+    if name == "apf":  # the classic field may stop in front of the ridge (its local minimum)
+        assert result.success or result.reason.startswith("stuck")
+    else:
+        assert result.success, result.reason
+    if result.success:
+        assert_valid_result(result, scene, name)
+        check = check_path(scene, result.waypoints)
+        assert check.ok and check.min_clearance >= 0.0
+        assert result.waypoints[:, 2].max() > 12.0  # over the ridge (it spans the box)
