@@ -64,3 +64,37 @@ def test_a_larger_safety_margin_gives_a_larger_flown_clearance() -> None:
     assert flown[0.0] < flown[1.0] < flown[2.0], flown
     assert flown[1.0] > 0.9 * 1.0 and flown[2.0] > 0.9 * 2.0, flown
     assert all(math.isfinite(v) for v in flown.values())
+
+
+def test_min_agl_raises_the_terrain_planning_sees_and_the_plans_keep_above_it() -> None:
+    from apfsa_mj.geometry import check_path
+    from apfsa_mj.geometry.terrain import terrain_index
+    from apfsa_mj.planners import make_planner
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    assert planning_view(scene, FlightConfig(min_agl_m=0.0)).terrain is scene.terrain
+    view = planning_view(scene, FlightConfig(min_agl_m=2.0))
+    assert view.terrain is not None and scene.terrain is not None
+    np.testing.assert_allclose(view.terrain.elevation, scene.terrain.elevation + 2.0)
+    plan = make_planner("apfsa", view).plan(0)
+    assert plan.success
+    assert check_path(view, plan.waypoints).ok
+    # Every point of the path is at least min_agl_m + the inflated radius above the
+    # ground beneath it (the raised surface is a vertical shift).
+    w = plan.waypoints
+    dense = np.concatenate([w[i] + np.linspace(0, 1, 20)[:, None] * (w[i + 1] - w[i])
+                            for i in range(len(w) - 1)])
+    agl = dense[:, 2] - scene.terrain.height(dense[:, 0], dense[:, 1])
+    assert agl.min() >= 2.0 + view.uav_radius - 1e-6
+    # A start lower than the floor lowers it to what keeps the start free.
+    low = planning_view(
+        ridge_scene(start=[5.0, 20.0, 1.6]), FlightConfig(min_agl_m=5.0)
+    )
+    index = terrain_index(low)
+    assert index is not None
+    room = index.point_distance(low.start_array) - low.uav_radius
+    assert 1e-3 - 1e-9 <= room < 0.05  # still free, the lift as large as that allows
+    assert low.terrain is not None and scene.terrain is not None
+    lift = float(low.terrain.elevation[0, 0] - scene.terrain.elevation[0, 0])
+    assert 0.5 < lift < 5.0

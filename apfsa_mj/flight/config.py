@@ -6,6 +6,7 @@ section fills it in (:func:`scene_flight_config`), the CLI's flags after that.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -47,6 +48,12 @@ class FlightConfig:
         ignore_movers: Plan and guide as if there were no moving spheres (they still fly
             and collide in the simulation): an ablation that shows what reacting to them
             is worth.
+        min_agl_m: Height above the ground [m] that planning and guidance keep over a
+            scene's terrain: they see the terrain raised by it (lowered to what the
+            start's and the goal's clearances allow), so paths keep off the slopes and
+            field guidance follows the terrain at least this high (plus the inflated
+            bounding radius). 0 (the default) flies against the terrain itself; no
+            effect without terrain.
         air_density: Air density for the power estimate [kg/m^3].
         figure_of_merit: Rotor figure of merit for the power estimate (0, 1].
         guidance: Guidance settings.
@@ -70,6 +77,7 @@ class FlightConfig:
     safety_margin_m: float = 0.3
     mover_horizon_s: float = 1.0
     ignore_movers: bool = False
+    min_agl_m: float = 0.0
     air_density: float = 1.225
     figure_of_merit: float = 0.6
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
@@ -110,6 +118,10 @@ class FlightConfig:
         require(self.rotor_radius_m >= 0, "rotor_radius_m must be >= 0")
         require(self.safety_margin_m >= 0, f"safety_margin_m: {self.safety_margin_m} must be >= 0")
         require(self.mover_horizon_s >= 0, f"mover_horizon_s: {self.mover_horizon_s} must be >= 0")
+        require(
+            math.isfinite(self.min_agl_m) and self.min_agl_m >= 0,
+            f"min_agl_m: {self.min_agl_m} must be >= 0",
+        )
         require(self.air_density > 0, "air_density must be > 0")
         require(0 < self.figure_of_merit <= 1, "figure_of_merit must be in (0, 1]")
 

@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 
 from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import Scene, with_margin
 
 
@@ -17,6 +18,7 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
     ``config.safety_margin_m`` [m] (never so far that the start or the goal is cut off);
     moving spheres are inflated by their reach ``A |w| tau`` over
     ``tau = config.mover_horizon_s`` [s] (or dropped when ``config.ignore_movers``).
+    A terrain is raised by ``config.min_agl_m`` [m] (:func:`terrain_lift`).
     """
     view = with_margin(scene, config.safety_margin_m)
     if config.safety_margin_m > 0:
@@ -27,6 +29,9 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
         lo = np.minimum(scene.lower + m, ends.min(axis=0))
         hi = np.maximum(scene.upper - m, ends.max(axis=0))
         view = dataclasses.replace(view, bounds=(tuple(lo.tolist()), tuple(hi.tolist())))
+    lift = terrain_lift(view, config.min_agl_m)
+    if lift > 0.0 and view.terrain is not None:
+        view = dataclasses.replace(view, terrain=view.terrain.raised(lift))
     if config.ignore_movers:
         return dataclasses.replace(view, moving_spheres=())
     if config.mover_horizon_s > 0 and view.moving_spheres:
@@ -37,3 +42,18 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
         )
         view = dataclasses.replace(view, moving_spheres=movers)
     return view
+
+
+def terrain_lift(view: Scene, min_agl_m: float) -> float:
+    """How far [m] planning raises the terrain of ``view``: ``min_agl_m``, or less.
+
+    Raising the surface by ``d`` brings it at most ``d`` closer to any point, so a lift
+    below the start's and the goal's clearance to the terrain (in ``view``, 1 mm kept)
+    leaves both free; 0 without terrain.
+    """
+    index = terrain_index(view)
+    if index is None or min_agl_m <= 0.0:
+        return 0.0
+    r = view.uav_radius
+    room = min(index.point_distance(view.start_array), index.point_distance(view.goal_array)) - r
+    return max(0.0, min(min_agl_m, room - 1e-3))

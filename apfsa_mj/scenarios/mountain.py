@@ -48,6 +48,8 @@ class MountainConfig:
         clearing: Radius of the clearing around the start and the goal (no trees).
         headroom: Height of the bounds above the highest ground.
         uav_radius: The UAV's bounding radius.
+        min_agl: The flights' ``min_agl_m`` (the scene's ``"flight"`` section): planning
+            and guidance keep this far above the ground.
     """
 
     size_x: float = 2000.0
@@ -65,6 +67,7 @@ class MountainConfig:
     clearing: float = 40.0
     headroom: float = 80.0
     uav_radius: float = 0.3
+    min_agl: float = 3.0
 
 
 def _elevation(cfg: MountainConfig, rng: np.random.Generator) -> np.ndarray:
@@ -153,6 +156,7 @@ def make_mountain(seed: int, cfg: MountainConfig | None = None, name: str | None
         # The 3D hint grid of APF-SA+ over a 2 km x 1 km x 250 m box at its default 2 m
         # cell would be refused (6e7 nodes); 5 m cells are 4e6.
         planner_overrides={"apfsa-plus": {"hint_cell": 5.0, "hint_fine_cell": 2.5}},
+        flight_overrides={"min_agl_m": cfg.min_agl},
     )
 
 

@@ -217,6 +217,12 @@ class Terrain:
         low = float(block.min()) if block.size else 0.0
         return min(low, 0.0) if outside else low
 
+    def raised(self, by: float) -> Terrain:
+        """This terrain with every sample ``by`` [m] higher (planning's floor above it)."""
+        grid = self.elevation + by
+        grid.flags.writeable = False
+        return Terrain(origin=self.origin, cell=self.cell, elevation=grid)
+
     def to_dict(self) -> dict[str, Any]:
         """The section as a scene file has it (the file's name when it came from one)."""
         out: dict[str, Any] = {"origin": list(self.origin), "cell": self.cell}
