@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 
+from apfsa_mj.geometry.terrain_kernels import terrain_kernels
 from apfsa_mj.scene import Scene
 from apfsa_mj.scene.terrain import Terrain, cell_triangles, closest_on_triangles
 
@@ -160,6 +161,8 @@ class TerrainIndex:
         ) / c
         self._levels = _pyramid(self.cell_max)
         self._level_lists = [lv.tolist() for lv in self._levels[:12]]
+        self._heights = np.ascontiguousarray(h, dtype=np.float64)
+        self.cell_max = np.ascontiguousarray(self.cell_max)
         self._slopes = _pyramid(self.cell_slope)
         self._slope_lists = [lv.tolist() for lv in self._slopes[:12]]
 
@@ -270,25 +273,40 @@ class TerrainIndex:
         The gradient points away from the closest surface point (up where the distance
         is only bounded by ``horizon``).
         """
-        x, y, z = (float(v) for v in np.asarray(point, dtype=float).reshape(3))
+        x, y, z = np.asarray(point, dtype=float).reshape(3).tolist()
         bound, below = self._vertical_bound(x, y, z)
         reach = bound if below else min(bound, horizon)  # below: the exact depth
         up = np.array([0.0, 0.0, 1.0])
-        if not below and z - self.max_height(x - reach, y - reach, x + reach, y + reach) >= reach:
+        if (
+            not below
+            and reach > 2.0 * self._c  # a few cells are cheaper to test than to bound
+            and z - self.max_height(x - reach, y - reach, x + reach, y + reach) >= reach
+        ):
             return reach, up
         z_floor = -math.inf if below else z - reach
-        rows, cols = self._candidates(x - reach, y - reach, x + reach, y + reach, z_floor)
-        if not len(rows):
-            return (-reach if below else reach), up
-        a, b, c = cell_triangles(self.terrain, rows, cols)
         p = np.array([x, y, z])
-        q = closest_on_triangles(p, a, b, c)
-        d = np.sqrt(((q - p) ** 2).sum(axis=1))
-        k = int(np.argmin(d))
-        dist = float(d[k])
+        kernels = terrain_kernels()
+        if kernels is not None:  # the same cells and triangles, compiled
+            cells = self._cell_range(x - reach, y - reach, x + reach, y + reach)
+            if cells is None:
+                return (-reach if below else reach), up
+            dist, qx, qy, qz = kernels[0](
+                x, y, z, self._heights, self.cell_max, self._x0, self._y0, self._c, *cells,
+                z_floor,
+            )
+            closest = np.array([qx, qy, qz])
+        else:
+            rows, cols = self._candidates(x - reach, y - reach, x + reach, y + reach, z_floor)
+            if not len(rows):
+                return (-reach if below else reach), up
+            a, b, c = cell_triangles(self.terrain, rows, cols)
+            q = closest_on_triangles(p, a, b, c)
+            d = np.sqrt(((q - p) ** 2).sum(axis=1))
+            k = int(np.argmin(d))
+            dist, closest = float(d[k]), q[k]
         if dist >= reach:
             return (-reach if below else reach), up
-        grad = (p - q[k]) / dist if dist > 0.0 else up
+        grad = (p - closest) / dist if dist > 0.0 else up
         if below:
             return -dist, -grad
         return dist, grad
@@ -368,6 +386,7 @@ class TerrainIndex:
         np.minimum.at(piece_gap, first, bound)
         np.minimum.at(piece_gap, last, bound)
         d = b - a
+        kernels = terrain_kernels()
         for j in np.argsort(piece_gap).tolist():
             r = best
             pa, pb = a + (j / n_pieces) * d, a + ((j + 1) / n_pieces) * d
@@ -377,6 +396,16 @@ class TerrainIndex:
             if piece_gap[j] >= r * math.sqrt(1.0 + slope * slope):
                 continue
             z_lo = min(pa[2], pb[2])
+            if kernels is not None:  # the same cells and triangles, compiled
+                cells = self._cell_range(x_lo, y_lo, x_hi, y_hi)
+                if cells is not None:
+                    best = min(best, kernels[1](
+                        float(pa[0]), float(pa[1]), float(pa[2]),
+                        float(pb[0]), float(pb[1]), float(pb[2]),
+                        self._heights, self.cell_max, self._x0, self._y0, self._c, *cells,
+                        z_lo - r,
+                    ))
+                continue
             rows, cols = self._candidates(x_lo, y_lo, x_hi, y_hi, z_lo - r)
             if len(rows):
                 ta, tb, tc = cell_triangles(self.terrain, rows, cols)
