@@ -200,3 +200,26 @@ def test_off_the_grid_there_is_no_terrain_but_its_edge() -> None:
     far = np.array([200.0, 200.0, 1.0])
     assert index.point_distance(far) > 150.0
     assert math.isfinite(index.point_distance(far))
+
+
+def test_the_compiled_kernels_agree_with_the_numpy_reference(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import apfsa_mj.geometry.terrain as terrain_module
+    from apfsa_mj.geometry.terrain_kernels import terrain_kernels
+
+    if terrain_kernels() is None:
+        pytest.skip("numba is not installed or APFSA_MJ_JIT=0")
+    index = TerrainIndex(_terrain(7))
+    rng = np.random.default_rng(8)
+    points = np.column_stack([rng.uniform(-4, 22, 300), rng.uniform(4, 24, 300),
+                              rng.uniform(-1, 12, 300)])
+    ends = points + rng.normal(size=(300, 3)) * 3.0
+    compiled = [(index.point_distance_gradient(p, 4.0), index.segment_distance(p, q))
+                for p, q in zip(points, ends, strict=True)]
+    monkeypatch.setattr(terrain_module, "terrain_kernels", lambda: None)
+    for (p, q), ((d, g), s) in zip(zip(points, ends, strict=True), compiled, strict=True):
+        d_ref, g_ref = index.point_distance_gradient(p, 4.0)
+        assert d == pytest.approx(d_ref, abs=1e-12)
+        np.testing.assert_allclose(g, g_ref, atol=1e-9)
+        assert s == pytest.approx(index.segment_distance(p, q), abs=1e-12)

@@ -147,7 +147,7 @@ def test_a_30000_by_30000_inline_grid_is_refused_before_it_is_read() -> None:
     data = _with_terrain(elevation=[row] * 30_000)  # one list shared: cheap to build
     with pytest.raises(SceneError, match="has 30000 x 30000 samples, more than the"):
         scene_from_dict(data)
-    assert 30_000 * 30_000 > MAX_TERRAIN_SAMPLES
+    assert MAX_TERRAIN_SAMPLES < 30_000 * 30_000
 
 
 def _files(tmp_path: Path) -> list[tuple[str, str]]:
