@@ -170,3 +170,29 @@ def test_blocks_of_rows_freeze_and_write_the_same_log_as_one_block(tmp_path: Pat
     assert text == (tmp_path / "b.csv").read_text()
     assert len(text.splitlines()) == 21
     assert not list(tmp_path.glob(".*.tmp"))  # written through a temporary file, renamed
+
+
+def test_over_terrain_the_csv_adds_height_above_ground_and_the_terrain_flag(
+    tmp_path: Path,
+) -> None:
+    from apfsa_mj.flight.log import TERRAIN_COLUMNS, with_terrain
+    from apfsa_mj.scene.terrain import Terrain
+
+    # Ground rising 0.1 m per metre along x: at (0,0) 0 m, at (3,0) and (3,4) 0.3 m.
+    terrain = Terrain(origin=(-1.0, -1.0), cell=1.0,
+                      elevation=np.tile(0.1 * (np.arange(8.0) - 1.0).clip(0), (8, 1)))
+    log = with_terrain(three_rows(), terrain, [2])
+    assert log.agl is not None and log.terrain_contact is not None
+    np.testing.assert_allclose(log.agl, [1.0, 0.7, 0.7], atol=1e-6)
+    assert log.terrain_contact.tolist() == [0, 0, 1]
+    path = tmp_path / "trajectory.csv"
+    log.write_csv(str(path))
+    rows = list(csv.reader(io.StringIO(path.read_text())))
+    assert tuple(rows[0]) == CSV_COLUMNS + TERRAIN_COLUMNS == log.columns
+    assert [float(r[-2]) for r in rows[1:]] == pytest.approx([1.0, 0.7, 0.7], abs=1e-6)
+    assert [r[-1] for r in rows[1:]] == ["0", "0", "1"]
+    np.testing.assert_allclose(
+        np.array([[float(v) for v in r] for r in rows[1:]]), log.csv_rows(), atol=1e-6
+    )
+    # Without terrain the columns are as they always were.
+    assert three_rows().columns == CSV_COLUMNS

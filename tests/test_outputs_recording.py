@@ -130,3 +130,37 @@ def test_an_empty_log_still_gives_a_valid_recording_of_the_scene(tmp_path: Path)
     chunks = _chunks(path)
     assert "/world/trees" in chunks and "/world/uav/body" in chunks
     assert "/world/uav" not in chunks and "/world/flown_path" not in chunks
+
+
+def test_the_terrain_is_a_mesh_coloured_by_height_in_the_recording(tmp_path: Path) -> None:
+    from apfsa_mj.outputs.recording import terrain_mesh
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    terrain = scene.terrain
+    assert terrain is not None
+    vertices, triangles, colours = terrain_mesh(terrain)
+    assert len(vertices) == terrain.rows * terrain.cols
+    np.testing.assert_allclose(vertices[:, 2], terrain.heights.ravel())
+    np.testing.assert_allclose(
+        vertices[:, 2], terrain.height(vertices[:, 0], vertices[:, 1]), atol=1e-9
+    )
+    assert len(triangles) == 2 * (terrain.rows - 1) * (terrain.cols - 1)
+    # The first cell's triangles follow MuJoCo's diagonal: (0,0)-(0,1)-(1,1), (0,0)-(1,1)-(1,0).
+    cols = terrain.cols
+    assert triangles[0].tolist() == [0, 1, cols + 1]
+    assert triangles[len(triangles) // 2].tolist() == [0, cols + 1, cols]
+    # Higher ground is paler: the colour's brightness grows with the height (on average).
+    brightness = colours.astype(float).sum(axis=1)
+    assert np.corrcoef(brightness, vertices[:, 2])[0, 1] > 0.5
+    # A big terrain is strided to at most 256 samples a side.
+    from apfsa_mj.scene.terrain import Terrain
+
+    big = Terrain(origin=(0.0, 0.0), cell=1.0, elevation=np.zeros((1000, 600)))
+    assert len(terrain_mesh(big)[0]) <= 256 * 256
+    sim = Simulation.from_scene(scene)
+    log = line_log(sim, scene.start, (0.0, 0.0, 1.0), rows=10)
+    path = write_recording(tmp_path / "run.rrd", scene, log)
+    _verify(path)
+    chunks = _chunks(path)
+    assert "/world/terrain" in chunks and all(c.is_static for c in chunks["/world/terrain"])

@@ -14,6 +14,9 @@ agree on where obstacles are.
 * :mod:`~apfsa_mj.geometry.raycast`: :func:`free_distance` along a ray;
 * :mod:`~apfsa_mj.geometry.grid`: :class:`ClearanceGrid`, cell-centre clearances on the
   paper's grid (eq. 2);
+* :mod:`~apfsa_mj.geometry.terrain`: :class:`~apfsa_mj.geometry.terrain.TerrainIndex`,
+  exact distances to a heightfield terrain (one more static obstacle of every query
+  here), with its compiled kernels in :mod:`~apfsa_mj.geometry.terrain_kernels`;
 * :mod:`~apfsa_mj.geometry.spatial`: :class:`FootprintGrid`, the obstacles near a point
   or a box (every query above asks it first, so none loops over a whole forest).
 """

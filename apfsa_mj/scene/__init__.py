@@ -3,6 +3,8 @@
 * :mod:`~apfsa_mj.scene.model`: the dataclasses (:class:`Scene`, :class:`Cylinder`,
   :class:`Sphere`, :class:`MovingSphere`, :class:`EnergyModel`, :class:`SpeedLimits`);
 * :mod:`~apfsa_mj.scene.motion`: the moving spheres' motion laws;
+* :mod:`~apfsa_mj.scene.terrain`: the heightfield ground (:class:`Terrain`), its
+  triangulation (MuJoCo's hfield diagonal) and its elevation files;
 * :mod:`~apfsa_mj.scene.parse`: reading, validating and writing scene files;
 * :mod:`~apfsa_mj.scene.validation`: the field checks behind the one-line errors;
 * :mod:`~apfsa_mj.scene.limits`: the size and number limits of a valid scene;
@@ -29,6 +31,7 @@ from apfsa_mj.scene.parse import (
     scene_from_dict,
     validated,
 )
+from apfsa_mj.scene.terrain import Terrain
 from apfsa_mj.scene.vector import Vec3
 
 __all__ = [
@@ -41,6 +44,7 @@ __all__ = [
     "SinusoidMotion",
     "SpeedLimits",
     "Sphere",
+    "Terrain",
     "Vec3",
     "disturbances_from_dict",
     "load_scene",

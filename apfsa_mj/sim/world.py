@@ -63,6 +63,9 @@ __all__ = [
 # Contact sensor parameters: intprm = (data bits, reduce, num); data bit 0 is "found"
 # (the number of matching contacts), reduce 0 is "none".
 _CONTACT_FOUND = 1
+
+TERRAIN_PLANE_DROP = 0.05
+"""How far [m] the arena's plane sits below ``z = 0`` under a scene with terrain."""
 _CONTACT_REDUCE_NONE = 0
 
 
@@ -246,7 +249,10 @@ def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> 
     half_x = 0.5 * float(size[0]) + config.ground_margin
     half_y = 0.5 * float(size[1]) + config.ground_margin
     ground.size = [half_x, half_y, config.ground_tile]
-    ground.pos = [float(center[0]), float(center[1]), 0.0]
+    # Under a terrain the plane sits a little lower, so that the two never draw at the
+    # same depth (flat ground at z = 0 flickered); the bounds lie over the terrain.
+    ground.pos = [float(center[0]), float(center[1]),
+                  -TERRAIN_PLANE_DROP if scene.terrain is not None else 0.0]
     ground.contype = constants.COLLISION_STATIC_BIT
     ground.conaffinity = constants.COLLISION_STATIC_BIT
     spec.material(ground.material).texrepeat = [
