@@ -1,9 +1,11 @@
 """Fire in the mountains: planners and flights over heightfield terrain (issue 13's figures).
 
-1. **Planning** ``mountain:A-B`` with APF-SA, APF-SA+, RRT* and Informed RRT* (one run
-   each, RRT*'s at its 1 s budget) through ``apfsa-mj bench``: verified success (the
-   exact check, terrain included), length over the best path any planner found on the
-   scene, planning time.
+1. **Planning and flying** ``mountain:A-B`` with APF-SA, APF-SA+, RRT* and Informed
+   RRT* (one run each, RRT*'s at its 1 s budget) through ``apfsa-mj bench --fly
+   --fly-mode auto`` (APF-SA and APF-SA+ guide online, the others' paths are tracked):
+   verified success (the exact check, terrain included), length over the best path any
+   planner found on the scene, planning time, flights without any contact (MuJoCo's
+   sensors, the terrain's included).
 2. **Flights**: APF-SA and APF-SA+ guidance (``mode="guide"``, the scene's
    ``min_agl_m``) over ``mountain:A-B`` (``--fly-scenes``): reached, contact-free
    (MuJoCo's contact sensors, the terrain's included), lowest height above the ground.
@@ -54,7 +56,8 @@ def planning(seeds: list[int], out: Path) -> None:
     names = f"mountain:{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else f"mountain:{seeds[0]}"
     cmd = [sys.executable, "-m", "apfsa_mj", "bench", "--scenarios", names,
            "--planners", ",".join(PLANNERS), "--runs", "1", "--budget", "1.0",
-           "--out", str(out), "--no-figures", "--quiet", "--jobs", "2"]
+           "--out", str(out), "--no-figures", "--quiet", "--jobs", "2",
+           "--fly", "--fly-mode", "auto"]
     print("$", " ".join(cmd[2:]))
     t0 = time.perf_counter()
     subprocess.run(cmd, check=False)
@@ -69,16 +72,20 @@ def planning(seeds: list[int], out: Path) -> None:
         per[r["planner"]].append(r)
     print(f"\nplanning {names} ({len(best)} scenes with a verified path)")
     print("| planner | verified success | length / best (mean, worst) | planning time "
-          "median / max [s] |")
-    print("|---|---:|---:|---:|")
+          "median / max [s] | flights reached | flights without contact |")
+    print("|---|---:|---:|---:|---:|---:|")
     for planner in PLANNERS:
         runs = per.get(planner, [])
         ok = [r for r in runs if r["success"] == "1"]
         ratios = [float(r["length_m"]) / best[r["scenario"]] for r in ok]
         times = [float(r["planning_time_s"]) for r in runs]
         ratio = f"{np.mean(ratios):.3f}, {np.max(ratios):.3f}" if ratios else "-"
+        flown = [r for r in runs if r["flown"] == "1"]
+        reached = sum(r["reached"] == "1" for r in flown)
+        clean = sum(r["collided"] == "0" for r in flown)
         print(f"| {planner} | {len(ok)}/{len(runs)} | {ratio} | "
-              f"{np.median(times):.2f} / {np.max(times):.2f} |")
+              f"{np.median(times):.2f} / {np.max(times):.2f} | {reached}/{len(flown)} | "
+              f"{clean}/{len(flown)} |")
 
 
 def flights(seeds: list[int]) -> None:
@@ -141,6 +148,7 @@ def speed() -> None:
         gx, gy = np.meshgrid(x, x)
         relief = 40.0 * (np.sin(gx / 60.0) * np.cos(gy / 45.0) + 1.0) + 3.0 * rng.random((n, n))
         index = TerrainIndex(Terrain(origin=(0.0, 0.0), cell=5.0, elevation=relief))
+        index.segment_is_free(np.array([60.0, 60, 0]), np.array([61.0, 61, 0]), 0.3)  # compile
         span = 5.0 * (n - 1)
         q = rng.uniform(50.0, 450.0, (2000, 2))  # the same region of both terrains
         a = np.column_stack([q, index.terrain.height(q[:, 0], q[:, 1]) + 1.0 + 0.3])

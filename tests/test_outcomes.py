@@ -19,6 +19,7 @@ FORMAT = {
     "NO_PATH": "no path found",
     "TIME_BUDGET": "time budget exhausted",
     "COLLISION": "collision",
+    "TERRAIN_COLLISION": "terrain collision",
     "NO_FLY": "no-fly violation",
     "LEFT_BOUNDS": "left bounds",
     "TIME_LIMIT": "time limit",

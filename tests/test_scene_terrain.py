@@ -207,3 +207,17 @@ def test_malformed_terrain_in_a_file_exits_2_with_one_line(
     assert len(err.strip().splitlines()) == 1
     expected = "not valid JSON" if "nan" in message else message
     assert expected in err
+
+
+def test_a_file_terrain_is_written_by_name_or_inline_for_a_standalone_copy(
+    tmp_path: Path,
+) -> None:
+    np.save(tmp_path / "dem.npy", ridge_elevation())
+    data = ridge_dict()
+    data["terrain"] = {"origin": [0.0, 0.0], "cell": 2.0, "elevation_file": "dem.npy"}
+    (tmp_path / "scene.json").write_text(json.dumps(data))
+    scene = load_scene(tmp_path / "scene.json")
+    assert scene.to_dict()["terrain"]["elevation_file"] == "dem.npy"
+    standalone = scene.to_dict(inline_terrain=True)
+    assert "elevation_file" not in standalone["terrain"]
+    assert scene_from_dict(standalone).terrain == scene.terrain

@@ -140,7 +140,7 @@ def config_hash(scene: Scene, planner: str, params: Any, fly: str | None) -> str
     """
     payload = {
         "format": ROW_FORMAT,
-        "scene": scene.to_dict(),
+        "scene": scene.to_dict(inline_terrain=True),
         "planner": planner,
         "params": dataclasses.asdict(params),
         "fly": fly,

@@ -102,16 +102,26 @@ def _pyramid(base: np.ndarray) -> list[np.ndarray]:
     return levels
 
 
+def _as_lists(levels: list[np.ndarray]) -> list[list[list[float]] | None]:
+    """Small pyramid levels as Python lists (plain-float lookups); big ones stay arrays.
+
+    A level of more than 2^18 cells as lists would cost tens of bytes per cell.
+    """
+    return [lv.tolist() if lv.size <= 2**18 else None for lv in levels]
+
+
 def _block_max(
-    levels: list[np.ndarray], lists: list[list[list[float]]], cells: tuple[int, int, int, int]
+    levels: list[np.ndarray],
+    lists: list[list[list[float]] | None],
+    cells: tuple[int, int, int, int],
 ) -> float:
     """An upper bound of a pyramid's base over cells ``i0..i1 x j0..j1`` (<= 3 x 3 blocks)."""
     i0, i1, j0, j1 = cells
     span = max(i1 - i0, j1 - j0) + 1
     k = min(max(0, (span - 1).bit_length() - 1), len(levels) - 1)
     i0, i1, j0, j1 = i0 >> k, i1 >> k, j0 >> k, j1 >> k
-    if k < len(lists):
-        rows = lists[k]
+    rows = lists[k]
+    if rows is not None:
         return max(max(rows[i][j0 : j1 + 1]) for i in range(i0, i1 + 1))
     return float(levels[k][i0 : i1 + 1, j0 : j1 + 1].max())
 
@@ -160,11 +170,11 @@ class TerrainIndex:
             np.hypot(h01 - h00, h11 - h01), np.hypot(h11 - h10, h10 - h00)
         ) / c
         self._levels = _pyramid(self.cell_max)
-        self._level_lists = [lv.tolist() for lv in self._levels[:12]]
+        self._level_lists = _as_lists(self._levels)
         self._heights = np.ascontiguousarray(h, dtype=np.float64)
         self.cell_max = np.ascontiguousarray(self.cell_max)
         self._slopes = _pyramid(self.cell_slope)
-        self._slope_lists = [lv.tolist() for lv in self._slopes[:12]]
+        self._slope_lists = _as_lists(self._slopes)
 
     # --- bounds from the pyramid ---------------------------------------------------------
 

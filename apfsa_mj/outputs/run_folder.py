@@ -344,7 +344,7 @@ def write_outputs(
         raise OutputError(f"{out_dir}: cannot write there ({os_reason(err)})", err.errno) from None
     files = result.files
     files["scene"] = out_dir / "scene.json"
-    write_json(files["scene"], scene.to_dict())
+    write_json(files["scene"], scene.to_dict(inline_terrain=True))
     files["plan"] = out_dir / "plan.json"
     write_json(files["plan"], result.plan.to_json_dict())
     files["trajectory"] = out_dir / "trajectory.csv"

@@ -249,8 +249,13 @@ class Scene:
         """Number of obstacles of every kind."""
         return len(self.cylinders) + len(self.spheres) + len(self.moving_spheres)
 
-    def to_dict(self) -> dict[str, Any]:
-        """The scene in the JSON interchange format (plus apfsa-mj's own sections)."""
+    def to_dict(self, *, inline_terrain: bool = False) -> dict[str, Any]:
+        """The scene in the JSON interchange format (plus apfsa-mj's own sections).
+
+        A terrain from an elevation file is written by the file's name, or with its
+        samples inline when ``inline_terrain`` (a copy that stands on its own: a run
+        folder's ``scene.json``, the bench's configuration hash).
+        """
         out: dict[str, Any] = {
             "name": self.name,
             "bounds": [list(self.bounds[0]), list(self.bounds[1])],
@@ -280,7 +285,7 @@ class Scene:
         if self.disturbances != Disturbances.none():
             out["disturbances"] = self.disturbances.to_dict()
         if self.terrain is not None:
-            out["terrain"] = self.terrain.to_dict()
+            out["terrain"] = self.terrain.to_dict(inline=inline_terrain)
         return out
 
 

@@ -193,9 +193,14 @@ class Terrain:
         i = min(max(math.floor(v), 0), self.rows - 2)
         fu = u - j
         fv = v - i
-        h = self._rows_list
-        h00, h01 = h[i][j], h[i][j + 1]
-        h10, h11 = h[i + 1][j], h[i + 1][j + 1]
+        if self.rows * self.cols <= 2**20:
+            h = self._rows_list
+            h00, h01 = h[i][j], h[i][j + 1]
+            h10, h11 = h[i + 1][j], h[i + 1][j + 1]
+        else:  # a big terrain: as lists it would cost tens of bytes per sample
+            a = self.heights
+            h00, h01 = float(a[i, j]), float(a[i, j + 1])
+            h10, h11 = float(a[i + 1, j]), float(a[i + 1, j + 1])
         if fu >= fv:
             return h00 + fu * (h01 - h00) + fv * (h11 - h01)
         return h00 + fu * (h11 - h10) + fv * (h10 - h00)
@@ -223,10 +228,13 @@ class Terrain:
         grid.flags.writeable = False
         return Terrain(origin=self.origin, cell=self.cell, elevation=grid)
 
-    def to_dict(self) -> dict[str, Any]:
-        """The section as a scene file has it (the file's name when it came from one)."""
+    def to_dict(self, inline: bool = False) -> dict[str, Any]:
+        """The section as a scene file has it (the file's name when it came from one).
+
+        ``inline`` writes the samples themselves whatever their source.
+        """
         out: dict[str, Any] = {"origin": list(self.origin), "cell": self.cell}
-        if self.elevation_file is not None:
+        if self.elevation_file is not None and not inline:
             out["elevation_file"] = self.elevation_file
             if self.elevation_scale != 1.0:
                 out["elevation_scale"] = self.elevation_scale

@@ -351,7 +351,7 @@ def _add_terrain(spec: mujoco.MjSpec, scene: Scene) -> None:
         nrow=terrain.rows,
         ncol=terrain.cols,
         size=[half_x, half_y, terrain.span, terrain.base_z + 1.0],
-        userdata=terrain.normalized.ravel().tolist(),
+        userdata=np.ascontiguousarray(terrain.normalized.ravel()),
     )
     texture = terrain_texture(terrain)
     # A 2D texture's first row is drawn at the far (+y) side: flip so row 0 lies at -y.
@@ -362,7 +362,7 @@ def _add_terrain(spec: mujoco.MjSpec, scene: Scene) -> None:
         width=image.shape[1],
         height=image.shape[0],
         nchannel=3,
-        data=image.ravel().tolist(),
+        data=image.ravel(),
     )
     material = spec.add_material(name=constants.TERRAIN_MATERIAL, reflectance=0.0)
     material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = constants.TERRAIN_MATERIAL
