@@ -310,3 +310,25 @@ def test_a_wide_area_s_overview_follows_the_uav_and_draws_a_bounded_number_of_tr
     finally:
         renderer.close()
     assert 0 < drawn <= 500
+
+
+def test_the_terrain_is_drawn_textured_by_height() -> None:
+    """A peak in the near half of the scene: the overview shows it, pale where it is high."""
+    from apfsa_mj.scene import scene_from_dict
+
+    x = np.arange(41) * 2.0
+    y = np.arange(31) * 2.0
+    gx, gy = np.meshgrid(x, y)
+    peak = 20.0 * np.exp(-((gx - 20.0) ** 2 + (gy - 12.0) ** 2) / (2.0 * 6.0**2))
+    base = {"bounds": [[0, 0, 0], [80, 60, 40]], "uav_radius": 0.3,
+            "start": [75, 55, 30], "goal": [5, 55, 30]}
+    flat = render_still(scene_from_dict(base), width=160, height=120).astype(float)
+    hill = render_still(scene_from_dict({**base, "terrain": {
+        "origin": [0, 0], "cell": 2.0, "elevation": peak.tolist()}}), width=160, height=120)
+    changed = np.abs(hill.astype(float) - flat).sum(axis=2) > 60.0
+    rows, cols = np.nonzero(changed)
+    assert changed.mean() > 0.01  # the peak is drawn ...
+    assert cols.mean() < 80  # ... left of centre (x = 20 of 80 m) ...
+    # ... and its top is pale (the texture's highest band), the lowlands green.
+    brightest = hill.astype(float).sum(axis=2)[changed].max()
+    assert brightest > 500.0
