@@ -43,6 +43,10 @@ def test_validate_accepts_a_valid_file(tmp_path: Path, capsys: pytest.CaptureFix
     status, out, _ = run_cli(["scene", "validate", str(file)], capsys)
     assert status == 0
     assert out.startswith("ok  fine:")
+    # One line, with how hard the scene is.
+    assert out.count("\n") == 1
+    assert "straight line" in out and "% blocked" in out and "obstacle density" in out
+    assert "narrowest passage on A*'s path" in out or "A* finds no path" in out
 
 
 def test_list_names_every_builtin(capsys: pytest.CaptureFixture[str]) -> None:
@@ -126,3 +130,18 @@ def test_generate_writes_a_seeded_forest_of_the_size_and_density_asked_for(
     again = tmp_path / "again.json"
     assert run_cli([*args[:-1], str(again)], capsys)[0] == 0
     assert load_scene(again).cylinders == scene.cylinders  # the seed reproduces it
+
+
+def test_validate_describes_a_km_scale_area_where_a_star_declines(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A valid 3 km area is ok: its difficulty is measured on the grids' scale, and A*'s
+    refusal of a 1 m grid over it is said on the line, not turned into an error."""
+    big = tmp_path / "big.json"
+    args = ["scene", "generate", "--size", "3000", "3000", "--density", "2", "--no-fly", "3",
+            "--seed", "1", "--out", str(big)]  # fmt: skip
+    assert run_cli(args, capsys)[0] == 0
+    status, out, err = run_cli(["scene", "validate", str(big)], capsys)
+    assert status == 0 and err == "", err
+    assert out.startswith("ok  ") and "1800 trees" in out
+    assert "obstacle density" in out and "A* declines: planner.astar.cell_m" in out

@@ -22,9 +22,11 @@ FORMAT = {
     "TERRAIN_COLLISION": "terrain collision",
     "NO_FLY": "no-fly violation",
     "LEFT_BOUNDS": "left bounds",
+    "BELOW_FLOOR": "below minimum height",
     "TIME_LIMIT": "time limit",
     "DIVERGED": "simulation diverged",
     "INTERRUPTED": "interrupted",
+    "MOVER_IN_THE_WAY": "moving sphere in the way",
 }
 
 

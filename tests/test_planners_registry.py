@@ -259,6 +259,10 @@ BAD_PARAMETERS: list[tuple[str, dict[str, Any]]] = [
     ("rrt", {"goal_bias": 1.5}),
     ("rrtstar", {"rewire_factor": 0.5}),
     ("informed_rrtstar", {"max_iterations": -1}),
+    ("rrtconnect", {"range_m": -1.0}),
+    ("bitstar", {"samples_per_batch": 0}),
+    ("bitstar", {"rewire_factor": 0.5}),
+    ("aorrtc", {"time_budget_s": -1.0}),
     ("astar", {"cell_m": 0.0}),
     ("astar", {"margin_m": -0.1}),
     ("rrt", {"no_such_parameter": 1.0}),
@@ -281,6 +285,14 @@ def test_an_unknown_parameter_is_named(name: str) -> None:
     message = re.escape(f"planner.{name}.no_such_parameter: unknown parameter")
     with pytest.raises(ConfigError, match=message):
         make_planner(name, small_scene(), {"no_such_parameter": 1.0})
+
+
+def test_the_anytime_planners_are_the_asymptotically_optimal_ones() -> None:
+    from apfsa_mj.planners import anytime_planners
+
+    assert anytime_planners() == ["rrtstar", "informed_rrtstar", "bitstar", "aorrtc"]
+    for name in anytime_planners():
+        assert "time_budget_s" in {f.name for f in dataclasses.fields(resolve(name))}
 
 
 @pytest.mark.parametrize("name", list(PLANNERS))

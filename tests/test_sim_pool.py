@@ -43,13 +43,15 @@ def test_the_culled_world_has_a_few_hidden_slots_with_a_sensor_each() -> None:
         geom = model.geom(f"{constants.TREE_SLOT_PREFIX}{k}")
         body = model.body(f"{constants.TREE_SLOT_PREFIX}{k}")
         assert geom.bodyid[0] == body.id and body.mocapid[0] >= 0
-        assert geom.type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER and geom.group[0] == 3
+        assert geom.type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER
+        assert geom.group[0] == constants.TREE_SLOT_GROUP >= 3  # hidden by default
         assert geom.contype[0] == constants.COLLISION_STATIC_BIT
         sensor = model.sensor(f"{constants.TREE_SLOT_CONTACT_PREFIX}{k}")
         assert sensor.refid[0] == geom.id
     for k in range(pool.no_fly):
         geom = model.geom(f"{constants.NO_FLY_SLOT_PREFIX}{k}")
         assert geom.contype[0] == 0 and geom.conaffinity[0] == 0 and geom.bodyid[0] == 0
+        assert geom.group[0] == constants.NO_FLY_SLOT_GROUP >= 3
         assert model.sensor(f"{constants.NO_FLY_SLOT_DISTANCE_PREFIX}{k}").refid[0] == geom.id
     with pytest.raises(KeyError):
         model.geom(f"{constants.TREE_PREFIX}0")

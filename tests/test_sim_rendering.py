@@ -326,7 +326,7 @@ def test_the_terrain_is_drawn_textured_by_height() -> None:
     hill = render_still(scene_from_dict({**base, "terrain": {
         "origin": [0, 0], "cell": 2.0, "elevation": peak.tolist()}}), width=160, height=120)
     changed = np.abs(hill.astype(float) - flat).sum(axis=2) > 60.0
-    rows, cols = np.nonzero(changed)
+    _, cols = np.nonzero(changed)
     assert changed.mean() > 0.01  # the peak is drawn ...
     assert cols.mean() < 80  # ... left of centre (x = 20 of 80 m) ...
     # ... and its top is pale (the texture's highest band), the lowlands green.

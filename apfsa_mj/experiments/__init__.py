@@ -15,7 +15,9 @@ One concept per module, in the order a bench uses them:
 * :mod:`~apfsa_mj.experiments.ray_pool`: the Ray executor (``--executor ray``; the
   optional extra ``apfsa-mj[ray]``);
 * :mod:`~apfsa_mj.experiments.table`: the CSV columns, cells and files;
-* :mod:`~apfsa_mj.experiments.summary`: the statistics and ``summary.md``;
+* :mod:`~apfsa_mj.experiments.statistics`: confidence intervals on plain numbers (Wilson,
+  percentile bootstrap, paired ratios), for the summary and any other caller;
+* :mod:`~apfsa_mj.experiments.summary`: the statistics, ``paired.csv`` and ``summary.md``;
 * :mod:`~apfsa_mj.experiments.bench`: ``run_bench``, which runs a prepared bench and
   writes its files (figures through :mod:`apfsa_mj.outputs.figures`);
 * :mod:`~apfsa_mj.experiments.robustness`: the robustness sweep (disturbance conditions

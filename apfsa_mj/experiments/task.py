@@ -5,10 +5,16 @@ scenes (in a worker process or in the caller's), keeping one planner per configu
 A run
 
 1. plans with the task's planner and seed;
-2. checks the path against the static obstacles with
-   :func:`apfsa_mj.geometry.check_path` (``path_verified``, ``path_clearance_m``) and,
-   on a scene with moving spheres, against them at the path's own waypoint times
-   (``movers_clear``);
+2. records the planner's verdict (``success``: the one rule, safe at the path's own
+   times, :mod:`apfsa_mj.planners.base`) and checks the path against the static
+   obstacles with :func:`apfsa_mj.geometry.check_path` (``path_verified``,
+   ``path_clearance_m``): ``static_success`` is the paper's verdict, the goal reached
+   clear of the static obstacles with the moving spheres ignored; on a scene with
+   moving spheres, such a path is checked against them at its own times
+   (``movers_clear``); ``retimed`` says whether velocity tuning changed a static
+   planner's times, ``arrival_s`` is the plan's arrival time and ``passage_m`` the
+   narrowest passage along a successful path
+   (:func:`~apfsa_mj.geometry.difficulty.narrowest_passage`);
 3. when the task says so, flies it in MuJoCo (:func:`fly_plan`, the bench's one call
    into the flight layer: the flight columns).
 
@@ -20,13 +26,16 @@ from __future__ import annotations
 import math
 import traceback
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from apfsa_mj.experiments.spec import Task
 from apfsa_mj.experiments.table import ERROR_PREFIX, RUN_COLUMNS, flag_cell, float_cell
 from apfsa_mj.geometry import check_path
+from apfsa_mj.geometry.difficulty import narrowest_passage
 from apfsa_mj.planners import get_spec, make_planner
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene
@@ -52,6 +61,11 @@ class FlightOutcome:
             ``"guide: ..."``).
         min_clearance_m: Smallest clearance along the flight [m] (``inf`` when none
             was measured).
+        flight_time_s: Simulated flight time [s].
+        quality: ``metrics.json``'s ``flight_quality`` (accelerations, jerk, body
+            rate, motors at a limit, lowest height; :mod:`apfsa_mj.flight.quality`).
+        energy_paper_j: The paper's energy of the flight (eq. 5) [J].
+        energy_rotor_j: The rotor energy by momentum theory [J].
 
     """
 
@@ -61,6 +75,28 @@ class FlightOutcome:
     no_fly_violations: int
     end_reason: str
     min_clearance_m: float
+    flight_time_s: float = 0.0
+    quality: Mapping[str, float] = field(default_factory=dict)
+    energy_paper_j: float = 0.0
+    energy_rotor_j: float = 0.0
+
+    def quality_cells(self) -> dict[str, str]:
+        """The flight-quality cells of ``runs.csv``."""
+        q = self.quality
+        return {
+            "flight_time_s": float_cell(self.flight_time_s),
+            "ref_accel_p99": float_cell(q.get("reference_accel_p99")),
+            "ref_accel_max": float_cell(q.get("reference_accel_max")),
+            "flown_accel_p99": float_cell(q.get("flown_accel_p99")),
+            "flown_accel_max": float_cell(q.get("flown_accel_max")),
+            "ref_jerk_p99": float_cell(q.get("reference_jerk_p99")),
+            "flown_jerk_p99": float_cell(q.get("flown_jerk_p99")),
+            "body_rate_p99": float_cell(q.get("body_rate_p99")),
+            "motor_limit_fraction": float_cell(q.get("motor_limit_fraction")),
+            "min_height_m": float_cell(q.get("min_height_m")),
+            "energy_paper_j": float_cell(self.energy_paper_j),
+            "energy_rotor_j": float_cell(self.energy_rotor_j),
+        }
 
 
 def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | None:
@@ -104,6 +140,10 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
         no_fly_violations=int(m["no_fly_violations"]["total_events"]),
         end_reason=f"{mode}: {m['end_reason']}",
         min_clearance_m=min(clearances) if clearances else math.inf,
+        flight_time_s=float(m["flight_time_s"]),
+        quality=dict(m.get("flight_quality", {})),
+        energy_paper_j=float(m["energy_paper_j"]),
+        energy_rotor_j=float(m["energy_rotor_j"]),
     )
 
 
@@ -135,13 +175,19 @@ class TaskRunner:
             self.planners[key] = planner
         result: PlanResult = planner.plan(seed=task.seed)
         check = check_path(scene, result.waypoints)
+        static_success = check.ok and _reaches(result.waypoints, scene.goal_array)
         movers = (
             check_path(scene, result.waypoints, result.times)
-            if scene.moving_spheres and result.success
+            if scene.moving_spheres and static_success
             else None
         )
+        tuning = result.extra.get("velocity_tuning")
+        budget = task.budget_s
+        if budget is None:
+            budget = getattr(planner.params, "time_budget_s", None)
         row = _empty_row(task, scene)
         row.update(
+            budget_s=float_cell(budget),
             success=flag_cell(result.success),
             reason=result.reason.replace("\n", " "),
             length_m=float_cell(result.length_m),
@@ -151,7 +197,13 @@ class TaskRunner:
             waypoints=str(len(result.waypoints)),
             path_verified=flag_cell(check.ok),
             path_clearance_m=float_cell(check.min_clearance),
+            static_success=flag_cell(static_success),
             movers_clear="" if movers is None else flag_cell(movers.ok),
+            retimed="" if not isinstance(tuning, dict) else flag_cell(bool(tuning["retimed"])),
+            arrival_s=float_cell(float(result.times[-1])) if result.success else "",
+            passage_m=(
+                float_cell(narrowest_passage(scene, result.waypoints)) if result.success else ""
+            ),
             reproducible=flag_cell(bool(result.extra.get("reproducible", True))),
         )
         flight = fly_plan(scene, task, result) if task.fly else None
@@ -164,6 +216,7 @@ class TaskRunner:
                 no_fly_violations=str(int(flight.no_fly_violations)),
                 end_reason=flight.end_reason.replace("\n", " "),
                 min_clearance_m=float_cell(flight.min_clearance_m),
+                **flight.quality_cells(),
             )
         path = None
         if task.representative:
@@ -187,6 +240,12 @@ def error_row(task: Task, scene: Scene, message: str) -> dict[str, str]:
     return row
 
 
+def _reaches(waypoints: np.ndarray, goal: np.ndarray) -> bool:
+    """Whether a path ends at ``goal`` (to 1e-9 m)."""
+    w = np.asarray(waypoints, dtype=float).reshape(-1, 3)
+    return len(w) > 0 and bool(np.allclose(w[-1], goal, rtol=0.0, atol=1e-9))
+
+
 def _empty_row(task: Task, scene: Scene) -> dict[str, str]:
     """The row of ``task`` before it ran: its key, the straight line, zero counts."""
     row = dict.fromkeys(RUN_COLUMNS, "")
@@ -195,11 +254,14 @@ def _empty_row(task: Task, scene: Scene) -> dict[str, str]:
         planner=task.planner,
         seed=str(task.seed),
         config_hash=task.config_hash,
+        label=task.label,
+        budget_s=float_cell(task.budget_s),
         success="0",
         straight_line_m=float_cell(scene.straight_line_length),
         sa_escapes="0",
         waypoints="0",
         path_verified="0",
+        static_success="0",
         reproducible="1",
         flown="0",
     )

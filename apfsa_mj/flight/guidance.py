@@ -13,7 +13,14 @@ the planned direction at the planned speed, the position ``p_r`` where the UAV i
 guidance) or its projection on the path (tracking), and the heading of ``v_r``. Between
 ticks the flight loop advances ``p_r`` by ``v_r`` so the position loop does not hold the UAV
 back. Within ``final_approach_m`` of the goal both switch to holding the goal, which the
-PD settles onto.
+PD settles onto. Between guidance and the PD, the reference generator
+(:mod:`apfsa_mj.flight.reference`) turns these targets into a jerk-limited reference.
+
+Field guidance keeps the flight's floor (``min_agl_m``, when it has one): it caps a
+descent so that the UAV could stop above the floor with ``safe_clearance_m`` to spare,
+``v_z >= -v_brake(z - floor - d_safe)``, and climbs back at ``1/s`` times the depth when
+below. With the jerk-limited generator, every stop-within-distance rule uses the
+jerk-limited stopping distance (:func:`~apfsa_mj.flight.reference.braking_speed`).
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from apfsa_mj.config import require
+from apfsa_mj.flight.reference import braking_speed, stopping_distance
 from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.geometry import free_distance, static_clearance_within
 from apfsa_mj.outcomes import REACHED
@@ -109,6 +117,12 @@ class GuidanceOutput:
         status: A terminal reason from the planner (e.g. ``"stuck in local minimum"``),
             or None while it goes on. ``"reached goal"`` is not terminal here: the run
             ends when the UAV itself is at the goal.
+        hold: Whether the target is a position to stop at (the goal) rather than a
+            velocity to fly.
+        stop_point: Field guidance: the farthest point [m] along the direction of flight
+            at which the UAV can still stop short of what is ahead (the free distance
+            less ``safe_clearance_m``, above the floor); the jerk-limited reference
+            flies towards it and can always stop there. None from path tracking.
     """
 
     position: np.ndarray
@@ -120,6 +134,8 @@ class GuidanceOutput:
     temperature: float = 0.0
     escape: bool = False
     status: str | None = None
+    hold: bool = False
+    stop_point: np.ndarray | None = None
 
 
 class Guidance(Protocol):
@@ -182,6 +198,10 @@ class FieldGuidance:
         scene: The scene the stepper plans in (for the static clearance).
         config: Settings.
         yaw: Initial heading [rad].
+        floor: The flight's floor [m] (None: none), kept as the module docstring says.
+        braking_jerk: The jerk [m/s^3] the reference brakes with in any direction (the
+            jerk-limited generator's smallest axis limit); None brakes with no jerk
+            limit (``v^2 / (2 a)``, the direct reference).
     """
 
     def __init__(
@@ -190,13 +210,25 @@ class FieldGuidance:
         scene: Scene,
         config: GuidanceConfig | None = None,
         yaw: float = 0.0,
+        *,
+        floor: float | None = None,
+        braking_jerk: float | None = None,
     ) -> None:
         self.stepper = stepper
         self.scene = scene
         self.goal = scene.goal_array
         self.config = cfg = config or GuidanceConfig()
+        self.floor = floor
+        self.braking_jerk = braking_jerk
         # Beyond this free distance the speed cap cannot bind.
-        self._horizon = scene.speed.max**2 / (2 * cfg.braking_deceleration) + cfg.safe_clearance_m
+        if braking_jerk is None:
+            self._horizon = (
+                scene.speed.max**2 / (2 * cfg.braking_deceleration) + cfg.safe_clearance_m
+            )
+        else:
+            self._horizon = stopping_distance(
+                scene.speed.max, cfg.braking_deceleration, braking_jerk
+            ) + cfg.safe_clearance_m
         self._heading = HeadingFilter(yaw, cfg.yaw_min_speed, cfg.max_yaw_rate)
         self._holding = False
         self.escapes = 0
@@ -204,6 +236,11 @@ class FieldGuidance:
         self._ref_v = np.zeros(3)  # and its velocity [m/s]
         self._ref_t = 0.0  # and its time [s]
         self._estimate: tuple[np.ndarray, float] | None = None  # filtered position, time
+
+    @property
+    def holding(self) -> bool:
+        """Whether the guidance holds the goal now (within ``final_approach_m`` of it)."""
+        return self._holding
 
     def filtered_position(self, position: np.ndarray, velocity: np.ndarray, t: float) -> np.ndarray:
         """The alpha filter's position [m] after the measurement ``position`` at ``t``."""
@@ -232,6 +269,8 @@ class FieldGuidance:
         """Run one stepper step from ``position`` and turn it into a reference."""
         cfg = self.config
         p = self.filtered_position(position, velocity, t)
+        hold = False
+        stop_point = None
         before = self.stepper.escapes
         step = self.stepper.step(p, t)
         status = step.status
@@ -242,6 +281,7 @@ class FieldGuidance:
             self._holding = True
         if self._holding:
             position, v_ref, status, escape = self.goal.copy(), np.zeros(3), None, False
+            hold = True
         elif status is not None:
             position, v_ref, escape = p, np.zeros(3), False
         else:
@@ -250,6 +290,18 @@ class FieldGuidance:
             ahead = free_distance(self.scene, p, step.direction, self._horizon)
             v_ref = step.direction * min(self.speed_limit(step.speed, near),
                                          self.speed_limit(step.speed, ahead, floor=0.0))
+            stop_point = p + step.direction * max(ahead - cfg.safe_clearance_m, 0.0)
+            if self.braking_jerk is not None and near < cfg.safe_clearance_m and (
+                float(np.linalg.norm(v_ref)) < cfg.min_speed
+            ):
+                # The smooth reference stops the UAV dead where guidance says stop; facing
+                # an obstacle within the reserve, that would be for good. Back off.
+                away = self.away_from_obstacles(p)
+                v_ref = v_ref + cfg.min_speed * away
+                stop_point = p + away * (cfg.safe_clearance_m - near)
+            if self.floor is not None:
+                v_ref[2] = max(float(v_ref[2]), self.lowest_vertical_speed(float(p[2])))
+                stop_point[2] = max(float(stop_point[2]), self.floor + cfg.safe_clearance_m)
             position = self._reference(p, t)
         if self._holding or status is not None:
             self._ref = None
@@ -266,35 +318,78 @@ class FieldGuidance:
             temperature=step.temperature,
             escape=escape,
             status=status,
+            hold=hold,
+            stop_point=stop_point,
         )
-
 
     def speed_limit(self, speed: float, free: float, floor: float | None = None) -> float:
         """The planner's ``speed`` [m/s] capped by stopping within ``free`` metres.
 
-        The cap does not go below ``floor`` (default ``min_speed``).
+        The stop is jerk-limited with ``braking_jerk`` (see
+        :func:`~apfsa_mj.flight.reference.braking_speed`). The cap does not go below
+        ``floor`` (default ``min_speed``).
         """
         cfg = self.config
         room = max(free - cfg.safe_clearance_m, 0.0)
         low = cfg.min_speed if floor is None else floor
-        return min(speed, max(math.sqrt(2.0 * cfg.braking_deceleration * room), low))
+        if self.braking_jerk is None:
+            return min(speed, max(math.sqrt(2.0 * cfg.braking_deceleration * room), low))
+        cap = braking_speed(room, cfg.braking_deceleration, self.braking_jerk)
+        return min(speed, max(cap, low))
+
+    def away_from_obstacles(
+        self, p: np.ndarray, step: float = 0.01, horizon: float = 50.0
+    ) -> np.ndarray:
+        """The unit gradient of the static clearance at ``p`` (central differences).
+
+        The clearances come from the obstacles within ``horizon`` [m] (exact below it,
+        whatever the forest's size); farther from every obstacle the gradient is zero.
+        """
+        offsets = np.vstack([np.eye(3), -np.eye(3)]) * step
+        values = np.array(
+            [static_clearance_within(self.scene, q, horizon) for q in p + offsets]
+        )
+        gradient = values[:3] - values[3:]
+        norm = float(np.linalg.norm(gradient))
+        return gradient / norm if norm > 0.0 else np.zeros(3)
+
+    def lowest_vertical_speed(self, z: float) -> float:
+        """The lowest vertical reference speed [m/s] at height ``z`` [m] that keeps the floor.
+
+        Above the floor plus ``safe_clearance_m`` it is minus the speed that can still
+        stop above that reserve; below it, a climb at ``1/s`` times the depth.
+        """
+        if self.floor is None:
+            return -math.inf
+        cfg = self.config
+        room = z - self.floor - cfg.safe_clearance_m
+        if room < 0.0:
+            return -room
+        return -braking_speed(room, cfg.braking_deceleration, self.braking_jerk)
 
 
 class TrackGuidance:
     """Follow a precomputed path (``--mode track``).
 
+    A path planned below the flight's floor (a plan made without it, as the bench's
+    are) is flown at the floor: the reference is raised to ``floor + safe_clearance_m``
+    and does not descend there.
+
     Args:
         tracker: The path tracker (its path should end at the goal).
         goal: Goal position [m].
         config: Settings.
+        floor: The flight's floor [m] (None: none).
     """
 
     def __init__(
-        self, tracker: PathTracker, goal: np.ndarray, config: GuidanceConfig | None = None
+        self, tracker: PathTracker, goal: np.ndarray, config: GuidanceConfig | None = None,
+        *, floor: float | None = None,
     ) -> None:
         self.tracker = tracker
         self.goal = np.asarray(goal, dtype=float)
         self.config = config or GuidanceConfig()
+        self.floor = floor
         self.escapes = 0  # a tracked path has no SA escapes
 
     def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
@@ -302,5 +397,11 @@ class TrackGuidance:
         ref = self.tracker.reference(np.asarray(position, dtype=float))
         if ref.remaining < self.config.final_approach_m:
             end = self.tracker.waypoints[-1]
-            return GuidanceOutput(end.copy(), np.zeros(3), ref.yaw)
+            return GuidanceOutput(end.copy(), np.zeros(3), ref.yaw, hold=True)
+        if self.floor is not None:
+            lowest = self.floor + self.config.safe_clearance_m
+            if ref.position[2] < lowest:
+                p, v = ref.position.copy(), ref.velocity.copy()
+                p[2], v[2] = lowest, max(float(v[2]), 0.0)
+                return GuidanceOutput(p, v, ref.yaw)
         return GuidanceOutput(ref.position, ref.velocity, ref.yaw)

@@ -6,8 +6,9 @@ controller and the guidance each at its own rate. Like dm_control's
 named parts, and :meth:`Flight.run` loops over them until the flight ends:
 
 1. :meth:`Flight.control_tick`: the guidance tick (every ``control_per_guidance``
-   steps) or the reference moved on with its velocity, the PD, the motors, the wind,
-   and the step's log row;
+   steps) retargets the reference generator (:mod:`apfsa_mj.flight.reference`:
+   jerk-limited, or the target as it is), whose reference the PD tracks at every step;
+   the motors, the wind, and the step's log row;
 2. :meth:`Flight.step`: ``physics_per_control`` MuJoCo steps; the new state;
 3. :meth:`Flight.termination`: the end reason, if any, from the step's status, the
    energy flown, the goal, the time limit and the caller's stop requests.
@@ -24,6 +25,9 @@ end reason             condition
 ``terrain collision``  the terrain's contact sensor fired (and no other)
 ``no-fly violation``   a distance sensor to a no-fly sphere went negative
 ``left bounds``        the UAV centre left the scene's bounds
+``below minimum        the UAV centre sank more than ``floor_tolerance_m`` below
+height``               the floor (``min_agl_m``, lowered to the start's or goal's
+                       height if one is lower)
 ``energy budget
 exceeded``             the flown energy (eq. 5) passed ``W_max``
 ``time limit``         simulated time passed the limit
@@ -57,17 +61,25 @@ from apfsa_mj.flight.energy import propeller_radius, rotor_power
 from apfsa_mj.flight.guidance import FieldGuidance, Guidance, TrackGuidance
 from apfsa_mj.flight.log import FlightRecorder, with_terrain
 from apfsa_mj.flight.metrics import flight_metrics
+from apfsa_mj.flight.quality import flight_quality
+from apfsa_mj.flight.reference import make_reference
 from apfsa_mj.flight.result import FlightResult, Progress
 from apfsa_mj.flight.tracking import PathTracker
-from apfsa_mj.flight.view import planning_view
+from apfsa_mj.flight.view import planning_view, terrain_lift
 from apfsa_mj.planners import make_reactive_planner
 from apfsa_mj.planners.base import PlanResult
-from apfsa_mj.scene import Scene
+from apfsa_mj.scene import Scene, with_margin
 from apfsa_mj.scene.disturbances import DisturbanceGenerator
 from apfsa_mj.sim.simulation import Simulation, StepStatus
 from apfsa_mj.sim.world import WorldConfig
-from controllers import CascadedPD
-from controllers.vehicle import STATE_BODY_RATES, STATE_POSITION, STATE_QUATERNION, STATE_VELOCITY
+from controllers import CascadedPD, Controller
+from controllers.vehicle import (
+    STATE_BODY_RATES,
+    STATE_POSITION,
+    STATE_QUATERNION,
+    STATE_VELOCITY,
+    VehicleParams,
+)
 
 _NO_FLAGS = (0, 0, 0, 0, 0)
 
@@ -97,14 +109,20 @@ def make_guidance(
     Raises:
         ConfigError: ``mode="guide"`` with a planner that cannot guide online.
     """
+    floor = config.floor(planning_scene) if config.min_agl_m > 0 else None
     if config.mode == "guide":
         stepper = make_reactive_planner(planner, planning_scene, overrides).stepper(seed)
-        return FieldGuidance(stepper, planning_scene, config.guidance, yaw=yaw)
+        jerk_limited = config.reference.mode == "jerk"
+        return FieldGuidance(
+            stepper, planning_scene, config.guidance, yaw=yaw, floor=floor,
+            braking_jerk=min(config.reference.axis_jerk) if jerk_limited else None,
+        )
     tracker_cfg = config.tracker
     if tracker_cfg.cruise_speed > planning_scene.speed.max:
         tracker_cfg = dataclasses.replace(tracker_cfg, cruise_speed=planning_scene.speed.max)
     return TrackGuidance(
-        PathTracker(plan.waypoints, tracker_cfg), planning_scene.goal_array, config.guidance
+        PathTracker(plan.waypoints, tracker_cfg), planning_scene.goal_array, config.guidance,
+        floor=floor,
     )
 
 
@@ -124,6 +142,16 @@ class Flight:
             in to share its spatial index).
         render_size: ``(width, height)`` [px] of the largest image that will be rendered
             of this flight; the model's offscreen buffer is made at least this big.
+        guidance: A guidance to fly with instead of the one of ``config.mode`` and
+            ``planner`` (:func:`make_guidance`), e.g. the commands of a policy from
+            outside (:mod:`apfsa_mj.envs`); ``planner`` is then only the flight's label.
+        controller: Builds the controller (:class:`controllers.base.Controller`) from
+            the nominal vehicle of the simulation, instead of the cascaded PD of
+            ``config.gains``; e.g. one that gives the rotors a policy's commands.
+        sensed_range_m: The world holds every obstacle within this distance [m] of the
+            UAV at every step (at least what its own geoms can touch): a range sensor
+            cast in MuJoCo (the environment's lidar) needs its range, since a culled
+            world (:mod:`apfsa_mj.sim.pool`) holds only the obstacles near the UAV.
 
     Attributes:
         sim: The simulation.
@@ -147,6 +175,9 @@ class Flight:
         overrides: Mapping[str, Any] | None = None,
         planning_scene: Scene | None = None,
         render_size: tuple[int, int] = (WorldConfig.render_width, WorldConfig.render_height),
+        guidance: Guidance | None = None,
+        controller: Callable[[VehicleParams], Controller] | None = None,
+        sensed_range_m: float = 0.0,
     ) -> None:
         cfg = config
         self.scene = scene
@@ -160,6 +191,7 @@ class Flight:
             timestep=cfg.timestep,
             render_width=max(WorldConfig.render_width, width),
             render_height=max(WorldConfig.render_height, height),
+            uav_reach=max(WorldConfig.uav_reach, sensed_range_m),
         )
         disturbances = scene.disturbances
         self.sim = sim = Simulation.from_scene(scene, world_config, disturbances)
@@ -172,16 +204,22 @@ class Flight:
         to_goal = scene.goal_array - start
         yaw = math.atan2(float(to_goal[1]), float(to_goal[0]))
         sim.reset(start.tolist(), yaw=yaw)
-        self.controller = CascadedPD(sim.vehicle, cfg.gains, period_s=1.0 / cfg.control_rate_hz)
+        self.controller: Controller = (
+            controller(sim.vehicle)
+            if controller is not None
+            else CascadedPD(sim.vehicle, cfg.gains, period_s=1.0 / cfg.control_rate_hz)
+        )
         self.recorder = FlightRecorder(nq=sim.model.nq, n_movers=len(scene.moving_spheres))
         self.time_limit = cfg.time_limit(scene)
         self.end_reason: str | None = None
         if cfg.mode == "track" and not plan.success:
             self.end_reason = outcomes.no_plan(plan.reason)
-        view = planning_scene if planning_scene is not None else planning_view(scene, cfg)
-        self.guidance = make_guidance(
-            view, planner, plan, cfg, seed=seed, overrides=overrides, yaw=yaw
-        )
+        if guidance is None:
+            view = planning_scene if planning_scene is not None else planning_view(scene, cfg)
+            guidance = make_guidance(
+                view, planner, plan, cfg, seed=seed, overrides=overrides, yaw=yaw
+            )
+        self.guidance: Guidance = guidance
         self._physics_per_control = cfg.physics_per_control
         self._control_per_guidance = cfg.control_per_guidance
         self._goal = scene.goal_array.tolist()
@@ -191,12 +229,24 @@ class Flight:
         self._w_max = scene.energy.w_max
         self.flown_m = 0.0
         self._flags = _NO_FLAGS  # the contact, no-fly and bounds flags of the last step
+        # Below this height the flight cannot keep its floor (-inf: no floor).
+        self._floor_end = (
+            cfg.floor(scene) - cfg.floor_tolerance_m if cfg.min_agl_m > 0 else -math.inf
+        )
+        # The reference generator, and its reference now.
+        self.reference_generator = make_reference(cfg.reference, start.tolist())
+        self._ref_position: list[float] = start.tolist()
         self._terrain_flag = False  # the terrain contact flag of the last step
         self._terrain_rows: list[int] = []  # log rows that carry a terrain contact
-        # The reference: of the last guidance tick (position, time), and now.
-        self._ref_tick: list[float] = start.tolist()
-        self._t_tick = 0.0
-        self._ref_position: list[float] = self._ref_tick
+        # Over a terrain the floor is a height above it: below this (-inf: no floor).
+        terrain = scene.terrain
+        self._terrain = terrain
+        self._agl_floor_end = (
+            terrain_lift(with_margin(scene, cfg.safety_margin_m), cfg.min_agl_m)
+            - cfg.floor_tolerance_m
+            if terrain is not None and cfg.min_agl_m > 0
+            else -math.inf
+        )
         self._ref_velocity = [0.0, 0.0, 0.0]
         self._ref_yaw = yaw
         self._last_position: list[float] = start.tolist()
@@ -204,14 +254,15 @@ class Flight:
         self._sim_start = sim.time
         self._control_fault = ""
         self.state: list[float] = sim.state_flat()
+        self._seen: list[float] | None = None  # a measurement drawn ahead (measurement())
         self.loop_wall_s = 0.0
 
     # ---------------------------------------------------------------- the named steps
     def control_tick(self) -> str | None:
         """Before the physics step: reference, PD, motors, wind, and the step's log row.
 
-        At a guidance tick the guidance turns the measured state into a new reference;
-        between ticks the reference position moves on with the reference velocity.
+        At a guidance tick the guidance turns the measured state into a new target for
+        the reference generator; at every step the PD tracks the generator's reference.
 
         Returns:
             An end reason when the control ends the flight here (the online planner
@@ -221,8 +272,13 @@ class Flight:
         state = self.state
         t = sim.time
         end_reason = None
-        # What the guidance and the PD see: the true state, or a noisy measurement of it.
-        seen = self.disturbance_generator.measure(state) if self._noisy else state
+        # What the guidance and the PD see: the true state, or a noisy measurement of it
+        # (drawn ahead when measurement() was asked for it).
+        seen = self._seen
+        if seen is None:
+            seen = self.disturbance_generator.measure(state) if self._noisy else state
+        else:
+            self._seen = None
         if self.control_steps % self._control_per_guidance == 0:
             g = self.guidance.update(
                 np.array(seen[STATE_POSITION]), np.array(seen[STATE_VELOCITY]), t
@@ -230,22 +286,27 @@ class Flight:
             self.recorder.guidance_tick(
                 t, g.attractive, g.repulsive, g.resultant, g.temperature, g.escape
             )
-            ref_p = self._ref_tick = g.position.tolist()
-            ref_v = self._ref_velocity = g.velocity.tolist()
-            ref_yaw = self._ref_yaw = g.yaw
-            self._t_tick = t
+            finite = (
+                math.isfinite(g.yaw)
+                and np.isfinite(g.position).all()
+                and np.isfinite(g.velocity).all()
+                and all(math.isfinite(v) for v in seen[STATE_POSITION])
+            )
+            if finite:
+                self.reference_generator.retarget(t, g, seen[STATE_POSITION])
+                self._ref_yaw = g.yaw
+            else:  # a policy's NaN action, a diverged state: the loop has come apart
+                self._control_fault = f"non-finite guidance target at t = {t:.3f} s"
+                end_reason = outcomes.DIVERGED
             if g.status is not None:
                 end_reason = outcomes.planner_stopped(g.status)
-        else:  # the reference moves on with its velocity between guidance ticks
-            lag = t - self._t_tick
-            tick = self._ref_tick
-            ref_v = self._ref_velocity
-            ref_p = [tick[0] + ref_v[0] * lag, tick[1] + ref_v[1] * lag, tick[2] + ref_v[2] * lag]
-            ref_yaw = self._ref_yaw
+        ref_p, ref_v, ref_a = self.reference_generator.sample(t)
+        ref_yaw = self._ref_yaw
         self._ref_position = ref_p
         if self._terrain_flag:
             self._terrain_rows.append(len(self.recorder))
-        ctrl = self.controller.update_flat(seen, ref_p, ref_v, ref_yaw)
+        self._ref_velocity = ref_v
+        ctrl = self.controller.update_flat(seen, ref_p, ref_v, ref_yaw, ref_a)
         try:
             sim.set_motors(ctrl)
         except ValueError:  # a non-finite command: the loop has come apart
@@ -268,6 +329,23 @@ class Flight:
             sim.qpos(),
         )
         return end_reason
+
+    def measurement(self) -> list[float]:
+        """The state the guidance and the PD will see at the next :meth:`control_tick`.
+
+        The true state, or with sensor noise a measurement of it, drawn once per
+        control step: asking ahead draws the same numbers the tick would have drawn,
+        and the tick then uses them.
+        """
+        if self._seen is None:
+            state = self.state
+            self._seen = self.disturbance_generator.measure(state) if self._noisy else state
+        return self._seen
+
+    @property
+    def reference(self) -> tuple[list[float], list[float], float]:
+        """The reference of the last control step: position [m], velocity [m/s], yaw [rad]."""
+        return self._ref_position, self._ref_velocity, self._ref_yaw
 
     def step(self) -> StepStatus:
         """The physics: ``physics_per_control`` MuJoCo steps; then the new true state."""
@@ -294,10 +372,11 @@ class Flight:
         """The end reason after a physics step with ``status``, or None to go on.
 
         In this order: divergence, collision (``terrain collision`` when the terrain is
-        all the UAV touched), no-fly violation, leaving the bounds, the
-        energy of eq. (5) past ``W_max``, the goal reached (within the tolerance and
-        below the goal speed), the time limit, and a stop request (``stop_requests()``
-        > 0).
+        all the UAV touched), no-fly violation, leaving the bounds, sinking below the
+        floor (more than ``floor_tolerance_m``; over a terrain, below the terrain's lift
+        above the ground), the energy of eq. (5) past ``W_max``, the goal reached
+        (within the tolerance and below the goal speed), the time limit, and a stop
+        request (``stop_requests()`` > 0).
         """
         if status.diverged:
             return outcomes.DIVERGED
@@ -311,6 +390,13 @@ class Flight:
             return outcomes.NO_FLY
         if status.out_of_bounds:
             return outcomes.LEFT_BOUNDS
+        if self.state[2] < self._floor_end:  # state[2]: the UAV centre's height z
+            return outcomes.BELOW_FLOOR
+        terrain = self._terrain
+        if terrain is not None and self._agl_floor_end > -math.inf:
+            x, y, z = self.state[STATE_POSITION]
+            if z - terrain.height_at(x, y) < self._agl_floor_end:
+                return outcomes.BELOW_FLOOR
         if self.flown_m * self._w_per_m > self._w_max:
             return outcomes.ENERGY_EXCEEDED
         state = self.state
@@ -353,30 +439,62 @@ class Flight:
             end_reason = termination(step(), stop_requests)
             if progress is not None and self.control_steps % progress_every == 0:
                 progress(self.progress())
-            state = self.state
-            if end_reason is not None and math.isfinite(sum(state)):
-                # Record the final state so the log ends where the run ended (a non-finite
-                # state of a diverged run is left out: the log ends at the last finite one).
-                sim = self.sim
-                if self._terrain_flag:
-                    self._terrain_rows.append(len(self.recorder))
-                self.recorder.control_step(
-                    sim.time,
-                    state[STATE_POSITION],
-                    state[STATE_VELOCITY],
-                    state[STATE_QUATERNION],
-                    state[STATE_BODY_RATES],
-                    sim.motors,
-                    self._ref_position,
-                    self._ref_velocity,
-                    self._ref_yaw,
-                    self._flags,
-                    sim.mover_positions(),
-                    sim.qpos(),
-                )
+            if end_reason is not None:
+                self._record_final_state()
         self.end_reason = end_reason
         self.loop_wall_s = time.perf_counter() - loop_start
         return end_reason
+
+    def advance(self, control_steps: int) -> str | None:
+        """Fly at most ``control_steps`` control steps, as :meth:`run` does; stepping from outside.
+
+        For a caller that drives the flight a few steps at a time (an environment's
+        ``step``). The wall time adds to :attr:`loop_wall_s`.
+
+        Returns:
+            The end reason when the flight ended (then also :attr:`end_reason`), else None.
+        """
+        start = time.perf_counter()
+        end_reason = self.end_reason
+        for _ in range(control_steps):
+            if end_reason is not None:
+                break
+            end_reason = self.control_tick()
+            if end_reason is not None:
+                break
+            end_reason = self.termination(self.step())
+            if end_reason is not None:
+                self._record_final_state()
+        self.end_reason = end_reason
+        self.loop_wall_s += time.perf_counter() - start
+        return end_reason
+
+    def _record_final_state(self) -> None:
+        """Log the final state, so the log ends where the run ended.
+
+        A non-finite state of a diverged run is left out: the log ends at the last
+        finite one.
+        """
+        state = self.state
+        if not math.isfinite(sum(state)):
+            return
+        sim = self.sim
+        if self._terrain_flag:
+            self._terrain_rows.append(len(self.recorder))
+        self.recorder.control_step(
+            sim.time,
+            state[STATE_POSITION],
+            state[STATE_VELOCITY],
+            state[STATE_QUATERNION],
+            state[STATE_BODY_RATES],
+            sim.motors,
+            self._ref_position,
+            self._ref_velocity,
+            self._ref_yaw,
+            self._flags,
+            sim.mover_positions(),
+            sim.qpos(),
+        )
 
     def progress(self) -> Progress:
         """Where the flight is now."""
@@ -409,6 +527,10 @@ class Flight:
             log.motor * sim.vehicle.thrust_per_ctrl, radius, cfg.air_density, cfg.figure_of_merit
         )
         total_wall_s = time.perf_counter() - started if started is not None else self.loop_wall_s
+        quality = flight_quality(
+            log.t, log.position, log.velocity, log.ref_velocity, log.angular_velocity,
+            log.motor, sim.vehicle.ctrl_min, sim.vehicle.ctrl_max, self.scene.uav_radius,
+        )
         metrics = flight_metrics(
             scene=self.scene,
             log=log,
@@ -419,6 +541,7 @@ class Flight:
             end_reason=self.end_reason,
             counts=sim.counts(),
             rotor_power_w=power,
+            quality=quality,
             divergence=_divergence_text(sim.divergence or self._control_fault, warnings),
             sa_escapes=self.guidance.escapes,
             loop_wall_s=self.loop_wall_s,
@@ -430,7 +553,10 @@ class Flight:
                 "true_mass_kg": sim.true_mass,
             },
         )
-        return FlightResult(metrics=metrics, log=log, plan=self.plan)
+        return FlightResult(
+            metrics=metrics, log=log, plan=self.plan, rotor_power_w=power,
+            motor_limits=(sim.vehicle.ctrl_min, sim.vehicle.ctrl_max),
+        )
 
 
 def _divergence_text(reason: str, warnings: Sequence[str]) -> str:

@@ -16,10 +16,15 @@ import numpy as np
 
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.log import FlightLog
-from apfsa_mj.geometry import nearest_sphere_distance, nearest_tree_distance, sphere_distance
+from apfsa_mj.flight.quality import FlightQuality
+from apfsa_mj.geometry import (
+    nearest_sphere_distance,
+    nearest_tree_distance,
+    sphere_distance,
+)
 from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.outcomes import REACHED
-from apfsa_mj.planners import resolve_params
+from apfsa_mj.planners import PLANNERS, resolve_params
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene
 from apfsa_mj.version import __version__
@@ -86,6 +91,7 @@ def flight_metrics(
     total_wall_s: float,
     overrides: dict[str, Any],
     disturbance_effects: dict[str, Any] | None = None,
+    quality: FlightQuality | None = None,
 ) -> dict[str, Any]:
     """Assemble ``metrics.json``.
 
@@ -93,7 +99,8 @@ def flight_metrics(
         scene: The scene flown.
         log: The flight log.
         plan: The planner's offline result.
-        planner: Planner name.
+        planner: Planner name; a name the registry does not have (a policy flying
+            through :mod:`apfsa_mj.envs`) is reported with ``planner_params`` None.
         seed: Seed of the run.
         config: The flight's settings.
         end_reason: Why the run ended.
@@ -108,6 +115,8 @@ def flight_metrics(
             speed, RMS position error seen, nominal and true mass), reported as
             ``disturbances``; the configured disturbances (``scene.disturbances``) are
             reported in ``configuration.disturbances``.
+        quality: The flight-quality figures (:mod:`apfsa_mj.flight.quality`), reported
+            as ``flight_quality`` beside the flight's ``floor_m``; None leaves both out.
 
     Returns:
         A JSON-ready dict.
@@ -120,7 +129,7 @@ def flight_metrics(
     tree_events = counts.tree_events
     mover_events = counts.mover_events
     collided = bool(counts.collision_events > 0)
-    params = resolve_params(planner, scene, overrides)
+    params = resolve_params(planner, scene, overrides) if planner in PLANNERS else None
     return {
         "reached": end_reason == REACHED,
         "end_reason": end_reason,
@@ -165,6 +174,10 @@ def flight_metrics(
         "energy_paper_j": flown * scene.energy.w_per_m,
         "energy_budget_j": scene.energy.w_max,
         "energy_rotor_j": rotor_energy,
+        **({} if quality is None else {
+            "floor_m": config.floor(scene),
+            "flight_quality": quality.to_dict(),
+        }),
         "sa_escapes": int(sa_escapes),
         "plan_sa_escapes": int(plan.sa_escapes),
         "sim_time_s": sim_time,
@@ -182,7 +195,7 @@ def flight_metrics(
         "planner": planner,
         "configuration": {
             "flight": dataclasses.asdict(config),
-            "planner_params": dataclasses.asdict(params),
+            "planner_params": dataclasses.asdict(params) if params is not None else None,
             "planner_overrides": overrides,
             "disturbances": scene.disturbances.to_dict(),
         },

@@ -17,8 +17,10 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
     Obstacles are inflated, and the bounds shrunk, by the safety margin
     ``config.safety_margin_m`` [m] (never so far that the start or the goal is cut off);
     moving spheres are inflated by their reach ``A |w| tau`` over
-    ``tau = config.mover_horizon_s`` [s] (or dropped when ``config.ignore_movers``).
-    A terrain is raised by ``config.min_agl_m`` [m] (:func:`terrain_lift`).
+    ``tau = config.mover_horizon_s`` [s] (or dropped when ``config.ignore_movers``);
+    the floor ``config.min_agl_m`` [m] becomes the view's ``floor_m`` (the planners'
+    bound and the fields' repulsion from the ground), or, over a terrain, raises the
+    terrain by it (:func:`terrain_lift`).
     """
     view = with_margin(scene, config.safety_margin_m)
     if config.safety_margin_m > 0:
@@ -29,9 +31,12 @@ def planning_view(scene: Scene, config: FlightConfig) -> Scene:
         lo = np.minimum(scene.lower + m, ends.min(axis=0))
         hi = np.maximum(scene.upper - m, ends.max(axis=0))
         view = dataclasses.replace(view, bounds=(tuple(lo.tolist()), tuple(hi.tolist())))
-    lift = terrain_lift(view, config.min_agl_m)
-    if lift > 0.0 and view.terrain is not None:
-        view = dataclasses.replace(view, terrain=view.terrain.raised(lift))
+    if config.min_agl_m > 0 and view.terrain is not None:
+        lift = terrain_lift(view, config.min_agl_m)
+        if lift > 0.0:
+            view = dataclasses.replace(view, terrain=view.terrain.raised(lift))
+    elif config.min_agl_m > 0:
+        view = dataclasses.replace(view, floor_m=config.floor(scene))
     if config.ignore_movers:
         return dataclasses.replace(view, moving_spheres=())
     if config.mover_horizon_s > 0 and view.moving_spheres:

@@ -308,7 +308,7 @@ def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
             material=constants.NO_FLY_MATERIAL,
             contype=0,
             conaffinity=0,
-            group=1,
+            group=constants.NO_FLY_GROUP,
         )
     _add_movers(spec, scene)
 
@@ -398,7 +398,8 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
     """The obstacle slots of a culled world, parked (the simulation fills them).
 
     A tree slot is a mocap body with one cylinder geom, compiled at the largest tree's
-    size; a no-fly slot is a non-colliding world sphere. Both are hidden (group 3).
+    size; a no-fly slot is a non-colliding world sphere. Both are hidden (groups
+    ``TREE_SLOT_GROUP`` and ``NO_FLY_SLOT_GROUP``).
     """
     world = spec.worldbody
     r_max = float(scene.cylinder_radii.max()) if len(scene.cylinders) else 1.0
@@ -414,7 +415,7 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
             material=constants.TREE_MATERIAL,
             contype=constants.COLLISION_STATIC_BIT,
             conaffinity=constants.COLLISION_STATIC_BIT,
-            group=3,
+            group=constants.TREE_SLOT_GROUP,
         )
     s_max = float(scene.sphere_radii.max()) if len(scene.spheres) else 1.0
     for k in range(size.no_fly):
@@ -426,7 +427,7 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
             material=constants.NO_FLY_MATERIAL,
             contype=0,
             conaffinity=0,
-            group=3,
+            group=constants.NO_FLY_SLOT_GROUP,
         )
 
 
