@@ -391,7 +391,8 @@ def test_flying_straight_into_a_slope_ends_in_a_terrain_collision() -> None:
     from tests.terrain import ridge_scene
 
     scene = ridge_scene()
-    result = flown(scene, "astar", TRACK, straight_plan(scene))
+    no_floor = dataclasses.replace(TRACK, min_agl_m=0.0)
+    result = flown(scene, "astar", no_floor, straight_plan(scene))
     m = result.metrics
     assert m["end_reason"] == outcomes.TERRAIN_COLLISION == "terrain collision"
     assert m["collided"] is True
@@ -408,3 +409,24 @@ def test_flying_straight_into_a_slope_ends_in_a_terrain_collision() -> None:
     p = log.position
     np.testing.assert_allclose(log.agl, p[:, 2] - terrain.height(p[:, 0], p[:, 1]))
     assert m["min_height_above_ground_m"] == pytest.approx(log.agl.min())
+
+
+def test_over_terrain_the_floor_is_a_height_above_the_ground() -> None:
+    """min_agl_m over a terrain: the flight ends below minimum height on its AGL."""
+    from apfsa_mj.flight.view import terrain_lift
+    from apfsa_mj.scene import with_margin
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    config = dataclasses.replace(TRACK, min_agl_m=2.0)
+    assert config.floor(scene) == 0.0  # no floor above z = 0 over a terrain ...
+    result = flown(scene, "astar", config, straight_plan(scene))
+    m = result.metrics
+    assert m["end_reason"] == outcomes.BELOW_FLOOR
+    assert m["collided"] is False  # ... it ended before the slope was touched
+    log = result.log
+    assert log.agl is not None
+    lift = terrain_lift(with_margin(scene, config.safety_margin_m), config.min_agl_m)
+    assert 1.0 < lift <= 2.0
+    assert log.agl[-1] < lift - config.floor_tolerance_m <= log.agl[:-1].min()
+    assert log.position[:, 2].min() > 3.5  # far above z = 0 all the way

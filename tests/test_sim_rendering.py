@@ -325,10 +325,9 @@ def test_the_terrain_is_drawn_textured_by_height() -> None:
     flat = render_still(scene_from_dict(base), width=160, height=120).astype(float)
     hill = render_still(scene_from_dict({**base, "terrain": {
         "origin": [0, 0], "cell": 2.0, "elevation": peak.tolist()}}), width=160, height=120)
-    changed = np.abs(hill.astype(float) - flat).sum(axis=2) > 60.0
-    _, cols = np.nonzero(changed)
-    assert changed.mean() > 0.01  # the peak is drawn ...
-    assert cols.mean() < 80  # ... left of centre (x = 20 of 80 m) ...
-    # ... and its top is pale (the texture's highest band), the lowlands green.
-    brightest = hill.astype(float).sum(axis=2)[changed].max()
-    assert brightest > 500.0
+    # Pale pixels (the texture's highest band) that the flat scene does not have (the
+    # sky is pale in both): the peak, drawn left of centre (x = 20 of 80 m).
+    pale = (hill.astype(float).sum(axis=2) > 450.0) & (flat.sum(axis=2) < 450.0)
+    _, cols = np.nonzero(pale)
+    assert pale.sum() > 20
+    assert cols.mean() < 70
