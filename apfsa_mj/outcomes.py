@@ -23,6 +23,7 @@ constant                       the plan or flight ended because ...
                                static planner's path that no speed profile clears, or
                                any planner's path failing the timed check)
 :data:`COLLISION`              a contact sensor fired (tree, ground or moving sphere)
+:data:`TERRAIN_COLLISION`      the contact sensor of the terrain fired (and no other)
 :data:`NO_FLY`                 a distance sensor to a no-fly sphere went negative
 :data:`LEFT_BOUNDS`            the UAV's centre left the scene's bounds
 :data:`BELOW_FLOOR`            the UAV's centre sank more than ``floor_tolerance_m``
@@ -61,6 +62,7 @@ MOVER_IN_THE_WAY = "moving sphere in the way"
 
 # Flights.
 COLLISION = "collision"
+TERRAIN_COLLISION = "terrain collision"
 NO_FLY = "no-fly violation"
 LEFT_BOUNDS = "left bounds"
 BELOW_FLOOR = "below minimum height"

@@ -385,3 +385,48 @@ def test_default_flights_keep_the_floor_without_contact_within_the_reference_lim
     assert np.hypot(accel[:, 0], accel[:, 1]).max() <= cfg.reference.max_accel_xy + 1e-6
     assert np.abs(accel[:, 2]).max() <= cfg.reference.max_accel_z + 1e-6
     assert m["reached"], m["end_reason"]
+
+
+def test_flying_straight_into_a_slope_ends_in_a_terrain_collision() -> None:
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    no_floor = dataclasses.replace(TRACK, min_agl_m=0.0)
+    result = flown(scene, "astar", no_floor, straight_plan(scene))
+    m = result.metrics
+    assert m["end_reason"] == outcomes.TERRAIN_COLLISION == "terrain collision"
+    assert m["collided"] is True
+    assert m["contacts"]["terrain"] == 1 and m["contacts"]["ground"] == 0
+    log = result.log
+    assert log.terrain_contact is not None and log.agl is not None
+    assert log.terrain_contact[-1] == 1 and log.terrain_contact[:-1].sum() == 0
+    # The sensor fired when the UAV reached the slope: its centre is within its
+    # bounding radius of the surface at the end, and was clear before.
+    clear = m["min_clearance_m"]["terrain"]
+    assert -0.2 < clear < 0.05
+    terrain = scene.terrain
+    assert terrain is not None
+    p = log.position
+    np.testing.assert_allclose(log.agl, p[:, 2] - terrain.height(p[:, 0], p[:, 1]))
+    assert m["min_height_above_ground_m"] == pytest.approx(log.agl.min())
+
+
+def test_over_terrain_the_floor_is_a_height_above_the_ground() -> None:
+    """min_agl_m over a terrain: the flight ends below minimum height on its AGL."""
+    from apfsa_mj.flight.view import terrain_lift
+    from apfsa_mj.scene import with_margin
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    config = dataclasses.replace(TRACK, min_agl_m=2.0)
+    assert config.floor(scene) == 0.0  # no floor above z = 0 over a terrain ...
+    result = flown(scene, "astar", config, straight_plan(scene))
+    m = result.metrics
+    assert m["end_reason"] == outcomes.BELOW_FLOOR
+    assert m["collided"] is False  # ... it ended before the slope was touched
+    log = result.log
+    assert log.agl is not None
+    lift = terrain_lift(with_margin(scene, config.safety_margin_m), config.min_agl_m)
+    assert 1.0 < lift <= 2.0
+    assert log.agl[-1] < lift - config.floor_tolerance_m <= log.agl[:-1].min()
+    assert log.position[:, 2].min() > 3.5  # far above z = 0 all the way

@@ -55,6 +55,11 @@ class FlightConfig:
             (:attr:`apfsa_mj.scene.Scene.floor_m`); guidance brakes any descent to stop
             above it (with ``guidance.safe_clearance_m`` in reserve) and climbs back
             when below. A start or a goal lower than the floor lowers it to theirs.
+            Over a scene's terrain the floor is above the terrain beneath the UAV:
+            planning and guidance see the terrain raised by it (lowered to what the
+            start's and the goal's clearances allow,
+            :func:`apfsa_mj.flight.view.terrain_lift`), so paths keep off the slopes
+            and field guidance follows the terrain at least this high.
         floor_tolerance_m: A flight whose UAV centre sinks more than this below the floor
             [m] ends as ``below minimum height`` (it cannot keep the floor).
         air_density: Air density for the power estimate [kg/m^3].
@@ -150,9 +155,11 @@ class FlightConfig:
         """The floor [m] of a flight through ``scene`` (0 without a floor).
 
         It is ``min_agl_m``, lowered to the start's or the goal's height where one is
-        lower.
+        lower. Over a terrain it is 0: the floor is then a height above the terrain
+        beneath the UAV, which planning sees as the terrain raised
+        (:func:`apfsa_mj.flight.view.terrain_lift`).
         """
-        if self.min_agl_m <= 0:
+        if self.min_agl_m <= 0 or scene.terrain is not None:
             return 0.0
         return min(self.min_agl_m, float(scene.start_array[2]), float(scene.goal_array[2]))
 

@@ -22,6 +22,7 @@ end reason             condition
 ``reached goal``       within ``goal_tolerance_m`` of the goal and slower than
                        ``goal_speed_mps``
 ``collision``          a contact sensor (tree, ground or moving sphere) fired
+``terrain collision``  the terrain's contact sensor fired (and no other)
 ``no-fly violation``   a distance sensor to a no-fly sphere went negative
 ``left bounds``        the UAV centre left the scene's bounds
 ``below minimum        the UAV centre sank more than ``floor_tolerance_m`` below
@@ -58,16 +59,16 @@ from apfsa_mj import outcomes
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.energy import propeller_radius, rotor_power
 from apfsa_mj.flight.guidance import FieldGuidance, Guidance, TrackGuidance
-from apfsa_mj.flight.log import FlightRecorder
+from apfsa_mj.flight.log import FlightRecorder, with_terrain
 from apfsa_mj.flight.metrics import flight_metrics
 from apfsa_mj.flight.quality import flight_quality
 from apfsa_mj.flight.reference import make_reference
 from apfsa_mj.flight.result import FlightResult, Progress
 from apfsa_mj.flight.tracking import PathTracker
-from apfsa_mj.flight.view import planning_view
+from apfsa_mj.flight.view import planning_view, terrain_lift
 from apfsa_mj.planners import make_reactive_planner
 from apfsa_mj.planners.base import PlanResult
-from apfsa_mj.scene import Scene
+from apfsa_mj.scene import Scene, with_margin
 from apfsa_mj.scene.disturbances import DisturbanceGenerator
 from apfsa_mj.sim.simulation import Simulation, StepStatus
 from apfsa_mj.sim.world import WorldConfig
@@ -235,6 +236,17 @@ class Flight:
         # The reference generator, and its reference now.
         self.reference_generator = make_reference(cfg.reference, start.tolist())
         self._ref_position: list[float] = start.tolist()
+        self._terrain_flag = False  # the terrain contact flag of the last step
+        self._terrain_rows: list[int] = []  # log rows that carry a terrain contact
+        # Over a terrain the floor is a height above it: below this (-inf: no floor).
+        terrain = scene.terrain
+        self._terrain = terrain
+        self._agl_floor_end = (
+            terrain_lift(with_margin(scene, cfg.safety_margin_m), cfg.min_agl_m)
+            - cfg.floor_tolerance_m
+            if terrain is not None and cfg.min_agl_m > 0
+            else -math.inf
+        )
         self._ref_velocity = [0.0, 0.0, 0.0]
         self._ref_yaw = yaw
         self._last_position: list[float] = start.tolist()
@@ -291,6 +303,8 @@ class Flight:
         ref_p, ref_v, ref_a = self.reference_generator.sample(t)
         ref_yaw = self._ref_yaw
         self._ref_position = ref_p
+        if self._terrain_flag:
+            self._terrain_rows.append(len(self.recorder))
         self._ref_velocity = ref_v
         ctrl = self.controller.update_flat(seen, ref_p, ref_v, ref_yaw, ref_a)
         try:
@@ -349,6 +363,7 @@ class Flight:
             int(status.no_fly),
             int(status.out_of_bounds),
         )
+        self._terrain_flag = status.terrain_contact
         return status
 
     def termination(
@@ -356,14 +371,20 @@ class Flight:
     ) -> str | None:
         """The end reason after a physics step with ``status``, or None to go on.
 
-        In this order: divergence, collision, no-fly violation, leaving the bounds,
-        sinking below the floor (more than ``floor_tolerance_m``), the energy of eq. (5)
-        past ``W_max``, the goal reached (within the tolerance and below the goal
-        speed), the time limit, and a stop request (``stop_requests()`` > 0).
+        In this order: divergence, collision (``terrain collision`` when the terrain is
+        all the UAV touched), no-fly violation, leaving the bounds, sinking below the
+        floor (more than ``floor_tolerance_m``; over a terrain, below the terrain's lift
+        above the ground), the energy of eq. (5) past ``W_max``, the goal reached
+        (within the tolerance and below the goal speed), the time limit, and a stop
+        request (``stop_requests()`` > 0).
         """
         if status.diverged:
             return outcomes.DIVERGED
         if status.collision:
+            if status.terrain_contact and not (
+                status.tree_contact or status.ground_contact or status.mover_contact
+            ):
+                return outcomes.TERRAIN_COLLISION
             return outcomes.COLLISION
         if status.no_fly:
             return outcomes.NO_FLY
@@ -371,6 +392,11 @@ class Flight:
             return outcomes.LEFT_BOUNDS
         if self.state[2] < self._floor_end:  # state[2]: the UAV centre's height z
             return outcomes.BELOW_FLOOR
+        terrain = self._terrain
+        if terrain is not None and self._agl_floor_end > -math.inf:
+            x, y, z = self.state[STATE_POSITION]
+            if z - terrain.height_at(x, y) < self._agl_floor_end:
+                return outcomes.BELOW_FLOOR
         if self.flown_m * self._w_per_m > self._w_max:
             return outcomes.ENERGY_EXCEEDED
         state = self.state
@@ -453,6 +479,8 @@ class Flight:
         if not math.isfinite(sum(state)):
             return
         sim = self.sim
+        if self._terrain_flag:
+            self._terrain_rows.append(len(self.recorder))
         self.recorder.control_step(
             sim.time,
             state[STATE_POSITION],
@@ -492,6 +520,8 @@ class Flight:
         cfg = self.config
         sim = self.sim
         log = self.recorder.finish()
+        if self.scene.terrain is not None:
+            log = with_terrain(log, self.scene.terrain, self._terrain_rows)
         radius = cfg.rotor_radius_m or propeller_radius(sim)
         power = rotor_power(
             log.motor * sim.vehicle.thrust_per_ctrl, radius, cfg.air_density, cfg.figure_of_merit

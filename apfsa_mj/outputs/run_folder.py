@@ -339,6 +339,8 @@ def time_series(scene: Scene, result: FlightResult) -> dict[str, tuple[np.ndarra
         "energy_j": (log.t, energy),
         "body_rate": (log.t, np.linalg.norm(log.angular_velocity, axis=1)),
     }
+    if log.agl is not None:
+        series["height_above_ground"] = (log.t, log.agl)
     if len(log) > 2 and np.all(np.diff(log.t) > 0):
         ref_accel, ref_jerk = derivative_norms(log.t, log.ref_velocity)
         accel, jerk = derivative_norms(log.t, log.velocity)
@@ -396,7 +398,7 @@ def write_outputs(
         raise OutputError(f"{out_dir}: cannot write there ({os_reason(err)})", err.errno) from None
     files = result.files
     files["scene"] = out_dir / "scene.json"
-    write_json(files["scene"], scene.to_dict())
+    write_json(files["scene"], scene.to_dict(inline_terrain=True))
     files["plan"] = out_dir / "plan.json"
     write_json(files["plan"], result.plan.to_json_dict())
     files["trajectory"] = out_dir / "trajectory.csv"
