@@ -15,7 +15,7 @@ Usage::
 
     python benchmarks/flight_quality.py --out /tmp/fq [--jobs 2]
         [--flight-set reference.mode=direct --flight-set min_agl_m=0]
-        [--flights demo:apfsa,forest:0:apfsa-plus] [--reuse]
+        [--flights demo:apfsa,forest:0:apfsa-plus] [--reuse] [--motor-lag 0.05]
 
 ``--reuse`` reads the run folders already under ``--out`` instead of flying again.
 """
@@ -48,10 +48,14 @@ def folder(out: Path, scene: str, planner: str) -> Path:
     return out / f"{scene.replace(':', '-')}--{planner}"
 
 
-def fly_one(out: Path, scene: str, planner: str, flight_set: list[str]) -> tuple[str, int]:
+def fly_one(
+    out: Path, scene: str, planner: str, flight_set: list[str], motor_lag: float | None = None
+) -> tuple[str, int]:
     """Fly one (scene, planner) into its folder; return the folder name and exit status."""
     target = folder(out, scene, planner)
     extra = [arg for item in flight_set for arg in ("--flight-set", item)]
+    if motor_lag is not None:
+        extra += ["--motor-lag", str(motor_lag)]
     proc = subprocess.run(
         [sys.executable, "-m", "apfsa_mj", "fly", scene, "--planner", planner, "--seed", "0",
          "--no-video", "--out", str(target), *extra],
@@ -117,6 +121,8 @@ def main() -> int:
     parser.add_argument("--flight-set", action="append", default=[])
     parser.add_argument("--flights", help="comma-separated scene:planner (default: all)")
     parser.add_argument("--reuse", action="store_true")
+    parser.add_argument("--motor-lag", type=float, default=None,
+                        help="fly with this first-order motor lag [s] (fly --motor-lag)")
     args = parser.parse_args()
     flights = list(DEFAULT_FLIGHTS)
     if args.flights:
@@ -125,7 +131,9 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.reuse:
         with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-            list(pool.map(lambda f: fly_one(args.out, f[0], f[1], args.flight_set), flights))
+            list(pool.map(
+                lambda f: fly_one(args.out, f[0], f[1], args.flight_set, args.motor_lag), flights
+            ))
     vehicle = Simulation.from_scene(get_scene("demo")).vehicle
     ctrl = (vehicle.ctrl_min, vehicle.ctrl_max)
     print_table([row(args.out, scene, planner, ctrl) for scene, planner in flights])

@@ -389,3 +389,54 @@ def test_huge_ranges_and_run_counts_are_refused_before_any_work(tmp_path: Path) 
                 "--out", str(tmp_path / "b"), cwd=tmp_path), "at most 1000000")  # fmt: skip
     assert time.monotonic() - started < TIMEOUT_S / 2
     assert not (tmp_path / "r").exists() and not (tmp_path / "b").exists()
+
+
+# --- the commands added since: scene generate, evaluate-policy, Ray, lidar, reference ---------
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (("--size", "1e308", "1e308", "--density", "25"), ("--size", "largest side")),
+        (("--size", "100", "100", "--trees", "5", "--height", "1e300"), ("--height",)),
+    ],
+)
+def test_scene_generate_never_writes_a_scene_validate_refuses(
+    tmp_path: Path, args: tuple[str, ...], words: tuple[str, ...]
+) -> None:
+    out = tmp_path / "g.json"
+    refused(cli("scene", "generate", *args, "--out", str(out), cwd=tmp_path), *words)
+    assert not out.exists() and not leftovers(tmp_path)
+
+
+def test_evaluate_policy_refuses_unbounded_work_and_unwritable_folders_in_one_line(
+    tmp_path: Path,
+) -> None:
+    policy = ("evaluate-policy", "apfsa_mj.envs:GuidancePolicy", "--scenarios", "demo")
+    refused(cli(*policy, "--episodes", "100000000000", cwd=tmp_path), "at most 1000000")
+    refused(cli(*policy, "--episodes", "9" * 401, cwd=tmp_path), "at most 1000000")
+    # a lidar of 3e9 beams once allocated until killed
+    refused(cli(*policy, "--episodes", "1", "--env-set", "observe.lidar.azimuths=1000000000",
+                cwd=tmp_path), "beams", "at most 4096")  # fmt: skip
+    proc = cli(*policy, "--episodes", "1", "--out", "/proc/evaluation", cwd=tmp_path)
+    refused(proc, "/proc/evaluation")
+    assert proc.stderr.count("\n") == 1  # no header line before the error
+
+
+def test_reference_limits_ruckig_cannot_plan_are_refused_before_the_flight(
+    tmp_path: Path,
+) -> None:
+    scene = scene_file(tmp_path)
+    for setting in ("reference.max_jerk_xy=1e-300", "reference.max_speed_xy=1e300"):
+        refused(cli("fly", str(scene), *QUICK_FLIGHT, "--flight-set", setting, cwd=tmp_path),
+                setting.split("=")[0], "must be a finite number in")  # fmt: skip
+    assert not (tmp_path / "recordings").exists()
+
+
+def test_ray_retries_beyond_the_cap_are_one_line(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    proc = cli("bench", "--scenarios", str(scene_file(tmp_path)), "--planners", "apf",
+               "--runs", "1", "--executor", "ray", "--ray-retries", "9" * 401,
+               "--out", str(tmp_path / "b"), cwd=tmp_path)  # fmt: skip
+    refused(proc, "--ray-retries", "<= 100")
+    assert not (tmp_path / "b").exists()

@@ -21,7 +21,8 @@ from typing import Any
 from apfsa_mj.commands.common import ProgressLine, StopSignals, output_dir, positive_int
 from apfsa_mj.commands.disturbance_args import add_disturbance_arguments
 from apfsa_mj.config import parse_assignments
-from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.exceptions import ConfigError, OutputError
+from apfsa_mj.io import os_reason
 
 _DEFAULT_SCENARIOS = ("demo", "forest:0-2")
 
@@ -123,6 +124,13 @@ def _run(args: argparse.Namespace) -> int:
     from apfsa_mj.envs.evaluate import EpisodeProgress, evaluate_policy, prepare_evaluation
 
     prepared = prepare_evaluation(config)  # every scenario, setting and the policy checked
+    if out is not None:
+        # Fail here, before the header line and any episode, where the folder cannot be
+        # made (procfs, sysfs); after every check, so a refused run makes none.
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise OutputError(f"--out {out}: cannot write there ({os_reason(err)})") from None
 
     line = ProgressLine()
     stop = StopSignals("stopping after this step and writing the finished episodes")

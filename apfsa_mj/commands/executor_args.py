@@ -76,6 +76,8 @@ def executor_from_args(args: argparse.Namespace) -> ExecutorConfig:
     for flag, value in (("--ray-address", args.ray_address), ("--ray-retries", args.ray_retries)):
         if value is not None and args.executor != "ray":
             raise ConfigError(f"{flag} {value}: needs --executor ray")
+    if args.ray_retries is not None and args.ray_retries > 100:
+        raise ConfigError(f"--ray-retries {args.ray_retries}: must be <= 100")
     if args.executor == "ray":
         require_ray()
     return ExecutorConfig(

@@ -19,6 +19,8 @@ from apfsa_mj.run.spec import check_scene_sections
 from apfsa_mj.scenarios import FAMILIES, SCENARIOS, get_scene, resolve_scene
 from apfsa_mj.scenarios.forest import ForestConfig, make_forest
 from apfsa_mj.scene import Scene, load_scene
+from apfsa_mj.scene.limits import SceneLimits
+from apfsa_mj.scene.parse import validated
 
 
 def describe(scene: Scene) -> str:
@@ -77,6 +79,12 @@ def _export(args: argparse.Namespace) -> int:
 def _generate(args: argparse.Namespace) -> int:
     out = output_file(args.out)
     lx, ly = args.size
+    largest = SceneLimits().max_extent_m
+    for flag, value in (("--size", lx), ("--size", ly), ("--height", args.height)):
+        if value > largest:
+            raise ConfigError(
+                f"{flag} {value:g}: must be <= {largest:g} m (largest side of a scene)"
+            )
     margin = min(10.0, 0.25 * min(lx, ly))
     config = ForestConfig(
         size=(lx, ly, args.height),
@@ -89,7 +97,8 @@ def _generate(args: argparse.Namespace) -> int:
         endpoint_clearance=min(5.0, 0.5 * margin),
     )
     name = args.name or f"forest {lx:g}x{ly:g} seed {args.seed}"
-    scene = make_forest(args.seed, config, name=name)
+    # Through the file format's rules, so that generate never writes what validate refuses.
+    scene = validated(make_forest(args.seed, config, name=name))
     atomic_write_text(out, json.dumps(scene.to_dict(), indent=1) + "\n")
     print(f"wrote {out}  ({describe(scene)})")
     return 0

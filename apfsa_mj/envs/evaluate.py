@@ -48,7 +48,7 @@ from typing import Any
 from apfsa_mj.envs.forest_nav import ForestNavEnv
 from apfsa_mj.exceptions import ApfsaError, ConfigError
 from apfsa_mj.experiments.resume import jsonable, read_runs
-from apfsa_mj.experiments.spec import expand_scenarios
+from apfsa_mj.experiments.spec import BenchConfig, expand_scenarios
 from apfsa_mj.experiments.summary import summarize
 from apfsa_mj.experiments.table import (
     ERROR_PREFIX,
@@ -136,6 +136,12 @@ class EvaluationConfig:
         object.__setattr__(self, "scenarios", expand_scenarios(self.scenarios))
         if not self.scenarios:
             raise ConfigError("scenarios: give at least one")
+        total = len(self.scenarios) * episodes
+        if total > BenchConfig.MAX_RUNS:
+            raise ConfigError(
+                f"{len(self.scenarios)} scenarios x {episodes} episodes = {total} episodes; "
+                f"an evaluation takes at most {BenchConfig.MAX_RUNS}, as a bench does"
+            )
         object.__setattr__(self, "policy_kwargs", _frozen(self.policy_kwargs))
         object.__setattr__(self, "env_kwargs", _frozen(self.env_kwargs))
 

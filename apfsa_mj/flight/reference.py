@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
@@ -84,6 +84,15 @@ class ReferenceConfig:
         feedforward: Feed the reference acceleration forward to the PD.
     """
 
+    #: Accepted range of each limit: what a quadrotor can fly and Ruckig can plan (a
+    #: jerk of 1e-300 m/s^3 would take longer than any flight to reach a speed).
+    RANGES: ClassVar[tuple[tuple[str, float, float], ...]] = (
+        ("max_speed_xy", 0.01, 100.0), ("max_speed_z", 0.01, 100.0),
+        ("max_accel_xy", 0.01, 100.0), ("max_accel_z", 0.01, 100.0),
+        ("max_jerk_xy", 0.01, 10_000.0), ("max_jerk_z", 0.01, 10_000.0),
+        ("leash_m", 0.01, 1000.0),
+    )
+
     mode: str = "jerk"
     max_speed_xy: float = 5.0
     max_speed_z: float = 2.0
@@ -98,13 +107,12 @@ class ReferenceConfig:
     def __post_init__(self) -> None:
         require(self.mode in MODES, f"reference.mode: {self.mode!r} must be one of "
                 f"{', '.join(MODES)}")
-        for name in ("max_speed_xy", "max_speed_z", "max_accel_xy", "max_accel_z",
-                     "max_jerk_xy", "max_jerk_z", "leash_m"):
+        for name, low, high in self.RANGES:
             value = getattr(self, name)
-            require(math.isfinite(value) and value > 0.0,
-                    f"reference.{name}: {value} must be a finite number > 0")
-        require(math.isfinite(self.position_gain) and self.position_gain >= 0.0,
-                f"reference.position_gain: {self.position_gain} must be >= 0")
+            require(math.isfinite(value) and low <= value <= high,
+                    f"reference.{name}: {value} must be a finite number in [{low:g}, {high:g}]")
+        require(math.isfinite(self.position_gain) and 0.0 <= self.position_gain <= 100.0,
+                f"reference.position_gain: {self.position_gain} must be in [0, 100]")
 
     @property
     def axis_speed(self) -> tuple[float, float, float]:

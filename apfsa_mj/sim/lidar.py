@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -51,7 +52,13 @@ class LidarConfig:
         max_range_m: Range of the sensor [m] (> 0): farther hits, and no hit, read this.
         frame: ``"heading"``, ``"body"`` or ``"world"`` (see the module docstring).
         see_no_fly: Whether the rays also stop at the no-fly spheres.
+
+    At most ``MAX_BEAMS`` beams (azimuths times layers): each is one MuJoCo ray per
+    control step and one observation entry, so a larger grid is refused rather than
+    left to allocate and cast without bound.
     """
+
+    MAX_BEAMS: ClassVar[int] = 4096
 
     azimuths: int = 16
     elevations_deg: tuple[float, ...] = (-20.0, 0.0, 20.0)
@@ -66,6 +73,11 @@ class LidarConfig:
         )
         object.__setattr__(self, "elevations_deg", tuple(float(e) for e in self.elevations_deg))
         require(len(self.elevations_deg) >= 1, "lidar.elevations_deg: give at least one layer")
+        require(
+            self.azimuths * len(self.elevations_deg) <= self.MAX_BEAMS,
+            f"lidar: {self.azimuths} azimuths x {len(self.elevations_deg)} layers = "
+            f"{self.azimuths * len(self.elevations_deg)} beams; at most {self.MAX_BEAMS}",
+        )
         require(
             all(-90.0 < e < 90.0 for e in self.elevations_deg),
             f"lidar.elevations_deg: {list(self.elevations_deg)} must be in (-90, 90) deg",
