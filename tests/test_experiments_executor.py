@@ -22,6 +22,7 @@ from tests.tiny_bench import deterministic_view
         ({"ray_address": "auto"}, "needs the ray executor"),
         ({"kind": "ray", "ray_address": " "}, "address is empty"),
         ({"kind": "ray", "task_retries": -1}, "must be >= 0"),
+        ({"kind": "ray", "task_retries": 101}, "must be <= 100"),
     ],
 )
 def test_bad_executor_settings_name_the_problem(settings: dict[str, Any], message: str) -> None:

@@ -91,8 +91,8 @@ class ExecutorConfig:
             self.ray_address is None or bool(self.ray_address.strip()),
             "the Ray address is empty (give HOST:PORT or auto)",
         )
-        require(0 <= self.task_retries <= 100,
-                f"task retries {self.task_retries} must be in [0, 100]")
+        require(self.task_retries >= 0, f"task retries {self.task_retries} must be >= 0")
+        require(self.task_retries <= 100, f"task retries {self.task_retries} must be <= 100")
 
 
 class Executor(Protocol):
