@@ -32,7 +32,8 @@ from apfsa_mj.commands.common import (
 )
 from apfsa_mj.commands.disturbance_args import add_disturbance_arguments
 from apfsa_mj.config import parse_assignments
-from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.exceptions import ConfigError, OutputError
+from apfsa_mj.io import os_reason
 
 _DEFAULT_SCENARIOS = ("demo", "forest:0-2")
 
@@ -142,6 +143,12 @@ def _run(args: argparse.Namespace) -> int:
     reusable = 0
     if out is not None:
         try:
+            # Fail here, before the header line and any episode, where the folder cannot be
+            # made (procfs, sysfs); after every check, so a refused run makes none.
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as err:
+                raise OutputError(f"--out {out}: cannot write there ({os_reason(err)})") from None
             reusable = len(folder_rows(prepared, out)[0])  # refuses a foreign runs.csv
         except BaseException:
             prepared.close()

@@ -92,6 +92,7 @@ class ExecutorConfig:
             "the Ray address is empty (give HOST:PORT or auto)",
         )
         require(self.task_retries >= 0, f"task retries {self.task_retries} must be >= 0")
+        require(self.task_retries <= 100, f"task retries {self.task_retries} must be <= 100")
 
 
 class Executor(Protocol):
