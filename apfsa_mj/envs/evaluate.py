@@ -59,7 +59,7 @@ from typing import Any
 from apfsa_mj.envs.forest_nav import ForestNavEnv
 from apfsa_mj.exceptions import ApfsaError, ConfigError
 from apfsa_mj.experiments.pool import Journal
-from apfsa_mj.experiments.resume import jsonable, read_runs, row_key
+from apfsa_mj.experiments.resume import jsonable, read_runs, split_rows
 from apfsa_mj.experiments.spec import BenchConfig, expand_scenarios
 from apfsa_mj.experiments.summary import summarize
 from apfsa_mj.experiments.table import (
@@ -365,20 +365,7 @@ def folder_rows(
         for scenario in cfg.scenarios
         for seed in range(cfg.episodes)
     }
-    finished: dict[tuple[str, str, int, str], dict[str, str]] = {}
-    stale: dict[tuple[str, str, int, str], dict[str, str]] = {}
-    for row in read_runs(out / "stale-runs.csv") + read_runs(out / "runs.csv"):
-        key = row_key(row)
-        if key is None:
-            continue
-        if key in wanted:
-            stale.pop(key, None)
-            if is_error(row):
-                finished.pop(key, None)
-            else:
-                finished[key] = row
-        else:
-            stale[key] = row
+    finished, stale = split_rows(out, wanted)
     return finished, list(stale.values())
 
 

@@ -30,7 +30,7 @@ import io
 import json
 import os
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Container, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,6 +55,7 @@ __all__ = [
     "registered_planners",
     "reread",
     "row_key",
+    "split_rows",
 ]
 
 
@@ -268,6 +269,33 @@ def prepare_bench(config: BenchConfig, out: str | os.PathLike[str]) -> BenchPlan
     return prepare_runs(config, out_path, scenes)
 
 
+def split_rows(
+    out: Path, wanted: Container[RunKey]
+) -> tuple[dict[RunKey, dict[str, str]], dict[RunKey, dict[str, str]]]:
+    """The rows of ``out``'s ``stale-runs.csv`` then ``runs.csv`` that can be reused.
+
+    Returns ``(finished, stale)``: the finished rows of the ``wanted`` keys (a later row
+    wins over an earlier one; an error row is run again), and the rows of other keys
+    (another configuration's, kept in ``stale-runs.csv``). Rows without a key are
+    dropped.
+    """
+    finished: dict[RunKey, dict[str, str]] = {}
+    stale: dict[RunKey, dict[str, str]] = {}
+    for row in read_runs(out / "stale-runs.csv") + read_runs(out / "runs.csv"):
+        key = row_key(row)
+        if key is None:
+            continue
+        if key in wanted:
+            stale.pop(key, None)
+            if is_error(row):
+                finished.pop(key, None)
+                continue
+            finished[key] = row
+        else:
+            stale[key] = row
+    return finished, stale
+
+
 def prepare_runs(config: BenchConfig, out: Path, scenes: Mapping[str, Scene]) -> BenchPlan:
     """The bench of ``config`` on ``scenes`` (labels in order), with the folder's rows.
 
@@ -318,22 +346,8 @@ def prepare_runs(config: BenchConfig, out: Path, scenes: Mapping[str, Scene]) ->
                     for seed in config.seeds_for(name)
                 )
 
-    existing = read_runs(out / "stale-runs.csv") + read_runs(out / "runs.csv")
     wanted = {t.key: t for t in tasks}
-    finished: dict[RunKey, dict[str, str]] = {}
-    stale: dict[RunKey, dict[str, str]] = {}
-    for row in existing:  # later rows (runs.csv) win over earlier ones
-        key = row_key(row)
-        if key is None:
-            continue
-        if key in wanted:
-            stale.pop(key, None)
-            if is_error(row):
-                finished.pop(key, None)
-                continue
-            finished[key] = row
-        else:
-            stale[key] = row
+    finished, stale = split_rows(out, wanted)
     plan = BenchPlan(
         config=config,
         out=out,
