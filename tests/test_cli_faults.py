@@ -23,21 +23,10 @@ from typing import Any
 import pytest
 
 from apfsa_mj.cli import main
+from tests.test_scene_limits import TINY  # the small scene of the limit tests
 
 TIMEOUT_S = 120.0  # far above what any of these takes: only a hang reaches it
 
-TINY: dict[str, Any] = {
-    "name": "tiny",
-    "bounds": [[0, 0, 0], [50, 40, 20]],
-    "uav_radius": 0.3,
-    "start": [2, 2, 3],
-    "goal": [45, 35, 5],
-    "cylinders": [{"center": [20, 20], "radius": 1.5, "height": 12}],
-    "moving_spheres": [
-        {"center": [10, 30, 6], "radius": 1.0,
-         "motion": {"type": "sinusoid", "direction": [0, 1, 0], "amplitude": 4, "omega": 0.5}},
-    ],
-}  # fmt: skip
 QUICK_FLIGHT = ("--no-video", "--time-limit-s", "2")
 
 
