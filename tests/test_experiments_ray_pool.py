@@ -249,12 +249,12 @@ def test_sigterm_to_the_group_stops_a_bench_on_its_own_ray_instance_in_order(
     # end the process itself with status 1 (Ray's behaviour, not ours). Either way the
     # finished rows are kept and the rerun completes them.
     assert proc.returncode in (143, 1), err
-    if proc.returncode == 143:
-        assert len(err.strip().splitlines()) == 1 and "SIGTERM" in err, err
     assert group_ends(proc.pid, timeout=30.0)
     partial = read_csv(runs_csv)
     assert 2 <= len(partial) < TINY_TOTAL
-    assert sum(int(s["runs"]) for s in read_csv(out / "summary.csv")) == len(partial)
+    if proc.returncode == 143:  # stopped in order: one line, summaries of those rows
+        assert len(err.strip().splitlines()) == 1 and "SIGTERM" in err, err
+        assert sum(int(s["runs"]) for s in read_csv(out / "summary.csv")) == len(partial)
     assert main(tiny_bench_args(out, "--executor", "ray", "--no-figures")) == 0
     assert deterministic_view(read_csv(runs_csv)) == deterministic_view(read_csv(tiny / "runs.csv"))
 
