@@ -15,11 +15,98 @@ from __future__ import annotations
 
 import math
 import os
+import types
 from typing import Any
 
-__all__ = ["kernels"]
+__all__ = ["kernels", "rebound"]
 
 _CACHE: dict[str, Any] = {}
+
+
+def _cell_range(
+    lo: float, hi: float, origin: float, cell: float, count: int
+) -> tuple[int, int]:
+    """Cells ``first..last`` of an axis that ``[lo, hi]`` overlaps; empty if first > last.
+
+    numba does not check indices: callers must not index with an empty range.
+    """
+    first = max(0, math.floor((lo - origin) / cell))
+    last = min(count - 1, math.floor((hi - origin) / cell))
+    return first, last
+
+
+def _nearest_tree(  # checked against numpy by the tests
+    px: float, py: float, pz: float, reach: float,
+    cx: Any, cy: Any, radius: Any, height: Any,
+    order: Any, start: Any, x0: float, y0: float, cell: float, nx: int, ny: int,
+    max_radius: float,
+) -> float:
+    """Smallest signed distance from ``p`` to a tree in the cells within ``reach``."""
+    best = math.inf
+    pad = reach + max_radius
+    i0, i1 = _cell_range(px - pad, px + pad, x0, cell, nx)
+    j0, j1 = _cell_range(py - pad, py + pad, y0, cell, ny)
+    if i0 > i1 or j0 > j1:  # no cell of the grid within reach (start[] unguarded)
+        return best
+    for i in range(i0, i1 + 1):
+        for k in range(start[i * ny + j0], start[i * ny + j1 + 1]):
+            t = order[k]
+            half = 0.5 * height[t]
+            q_r = math.hypot(px - cx[t], py - cy[t]) - radius[t]
+            q_z = abs(pz - half) - half
+            outside = math.hypot(max(q_r, 0.0), max(q_z, 0.0))
+            d = min(max(q_r, q_z), 0.0) + outside
+            if d < best:
+                best = d
+    return best
+
+
+def _ray_trees(  # checked against numpy by the tests
+    ox: float, oy: float, oz: float, ux: float, uy: float, uz: float,
+    length: float, r_uav: float,
+    cx: Any, cy: Any, radius: Any, height: Any,
+    order: Any, start: Any, x0: float, y0: float, cell: float, nx: int, ny: int,
+    max_radius: float,
+) -> float:
+    """Smallest free distance along the unit ray to the inflated trees near it."""
+    best = math.inf
+    ex, ey = ox + length * ux, oy + length * uy
+    pad = r_uav + max_radius
+    i0, i1 = _cell_range(min(ox, ex) - pad, max(ox, ex) + pad, x0, cell, nx)
+    j0, j1 = _cell_range(min(oy, ey) - pad, max(oy, ey) + pad, y0, cell, ny)
+    if i0 > i1 or j0 > j1:  # the ray passes no cell of the grid (start[] unguarded)
+        return best
+    a2 = ux * ux + uy * uy
+    for i in range(i0, i1 + 1):
+        for k in range(start[i * ny + j0], start[i * ny + j1 + 1]):
+            t = order[k]
+            rad = radius[t] + r_uav
+            top = height[t] + r_uav
+            dx = ox - cx[t]
+            dy = oy - cy[t]
+            b2 = dx * ux + dy * uy
+            q2 = dx * dx + dy * dy - rad * rad
+            inside_xy = q2 < 0.0
+            below_top = oz < top
+            cand = math.inf
+            if a2 > 0.0:
+                disc = b2 * b2 - a2 * q2
+                hit = disc >= 0.0
+                s_side = (-b2 - math.sqrt(disc if hit else 0.0)) / a2
+                z_side = oz + s_side * uz
+                if hit and not inside_xy and s_side >= 0.0 and z_side <= top:
+                    cand = s_side
+            if uz < 0.0:
+                s_top = (top - oz) / uz
+                qx = dx + s_top * ux
+                qy = dy + s_top * uy
+                if not below_top and qx * qx + qy * qy <= rad * rad:
+                    cand = min(cand, s_top)
+            if inside_xy and below_top and (b2 < 0.0 or uz < 0.0):
+                cand = 0.0
+            if cand < best:
+                best = cand
+    return best
 
 
 def _build() -> Any:
@@ -27,94 +114,21 @@ def _build() -> Any:
         import numba
     except ImportError:
         return None
+    # Module-level functions, compiled with the helper bound to its compiled form: no
+    # closure, so numba's on-disk cache finds them again in the next process.
+    jit = numba.njit(cache=True)
+    helpers = {"_cell_range": jit(_cell_range)}
+    return jit(rebound(_nearest_tree, helpers)), jit(rebound(_ray_trees, helpers))
 
-    @numba.njit(cache=True)
-    def cell_range(  # pragma: no cover - compiled
-        lo: float, hi: float, origin: float, cell: float, count: int
-    ) -> tuple[int, int]:
-        """Cells ``first..last`` of an axis that ``[lo, hi]`` overlaps; empty if first > last.
 
-        numba does not check indices: callers must not index with an empty range.
-        """
-        first = max(0, math.floor((lo - origin) / cell))
-        last = min(count - 1, math.floor((hi - origin) / cell))
-        return first, last
+def rebound(fn: Any, helpers: dict[str, Any]) -> Any:
+    """``fn`` with the global names in ``helpers`` bound to other functions.
 
-    @numba.njit(cache=True)
-    def nearest_tree(  # pragma: no cover - compiled; checked against numpy by the tests
-        px: float, py: float, pz: float, reach: float,
-        cx: Any, cy: Any, radius: Any, height: Any,
-        order: Any, start: Any, x0: float, y0: float, cell: float, nx: int, ny: int,
-        max_radius: float,
-    ) -> float:
-        """Smallest signed distance from ``p`` to a tree in the cells within ``reach``."""
-        best = math.inf
-        pad = reach + max_radius
-        i0, i1 = cell_range(px - pad, px + pad, x0, cell, nx)
-        j0, j1 = cell_range(py - pad, py + pad, y0, cell, ny)
-        if i0 > i1 or j0 > j1:  # no cell of the grid within reach (start[] unguarded)
-            return best
-        for i in range(i0, i1 + 1):
-            for k in range(start[i * ny + j0], start[i * ny + j1 + 1]):
-                t = order[k]
-                half = 0.5 * height[t]
-                q_r = math.hypot(px - cx[t], py - cy[t]) - radius[t]
-                q_z = abs(pz - half) - half
-                outside = math.hypot(max(q_r, 0.0), max(q_z, 0.0))
-                d = min(max(q_r, q_z), 0.0) + outside
-                if d < best:
-                    best = d
-        return best
-
-    @numba.njit(cache=True)
-    def ray_trees(  # pragma: no cover - compiled; checked against numpy by the tests
-        ox: float, oy: float, oz: float, ux: float, uy: float, uz: float,
-        length: float, r_uav: float,
-        cx: Any, cy: Any, radius: Any, height: Any,
-        order: Any, start: Any, x0: float, y0: float, cell: float, nx: int, ny: int,
-        max_radius: float,
-    ) -> float:
-        """Smallest free distance along the unit ray to the inflated trees near it."""
-        best = math.inf
-        ex, ey = ox + length * ux, oy + length * uy
-        pad = r_uav + max_radius
-        i0, i1 = cell_range(min(ox, ex) - pad, max(ox, ex) + pad, x0, cell, nx)
-        j0, j1 = cell_range(min(oy, ey) - pad, max(oy, ey) + pad, y0, cell, ny)
-        if i0 > i1 or j0 > j1:  # the ray passes no cell of the grid (start[] unguarded)
-            return best
-        a2 = ux * ux + uy * uy
-        for i in range(i0, i1 + 1):
-            for k in range(start[i * ny + j0], start[i * ny + j1 + 1]):
-                t = order[k]
-                rad = radius[t] + r_uav
-                top = height[t] + r_uav
-                dx = ox - cx[t]
-                dy = oy - cy[t]
-                b2 = dx * ux + dy * uy
-                q2 = dx * dx + dy * dy - rad * rad
-                inside_xy = q2 < 0.0
-                below_top = oz < top
-                cand = math.inf
-                if a2 > 0.0:
-                    disc = b2 * b2 - a2 * q2
-                    hit = disc >= 0.0
-                    s_side = (-b2 - math.sqrt(disc if hit else 0.0)) / a2
-                    z_side = oz + s_side * uz
-                    if hit and not inside_xy and s_side >= 0.0 and z_side <= top:
-                        cand = s_side
-                if uz < 0.0:
-                    s_top = (top - oz) / uz
-                    qx = dx + s_top * ux
-                    qy = dy + s_top * uy
-                    if not below_top and qx * qx + qy * qy <= rad * rad:
-                        cand = min(cand, s_top)
-                if inside_xy and below_top and (b2 < 0.0 or uz < 0.0):
-                    cand = 0.0
-                if cand < best:
-                    best = cand
-        return best
-
-    return nearest_tree, ray_trees
+    A kernel calls its helpers by their global names, so it runs as plain Python; bound
+    to the helpers' compiled forms, it can be compiled, and, having no closure, it is
+    found again in numba's on-disk cache by the next process.
+    """
+    return types.FunctionType(fn.__code__, {**fn.__globals__, **helpers}, fn.__name__)
 
 
 def kernels() -> Any:

@@ -17,6 +17,8 @@ import math
 import os
 from typing import Any
 
+from apfsa_mj.geometry.compiled import rebound
+
 __all__ = ["terrain_kernels"]
 
 _CACHE: dict[str, Any] = {}
@@ -166,17 +168,8 @@ def _build() -> Any:
     closest = jit(_closest)
     segments = jit(_segments)
     corners = jit(_corners)
-    glb = {"_closest": closest, "_segments": segments, "_corners": corners, "math": math}
-    point = numba.njit(cache=False)(_rebind(_point_to_cells, glb))
-    segment = numba.njit(cache=False)(_rebind(_segment_to_cells, glb))
-    return point, segment
-
-
-def _rebind(fn: Any, glb: dict[str, Any]) -> Any:
-    """``fn`` with its helper functions replaced by their compiled forms."""
-    import types
-
-    return types.FunctionType(fn.__code__, {**fn.__globals__, **glb}, fn.__name__)
+    glb = {"_closest": closest, "_segments": segments, "_corners": corners}
+    return jit(rebound(_point_to_cells, glb)), jit(rebound(_segment_to_cells, glb))
 
 
 def terrain_kernels() -> Any:
