@@ -1,7 +1,8 @@
 """The one controller interface of the flight loop.
 
 A controller turns the vehicle's state and a reference (position, velocity, heading and
-optionally a feed-forward acceleration) into actuator commands, once per control period.
+optionally a feed-forward acceleration, the heading's rate and its acceleration) into
+actuator commands, once per control period.
 The flight loop calls :meth:`Controller.update_flat` with the flat 13-float state (see
 :mod:`controllers.vehicle`); tests and notebooks may use :meth:`Controller.update` with
 :class:`~controllers.vehicle.VehicleState` and :class:`~controllers.cascaded_pd.Reference`.
@@ -48,6 +49,8 @@ class Controller(Protocol):
         ref_velocity: Sequence[float],
         ref_yaw: float,
         ref_acceleration: Sequence[float] | None = None,
+        ref_yaw_rate: float = 0.0,
+        ref_yaw_accel: float = 0.0,
     ) -> list[float]:
         """Actuator commands from the flat 13-float state (the flight loop's fast path)."""
         ...

@@ -18,9 +18,13 @@ to four actuator commands:
    ``b3 = F / |F|``, ``b1c = (cos psi_r, sin psi_r, 0)``,
    ``b2 = b3 x b1c / |b3 x b1c|``, ``b1 = b2 x b3``, ``R_d = [b1 b2 b3]``.
    Collective thrust ``T = F . R e3`` (the part of ``F`` along the current body ``z``).
-4. **Attitude PD on SO(3).** ``e_R = vee(R_d^T R - R^T R_d) / 2``, ``e_W = W``
-   (body rates; the desired rate is zero), and
-   ``tau = J (-K_R e_R - K_W e_W) + W x J W``.
+4. **Attitude PD on SO(3).** ``e_R = vee(R_d^T R - R^T R_d) / 2``,
+   ``e_W = W - R^T e3 psi_dot_r`` (body rates less the reference's heading rate,
+   expressed in the body frame; zero when no rate is given), and
+   ``tau = J (-K_R e_R - K_W e_W + R^T e3 psi_ddot_r) + W x J W`` (the heading
+   acceleration fed forward). Without the rate, a heading that turns steadily at
+   ``psi_dot`` is followed ``psi_dot K_W / K_R`` behind, and stopping the turn asks for
+   more yaw torque than the rotors' drag gives.
 5. **Mixing** with thrust-first saturation, :class:`~controllers.mixer.Mixer`.
 
 The gains of steps 1 and 4 are accelerations per unit error, so they do not depend on
@@ -80,6 +84,17 @@ __all__ = ["CascadedPD", "ControlOutput", "PDGains", "Reference"]
 class PDGains:
     """Gains and limits of :class:`CascadedPD`.
 
+    The attitude gains are chosen for motors whose thrust lags the command by an unknown
+    first-order time constant ``T`` of up to 80 ms (X2-class motors: about 50 ms). Per
+    axis, with the control period's hold as a 5 ms delay (first-order Pade), the loop
+    ``s^2 (T s + 1) + K_W s + K_R`` has its least-damped poles at damping ratio
+    0.78 / 0.80 / 0.44 / 0.24 for ``T`` = 0 / 20 / 50 / 80 ms with ``K_R = 60``,
+    ``K_W = 12`` (8 rad/s with no lag, three times the position loop's 2.4 rad/s). The
+    gains before (220, 26; 16 rad/s) gave 0.90 with no lag but 0.17 at 50 ms and 0.05
+    at 80 ms: a ringing attitude that kept a motor at its limit on 5 % (50 ms) and
+    28 % (80 ms) of the control steps. Yaw (20, 8, before 30, 10): 0.90 / 0.94 / 0.77 /
+    0.50 (before 0.92 / 0.99 / 0.63 / 0.41).
+
     Attributes:
         kp_xy: Horizontal position gain ``K_p`` [1/s^2] (m/s^2 per m).
         kd_xy: Horizontal velocity gain ``K_d`` [1/s] (m/s^2 per m/s).
@@ -109,10 +124,10 @@ class PDGains:
     kd_xy: float = 4.6
     kp_z: float = 10.0
     kd_z: float = 6.0
-    k_attitude: float = 220.0
-    k_rate: float = 26.0
-    k_attitude_yaw: float = 30.0
-    k_rate_yaw: float = 10.0
+    k_attitude: float = 90.0
+    k_rate: float = 15.0
+    k_attitude_yaw: float = 20.0
+    k_rate_yaw: float = 8.0
     max_accel_xy: float = 8.0
     max_accel_up: float = 6.0
     max_accel_down: float = 5.0
@@ -159,6 +174,8 @@ class Reference:
         velocity: Desired velocity ``v_r`` [m/s], shape (3,).
         yaw: Desired heading ``psi_r`` [rad] (about world ``z``, 0 = +x).
         acceleration: Feed-forward acceleration ``a_r`` [m/s^2], shape (3,), or None.
+        yaw_rate: Heading rate ``dpsi_r/dt`` [rad/s] (a desired body rate).
+        yaw_acceleration: Heading acceleration ``d2psi_r/dt2`` [rad/s^2] (fed forward).
 
     """
 
@@ -166,6 +183,8 @@ class Reference:
     velocity: np.ndarray = field(default_factory=_zeros3)
     yaw: float = 0.0
     acceleration: np.ndarray | None = None
+    yaw_rate: float = 0.0
+    yaw_acceleration: float = 0.0
 
     @classmethod
     def hold(cls, position: Sequence[float], yaw: float = 0.0) -> Reference:
@@ -300,6 +319,8 @@ class CascadedPD:
                 _as_floats(reference.velocity),
                 float(reference.yaw),
                 None if reference.acceleration is None else _as_floats(reference.acceleration),
+                float(reference.yaw_rate),
+                float(reference.yaw_acceleration),
             )[0]
         )
 
@@ -310,6 +331,8 @@ class CascadedPD:
         ref_velocity: Sequence[float],
         ref_yaw: float,
         ref_acceleration: Sequence[float] | None = None,
+        ref_yaw_rate: float = 0.0,
+        ref_yaw_accel: float = 0.0,
     ) -> list[float]:
         """Actuator commands from a flat 13-float state; the fast path of a flight loop.
 
@@ -321,6 +344,8 @@ class CascadedPD:
             ref_velocity: Desired velocity [m/s].
             ref_yaw: Desired heading [rad].
             ref_acceleration: Feed-forward acceleration [m/s^2] or None.
+            ref_yaw_rate: Heading rate [rad/s].
+            ref_yaw_accel: Heading acceleration [rad/s^2].
 
         Returns:
             Four actuator commands [ctrl units].
@@ -336,7 +361,7 @@ class CascadedPD:
                 px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz,
                 ref_position[0], ref_position[1], ref_position[2],
                 ref_velocity[0], ref_velocity[1], ref_velocity[2],
-                ref_yaw, has_acc, rax, ray, raz,
+                ref_yaw, has_acc, rax, ray, raz, ref_yaw_rate, ref_yaw_accel,
             )
             return [c0, c1, c2, c3]
         return self._solve(
@@ -348,6 +373,8 @@ class CascadedPD:
             ref_velocity,
             ref_yaw,
             ref_acceleration,
+            ref_yaw_rate,
+            ref_yaw_accel,
         )[0]
 
     def compute(self, state: VehicleState, reference: Reference) -> ControlOutput:
@@ -361,6 +388,8 @@ class CascadedPD:
             _as_floats(reference.velocity),
             float(reference.yaw),
             None if reference.acceleration is None else _as_floats(reference.acceleration),
+            float(reference.yaw_rate),
+            float(reference.yaw_acceleration),
         )
 
     def compute_flat(
@@ -373,6 +402,8 @@ class CascadedPD:
         ref_velocity: Sequence[float],
         ref_yaw: float,
         ref_acceleration: Sequence[float] | None = None,
+        ref_yaw_rate: float = 0.0,
+        ref_yaw_accel: float = 0.0,
     ) -> ControlOutput:
         """:meth:`compute` on plain float sequences (the fast path of a flight loop).
 
@@ -385,6 +416,8 @@ class CascadedPD:
             ref_velocity: Desired velocity [m/s].
             ref_yaw: Desired heading [rad].
             ref_acceleration: Feed-forward acceleration [m/s^2] or None.
+            ref_yaw_rate: Heading rate [rad/s].
+            ref_yaw_accel: Heading acceleration [rad/s^2].
 
         Returns:
             The commands and intermediates.
@@ -399,6 +432,8 @@ class CascadedPD:
             ref_velocity,
             ref_yaw,
             ref_acceleration,
+            ref_yaw_rate,
+            ref_yaw_accel,
         )
         ctrl, thrusts, kept, s_rp, s_yaw, accel, force, collective, torque, error, rot = out
         return ControlOutput(
@@ -423,6 +458,8 @@ class CascadedPD:
         ref_velocity: Sequence[float],
         ref_yaw: float,
         ref_acceleration: Sequence[float] | None,
+        ref_yaw_rate: float = 0.0,
+        ref_yaw_accel: float = 0.0,
     ) -> tuple[Any, ...]:
         """Run the controller's arithmetic; return commands and intermediates as a tuple."""
         kp_xy, kd_xy, kp_z, kd_z, k_att, k_rate, k_att_yaw, k_rate_yaw, a_xy, a_up, a_down = self._k
@@ -503,9 +540,10 @@ class CascadedPD:
         ery = 0.5 * (m02 - m20)
         erz = 0.5 * (m10 - m01)
         wx, wy, wz = angular_velocity[0], angular_velocity[1], angular_velocity[2]
-        alx = -k_att * erx - k_rate * wx
-        aly = -k_att * ery - k_rate * wy
-        alz = -k_att_yaw * erz - k_rate_yaw * wz
+        # the heading's rate and acceleration about world z, in the body frame (R^T e3)
+        alx = -k_att * erx - k_rate * (wx - ref_yaw_rate * r20) + ref_yaw_accel * r20
+        aly = -k_att * ery - k_rate * (wy - ref_yaw_rate * r21) + ref_yaw_accel * r21
+        alz = -k_att_yaw * erz - k_rate_yaw * (wz - ref_yaw_rate * r22) + ref_yaw_accel * r22
         j = self._inertia
         jwx = j[0][0] * wx + j[0][1] * wy + j[0][2] * wz
         jwy = j[1][0] * wx + j[1][1] * wy + j[1][2] * wz

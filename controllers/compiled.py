@@ -153,6 +153,7 @@ def _solve(  # checked against the reference by the tests
     ref_yaw: float,
     has_acc: bool,
     rax: float, ray: float, raz: float,
+    ref_yaw_rate: float, ref_yaw_accel: float,
 ) -> tuple[float, float, float, float, float]:
     """``CascadedPD._solve``'s command path on floats: four commands and the integral."""
     kp_xy, kd_xy, kp_z, kd_z = k[0], k[1], k[2], k[3]
@@ -222,9 +223,9 @@ def _solve(  # checked against the reference by the tests
     erx = 0.5 * (m21 - m12)
     ery = 0.5 * (m02 - m20)
     erz = 0.5 * (m10 - m01)
-    alx = -k_att * erx - k_rate * wx
-    aly = -k_att * ery - k_rate * wy
-    alz = -k_att_yaw * erz - k_rate_yaw * wz
+    alx = -k_att * erx - k_rate * (wx - ref_yaw_rate * r20) + ref_yaw_accel * r20
+    aly = -k_att * ery - k_rate * (wy - ref_yaw_rate * r21) + ref_yaw_accel * r21
+    alz = -k_att_yaw * erz - k_rate_yaw * (wz - ref_yaw_rate * r22) + ref_yaw_accel * r22
     j00, j01, j02, j10, j11, j12, j20, j21, j22 = (
         k[20], k[21], k[22], k[23], k[24], k[25], k[26], k[27], k[28]
     )

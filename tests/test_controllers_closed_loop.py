@@ -91,7 +91,9 @@ def test_straight_line_at_5_m_s_is_tracked_within_0_3_m(sim: Simulation) -> None
 
 def test_aggressive_demand_saturates_but_commands_stay_in_range(sim: Simulation) -> None:
     sim.reset()
-    far = Reference.hold(START + np.array([40.0, -30.0, 10.0]))
+    # 50 m away and turned by 2 rad: the yaw demand alone (K_yaw sin 2 J_z = 0.64 N m)
+    # is beyond the rotors' drag torque at hover (0.26 N m).
+    far = Reference.hold(START + np.array([40.0, -30.0, 10.0]), yaw=2.0)
     record = fly(sim, lambda t: far, 3.0)
     lo = sim.model.actuator_ctrlrange[:, 0]
     hi = sim.model.actuator_ctrlrange[:, 1]

@@ -24,7 +24,7 @@ def test_the_hypot_port_is_cpython_s_to_the_last_bit() -> None:
 
 
 def random_calls(n: int, seed: int) -> list[tuple[list[float], list[float], list[float], float,
-                                                  list[float] | None]]:
+                                                  list[float] | None, float, float]]:
     """States far from hover (so every limit and the integral's zone are crossed)."""
     rng = np.random.default_rng(seed)
     calls = []
@@ -35,7 +35,10 @@ def random_calls(n: int, seed: int) -> list[tuple[list[float], list[float], list
         state = [*rng.normal(size=3) * 3, *q, *rng.normal(size=3) * 4, *rng.normal(size=3) * 3]
         ref = (np.asarray(state[:3]) + rng.normal(size=3) * rng.choice([0.1, 2.0])).tolist()
         acc = (rng.normal(size=3) * 2).tolist() if rng.random() < 0.3 else None
-        calls.append((state, ref, (rng.normal(size=3) * 5).tolist(), float(rng.normal() * 4), acc))
+        yaw_rate, yaw_accel = ((float(rng.normal()), float(rng.normal() * 3))
+                               if rng.random() < 0.5 else (0.0, 0.0))
+        calls.append((state, ref, (rng.normal(size=3) * 5).tolist(), float(rng.normal() * 4), acc,
+                      yaw_rate, yaw_accel))
     return calls
 
 
@@ -46,9 +49,9 @@ def test_the_compiled_controller_gives_the_reference_s_commands(gains: PDGains) 
     reference = CascadedPD(vehicle, gains, period_s=0.01, compiled=False)
     fast = CascadedPD(vehicle, gains, period_s=0.01)
     assert fast.compiled and not reference.compiled
-    for state, ref, velocity, yaw, acc in random_calls(5000, 2):
-        expect = reference.update_flat(state, ref, velocity, yaw, acc)
-        got = fast.update_flat(state, ref, velocity, yaw, acc)
+    for state, ref, velocity, yaw, acc, yaw_rate, yaw_accel in random_calls(5000, 2):
+        expect = reference.update_flat(state, ref, velocity, yaw, acc, yaw_rate, yaw_accel)
+        got = fast.update_flat(state, ref, velocity, yaw, acc, yaw_rate, yaw_accel)
         assert got == expect
         assert fast.integral_accel_z == reference.integral_accel_z
 

@@ -36,12 +36,14 @@ def fly_metrics(name: str) -> dict[str, Any]:
     return fly(RunSpec.build(get_scene(name), "apfsa", seed=0)).metrics
 
 
-# How close the expert's flown length comes to fly's with velocity actions. On demo fly's
-# guidance hands the jerk-limited reference stop points (brake short of what it saw ahead,
-# around the no-fly spheres) that a velocity action cannot carry: the expert flies it 11 %
-# longer there (163.5 m against 147.9 m, seed 0); the forests agree within 1 %. With
-# velocity_stop actions the expert gives the stop points too: within 1 % everywhere.
-LENGTH_TOLERANCE = {"demo": 0.15, "forest:0": 0.01, "forest:1": 0.01, "forest:2": 0.01}
+# How close the expert's flown length comes to fly's with velocity actions. fly's guidance
+# hands the jerk-limited reference stop points (brake short of what it saw ahead, around
+# the no-fly spheres) that a velocity action cannot carry: the expert flies demo 11 %
+# longer (163.5 m against 147.9 m, seed 0, before the heading reference), forest:1 3.2 %
+# (283.3 m against 274.5 m) and forest:2 2.5 % (284.4 m against 277.6 m) longer with the
+# heading reference and the lag-robust attitude gains. With velocity_stop actions the
+# expert gives the stop points too: within 1 % everywhere.
+LENGTH_TOLERANCE = {"demo": 0.15, "forest:0": 0.05, "forest:1": 0.05, "forest:2": 0.05}
 
 
 @pytest.mark.parametrize("action", ["velocity_stop", "velocity"])

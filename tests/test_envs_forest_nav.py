@@ -192,7 +192,10 @@ def test_flying_into_a_tree_ends_in_a_collision_with_the_lidar_closing_in() -> N
     assert info["collided"] and not info["reached"]
     assert info["reward_terms"]["collision"] == -100.0
     assert len(ahead) > 50
-    assert all(b < a for a, b in itertools.pairwise(ahead))  # strictly closing in
+    # Strictly closing in once under way (the reference starts from rest, jerk-limited:
+    # in the first 40 ms the UAV moves by less than the reading's float32 resolution).
+    assert ahead[1] <= ahead[0]
+    assert all(b < a for a, b in itertools.pairwise(ahead[1:]))
     assert ahead[-1] < 0.5
     assert max(errors) < 0.01  # MuJoCo's ray and the exact geometry agree to 1 cm
 

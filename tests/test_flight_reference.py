@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.flight.reference import (
     DirectReference,
+    HeadingReference,
     JerkLimitedReference,
     ReferenceConfig,
     braking_speed,
@@ -180,3 +181,108 @@ def test_bad_settings_are_refused_by_name(setting: dict[str, object]) -> None:
     name = next(iter(setting))
     with pytest.raises(ConfigError, match=rf"reference\.{name}"):
         ReferenceConfig(**setting)  # type: ignore[arg-type]  # deliberately bad values
+
+
+# ---------------------------------------------------------------- the heading
+def turn(heading: HeadingReference, yaws: list[float], ticks_each: int, start_step: int = 0,
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ask for each heading for ``ticks_each`` ticks; the sampled (psi, rate, accel)."""
+    psi, rate, accel = [], [], []
+    step = start_step
+    for yaw in yaws:
+        for _ in range(ticks_each * TICK):
+            t = step * PERIOD
+            if step % TICK == 0:
+                heading.retarget(t, yaw)
+            p, r, a = heading.state(t)
+            psi.append(p)
+            rate.append(r)
+            accel.append(a)
+            step += 1
+    return np.array(psi), np.array(rate), np.array(accel)
+
+
+@settings(max_examples=40, deadline=None)
+@given(yaws=st.lists(st.floats(-10.0, 10.0), min_size=1, max_size=8),
+       ticks=st.integers(1, 30), held=st.floats(-math.pi, math.pi))
+def test_the_heading_keeps_its_limits_and_reaches_a_held_heading(
+    yaws: list[float], ticks: int, held: float
+) -> None:
+    cfg = ReferenceConfig()
+    heading = HeadingReference(cfg, 0.3)
+    psi, rate, accel = turn(heading, [*yaws, held], ticks)
+    assert np.all(np.abs(psi) <= math.pi + TOL)
+    assert np.all(np.abs(rate) <= cfg.max_yaw_rate + TOL)
+    assert np.all(np.abs(accel) <= cfg.max_yaw_accel + TOL)
+    assert np.all(np.abs(np.diff(accel)) / PERIOD <= cfg.max_yaw_jerk + 1e-4)
+    # The heading's rate is its change: no jump across the +-pi seam.
+    steps = np.remainder(np.diff(psi) + math.pi, math.tau) - math.pi
+    assert np.all(np.abs(steps) <= cfg.max_yaw_rate * PERIOD + TOL)
+    # Held long enough (the longest turn: pi at 2 rad/s, 3 rad/s^2, 20 rad/s^3), it is reached.
+    turn(heading, [held], 125, start_step=len(psi))
+    end, end_rate, _ = heading.state((len(psi) + 125 * TICK) * PERIOD)
+    assert abs(math.remainder(end - held, math.tau)) < 1e-6 and abs(end_rate) < 1e-9
+
+
+def test_a_steady_turn_is_followed_at_its_rate_not_stopped_at_every_tick() -> None:
+    cfg = ReferenceConfig()
+    heading = HeadingReference(cfg, 0.0)
+    rate_asked = 1.5  # guidance's heading filter turns at 1.5 rad/s
+    yaws = [rate_asked * TICK * PERIOD * k for k in range(200)]  # 8 s of turning
+    psi, rate, _ = turn(heading, yaws, 1)
+    last = slice(3 * len(rate) // 4, None)  # the last 2 s, once caught up from rest
+    assert np.all(np.abs(rate[last] - rate_asked) < 1e-3)
+    at_ticks = psi[::TICK][3 * len(yaws) // 4:]  # the heading when each target is given
+    behind = np.remainder(np.array(yaws[3 * len(yaws) // 4:]) - at_ticks + math.pi,
+                          math.tau) - math.pi
+    assert np.all(np.abs(behind) < 1e-3)
+    # The ramp of guidance's heading filter steps at each tick; the reference's does not.
+    assert np.all(np.abs(np.diff(rate[last])) < 1e-3)
+
+
+def test_the_direct_mode_takes_the_heading_as_it_is() -> None:
+    reference = make_reference(ReferenceConfig(mode="direct"), [0.0, 0.0, 5.0], yaw=0.2)
+    assert reference.sample_yaw(0.0) == (0.2, 0.0, 0.0)
+    reference.retarget_yaw(0.04, 3.0)
+    assert reference.sample_yaw(0.05) == (3.0, 0.0, 0.0)
+
+
+def test_without_feedforward_no_heading_rate_is_handed_to_the_pd() -> None:
+    reference = make_reference(ReferenceConfig(feedforward=False), [0.0, 0.0, 5.0])
+    for k in range(20):
+        reference.retarget_yaw(k * TICK * PERIOD, 0.06 * k)
+    _, rate, accel = reference.sample_yaw(20 * TICK * PERIOD)
+    assert rate == 0.0 and accel == 0.0
+
+
+def test_a_target_ruckig_raises_for_is_a_stop_not_an_exception() -> None:
+    """Ruckig raised ``RuckigError`` (its step 1 found no profile for the vertical axis of
+    a stop point flown at creep speed) on forest:2, and the flight ended in a traceback;
+    the state cannot be rebuilt from Ruckig's printout, so the error is injected."""
+    from ruckig import RuckigError
+
+    cfg = ReferenceConfig()
+    reference = JerkLimitedReference(cfg, [0.0, 0.0, 5.0])
+    real = reference._otg
+    calls = []
+
+    class FirstCallFails:
+        def calculate(self, inp: object, trajectory: object) -> object:
+            calls.append(1)
+            if len(calls) == 1:
+                raise RuckigError("[ruckig] error in step 1, dof: 2")
+            return real.calculate(inp, trajectory)
+
+    reference._otg = FirstCallFails()  # type: ignore[assignment]
+    stop = np.array([3.0, 4.0, 5.0])
+    reference.retarget(0.0, FakeTarget(position=stop, velocity=np.ones(3), stop_point=stop),
+                       [0.0, 0.0, 5.0])
+    assert reference.failures == 1 and len(calls) == 2  # fell back to a stop
+    for k in range(100):
+        sp, sv, sa = reference.sample(k * PERIOD)
+        assert sa is not None and np.isfinite([*sp, *sv, *sa]).all()
+    heading = HeadingReference(cfg, 0.0)
+    heading._otg = FirstCallFails()  # type: ignore[assignment]
+    calls.clear()
+    heading.retarget(0.0, 1.0)
+    assert heading.failures == 1 and heading.state(1.0) == (0.0, 0.0, 0.0)

@@ -170,7 +170,10 @@ class MotorCommand:
         ref_velocity: Sequence[float],
         ref_yaw: float,
         ref_acceleration: Sequence[float] | None = None,
+        ref_yaw_rate: float = 0.0,
+        ref_yaw_accel: float = 0.0,
     ) -> list[float]:
         """The commanded rotor commands [ctrl units] (the flight loop's call)."""
         del state, ref_position, ref_velocity, ref_yaw, ref_acceleration
+        del ref_yaw_rate, ref_yaw_accel
         return list(self._ctrl)

@@ -36,7 +36,9 @@ End
     own name (``reached``, ``flown_length_m``, ``min_clearance_m``, ``contacts``, ...).
 Every step's ``info``
     ``t`` (simulated time of the next guidance tick [s]), ``position`` and ``velocity``
-    (the measured state that tick sees [m], [m/s], float64), ``reference_yaw`` [rad],
+    (the measured state that tick sees [m], [m/s], float64), ``reference_yaw`` [rad] (the
+    heading that velocity actions' yaw rate turns; the flight's jerk-limited heading
+    reference follows it),
     ``distance_to_goal_m`` (true), ``scene``, ``seed``, ``step``, ``end_reason``,
     ``reward_terms``.
 Rendering and recording
@@ -493,7 +495,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             "t": flight.sim.time,
             "position": np.array(seen[STATE_POSITION]),
             "velocity": np.array(seen[STATE_VELOCITY]),
-            "reference_yaw": float(flight.reference[2]),
+            "reference_yaw": float(getattr(self._command, "yaw", flight.reference[2])),
             "distance_to_goal_m": self._distance,
             "scene": self.scene.name,
             "seed": self.episode_seed,

@@ -234,7 +234,7 @@ class Flight:
             cfg.floor(scene) - cfg.floor_tolerance_m if cfg.min_agl_m > 0 else -math.inf
         )
         # The reference generator, and its reference now.
-        self.reference_generator = make_reference(cfg.reference, start.tolist())
+        self.reference_generator = make_reference(cfg.reference, start.tolist(), yaw)
         self._ref_position: list[float] = start.tolist()
         self._terrain_flag = False  # the terrain contact flag of the last step
         self._terrain_rows: list[int] = []  # log rows that carry a terrain contact
@@ -294,19 +294,22 @@ class Flight:
             )
             if finite:
                 self.reference_generator.retarget(t, g, seen[STATE_POSITION])
-                self._ref_yaw = g.yaw
+                self.reference_generator.retarget_yaw(t, g.yaw)
             else:  # a policy's NaN action, a diverged state: the loop has come apart
                 self._control_fault = f"non-finite guidance target at t = {t:.3f} s"
                 end_reason = outcomes.DIVERGED
             if g.status is not None:
                 end_reason = outcomes.planner_stopped(g.status)
         ref_p, ref_v, ref_a = self.reference_generator.sample(t)
-        ref_yaw = self._ref_yaw
+        ref_yaw, ref_yaw_rate, ref_yaw_accel = self.reference_generator.sample_yaw(t)
+        self._ref_yaw = ref_yaw
         self._ref_position = ref_p
         if self._terrain_flag:
             self._terrain_rows.append(len(self.recorder))
         self._ref_velocity = ref_v
-        ctrl = self.controller.update_flat(seen, ref_p, ref_v, ref_yaw, ref_a)
+        ctrl = self.controller.update_flat(
+            seen, ref_p, ref_v, ref_yaw, ref_a, ref_yaw_rate, ref_yaw_accel
+        )
         try:
             sim.set_motors(ctrl)
         except ValueError:  # a non-finite command: the loop has come apart

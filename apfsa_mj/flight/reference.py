@@ -44,7 +44,15 @@ from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
+from ruckig import (
+    ControlInterface,
+    InputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Synchronization,
+    Trajectory,
+)
 
 from apfsa_mj.config import require
 
@@ -82,6 +90,14 @@ class ReferenceConfig:
         leash_m: The reference position is kept within this distance of the measured
             position [m] (> 0).
         feedforward: Feed the reference acceleration forward to the PD.
+        max_yaw_rate: Largest heading rate of the reference [rad/s]; above guidance's
+            heading filter (1.5 rad/s) so that the reference can keep up with it.
+        max_yaw_accel: Largest heading acceleration [rad/s^2]. An X2-class vehicle
+            turns on the rotors' drag torque alone (0.26 N m at hover with no roll or
+            pitch left over); 3 rad/s^2 asks 0.105 N m of it.
+        max_yaw_jerk: Largest heading jerk [rad/s^3].
+        yaw_gain: ``k_psi`` [1/s] of a turning heading's rate target
+            ``r_g + k_psi (psi_g - psi)``.
     """
 
     #: Accepted range of each limit: what a quadrotor can fly and Ruckig can plan (a
@@ -91,6 +107,8 @@ class ReferenceConfig:
         ("max_accel_xy", 0.01, 100.0), ("max_accel_z", 0.01, 100.0),
         ("max_jerk_xy", 0.01, 10_000.0), ("max_jerk_z", 0.01, 10_000.0),
         ("leash_m", 0.01, 1000.0),
+        ("max_yaw_rate", 0.01, 100.0), ("max_yaw_accel", 0.01, 1000.0),
+        ("max_yaw_jerk", 0.01, 100_000.0),
     )
 
     mode: str = "jerk"
@@ -103,6 +121,10 @@ class ReferenceConfig:
     position_gain: float = 0.5
     leash_m: float = 1.0
     feedforward: bool = True
+    max_yaw_rate: float = 2.0
+    max_yaw_accel: float = 3.0
+    max_yaw_jerk: float = 20.0
+    yaw_gain: float = 2.0
 
     def __post_init__(self) -> None:
         require(self.mode in MODES, f"reference.mode: {self.mode!r} must be one of "
@@ -113,6 +135,8 @@ class ReferenceConfig:
                     f"reference.{name}: {value} must be a finite number in [{low:g}, {high:g}]")
         require(math.isfinite(self.position_gain) and 0.0 <= self.position_gain <= 100.0,
                 f"reference.position_gain: {self.position_gain} must be in [0, 100]")
+        require(math.isfinite(self.yaw_gain) and 0.0 <= self.yaw_gain <= 100.0,
+                f"reference.yaw_gain: {self.yaw_gain} must be in [0, 100]")
 
     @property
     def axis_speed(self) -> tuple[float, float, float]:
@@ -191,18 +215,38 @@ class Reference(Protocol):
         """``(p_r, v_r, a_r)`` at ``t`` [s]; ``a_r`` None when nothing is fed forward."""
         ...
 
+    def retarget_yaw(self, t: float, yaw: float) -> None:
+        """A guidance tick at ``t`` [s] asks for heading ``yaw`` [rad]."""
+        ...
+
+    def sample_yaw(self, t: float) -> tuple[float, float, float]:
+        """``(psi_r, dpsi_r/dt, d2psi_r/dt2)`` at ``t`` [s] in rad, rad/s, rad/s^2."""
+        ...
+
 
 class DirectReference:
     """The guidance's target as it is (``mode="direct"``, see the module docstring).
 
     Args:
         position: Initial reference position [m].
+        yaw: Initial heading [rad].
     """
 
-    def __init__(self, position: Sequence[float]) -> None:
+    def __init__(self, position: Sequence[float], yaw: float = 0.0) -> None:
         self._tick = [float(v) for v in position]
         self._velocity = [0.0, 0.0, 0.0]
         self._t_tick = 0.0
+        self._yaw = float(yaw)
+
+    def retarget_yaw(self, t: float, yaw: float) -> None:
+        """Take ``yaw`` [rad] as the heading from ``t`` on."""
+        del t
+        self._yaw = float(yaw)
+
+    def sample_yaw(self, t: float) -> tuple[float, float, float]:
+        """The last heading asked for, with no rate or acceleration."""
+        del t
+        return self._yaw, 0.0, 0.0
 
     def retarget(self, t: float, target: Target, measured: Sequence[float]) -> None:
         """Take the target as the reference from ``t`` on."""
@@ -224,15 +268,19 @@ class DirectReference:
 class JerkLimitedReference:
     """Jerk-limited reference by Ruckig (``mode="jerk"``, see the module docstring).
 
-    It starts at rest at ``position``.
+    It starts at rest at ``position`` with heading ``yaw``.
 
     Args:
         config: Limits and gains.
         position: Initial position [m].
+        yaw: Initial heading [rad].
     """
 
-    def __init__(self, config: ReferenceConfig, position: Sequence[float]) -> None:
+    def __init__(
+        self, config: ReferenceConfig, position: Sequence[float], yaw: float = 0.0
+    ) -> None:
         self.config = config
+        self.heading = HeadingReference(config, yaw)
         self._otg = Ruckig(3)
         self._input = inp = InputParameter(3)
         inp.max_velocity = list(config.axis_speed)
@@ -333,11 +381,14 @@ class JerkLimitedReference:
         """Ruckig's result for the input as set; None for an input it rejects outright.
 
         Ruckig's Python binding raises ``ValueError`` for result codes it has no name
-        for (e.g. -101, an input it cannot read, such as values beyond its range).
+        for (e.g. -101, an input it cannot read, such as values beyond its range), and
+        ``RuckigError`` (not a ``RuntimeError``) where its first step finds no profile,
+        as for a vertical stop at creep speed begun while decelerating harder than
+        allowed (met on forest:2).
         """
         try:
             return self._otg.calculate(self._input, self._trajectory)
-        except (ValueError, RuntimeError):
+        except (ValueError, RuntimeError, RuckigError):
             return None
 
     def _leash(self, p: list[float], measured: Sequence[float]) -> bool:
@@ -356,9 +407,107 @@ class JerkLimitedReference:
         p, v, a = self.state(t)
         return p, v, (a if self.config.feedforward else None)
 
+    def retarget_yaw(self, t: float, yaw: float) -> None:
+        """Turn the heading towards ``yaw`` [rad] (:class:`HeadingReference`)."""
+        self.heading.retarget(t, yaw)
 
-def make_reference(config: ReferenceConfig, position: Sequence[float]) -> Reference:
-    """The generator of ``config.mode``, starting at rest at ``position`` [m]."""
+    def sample_yaw(self, t: float) -> tuple[float, float, float]:
+        """``(psi_r, dpsi_r/dt, d2psi_r/dt2)`` at ``t`` [s] (no rates without feed-forward)."""
+        psi, rate, accel = self.heading.state(t)
+        return (psi, rate, accel) if self.config.feedforward else (psi, 0.0, 0.0)
+
+
+class HeadingReference:
+    """A jerk-limited heading reference by Ruckig (one axis), with its rate and acceleration.
+
+    Guidance asks for a heading at each tick (its heading filter turns it at a bounded
+    rate). The reference turns to it along the time-optimal motion within
+    ``max_yaw_rate``, ``max_yaw_accel`` and ``max_yaw_jerk``: a position target
+    ``psi_g`` at rest when the target holds still (reached exactly), and while the
+    targets move at ``r_g = (psi_g - psi_g,prev) / (t - t_prev)`` a rate target
+    ``r_g + k_psi (psi_g - psi)`` (bounded by ``max_yaw_rate``), so a steady turn is
+    followed at its rate, not stopped at every tick. Angles are unwrapped: the target is
+    taken the short way round from the reference's heading, and :meth:`state` wraps the
+    heading into ``[-pi, pi]``.
+
+    Args:
+        config: The limits.
+        yaw: Initial heading [rad], at rest.
+    """
+
+    def __init__(self, config: ReferenceConfig, yaw: float) -> None:
+        self.config = config
+        self._otg = Ruckig(1)
+        self._input = inp = InputParameter(1)
+        inp.max_velocity = [config.max_yaw_rate]
+        inp.max_acceleration = [config.max_yaw_accel]
+        inp.max_jerk = [config.max_yaw_jerk]
+        inp.control_interface = ControlInterface.Position
+        self._trajectory = Trajectory(1)
+        self._t0 = 0.0
+        self._rest = float(yaw)  # unwrapped heading at rest
+        self._moving = False
+        self._last: tuple[float, float] | None = None  # (t, unwrapped target) of the last tick
+        self.failures = 0
+
+    def _unwrapped_state(self, t: float) -> tuple[float, float, float]:
+        if not self._moving:
+            return self._rest, 0.0, 0.0
+        p, v, a = self._trajectory.at_time(max(t - self._t0, 0.0))
+        return float(p[0]), float(v[0]), float(a[0])
+
+    def state(self, t: float) -> tuple[float, float, float]:
+        """``(psi, dpsi/dt, d2psi/dt2)`` at ``t`` [s]; ``psi`` in ``[-pi, pi]`` [rad]."""
+        psi, rate, accel = self._unwrapped_state(t)
+        return math.remainder(psi, math.tau), rate, accel
+
+    def retarget(self, t: float, yaw: float) -> None:
+        """Turn towards heading ``yaw`` [rad] from ``t`` [s] on."""
+        psi, rate, accel = self._unwrapped_state(t)
+        goal = psi + math.remainder(float(yaw) - psi, math.tau)
+        target_rate = 0.0
+        if self._last is not None and t > self._last[0]:
+            last_t, last_goal = self._last
+            moved = math.remainder(goal - last_goal, math.tau)
+            limit = self.config.max_yaw_rate
+            target_rate = min(max(moved / (t - last_t), -limit), limit)
+        self._last = (t, goal)
+        if not self._moving and goal == psi and target_rate == 0.0:
+            return  # at rest on the heading asked for
+        inp = self._input
+        inp.current_position, inp.current_velocity, inp.current_acceleration = (
+            [psi], [rate], [accel]
+        )
+        inp.target_acceleration = [0.0]
+        if target_rate == 0.0:  # a held heading: reached exactly, at rest
+            inp.control_interface = ControlInterface.Position
+            inp.target_position, inp.target_velocity = [goal], [0.0]
+        else:  # a turning heading: its rate, corrected towards it
+            limit = self.config.max_yaw_rate
+            turn_rate = target_rate + self.config.yaw_gain * (goal - psi)
+            inp.control_interface = ControlInterface.Velocity
+            inp.target_velocity = [min(max(turn_rate, -limit), limit)]
+        result = self._calculate()
+        if result not in (Result.Working, Result.Finished):
+            # A state beyond the limits (a diverging flight): hold the heading reached.
+            self.failures += 1
+            self._rest, self._moving = psi, False
+            return
+        self._t0 = t
+        self._moving = True
+
+    def _calculate(self) -> Result | None:
+        """Ruckig's result for the input as set; None for an input it rejects outright."""
+        try:
+            return self._otg.calculate(self._input, self._trajectory)
+        except (ValueError, RuntimeError, RuckigError):
+            return None
+
+
+def make_reference(
+    config: ReferenceConfig, position: Sequence[float], yaw: float = 0.0
+) -> Reference:
+    """The generator of ``config.mode``, at rest at ``position`` [m] with heading ``yaw`` [rad]."""
     if config.mode == "direct":
-        return DirectReference(position)
-    return JerkLimitedReference(config, position)
+        return DirectReference(position, yaw)
+    return JerkLimitedReference(config, position, yaw)
