@@ -85,15 +85,16 @@ class PDGains:
     """Gains and limits of :class:`CascadedPD`.
 
     The attitude gains are chosen for motors whose thrust lags the command by an unknown
-    first-order time constant ``T`` of up to 80 ms (X2-class motors: about 50 ms). Per
-    axis, with the control period's hold as a 5 ms delay (first-order Pade), the loop
-    ``s^2 (T s + 1) + K_W s + K_R`` has its least-damped poles at damping ratio
-    0.78 / 0.80 / 0.44 / 0.24 for ``T`` = 0 / 20 / 50 / 80 ms with ``K_R = 60``,
-    ``K_W = 12`` (8 rad/s with no lag, three times the position loop's 2.4 rad/s). The
-    gains before (220, 26; 16 rad/s) gave 0.90 with no lag but 0.17 at 50 ms and 0.05
-    at 80 ms: a ringing attitude that kept a motor at its limit on 5 % (50 ms) and
-    28 % (80 ms) of the control steps. Yaw (20, 8, before 30, 10): 0.90 / 0.94 / 0.77 /
-    0.50 (before 0.92 / 0.99 / 0.63 / 0.41).
+    first-order time constant ``T`` (X2-class motors: about 50 ms; the robustness sweep
+    flies 20-80 ms). Per axis, with the control period's hold as a 5 ms delay
+    (first-order Pade), the loop ``s^2 (T s + 1) + K_W s + K_R`` has its least-damped
+    poles at damping ratio 0.80 / 0.82 / 0.34 / 0.17 for ``T`` = 0 / 20 / 50 / 80 ms with
+    ``K_R = 90``, ``K_W = 15`` (10 rad/s with no lag, four times the position loop's
+    2.4 rad/s). The gains before (220, 26; 16 rad/s) gave 0.90 with no lag but 0.17 at
+    50 ms and 0.05 at 80 ms: a ringing attitude. Softer gains damp the lag better (60, 12:
+    0.44 at 50 ms) but tracked the position reference too loosely: demo then hit a tree
+    at 20 ms of lag. Yaw (20, 8, before 30, 10): 0.90 / 0.94 / 0.77 / 0.50 (before
+    0.92 / 0.99 / 0.63 / 0.41).
 
     Attributes:
         kp_xy: Horizontal position gain ``K_p`` [1/s^2] (m/s^2 per m).
