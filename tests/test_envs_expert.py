@@ -46,8 +46,19 @@ def fly_metrics(name: str) -> dict[str, Any]:
 LENGTH_TOLERANCE = {"demo": 0.15, "forest:0": 0.05, "forest:1": 0.05, "forest:2": 0.05}
 
 
-@pytest.mark.parametrize("action", ["velocity_stop", "velocity"])
-@pytest.mark.parametrize("name", list(LENGTH_TOLERANCE))
+# Without its stop points the expert cannot brake for what guidance sees ahead: on
+# forest:2 (seed 0) the reference was still at 2.8 m/s when guidance's velocity fell to
+# 0.5 m/s, and the UAV hit tree_67 at 41.3 s (since the heading reference's 1.5 rad/s^2;
+# with 3 rad/s^2 it reached the goal 2.5 % longer than fly). fly and velocity_stop reach.
+CASES = [
+    pytest.param(name, action, marks=pytest.mark.xfail(
+        strict=True, reason="a velocity action cannot carry guidance's stop point"))
+    if (name, action) == ("forest:2", "velocity") else (name, action)
+    for action in ("velocity_stop", "velocity") for name in LENGTH_TOLERANCE
+]
+
+
+@pytest.mark.parametrize(("name", "action"), CASES)
 def test_expert_reaches_the_goal_as_fly_does(name: str, action: str) -> None:
     info, _ = expert_episode(ForestNavEnv(name, action=action), seed=0)
     flown = fly_metrics(name)

@@ -218,7 +218,7 @@ def test_the_heading_keeps_its_limits_and_reaches_a_held_heading(
     # The heading's rate is its change: no jump across the +-pi seam.
     steps = np.remainder(np.diff(psi) + math.pi, math.tau) - math.pi
     assert np.all(np.abs(steps) <= cfg.max_yaw_rate * PERIOD + TOL)
-    # Held long enough (the longest turn: pi at 2 rad/s, 3 rad/s^2, 20 rad/s^3), it is reached.
+    # Held 5 s (the longest turn, pi at 2 rad/s, 1.5 rad/s^2, 20 rad/s^3: 3 s), it is reached.
     turn(heading, [held], 125, start_step=len(psi))
     end, end_rate, _ = heading.state((len(psi) + 125 * TICK) * PERIOD)
     assert abs(math.remainder(end - held, math.tau)) < 1e-6 and abs(end_rate) < 1e-9

@@ -94,7 +94,9 @@ class ReferenceConfig:
             heading filter (1.5 rad/s) so that the reference can keep up with it.
         max_yaw_accel: Largest heading acceleration [rad/s^2]. An X2-class vehicle
             turns on the rotors' drag torque alone (0.26 N m at hover with no roll or
-            pitch left over); 3 rad/s^2 asks 0.105 N m of it.
+            pitch left over); 1.5 rad/s^2 asks 0.053 N m of it, leaving the rest to the
+            feedback while the vehicle banks (with 3 rad/s^2 and 50 ms of motor lag a
+            motor was at its limit on 1.2 % of forest:6's steps, 0 % with 1.5).
         max_yaw_jerk: Largest heading jerk [rad/s^3].
         yaw_gain: ``k_psi`` [1/s] of a turning heading's rate target
             ``r_g + k_psi (psi_g - psi)``.
@@ -122,7 +124,7 @@ class ReferenceConfig:
     leash_m: float = 1.0
     feedforward: bool = True
     max_yaw_rate: float = 2.0
-    max_yaw_accel: float = 3.0
+    max_yaw_accel: float = 1.5
     max_yaw_jerk: float = 20.0
     yaw_gain: float = 2.0
 
