@@ -25,6 +25,9 @@ to four actuator commands:
    acceleration fed forward). Without the rate, a heading that turns steadily at
    ``psi_dot`` is followed ``psi_dot K_W / K_R`` behind, and stopping the turn asks for
    more yaw torque than the rotors' drag gives.
+   Bounded integrals of ``e_R`` (roll/pitch and yaw, ``PDGains.ki_attitude``) are
+   added to the angular acceleration: they learn a steady torque (a weak motor) that
+   the lag-robust gains alone would meet with an attitude offset.
 5. **Mixing** with thrust-first saturation, :class:`~controllers.mixer.Mixer`.
 
 The gains of steps 1 and 4 are accelerations per unit error, so they do not depend on
@@ -46,6 +49,8 @@ import numpy as np
 
 from controllers.compiled import (
     K_BOUND,
+    K_BOUND_ATT,
+    K_BOUND_ATT_YAW,
     K_C,
     K_CTRL_HI,
     K_CTRL_LO,
@@ -54,6 +59,8 @@ from controllers.compiled import (
     K_HI,
     K_INERTIA,
     K_KI,
+    K_KI_ATT,
+    K_KI_ATT_YAW,
     K_LO,
     K_MASS,
     K_PER_CTRL,
@@ -65,6 +72,7 @@ from controllers.compiled import (
     K_TMIN,
     K_YAW,
     K_ZONE,
+    K_ZONE_ATT,
     pd_kernel,
 )
 from controllers.mixer import Mixer, MixResult
@@ -84,17 +92,23 @@ __all__ = ["CascadedPD", "ControlOutput", "PDGains", "Reference"]
 class PDGains:
     """Gains and limits of :class:`CascadedPD`.
 
-    The attitude gains are chosen for motors whose thrust lags the command by an unknown
-    first-order time constant ``T`` (X2-class motors: about 50 ms; the robustness sweep
-    flies 20-80 ms). Per axis, with the control period's hold as a 5 ms delay
-    (first-order Pade), the loop ``s^2 (T s + 1) + K_W s + K_R`` has its least-damped
-    poles at damping ratio 0.80 / 0.82 / 0.34 / 0.17 for ``T`` = 0 / 20 / 50 / 80 ms with
-    ``K_R = 90``, ``K_W = 15`` (10 rad/s with no lag, four times the position loop's
-    2.4 rad/s). The gains before (220, 26; 16 rad/s) gave 0.90 with no lag but 0.17 at
-    50 ms and 0.05 at 80 ms: a ringing attitude. Softer gains damp the lag better (60, 12:
-    0.44 at 50 ms) but tracked the position reference too loosely: demo then hit a tree
-    at 20 ms of lag. Yaw (20, 8, before 30, 10): 0.90 / 0.94 / 0.77 / 0.50 (before
-    0.92 / 0.99 / 0.63 / 0.41).
+    The attitude gains trade robustness to motors whose thrust lags the command by an
+    unknown first-order time constant ``T`` (X2-class motors: about 50 ms; the
+    robustness sweep flies 20-80 ms) against tracking under sensor noise. Per axis, with
+    the control period's hold as a 5 ms delay (first-order Pade), the loop
+    ``s^3 (T s + 1) + K_W s^2 + K_R s + K_I`` has its least-damped poles at damping
+    ratio 0.84 / 0.72 / 0.26 / 0.10 for ``T`` = 0 / 20 / 50 / 80 ms with ``K_R = 135``,
+    ``K_W = 19``, ``K_I = 60`` (12 rad/s with no lag; the integral's pole at
+    0.48 rad/s). The gains before (220, 26, no integral) gave 0.17 at 50 ms and 0.05 at
+    80 ms. Measured (APF-SA, the robustness sweep's 13 scenes x 3 seeds and the 27
+    flights of ``benchmarks/flight_quality.py`` at 50 ms of lag): 100 / 16 kept every
+    motor off its limits best (worst flight 0.18 % of the steps) but lost 5 and 8 points
+    of success under 0.1 m and 0.2 m of sensor noise; 135 / 19 keeps the noise rows of
+    220 / 26 (100 %, 95 %) with a worst flight of 0.41 % at 50 ms; 150 / 20 gave 0.63 %.
+    Without the integral a weak motor (55 % thrust) left an attitude offset that ended
+    12 of 39 flights in a contact or a no-fly violation (90 / 15). Yaw (20, 8,
+    ``K_I`` 10; before 30, 10): 0.95 / 1.00 / 0.78 / 0.52 (before 0.92 / 0.99 / 0.63 /
+    0.41).
 
     Attributes:
         kp_xy: Horizontal position gain ``K_p`` [1/s^2] (m/s^2 per m).
@@ -118,6 +132,18 @@ class PDGains:
         max_integral_accel: Bound on ``|a_i|`` [m/s^2] (anti-windup; > 0).
         integral_zone_m: The integral only runs while ``|z_r - z|`` is below this [m]
             (> 0), so a large step does not wind it up; a steady offset is small.
+        ki_attitude: Roll/pitch attitude integral gain ``K_I`` [1/s^3] (rad/s^2 per
+            unit of ``e_R`` and second); 0 turns it off. The integral
+            ``alpha_i = -K_I int e_R dt`` learns a steady torque the model lacks (a
+            weak motor: at 55 % of its thrust, about 15 rad/s^2 of roll and pitch),
+            which the soft, lag-robust ``K_R`` alone would meet with an attitude offset
+            of ``alpha / K_R`` (0.11 rad). With ``K_R = 135, K_W = 19`` its pole is at
+            0.48 rad/s and the other poles' damping is unchanged.
+        ki_attitude_yaw: Yaw attitude integral gain [1/s^3]; 0 turns it off.
+        max_integral_angular_accel: Bound on the roll and pitch integrals [rad/s^2] (> 0).
+        max_integral_angular_accel_yaw: Bound on the yaw integral [rad/s^2] (> 0).
+        attitude_integral_zone: The attitude integrals run only while ``|e_R|`` is below
+            this (> 0), so a large manoeuvre does not wind them up.
 
     """
 
@@ -125,8 +151,8 @@ class PDGains:
     kd_xy: float = 4.6
     kp_z: float = 10.0
     kd_z: float = 6.0
-    k_attitude: float = 90.0
-    k_rate: float = 15.0
+    k_attitude: float = 135.0
+    k_rate: float = 19.0
     k_attitude_yaw: float = 20.0
     k_rate_yaw: float = 8.0
     max_accel_xy: float = 8.0
@@ -136,6 +162,11 @@ class PDGains:
     ki_z: float = 4.0
     max_integral_accel: float = 4.0
     integral_zone_m: float = 0.5
+    ki_attitude: float = 60.0
+    ki_attitude_yaw: float = 10.0
+    max_integral_angular_accel: float = 20.0
+    max_integral_angular_accel_yaw: float = 5.0
+    attitude_integral_zone: float = 0.3
 
     def __post_init__(self) -> None:
         for name in (
@@ -152,12 +183,17 @@ class PDGains:
             "max_accel_down",
             "max_integral_accel",
             "integral_zone_m",
+            "max_integral_angular_accel",
+            "max_integral_angular_accel_yaw",
+            "attitude_integral_zone",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: {value} must be a finite number > 0")
-        if not (math.isfinite(self.ki_z) and self.ki_z >= 0.0):
-            raise ValueError(f"ki_z: {self.ki_z} must be a finite number >= 0")
+        for name in ("ki_z", "ki_attitude", "ki_attitude_yaw"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name}: {value} must be a finite number >= 0")
         if not 0.0 < self.max_tilt < math.pi / 2:
             raise ValueError(f"max_tilt: {self.max_tilt} must be in (0, pi/2) rad")
 
@@ -254,6 +290,7 @@ class CascadedPD:
         self.gains = gains or PDGains()
         self.period_s = period_s
         self.integral_accel_z = 0.0
+        self.integral_angular_accel = (0.0, 0.0, 0.0)
         self.mixer = Mixer(vehicle)
         self._mass = vehicle.mass
         self._gravity = vehicle.gravity.tolist()
@@ -297,6 +334,12 @@ class CascadedPD:
         k[K_PER_CTRL] = self._per_ctrl
         k[K_CTRL_LO] = [lo for lo, _ in self._ctrl_range]
         k[K_CTRL_HI] = [hi for _, hi in self._ctrl_range]
+        k[K_KI_ATT], k[K_KI_ATT_YAW], k[K_ZONE_ATT] = (
+            g.ki_attitude, g.ki_attitude_yaw, g.attitude_integral_zone
+        )
+        k[K_BOUND_ATT], k[K_BOUND_ATT_YAW] = (
+            g.max_integral_angular_accel, g.max_integral_angular_accel_yaw
+        )
         return k
 
     @property
@@ -305,8 +348,9 @@ class CascadedPD:
         return self._kernel is not None
 
     def reset(self) -> None:
-        """Forget the vertical integral (a new flight)."""
+        """Forget the integrals (a new flight)."""
         self.integral_accel_z = 0.0
+        self.integral_angular_accel = (0.0, 0.0, 0.0)
 
     def update(self, state: VehicleState, reference: Reference) -> np.ndarray:
         """Actuator commands [ctrl units] for ``state`` and ``reference``, shape (4,)."""
@@ -357,13 +401,15 @@ class CascadedPD:
             px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz = state
             has_acc = ref_acceleration is not None
             rax, ray, raz = ref_acceleration if ref_acceleration is not None else (0.0, 0.0, 0.0)
-            c0, c1, c2, c3, self.integral_accel_z = kernel(
-                self._constants, self.integral_accel_z,
+            ix, iy, iz = self.integral_angular_accel
+            c0, c1, c2, c3, self.integral_accel_z, ix, iy, iz = kernel(
+                self._constants, self.integral_accel_z, ix, iy, iz,
                 px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz,
                 ref_position[0], ref_position[1], ref_position[2],
                 ref_velocity[0], ref_velocity[1], ref_velocity[2],
                 ref_yaw, has_acc, rax, ray, raz, ref_yaw_rate, ref_yaw_accel,
             )
+            self.integral_angular_accel = (ix, iy, iz)
             return [c0, c1, c2, c3]
         return self._solve(
             state[STATE_POSITION],
@@ -545,6 +591,20 @@ class CascadedPD:
         alx = -k_att * erx - k_rate * (wx - ref_yaw_rate * r20) + ref_yaw_accel * r20
         aly = -k_att * ery - k_rate * (wy - ref_yaw_rate * r21) + ref_yaw_accel * r21
         alz = -k_att_yaw * erz - k_rate_yaw * (wz - ref_yaw_rate * r22) + ref_yaw_accel * r22
+        # the attitude integrals: a steady torque the model lacks (a weak motor)
+        g = self.gains
+        ix, iy, iz = self.integral_angular_accel
+        if erx * erx + ery * ery + erz * erz < g.attitude_integral_zone * g.attitude_integral_zone:
+            step = g.ki_attitude * self.period_s
+            bound = g.max_integral_angular_accel
+            ix = min(max(ix - step * erx, -bound), bound)
+            iy = min(max(iy - step * ery, -bound), bound)
+            bound = g.max_integral_angular_accel_yaw
+            iz = min(max(iz - g.ki_attitude_yaw * self.period_s * erz, -bound), bound)
+            self.integral_angular_accel = (ix, iy, iz)
+        alx += ix
+        aly += iy
+        alz += iz
         j = self._inertia
         jwx = j[0][0] * wx + j[0][1] * wy + j[0][2] * wz
         jwy = j[1][0] * wx + j[1][1] * wy + j[1][2] * wz

@@ -117,7 +117,8 @@ K_TMIN, K_TMAX = 53, 54
 K_PER_CTRL = slice(55, 59)
 K_CTRL_LO = slice(59, 63)
 K_CTRL_HI = slice(63, 67)
-K_SIZE = 67
+K_KI_ATT, K_KI_ATT_YAW, K_ZONE_ATT, K_BOUND_ATT, K_BOUND_ATT_YAW = 67, 68, 69, 70, 71
+K_SIZE = 72
 
 _CACHE: dict[str, Any] = {}
 
@@ -144,6 +145,7 @@ def _largest_scale(base: Any, part: Any, lo: Any, hi: Any) -> float:
 def _solve(  # checked against the reference by the tests
     k: Any,
     integral: float,
+    ix: float, iy: float, iz: float,
     px: float, py: float, pz: float,
     qw: float, qx: float, qy: float, qz: float,
     vx: float, vy: float, vz: float,
@@ -154,8 +156,8 @@ def _solve(  # checked against the reference by the tests
     has_acc: bool,
     rax: float, ray: float, raz: float,
     ref_yaw_rate: float, ref_yaw_accel: float,
-) -> tuple[float, float, float, float, float]:
-    """``CascadedPD._solve``'s command path on floats: four commands and the integral."""
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """``CascadedPD._solve``'s command path on floats: four commands and the integrals."""
     kp_xy, kd_xy, kp_z, kd_z = k[0], k[1], k[2], k[3]
     k_att, k_rate, k_att_yaw, k_rate_yaw = k[4], k[5], k[6], k[7]
     a_xy, a_up, a_down = k[8], k[9], k[10]
@@ -226,6 +228,16 @@ def _solve(  # checked against the reference by the tests
     alx = -k_att * erx - k_rate * (wx - ref_yaw_rate * r20) + ref_yaw_accel * r20
     aly = -k_att * ery - k_rate * (wy - ref_yaw_rate * r21) + ref_yaw_accel * r21
     alz = -k_att_yaw * erz - k_rate_yaw * (wz - ref_yaw_rate * r22) + ref_yaw_accel * r22
+    if erx * erx + ery * ery + erz * erz < k[69] * k[69]:
+        step = k[67] * k[14]
+        bound = k[70]
+        ix = min(max(ix - step * erx, -bound), bound)
+        iy = min(max(iy - step * ery, -bound), bound)
+        bound = k[71]
+        iz = min(max(iz - k[68] * k[14] * erz, -bound), bound)
+    alx += ix
+    aly += iy
+    alz += iz
     j00, j01, j02, j10, j11, j12, j20, j21, j22 = (
         k[20], k[21], k[22], k[23], k[24], k[25], k[26], k[27], k[28]
     )
@@ -254,7 +266,7 @@ def _solve(  # checked against the reference by the tests
     for i in range(4):
         thrust = min(max(base[i] + s_yaw * yaw[i], lo[i]), hi[i])
         ctrl[i] = min(max(thrust / k[55 + i], k[59 + i]), k[63 + i])
-    return ctrl[0], ctrl[1], ctrl[2], ctrl[3], integral
+    return ctrl[0], ctrl[1], ctrl[2], ctrl[3], integral, ix, iy, iz
 
 
 
@@ -263,7 +275,7 @@ def _rebound(fn: Callable[..., Any], helpers: dict[str, Any]) -> Callable[..., A
     return types.FunctionType(fn.__code__, {**fn.__globals__, **helpers}, fn.__name__)
 
 
-def _build() -> Callable[..., tuple[float, float, float, float, float]] | None:
+def _build() -> Callable[..., tuple[float, ...]] | None:
     try:
         import numba
     except ImportError:
@@ -284,11 +296,11 @@ def _build() -> Callable[..., tuple[float, float, float, float, float]] | None:
     for x, y in ((0.0, 0.0), (3.0, 4.0), (1e-310, 2e-310), (-5.0, 0.0)):
         if hypot(x, y) != math.hypot(x, y):
             return None
-    result: Callable[..., tuple[float, float, float, float, float]] = solve
+    result: Callable[..., tuple[float, ...]] = solve
     return result
 
 
-def pd_kernel() -> Callable[..., tuple[float, float, float, float, float]] | None:
+def pd_kernel() -> Callable[..., tuple[float, ...]] | None:
     """The compiled command path of the cascaded PD, or None (see the module docstring).
 
     Built (or loaded from numba's on-disk cache) on first use, then kept.
@@ -297,5 +309,5 @@ def pd_kernel() -> Callable[..., tuple[float, float, float, float, float]] | Non
         return None
     if "kernel" not in _CACHE:
         _CACHE["kernel"] = _build()
-    kernel: Callable[..., tuple[float, float, float, float, float]] | None = _CACHE["kernel"]
+    kernel: Callable[..., tuple[float, ...]] | None = _CACHE["kernel"]
     return kernel

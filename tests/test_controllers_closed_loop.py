@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from apfsa_mj.scene import Cylinder, Scene, validated
-from apfsa_mj.scene.disturbances import Disturbances
+from apfsa_mj.scene.disturbances import Disturbances, MotorFault
 from apfsa_mj.sim.simulation import Simulation
 from controllers.cascaded_pd import CascadedPD, PDGains, Reference
 from tests.flight import STEPS_PER_CONTROL, FlightRecord, fly, open_scene
@@ -146,3 +146,23 @@ def test_with_lagging_motors_the_pd_still_hovers_and_settles_a_step(tau: float) 
     after = record.t - record.t[0] >= 4.0
     assert np.linalg.norm(record.position[after] - goal, axis=1).max() < 0.1
     assert not any(s.violation or s.diverged for s in record.status)
+
+
+def test_the_attitude_integral_removes_the_offset_a_weak_motor_leaves() -> None:
+    """Motor 0 at 55 % of its thrust: the soft, lag-robust attitude gains alone hold the
+    torque it lacks with a tilt, which the position loop meets with an offset; the
+    attitude integral of the default gains learns the torque and takes the offset away."""
+    hold = START
+    offsets = {}
+    for ki in (0.0, PDGains().ki_attitude):
+        sim = Simulation.from_scene(open_scene(start=START),
+                                    disturbances=Disturbances(motor_faults=(MotorFault(0, 0.55),)))
+        sim.reset(list(hold), yaw=0.0)
+        gains = PDGains(ki_attitude=ki, ki_attitude_yaw=ki and PDGains().ki_attitude_yaw)
+        ctl = CascadedPD(sim.vehicle, gains, period_s=STEPS_PER_CONTROL * sim.timestep)
+        record = fly(sim, lambda t: Reference.hold(hold), 15.0, ctl)
+        settled = record.position[record.t > 12.0]
+        offsets[ki] = float(np.linalg.norm(settled - hold, axis=1).mean())
+        assert not any(st.violation or st.diverged for st in record.status)
+    assert offsets[0.0] > 0.1
+    assert offsets[PDGains().ki_attitude] < 0.02

@@ -54,6 +54,7 @@ def test_the_compiled_controller_gives_the_reference_s_commands(gains: PDGains) 
         got = fast.update_flat(state, ref, velocity, yaw, acc, yaw_rate, yaw_accel)
         assert got == expect
         assert fast.integral_accel_z == reference.integral_accel_z
+        assert fast.integral_angular_accel == reference.integral_angular_accel
 
 
 def test_the_reference_is_kept_when_the_kernel_is_switched_off(

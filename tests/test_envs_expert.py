@@ -38,24 +38,15 @@ def fly_metrics(name: str) -> dict[str, Any]:
 
 # How close the expert's flown length comes to fly's with velocity actions. fly's guidance
 # hands the jerk-limited reference stop points (brake short of what it saw ahead, around
-# the no-fly spheres) that a velocity action cannot carry: the expert flies demo 11 %
-# longer (163.5 m against 147.9 m, seed 0, before the heading reference), forest:1 3.2 %
-# (283.3 m against 274.5 m) and forest:2 2.5 % (284.4 m against 277.6 m) longer with the
-# heading reference and the lag-robust attitude gains. With velocity_stop actions the
-# expert gives the stop points too: within 1 % everywhere.
+# the no-fly spheres) that a velocity action cannot carry: seed 0, with the heading
+# reference and the lag-robust attitude gains, the expert flies demo 2.6 % (153.7 m
+# against 149.9 m), forest:0 0.2 %, forest:1 0.4 % and forest:2 4.5 % (278.7 m against
+# 266.6 m) longer (before them, demo 11 %, the forests within 1 %). With velocity_stop
+# actions the expert gives the stop points too: within 1 % everywhere.
 LENGTH_TOLERANCE = {"demo": 0.15, "forest:0": 0.05, "forest:1": 0.05, "forest:2": 0.05}
 
 
-# Without its stop points the expert cannot brake for what guidance sees ahead: on
-# forest:2 (seed 0) the reference was still at 2.8 m/s when guidance's velocity fell to
-# 0.5 m/s, and the UAV hit tree_67 at 41.3 s (since the heading reference's 1.5 rad/s^2;
-# with 3 rad/s^2 it reached the goal 2.5 % longer than fly). fly and velocity_stop reach.
-CASES = [
-    pytest.param(name, action, marks=pytest.mark.xfail(
-        strict=True, reason="a velocity action cannot carry guidance's stop point"))
-    if (name, action) == ("forest:2", "velocity") else (name, action)
-    for action in ("velocity_stop", "velocity") for name in LENGTH_TOLERANCE
-]
+CASES = [(name, action) for action in ("velocity_stop", "velocity") for name in LENGTH_TOLERANCE]
 
 
 @pytest.mark.parametrize(("name", "action"), CASES)
