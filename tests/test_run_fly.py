@@ -263,9 +263,10 @@ def test_a_nan_in_the_state_ends_the_run_as_diverged_with_finite_files(
     ("tau", "gains"),
     [
         (0.02, {}),
-        # At 50 ms the default attitude gains (k_attitude 220, k_rate 26) let demo's
-        # low passes touch the ground (README, robustness); softer ones fly it clean.
-        (0.05, {"gains.k_attitude": 120.0, "gains.k_rate": 20.0}),
+        # The X2 class's lag, with the default (lag-robust) gains: the attitude gains
+        # tuned for instant motors (220, 26) let demo's low passes touch the ground here
+        # and kept a motor at its limit on 3.2 % of the steps.
+        (0.05, {}),
     ],
 )
 def test_with_lagging_motors_apfsa_flies_demo_to_the_goal_without_contact(
@@ -280,3 +281,4 @@ def test_with_lagging_motors_apfsa_flies_demo_to_the_goal_without_contact(
     assert m["contacts"]["total_events"] == 0 and m["no_fly_violations"]["total_events"] == 0
     assert m["configuration"]["disturbances"]["motor_lag"] == tau
     assert m["disturbances"]["summary"] == f"motor lag {1000 * tau:g} ms"
+    assert m["flight_quality"]["motor_limit_fraction"] < 0.005  # issue 18's bound
