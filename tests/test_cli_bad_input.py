@@ -389,7 +389,7 @@ BAD_BENCH: list[list[str]] = [
     ["--scenarios", "nope"], ["--scenarios", "forest:5-2"], ["--set", "apf.nope=1"],
     ["--set", "eta=1"], ["--set", "apfsa.eta=1"], ["--out", "{file}"], ["--fly-mode", "x"],
     ["--seedless-runs", "0"], ["--budgets", "0.1,0"], ["--budgets", "x"],
-    ["--budgets", "0.2,0.2"], ["--budgets", "inf"], ["--bogus"],
+    ["--budgets", "0.2,0.2"], ["--budgets", "inf"], ["--budgets", "1e300"], ["--bogus"],
 ]  # fmt: skip
 BAD_ROBUSTNESS: list[list[str]] = [
     ["--runs", "0"], ["--jobs", "0"], ["--wind", "-1"], ["--wind", "x"], ["--wind", "nan"],

@@ -53,8 +53,13 @@ def _names(text: str) -> tuple[str, ...]:
     return items
 
 
+# The largest time budget [s] a planner accepts (``time_budget_s`` of the OMPL planners
+# and A*): a larger --budgets value is refused here, whichever planners run.
+_MAX_BUDGET_S = 3600.0
+
+
 def _budgets(text: str) -> tuple[float, ...]:
-    """Argparse type: comma-separated distinct budgets in seconds, each > 0."""
+    """Argparse type: comma-separated distinct budgets in seconds, each in (0, 3600]."""
     out: list[float] = []
     for item in text.split(","):
         try:
@@ -63,8 +68,10 @@ def _budgets(text: str) -> tuple[float, ...]:
             raise argparse.ArgumentTypeError(
                 f"{text!r}: expected comma-separated seconds, e.g. 0.05,0.2,1,5"
             ) from None
-        if not (value > 0.0 and value < float("inf")):
-            raise argparse.ArgumentTypeError(f"{text!r}: budget {item} must be > 0 seconds")
+        if not (0.0 < value <= _MAX_BUDGET_S):
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: budget {item} must be in (0, {_MAX_BUDGET_S:g}] seconds"
+            )
         if value in out:
             raise argparse.ArgumentTypeError(f"{text!r}: budget {item} is given twice")
         out.append(value)
