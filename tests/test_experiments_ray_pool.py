@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -32,6 +33,9 @@ from apfsa_mj.experiments.task import TaskRunner
 from apfsa_mj.scenarios import get_scene
 from tests.tiny_bench import PLANNERS, RUNS, SCENES, deterministic_view, group_ends, read_csv
 from tests.tiny_bench import tiny_args as tiny_bench_args
+
+# A log line of Ray's C++ backend: "[YYYY-MM-DD hh:mm:ss,ms LEVEL pid tid] file.cc:line: ..."
+RAY_LOG_LINE = re.compile(r"^\[\d{4}-\d\d-\d\d [\d:,]+ [DIWEF] \d+ \d+\] \w+\.cc:\d+:")
 
 pytestmark = pytest.mark.xdist_group("ray")
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no network here, nor prompts
@@ -253,7 +257,11 @@ def test_sigterm_to_the_group_stops_a_bench_on_its_own_ray_instance_in_order(
     partial = read_csv(runs_csv)
     assert 2 <= len(partial) < TINY_TOTAL
     if proc.returncode == 143:  # stopped in order: one line, summaries of those rows
-        assert len(err.strip().splitlines()) == 1 and "SIGTERM" in err, err
+        # Ray's own C++ backend may log to stderr as the group's signal reaches its
+        # workers ("[2026-12-16 21:25:33,460 E ...] core_worker.cc:609: ... lost
+        # objects"); the bench's own words are one line.
+        ours = [line for line in err.strip().splitlines() if not RAY_LOG_LINE.match(line)]
+        assert len(ours) == 1 and "SIGTERM" in ours[0], err
         assert sum(int(s["runs"]) for s in read_csv(out / "summary.csv")) == len(partial)
     assert main(tiny_bench_args(out, "--executor", "ray", "--no-figures")) == 0
     assert deterministic_view(read_csv(runs_csv)) == deterministic_view(read_csv(tiny / "runs.csv"))
