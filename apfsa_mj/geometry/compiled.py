@@ -18,7 +18,7 @@ import os
 import types
 from typing import Any
 
-__all__ = ["kernels", "rebound"]
+__all__ = ["built_once", "kernels", "rebound"]
 
 _CACHE: dict[str, Any] = {}
 
@@ -131,10 +131,18 @@ def rebound(fn: Any, helpers: dict[str, Any]) -> Any:
     return types.FunctionType(fn.__code__, {**fn.__globals__, **helpers}, fn.__name__)
 
 
-def kernels() -> Any:
-    """``(nearest_tree, ray_trees)`` compiled, or None (numba missing or switched off)."""
+def built_once(cache: dict[str, Any], build: Any) -> Any:
+    """``build()``'s kernels, built on first use and kept in ``cache``.
+
+    None with ``APFSA_MJ_JIT=0`` in the environment (or when ``build`` finds no numba).
+    """
     if os.environ.get("APFSA_MJ_JIT", "1") == "0":
         return None
-    if "kernels" not in _CACHE:
-        _CACHE["kernels"] = _build()
-    return _CACHE["kernels"]
+    if "kernels" not in cache:
+        cache["kernels"] = build()
+    return cache["kernels"]
+
+
+def kernels() -> Any:
+    """``(nearest_tree, ray_trees)`` compiled, or None (numba missing or switched off)."""
+    return built_once(_CACHE, _build)

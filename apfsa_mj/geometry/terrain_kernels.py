@@ -14,10 +14,9 @@ the numpy form to rounding (1e-12 m; the tests compare them). Without numba, or 
 from __future__ import annotations
 
 import math
-import os
 from typing import Any
 
-from apfsa_mj.geometry.compiled import rebound
+from apfsa_mj.geometry.compiled import built_once, rebound
 
 __all__ = ["terrain_kernels"]
 
@@ -174,8 +173,4 @@ def _build() -> Any:
 
 def terrain_kernels() -> Any:
     """``(point_to_cells, segment_to_cells)`` compiled, or None (no numba, ``APFSA_MJ_JIT=0``)."""
-    if os.environ.get("APFSA_MJ_JIT", "1") == "0":
-        return None
-    if "kernels" not in _CACHE:
-        _CACHE["kernels"] = _build()
-    return _CACHE["kernels"]
+    return built_once(_CACHE, _build)
