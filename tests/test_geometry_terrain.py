@@ -218,8 +218,72 @@ def test_the_compiled_kernels_agree_with_the_numpy_reference(
     compiled = [(index.point_distance_gradient(p, 4.0), index.segment_distance(p, q))
                 for p, q in zip(points, ends, strict=True)]
     monkeypatch.setattr(terrain_module, "terrain_kernels", lambda: None)
+    index = TerrainIndex(_terrain(7))  # built without the kernels: the numpy form
     for (p, q), ((d, g), s) in zip(zip(points, ends, strict=True), compiled, strict=True):
         d_ref, g_ref = index.point_distance_gradient(p, 4.0)
         assert d == pytest.approx(d_ref, abs=1e-12)
         np.testing.assert_allclose(g, g_ref, atol=1e-9)
         assert s == pytest.approx(index.segment_distance(p, q), abs=1e-12)
+
+
+@pytest.mark.parametrize("horizon", [0.7, 4.0, math.inf])
+def test_the_compiled_point_and_ray_queries_agree_with_the_numpy_reference(
+    horizon: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The whole point query (vertical bound, sign, gradient) and the sphere tracing,
+    compiled, against the numpy form: on, beside and below the grid, and with a reach
+    too wide to scan (which falls back to the pyramid's path)."""
+    import apfsa_mj.geometry.terrain as terrain_module
+    from apfsa_mj.geometry.terrain_kernels import terrain_kernels
+
+    if terrain_kernels() is None:
+        pytest.skip("numba is not installed or APFSA_MJ_JIT=0")
+    index = TerrainIndex(_terrain(11))
+    rng = np.random.default_rng(12)
+    n = 400
+    points = np.column_stack([rng.uniform(-12, 30, n), rng.uniform(-4, 32, n),
+                              rng.uniform(-2, 14, n)])
+    rays = rng.normal(size=(n, 3))
+    rays /= np.linalg.norm(rays, axis=1)[:, None]
+    reach = 20.0 if math.isfinite(horizon) else 60.0
+    # Segments short and long (up to ~40 m, several cells), on, beside and off the grid.
+    ends = points + rays * rng.choice([0.1, 2.0, 9.0, 40.0], size=n)[:, None]
+    queries = [(index.point_distance_gradient(p, horizon),
+                index.free_distance(p, u, 0.3, reach), index.segment_distance(p, q, horizon))
+               for p, u, q in zip(points, rays, ends, strict=True)]
+    wide = TerrainIndex(_terrain(11))
+    wide.SCAN_CELLS = 1  # every reach is too wide to scan: the pyramid's path
+    assert [wide.point_distance(p, horizon) for p in points] == pytest.approx(
+        [d for (d, _), _, _ in queries], abs=1e-12
+    )
+    assert [wide.segment_distance(p, q, horizon) for p, q in zip(points, ends, strict=True)] == (
+        pytest.approx([s for _, _, s in queries], abs=1e-12)
+    )
+    monkeypatch.setattr(terrain_module, "terrain_kernels", lambda: None)
+    index = TerrainIndex(_terrain(11))  # built without the kernels: the numpy form
+    assert index._kernels is None
+    below = 0
+    for p, u, q, ((d, g), free, seg) in zip(points, rays, ends, queries, strict=True):
+        d_ref, g_ref = index.point_distance_gradient(p, horizon)
+        assert d == pytest.approx(d_ref, abs=1e-12)
+        np.testing.assert_allclose(g, g_ref, atol=1e-9)
+        assert free == pytest.approx(index.free_distance(p, u, 0.3, reach), abs=1e-9)
+        assert seg == pytest.approx(index.segment_distance(p, q, horizon), abs=1e-12)
+        below += d < 0
+    assert below > 10  # the queries below the surface were asked too
+
+
+def test_the_compiled_height_is_the_terrains_to_the_bit() -> None:
+    from apfsa_mj.geometry.terrain_kernels import terrain_kernels
+
+    if terrain_kernels() is None:
+        pytest.skip("numba is not installed or APFSA_MJ_JIT=0")
+    t = _terrain(13)
+    index = TerrainIndex(t)
+    rng = np.random.default_rng(14)
+    xy = np.column_stack([rng.uniform(-8, 27, 2000), rng.uniform(0, 30, 2000)])
+    xy[:50] = np.column_stack([t.origin[0] + 2.0 * rng.integers(0, 15, 50),
+                               t.origin[1] + 2.0 * rng.integers(0, 12, 50)])  # on samples
+    heights = [index.height(x, y) for x, y in xy.tolist()]
+    assert heights == [t.height_at(x, y) for x, y in xy.tolist()]
+    assert heights.count(0.0) > 100  # off the grid too

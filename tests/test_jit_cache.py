@@ -41,8 +41,15 @@ CascadedPD(x_quad()).update_flat([0.0, 0.0, 1.0, 1.0] + [0.0] * 9, [1.0, 0.0, 1.
 index = TerrainIndex(ridge_scene().terrain)
 index.point_distance_gradient(np.array([10.0, 10.0, 20.0]), 4.0)
 index.segment_distance(np.array([10.0, 10.0, 20.0]), np.array([14.0, 12.0, 18.0]))
+index.free_distance(np.array([10.0, 10.0, 20.0]), np.array([1.0, 0.0, 0.0]), 0.3, 5.0)
+index.height(10.0, 10.0)
+index.SCAN_CELLS = 1  # a wide reach: the pyramid's path, which asks the cells' kernel
+index.point_distance_gradient(np.array([10.0, 10.0, 20.0]), 4.0)
+index.segment_distance(np.array([10.0, 10.0, 20.0]), np.array([14.0, 12.0, 18.0]))
+t = terrain_kernels()
 dispatchers = {"pd": pd_kernel(), "nearest_tree": kernels()[0], "ray_trees": kernels()[1],
-               "terrain_point": terrain_kernels()[0], "terrain_segment": terrain_kernels()[1]}
+               "terrain_cells": t[0], "terrain_segment": t[1], "terrain_height": t[2],
+               "terrain_point": t[3], "terrain_ray": t[4], "terrain_segment_whole": t[5]}
 print(json.dumps({name: [sum(d.stats.cache_misses.values()), sum(d.stats.cache_hits.values())]
                   for name, d in dispatchers.items()}))
 """

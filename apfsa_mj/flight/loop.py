@@ -66,6 +66,7 @@ from apfsa_mj.flight.reference import make_reference
 from apfsa_mj.flight.result import FlightResult, Progress
 from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.flight.view import planning_view, terrain_lift
+from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.planners import make_reactive_planner
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene, with_margin
@@ -240,7 +241,7 @@ class Flight:
         self._terrain_rows: list[int] = []  # log rows that carry a terrain contact
         # Over a terrain the floor is a height above it: below this (-inf: no floor).
         terrain = scene.terrain
-        self._terrain = terrain
+        self._terrain = terrain_index(scene)  # its height: the terrain's, compiled
         self._agl_floor_end = (
             terrain_lift(with_margin(scene, cfg.safety_margin_m), cfg.min_agl_m)
             - cfg.floor_tolerance_m
@@ -398,7 +399,7 @@ class Flight:
         terrain = self._terrain
         if terrain is not None and self._agl_floor_end > -math.inf:
             x, y, z = self.state[STATE_POSITION]
-            if z - terrain.height_at(x, y) < self._agl_floor_end:
+            if z - terrain.height(x, y) < self._agl_floor_end:
                 return outcomes.BELOW_FLOOR
         if self.flown_m * self._w_per_m > self._w_max:
             return outcomes.ENERGY_EXCEEDED

@@ -153,8 +153,15 @@ class TerrainIndex:
         terrain: The terrain.
     """
 
+    SCAN_CELLS = 4096
+    """A limit, not a setting: a compiled point query scans at most this many cells; a
+    wider reach is bounded by the pyramid first (the numpy form's path)."""
+
     def __init__(self, terrain: Terrain) -> None:
         self.terrain = terrain
+        # The compiled kernels, or None for the numpy form (``APFSA_MJ_JIT=0`` when the
+        # index is built, or no numba): looked up once, not at every query.
+        self._kernels = terrain_kernels()
         h = terrain.heights
         self._x0, self._y0 = terrain.origin
         self._c = terrain.cell
@@ -169,6 +176,7 @@ class TerrainIndex:
         self.cell_slope = np.maximum(
             np.hypot(h01 - h00, h11 - h01), np.hypot(h11 - h10, h10 - h00)
         ) / c
+        self.cell_slope = np.ascontiguousarray(self.cell_slope)
         self._levels = _pyramid(self.cell_max)
         self._level_lists = _as_lists(self._levels)
         self._heights = np.ascontiguousarray(h, dtype=np.float64)
@@ -235,7 +243,10 @@ class TerrainIndex:
     # --- points -----------------------------------------------------------------------------
 
     def height(self, x: float, y: float) -> float:
-        """Ground height [m] at ``(x, y)`` (0 off the grid)."""
+        """Ground height [m] at ``(x, y)`` (0 off the grid): ``Terrain.height_at``, compiled."""
+        kernels = self._kernels
+        if kernels is not None:
+            return float(kernels[2](self._heights, self._x0, self._y0, self._c, x, y))
         return self.terrain.height_at(x, y)
 
     def _candidates(
@@ -284,6 +295,14 @@ class TerrainIndex:
         is only bounded by ``horizon``).
         """
         x, y, z = np.asarray(point, dtype=float).reshape(3).tolist()
+        kernels = self._kernels
+        if kernels is not None:  # the whole query compiled, unless its reach is wide
+            dist, gx, gy, gz = kernels[3](
+                x, y, z, horizon, self._heights, self.cell_max, self._x0, self._y0, self._c,
+                self.SCAN_CELLS,
+            )
+            if not math.isnan(dist):
+                return dist, np.array([gx, gy, gz])
         bound, below = self._vertical_bound(x, y, z)
         reach = bound if below else min(bound, horizon)  # below: the exact depth
         up = np.array([0.0, 0.0, 1.0])
@@ -295,7 +314,6 @@ class TerrainIndex:
             return reach, up
         z_floor = -math.inf if below else z - reach
         p = np.array([x, y, z])
-        kernels = terrain_kernels()
         if kernels is not None:  # the same cells and triangles, compiled
             cells = self._cell_range(x - reach, y - reach, x + reach, y + reach)
             if cells is None:
@@ -361,6 +379,16 @@ class TerrainIndex:
         """
         a = np.asarray(a, dtype=float).reshape(3)
         b = np.asarray(b, dtype=float).reshape(3)
+        kernels = self._kernels
+        if kernels is not None:  # the whole query compiled, unless a bound is wide
+            ax, ay, az = a.tolist()
+            bx, by, bz = b.tolist()
+            d = kernels[5](
+                ax, ay, az, bx, by, bz, horizon, self._heights, self.cell_max,
+                self.cell_slope, self._x0, self._y0, self._c, self.SCAN_CELLS,
+            )
+            if not math.isnan(d):
+                return float(d)
         lo = np.minimum(a, b)
         hi = np.maximum(a, b)
         if math.isfinite(horizon):
@@ -396,7 +424,6 @@ class TerrainIndex:
         np.minimum.at(piece_gap, first, bound)
         np.minimum.at(piece_gap, last, bound)
         d = b - a
-        kernels = terrain_kernels()
         for j in np.argsort(piece_gap).tolist():
             r = best
             pa, pb = a + (j / n_pieces) * d, a + ((j + 1) / n_pieces) * d
@@ -458,6 +485,16 @@ class TerrainIndex:
         """
         o = np.asarray(origin, dtype=float)
         u = np.asarray(direction, dtype=float)
+        kernels = self._kernels
+        if kernels is not None:  # the same tracing, compiled, unless a reach is wide
+            ox, oy, oz = o.tolist()
+            ux, uy, uz = u.tolist()
+            free = kernels[4](
+                ox, oy, oz, ux, uy, uz, clearance, max_distance, self._heights,
+                self.cell_max, self._x0, self._y0, self._c, self.SCAN_CELLS,
+            )
+            if not math.isnan(free):
+                return float(free)
         t = 0.0
         d0, grad = self.point_distance_gradient(o, clearance + max_distance)
         if d0 - clearance < 1e-3:

@@ -7,14 +7,20 @@ triangles, :func:`~apfsa_mj.scene.terrain.closest_on_triangles` and
 kernels here loop over the same cells and triangles in plain floats (Ericson's closest
 point on a triangle, 5.1.5, and between segments, 5.1.9), so a guidance tick or a
 planner step near the ground costs microseconds instead of a hundred. They agree with
-the numpy form to rounding (1e-12 m; the tests compare them). Without numba, or with
-``APFSA_MJ_JIT=0``, :func:`terrain_kernels` returns None and the numpy form runs.
+the numpy form to rounding (1e-12 m; the tests compare them). Whole queries are
+compiled too (the height, a point's distance and gradient, a ray's sphere tracing, a
+segment's distance), so a query costs one call from Python, not a dozen: they return NaN
+when a reach would make them scan more than ``max_cells`` cells, and the index then
+takes its pyramid's path. Without numba, or with ``APFSA_MJ_JIT=0`` when an index is
+built, :func:`terrain_kernels` returns None and the numpy form runs.
 """
 
 from __future__ import annotations
 
 import math
 from typing import Any
+
+import numpy as np
 
 from apfsa_mj.geometry.compiled import built_once, rebound
 
@@ -158,6 +164,244 @@ def _segment_to_cells(
     return math.sqrt(best)
 
 
+def _height(heights: Any, x0: float, y0: float, c: float, x: float, y: float) -> float:
+    """Ground height [m] at ``(x, y)``, 0 off the grid (``Terrain.height_at``'s arithmetic)."""
+    rows, cols = heights.shape
+    u = (x - x0) / c
+    v = (y - y0) / c
+    eps = 1e-9 * max(1.0, c)
+    if not (-eps <= u <= cols - 1 + eps and -eps <= v <= rows - 1 + eps):
+        return 0.0
+    j = min(max(math.floor(u), 0), cols - 2)
+    i = min(max(math.floor(v), 0), rows - 2)
+    fu = u - j
+    fv = v - i
+    h00, h01 = heights[i, j], heights[i, j + 1]
+    h10, h11 = heights[i + 1, j], heights[i + 1, j + 1]
+    if fu >= fv:
+        return h00 + fu * (h01 - h00) + fv * (h11 - h01)
+    return h00 + fu * (h11 - h10) + fv * (h10 - h00)
+
+
+def _point_distance(
+    px: float, py: float, pz: float, horizon: float, heights: Any, cell_max: Any,
+    x0: float, y0: float, c: float, max_cells: int,
+) -> tuple[float, float, float, float]:
+    """``TerrainIndex.point_distance_gradient`` whole: ``(distance, gradient)``.
+
+    The vertical bound, the cells within reach, the closest triangle, the sign. NaN when
+    the reach spans more than ``max_cells`` cells: the caller then bounds the query with
+    its pyramid first (a far query on a fine grid).
+    """
+    rows, cols = heights.shape
+    x_max = x0 + (cols - 1) * c
+    y_max = y0 + (rows - 1) * c
+    xc = min(max(px, x0), x_max)
+    yc = min(max(py, y0), y_max)
+    g = pz - _height(heights, x0, y0, c, xc, yc)
+    if xc == px and yc == py:
+        bound = abs(g)
+        below = g < 0.0
+    else:
+        bound = math.hypot(px - xc, py - yc) + abs(g)
+        below = False
+    reach = bound if below else min(bound, horizon)
+    sign = -1.0 if below else 1.0
+    j0 = max(0, math.floor((px - reach - x0) / c))
+    j1 = min(cols - 2, math.floor((px + reach - x0) / c))
+    i0 = max(0, math.floor((py - reach - y0) / c))
+    i1 = min(rows - 2, math.floor((py + reach - y0) / c))
+    if j0 > j1 or i0 > i1:
+        return sign * reach, 0.0, 0.0, 1.0
+    if (j1 - j0 + 1) * (i1 - i0 + 1) > max_cells:
+        return math.nan, 0.0, 0.0, 1.0
+    z_floor = -math.inf if below else pz - reach
+    dist, qx, qy, qz = _point_to_cells(
+        px, py, pz, heights, cell_max, x0, y0, c, i0, i1, j0, j1, z_floor
+    )
+    if dist >= reach:
+        return sign * reach, 0.0, 0.0, 1.0
+    if dist > 0.0:
+        gx, gy, gz = (px - qx) / dist, (py - qy) / dist, (pz - qz) / dist
+    else:
+        gx, gy, gz = 0.0, 0.0, 1.0
+    return sign * dist, sign * gx, sign * gy, sign * gz
+
+
+def _free_distance(
+    ox: float, oy: float, oz: float, ux: float, uy: float, uz: float,
+    clearance: float, max_distance: float, heights: Any, cell_max: Any,
+    x0: float, y0: float, c: float, max_cells: int,
+) -> float:
+    """``TerrainIndex.free_distance`` whole: sphere tracing on :func:`_point_distance`.
+
+    NaN when one of its point queries is (the caller then traces in Python).
+    """
+    d0, gx, gy, gz = _point_distance(
+        ox, oy, oz, clearance + max_distance, heights, cell_max, x0, y0, c, max_cells
+    )
+    if math.isnan(d0):
+        return math.nan
+    if d0 - clearance < 1e-3:
+        return 0.0 if gx * ux + gy * uy + gz * uz < 0.0 else max_distance
+    t = 0.0
+    for _ in range(200):
+        if t >= max_distance:
+            return max_distance
+        d, _gx, _gy, _gz = _point_distance(
+            ox + t * ux, oy + t * uy, oz + t * uz, clearance + max_distance - t,
+            heights, cell_max, x0, y0, c, max_cells,
+        )
+        if math.isnan(d):
+            return math.nan
+        d -= clearance
+        if d < 1e-3:
+            return t
+        t += d
+    return t
+
+
+def _box_max(
+    grid: Any, c: float, x0: float, y0: float, x_lo: float, y_lo: float, x_hi: float,
+    y_hi: float, empty: float, max_cells: int,
+) -> float:
+    """The largest value of per-cell ``grid`` (ny, nx) over the cells a rectangle meets.
+
+    ``empty`` when it meets none; NaN when it meets more than ``max_cells``.
+    """
+    ny, nx = grid.shape
+    j0 = max(0, math.floor((x_lo - x0) / c))
+    j1 = min(nx - 1, math.floor((x_hi - x0) / c))
+    i0 = max(0, math.floor((y_lo - y0) / c))
+    i1 = min(ny - 1, math.floor((y_hi - y0) / c))
+    if j0 > j1 or i0 > i1:
+        return empty
+    if (j1 - j0 + 1) * (i1 - i0 + 1) > max_cells:
+        return math.nan
+    top = -math.inf
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            top = max(top, grid[i, j])
+    return top
+
+
+def _segment_distance(
+    ax: float, ay: float, az: float, bx: float, by: float, bz: float, horizon: float,
+    heights: Any, cell_max: Any, cell_slope: Any, x0: float, y0: float, c: float,
+    max_cells: int,
+) -> float:
+    """``TerrainIndex.segment_distance`` whole (the same pieces, gaps and bounds).
+
+    Its bounds of the ground and the slope are the exact maxima over the cells (the
+    numpy form takes its pyramid's, which may be larger: a piece skipped here is one
+    that cannot come within reach either way, so the distance is the same). NaN when a
+    rectangle to bound spans more than ``max_cells`` cells (the caller then asks the
+    numpy form, with its pyramid).
+    """
+    rows, cols = heights.shape
+    x_max = x0 + (cols - 1) * c
+    y_max = y0 + (rows - 1) * c
+    if math.isfinite(horizon):
+        top = _box_max(
+            cell_max, c, x0, y0, min(ax, bx) - horizon, min(ay, by) - horizon,
+            max(ax, bx) + horizon, max(ay, by) + horizon, -math.inf, max_cells,
+        )
+        if math.isnan(top):
+            return math.nan
+        if min(az, bz) - top >= horizon:
+            return horizon
+    length = math.hypot(bx - ax, by - ay)
+    n_pieces = max(1, math.ceil(length / (2.0 * c)))
+    # The breakpoints: the pieces' ends, and where the segment crosses a grid line or a
+    # cell's diagonal (between them the gap to the ground is linear).
+    ua, va = (ax - x0) / c, (ay - y0) / c
+    ub, vb = (bx - x0) / c, (by - y0) / c
+    starts = (ua, va, ua - va)
+    stops = (ub, vb, ub - vb)
+    count = n_pieces + 1
+    for k in range(3):
+        s0, s1 = starts[k], stops[k]
+        if s1 != s0:
+            lo, hi = math.ceil(min(s0, s1)), math.floor(max(s0, s1))
+            if hi >= lo:
+                count += hi - lo + 1
+    ts = np.empty(count)
+    step = 1.0 / n_pieces
+    for k in range(n_pieces + 1):
+        ts[k] = k * step + 0.0  # numpy's linspace
+    ts[n_pieces] = 1.0
+    at = n_pieces + 1
+    for k in range(3):
+        s0, s1 = starts[k], stops[k]
+        if s1 != s0:
+            lo, hi = math.ceil(min(s0, s1)), math.floor(max(s0, s1))
+            for m in range(lo, hi + 1):
+                ts[at] = (float(m) - s0) / (s1 - s0)
+                at += 1
+    t = np.unique(np.minimum(np.maximum(ts, 0.0), 1.0))
+    n = len(t)
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    gap = np.empty(n)
+    on = np.empty(n, dtype=np.bool_)
+    k_low = 0
+    for k in range(n):
+        px, py, pz = ax + t[k] * dx, ay + t[k] * dy, az + t[k] * dz
+        on[k] = x0 <= px <= x_max and y0 <= py <= y_max
+        gap[k] = pz - _height(heights, x0, y0, c, px, py) if on[k] else math.inf
+        if gap[k] < gap[k_low]:
+            k_low = k
+    if gap[k_low] < 0.0:  # below the surface: the depth of its deepest point
+        tk = t[k_low]
+        d, _gx, _gy, _gz = _point_distance(
+            ax + tk * dx, ay + tk * dy, az + tk * dz, math.inf, heights, cell_max,
+            x0, y0, c, max_cells,
+        )
+        return d
+    ends = math.inf
+    for px, py, pz in ((ax, ay, az), (bx, by, bz)):
+        xc = min(max(px, x0), x_max)
+        yc = min(max(py, y0), y_max)
+        g = pz - _height(heights, x0, y0, c, xc, yc)
+        if xc == px and yc == py:
+            ends = min(ends, abs(g))
+        else:
+            ends = min(ends, math.hypot(px - xc, py - yc) + abs(g))
+    best = min(gap[k_low], ends, horizon)
+    if best <= 0.0:
+        return best
+    # Per piece: the lowest gap (at the breakpoints within it).
+    piece_gap = np.full(n_pieces, math.inf)
+    for k in range(n):
+        bound = gap[k] if on[k] else -math.inf  # off the grid the slope says nothing
+        tn = t[k] * n_pieces
+        first = min(max(math.floor(tn - 1e-9), 0), n_pieces - 1)
+        last = min(max(math.floor(tn + 1e-9), 0), n_pieces - 1)
+        piece_gap[first] = min(piece_gap[first], bound)
+        piece_gap[last] = min(piece_gap[last], bound)
+    for j in np.argsort(piece_gap):
+        r = best
+        fa, fb = j / n_pieces, (j + 1) / n_pieces
+        pax, pay, paz = ax + fa * dx, ay + fa * dy, az + fa * dz
+        pbx, pby, pbz = ax + fb * dx, ay + fb * dy, az + fb * dz
+        x_lo, x_hi = min(pax, pbx) - r, max(pax, pbx) + r
+        y_lo, y_hi = min(pay, pby) - r, max(pay, pby) + r
+        slope = _box_max(cell_slope, c, x0, y0, x_lo, y_lo, x_hi, y_hi, 0.0, max_cells)
+        if math.isnan(slope):
+            return math.nan
+        if piece_gap[j] >= r * math.sqrt(1.0 + slope * slope):
+            continue
+        j0 = max(0, math.floor((x_lo - x0) / c))
+        j1 = min(cols - 2, math.floor((x_hi - x0) / c))
+        i0 = max(0, math.floor((y_lo - y0) / c))
+        i1 = min(rows - 2, math.floor((y_hi - y0) / c))
+        if j0 <= j1 and i0 <= i1:
+            best = min(best, _segment_to_cells(
+                pax, pay, paz, pbx, pby, pbz, heights, cell_max, x0, y0, c,
+                i0, i1, j0, j1, min(paz, pbz) - r,
+            ))
+    return best
+
+
 def _build() -> Any:
     try:
         import numba
@@ -168,9 +412,27 @@ def _build() -> Any:
     segments = jit(_segments)
     corners = jit(_corners)
     glb = {"_closest": closest, "_segments": segments, "_corners": corners}
-    return jit(rebound(_point_to_cells, glb)), jit(rebound(_segment_to_cells, glb))
+    point_to_cells = jit(rebound(_point_to_cells, glb))
+    height = jit(_height)
+    point_distance = jit(rebound(
+        _point_distance, {"_height": height, "_point_to_cells": point_to_cells}
+    ))
+    free_distance = jit(rebound(_free_distance, {"_point_distance": point_distance}))
+    segment_to_cells = jit(rebound(_segment_to_cells, glb))
+    segment_distance = jit(rebound(_segment_distance, {
+        "_height": height, "_point_distance": point_distance,
+        "_segment_to_cells": segment_to_cells, "_box_max": jit(_box_max),
+    }))
+    return (
+        point_to_cells, segment_to_cells, height, point_distance, free_distance,
+        segment_distance,
+    )
 
 
 def terrain_kernels() -> Any:
-    """``(point_to_cells, segment_to_cells)`` compiled, or None (no numba, ``APFSA_MJ_JIT=0``)."""
+    """The kernels compiled, or None (no numba, ``APFSA_MJ_JIT=0``).
+
+    ``(point_to_cells, segment_to_cells, height, point_distance, free_distance,
+    segment_distance)``.
+    """
     return built_once(_CACHE, _build)

@@ -76,7 +76,7 @@ from apfsa_mj.geometry import (
 from apfsa_mj.geometry.grid import ClearanceGrid, GridLayout, clearance_grid
 from apfsa_mj.outcomes import BLOCKED, STEP_BUDGET, STUCK
 from apfsa_mj.planners.apfsa import ApfsaParams, ApfsaPlanner
-from apfsa_mj.planners.base import PlanResult, path_energy
+from apfsa_mj.planners.base import PlanResult, path_energy, timed_verdict
 from apfsa_mj.planners.escape_plus import (
     HINT_BUDGET,
     NO_ROUTE,
@@ -618,7 +618,9 @@ class ApfsaPlusPlanner(ApfsaPlanner):
         started = time.perf_counter()
         self._planning = True
         try:
-            result = super().plan(seed)
+            # The track, unchecked: a shortened path is checked itself, and the track only
+            # when it is what is returned (checking both would check the route twice).
+            result = self.track(seed)
         finally:
             self._planning = False
         stepper = self._last_stepper
@@ -633,10 +635,12 @@ class ApfsaPlusPlanner(ApfsaPlanner):
             traps=len(stepper.escape_strategy.minima),
         )
         if not (self.params.smooth and result.success and len(result.waypoints) > 2):
+            result = timed_verdict(self.scene, result)  # the one rule (planners.base)
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         short, times = self._shorten(result.waypoints)
         extra["smoothed"] = short is not None
         if short is None or times is None:  # keep the flown track, verified step by step
+            result = timed_verdict(self.scene, result)
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         return replace(
             result,

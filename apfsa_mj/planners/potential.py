@@ -575,6 +575,14 @@ class PotentialFieldPlanner:
         is a failure (the steps are checked as they are taken, so this does not happen
         unless the two checks disagree).
         """
+        return timed_verdict(self.scene, self.track(seed))  # the one rule (planners.base)
+
+    def track(self, seed: int = 0) -> PlanResult:
+        """The stepped track of :meth:`plan`, before the exact check of the whole path.
+
+        For a planner that turns the track into another path and checks that one (APF-SA+
+        shortens it); ``planning_time_s`` is the stepping's.
+        """
         started = time.perf_counter()
         stepper = self.stepper(seed)
         s = self.scene.start
@@ -626,4 +634,4 @@ class PotentialFieldPlanner:
                 "neighbour_rebuilds": stepper.evaluator.rebuilds,
             },
         )
-        return timed_verdict(self.scene, result)  # the one rule (planners.base)
+        return result
