@@ -63,6 +63,8 @@ NO_FLY_DISTANCE_PREFIX = "distance_nofly_"
 # or no-fly sphere is near the UAV now. ---
 TREE_SLOT_PREFIX = "tree_slot_"
 NO_FLY_SLOT_PREFIX = "nofly_slot_"
+TREE_SIGHT_PREFIX = "tree_sight_"
+NO_FLY_SIGHT_PREFIX = "nofly_sight_"
 # Geom groups: obstacles of the full world are in group 0 (trees) and 1 (no-fly zones);
 # the culled world's slots are hidden from MuJoCo's renderer (groups 3-5 are off by
 # default; the video draws what the slots stand for) in groups of their own, so that a

@@ -124,7 +124,7 @@ def test_a_culled_world_reads_as_the_full_one_if_it_holds_the_range_else_refuses
                       see_no_fly=True)  # fmt: skip
     with pytest.raises(ConfigError, match=r"lidar\.max_range_m: 25 m reaches beyond"):
         Lidar(Simulation.from_scene(scene), cfg)  # the default pool holds 0.5 m around the UAV
-    culled = Simulation.from_scene(scene, WorldConfig(uav_reach=25.0))
+    culled = Simulation.from_scene(scene, WorldConfig(sensed_range=25.0))
     assert culled.pool is not None
     full = full_world(scene)
     rng = np.random.default_rng(2)

@@ -92,6 +92,58 @@ def test_the_pool_holds_every_tree_and_sphere_within_reach_wherever_the_uav_goes
         assert near_s <= set(held_s[held_s >= 0].tolist())
 
 
+def test_a_world_for_a_range_sensor_holds_what_it_sees_in_sight_slots_without_sensors() -> None:
+    """``sensed_range``: the obstacles the beams can reach are in the world, beyond the
+    UAV's reach in sight slots that neither collide nor carry a sensor, so the physics
+    step has the sensors of the plain culled world; each obstacle is in one slot."""
+    scene = small_forest()
+    sensed = WorldConfig(sensed_range=15.0)
+    sim = Simulation.from_scene(scene, sensed)
+    plain = build_world(scene, CULLED)
+    pool = sim.pool
+    assert pool is not None and plain.pool is not None
+    size = pool.size
+    assert size.sight_trees > size.trees and size.sight_no_fly >= 1
+    assert (size.trees, size.no_fly) == (plain.pool.trees, plain.pool.no_fly)
+    model, data = sim.model, sim.data
+    assert model.nsensor == plain.model.nsensor  # no sensor for what is only seen
+    for prefix, count in ((constants.TREE_SIGHT_PREFIX, size.sight_trees),
+                          (constants.NO_FLY_SIGHT_PREFIX, size.sight_no_fly)):  # fmt: skip
+        for k in range(count):
+            geom = model.geom(f"{prefix}{k}")
+            assert geom.contype[0] == 0 and geom.conaffinity[0] == 0
+            assert geom.group[0] >= 3  # hidden, like the slots
+    rng = np.random.default_rng(4)
+    centers, radii = scene.cylinder_centers, scene.cylinder_radii
+    sc, sr = scene.sphere_centers, scene.sphere_radii
+    halves = 0.5 * scene.cylinder_heights
+    seen_any = 0
+    for _ in range(200):
+        x, y = rng.uniform(-5.0, 65.0, 2)
+        pool.fill(float(x), float(y))
+        gap = np.hypot(centers[:, 0] - x, centers[:, 1] - y) - radii
+        contact = set(pool.tree_of_slot[pool.tree_of_slot >= 0].tolist())
+        sight = set(pool.tree_of_sight[pool.tree_of_sight >= 0].tolist())
+        assert not contact & sight  # each obstacle in one slot
+        assert set(np.flatnonzero(gap <= size.radius).tolist()) == contact
+        assert set(np.flatnonzero(gap <= size.sight_radius).tolist()) == contact | sight
+        seen_any += len(sight)
+        for k, tree in enumerate(pool.tree_of_sight.tolist()):
+            mocap = model.body(f"{constants.TREE_SIGHT_PREFIX}{k}").mocapid[0]
+            if tree >= 0:
+                np.testing.assert_array_equal(
+                    data.mocap_pos[mocap], [*centers[tree], halves[tree]]
+                )
+            else:
+                assert data.mocap_pos[mocap][2] <= -PARK_DEPTH + 1.0
+        gap_s = np.hypot(sc[:, 0] - x, sc[:, 1] - y) - sr
+        held_s = set(pool.nofly_of_slot[pool.nofly_of_slot >= 0].tolist())
+        seen_s = set(pool.nofly_of_sight[pool.nofly_of_sight >= 0].tolist())
+        assert not held_s & seen_s
+        assert set(np.flatnonzero(gap_s <= size.sight_radius).tolist()) == held_s | seen_s
+    assert seen_any > 200  # the sight slots were used
+
+
 def _scripted_runs(
     scene: Scene, config: WorldConfig, starts: np.ndarray, velocities: np.ndarray, steps: int
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, object]]:
@@ -113,7 +165,11 @@ def _scripted_runs(
     return out
 
 
-def test_culled_world_contacts_equal_the_full_world_s_on_a_small_forest() -> None:
+@pytest.mark.parametrize("culled_config", [CULLED, WorldConfig(sensed_range=15.0)],
+                         ids=["culled", "with-sight-slots"])
+def test_culled_world_contacts_equal_the_full_world_s_on_a_small_forest(
+    culled_config: WorldConfig,
+) -> None:
     scene = small_forest()
     rng = np.random.default_rng(7)
     starts, velocities = [], []
@@ -128,7 +184,7 @@ def test_culled_world_contacts_equal_the_full_world_s_on_a_small_forest() -> Non
         starts.append(start)
         velocities.append(speed * (target - start) / np.linalg.norm(target - start))
     full = _scripted_runs(scene, FULL, np.array(starts), np.array(velocities), 500)
-    culled = _scripted_runs(scene, CULLED, np.array(starts), np.array(velocities), 500)
+    culled = _scripted_runs(scene, culled_config, np.array(starts), np.array(velocities), 500)
     touched = 0
     for (qf, tf, nf, cf), (qc, tc, nc, cc) in zip(full, culled, strict=True):
         np.testing.assert_array_equal(tc, tf)  # the same contacts, step by step, per tree

@@ -152,7 +152,8 @@ class Flight:
         sensed_range_m: The world holds every obstacle within this distance [m] of the
             UAV at every step (at least what its own geoms can touch): a range sensor
             cast in MuJoCo (the environment's lidar) needs its range, since a culled
-            world (:mod:`apfsa_mj.sim.pool`) holds only the obstacles near the UAV.
+            world (:mod:`apfsa_mj.sim.pool`) holds only the obstacles near the UAV (those
+            beyond its reach in sight slots: seen by rays, no collision, no sensor).
 
     Attributes:
         sim: The simulation.
@@ -192,7 +193,7 @@ class Flight:
             timestep=cfg.timestep,
             render_width=max(WorldConfig.render_width, width),
             render_height=max(WorldConfig.render_height, height),
-            uav_reach=max(WorldConfig.uav_reach, sensed_range_m),
+            sensed_range=sensed_range_m,
         )
         disturbances = scene.disturbances
         self.sim = sim = Simulation.from_scene(scene, world_config, disturbances)

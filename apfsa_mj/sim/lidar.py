@@ -123,14 +123,14 @@ class Lidar:
     def __init__(self, sim: Simulation, config: LidarConfig | None = None) -> None:
         self.config = cfg = config or LidarConfig()
         pool = sim.pool
-        if pool is not None and pool.size.radius - pool.size.skin < cfg.max_range_m:
+        held = pool.size.held_radius - pool.size.skin if pool is not None else math.inf
+        if held < cfg.max_range_m:
             # A culled world holds only the obstacles near the UAV: farther ones the
             # beams would pass through.
             raise ConfigError(
                 f"lidar.max_range_m: {cfg.max_range_m:g} m reaches beyond the "
-                f"{pool.size.radius - pool.size.skin:g} m around the UAV that this culled "
-                "world holds; build it with WorldConfig(uav_reach=the range) or "
-                "obstacle_pool=False"
+                f"{held:g} m around the UAV that this culled world holds; build it with "
+                "WorldConfig(sensed_range=the range) or obstacle_pool=False"
             )
         self._model = sim.model
         self._data = sim.data

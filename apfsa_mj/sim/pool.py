@@ -28,6 +28,14 @@ whose bounding-volume hierarchy is that geom's box, so nothing else goes stale. 
 slots are parked 1 km under the ground, tiny. The number of slots is a bound computed
 from the scene (the most obstacles any such disc can hold, :meth:`FootprintGrid.max_in_disc
 <apfsa_mj.geometry.spatial.FootprintGrid.max_in_disc>`), so a fill never runs out.
+
+A world built for a range sensor (``WorldConfig.sensed_range``, e.g. the environment's
+lidar) must also hold what the beams can see, farther than the UAV can reach. Those
+obstacles go in *sight slots* (``tree_sight_<k>``, ``nofly_sight_<k>``): the same geoms
+with no collision bits and no sensor, which MuJoCo's ray casts hit (``mj_ray`` ignores
+collision bits) but its collision and sensor stages skip, so a lidar of 20 m adds
+hidden geoms, not 20 more contact sensors per physics step. An obstacle in reach of the
+UAV is always in a slot with its sensor; a sight slot never holds it.
 """
 
 from __future__ import annotations
@@ -55,25 +63,51 @@ class PoolSize:
     """How many slots a culled world of a scene has, and the disc they cover.
 
     Attributes:
-        trees: Tree slots.
-        no_fly: No-fly slots.
+        trees: Tree slots (with a contact sensor each).
+        no_fly: No-fly slots (with a distance sensor each).
         radius: Obstacles whose footprint is within this [m] of the pool centre are held
-            (``pool_skin + uav_reach``).
+            in those slots (``pool_skin + uav_reach``).
         skin: The slots are filled again when the UAV is this far [m] from the centre.
+        sight_trees: Sight slots for trees: no collision, no sensor; rays hit them.
+        sight_no_fly: Sight slots for no-fly spheres.
+        sight_radius: The obstacles within this [m] of the centre and beyond ``radius``
+            are held in the sight slots (``pool_skin + sensed_range``; ``radius`` when
+            there are none).
     """
 
     trees: int
     no_fly: int
     radius: float
     skin: float
+    sight_trees: int = 0
+    sight_no_fly: int = 0
+    sight_radius: float = 0.0
+
+    @property
+    def held_radius(self) -> float:
+        """Every obstacle within this [m] of the centre is in some slot."""
+        return max(self.radius, self.sight_radius)
 
 
-def pool_size(scene: Scene, skin: float, uav_reach: float) -> PoolSize:
-    """The slots a culled world of ``scene`` needs for ``skin`` and ``uav_reach`` [m]."""
+def pool_size(
+    scene: Scene, skin: float, uav_reach: float, sensed_range: float = 0.0
+) -> PoolSize:
+    """The slots a culled world of ``scene`` needs for ``skin``, ``uav_reach``, ``sensed_range``.
+
+    All three in metres; sight slots only when ``sensed_range > uav_reach``.
+    """
     radius = skin + uav_reach
     trees = min(len(scene.cylinders), tree_grid(scene).max_in_disc(radius))
     no_fly = min(len(scene.spheres), sphere_grid(scene).max_in_disc(radius))
-    return PoolSize(trees=trees, no_fly=no_fly, radius=radius, skin=skin)
+    if sensed_range <= uav_reach:
+        return PoolSize(trees=trees, no_fly=no_fly, radius=radius, skin=skin,
+                        sight_radius=radius)
+    sight = skin + sensed_range
+    # A bound of what the wider disc holds beyond the inner one (it may hold none within).
+    sight_trees = min(len(scene.cylinders), tree_grid(scene).max_in_disc(sight))
+    sight_no_fly = min(len(scene.spheres), sphere_grid(scene).max_in_disc(sight))
+    return PoolSize(trees=trees, no_fly=no_fly, radius=radius, skin=skin,
+                    sight_trees=sight_trees, sight_no_fly=sight_no_fly, sight_radius=sight)
 
 
 class ObstaclePool:
@@ -141,8 +175,28 @@ class ObstaclePool:
             [model.geom(f"{constants.NO_FLY_SLOT_PREFIX}{k}").id for k in range(size.no_fly)],
             dtype=np.int64,
         )
+        self._sight_tree_geoms = np.array(
+            [model.geom(f"{constants.TREE_SIGHT_PREFIX}{k}").id for k in range(size.sight_trees)],
+            dtype=np.int64,
+        )
+        self._sight_tree_mocap = np.array(
+            [
+                int(model.body(f"{constants.TREE_SIGHT_PREFIX}{k}").mocapid[0])
+                for k in range(size.sight_trees)
+            ],
+            dtype=np.int64,
+        )
+        self._sight_nofly_geoms = np.array(
+            [
+                model.geom(f"{constants.NO_FLY_SIGHT_PREFIX}{k}").id
+                for k in range(size.sight_no_fly)
+            ],
+            dtype=np.int64,
+        )
         self.tree_of_slot = np.full(size.trees, -1, dtype=np.int64)
         self.nofly_of_slot = np.full(size.no_fly, -1, dtype=np.int64)
+        self.tree_of_sight = np.full(size.sight_trees, -1, dtype=np.int64)
+        self.nofly_of_sight = np.full(size.sight_no_fly, -1, dtype=np.int64)
         self.center = (math.inf, math.inf)
         self.fills = 0
 
@@ -165,6 +219,13 @@ class ObstaclePool:
         _assign(self.tree_of_slot, trees, "tree")
         spheres = self._spheres.within(x, y, radius)
         _assign(self.nofly_of_slot, spheres, "no-fly")
+        sight = self.size.sight_radius
+        if len(self.tree_of_sight):
+            seen = self._trees.within(x, y, sight)
+            _assign(self.tree_of_sight, seen[~np.isin(seen, trees)], "tree (sight)")
+        if len(self.nofly_of_sight):
+            seen = self._spheres.within(x, y, sight)
+            _assign(self.nofly_of_sight, seen[~np.isin(seen, spheres)], "no-fly (sight)")
         self._write()
         self.center = (x, y)
         self.fills += 1
@@ -173,49 +234,60 @@ class ObstaclePool:
         """Park every slot and forget the centre (the data was reset); fill again later."""
         self.tree_of_slot[:] = -1
         self.nofly_of_slot[:] = -1
+        self.tree_of_sight[:] = -1
+        self.nofly_of_sight[:] = -1
         self._write()
         self.center = (math.inf, math.inf)
 
     # ------------------------------------------------------------------ internals
     def _write(self) -> None:
         """Write every slot's obstacle (or parking place) into the model and data."""
+        self._write_trees(self.tree_of_slot, self._tree_geoms, self._tree_mocap)
+        self._write_trees(self.tree_of_sight, self._sight_tree_geoms, self._sight_tree_mocap)
+        self._write_spheres(self.nofly_of_slot, self._nofly_geoms)
+        self._write_spheres(self.nofly_of_sight, self._sight_nofly_geoms)
+
+    def _write_trees(self, held: np.ndarray, geoms: np.ndarray, mocap: np.ndarray) -> None:
+        """Tree slots ``geoms`` (bodies ``mocap``) hold trees ``held`` (-1: parked)."""
+        if not len(held):
+            return
         model, data = self._model, self._data
-        held = self.tree_of_slot
-        if len(held):
-            used = held >= 0
-            ids = held[used]
-            r = np.full(len(held), _PARK_SIZE)
-            half = np.full(len(held), _PARK_SIZE)
-            pos = np.zeros((len(held), 3))
-            pos[:, 2] = -PARK_DEPTH
-            r[used] = self._tree_r[ids]
-            half[used] = self._tree_half[ids]
-            pos[used, 0:2] = self._tree_xy[ids]
-            pos[used, 2] = half[used]
-            geoms = self._tree_geoms
-            data.mocap_pos[self._tree_mocap] = pos
-            model.geom_size[geoms, 0] = r
-            model.geom_size[geoms, 1] = half
-            model.geom_rbound[geoms] = np.sqrt(r * r + half * half)
-            model.geom_aabb[geoms, 0:3] = 0.0
-            model.geom_aabb[geoms, 3] = r
-            model.geom_aabb[geoms, 4] = r
-            model.geom_aabb[geoms, 5] = half
-        held = self.nofly_of_slot
-        if len(held):
-            used = held >= 0
-            ids = held[used]
-            r = np.full(len(held), _PARK_SIZE)
-            pos = np.zeros((len(held), 3))
-            pos[:, 2] = -PARK_DEPTH
-            r[used] = self._sphere_r[ids]
-            pos[used] = self._sphere_c[ids]
-            geoms = self._nofly_geoms
-            model.geom_pos[geoms] = pos
-            model.geom_size[geoms, 0] = r
-            model.geom_rbound[geoms] = r
-            model.geom_aabb[geoms, 0:3] = 0.0
-            model.geom_aabb[geoms, 3:6] = r[:, None]
+        used = held >= 0
+        ids = held[used]
+        r = np.full(len(held), _PARK_SIZE)
+        half = np.full(len(held), _PARK_SIZE)
+        pos = np.zeros((len(held), 3))
+        pos[:, 2] = -PARK_DEPTH
+        r[used] = self._tree_r[ids]
+        half[used] = self._tree_half[ids]
+        pos[used, 0:2] = self._tree_xy[ids]
+        pos[used, 2] = half[used]
+        data.mocap_pos[mocap] = pos
+        model.geom_size[geoms, 0] = r
+        model.geom_size[geoms, 1] = half
+        model.geom_rbound[geoms] = np.sqrt(r * r + half * half)
+        model.geom_aabb[geoms, 0:3] = 0.0
+        model.geom_aabb[geoms, 3] = r
+        model.geom_aabb[geoms, 4] = r
+        model.geom_aabb[geoms, 5] = half
+
+    def _write_spheres(self, held: np.ndarray, geoms: np.ndarray) -> None:
+        """No-fly slots ``geoms`` hold spheres ``held`` (-1: parked)."""
+        if not len(held):
+            return
+        model = self._model
+        used = held >= 0
+        ids = held[used]
+        r = np.full(len(held), _PARK_SIZE)
+        pos = np.zeros((len(held), 3))
+        pos[:, 2] = -PARK_DEPTH
+        r[used] = self._sphere_r[ids]
+        pos[used] = self._sphere_c[ids]
+        model.geom_pos[geoms] = pos
+        model.geom_size[geoms, 0] = r
+        model.geom_rbound[geoms] = r
+        model.geom_aabb[geoms, 0:3] = 0.0
+        model.geom_aabb[geoms, 3:6] = r[:, None]
 
 
 def _assign(slots: np.ndarray, wanted: np.ndarray, kind: str) -> None:

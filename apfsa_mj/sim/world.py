@@ -98,7 +98,12 @@ class WorldConfig:
             (horizontally) from where it was last filled; > 0.
         uav_reach: Bound [m] on how far any UAV geom reaches from the UAV's body origin
             (checked against the model); the pool holds every obstacle within
-            ``pool_skin + uav_reach`` of its centre.
+            ``pool_skin + uav_reach`` of its centre, each in a slot with its sensor.
+        sensed_range: A culled world also holds the obstacles within ``pool_skin +
+            sensed_range`` [m] of the pool centre (>= 0), for range sensors cast in
+            MuJoCo (a lidar of this range): beyond ``uav_reach`` they sit in *sight
+            slots*, geoms that rays hit but that neither collide nor carry a sensor, so
+            they cost the physics step (almost) nothing. 0: none.
 
     """
 
@@ -119,6 +124,7 @@ class WorldConfig:
     obstacle_pool: bool = True
     pool_skin: float = 2.0
     uav_reach: float = 0.5
+    sensed_range: float = 0.0
 
     def __post_init__(self) -> None:
         finite = math.isfinite
@@ -171,6 +177,10 @@ class WorldConfig:
         require(
             self.uav_reach > 0.0 and finite(self.uav_reach),
             f"uav_reach: {self.uav_reach} must be a finite number > 0",
+        )
+        require(
+            self.sensed_range >= 0.0 and finite(self.sensed_range),
+            f"sensed_range: {self.sensed_range} must be a finite number >= 0",
         )
 
 
@@ -399,7 +409,8 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
 
     A tree slot is a mocap body with one cylinder geom, compiled at the largest tree's
     size; a no-fly slot is a non-colliding world sphere. Both are hidden (groups
-    ``TREE_SLOT_GROUP`` and ``NO_FLY_SLOT_GROUP``).
+    ``TREE_SLOT_GROUP`` and ``NO_FLY_SLOT_GROUP``). The sight slots (``tree_sight_<k>``,
+    ``nofly_sight_<k>``) are the same without collision bits.
     """
     world = spec.worldbody
     r_max = float(scene.cylinder_radii.max()) if len(scene.cylinders) else 1.0
@@ -417,18 +428,35 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
             conaffinity=constants.COLLISION_STATIC_BIT,
             group=constants.TREE_SLOT_GROUP,
         )
-    s_max = float(scene.sphere_radii.max()) if len(scene.spheres) else 1.0
-    for k in range(size.no_fly):
-        world.add_geom(
-            name=f"{constants.NO_FLY_SLOT_PREFIX}{k}",
-            type=mujoco.mjtGeom.mjGEOM_SPHERE,
-            size=[s_max, 0.0, 0.0],
-            pos=[0.0, 0.0, -PARK_DEPTH],
-            material=constants.NO_FLY_MATERIAL,
+    for k in range(size.sight_trees):  # seen by rays only: no collision, no sensor
+        body = world.add_body(
+            name=f"{constants.TREE_SIGHT_PREFIX}{k}", mocap=True, pos=[0.0, 0.0, -PARK_DEPTH]
+        )
+        body.add_geom(
+            name=f"{constants.TREE_SIGHT_PREFIX}{k}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[r_max, half_max, 0.0],
+            material=constants.TREE_MATERIAL,
             contype=0,
             conaffinity=0,
-            group=constants.NO_FLY_SLOT_GROUP,
+            group=constants.TREE_SLOT_GROUP,
         )
+    s_max = float(scene.sphere_radii.max()) if len(scene.spheres) else 1.0
+    for prefix, count in (
+        (constants.NO_FLY_SLOT_PREFIX, size.no_fly),
+        (constants.NO_FLY_SIGHT_PREFIX, size.sight_no_fly),
+    ):
+        for k in range(count):
+            world.add_geom(
+                name=f"{prefix}{k}",
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                size=[s_max, 0.0, 0.0],
+                pos=[0.0, 0.0, -PARK_DEPTH],
+                material=constants.NO_FLY_MATERIAL,
+                contype=0,
+                conaffinity=0,
+                group=constants.NO_FLY_SLOT_GROUP,
+            )
 
 
 def _attach_uav(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
@@ -566,7 +594,7 @@ def world_pool(scene: Scene, config: WorldConfig) -> PoolSize | None:
     """The obstacle pool the world of ``scene`` has under ``config`` (None: full world)."""
     if not config.obstacle_pool:
         return None
-    return pool_size(scene, config.pool_skin, config.uav_reach)
+    return pool_size(scene, config.pool_skin, config.uav_reach, config.sensed_range)
 
 
 def _model_name(name: str) -> str:
