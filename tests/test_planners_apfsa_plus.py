@@ -13,18 +13,19 @@ import numpy as np
 import pytest
 
 from apfsa_mj.flight.config import FlightConfig
-from apfsa_mj.geometry import segment_is_free
+from apfsa_mj.geometry import check_path, segment_is_free
 from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners import PLANNERS, make_planner
 from apfsa_mj.planners.apfsa import ApfsaPlanner, SimulatedAnnealingEscape
 from apfsa_mj.planners.apfsa_plus import ApfsaPlusParams, ApfsaPlusPlanner, ApfsaPlusStepper
 from apfsa_mj.planners.base import StepOutput
-from apfsa_mj.planners.escape_plus import NO_ROUTE
+from apfsa_mj.planners.escape_plus import HINT_BUDGET, NO_ROUTE
 from apfsa_mj.run.fly import fly
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Scene, Sphere, validated
 from tests.planner_cases import assert_verified, ring_scene
+from tests.terrain import ridge_scene
 
 TRAPS = ("wall", "wall-gap", "cup", "gauntlet", "dense")
 
@@ -177,6 +178,23 @@ def test_sealed_goal_stops_the_online_stepper() -> None:
     assert calls < 5000
     again = stepper.step(p, t + 1.0)  # it stays stopped, with the reason
     assert again.status == NO_ROUTE and np.array_equal(again.waypoint, p)
+
+
+def test_a_hint_search_out_of_budget_runs_again_greedier_and_crosses_a_ridge() -> None:
+    # The ridge blocks the slice at the UAV's (and the goal's) altitude; the optimal 3D
+    # search floods the valley before the ridge and spends its budget (as on mountain:4
+    # before hint_greed); the weighted one climbs it.
+    scene = ridge_scene()
+    here = tuple(scene.start)
+    settings = {"hint_expansions": 300}
+    stuck = make_planner("apfsa-plus", scene, {**settings, "hint_greed": 1.0}).stepper(0)
+    assert stuck._plan_route(here) is None and stuck.failure == HINT_BUDGET
+    stepper = make_planner("apfsa-plus", scene, settings).stepper(0)
+    route = stepper._plan_route(here)
+    assert route is not None and stepper.failure is None
+    assert stepper.hint_searches > stuck.hint_searches  # the searches run again
+    assert np.array_equal(route.points[0], here) and np.array_equal(route.points[-1], scene.goal)
+    assert check_path(scene, route.points).ok
 
 
 # ----------------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ from apfsa_mj.planners.fields import total_potential
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Scene
 from tests.planner_cases import ring_scene
+from tests.terrain import ridge_scene
 
 
 def hint_grid(scene: Scene, cell: float, cap: float, z_slice: float) -> ClearanceGrid:
@@ -132,6 +133,37 @@ def test_grid_route_gives_up_when_its_expansion_budget_is_spent() -> None:
     )
     assert spent.points is None and spent.reason == HINT_BUDGET
     assert spent.expansions == found.expansions // 2 + 1
+
+
+def test_weighted_grid_route_climbs_a_ridge_on_a_budget_the_optimal_search_spends() -> None:
+    # Over terrain the best route climbs a ridge the octile heuristic does not see: the
+    # optimal search floods the valley before it (about 4,000 cells of this 1 m grid),
+    # the heuristic inflated twofold climbs it in about 160.
+    scene = ridge_scene()
+    index = clearance_index(scene)
+    grid = clearance_grid(scene, GridLayout.nodes(*flight_box(scene), 1.0), 3.0)
+    args = (scene, index, grid, scene.goal_array, scene.start_array, 0.1, 2.0, 0.5, 1_000)
+    optimal = grid_route(*args)
+    assert optimal.points is None and optimal.reason == HINT_BUDGET
+    weighted = grid_route(*args, greed=2.0)
+    assert weighted.points is not None and weighted.reason == ""
+    assert weighted.expansions <= 1_000
+    assert check_path(scene, weighted.points).ok
+    assert weighted.points[:, 2].max() > 12.0  # over the ridge, not through it
+
+
+def test_weighted_grid_route_expands_each_cell_at_most_once() -> None:
+    # The sealed goal: every cell outside the ring is expanded before NO_ROUTE. The
+    # inflated heuristic is inconsistent; re-expanding improved cells would cost several
+    # times the optimal search's expansions.
+    sealed = ring_scene()
+    index = clearance_index(sealed)
+    grid = hint_grid(sealed, 2.0, 4.0, 6.0)
+    args = (sealed, index, grid, sealed.start_array, sealed.goal_array, 0.1, 2.0, 0.5, 100_000)
+    optimal = grid_route(*args)
+    weighted = grid_route(*args, greed=3.0)
+    assert optimal.reason == weighted.reason == NO_ROUTE
+    assert weighted.expansions <= optimal.expansions
 
 
 def test_route_projection_only_moves_ahead() -> None:

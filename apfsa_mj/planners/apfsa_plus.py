@@ -18,9 +18,12 @@ Each trap climbs an escape ladder (:mod:`apfsa_mj.planners.escape_plus`):
    UAV's altitude, then at the goal's, then in 3D (:func:`escape_plus.grid_route`),
    each on the ``hint_cell`` grid and then on the finer ``hint_fine_cell`` one. The
    search runs from the goal, so a goal sealed off is told after exploring its own
-   pocket. No route ends the plan with :data:`escape_plus.NO_ROUTE` (honest failure)
-   after at most five grid searches (two slices and 3D; ten for the first route of a
-   plan, below). Online, the route starts at the UAV (the shortest
+   pocket. A search that runs out of ``hint_expansions`` runs once more as weighted A*
+   (heuristic times ``hint_greed``): over terrain the best route climbs a ridge the
+   octile heuristic does not see, and the optimal search floods the valley before it.
+   No route ends the plan with :data:`escape_plus.NO_ROUTE` (honest failure)
+   after at most five grid searches (two slices and 3D, each maybe run again; ten for
+   the first route of a plan, below). Online, the route starts at the UAV (the shortest
    way on from where it is). In :meth:`ApfsaPlusPlanner.plan` the first route is the
    grid's best route from the *start* (its homotopy class is the one the shortened path
    keeps), joined from the trap point at the route vertex ``p`` minimising
@@ -82,6 +85,7 @@ from apfsa_mj.planners.escape_plus import (
     NO_ROUTE,
     AdaptiveAnnealingEscape,
     Route,
+    RouteSearch,
     grid_route,
 )
 from apfsa_mj.planners.fields import Evaluation, PotentialField
@@ -126,6 +130,12 @@ class ApfsaPlusParams(ApfsaParams):
         hint_clearance: Clearance [m] from which a hint edge costs only its length (> 0).
         hint_weight: Extra cost factor of a hint edge with no clearance (>= 0).
         hint_expansions: A* expansions per grid search (>= 1).
+        hint_greed: Factor ``w`` on the heuristic of a search run again when one runs
+            out of ``hint_expansions`` (weighted A*: a route at most ``w`` times as
+            costly as the grid's best, >= 1; 1: no second search). Over terrain the best
+            route climbs a ridge the heuristic does not see, and an optimal search floods
+            the whole valley below it (on ``mountain:4``, more than 200,000 cells of
+            the 3D grid); the inflated heuristic climbs it in a few hundred.
         hint_3d: Search the whole 3D box when the slices have no route.
         lookahead: Distance [m] of the carrot ahead of the UAV along the route (> ds).
         join_candidates: Route vertices tried when joining the first route of a plan
@@ -161,6 +171,7 @@ class ApfsaPlusParams(ApfsaParams):
     hint_clearance: float = 2.0
     hint_weight: float = 0.5
     hint_expansions: int = 200_000
+    hint_greed: float = 2.0
     hint_3d: bool = True
     lookahead: float = 6.0
     join_candidates: int = 400
@@ -192,6 +203,7 @@ class ApfsaPlusParams(ApfsaParams):
         require(self.hint_clearance > 0.0, f"hint_clearance = {self.hint_clearance} must be > 0")
         require(self.hint_weight >= 0.0, f"hint_weight = {self.hint_weight} must be >= 0")
         require(self.hint_expansions >= 1, f"hint_expansions = {self.hint_expansions} must be >= 1")
+        require(self.hint_greed >= 1.0, f"hint_greed = {self.hint_greed} must be >= 1")
         require(
             self.lookahead > self.ds, f"lookahead = {self.lookahead} must be > ds = {self.ds}"
         )
@@ -343,12 +355,7 @@ class ApfsaPlusStepper(PotentialFieldStepper):
                     continue  # the 3D search runs on the coarse grid only
                 grid = self._grid(cell, z)
                 if self.origin is not None and self.hints == 1:
-                    whole = grid_route(
-                        self.scene, self.index, grid, goal, np.array(self.origin),
-                        p.hint_margin, p.hint_clearance, p.hint_weight, p.hint_expansions,
-                    )
-                    self.hint_searches += 1
-                    self.hint_expansions += whole.expansions
+                    whole = self._search(grid, goal, np.array(self.origin))
                     if whole.points is None:
                         if whole.reason == HINT_BUDGET:
                             reason = HINT_BUDGET
@@ -356,18 +363,36 @@ class ApfsaPlusStepper(PotentialFieldStepper):
                     joined = self._join(whole.points[::-1], here)
                     if joined is not None:
                         return joined
-                search = grid_route(
-                    self.scene, self.index, grid, goal, start, p.hint_margin,
-                    p.hint_clearance, p.hint_weight, p.hint_expansions,
-                )
-                self.hint_searches += 1
-                self.hint_expansions += search.expansions
+                search = self._search(grid, goal, start)
                 if search.points is not None:
                     return Route(search.points[::-1])
                 if search.reason == HINT_BUDGET:
                     reason = HINT_BUDGET
         self.failure = reason
         return None
+
+    def _search(self, grid: ClearanceGrid, start: np.ndarray, goal: np.ndarray) -> RouteSearch:
+        """A* on ``grid`` (:func:`grid_route`), run again greedier if it runs out of budget.
+
+        A search that spends ``hint_expansions`` is run once more with the heuristic
+        inflated by ``hint_greed`` (when above 1), on the same budget; a search that ends
+        otherwise (a route, or none on the grid) is final. Counts both searches.
+        """
+        p = self.params
+
+        def run(greed: float) -> RouteSearch:
+            self.hint_searches += 1
+            found = grid_route(
+                self.scene, self.index, grid, start, goal, p.hint_margin, p.hint_clearance,
+                p.hint_weight, p.hint_expansions, greed,
+            )
+            self.hint_expansions += found.expansions
+            return found
+
+        search = run(1.0)
+        if search.reason == HINT_BUDGET and p.hint_greed > 1.0:
+            search = run(p.hint_greed)
+        return search
 
     def _join(self, points: np.ndarray, here: Vec3) -> Route | None:
         """The UAV's way onto a route from the origin: ``[here, p_i, ..., goal]``.

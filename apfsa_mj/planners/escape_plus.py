@@ -26,7 +26,10 @@ Three pieces, used in this order when the potential-field stepper is trapped:
    clearance, so the route keeps to the middle of gaps where it can; the heuristic is the
    grid's octile distance, admissible for that cost. No route on the grid ends the plan
    honestly with :data:`NO_ROUTE` (for instance a goal sealed off by trees); a search
-   that runs out of its expansion budget ends it with :data:`HINT_BUDGET`.
+   that runs out of its expansion budget ends it with :data:`HINT_BUDGET`. With
+   ``greed > 1`` the search is weighted A* (the heuristic inflated, each cell expanded
+   once): far fewer expansions where the heuristic misses much of the cost, such as a
+   ridge to climb over, for a route at most ``greed`` times as costly.
 3. :class:`Route`, the hint as moving sub-goals: the attractor of the potential field is
    the point ``lookahead`` metres along the route beyond the UAV's projection on it.
 
@@ -54,6 +57,7 @@ __all__ = [
     "NO_ROUTE",
     "AdaptiveAnnealingEscape",
     "Route",
+    "RouteSearch",
     "grid_route",
 ]
 
@@ -274,8 +278,12 @@ def grid_route(
         preferred: Clearance [m] from which an edge costs its length only, > 0.
         weight: Extra cost factor of an edge with no clearance, >= 0.
         max_expansions: Budget of expansions.
-        greed: Factor on the heuristic (1: optimal routes; above 1 fewer expansions
-            for routes at most ``greed`` times as costly).
+        greed: Factor on the heuristic (1: optimal routes; above 1, weighted A*: fewer
+            expansions for routes at most ``greed`` times as costly). An inflated
+            heuristic is inconsistent, so with ``greed > 1`` a cell is expanded at most
+            once (the bound still holds without re-expansions); with 1 the heuristic is
+            consistent, a cell is expanded again only after a rounding-level improvement
+            of its cost, and the search is left as it was.
 
     Returns:
         A :class:`RouteSearch`; its points are the start, cell centres and the goal.
@@ -333,6 +341,8 @@ def grid_route(
     n = len(clear)
     g = [math.inf] * n
     parent = [-1] * n
+    # Expanded cells, kept only for an inflated heuristic (see ``greed``).
+    closed = bytearray(n) if greed > 1.0 else None
     heap: list[tuple[float, float, int]] = []
     for flat, cost in sources.items():
         g[flat] = cost
@@ -350,6 +360,10 @@ def grid_route(
             break
         if gu > g[u]:
             continue  # stale entry
+        if closed is not None:
+            if closed[u]:
+                continue
+            closed[u] = 1
         expansions += 1
         if expansions > max_expansions:
             return RouteSearch(None, HINT_BUDGET, expansions)
@@ -366,7 +380,7 @@ def grid_route(
             c = cu if cu < cv else cv
             excess = 1.0 - c * inv_pref
             ng = gu + (length + length * weight * excess if excess > 0.0 else length)
-            if ng >= g[v]:
+            if ng >= g[v] or (closed is not None and closed[v]):
                 continue
             if c - half < margin:
                 if pu is None:
