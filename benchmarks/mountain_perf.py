@@ -18,7 +18,7 @@
 Usage::
 
     python benchmarks/mountain_perf.py [--scenes 0-19] [--fly-scenes 0-4] [--out DIR]
-        [--skip-plan] [--skip-fly] [--skip-speed]
+        [--skip-plan] [--skip-fly] [--skip-speed] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -127,18 +127,24 @@ def flat_twin(scene: Scene) -> Scene:
     ))
 
 
-def speed() -> None:
+def speed(repeats: int) -> None:
     scene = get_scene("mountain:0")
     flat = flat_twin(scene)
     config = FlightConfig(mode="guide")
     print("\nclosed loop: APF-SA guidance, physics 200 Hz, PD 100 Hz, guidance 25 Hz")
-    rtf = {}
+    best: dict[str, dict] = {}
+    for _ in range(repeats):  # interleaved, best of each: a load change touches both alike
+        for s in (scene, flat):
+            m = fly(RunSpec.build(s, "apfsa", flight=config)).metrics
+            if s.name not in best or m["real_time_factor"] > best[s.name]["real_time_factor"]:
+                best[s.name] = m
     for s in (scene, flat):
-        m = fly(RunSpec.build(s, "apfsa", flight=config)).metrics
-        rtf[s.name] = m["real_time_factor"]
+        m = best[s.name]
         print(f"  {s.name:<18} {m['end_reason']:<14} sim {m['sim_time_s']:6.1f} s, "
-              f"loop {m['loop_wall_time_s']:6.1f} s, RTF {m['real_time_factor']:5.1f}")
-    print(f"  terrain / flat real-time factor: {rtf[scene.name] / rtf[flat.name]:.2f}")
+              f"loop {m['loop_wall_time_s']:6.1f} s, RTF {m['real_time_factor']:5.1f} "
+              f"(best of {repeats})")
+    ratio = best[scene.name]["real_time_factor"] / best[flat.name]["real_time_factor"]
+    print(f"  terrain / flat real-time factor: {ratio:.2f} (target >= 0.8)")
 
     print("\nterrain index: near-ground segment tests (2 m segments 1 m above the ground)")
     rng = np.random.default_rng(0)
@@ -169,6 +175,8 @@ def main() -> None:
     parser.add_argument("--skip-plan", action="store_true")
     parser.add_argument("--skip-fly", action="store_true")
     parser.add_argument("--skip-speed", action="store_true")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="flights of each kind in the speed part (the best is kept)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         if not args.skip_plan:
@@ -176,7 +184,7 @@ def main() -> None:
         if not args.skip_fly:
             flights(_range(args.fly_scenes))
         if not args.skip_speed:
-            speed()
+            speed(args.repeats)
 
 
 if __name__ == "__main__":

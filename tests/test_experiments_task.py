@@ -192,3 +192,29 @@ def test_fly_fills_the_flight_columns(tmp_path: Path) -> None:
     assert {r["config_hash"] for r in rows}.isdisjoint(
         r["config_hash"] for r in read_csv(unflown / "runs.csv")
     )
+
+
+def test_over_a_terrain_every_planner_plans_above_the_flights_floor() -> None:
+    """The bench plans over the terrain raised by the flight's floor (``min_agl_m``), as
+    guidance does, so a tracked path does not end its flight below the floor; the
+    verification stays on the scene itself. Without terrain the scene is planned as is."""
+    from apfsa_mj.experiments.task import bench_planning_scene
+    from apfsa_mj.flight.config import scene_flight_config
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    view = bench_planning_scene(scene)
+    assert view.terrain is not None and scene.terrain is not None
+    lift = float(view.terrain.heights.max() - scene.terrain.heights.max())
+    assert lift == pytest.approx(scene_flight_config(scene).min_agl_m)  # the default 2 m
+    flat = get_scene("demo")
+    assert bench_planning_scene(flat) is flat
+    row, path = TaskRunner({"ridge": scene}).run(Task("ridge", "astar", 0, "h", {}, True, False))
+    assert row["success"] == "1" and row["path_verified"] == "1"
+    assert path is not None
+    w = np.array(path["waypoints"])
+    s = np.linspace(0.0, 1.0, 50)[:, None, None]
+    samples = (w[:-1] + s * (w[1:] - w[:-1])).reshape(-1, 3)
+    agl = samples[:, 2] - scene.terrain.height(samples[:, 0], samples[:, 1])
+    inner = np.linalg.norm(samples[:, :2] - w[0, :2], axis=1) > 1.0  # past the start
+    assert agl[inner].min() >= lift  # the floor held along the whole path

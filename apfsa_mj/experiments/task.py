@@ -23,6 +23,7 @@ An exception in a run becomes a row whose ``reason`` starts with ``"error:"``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import traceback
 from collections.abc import Mapping
@@ -147,6 +148,33 @@ def fly_plan(scene: Scene, task: Task, result: PlanResult) -> FlightOutcome | No
     )
 
 
+def bench_planning_scene(scene: Scene) -> Scene:
+    """The scene the bench's planners plan in: ``scene``, over a terrain raised by the floor.
+
+    A flight over a terrain keeps ``min_agl_m`` (the scene's flight setting) above the
+    ground and ends as ``below minimum height`` when it sinks lower; guidance plans on
+    the terrain raised by it (:func:`~apfsa_mj.flight.view.terrain_lift`). Every
+    planner of the bench sees the same raised terrain, so that a path it plans is one
+    its flight can follow and all planners are held to the same rule. Without terrain
+    the scene is planned as it is (the paper's setting). The verification
+    (:func:`~apfsa_mj.geometry.check_path`) stays on the scene itself.
+    """
+    if scene.terrain is None:
+        return scene
+    from apfsa_mj.flight.config import scene_flight_config
+    from apfsa_mj.flight.view import terrain_lift
+
+    cached = scene.__dict__.get("_bench_planning_scene")
+    if isinstance(cached, Scene):
+        return cached
+    lift = terrain_lift(scene, scene_flight_config(scene).min_agl_m)
+    view = (
+        dataclasses.replace(scene, terrain=scene.terrain.raised(lift)) if lift > 0.0 else scene
+    )
+    scene.__dict__["_bench_planning_scene"] = view
+    return view
+
+
 class TaskRunner:
     """Runs tasks on a fixed set of scenes, keeping one planner per configuration."""
 
@@ -171,7 +199,7 @@ class TaskRunner:
         key = (task.scenario, task.planner, task.config_hash)
         planner = self.planners.get(key)
         if planner is None:
-            planner = make_planner(task.planner, scene, task.overrides)
+            planner = make_planner(task.planner, bench_planning_scene(scene), task.overrides)
             self.planners[key] = planner
         result: PlanResult = planner.plan(seed=task.seed)
         check = check_path(scene, result.waypoints)

@@ -286,6 +286,22 @@ class TerrainIndex:
         """
         return self.point_distance_gradient(point, horizon)[0]
 
+    def distance_gradient_xyz(
+        self, x: float, y: float, z: float, horizon: float = math.inf
+    ) -> tuple[float, float, float, float]:
+        """:meth:`point_distance_gradient` in plain floats: ``(distance, gx, gy, gz)``."""
+        kernels = self._kernels
+        if kernels is not None:
+            d, gx, gy, gz = kernels[3](
+                x, y, z, horizon, self._heights, self.cell_max, self._x0, self._y0, self._c,
+                self.SCAN_CELLS,
+            )
+            if not math.isnan(d):
+                return d, gx, gy, gz
+        dist, grad = self.point_distance_gradient(np.array([x, y, z]), horizon)
+        gx, gy, gz = grad.tolist()
+        return dist, gx, gy, gz
+
     def point_distance_gradient(
         self, point: np.ndarray, horizon: float = math.inf
     ) -> tuple[float, np.ndarray]:

@@ -623,18 +623,16 @@ class FieldEvaluator:
                 sgz += du * gz
         terrain = self._terrain
         if terrain is not None:  # one more static obstacle: the terrain's surface
-            d, (gx, gy, gz) = terrain.point_distance_gradient(
-                np.array([x, y, z]), self.exact_below + r_uav
-            )
+            d, gx, gy, gz = terrain.distance_gradient_xyz(x, y, z, self.exact_below + r_uav)
             rho = d - r_uav
             if rho < static_min:
                 static_min = rho
             if rho < rho0:
                 u, du = classic_repulsion_kernel(rho if rho > floor else floor, beta, rho0)
                 s_u += u
-                sgx += du * float(gx)
-                sgy += du * float(gy)
-                sgz += du * float(gz)
+                sgx += du * gx
+                sgy += du * gy
+                sgz += du * gz
         if self.floor_m > 0.0:
             rho = z - self.floor_m
             if rho < rho0:

@@ -46,7 +46,12 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 
 from apfsa_mj.config import require
-from apfsa_mj.geometry import flight_box, segment_is_free, segment_mover_clearance
+from apfsa_mj.geometry import (
+    clearance_index,
+    flight_box,
+    segment_is_free,
+    segment_mover_clearance,
+)
 from apfsa_mj.outcomes import BLOCKED, ENERGY_EXCEEDED, REACHED, STEP_BUDGET, STUCK
 from apfsa_mj.planners.base import (
     PlanResult,
@@ -248,6 +253,7 @@ class PotentialFieldStepper:
         )
         lower, upper = flight_box(scene)
         self._lower: Vec3 = (float(lower[0]), float(lower[1]), float(lower[2]))
+        self._index = clearance_index(scene)  # segment checks in plain floats
         self._upper: Vec3 = (float(upper[0]), float(upper[1]), float(upper[2]))
         self._goal: Vec3 = (float(scene.goal[0]), float(scene.goal[1]), float(scene.goal[2]))
         self._v_min = float(scene.speed.min)
@@ -340,7 +346,7 @@ class PotentialFieldStepper:
             return False
         if (
             ev_a.static_clearance + ev_b.static_clearance - length <= 2.0 * _BOUND_SLACK
-            and not segment_is_free(self.scene, np.array(a), np.array(b), _BOUND_SLACK)
+            and not self._index.segment_is_free_xyz(*a, *b, _BOUND_SLACK)
         ):
             return False
         ev = self.evaluator
