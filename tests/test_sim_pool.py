@@ -105,13 +105,15 @@ def test_a_world_for_a_range_sensor_holds_what_it_sees_in_sight_slots_without_se
     size = pool.size
     assert size.sight_trees > size.trees and size.sight_no_fly >= 1
     assert (size.trees, size.no_fly) == (plain.pool.trees, plain.pool.no_fly)
-    model, data = sim.model, sim.data
+    model = sim.model
     assert model.nsensor == plain.model.nsensor  # no sensor for what is only seen
+    assert model.nbody == plain.model.nbody  # nor a body
     for prefix, count in ((constants.TREE_SIGHT_PREFIX, size.sight_trees),
                           (constants.NO_FLY_SIGHT_PREFIX, size.sight_no_fly)):  # fmt: skip
         for k in range(count):
             geom = model.geom(f"{prefix}{k}")
             assert geom.contype[0] == 0 and geom.conaffinity[0] == 0
+            assert geom.bodyid[0] == 0  # a world geom: no body to step
             assert geom.group[0] >= 3  # hidden, like the slots
     rng = np.random.default_rng(4)
     centers, radii = scene.cylinder_centers, scene.cylinder_radii
@@ -129,13 +131,12 @@ def test_a_world_for_a_range_sensor_holds_what_it_sees_in_sight_slots_without_se
         assert set(np.flatnonzero(gap <= size.sight_radius).tolist()) == contact | sight
         seen_any += len(sight)
         for k, tree in enumerate(pool.tree_of_sight.tolist()):
-            mocap = model.body(f"{constants.TREE_SIGHT_PREFIX}{k}").mocapid[0]
+            geom = model.geom(f"{constants.TREE_SIGHT_PREFIX}{k}")
             if tree >= 0:
-                np.testing.assert_array_equal(
-                    data.mocap_pos[mocap], [*centers[tree], halves[tree]]
-                )
+                np.testing.assert_array_equal(geom.pos, [*centers[tree], halves[tree]])
+                np.testing.assert_array_equal(geom.size[:2], [radii[tree], halves[tree]])
             else:
-                assert data.mocap_pos[mocap][2] <= -PARK_DEPTH + 1.0
+                assert geom.pos[2] <= -PARK_DEPTH + 1.0
         gap_s = np.hypot(sc[:, 0] - x, sc[:, 1] - y) - sr
         held_s = set(pool.nofly_of_slot[pool.nofly_of_slot >= 0].tolist())
         seen_s = set(pool.nofly_of_sight[pool.nofly_of_sight >= 0].tolist())

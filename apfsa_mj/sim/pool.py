@@ -31,10 +31,11 @@ from the scene (the most obstacles any such disc can hold, :meth:`FootprintGrid.
 
 A world built for a range sensor (``WorldConfig.sensed_range``, e.g. the environment's
 lidar) must also hold what the beams can see, farther than the UAV can reach. Those
-obstacles go in *sight slots* (``tree_sight_<k>``, ``nofly_sight_<k>``): the same geoms
-with no collision bits and no sensor, which MuJoCo's ray casts hit (``mj_ray`` ignores
-collision bits) but its collision and sensor stages skip, so a lidar of 20 m adds
-hidden geoms, not 20 more contact sensors per physics step. An obstacle in reach of the
+obstacles go in *sight slots* (``tree_sight_<k>``, ``nofly_sight_<k>``): world geoms
+with no collision bits and no sensor (moved by ``model.geom_pos``, like a no-fly slot),
+which MuJoCo's ray casts hit (``mj_ray`` ignores collision bits) but its collision and
+sensor stages skip, so a lidar of 20 m adds hidden geoms, not a body and a contact
+sensor each to every physics step. An obstacle in reach of the
 UAV is always in a slot with its sensor; a sight slot never holds it.
 """
 
@@ -179,13 +180,6 @@ class ObstaclePool:
             [model.geom(f"{constants.TREE_SIGHT_PREFIX}{k}").id for k in range(size.sight_trees)],
             dtype=np.int64,
         )
-        self._sight_tree_mocap = np.array(
-            [
-                int(model.body(f"{constants.TREE_SIGHT_PREFIX}{k}").mocapid[0])
-                for k in range(size.sight_trees)
-            ],
-            dtype=np.int64,
-        )
         self._sight_nofly_geoms = np.array(
             [
                 model.geom(f"{constants.NO_FLY_SIGHT_PREFIX}{k}").id
@@ -243,12 +237,18 @@ class ObstaclePool:
     def _write(self) -> None:
         """Write every slot's obstacle (or parking place) into the model and data."""
         self._write_trees(self.tree_of_slot, self._tree_geoms, self._tree_mocap)
-        self._write_trees(self.tree_of_sight, self._sight_tree_geoms, self._sight_tree_mocap)
+        self._write_trees(self.tree_of_sight, self._sight_tree_geoms, None)
         self._write_spheres(self.nofly_of_slot, self._nofly_geoms)
         self._write_spheres(self.nofly_of_sight, self._sight_nofly_geoms)
 
-    def _write_trees(self, held: np.ndarray, geoms: np.ndarray, mocap: np.ndarray) -> None:
-        """Tree slots ``geoms`` (bodies ``mocap``) hold trees ``held`` (-1: parked)."""
+    def _write_trees(
+        self, held: np.ndarray, geoms: np.ndarray, mocap: np.ndarray | None
+    ) -> None:
+        """Tree slots ``geoms`` hold trees ``held`` (-1: parked).
+
+        A slot is moved by its mocap body (``mocap``), or, for world geoms (None), by
+        its ``geom_pos``.
+        """
         if not len(held):
             return
         model, data = self._model, self._data
@@ -262,7 +262,10 @@ class ObstaclePool:
         half[used] = self._tree_half[ids]
         pos[used, 0:2] = self._tree_xy[ids]
         pos[used, 2] = half[used]
-        data.mocap_pos[mocap] = pos
+        if mocap is not None:
+            data.mocap_pos[mocap] = pos
+        else:
+            model.geom_pos[geoms] = pos
         model.geom_size[geoms, 0] = r
         model.geom_size[geoms, 1] = half
         model.geom_rbound[geoms] = np.sqrt(r * r + half * half)

@@ -410,7 +410,8 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
     A tree slot is a mocap body with one cylinder geom, compiled at the largest tree's
     size; a no-fly slot is a non-colliding world sphere. Both are hidden (groups
     ``TREE_SLOT_GROUP`` and ``NO_FLY_SLOT_GROUP``). The sight slots (``tree_sight_<k>``,
-    ``nofly_sight_<k>``) are the same without collision bits.
+    ``nofly_sight_<k>``) are world geoms without collision bits (no body each: a body
+    costs every physics step, a geom that collides with nothing next to nothing).
     """
     world = spec.worldbody
     r_max = float(scene.cylinder_radii.max()) if len(scene.cylinders) else 1.0
@@ -429,13 +430,11 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
             group=constants.TREE_SLOT_GROUP,
         )
     for k in range(size.sight_trees):  # seen by rays only: no collision, no sensor
-        body = world.add_body(
-            name=f"{constants.TREE_SIGHT_PREFIX}{k}", mocap=True, pos=[0.0, 0.0, -PARK_DEPTH]
-        )
-        body.add_geom(
+        world.add_geom(
             name=f"{constants.TREE_SIGHT_PREFIX}{k}",
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
             size=[r_max, half_max, 0.0],
+            pos=[0.0, 0.0, -PARK_DEPTH],
             material=constants.TREE_MATERIAL,
             contype=0,
             conaffinity=0,
