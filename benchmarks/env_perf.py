@@ -10,7 +10,9 @@
 2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
    as environment steps per second summed over the environments (constant actions,
    episodes reset automatically). The target is 1.6x or more for ``AsyncVectorEnv`` of
-   2 on a 2-core machine.
+   2 on a 2-core machine. Measured at the default guidance rate (25 Hz: the issue's
+   setting) and at 5 Hz, whose steps are 5x as long: what the per-step cost of
+   Gymnasium's pipes and info merging weighs against the step.
 
 Part 1 counts CPU time of the process (``time.process_time``), which other programs on
 a shared machine disturb far less than the wall clock; part 2 needs the wall clock
@@ -126,9 +128,16 @@ def main() -> None:
         print(f"{name:<10} {f:9.0f} {e:11.0f} {e / f:6.2f} {st:13.0f} {st / f:6.2f} {c:10.0f}")
 
     scene = args.scenes.split(",")[0]
+    for hz in (25.0, 5.0):  # the default guidance rate, and steps 5x as long
+        vectorised(scene, hz, args.steps if hz == 25.0 else args.steps // 5, args.rounds)
+
+
+def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
+    """Part 2 at one guidance rate (an environment step is one guidance period)."""
+    flight = {"guidance_rate_hz": guidance_hz}
 
     def make_env() -> gymnasium.Env:
-        return gymnasium.make(apfsa_mj.envs.ENV_ID, scene=scene)
+        return gymnasium.make(apfsa_mj.envs.ENV_ID, scene=scene, flight=flight)
 
     variants: dict[str, Callable[[], gymnasium.vector.VectorEnv]] = {
         "one env (SyncVectorEnv of 1)": lambda: gymnasium.vector.SyncVectorEnv([make_env]),
@@ -136,12 +145,13 @@ def main() -> None:
         "AsyncVectorEnv of 2": lambda: gymnasium.vector.AsyncVectorEnv([make_env] * 2),
     }
     rates: dict[str, list[float]] = {k: [] for k in variants}
-    for _ in range(args.rounds):
+    for _ in range(rounds):
         for label, make in variants.items():
-            rates[label].append(vector_steps_per_s(make, args.steps))
-    print(f"\n2. vectorised, {scene}, constant action, {args.steps} steps "
-          f"(environment steps per second, median of {args.rounds})")
+            rates[label].append(vector_steps_per_s(make, steps))
     one = statistics.median(rates["one env (SyncVectorEnv of 1)"])
+    print(f"\n2. vectorised, {scene}, guidance {guidance_hz:g} Hz (a step is "
+          f"{1000.0 / one:.2f} ms in one process), constant action, {steps} steps "
+          f"(environment steps per second, median of {rounds})")
     for label, values in rates.items():
         rate = statistics.median(values)
         print(f"{label:<30} {rate:8.0f}  {rate / one:5.2f}x")
