@@ -43,3 +43,27 @@ def test_a_scene_file_too_large_to_load_is_refused_before_it_is_parsed(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "too large" in err[0]
     assert not out.exists()
+
+
+def test_a_terrain_too_large_for_the_free_memory_is_refused_before_its_samples_are_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import numpy as np
+
+    from tests.terrain import ridge_dict
+
+    elevation = tmp_path / "dem.npy"
+    np.save(elevation, np.ones((401, 601)))  # 241,001 samples, ~0.1 GB through a run
+    data = ridge_dict()
+    data["terrain"] = {"origin": [0.0, 0.0], "cell": 0.1, "elevation_file": "dem.npy"}
+    path = tmp_path / "hills.json"
+    path.write_text(json.dumps(data))
+    load_scene(path)  # fine with the memory there is
+    monkeypatch.setattr(capacity, "available_memory", lambda: 5e7)  # 50 MB free
+    with pytest.raises(SceneError, match=r"241001 terrain samples need about 0\.1 GB.*too large"):
+        load_scene(path)
+    out = tmp_path / "run"
+    assert main(["fly", str(path), "--no-video", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "terrain is too large" in err[0] and "dem.npy" in err[0]
+    assert not out.exists()

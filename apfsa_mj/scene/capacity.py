@@ -20,10 +20,12 @@ from apfsa_mj.exceptions import SceneError
 
 __all__ = [
     "BYTES_PER_OBSTACLE",
+    "BYTES_PER_TERRAIN_SAMPLE",
     "JSON_MEMORY_FACTOR",
     "available_memory",
     "check_file_fits",
     "check_obstacles_fit",
+    "check_terrain_fits",
 ]
 
 BYTES_PER_OBSTACLE = 4096
@@ -31,6 +33,14 @@ BYTES_PER_OBSTACLE = 4096
 
 JSON_MEMORY_FACTOR = 16
 """Upper estimate of the memory a parsed JSON document takes per byte of its text."""
+
+BYTES_PER_TERRAIN_SAMPLE = 512
+"""Upper estimate of the memory [bytes] one terrain sample takes through a run.
+
+Measured: a terrain and its :class:`~apfsa_mj.geometry.terrain.TerrainIndex` (per-cell
+bounds, slopes and their pyramids) peak at 116 bytes a sample (2000 x 2000 samples,
+``ru_maxrss``); a flight also keeps the planning view's raised terrain and its index, and
+MuJoCo's hfield, so about 250 bytes, doubled for headroom."""
 
 
 def available_memory() -> float:
@@ -77,6 +87,23 @@ def check_obstacles_fit(count: int, what: str, file: object = None) -> None:
             what,
             f"{count} obstacles need about {_gb(need)} of memory, {_gb(free)} is free on "
             "this machine: the scene is too large",
+            file=file,
+        )
+
+
+def check_terrain_fits(samples: int, what: str, file: object = None) -> None:
+    """Raise when a terrain of ``samples`` samples would not fit in the memory available now.
+
+    Raises:
+        SceneError: ``"<what>: 16777216 terrain samples need about 8.6 GB of memory, ..."``.
+    """
+    need = float(samples) * BYTES_PER_TERRAIN_SAMPLE
+    free = available_memory()
+    if need > free:
+        raise SceneError(
+            what,
+            f"{samples} terrain samples need about {_gb(need)} of memory, {_gb(free)} is "
+            "free on this machine: the terrain is too large",
             file=file,
         )
 

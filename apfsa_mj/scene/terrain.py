@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from apfsa_mj.exceptions import SceneError
+from apfsa_mj.scene.capacity import check_terrain_fits
 from apfsa_mj.scene.validation import fields, fmt, number, positive, vector
 
 __all__ = [
@@ -60,7 +61,9 @@ __all__ = [
 ]
 
 MAX_TERRAIN_SAMPLES = 4096 * 4096
-"""Most samples a terrain may have (16.8 million: 4096 x 4096; about 0.5 GB in a run)."""
+"""Most samples a terrain may have (16.8 million: 4096 x 4096). A run keeps up to
+:data:`~apfsa_mj.scene.capacity.BYTES_PER_TERRAIN_SAMPLE` bytes a sample; a terrain that
+would not fit in the memory free now is refused too."""
 
 TERRAIN_FIELDS = ("origin", "cell", "elevation", "elevation_file", "elevation_scale")
 
@@ -279,6 +282,7 @@ def _check_shape(rows: int, cols: int, path: str) -> None:
             f"has {rows} x {cols} samples, more than the {MAX_TERRAIN_SAMPLES:,} a terrain "
             "may have",
         )
+    check_terrain_fits(rows * cols, path)  # before the samples are read or converted
 
 
 def _check_samples(grid: np.ndarray, path: str, where: Any) -> None:
