@@ -430,3 +430,26 @@ def test_over_terrain_the_floor_is_a_height_above_the_ground() -> None:
     assert 1.0 < lift <= 2.0
     assert log.agl[-1] < lift - config.floor_tolerance_m <= log.agl[:-1].min()
     assert log.position[:, 2].min() > 3.5  # far above z = 0 all the way
+
+
+@pytest.mark.parametrize("planner", ["apfsa", "apfsa-plus", "apf"])
+def test_online_the_step_budget_is_the_flights_time_limit_not_the_planning_budget(
+    planner: str,
+) -> None:
+    """A long flight (km-scale terrain, a headwind) is bounded by its time limit: the
+    stepper's ``max_steps``, one per guidance tick online, is raised to the ticks of the
+    time limit unless the caller set it (a long flight over mountain:4 against a 6 m/s
+    wind once ended as ``planner: step budget exhausted`` after 800 s of a 1860 s limit)."""
+    from apfsa_mj.flight.loop import online_planner
+
+    scene = get_scene("demo")
+    default = make_planner(planner, scene).params.max_steps  # type: ignore[attr-defined]
+    long = FlightConfig(time_limit_s=2000.0)  # 50,000 ticks at 25 Hz
+    assert online_planner(planner, scene, long, None).params.max_steps == 50_001  # type: ignore[attr-defined]
+    kept = online_planner(planner, scene, long, {"max_steps": 50})
+    assert kept.params.max_steps == 50  # type: ignore[attr-defined]
+    short = FlightConfig(time_limit_s=100.0)
+    assert online_planner(planner, scene, short, None).params.max_steps == default  # type: ignore[attr-defined]
+    flight = Flight(scene, planner, make_planner(planner, scene).plan(0), long)
+    assert isinstance(flight.guidance, FieldGuidance)
+    assert flight.guidance.stepper.params.max_steps == 50_001  # type: ignore[attr-defined]

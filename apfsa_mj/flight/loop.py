@@ -68,7 +68,7 @@ from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.flight.view import planning_view, terrain_lift
 from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.planners import make_reactive_planner
-from apfsa_mj.planners.base import PlanResult
+from apfsa_mj.planners.base import PlanResult, ReactivePlanner
 from apfsa_mj.scene import Scene, with_margin
 from apfsa_mj.scene.disturbances import DisturbanceGenerator
 from apfsa_mj.sim.simulation import Simulation, StepStatus
@@ -112,7 +112,7 @@ def make_guidance(
     """
     floor = config.floor(planning_scene) if config.min_agl_m > 0 else None
     if config.mode == "guide":
-        stepper = make_reactive_planner(planner, planning_scene, overrides).stepper(seed)
+        stepper = online_planner(planner, planning_scene, config, overrides).stepper(seed)
         jerk_limited = config.reference.mode == "jerk"
         return FieldGuidance(
             stepper, planning_scene, config.guidance, yaw=yaw, floor=floor,
@@ -125,6 +125,25 @@ def make_guidance(
         PathTracker(plan.waypoints, tracker_cfg), planning_scene.goal_array, config.guidance,
         floor=floor,
     )
+
+
+def online_planner(
+    planner: str, scene: Scene, config: FlightConfig, overrides: Mapping[str, Any] | None
+) -> ReactivePlanner:
+    """Planner ``planner`` for online guidance of a flight with ``config``.
+
+    Online, a stepper's step is a guidance tick, so its ``max_steps`` (a planning budget:
+    400 s of guidance at 50 Hz by default) would end a long flight, over a km-scale
+    terrain or against the wind, as ``planner: step budget exhausted`` before the
+    flight's own time limit. Unless ``overrides`` set ``max_steps``, it is raised to the
+    ticks of the time limit (never lowered), so the time limit is what bounds a flight.
+    """
+    reactive = make_reactive_planner(planner, scene, overrides)
+    ticks = math.ceil(config.time_limit(scene) * config.guidance_rate_hz) + 1
+    budget = getattr(reactive.params, "max_steps", None)
+    if "max_steps" in (overrides or {}) or budget is None or budget >= ticks:
+        return reactive
+    return make_reactive_planner(planner, scene, {**(overrides or {}), "max_steps": ticks})
 
 
 class Flight:

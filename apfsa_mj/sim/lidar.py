@@ -151,6 +151,8 @@ class Lidar:
         self._dirs3 = self._dirs.reshape(n, 3)  # a view
         self._local_x = self._local[:, 0].copy()
         self._local_y = self._local[:, 1].copy()
+        self._scratch = (np.empty(n), np.empty(n))
+        self._no_hit = np.empty(n, dtype=bool)
 
     @property
     def beams(self) -> int:
@@ -175,8 +177,14 @@ class Lidar:
             yaw = _yaw(q)
             c, s = math.cos(yaw), math.sin(yaw)
             x, y = self._local_x, self._local_y
-            dirs[:, 0] = c * x - s * y
-            dirs[:, 1] = s * x + c * y
+            # dirs[:, 0] = c x - s y and dirs[:, 1] = s x + c y, without temporaries.
+            a, b = self._scratch
+            np.multiply(x, c, out=a)
+            np.multiply(y, s, out=b)
+            np.subtract(a, b, out=dirs[:, 0])
+            np.multiply(x, s, out=a)
+            np.multiply(y, c, out=b)
+            np.add(a, b, out=dirs[:, 1])
             return dirs
         flat = np.zeros(9)
         quat = np.asarray(q, dtype=float)
@@ -220,9 +228,9 @@ class Lidar:
             self._n,
             self._range,
         )
-        out = self._dist.copy()
-        out[self._geom < 0] = self._range  # no hit (MuJoCo reads -1)
-        np.minimum(out, self._range, out=out)
+        out = np.minimum(self._dist, self._range)
+        np.less(self._geom, 0, out=self._no_hit)
+        out[self._no_hit] = self._range  # no hit (MuJoCo reads -1)
         return out
 
     def hit_geoms(self) -> np.ndarray:

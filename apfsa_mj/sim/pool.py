@@ -215,11 +215,11 @@ class ObstaclePool:
         _assign(self.nofly_of_slot, spheres, "no-fly")
         sight = self.size.sight_radius
         if len(self.tree_of_sight):
-            seen = self._trees.within(x, y, sight)
-            _assign(self.tree_of_sight, seen[~np.isin(seen, trees)], "tree (sight)")
+            _assign(self.tree_of_sight, _beyond(self._trees.within(x, y, sight), trees),
+                    "tree (sight)")
         if len(self.nofly_of_sight):
-            seen = self._spheres.within(x, y, sight)
-            _assign(self.nofly_of_sight, seen[~np.isin(seen, spheres)], "no-fly (sight)")
+            _assign(self.nofly_of_sight, _beyond(self._spheres.within(x, y, sight), spheres),
+                    "no-fly (sight)")
         self._write()
         self.center = (x, y)
         self.fills += 1
@@ -299,11 +299,27 @@ def _assign(slots: np.ndarray, wanted: np.ndarray, kind: str) -> None:
         raise RuntimeError(  # the pool size is an upper bound: should not happen
             f"{len(wanted)} {kind} obstacles near the UAV but {len(slots)} slots"
         )
-    keep = np.isin(slots, wanted)
-    slots[~keep] = -1
-    new = wanted[~np.isin(wanted, slots[keep])]
-    free = np.flatnonzero(slots < 0)
-    slots[free[: len(new)]] = new
+    # In plain Python: a handful of slots, where np.isin costs ~10 us a call.
+    want = wanted.tolist()
+    wanted_set = set(want)
+    held = slots.tolist()
+    kept = set()
+    for k, obstacle in enumerate(held):
+        if obstacle in wanted_set:
+            kept.add(obstacle)
+        else:
+            held[k] = -1
+    new = [obstacle for obstacle in want if obstacle not in kept]
+    free = [k for k, obstacle in enumerate(held) if obstacle < 0]
+    for k, obstacle in zip(free, new, strict=False):
+        held[k] = obstacle
+    slots[:] = held
+
+
+def _beyond(seen: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """The obstacles of ``seen`` not in ``held``, in their order."""
+    inner = set(held.tolist())
+    return np.array([k for k in seen.tolist() if k not in inner], dtype=np.int64)
 
 
 def uav_extent(model: mujoco.MjModel, body: int) -> float:
