@@ -227,3 +227,16 @@ def test_guides_the_uav_through_a_wall_trap_without_contacts() -> None:
     assert m["no_fly_violations"]["total_events"] == 0
     assert m["out_of_bounds_events"] == 0
     assert m["sa_escapes"] >= 1  # it was trapped, and escaped online
+
+
+def test_the_flown_track_comes_with_its_step_diagnostics_and_a_shortened_path_without() -> None:
+    """Diagnostics (forces, temperature per step) describe the stepped track: they come
+    with it when it is the result (``smooth=False``), and are not built for a shortened
+    path, which has none."""
+    scene = get_scene("paper-local-minimum")
+    track = make_planner("apfsa-plus", scene, {"smooth": False}).plan(0)
+    assert track.success and track.diagnostics is not None
+    assert len(track.diagnostics.resultant) >= len(track.waypoints) - 1
+    assert np.isfinite(track.diagnostics.attractive).all()
+    short = make_planner("apfsa-plus", scene).plan(0)
+    assert short.success and short.extra["smoothed"] and short.diagnostics is None

@@ -89,7 +89,7 @@ from apfsa_mj.planners.escape_plus import (
     grid_route,
 )
 from apfsa_mj.planners.fields import Evaluation, PotentialField
-from apfsa_mj.planners.potential import PotentialFieldStepper, _Raw
+from apfsa_mj.planners.potential import PotentialFieldStepper, _Raw, step_diagnostics
 from apfsa_mj.planners.shortening import (
     TimedSegmentTest,
     chord_point,
@@ -645,7 +645,8 @@ class ApfsaPlusPlanner(ApfsaPlanner):
         try:
             # The track, unchecked: a shortened path is checked itself, and the track only
             # when it is what is returned (checking both would check the route twice).
-            result = self.track(seed)
+            # Diagnostics only for a track that is returned (built below when it is).
+            result = self.track(seed, diagnostics=not self.params.smooth)
         finally:
             self._planning = False
         stepper = self._last_stepper
@@ -660,11 +661,14 @@ class ApfsaPlusPlanner(ApfsaPlanner):
             traps=len(stepper.escape_strategy.minima),
         )
         if not (self.params.smooth and result.success and len(result.waypoints) > 2):
+            if result.diagnostics is None:
+                result = replace(result, diagnostics=step_diagnostics(self.last_steps))
             result = timed_verdict(self.scene, result)  # the one rule (planners.base)
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         short, times = self._shorten(result.waypoints)
         extra["smoothed"] = short is not None
         if short is None or times is None:  # keep the flown track, verified step by step
+            result = replace(result, diagnostics=step_diagnostics(self.last_steps))
             result = timed_verdict(self.scene, result)
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         return replace(

@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
@@ -536,6 +536,19 @@ def _norm(a: Vec3) -> float:
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
+def step_diagnostics(rows: Sequence[_Raw]) -> StepDiagnostics:
+    """The per-step forces, temperature and SA counts of a stepped track, as arrays."""
+    return StepDiagnostics(
+        attractive=np.array([r.f_att for r in rows]).reshape(-1, 3),
+        repulsive=np.array([r.f_rep for r in rows]).reshape(-1, 3),
+        resultant=np.array([r.f_res for r in rows]).reshape(-1, 3),
+        temperature=np.array([r.temperature for r in rows]),
+        sa_accepted=np.array([r.accepted for r in rows], dtype=int),
+        sa_rejected=np.array([r.rejected for r in rows], dtype=int),
+        escape=np.array([r.escape for r in rows], dtype=bool),
+    )
+
+
 class PotentialFieldPlanner:
     """Base of the potential-field planners: ``plan(seed)`` loops over ``stepper(seed)``.
 
@@ -553,6 +566,7 @@ class PotentialFieldPlanner:
     def __init__(self, scene: Scene, params: PotentialFieldParams) -> None:
         self.scene = scene
         self.params = params
+        self.last_steps: list[_Raw] = []  # the steps of the last track()
 
     def make_field(self) -> PotentialField:
         """Return the potential field (classic or modified)."""
@@ -583,11 +597,13 @@ class PotentialFieldPlanner:
         """
         return timed_verdict(self.scene, self.track(seed))  # the one rule (planners.base)
 
-    def track(self, seed: int = 0) -> PlanResult:
+    def track(self, seed: int = 0, diagnostics: bool = True) -> PlanResult:
         """The stepped track of :meth:`plan`, before the exact check of the whole path.
 
         For a planner that turns the track into another path and checks that one (APF-SA+
-        shortens it); ``planning_time_s`` is the stepping's.
+        shortens it); ``planning_time_s`` is the stepping's. With ``diagnostics=False``
+        the result has none (a planner that returns another path needs none), and the
+        steps are kept in :attr:`last_steps` for :func:`step_diagnostics`.
         """
         started = time.perf_counter()
         stepper = self.stepper(seed)
@@ -610,15 +626,7 @@ class PotentialFieldPlanner:
         if len(rows) < len(points):  # the last step moved (to the goal): describe its end
             rows.append(stepper._terminal(here, stepper._evaluate(*here, t), raw.status or ""))
         waypoints = np.array(points)
-        diagnostics = StepDiagnostics(
-            attractive=np.array([r.f_att for r in rows]).reshape(-1, 3),
-            repulsive=np.array([r.f_rep for r in rows]).reshape(-1, 3),
-            resultant=np.array([r.f_res for r in rows]).reshape(-1, 3),
-            temperature=np.array([r.temperature for r in rows]),
-            sa_accepted=np.array([r.accepted for r in rows], dtype=int),
-            sa_rejected=np.array([r.rejected for r in rows], dtype=int),
-            escape=np.array([r.escape for r in rows], dtype=bool),
-        )
+        self.last_steps = rows
         status = raw.status or STUCK
         elapsed = time.perf_counter() - started
         result = PlanResult(
@@ -631,7 +639,7 @@ class PotentialFieldPlanner:
             energy_j=path_energy(self.scene, waypoints),
             sa_escapes=stepper.escapes,
             seed=seed,
-            diagnostics=diagnostics,
+            diagnostics=step_diagnostics(rows) if diagnostics else None,
             extra={
                 "steps": stepper.steps,
                 "sa_accepted": stepper.sa_accepted,
