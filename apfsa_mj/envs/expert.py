@@ -146,12 +146,14 @@ class GuidancePolicy:
             velocity = g.velocity
         period = self.env.step_period_s
         yaw_rate = math.remainder(g.yaw - float(info["reference_yaw"]), math.tau) / period
+        vx, vy, vz = np.asarray(velocity, dtype=float).tolist()
         if self.env.config.action != "velocity_stop":
-            return np.array([*velocity, yaw_rate], dtype=float)
+            return np.array([vx, vy, vz, yaw_rate], dtype=float)
         if guidance.holding:
             stop = self.env.scene.goal_array
         elif g.stop_point is not None:
             stop = g.stop_point
         else:
             stop = position
-        return np.array([*velocity, yaw_rate, *(stop - position)], dtype=float)
+        sx, sy, sz = (stop - position).tolist()
+        return np.array([vx, vy, vz, yaw_rate, sx, sy, sz], dtype=float)
