@@ -91,7 +91,8 @@ class PotentialFieldParams:
             180 disables the test.
         max_steps: Step budget: calls of ``step`` before ``STEP_BUDGET`` (in planning one
             per waypoint, 5 km of path at the default ``ds``; online guidance makes one
-            call per tick: 400 s at 50 Hz).
+            call per tick: 400 s at 50 Hz, so a flight raises it to its time limit's
+            ticks unless it is set, :func:`apfsa_mj.flight.loop.online_planner`).
         speed_force_half: Resultant force [pu/m] at which the speed is halfway between
             ``scene.speed.min`` and ``scene.speed.max``.
         skin: Skin distance [m] of the obstacle neighbour list.
