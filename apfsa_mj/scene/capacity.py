@@ -73,6 +73,19 @@ def _gb(value: float) -> str:
     return f"{value / 1e9:.1f} GB"
 
 
+def _check_fits(count: int, noun: str, each: float, whole: str, what: str, file: object) -> None:
+    """Raise when ``count`` ``noun`` of ``each`` bytes would not fit in the free memory."""
+    need = float(count) * each
+    free = available_memory()
+    if need > free:
+        raise SceneError(
+            what,
+            f"{count} {noun} need about {_gb(need)} of memory, {_gb(free)} is free on this "
+            f"machine: the {whole} is too large",
+            file=file,
+        )
+
+
 def check_obstacles_fit(count: int, what: str, file: object = None) -> None:
     """Raise when ``count`` obstacles would not fit in the memory available now.
 
@@ -80,15 +93,7 @@ def check_obstacles_fit(count: int, what: str, file: object = None) -> None:
         SceneError: ``"<what>: 50000000 obstacles need about 204.8 GB, 20.1 GB is free
             on this machine"``.
     """
-    need = float(count) * BYTES_PER_OBSTACLE
-    free = available_memory()
-    if need > free:
-        raise SceneError(
-            what,
-            f"{count} obstacles need about {_gb(need)} of memory, {_gb(free)} is free on "
-            "this machine: the scene is too large",
-            file=file,
-        )
+    _check_fits(count, "obstacles", BYTES_PER_OBSTACLE, "scene", what, file)
 
 
 def check_terrain_fits(samples: int, what: str, file: object = None) -> None:
@@ -97,15 +102,7 @@ def check_terrain_fits(samples: int, what: str, file: object = None) -> None:
     Raises:
         SceneError: ``"<what>: 16777216 terrain samples need about 8.6 GB of memory, ..."``.
     """
-    need = float(samples) * BYTES_PER_TERRAIN_SAMPLE
-    free = available_memory()
-    if need > free:
-        raise SceneError(
-            what,
-            f"{samples} terrain samples need about {_gb(need)} of memory, {_gb(free)} is "
-            "free on this machine: the terrain is too large",
-            file=file,
-        )
+    _check_fits(samples, "terrain samples", BYTES_PER_TERRAIN_SAMPLE, "terrain", what, file)
 
 
 def check_file_fits(path: str | os.PathLike[str]) -> None:
