@@ -448,6 +448,8 @@ def test_online_the_step_budget_is_the_flights_time_limit_not_the_planning_budge
     assert online_planner(planner, scene, long, None).params.max_steps == 50_001  # type: ignore[attr-defined]
     kept = online_planner(planner, scene, long, {"max_steps": 50})
     assert kept.params.max_steps == 50  # type: ignore[attr-defined]
+    longest = FlightConfig(time_limit_s=FlightConfig.MAX_TIME_LIMIT_S)  # more ticks than allowed
+    assert online_planner(planner, scene, longest, None).params.max_steps == 10_000_000  # type: ignore[attr-defined]
     short = FlightConfig(time_limit_s=100.0)
     assert online_planner(planner, scene, short, None).params.max_steps == default  # type: ignore[attr-defined]
     flight = Flight(scene, planner, make_planner(planner, scene).plan(0), long)

@@ -69,6 +69,7 @@ from apfsa_mj.flight.view import planning_view, terrain_lift
 from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.planners import make_reactive_planner
 from apfsa_mj.planners.base import PlanResult, ReactivePlanner
+from apfsa_mj.planners.potential import PotentialFieldParams
 from apfsa_mj.scene import Scene, with_margin
 from apfsa_mj.scene.disturbances import DisturbanceGenerator
 from apfsa_mj.sim.simulation import Simulation, StepStatus
@@ -140,6 +141,7 @@ def online_planner(
     """
     reactive = make_reactive_planner(planner, scene, overrides)
     ticks = math.ceil(config.time_limit(scene) * config.guidance_rate_hz) + 1
+    ticks = min(ticks, PotentialFieldParams.MAX_STEPS)  # over 100 h of guidance at 25 Hz
     budget = getattr(reactive.params, "max_steps", None)
     if "max_steps" in (overrides or {}) or budget is None or budget >= ticks:
         return reactive

@@ -115,6 +115,9 @@ class PotentialFieldParams:
     window_spacing: float = 0.1
     reversal_angle: float = 165.0
     max_steps: int = 20000
+
+    MAX_STEPS: ClassVar[int] = 10_000_000
+    """A limit, not a setting: the largest ``max_steps`` (a run must end)."""
     speed_force_half: float = 10.0
     skin: float = 5.0
     rho_floor: float = 0.01
@@ -141,8 +144,8 @@ class PotentialFieldParams:
             f"reversal_angle = {self.reversal_angle} must be in (90, 180]",
         )
         require(
-            1 <= self.max_steps <= 10_000_000,
-            f"max_steps = {self.max_steps} must be in [1, 10000000] (a run must end)",
+            1 <= self.max_steps <= self.MAX_STEPS,
+            f"max_steps = {self.max_steps} must be in [1, {self.MAX_STEPS}] (a run must end)",
         )
         require(
             self.speed_force_half > 0.0, f"speed_force_half = {self.speed_force_half} must be > 0"
