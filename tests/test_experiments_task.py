@@ -218,3 +218,38 @@ def test_over_a_terrain_every_planner_plans_above_the_flights_floor() -> None:
     agl = samples[:, 2] - scene.terrain.height(samples[:, 0], samples[:, 1])
     inner = np.linalg.norm(samples[:, :2] - w[0, :2], axis=1) > 1.0  # past the start
     assert agl[inner].min() >= lift  # the floor held along the whole path
+
+
+def test_a_scenes_shared_indexes_are_built_before_any_planner_runs_on_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The spatial grids and the clearance index, built on first use, are built before
+    the first planner of a scene is made, so no planner's time pays for them."""
+    from tests.terrain import ridge_scene
+
+    scene = ridge_scene()
+    seen: list[set[str]] = []
+    real = task_module.make_planner
+
+    def spying(name: str, planning_scene: Any, overrides: Any) -> Any:
+        seen.append({key for key in planning_scene.__dict__ if key.startswith("_")})
+        return real(name, planning_scene, overrides)
+
+    monkeypatch.setattr(task_module, "make_planner", spying)
+    runner = TaskRunner({"ridge": scene})
+    row, _ = runner.run(Task("ridge", "apfsa", 0, "h", {}, False, False))
+    runner.run(Task("ridge", "rrtconnect", 0, "h", {}, False, False))
+    assert row["success"] == "1" and len(seen) == 2
+    for keys in seen:
+        assert {"_tree_grid", "_sphere_grid", "_clearance_index"} <= keys
+    assert scene.terrain is not None and "_index" in scene.terrain.__dict__
+
+
+def test_preparing_a_scene_changes_no_answer() -> None:
+    from apfsa_mj.geometry.prepared import prepare
+
+    scene = get_scene("forest:0")
+    fresh = make_planner("apfsa", get_scene("forest:0")).plan(0)
+    assert prepare(scene) is scene
+    again = make_planner("apfsa", scene).plan(0)
+    np.testing.assert_array_equal(again.waypoints, fresh.waypoints)

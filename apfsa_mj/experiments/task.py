@@ -37,6 +37,7 @@ from apfsa_mj.experiments.spec import Task
 from apfsa_mj.experiments.table import ERROR_PREFIX, RUN_COLUMNS, flag_cell, float_cell
 from apfsa_mj.geometry import check_path
 from apfsa_mj.geometry.difficulty import narrowest_passage
+from apfsa_mj.geometry.prepared import prepare
 from apfsa_mj.planners import get_spec, make_planner
 from apfsa_mj.planners.base import PlanResult
 from apfsa_mj.scene import Scene
@@ -182,6 +183,7 @@ class TaskRunner:
         """Keep ``scenes`` (by scenario label); planners are made on first use."""
         self.scenes = dict(scenes)
         self.planners: dict[tuple[str, str, str], Any] = {}
+        self.prepared: set[str] = set()  # scenarios whose indexes are built (prepare)
 
     def run(self, task: Task) -> RunOutput:
         """Plan (and fly) one task; an exception becomes an ``error:`` row."""
@@ -199,7 +201,12 @@ class TaskRunner:
         key = (task.scenario, task.planner, task.config_hash)
         planner = self.planners.get(key)
         if planner is None:
-            planner = make_planner(task.planner, bench_planning_scene(scene), task.overrides)
+            view = bench_planning_scene(scene)
+            if task.scenario not in self.prepared:  # shared by all: on no planner's clock
+                prepare(scene)
+                prepare(view)
+                self.prepared.add(task.scenario)
+            planner = make_planner(task.planner, view, task.overrides)
             self.planners[key] = planner
         result: PlanResult = planner.plan(seed=task.seed)
         check = check_path(scene, result.waypoints)

@@ -21,7 +21,9 @@ agree on where obstacles are.
   exact distances to a heightfield terrain (one more static obstacle of every query
   here), with its compiled kernels in :mod:`~apfsa_mj.geometry.terrain_kernels`;
 * :mod:`~apfsa_mj.geometry.spatial`: :class:`FootprintGrid`, the obstacles near a point
-  or a box (every query above asks it first, so none loops over a whole forest).
+  or a box (every query above asks it first, so none loops over a whole forest);
+* :mod:`~apfsa_mj.geometry.prepared`: :func:`~apfsa_mj.geometry.prepared.prepare`, a
+  scene's shared indexes and kernels built before timings start.
 """
 
 from apfsa_mj.geometry.clearance import (
