@@ -251,6 +251,10 @@ def test_the_compiled_point_and_ray_queries_agree_with_the_numpy_reference(
     queries = [(index.point_distance_gradient(p, horizon),
                 index.free_distance(p, u, 0.3, reach), index.segment_distance(p, q, horizon))
                for p, u, q in zip(points, rays, ends, strict=True)]
+    clear = 0.3 if math.isfinite(horizon) else 1.5
+    tests = [(index.point_is_free_xyz(*p.tolist(), clear),
+              index.segment_is_free_xyz(*p.tolist(), *q.tolist(), clear))
+             for p, q in zip(points, ends, strict=True)]
     wide = TerrainIndex(_terrain(11))
     wide.SCAN_CELLS = 1  # every reach is too wide to scan: the pyramid's path
     assert [wide.point_distance(p, horizon) for p in points] == pytest.approx(
@@ -270,6 +274,11 @@ def test_the_compiled_point_and_ray_queries_agree_with_the_numpy_reference(
         assert free == pytest.approx(index.free_distance(p, u, 0.3, reach), abs=1e-9)
         assert seg == pytest.approx(index.segment_distance(p, q, horizon), abs=1e-12)
         below += d < 0
+    reference = [(index.point_is_free_xyz(*p.tolist(), clear),
+                  index.segment_is_free_xyz(*p.tolist(), *q.tolist(), clear))
+                 for p, q in zip(points, ends, strict=True)]
+    assert tests == reference
+    assert 20 < sum(free for free, _ in tests) < len(tests) - 20  # both answers asked
     assert below > 10  # the queries below the surface were asked too
 
 

@@ -475,6 +475,14 @@ class TerrainIndex:
     ) -> bool:
         """:meth:`segment_is_free` in plain floats, with the pyramid's answer first."""
         r = clearance
+        kernels = self._kernels
+        if kernels is not None:  # one compiled call (its own bound of the ground first)
+            d = kernels[5](
+                ax, ay, az, bx, by, bz, r, self._heights, self.cell_max, self.cell_slope,
+                self._x0, self._y0, self._c, self.SCAN_CELLS,
+            )
+            if not math.isnan(d):
+                return bool(d >= r)
         top = self.max_height(min(ax, bx) - r, min(ay, by) - r, max(ax, bx) + r, max(ay, by) + r)
         if min(az, bz) - top >= r:
             return True
@@ -483,6 +491,14 @@ class TerrainIndex:
     def point_is_free_xyz(self, x: float, y: float, z: float, clearance: float) -> bool:
         """Whether ``(x, y, z)`` is at least ``clearance`` [m] from the surface."""
         r = clearance
+        kernels = self._kernels
+        if kernels is not None:  # one compiled call
+            d, _gx, _gy, _gz = kernels[3](
+                x, y, z, r, self._heights, self.cell_max, self._x0, self._y0, self._c,
+                self.SCAN_CELLS,
+            )
+            if not math.isnan(d):
+                return bool(d >= r)
         if z - self.max_height(x - r, y - r, x + r, y + r) >= r:
             return True
         return self.point_distance(np.array([x, y, z]), r) >= r
