@@ -590,7 +590,15 @@ class FieldEvaluator:
 
     def evaluate(self, x: float, y: float, z: float, t: float) -> Evaluation:
         """Attractive and repulsive potentials and forces at ``(x, y, z)``, time ``t``."""
-        self.ensure(x, y, z)
+        c = self._center  # ensure(), inline: this runs at every step of every planner
+        if c is None:
+            self._rebuild(x, y, z)
+        else:
+            dx = x - c[0]
+            dy = y - c[1]
+            dz = z - c[2]
+            if dx * dx + dy * dy + dz * dz > self.skin * self.skin:
+                self._rebuild(x, y, z)
         field = self.field
         rho0 = field.rho0
         beta = field.beta
@@ -665,13 +673,13 @@ class FieldEvaluator:
             vz /= rho_g
         u_att, du_att = field.attraction(rho_g)
         u_rep, c1, c2 = field.repulsion_factors(s_u, rho_g)
-        return Evaluation(
-            u_att=u_att,
-            u_rep=u_rep,
-            f_att=(du_att * vx, du_att * vy, du_att * vz),
-            f_rep1=(-c1 * sgx, -c1 * sgy, -c1 * sgz),
-            f_rep2=(c2 * vx, c2 * vy, c2 * vz),
-            rho_g=rho_g,
-            static_clearance=static_min,
-            mover_clearance=mover_min,
+        return Evaluation(  # positional (u_att, u_rep, f_att, f_rep1, f_rep2, rho_g, ...)
+            u_att,
+            u_rep,
+            (du_att * vx, du_att * vy, du_att * vz),
+            (-c1 * sgx, -c1 * sgy, -c1 * sgz),
+            (c2 * vx, c2 * vy, c2 * vz),
+            rho_g,
+            static_min,
+            mover_min,
         )
