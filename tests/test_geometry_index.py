@@ -152,3 +152,33 @@ def test_clearance_index_is_cached_per_scene(one_tree: Scene) -> None:
         ClearanceIndex(one_tree, pad=-1.0)
     with pytest.raises(ValueError):
         ClearanceIndex(one_tree, tol=0.0)
+
+
+def test_the_compiled_many_tree_segment_test_answers_as_the_python_one(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Segments that pass many trees (long ones, through a dense forest, near tangency)
+    are tested by one compiled call: the same answer as the tree-by-tree Python test."""
+    import apfsa_mj.geometry.index as index_module
+    from apfsa_mj.geometry.compiled import kernels
+    from apfsa_mj.scenarios.forest import ForestConfig, make_forest
+
+    if kernels() is None:
+        pytest.skip("numba is not installed or APFSA_MJ_JIT=0")
+    forest = make_forest(3, ForestConfig(size=(60.0, 60.0, 20.0), goal=(55.0, 55.0, 5.0),
+                                         trees=150, tree_gap=1.0))
+    compiled = ClearanceIndex(forest)
+    assert compiled._segment_kernel is not None
+    monkeypatch.setattr(index_module, "kernels", lambda: None)
+    python = ClearanceIndex(forest)
+    assert python._segment_kernel is None
+    rng = np.random.default_rng(21)
+    a = np.column_stack([rng.uniform(0, 60, 600), rng.uniform(0, 60, 600), rng.uniform(0, 18, 600)])
+    b = a + rng.normal(size=(600, 3)) * rng.choice([1.0, 10.0, 40.0], size=600)[:, None]
+    answers = []
+    for p, q in zip(a.tolist(), b.tolist(), strict=True):
+        for margin in (0.0, 0.3, 0.9):
+            got = compiled.segment_is_free_xyz(*p, *q, margin)
+            assert got == python.segment_is_free_xyz(*p, *q, margin)
+            answers.append(got)
+    assert 100 < sum(answers) < len(answers) - 100  # free and blocked segments both

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = """
 import json
 import numpy as np
-from apfsa_mj.geometry import free_distance, static_clearance_within
+from apfsa_mj.geometry import clearance_index, free_distance, static_clearance_within
 from apfsa_mj.geometry.compiled import kernels
 from apfsa_mj.geometry.terrain import TerrainIndex
 from apfsa_mj.geometry.terrain_kernels import terrain_kernels
@@ -36,6 +36,7 @@ from tests.vehicles import x_quad
 forest = make_forest(1, ForestConfig(size=(60.0, 60.0, 20.0), goal=(55.0, 55.0, 5.0), trees=30))
 free_distance(forest, np.array([5.0, 5.0, 4.0]), np.array([1.0, 1.0, 0.0]), 6.0)
 static_clearance_within(forest, np.array([5.0, 5.0, 4.0]), 7.0)
+clearance_index(forest).segment_is_free_xyz(1.0, 1.0, 4.0, 59.0, 59.0, 4.0, 0.0)  # many trees
 CascadedPD(x_quad()).update_flat([0.0, 0.0, 1.0, 1.0] + [0.0] * 9, [1.0, 0.0, 1.0],
                                  [0.0, 0.0, 0.0], 0.0)
 index = TerrainIndex(ridge_scene().terrain)
@@ -48,6 +49,7 @@ index.point_distance_gradient(np.array([10.0, 10.0, 20.0]), 4.0)
 index.segment_distance(np.array([10.0, 10.0, 20.0]), np.array([14.0, 12.0, 18.0]))
 t = terrain_kernels()
 dispatchers = {"pd": pd_kernel(), "nearest_tree": kernels()[0], "ray_trees": kernels()[1],
+               "trees_segment": kernels()[2],
                "terrain_cells": t[0], "terrain_segment": t[1], "terrain_height": t[2],
                "terrain_point": t[3], "terrain_ray": t[4], "terrain_segment_whole": t[5]}
 print(json.dumps({name: [sum(d.stats.cache_misses.values()), sum(d.stats.cache_hits.values())]

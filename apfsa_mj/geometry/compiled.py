@@ -109,6 +109,70 @@ def _ray_trees(  # checked against numpy by the tests
     return best
 
 
+def _cylinder_distance(x: float, y: float, z: float, radius: float, half: float) -> float:
+    """``primitives.cylinder_distance_scalar``: the same operations."""
+    q_r = math.hypot(x, y) - radius
+    q_z = abs(z - half) - half
+    if q_r > 0.0 and q_z > 0.0:
+        return math.hypot(q_r, q_z)
+    return q_r if q_r > q_z else q_z
+
+
+def _trees_segment_free(  # checked against ClearanceIndex's Python test by the tests
+    ids: Any, ax: float, ay: float, az: float, dx: float, dy: float, dz: float,
+    rho: float, cx: Any, cy: Any, radius: Any, half: Any, tol: float, golden: float,
+) -> bool:
+    """``ClearanceIndex._tree_segment_free`` for every tree of ``ids``: all of them clear."""
+    for k in ids:
+        ex = ax - cx[k]
+        ey = ay - cy[k]
+        r = radius[k]
+        half_h = half[k]
+        a2 = dx * dx + dy * dy
+        t_star = 0.0
+        if a2 > 0.0:
+            t_star = min(1.0, max(0.0, -(ex * dx + ey * dy) / a2))
+        px = ex + t_star * dx
+        py = ey + t_star * dy
+        if math.sqrt(px * px + py * py) - r >= rho:
+            continue  # the horizontal distance alone clears it
+        z_lo = min(az, az + dz)
+        z_hi = max(az, az + dz)
+        if z_lo - 2.0 * half_h >= rho or -z_hi >= rho:
+            continue  # entirely above the top or below the foot
+        if _cylinder_distance(px, py, az + t_star * dz, r, half_h) < rho:
+            return False
+        if _cylinder_distance(ex, ey, az, r, half_h) < rho:
+            return False
+        if _cylinder_distance(ex + dx, ey + dy, az + dz, r, half_h) < rho:
+            return False
+        # Golden-section search of min_t sd(a + t d) (``ClearanceIndex._golden_free``).
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        lo, hi = 0.0, 1.0
+        c = hi - golden * (hi - lo)
+        d = lo + golden * (hi - lo)
+        fc = _cylinder_distance(ex + c * dx, ey + c * dy, az + c * dz, r, half_h)
+        fd = _cylinder_distance(ex + d * dx, ey + d * dy, az + d * dz, r, half_h)
+        while True:
+            best = fc if fc < fd else fd
+            if best < rho:
+                return False
+            slack = length * (hi - lo)
+            if best - slack >= rho:
+                break
+            if slack <= tol:
+                return False  # within tol of the margin: conservatively not free
+            if fc < fd:
+                hi, d, fd = d, c, fc
+                c = hi - golden * (hi - lo)
+                fc = _cylinder_distance(ex + c * dx, ey + c * dy, az + c * dz, r, half_h)
+            else:
+                lo, c, fc = c, d, fd
+                d = lo + golden * (hi - lo)
+                fd = _cylinder_distance(ex + d * dx, ey + d * dy, az + d * dz, r, half_h)
+    return True
+
+
 def _build() -> Any:
     try:
         import numba
@@ -118,7 +182,8 @@ def _build() -> Any:
     # closure, so numba's on-disk cache finds them again in the next process.
     jit = numba.njit(cache=True)
     helpers = {"_cell_range": jit(_cell_range)}
-    return jit(rebound(_nearest_tree, helpers)), jit(rebound(_ray_trees, helpers))
+    segment = jit(rebound(_trees_segment_free, {"_cylinder_distance": jit(_cylinder_distance)}))
+    return jit(rebound(_nearest_tree, helpers)), jit(rebound(_ray_trees, helpers)), segment
 
 
 def rebound(fn: Any, helpers: dict[str, Any]) -> Any:
@@ -144,5 +209,8 @@ def built_once(cache: dict[str, Any], build: Any) -> Any:
 
 
 def kernels() -> Any:
-    """``(nearest_tree, ray_trees)`` compiled, or None (numba missing or switched off)."""
+    """``(nearest_tree, ray_trees, trees_segment_free)`` compiled, or None.
+
+    None when numba is missing or switched off (``APFSA_MJ_JIT=0``).
+    """
     return built_once(_CACHE, _build)

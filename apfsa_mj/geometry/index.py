@@ -14,9 +14,14 @@ import math
 
 import numpy as np
 
+from apfsa_mj.geometry.compiled import kernels
 from apfsa_mj.geometry.primitives import GOLDEN, cylinder_distance_scalar, sphere_distance_scalar
 from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import Scene
+
+_COMPILED_FROM = 4
+"""A segment test with more trees than this asks the compiled kernel (one call); fewer
+are tested in Python (the call and the id array would cost more than they save)."""
 
 __all__ = ["ClearanceIndex", "clearance_index", "point_is_free", "segment_is_free"]
 
@@ -89,6 +94,12 @@ class ClearanceIndex:
             (float(s.center[0]), float(s.center[1]), float(s.center[2]), float(s.radius))
             for s in scene.spheres
         ]
+        # The same trees as arrays, for the compiled segment test of many trees at once
+        # (None: numba missing or switched off when the index was built).
+        compiled = kernels()
+        self._segment_kernel = compiled[2] if compiled is not None else None
+        columns = np.array(self._trees, dtype=np.float64).reshape(-1, 4)
+        self._tree_columns = tuple(np.ascontiguousarray(columns[:, k]) for k in range(4))
         grow = self._uav_radius + self.pad
         # Footprints (x, y, grown radius) of every obstacle; trees first, then spheres.
         feet = [(cx, cy, r + grow) for cx, cy, r, _ in self._trees]
@@ -412,9 +423,16 @@ class ClearanceIndex:
                         if stamp_s[k] != q:
                             stamp_s[k] = q
                             sphere_ids.append(k)
-        for k in tree_ids:
-            if not self._tree_segment_free(k, ax, ay, az, dx, dy, dz, rho):
+        kernel = self._segment_kernel
+        if kernel is not None and len(tree_ids) > _COMPILED_FROM:  # one call for many
+            cx, cy, r, half = self._tree_columns
+            if not kernel(np.asarray(tree_ids, dtype=np.int64), ax, ay, az, dx, dy, dz, rho,
+                          cx, cy, r, half, self.tol, GOLDEN):
                 return False
+        else:
+            for k in tree_ids:
+                if not self._tree_segment_free(k, ax, ay, az, dx, dy, dz, rho):
+                    return False
         if not all(self._sphere_segment_free(k, ax, ay, az, dx, dy, dz, rho) for k in sphere_ids):
             return False
         terrain = self._terrain
