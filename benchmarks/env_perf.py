@@ -139,10 +139,17 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
     def make_env() -> gymnasium.Env:
         return gymnasium.make(apfsa_mj.envs.ENV_ID, scene=scene, flight=flight)
 
+    def make_lean() -> gymnasium.Env:
+        return gymnasium.make(apfsa_mj.envs.ENV_ID, scene=scene, flight=flight,
+                              config={"step_info": "lean"})
+
     variants: dict[str, Callable[[], gymnasium.vector.VectorEnv]] = {
         "one env (SyncVectorEnv of 1)": lambda: gymnasium.vector.SyncVectorEnv([make_env]),
         "SyncVectorEnv of 2": lambda: gymnasium.vector.SyncVectorEnv([make_env] * 2),
         "AsyncVectorEnv of 2": lambda: gymnasium.vector.AsyncVectorEnv([make_env] * 2),
+        "AsyncVectorEnv of 2, lean info": lambda: gymnasium.vector.AsyncVectorEnv(
+            [make_lean] * 2
+        ),
     }
     rates: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(rounds):
@@ -154,7 +161,7 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
           f"(environment steps per second, median of {rounds})")
     for label, values in rates.items():
         rate = statistics.median(values)
-        print(f"{label:<30} {rate:8.0f}  {rate / one:5.2f}x")
+        print(f"{label:<32} {rate:8.0f}  {rate / one:5.2f}x")
 
 
 if __name__ == "__main__":

@@ -119,3 +119,8 @@ def test_bad_expert_settings(kwargs: dict[str, Any], message: str) -> None:
 def test_expert_needs_velocity_actions() -> None:
     with pytest.raises(ConfigError, match="velocity"):
         GuidancePolicy(ForestNavEnv(corridor(), action="motors"))
+
+
+def test_expert_needs_the_full_step_info() -> None:
+    with pytest.raises(ConfigError, match="step_info='lean': use 'full'"):
+        GuidancePolicy(ForestNavEnv(corridor(), config={"step_info": "lean"}))

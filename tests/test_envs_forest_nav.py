@@ -66,9 +66,10 @@ def fly_to_end(env: ForestNavEnv, action: np.ndarray, limit: int = 5000) -> list
         {"scene": "paper-local-minimum", "observation": "dict"},
         {"scene": "forest", "nearest_obstacles": 2, "render_mode": "rgb_array",
          "render_size": (64, 48)},
+        {"scene": corridor(cylinders=(TREE,)), "config": {"step_info": "lean"}},
     ],
     ids=["corridor", "corridor-motors", "corridor-velocity-stop", "dict-motors-obstacles",
-         "paper", "forest-family"],
+         "paper", "forest-family", "lean-info"],
 )
 def test_check_env_passes(kwargs: dict[str, Any]) -> None:
     env = ForestNavEnv(**kwargs)
@@ -409,3 +410,33 @@ def test_a_stop_point_action_brakes_the_reference_short_of_it() -> None:
     assert abs(x - target[0]) < 0.3  # at rest at the stop point
     assert float(np.linalg.norm(env.flight.state[7:10])) < 0.2
     assert float(free.flight.state[0]) > target[0] + 10.0  # the velocity action flew on
+
+
+def test_lean_step_info_is_the_end_reason_until_the_final_step_on_the_same_episode() -> None:
+    """``step_info="lean"``: a step's info is only ``end_reason`` while the episode goes
+    on (for vectorised training), the final one is full; observations and rewards are
+    those of the full-info environment."""
+    full = ForestNavEnv(corridor(cylinders=(TREE,)))
+    lean = ForestNavEnv(corridor(cylinders=(TREE,)), config={"step_info": "lean"})
+    episodes = []
+    for env in (full, lean):
+        obs, _ = env.reset(seed=3)
+        rows, infos = [obs], []
+        while True:
+            obs, reward, terminated, truncated, info = env.step(np.array([2.0, 0.0, 0.0, 0.0]))
+            rows.append(np.append(obs, reward))
+            infos.append(info)
+            if terminated or truncated:
+                break
+        episodes.append((rows, infos))
+    (rows_full, infos_full), (rows_lean, infos_lean) = episodes
+    assert len(rows_full) == len(rows_lean) > 3
+    for a, b in zip(rows_full, rows_lean, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert all(info == {"end_reason": None} for info in infos_lean[:-1])
+    assert "reward_terms" in infos_full[0] and "position" in infos_full[0]
+    last = infos_lean[-1]
+    assert last["end_reason"] == infos_full[-1]["end_reason"] == outcomes.COLLISION
+    assert last["flown_length_m"] == infos_full[-1]["flown_length_m"]
+    with pytest.raises(ConfigError, match="step_info: 'none' must be one of full, lean"):
+        ForestNavEnv(corridor(), config={"step_info": "none"})

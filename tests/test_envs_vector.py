@@ -50,3 +50,27 @@ def test_sync_and_async_vector_envs_give_the_same_episodes() -> None:
     assert truncated == [True, True] and terminated == [False, False]
     assert reasons == ["time limit", "time limit"]
     assert flown[0] > flown[1] > 0.0
+
+
+def test_lean_step_info_gives_async_vector_envs_the_same_episodes() -> None:
+    """``step_info="lean"`` under ``AsyncVectorEnv``: the same observations and ends as
+    the full-info environments, with only ``end_reason`` merged until the final step."""
+
+    def make_lean() -> gymnasium.Env[Any, Any]:
+        return gymnasium.make(apfsa_mj.envs.ENV_ID, scene=corridor(),
+                              flight={"time_limit_s": 2.0}, config={"step_info": "lean"})
+
+    full = gymnasium.vector.SyncVectorEnv([make, make])
+    lean = gymnasium.vector.AsyncVectorEnv([make_lean, make_lean])
+    try:
+        a_obs, a_ends = rollout(full, 60)
+        b_obs, b_ends = rollout(lean, 60)
+        lean.reset(seed=[0, 1])
+        _, _, _, _, info = lean.step(np.zeros((2, 4), dtype=np.float32))
+    finally:
+        full.close()
+        lean.close()
+    for a, b in zip(a_obs, b_obs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert a_ends == b_ends and len(a_ends) == 1
+    assert set(info) == {"end_reason", "_end_reason"}

@@ -30,6 +30,10 @@ ACTIONS = ("velocity", "velocity_stop", "motors")
 VELOCITY_ACTIONS = ("velocity", "velocity_stop")
 OBSERVATIONS = ("flat", "dict")
 
+STEP_INFOS = ("full", "lean")
+"""What ``info`` a step returns while the episode goes on: everything, or only the
+end reason (the final step's info is always full, with ``fly``'s metrics)."""
+
 
 @dataclass(frozen=True)
 class RewardConfig:
@@ -115,6 +119,12 @@ class EnvConfig:
         reward: The weights of the reward terms.
         stop_offset_max_m: ``"velocity_stop"``: the largest stop-point offset per axis
             [m] (the action's bound; > 0).
+        step_info: ``"full"``: every step's ``info`` carries the measured state, the
+            reward terms and the rest (the expert policy reads it); ``"lean"``: only
+            ``end_reason`` until the final step, whose ``info`` is full either way.
+            Lean steps are for vectorised training: Gymnasium's ``AsyncVectorEnv``
+            merges every key of every worker's ``info`` in the main process at every
+            step, which costs as much as a step of this environment.
     """
 
     action: str = "velocity"
@@ -122,6 +132,7 @@ class EnvConfig:
     observe: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     stop_offset_max_m: float = 20.0
+    step_info: str = "full"
 
     def __post_init__(self) -> None:
         require(
@@ -131,6 +142,10 @@ class EnvConfig:
         require(
             self.observation in OBSERVATIONS,
             f"observation: {self.observation!r} must be one of {', '.join(OBSERVATIONS)}",
+        )
+        require(
+            self.step_info in STEP_INFOS,
+            f"step_info: {self.step_info!r} must be one of {', '.join(STEP_INFOS)}",
         )
         require(
             math.isfinite(self.stop_offset_max_m) and self.stop_offset_max_m > 0.0,

@@ -84,6 +84,11 @@ class GuidancePolicy:
                 f"GuidancePolicy commands velocity actions; the environment has "
                 f"action={base.config.action!r}"
             )
+        if base.config.step_info != "full":
+            raise ConfigError(
+                "GuidancePolicy reads each step's info (the measured state); the "
+                f"environment has step_info={base.config.step_info!r}: use 'full'"
+            )
         require_reactive(planner)
         if not (math.isfinite(approach_gain) and approach_gain > 0.0):
             raise ConfigError(f"approach_gain: {approach_gain} must be a finite number > 0")

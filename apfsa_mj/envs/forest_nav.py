@@ -212,6 +212,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             }),
             reward=_merged(cfg.reward, reward, "reward"),
         )
+        self._lean = self.config.step_info == "lean"
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode: {render_mode!r} must be None or 'rgb_array'")
         if camera not in CAMERA_LAYOUTS:
@@ -423,6 +424,8 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         reward = float(sum(terms.values()))
         terminated = reason is not None and reason not in _TRUNCATING
         truncated = reason in _TRUNCATING
+        if reason is None and self._lean:
+            return self._observation(), reward, False, False, {"end_reason": None}
         info = self._info(reason, terms)
         if reason is not None:
             self.result = result = flight.finish(self._warnings, started=self._started)
