@@ -204,7 +204,8 @@ class TaskRunner:
             view = bench_planning_scene(scene)
             if task.scenario not in self.prepared:  # shared by all: on no planner's clock
                 prepare(scene)
-                prepare(view)
+                if view is not scene:
+                    prepare(view)
                 self.prepared.add(task.scenario)
             planner = make_planner(task.planner, view, task.overrides)
             self.planners[key] = planner

@@ -67,7 +67,7 @@ from apfsa_mj.flight.result import FlightResult, Progress
 from apfsa_mj.flight.tracking import PathTracker
 from apfsa_mj.flight.view import planning_view, terrain_lift
 from apfsa_mj.geometry.terrain import terrain_index
-from apfsa_mj.planners import make_reactive_planner
+from apfsa_mj.planners import make_reactive_planner, resolve_params
 from apfsa_mj.planners.base import PlanResult, ReactivePlanner
 from apfsa_mj.planners.potential import PotentialFieldParams
 from apfsa_mj.scene import Scene, with_margin
@@ -139,13 +139,14 @@ def online_planner(
     flight's own time limit. Unless ``overrides`` set ``max_steps``, it is raised to the
     ticks of the time limit (never lowered), so the time limit is what bounds a flight.
     """
-    reactive = make_reactive_planner(planner, scene, overrides)
-    ticks = math.ceil(config.time_limit(scene) * config.guidance_rate_hz) + 1
-    ticks = min(ticks, PotentialFieldParams.MAX_STEPS)  # over 100 h of guidance at 25 Hz
-    budget = getattr(reactive.params, "max_steps", None)
-    if "max_steps" in (overrides or {}) or budget is None or budget >= ticks:
-        return reactive
-    return make_reactive_planner(planner, scene, {**(overrides or {}), "max_steps": ticks})
+    merged = dict(overrides or {})
+    budget = getattr(resolve_params(planner, scene, overrides), "max_steps", None)
+    if "max_steps" not in merged and budget is not None:
+        ticks = math.ceil(config.time_limit(scene) * config.guidance_rate_hz) + 1
+        ticks = min(ticks, PotentialFieldParams.MAX_STEPS)  # over 100 h of guidance at 25 Hz
+        if budget < ticks:
+            merged["max_steps"] = ticks
+    return make_reactive_planner(planner, scene, merged)
 
 
 class Flight:

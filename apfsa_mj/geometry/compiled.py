@@ -18,7 +18,9 @@ import os
 import types
 from typing import Any
 
-__all__ = ["built_once", "kernels", "rebound"]
+from apfsa_mj.geometry.primitives import cylinder_distance_scalar
+
+__all__ = ["built_once", "kernels", "rebound", "trees_segment_free"]
 
 _CACHE: dict[str, Any] = {}
 
@@ -109,20 +111,18 @@ def _ray_trees(  # checked against numpy by the tests
     return best
 
 
-def _cylinder_distance(x: float, y: float, z: float, radius: float, half: float) -> float:
-    """``primitives.cylinder_distance_scalar``: the same operations."""
-    q_r = math.hypot(x, y) - radius
-    q_z = abs(z - half) - half
-    if q_r > 0.0 and q_z > 0.0:
-        return math.hypot(q_r, q_z)
-    return q_r if q_r > q_z else q_z
-
-
-def _trees_segment_free(  # checked against ClearanceIndex's Python test by the tests
+def trees_segment_free(
     ids: Any, ax: float, ay: float, az: float, dx: float, dy: float, dz: float,
     rho: float, cx: Any, cy: Any, radius: Any, half: Any, tol: float, golden: float,
 ) -> bool:
-    """``ClearanceIndex._tree_segment_free`` for every tree of ``ids``: all of them clear."""
+    """Whether segment ``a -> a + d`` keeps ``rho`` [m] from every tree of ``ids``.
+
+    Per tree: the horizontal distance at the closest approach of the axis, the heights,
+    the signed distance at that point and at both ends, then a golden-section search of
+    ``min_t sd(a + t d)`` that is conservative within ``tol`` (not free when it cannot
+    tell). Plain Python over lists (:class:`~apfsa_mj.geometry.index.ClearanceIndex`'s
+    reference) or compiled over arrays (:func:`kernels`), the same operations.
+    """
     for k in ids:
         ex = ax - cx[k]
         ey = ay - cy[k]
@@ -140,19 +140,19 @@ def _trees_segment_free(  # checked against ClearanceIndex's Python test by the 
         z_hi = max(az, az + dz)
         if z_lo - 2.0 * half_h >= rho or -z_hi >= rho:
             continue  # entirely above the top or below the foot
-        if _cylinder_distance(px, py, az + t_star * dz, r, half_h) < rho:
+        if cylinder_distance_scalar(px, py, az + t_star * dz, r, half_h) < rho:
             return False
-        if _cylinder_distance(ex, ey, az, r, half_h) < rho:
+        if cylinder_distance_scalar(ex, ey, az, r, half_h) < rho:
             return False
-        if _cylinder_distance(ex + dx, ey + dy, az + dz, r, half_h) < rho:
+        if cylinder_distance_scalar(ex + dx, ey + dy, az + dz, r, half_h) < rho:
             return False
-        # Golden-section search of min_t sd(a + t d) (``ClearanceIndex._golden_free``).
+        # Golden-section search of min_t sd(a + t d).
         length = math.sqrt(dx * dx + dy * dy + dz * dz)
         lo, hi = 0.0, 1.0
         c = hi - golden * (hi - lo)
         d = lo + golden * (hi - lo)
-        fc = _cylinder_distance(ex + c * dx, ey + c * dy, az + c * dz, r, half_h)
-        fd = _cylinder_distance(ex + d * dx, ey + d * dy, az + d * dz, r, half_h)
+        fc = cylinder_distance_scalar(ex + c * dx, ey + c * dy, az + c * dz, r, half_h)
+        fd = cylinder_distance_scalar(ex + d * dx, ey + d * dy, az + d * dz, r, half_h)
         while True:
             best = fc if fc < fd else fd
             if best < rho:
@@ -165,11 +165,11 @@ def _trees_segment_free(  # checked against ClearanceIndex's Python test by the 
             if fc < fd:
                 hi, d, fd = d, c, fc
                 c = hi - golden * (hi - lo)
-                fc = _cylinder_distance(ex + c * dx, ey + c * dy, az + c * dz, r, half_h)
+                fc = cylinder_distance_scalar(ex + c * dx, ey + c * dy, az + c * dz, r, half_h)
             else:
                 lo, c, fc = c, d, fd
                 d = lo + golden * (hi - lo)
-                fd = _cylinder_distance(ex + d * dx, ey + d * dy, az + d * dz, r, half_h)
+                fd = cylinder_distance_scalar(ex + d * dx, ey + d * dy, az + d * dz, r, half_h)
     return True
 
 
@@ -182,7 +182,8 @@ def _build() -> Any:
     # closure, so numba's on-disk cache finds them again in the next process.
     jit = numba.njit(cache=True)
     helpers = {"_cell_range": jit(_cell_range)}
-    segment = jit(rebound(_trees_segment_free, {"_cylinder_distance": jit(_cylinder_distance)}))
+    distance = {"cylinder_distance_scalar": jit(cylinder_distance_scalar)}
+    segment = jit(rebound(trees_segment_free, distance))
     return jit(rebound(_nearest_tree, helpers)), jit(rebound(_ray_trees, helpers)), segment
 
 

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from apfsa_mj.geometry.compiled import kernels
+from apfsa_mj.geometry.compiled import kernels, trees_segment_free
 from apfsa_mj.geometry.primitives import GOLDEN, cylinder_distance_scalar, sphere_distance_scalar
 from apfsa_mj.geometry.terrain import terrain_index
 from apfsa_mj.scene import Scene
@@ -100,6 +100,7 @@ class ClearanceIndex:
         self._segment_kernel = compiled[2] if compiled is not None else None
         columns = np.array(self._trees, dtype=np.float64).reshape(-1, 4)
         self._tree_columns = tuple(np.ascontiguousarray(columns[:, k]) for k in range(4))
+        self._tree_lists = tuple(column.tolist() for column in self._tree_columns)
         grow = self._uav_radius + self.pad
         # Footprints (x, y, grown radius) of every obstacle; trees first, then spheres.
         feet = [(cx, cy, r + grow) for cx, cy, r, _ in self._trees]
@@ -271,77 +272,6 @@ class ClearanceIndex:
 
     # --- exact per-obstacle tests ----------------------------------------------------------
 
-    def _tree_segment_free(
-        self,
-        k: int,
-        ax: float,
-        ay: float,
-        az: float,
-        dx: float,
-        dy: float,
-        dz: float,
-        rho: float,
-    ) -> bool:
-        cx, cy, r, half_h = self._trees[k]
-        ex = ax - cx
-        ey = ay - cy
-        a2 = dx * dx + dy * dy
-        t_star = 0.0
-        if a2 > 0.0:
-            t_star = min(1.0, max(0.0, -(ex * dx + ey * dy) / a2))
-        px = ex + t_star * dx
-        py = ey + t_star * dy
-        if math.sqrt(px * px + py * py) - r >= rho:
-            return True  # the horizontal distance alone clears it
-        z_lo = min(az, az + dz)
-        z_hi = max(az, az + dz)
-        if z_lo - 2.0 * half_h >= rho or -z_hi >= rho:
-            return True  # entirely above the top or below the foot
-        if cylinder_distance_scalar(px, py, az + t_star * dz, r, half_h) < rho:
-            return False
-        if cylinder_distance_scalar(ex, ey, az, r, half_h) < rho:
-            return False
-        if cylinder_distance_scalar(ex + dx, ey + dy, az + dz, r, half_h) < rho:
-            return False
-        return self._golden_free(ex, ey, az, dx, dy, dz, r, half_h, rho)
-
-    def _golden_free(
-        self,
-        ex: float,
-        ey: float,
-        az: float,
-        dx: float,
-        dy: float,
-        dz: float,
-        r: float,
-        half_h: float,
-        rho: float,
-    ) -> bool:
-        """Decide ``min_t sd(a + t d) >= rho`` for one tree by golden-section search."""
-        length = math.sqrt(dx * dx + dy * dy + dz * dz)
-        lo, hi = 0.0, 1.0
-        c = hi - GOLDEN * (hi - lo)
-        d = lo + GOLDEN * (hi - lo)
-        fc = cylinder_distance_scalar(ex + c * dx, ey + c * dy, az + c * dz, r, half_h)
-        fd = cylinder_distance_scalar(ex + d * dx, ey + d * dy, az + d * dz, r, half_h)
-        while True:
-            best = fc if fc < fd else fd
-            if best < rho:
-                return False
-            slack = length * (hi - lo)
-            if best - slack >= rho:
-                return True
-            if slack <= self.tol:
-                return False  # within tol of the margin: conservatively not free
-            if fc < fd:
-                hi, d, fd = d, c, fc
-                c = hi - GOLDEN * (hi - lo)
-                fc = cylinder_distance_scalar(ex + c * dx, ey + c * dy, az + c * dz, r, half_h)
-            else:
-                lo, c, fc = c, d, fd
-                d = lo + GOLDEN * (hi - lo)
-                fd = cylinder_distance_scalar(ex + d * dx, ey + d * dy, az + d * dz, r, half_h)
-
     def _sphere_segment_free(
         self,
         k: int,
@@ -426,13 +356,14 @@ class ClearanceIndex:
         kernel = self._segment_kernel
         if kernel is not None and len(tree_ids) > _COMPILED_FROM:  # one call for many
             cx, cy, r, half = self._tree_columns
-            if not kernel(np.asarray(tree_ids, dtype=np.int64), ax, ay, az, dx, dy, dz, rho,
-                          cx, cy, r, half, self.tol, GOLDEN):
-                return False
+            free = kernel(np.asarray(tree_ids, dtype=np.int64), ax, ay, az, dx, dy, dz, rho,
+                          cx, cy, r, half, self.tol, GOLDEN)
         else:
-            for k in tree_ids:
-                if not self._tree_segment_free(k, ax, ay, az, dx, dy, dz, rho):
-                    return False
+            cx, cy, r, half = self._tree_lists
+            free = trees_segment_free(tree_ids, ax, ay, az, dx, dy, dz, rho,
+                                      cx, cy, r, half, self.tol, GOLDEN)
+        if not free:
+            return False
         if not all(self._sphere_segment_free(k, ax, ay, az, dx, dy, dz, rho) for k in sphere_ids):
             return False
         terrain = self._terrain

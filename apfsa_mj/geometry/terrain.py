@@ -286,18 +286,42 @@ class TerrainIndex:
         """
         return self.point_distance_gradient(point, horizon)[0]
 
+    def _compiled_point(
+        self, x: float, y: float, z: float, horizon: float
+    ) -> tuple[float, float, float, float] | None:
+        """The compiled point query ``(distance, gx, gy, gz)``, or None.
+
+        None without the kernels or for a reach too wide to scan (the caller then takes
+        the numpy form's path).
+        """
+        if self._kernels is None:
+            return None
+        d, gx, gy, gz = self._kernels[3](
+            x, y, z, horizon, self._heights, self.cell_max, self._x0, self._y0, self._c,
+            self.SCAN_CELLS,
+        )
+        return None if math.isnan(d) else (d, gx, gy, gz)
+
+    def _compiled_segment(
+        self, ax: float, ay: float, az: float, bx: float, by: float, bz: float,
+        horizon: float,
+    ) -> float | None:
+        """The compiled segment distance; None as for :meth:`_compiled_point`."""
+        if self._kernels is None:
+            return None
+        d = self._kernels[5](
+            ax, ay, az, bx, by, bz, horizon, self._heights, self.cell_max, self.cell_slope,
+            self._x0, self._y0, self._c, self.SCAN_CELLS,
+        )
+        return None if math.isnan(d) else float(d)
+
     def distance_gradient_xyz(
         self, x: float, y: float, z: float, horizon: float = math.inf
     ) -> tuple[float, float, float, float]:
         """:meth:`point_distance_gradient` in plain floats: ``(distance, gx, gy, gz)``."""
-        kernels = self._kernels
-        if kernels is not None:
-            d, gx, gy, gz = kernels[3](
-                x, y, z, horizon, self._heights, self.cell_max, self._x0, self._y0, self._c,
-                self.SCAN_CELLS,
-            )
-            if not math.isnan(d):
-                return d, gx, gy, gz
+        compiled = self._compiled_point(x, y, z, horizon)
+        if compiled is not None:
+            return compiled
         dist, grad = self.point_distance_gradient(np.array([x, y, z]), horizon)
         gx, gy, gz = grad.tolist()
         return dist, gx, gy, gz
@@ -311,14 +335,11 @@ class TerrainIndex:
         is only bounded by ``horizon``).
         """
         x, y, z = np.asarray(point, dtype=float).reshape(3).tolist()
+        compiled = self._compiled_point(x, y, z, horizon)  # unless its reach is wide
+        if compiled is not None:
+            dist, gx, gy, gz = compiled
+            return dist, np.array([gx, gy, gz])
         kernels = self._kernels
-        if kernels is not None:  # the whole query compiled, unless its reach is wide
-            dist, gx, gy, gz = kernels[3](
-                x, y, z, horizon, self._heights, self.cell_max, self._x0, self._y0, self._c,
-                self.SCAN_CELLS,
-            )
-            if not math.isnan(dist):
-                return dist, np.array([gx, gy, gz])
         bound, below = self._vertical_bound(x, y, z)
         reach = bound if below else min(bound, horizon)  # below: the exact depth
         up = np.array([0.0, 0.0, 1.0])
@@ -395,16 +416,12 @@ class TerrainIndex:
         """
         a = np.asarray(a, dtype=float).reshape(3)
         b = np.asarray(b, dtype=float).reshape(3)
+        ax, ay, az = a.tolist()
+        bx, by, bz = b.tolist()
+        whole = self._compiled_segment(ax, ay, az, bx, by, bz, horizon)  # unless wide
+        if whole is not None:
+            return whole
         kernels = self._kernels
-        if kernels is not None:  # the whole query compiled, unless a bound is wide
-            ax, ay, az = a.tolist()
-            bx, by, bz = b.tolist()
-            d = kernels[5](
-                ax, ay, az, bx, by, bz, horizon, self._heights, self.cell_max,
-                self.cell_slope, self._x0, self._y0, self._c, self.SCAN_CELLS,
-            )
-            if not math.isnan(d):
-                return float(d)
         lo = np.minimum(a, b)
         hi = np.maximum(a, b)
         if math.isfinite(horizon):
@@ -475,14 +492,9 @@ class TerrainIndex:
     ) -> bool:
         """:meth:`segment_is_free` in plain floats, with the pyramid's answer first."""
         r = clearance
-        kernels = self._kernels
-        if kernels is not None:  # one compiled call (its own bound of the ground first)
-            d = kernels[5](
-                ax, ay, az, bx, by, bz, r, self._heights, self.cell_max, self.cell_slope,
-                self._x0, self._y0, self._c, self.SCAN_CELLS,
-            )
-            if not math.isnan(d):
-                return bool(d >= r)
+        whole = self._compiled_segment(ax, ay, az, bx, by, bz, r)  # bounds the ground itself
+        if whole is not None:
+            return whole >= r
         top = self.max_height(min(ax, bx) - r, min(ay, by) - r, max(ax, bx) + r, max(ay, by) + r)
         if min(az, bz) - top >= r:
             return True
@@ -491,14 +503,9 @@ class TerrainIndex:
     def point_is_free_xyz(self, x: float, y: float, z: float, clearance: float) -> bool:
         """Whether ``(x, y, z)`` is at least ``clearance`` [m] from the surface."""
         r = clearance
-        kernels = self._kernels
-        if kernels is not None:  # one compiled call
-            d, _gx, _gy, _gz = kernels[3](
-                x, y, z, r, self._heights, self.cell_max, self._x0, self._y0, self._c,
-                self.SCAN_CELLS,
-            )
-            if not math.isnan(d):
-                return bool(d >= r)
+        compiled = self._compiled_point(x, y, z, r)
+        if compiled is not None:
+            return compiled[0] >= r
         if z - self.max_height(x - r, y - r, x + r, y + r) >= r:
             return True
         return self.point_distance(np.array([x, y, z]), r) >= r

@@ -590,15 +590,7 @@ class FieldEvaluator:
 
     def evaluate(self, x: float, y: float, z: float, t: float) -> Evaluation:
         """Attractive and repulsive potentials and forces at ``(x, y, z)``, time ``t``."""
-        c = self._center  # ensure(), inline: this runs at every step of every planner
-        if c is None:
-            self._rebuild(x, y, z)
-        else:
-            dx = x - c[0]
-            dy = y - c[1]
-            dz = z - c[2]
-            if dx * dx + dy * dy + dz * dz > self.skin * self.skin:
-                self._rebuild(x, y, z)
+        self.ensure(x, y, z)
         field = self.field
         rho0 = field.rho0
         beta = field.beta
