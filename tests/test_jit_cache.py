@@ -3,7 +3,8 @@
 A kernel that closes over other compiled functions gets a new cache key in every
 process (numba pickles the closure's dispatchers, and their pickles differ), so each
 process compiled the PD, the tree queries and the terrain queries again: about 1.8 s
-before the first flight, in every bench worker, Ray worker and vector-env worker.
+before the first flight, in every bench worker, Ray worker and vector-env worker. The
+planners' compiled plain steps are checked the same way.
 """
 
 from __future__ import annotations
@@ -47,9 +48,12 @@ index.height(10.0, 10.0)
 index.SCAN_CELLS = 1  # a wide reach: the pyramid's path, which asks the cells' kernel
 index.point_distance_gradient(np.array([10.0, 10.0, 20.0]), 4.0)
 index.segment_distance(np.array([10.0, 10.0, 20.0]), np.array([14.0, 12.0, 18.0]))
+from apfsa_mj.planners import make_planner
+from apfsa_mj.planners.plain_steps import plain_step_kernel
+make_planner("apfsa", forest).plan(0)  # the plain steps, compiled
 t = terrain_kernels()
 dispatchers = {"pd": pd_kernel(), "nearest_tree": kernels()[0], "ray_trees": kernels()[1],
-               "trees_segment": kernels()[2],
+               "trees_segment": kernels()[2], "plain_steps": plain_step_kernel()[0],
                "terrain_cells": t[0], "terrain_segment": t[1], "terrain_height": t[2],
                "terrain_point": t[3], "terrain_ray": t[4], "terrain_segment_whole": t[5]}
 print(json.dumps({name: [sum(d.stats.cache_misses.values()), sum(d.stats.cache_hits.values())]

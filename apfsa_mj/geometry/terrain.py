@@ -184,6 +184,21 @@ class TerrainIndex:
         self._slopes = _pyramid(self.cell_slope)
         self._slope_lists = _as_lists(self._slopes)
 
+    @property
+    def compiled(self) -> bool:
+        """Whether the queries run compiled (:mod:`apfsa_mj.geometry.terrain_kernels`)."""
+        return self._kernels is not None
+
+    @property
+    def heights_array(self) -> np.ndarray:
+        """The samples [m], ``(rows, cols)``, as the compiled queries read them."""
+        return self._heights
+
+    @property
+    def grid_origin_cell(self) -> tuple[float, float, float]:
+        """``(x0, y0, cell)`` [m] of the sample grid, as the compiled queries read them."""
+        return self._x0, self._y0, self._c
+
     # --- bounds from the pyramid ---------------------------------------------------------
 
     def _cell_range(

@@ -294,6 +294,10 @@ class ApfsaPlusStepper(PotentialFieldStepper):
         self.failure: str | None = None
         self._grids: dict[tuple[float, float | None], ClearanceGrid] = {}
 
+    def _plain_ready(self) -> bool:
+        """Plain steps need no held escape target, no route to follow and no failure."""
+        return self._pending is None and self.route is None and self.failure is None
+
     # --- sub-goal field -----------------------------------------------------------------
 
     def _towards(self, ev: Evaluation, here: Vec3, carrot: Vec3) -> tuple[Vec3, Vec3, float]:

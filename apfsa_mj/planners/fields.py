@@ -54,7 +54,7 @@ from apfsa_mj.geometry import (
     sphere_distance_scalar,
 )
 from apfsa_mj.geometry.spatial import sphere_grid, tree_grid
-from apfsa_mj.geometry.terrain import terrain_index
+from apfsa_mj.geometry.terrain import TerrainIndex, terrain_index
 from apfsa_mj.scene import MotionLaw, Scene, Vec3
 
 # ----------------------------------------------------------------------------------------
@@ -529,6 +529,9 @@ class FieldEvaluator:
         # Neighbours: (x, y, radius, half height) per tree, (x, y, z, radius) per sphere.
         self.cylinders: list[tuple[float, float, float, float]] = []
         self.spheres: list[tuple[float, float, float, float]] = []
+        # The same neighbours as (n, 4) arrays, for the compiled plain steps.
+        self.cylinder_array = np.zeros((0, 4))
+        self.sphere_array = np.zeros((0, 4))
         self.mover_ids: list[int] = []
         self.rebuilds = 0
 
@@ -546,6 +549,7 @@ class FieldEvaluator:
                  float(self._cyl_r[i]), 0.5 * float(self._cyl_h[i]))
                 for i in idx
             ]
+        self.cylinder_array = np.array(self.cylinders).reshape(-1, 4)
         self.spheres = []
         if len(self._sph_r):
             p = np.array([x, y, z])
@@ -557,6 +561,7 @@ class FieldEvaluator:
                  float(self._sph_r[i]))
                 for i in idx
             ]
+        self.sphere_array = np.array(self.spheres).reshape(-1, 4)
         self.mover_ids = []
         if self._movers:
             p = np.array([x, y, z])
@@ -564,6 +569,16 @@ class FieldEvaluator:
             self.mover_ids = [int(i) for i in np.flatnonzero(gap < limit)]
         self._center = (x, y, z)
         self.rebuilds += 1
+
+    @property
+    def terrain(self) -> TerrainIndex | None:
+        """The scene's terrain index (None without terrain)."""
+        return self._terrain
+
+    @property
+    def center(self) -> Vec3 | None:
+        """Where the neighbour list was built [m] (None before the first evaluation)."""
+        return self._center
 
     def ensure(self, x: float, y: float, z: float) -> None:
         """Rebuild the neighbour list if ``(x, y, z)`` is more than ``skin`` from its centre."""

@@ -41,7 +41,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -61,7 +61,14 @@ from apfsa_mj.planners.base import (
     timed_verdict,
 )
 from apfsa_mj.planners.escape import EscapeStrategy
-from apfsa_mj.planners.fields import Evaluation, FieldEvaluator, PotentialField
+from apfsa_mj.planners.fields import (
+    ClassicField,
+    Evaluation,
+    FieldEvaluator,
+    ModifiedField,
+    PotentialField,
+)
+from apfsa_mj.planners.plain_steps import PARAMETERS, ROW, STATE, plain_step_kernel
 from apfsa_mj.scene import Scene, Vec3
 
 # Numerical slack [m] of the collision checks (a rounding guard, not a tunable).
@@ -275,6 +282,103 @@ class PotentialFieldStepper:
         self.escapes = 0
         self.sa_accepted = 0
         self.sa_rejected = 0
+        self._plain = self._plain_setup()
+
+    def _plain_setup(self) -> tuple[Any, ...] | None:
+        """The compiled plain steps' kernel and arguments, or None (steps in Python).
+
+        None without the kernel, for a field other than the two of the paper, or over a
+        terrain whose index runs without its compiled queries.
+        """
+        kernel = plain_step_kernel()
+        field = self.field
+        terrain = self.evaluator.terrain
+        if kernel is None or type(field) not in (ClassicField, ModifiedField):
+            return None
+        assert isinstance(field, (ClassicField, ModifiedField))  # for the type checker
+        if terrain is not None and not terrain.compiled:
+            return None
+        params = self.params
+        values = {
+            "eta": field.eta, "beta": field.beta, "rho0": field.rho0,
+            "modified": 0.0, "mu": 0.0, "eps": 0.0, "ds": 0.0,
+            "rho_floor": self.evaluator.rho_floor, "uav_radius": self.evaluator.uav_radius,
+            "floor_m": self.evaluator.floor_m, "exact_below": self.evaluator.exact_below,
+            "skin": self.evaluator.skin,
+            "goal_x": self._goal[0], "goal_y": self._goal[1], "goal_z": self._goal[2],
+            "lo_x": self._lower[0], "lo_y": self._lower[1], "lo_z": self._lower[2],
+            "hi_x": self._upper[0], "hi_y": self._upper[1], "hi_z": self._upper[2],
+            "v_min": self._v_min, "v_span": self._v_span,
+            "speed_force_half": params.speed_force_half,
+            "force_threshold": params.force_threshold, "reversal_cos": self._reversal_cos,
+            "window": params.window, "min_progress": params.min_progress,
+            "window_spacing": params.window_spacing, "max_steps": params.max_steps,
+            "w_per_m": self._w_per_m, "w_max": self._w_max,
+            "goal_tolerance": params.goal_tolerance, "bound_slack": _BOUND_SLACK,
+            "step": params.ds,
+            "terrain": 0.0, "terrain_x0": 0.0, "terrain_y0": 0.0, "terrain_cell": 0.0,
+            "scan_cells": 0.0,
+            "center_x": 0.0, "center_y": 0.0, "center_z": 0.0,
+        }
+        if isinstance(field, ModifiedField):
+            values.update(modified=1.0, mu=field.mu, eps=field.eps, ds=field.ds)
+        heights = cell_max = np.zeros((2, 2))
+        if terrain is not None:
+            heights, cell_max = terrain.heights_array, terrain.cell_max
+            x0, y0, cell = terrain.grid_origin_cell
+            values.update(terrain=1.0, terrain_x0=x0, terrain_y0=y0, terrain_cell=cell,
+                          scan_cells=terrain.SCAN_CELLS)
+        vector = np.array([float(values[name]) for name in PARAMETERS])  # every slot
+        state = np.zeros(len(STATE))
+        samples = np.zeros((params.window, 4))
+        return kernel[0], vector, state, samples, heights, cell_max
+
+    def _plain_ready(self) -> bool:
+        """Whether the next step may be plain as far as the stepper's own state goes."""
+        return self._pending is None
+
+    def plain_run(self, here: Vec3, t: float, rows: np.ndarray) -> int:
+        """Take the plain steps from ``here`` at ``t`` compiled, into ``rows``; their number.
+
+        The steps and the stepper's state afterwards are those of as many
+        :meth:`_advance` calls (:mod:`apfsa_mj.planners.plain_steps`); 0 when the next
+        step is not plain (or nothing is compiled): call :meth:`_advance` for it. Row
+        columns: :data:`~apfsa_mj.planners.plain_steps.ROW`.
+        """
+        plain = self._plain
+        ev = self.evaluator
+        center = ev.center
+        if plain is None or center is None or ev.mover_ids or not self._plain_ready():
+            return 0
+        kernel, p, state, samples, heights, cell_max = plain
+        p[-3:] = center
+        state[0:4] = (here[0], here[1], here[2], t)
+        state[4] = self.travelled
+        last, previous = self._last, self._previous
+        state[8] = 0.0 if last is None else 1.0
+        if last is not None:
+            state[5:8] = last
+        state[12] = 0.0 if previous is None else 1.0
+        if previous is not None:
+            state[9:12] = previous
+        state[13] = self.steps
+        window = self._samples
+        state[14] = len(window)
+        if window:
+            samples[: len(window)] = window
+        n = int(kernel(state, samples, p, ev.cylinder_array, ev.sphere_array, heights,
+                       cell_max, rows))
+        if n == 0:
+            return 0
+        s = state.tolist()
+        self.travelled = s[4]
+        self._last = (s[5], s[6], s[7])
+        self._previous = (s[9], s[10], s[11])
+        self.steps = int(s[13])
+        window.clear()
+        window.extend(map(tuple, samples[: int(s[14])].tolist()))
+        self._cache = None
+        return n
 
     # --- public API --------------------------------------------------------------------
 
@@ -540,17 +644,81 @@ def _norm(a: Vec3) -> float:
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
-def step_diagnostics(rows: Sequence[_Raw]) -> StepDiagnostics:
+class StepLog:
+    """The steps of a stepped track, in order: Python steps as rows, compiled runs as blocks.
+
+    A block holds the rows of :meth:`PotentialFieldStepper.plain_run` (columns
+    :data:`~apfsa_mj.planners.plain_steps.ROW`) and the SA temperature they were taken
+    at; a plain step is no escape and counts no SA move.
+    """
+
+    def __init__(self) -> None:
+        self._parts: list[list[_Raw] | tuple[np.ndarray, float]] = []
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def append(self, raw: _Raw) -> None:
+        """Add one step taken in Python."""
+        last = self._parts[-1] if self._parts else None
+        if isinstance(last, list):
+            last.append(raw)
+        else:
+            self._parts.append([raw])
+        self._count += 1
+
+    def add_block(self, block: np.ndarray, temperature: float) -> None:
+        """Add plain steps taken compiled (a copy of ``block`` is kept)."""
+        self._parts.append((block.copy(), temperature))
+        self._count += len(block)
+
+    def diagnostics(self) -> StepDiagnostics:
+        """The per-step forces, temperature and SA counts, as arrays."""
+        cols = {name: k for k, name in enumerate(ROW)}
+        f_att, f_rep, f_res, temp, acc, rej, esc = [], [], [], [], [], [], []
+        for part in self._parts:
+            if isinstance(part, list):
+                f_att.append(np.array([r.f_att for r in part]).reshape(-1, 3))
+                f_rep.append(np.array([r.f_rep for r in part]).reshape(-1, 3))
+                f_res.append(np.array([r.f_res for r in part]).reshape(-1, 3))
+                temp.append(np.array([r.temperature for r in part], dtype=float))
+                acc.append(np.array([r.accepted for r in part], dtype=int))
+                rej.append(np.array([r.rejected for r in part], dtype=int))
+                esc.append(np.array([r.escape for r in part], dtype=bool))
+            else:
+                block, temperature = part
+                a = cols["f_att_x"]
+                f_att.append(block[:, a : a + 3])
+                f_rep.append(block[:, a + 3 : a + 6])
+                f_res.append(block[:, a + 6 : a + 9])
+                temp.append(np.full(len(block), temperature))
+                acc.append(np.zeros(len(block), dtype=int))
+                rej.append(np.zeros(len(block), dtype=int))
+                esc.append(np.zeros(len(block), dtype=bool))
+
+        def joined(parts: list[np.ndarray], shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+            return np.concatenate(parts) if parts else np.zeros(shape, dtype=dtype)
+
+        return StepDiagnostics(
+            attractive=joined(f_att, (0, 3), float),
+            repulsive=joined(f_rep, (0, 3), float),
+            resultant=joined(f_res, (0, 3), float),
+            temperature=joined(temp, (0,), float),
+            sa_accepted=joined(acc, (0,), int),
+            sa_rejected=joined(rej, (0,), int),
+            escape=joined(esc, (0,), bool),
+        )
+
+
+def step_diagnostics(rows: StepLog | Sequence[_Raw]) -> StepDiagnostics:
     """The per-step forces, temperature and SA counts of a stepped track, as arrays."""
-    return StepDiagnostics(
-        attractive=np.array([r.f_att for r in rows]).reshape(-1, 3),
-        repulsive=np.array([r.f_rep for r in rows]).reshape(-1, 3),
-        resultant=np.array([r.f_res for r in rows]).reshape(-1, 3),
-        temperature=np.array([r.temperature for r in rows]),
-        sa_accepted=np.array([r.accepted for r in rows], dtype=int),
-        sa_rejected=np.array([r.rejected for r in rows], dtype=int),
-        escape=np.array([r.escape for r in rows], dtype=bool),
-    )
+    if isinstance(rows, StepLog):
+        return rows.diagnostics()
+    log = StepLog()
+    for raw in rows:
+        log.append(raw)
+    return log.diagnostics()
 
 
 class PotentialFieldPlanner:
@@ -570,7 +738,7 @@ class PotentialFieldPlanner:
     def __init__(self, scene: Scene, params: PotentialFieldParams) -> None:
         self.scene = scene
         self.params = params
-        self.last_steps: list[_Raw] = []  # the steps of the last track()
+        self.last_steps = StepLog()  # the steps of the last track()
 
     def make_field(self) -> PotentialField:
         """Return the potential field (classic or modified)."""
@@ -614,10 +782,23 @@ class PotentialFieldPlanner:
         s = self.scene.start
         here: Vec3 = (float(s[0]), float(s[1]), float(s[2]))
         t = 0.0
-        points: list[Vec3] = [here]
+        points: list[Sequence[float]] = [here]
         times = [0.0]
-        rows: list[_Raw] = []
+        rows = StepLog()
+        block = np.empty((1024, len(ROW)))
+        t_col = ROW.index("t")
         while True:
+            # Plain steps compiled while they last (none without the kernel), then one
+            # step in Python: the same track either way.
+            n = stepper.plain_run(here, t, block)
+            while n:
+                taken = block[:n]
+                rows.add_block(taken, stepper.temperature)
+                points.extend(taken[:, 0:3].tolist())
+                times.extend(taken[:, t_col].tolist())
+                x, y, z = points[-1]
+                here, t = (x, y, z), times[-1]
+                n = stepper.plain_run(here, t, block) if n == len(block) else 0
             raw = stepper._advance(here, t)
             rows.append(raw)
             if raw.waypoint != here:
