@@ -14,11 +14,15 @@
    height above the plane ``z = 0``): the ratio, measured in one run.
 4. **Per-query cost of the terrain index**: near-ground segment tests on a 100 x 100 and
    a 1,000 x 1,000 terrain of the same relief per cell: the ratio of their times.
+5. **Planning time in one process**: APF-SA and APF-SA+ on each of ``mountain:A-B`` (the
+   bench's planning scene, its indexes built first), best of ``--repeats``, one scene
+   after the other: median, maximum and how many are under 0.1 s (1/10 of RRT*'s 1 s
+   budget). The bench's own times (part 1) run two workers beside flights.
 
 Usage::
 
     python benchmarks/mountain_perf.py [--scenes 0-19] [--fly-scenes 0-4] [--out DIR]
-        [--skip-plan] [--skip-fly] [--skip-speed] [--repeats 3]
+        [--skip-plan] [--skip-fly] [--skip-speed] [--skip-one-process] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -36,8 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
+from apfsa_mj.experiments.task import bench_planning_scene
 from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.geometry.prepared import prepare
 from apfsa_mj.geometry.terrain import TerrainIndex
+from apfsa_mj.planners import make_planner
 from apfsa_mj.run.fly import fly
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
@@ -110,6 +117,28 @@ def flights(seeds: list[int]) -> None:
               f"| {np.median(rtf):.0f} |")
 
 
+def one_process(seeds: list[int], repeats: int) -> None:
+    print(f"\nplanning time in one process, mountain:{seeds[0]}-{seeds[-1]}, best of {repeats}")
+    scenes = []
+    for seed in seeds:
+        scene = bench_planning_scene(get_scene(f"mountain:{seed}"))
+        prepare(scene)
+        scenes.append(scene)
+    for planner in ("apfsa", "apfsa-plus"):
+        best = []
+        for scene in scenes:
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                result = make_planner(planner, scene).plan(0)
+                times.append(time.perf_counter() - t0)
+                assert result.success, (scene.name, planner, result.reason)
+            best.append(min(times))
+        under = sum(t < 0.1 for t in best)
+        print(f"  {planner:<11} median {np.median(best):.3f} s, max {np.max(best):.3f} s, "
+              f"{under}/{len(best)} under 0.1 s")
+
+
 def flat_twin(scene: Scene) -> Scene:
     """``scene`` without its terrain: trees, start, goal and spheres at the same AGL."""
     t = scene.terrain
@@ -175,6 +204,7 @@ def main() -> None:
     parser.add_argument("--skip-plan", action="store_true")
     parser.add_argument("--skip-fly", action="store_true")
     parser.add_argument("--skip-speed", action="store_true")
+    parser.add_argument("--skip-one-process", action="store_true")
     parser.add_argument("--repeats", type=int, default=3,
                         help="flights of each kind in the speed part (the best is kept)")
     args = parser.parse_args()
@@ -185,6 +215,8 @@ def main() -> None:
             flights(_range(args.fly_scenes))
         if not args.skip_speed:
             speed(args.repeats)
+        if not args.skip_one_process:
+            one_process(_range(args.scenes), args.repeats)
 
 
 if __name__ == "__main__":

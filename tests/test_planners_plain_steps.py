@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import subprocess
+import sys
 from typing import Any
 
 import numpy as np
@@ -149,3 +152,49 @@ def test_python_hypot_is_cpythons_hypot_bit_for_bit() -> None:
 
 def _bits(v: float) -> bytes:
     return np.float64(v).tobytes() if not math.isnan(v) else b"nan"
+
+
+@pytest.mark.parametrize("planner", ["apfsa", "apfsa-plus"])
+def test_online_steps_from_measured_positions_are_the_python_steps(planner: str) -> None:
+    """``step()`` takes a plain step compiled: the same outputs from the same positions."""
+    scene = get_scene("forest:0")
+    compiled = make_planner(planner, scene).stepper(0)  # type: ignore[attr-defined]
+    reference = make_planner(planner, scene).stepper(0)  # type: ignore[attr-defined]
+    reference._plain = None
+    taken: list[int] = []
+    run = compiled.plain_run
+
+    def counting_run(*args: Any) -> int:
+        taken.append(run(*args))
+        return taken[-1]
+
+    compiled.plain_run = counting_run
+    rng = np.random.default_rng(5)
+    position, t = scene.start_array.copy(), 0.0
+    for _ in range(400):  # a UAV that follows each waypoint with a tracking error
+        a, b = compiled.step(position, t), reference.step(position, t)
+        for field in ("waypoint", "direction", "attractive", "repulsive", "resultant"):
+            assert getattr(a, field).tobytes() == getattr(b, field).tobytes(), field
+        assert (a.speed, a.temperature, a.escape, a.status, a.potential, a.clearance) == (
+            b.speed, b.temperature, b.escape, b.status, b.potential, b.clearance)
+        if a.status is not None:
+            break
+        position = position + 0.8 * (a.waypoint - position) + rng.normal(0.0, 0.02, 3)
+        t += 0.04
+    assert compiled.steps == reference.steps > 300
+    assert compiled.travelled == reference.travelled
+    assert sum(taken) > 0.8 * compiled.steps  # most were compiled
+
+
+def test_load_plain_steps_loads_the_kernel_before_any_plan() -> None:
+    """A bench loads the kernel ahead of the planners' clocks (a fresh process)."""
+    script = (
+        "from apfsa_mj.planners.plain_steps import load_plain_steps, plain_step_kernel\n"
+        "kernel = plain_step_kernel()[0]\n"
+        "before = len(kernel.signatures)\n"
+        "load_plain_steps()\n"
+        "print(before, len(kernel.signatures))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True, timeout=300, env={**os.environ, "APFSA_MJ_JIT": "1"})
+    assert done.stdout.split() == ["0", "1"]

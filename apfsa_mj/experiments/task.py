@@ -40,6 +40,7 @@ from apfsa_mj.geometry.difficulty import narrowest_passage
 from apfsa_mj.geometry.prepared import prepare
 from apfsa_mj.planners import get_spec, make_planner
 from apfsa_mj.planners.base import PlanResult
+from apfsa_mj.planners.plain_steps import load_plain_steps
 from apfsa_mj.scene import Scene
 
 __all__ = ["FlightOutcome", "RunOutput", "TaskRunner", "error_row", "fly_plan"]
@@ -203,6 +204,7 @@ class TaskRunner:
         if planner is None:
             view = bench_planning_scene(scene)
             if task.scenario not in self.prepared:  # shared by all: on no planner's clock
+                load_plain_steps()
                 prepare(scene)
                 if view is not scene:
                     prepare(view)

@@ -26,6 +26,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from apfsa_mj.geometry.compiled import built_once, rebound
 from apfsa_mj.geometry.terrain_kernels import terrain_kernels
 
@@ -33,6 +35,7 @@ __all__ = [
     "PARAMETERS",
     "ROW",
     "STATE",
+    "load_plain_steps",
     "plain_step_kernel",
     "python_hypot",
 ]
@@ -542,3 +545,17 @@ def plain_step_kernel() -> Any:
     None without numba or with ``APFSA_MJ_JIT=0``.
     """
     return built_once(_CACHE, _build)
+
+
+def load_plain_steps() -> None:
+    """Load the compiled plain steps now (from numba's cache, or compile them).
+
+    numba loads a kernel at its first call; a bench calls this before any planner's
+    clock, so that no planning time includes it. The call takes no step.
+    """
+    kernel = plain_step_kernel()
+    if kernel is None:
+        return
+    grid = np.zeros((2, 2))
+    kernel[0](np.zeros(len(STATE)), np.zeros((2, 4)), np.zeros(len(PARAMETERS)),
+              np.zeros((0, 4)), np.zeros((0, 4)), grid, grid, np.zeros((0, len(ROW))))

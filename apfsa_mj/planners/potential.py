@@ -283,6 +283,7 @@ class PotentialFieldStepper:
         self.sa_accepted = 0
         self.sa_rejected = 0
         self._plain = self._plain_setup()
+        self._one_row = np.empty((1, len(ROW)))  # the row of one online plain step
 
     def _plain_setup(self) -> tuple[Any, ...] | None:
         """The compiled plain steps' kernel and arguments, or None (steps in Python).
@@ -403,7 +404,13 @@ class PotentialFieldStepper:
         """
         p = np.asarray(position, dtype=float)
         here = (float(p[0]), float(p[1]), float(p[2]))
-        raw = self._advance(here, float(t))
+        row = self._one_row
+        if self.plain_run(here, float(t), row) == 1:  # a plain step, compiled
+            r = row[0].tolist()
+            raw = _Raw((r[0], r[1], r[2]), r[3], r[4], (r[5], r[6], r[7]), (r[8], r[9], r[10]),
+                       (r[11], r[12], r[13]), self.temperature, False, 0, 0, None, r[14], r[15])
+        else:
+            raw = self._advance(here, float(t))
         w = np.array(raw.waypoint)
         offset = w - p
         norm = float(np.linalg.norm(offset))
