@@ -313,6 +313,17 @@ class ClearanceIndex:
         terrain = self._terrain
         return terrain is None or terrain.point_is_free_xyz(x, y, z, rho)
 
+    def load_compiled(self) -> None:
+        """Load the compiled many-tree segment test now (numba loads it at its first call).
+
+        For :func:`~apfsa_mj.geometry.prepared.prepare`, ahead of any planner's clock; it
+        tests no tree.
+        """
+        if self._segment_kernel is not None:
+            cx, cy, r, half = self._tree_columns
+            self._segment_kernel(np.zeros(0, dtype=np.int64), 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+                                 0.0, cx, cy, r, half, self.tol, GOLDEN)
+
     def segment_is_free_xyz(
         self,
         ax: float,

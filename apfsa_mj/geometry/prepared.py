@@ -46,4 +46,5 @@ def prepare(scene: Scene) -> Scene:
     ax, ay, az = start.tolist()
     bx, by, bz = step.tolist()
     index.segment_is_free_xyz(ax, ay, az, bx, by, bz, 0.0)
+    index.load_compiled()  # the many-tree test, which the short segment did not need
     return scene

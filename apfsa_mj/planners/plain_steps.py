@@ -38,6 +38,7 @@ __all__ = [
     "load_plain_steps",
     "plain_step_kernel",
     "python_hypot",
+    "read_only",
 ]
 
 _CACHE: dict[str, Any] = {}
@@ -556,6 +557,18 @@ def load_plain_steps() -> None:
     kernel = plain_step_kernel()
     if kernel is None:
         return
-    grid = np.zeros((2, 2))
+    grid = read_only(np.zeros((2, 2)))
     kernel[0](np.zeros(len(STATE)), np.zeros((2, 4)), np.zeros(len(PARAMETERS)),
               np.zeros((0, 4)), np.zeros((0, 4)), grid, grid, np.zeros((0, len(ROW))))
+
+
+def read_only(array: np.ndarray) -> np.ndarray:
+    """A read-only view of ``array`` (no copy).
+
+    numba compiles one version of a kernel per argument type, and an array's type
+    includes whether it is writable: the terrain grids go to the kernel as read-only
+    views, with or without a terrain, so that one version serves every stepper.
+    """
+    view = array.view()
+    view.flags.writeable = False
+    return view

@@ -68,7 +68,7 @@ from apfsa_mj.planners.fields import (
     ModifiedField,
     PotentialField,
 )
-from apfsa_mj.planners.plain_steps import PARAMETERS, ROW, STATE, plain_step_kernel
+from apfsa_mj.planners.plain_steps import PARAMETERS, ROW, STATE, plain_step_kernel, read_only
 from apfsa_mj.scene import Scene, Vec3
 
 # Numerical slack [m] of the collision checks (a rounding guard, not a tunable).
@@ -330,6 +330,7 @@ class PotentialFieldStepper:
             values.update(terrain=1.0, terrain_x0=x0, terrain_y0=y0, terrain_cell=cell,
                           scan_cells=terrain.SCAN_CELLS)
         vector = np.array([float(values[name]) for name in PARAMETERS])  # every slot
+        heights, cell_max = read_only(heights), read_only(cell_max)  # one kernel signature
         state = np.zeros(len(STATE))
         samples = np.zeros((params.window, 4))
         return kernel[0], vector, state, samples, heights, cell_max
