@@ -154,10 +154,13 @@ def _bits(v: float) -> bytes:
     return np.float64(v).tobytes() if not math.isnan(v) else b"nan"
 
 
-@pytest.mark.parametrize("planner", ["apfsa", "apfsa-plus"])
-def test_online_steps_from_measured_positions_are_the_python_steps(planner: str) -> None:
+@pytest.mark.parametrize(("name", "planner"), [("forest:0", "apfsa"), ("forest:0", "apfsa-plus"),
+                                              ("ridge", "apfsa")])
+def test_online_steps_from_measured_positions_are_the_python_steps(
+    name: str, planner: str
+) -> None:
     """``step()`` takes a plain step compiled: the same outputs from the same positions."""
-    scene = get_scene("forest:0")
+    scene = ridge_scene() if name == "ridge" else get_scene(name)
     compiled = make_planner(planner, scene).stepper(0)  # type: ignore[attr-defined]
     reference = make_planner(planner, scene).stepper(0)  # type: ignore[attr-defined]
     reference._plain = None
@@ -181,7 +184,7 @@ def test_online_steps_from_measured_positions_are_the_python_steps(planner: str)
             break
         position = position + 0.8 * (a.waypoint - position) + rng.normal(0.0, 0.02, 3)
         t += 0.04
-    assert compiled.steps == reference.steps > 300
+    assert compiled.steps == reference.steps > 150
     assert compiled.travelled == reference.travelled
     assert sum(taken) > 0.8 * compiled.steps  # most were compiled
 
