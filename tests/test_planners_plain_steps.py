@@ -22,7 +22,7 @@ import pytest
 
 from apfsa_mj.planners import make_planner
 from apfsa_mj.planners.base import PlanResult
-from apfsa_mj.planners.plain_steps import plain_step_kernel, python_hypot
+from apfsa_mj.planners.plain_steps import plain_step_kernel
 from apfsa_mj.planners.potential import PotentialFieldStepper
 from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Scene
@@ -134,7 +134,8 @@ def test_a_stepper_left_in_the_middle_goes_on_in_python_as_the_reference_would()
         assert here == tuple(whole.waypoints[k].tolist()) and t == whole.times[k]
 
 
-def test_python_hypot_is_cpythons_hypot_bit_for_bit() -> None:
+def test_the_kernels_hypot_is_cpythons_hypot_bit_for_bit() -> None:
+    """numba's own math.hypot is the C library's; the kernel's must be CPython's."""
     rng = np.random.default_rng(3)
     n = 200_000
     x = rng.normal(size=n) * 10.0 ** rng.uniform(-10, 10, n)
@@ -144,10 +145,19 @@ def test_python_hypot_is_cpythons_hypot_bit_for_bit() -> None:
     pairs = list(zip(x.tolist(), y.tolist(), strict=True))
     pairs += [(0.0, 0.0), (-0.0, 2.0), (3.0, 4.0), (1e308, 1e308), (5e-324, 5e-324),
               (1e-310, 3e-310), (math.inf, math.nan), (math.nan, 1.0)]
-    for a, b in pairs[:20_000]:  # the Python form (slow), on a part
-        assert _bits(python_hypot(a, b)) == _bits(math.hypot(a, b)), (a, b)
     for a, b in pairs:
         assert _bits(compiled(a, b)) == _bits(math.hypot(a, b)), (a, b)
+
+
+def test_no_kernel_when_the_compiled_hypot_is_not_the_interpreters(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A hypot that differs from math.hypot (another interpreter) means Python steps."""
+    from apfsa_mj.planners import plain_steps
+
+    monkeypatch.setattr(plain_steps, "_CACHE", {})
+    monkeypatch.setattr(plain_steps.math, "hypot", lambda a, b: (a * a + b * b) ** 0.5 + 1e-12)
+    assert plain_steps.plain_step_kernel() is None
 
 
 def _bits(v: float) -> bytes:

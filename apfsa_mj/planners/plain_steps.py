@@ -12,10 +12,10 @@ changing anything for it: the stepper then takes that step in Python and calls i
 The Python stepper stays the reference (the tests compare whole tracks, bit for bit).
 
 Bit for bit includes the one function whose compiled form differs: ``math.hypot`` in
-numba is the C library's, CPython's is its own correctly rounded ``vector_norm``;
-:func:`python_hypot` is CPython's algorithm (scaling by a power of two, error-free
-squares and sums, one differential correction), checked against ``math.hypot`` by the
-tests.
+numba is the C library's, CPython's is its own correctly rounded ``vector_norm``; the
+kernel uses :func:`controllers.compiled.cpython_hypot`, CPython's algorithm, as the
+compiled PD does, and is not handed out unless its compiled form equals the running
+interpreter's ``math.hypot`` on a fixed sample.
 
 Without numba, or with ``APFSA_MJ_JIT=0``, :func:`plain_step_kernel` returns None and
 every step runs in Python.
@@ -30,6 +30,7 @@ import numpy as np
 
 from apfsa_mj.geometry.compiled import built_once, rebound
 from apfsa_mj.geometry.terrain_kernels import terrain_kernels
+from controllers.compiled import cpython_hypot
 
 __all__ = [
     "PARAMETERS",
@@ -37,7 +38,6 @@ __all__ = [
     "STATE",
     "load_plain_steps",
     "plain_step_kernel",
-    "python_hypot",
     "read_only",
 ]
 
@@ -125,77 +125,11 @@ ROW = (
 )
 
 
-def python_hypot(x: float, y: float) -> float:
-    """``math.hypot(x, y)`` as CPython computes it (``vector_norm``), in plain floats.
-
-    The largest magnitude sets a power-of-two scale; each scaled square is split into
-    its rounded value and its exact error (Dekker's product), the sum is compensated,
-    and the square root gets one differential correction.
-    """
-    ax = abs(x)
-    ay = abs(y)
-    if math.isinf(ax) or math.isinf(ay):
-        return math.inf
-    if math.isnan(ax) or math.isnan(ay):
-        return math.nan
-    big = ay if ay > ax else ax
-    if big == 0.0:
-        return big
-    _, max_e = math.frexp(big)
-    if max_e < -1023:  # CPython turns subnormals into normals first
-        tiny = 2.2250738585072014e-308  # DBL_MIN
-        return tiny * _vector_norm(ax / tiny, ay / tiny, big / tiny)
-    return _vector_norm(ax, ay, big)
-
-
-def _vector_norm(ax: float, ay: float, big: float) -> float:
-    """CPython's ``vector_norm`` of ``(ax, ay)``, both finite and >= 0, ``big`` the larger."""
-    _, max_e = math.frexp(big)
-    scale = math.ldexp(1.0, -max_e)
-    csum = 1.0
-    frac1 = 0.0
-    frac2 = 0.0
-    v = ax * scale
-    hi, lo = _two_product(v, v)
-    s_hi = csum + hi
-    frac2 += (csum - s_hi) + hi
-    csum = s_hi
-    frac1 += lo
-    v = ay * scale
-    hi, lo = _two_product(v, v)
-    s_hi = csum + hi
-    frac2 += (csum - s_hi) + hi
-    csum = s_hi
-    frac1 += lo
-    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
-    hi, lo = _two_product(-h, h)
-    s_hi = csum + hi
-    frac2 += (csum - s_hi) + hi
-    csum = s_hi
-    frac1 += lo
-    v = csum - 1.0 + (frac1 + frac2)
-    h += v / (2.0 * h)
-    return h / scale
-
-
-def _two_product(a: float, b: float) -> tuple[float, float]:
-    """``(a b rounded, its exact error)`` by Veltkamp's split (no overflow for |a|, |b| < 1)."""
-    p = a * b
-    split = 134217729.0  # 2^27 + 1
-    c = split * a
-    a_hi = c - (c - a)
-    a_lo = a - a_hi
-    c = split * b
-    b_hi = c - (c - b)
-    b_lo = b - b_hi
-    return p, ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
-
-
 def _cylinder_gradient(
     x: float, y: float, z: float, radius: float, half_height: float
 ) -> tuple[float, float, float, float]:
     """:func:`~apfsa_mj.geometry.primitives.cylinder_distance_gradient_scalar`, the same steps."""
-    radial = python_hypot(x, y)
+    radial = cpython_hypot(x, y)
     if radial > 0.0:
         ux = x / radial
         uy = y / radial
@@ -208,7 +142,7 @@ def _cylinder_gradient(
     if q_r > 0.0 or q_z > 0.0:
         a = q_r if q_r > 0.0 else 0.0
         b = q_z if q_z > 0.0 else 0.0
-        d = python_hypot(a, b)
+        d = cpython_hypot(a, b)
         g_r = a / d
         g_z = b / d
     elif q_r >= q_z:
@@ -529,9 +463,10 @@ def _build() -> Any:
     if terrain is None:
         return None
     jit = numba.njit(cache=True)
-    norm = jit(rebound(_vector_norm, {"_two_product": jit(_two_product)}))
-    hypot = jit(rebound(python_hypot, {"_vector_norm": norm}))
-    cylinder = jit(rebound(_cylinder_gradient, {"python_hypot": hypot}))
+    hypot = jit(cpython_hypot)
+    if not _is_cpythons_hypot(hypot):
+        return None
+    cylinder = jit(rebound(_cylinder_gradient, {"cpython_hypot": hypot}))
     evaluate = jit(rebound(
         _evaluate, {"_cylinder_gradient": cylinder, "_point_distance": terrain[3]}
     ))
@@ -540,10 +475,19 @@ def _build() -> Any:
     return steps, hypot, cylinder
 
 
-def plain_step_kernel() -> Any:
-    """``(plain_steps, python_hypot, cylinder_gradient)`` compiled, or None.
+def _is_cpythons_hypot(hypot: Any) -> bool:
+    """Whether the compiled ``hypot`` is this interpreter's :func:`math.hypot` on a sample."""
+    rng = np.random.default_rng(12)
+    sample = rng.normal(size=(4000, 2)) * rng.choice([1e-3, 1.0, 30.0, 1e4], size=(4000, 1))
+    pairs = [*sample.tolist(), (0.0, 0.0), (3.0, 4.0), (1e-310, 2e-310), (-5.0, 0.0)]
+    return all(hypot(x, y) == math.hypot(x, y) for x, y in pairs)
 
-    None without numba or with ``APFSA_MJ_JIT=0``.
+
+def plain_step_kernel() -> Any:
+    """``(plain_steps, cpython_hypot, cylinder_gradient)`` compiled, or None.
+
+    None without numba, with ``APFSA_MJ_JIT=0``, or when the compiled hypot is not this
+    interpreter's :func:`math.hypot` on a fixed sample.
     """
     return built_once(_CACHE, _build)
 
