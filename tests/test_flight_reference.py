@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from apfsa_mj.exceptions import ConfigError
@@ -205,6 +205,9 @@ def turn(heading: HeadingReference, yaws: list[float], ticks_each: int, start_st
 @settings(max_examples=40, deadline=None)
 @given(yaws=st.lists(st.floats(-10.0, 10.0), min_size=1, max_size=8),
        ticks=st.integers(1, 30), held=st.floats(-math.pi, math.pi))
+# Found by hypothesis: a held heading across the +-pi seam, unwrapped anew at each tick,
+# moved in its last bits and kept the reference turning at ~1e-7 rad/s after 5 s.
+@example(yaws=[0.0, 0.0, 0.0, 0.0], ticks=1, held=-3.0388447346025305)
 def test_the_heading_keeps_its_limits_and_reaches_a_held_heading(
     yaws: list[float], ticks: int, held: float
 ) -> None:

@@ -450,6 +450,7 @@ class HeadingReference:
         self._rest = float(yaw)  # unwrapped heading at rest
         self._moving = False
         self._last: tuple[float, float] | None = None  # (t, unwrapped target) of the last tick
+        self._last_yaw = math.nan  # the heading asked at the last tick [rad]
         self.failures = 0
 
     def _unwrapped_state(self, t: float) -> tuple[float, float, float]:
@@ -466,7 +467,15 @@ class HeadingReference:
     def retarget(self, t: float, yaw: float) -> None:
         """Turn towards heading ``yaw`` [rad] from ``t`` [s] on."""
         psi, rate, accel = self._unwrapped_state(t)
-        goal = psi + math.remainder(float(yaw) - psi, math.tau)
+        yaw = float(yaw)
+        if self._last is not None and yaw == self._last_yaw:
+            # The same heading asked again: the same unwrapped goal. Unwrapped anew from a
+            # heading that has moved, it would differ in its last bits, and that rounding
+            # read as a moving target would keep the reference from ever settling.
+            goal = self._last[1]
+        else:
+            goal = psi + math.remainder(yaw - psi, math.tau)
+        self._last_yaw = yaw
         target_rate = 0.0
         if self._last is not None and t > self._last[0]:
             last_t, last_goal = self._last
