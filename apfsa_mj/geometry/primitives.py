@@ -27,6 +27,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+# The scalar functions call ``hypot`` by this global name, so that a compiled twin can
+# bind it to a compiled form of CPython's algorithm (``planners.plain_steps``).
+hypot = math.hypot
+
 __all__ = [
     "GOLDEN",
     "cylinder_distance",
@@ -171,7 +175,7 @@ def cylinder_distance_gradient_scalar(
     Returns:
         ``(d, gx, gy, gz)``: distance [m] and unit gradient (+x on the axis).
     """
-    radial = math.hypot(x, y)
+    radial = hypot(x, y)
     if radial > 0.0:
         ux = x / radial
         uy = y / radial
@@ -184,7 +188,7 @@ def cylinder_distance_gradient_scalar(
     if q_r > 0.0 or q_z > 0.0:
         a = q_r if q_r > 0.0 else 0.0
         b = q_z if q_z > 0.0 else 0.0
-        d = math.hypot(a, b)
+        d = hypot(a, b)
         g_r = a / d
         g_z = b / d
     elif q_r >= q_z:

@@ -29,7 +29,12 @@ from typing import Any
 import numpy as np
 
 from apfsa_mj.geometry.compiled import built_once, rebound
+from apfsa_mj.geometry.primitives import (
+    cylinder_distance_gradient_scalar,
+    sphere_distance_gradient_scalar,
+)
 from apfsa_mj.geometry.terrain_kernels import terrain_kernels
+from apfsa_mj.planners.fields import classic_repulsion_kernel
 from controllers.compiled import cpython_hypot
 
 __all__ = [
@@ -125,31 +130,24 @@ ROW = (
 )
 
 
-def _cylinder_gradient(
-    x: float, y: float, z: float, radius: float, half_height: float
-) -> tuple[float, float, float, float]:
-    """:func:`~apfsa_mj.geometry.primitives.cylinder_distance_gradient_scalar`, the same steps."""
-    radial = cpython_hypot(x, y)
-    if radial > 0.0:
-        ux = x / radial
-        uy = y / radial
-    else:
-        ux, uy = 1.0, 0.0
-    q_r = radial - radius
-    zc = z - half_height
-    sz = 1.0 if zc >= 0.0 else -1.0
-    q_z = abs(zc) - half_height
-    if q_r > 0.0 or q_z > 0.0:
-        a = q_r if q_r > 0.0 else 0.0
-        b = q_z if q_z > 0.0 else 0.0
-        d = cpython_hypot(a, b)
-        g_r = a / d
-        g_z = b / d
-    elif q_r >= q_z:
-        d, g_r, g_z = q_r, 1.0, 0.0
-    else:
-        d, g_r, g_z = q_z, 0.0, 1.0
-    return d, g_r * ux, g_r * uy, g_z * sz
+def _add_obstacle(
+    rho: float, gx: float, gy: float, gz: float, static_min: float, s_u: float,
+    sgx: float, sgy: float, sgz: float, rho0: float, beta: float, floor: float,
+) -> tuple[float, float, float, float, float]:
+    """One obstacle at clearance ``rho`` [m] (unit gradient ``g``) added to the sums.
+
+    The body of :meth:`FieldEvaluator.evaluate`'s obstacle loops: the smallest
+    clearance, and within ``rho0`` the classic kernel at ``max(rho, rho_floor)``.
+    """
+    if rho < static_min:
+        static_min = rho
+    if rho < rho0:
+        u, du = classic_repulsion_kernel(rho if rho > floor else floor, beta, rho0)
+        s_u += u
+        sgx += du * gx
+        sgy += du * gy
+        sgz += du * gz
+    return static_min, s_u, sgx, sgy, sgz
 
 
 def _evaluate(
@@ -173,42 +171,19 @@ def _evaluate(
     sgz = 0.0
     static_min = p[_EXACT_BELOW]
     for k in range(cylinders.shape[0]):
-        d, gx, gy, gz = _cylinder_gradient(
+        d, gx, gy, gz = cylinder_distance_gradient_scalar(
             x - cylinders[k, 0], y - cylinders[k, 1], z, cylinders[k, 2], cylinders[k, 3]
         )
-        rho = d - r_uav
-        if rho < static_min:
-            static_min = rho
-        if rho < rho0:
-            r = rho if rho > floor else floor
-            inv = 1.0 / r - 1.0 / rho0
-            u = 0.5 * beta * inv * inv
-            du = -beta * inv / (r * r)
-            s_u += u
-            sgx += du * gx
-            sgy += du * gy
-            sgz += du * gz
+        static_min, s_u, sgx, sgy, sgz = _add_obstacle(
+            d - r_uav, gx, gy, gz, static_min, s_u, sgx, sgy, sgz, rho0, beta, floor
+        )
     for k in range(spheres.shape[0]):
-        dx = x - spheres[k, 0]
-        dy = y - spheres[k, 1]
-        dz = z - spheres[k, 2]
-        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if norm > 0.0:
-            d, gx, gy, gz = norm - spheres[k, 3], dx / norm, dy / norm, dz / norm
-        else:
-            d, gx, gy, gz = -spheres[k, 3], 1.0, 0.0, 0.0
-        rho = d - r_uav
-        if rho < static_min:
-            static_min = rho
-        if rho < rho0:
-            r = rho if rho > floor else floor
-            inv = 1.0 / r - 1.0 / rho0
-            u = 0.5 * beta * inv * inv
-            du = -beta * inv / (r * r)
-            s_u += u
-            sgx += du * gx
-            sgy += du * gy
-            sgz += du * gz
+        d, gx, gy, gz = sphere_distance_gradient_scalar(
+            x - spheres[k, 0], y - spheres[k, 1], z - spheres[k, 2], spheres[k, 3]
+        )
+        static_min, s_u, sgx, sgy, sgz = _add_obstacle(
+            d - r_uav, gx, gy, gz, static_min, s_u, sgx, sgy, sgz, rho0, beta, floor
+        )
     if p[_TERRAIN] > 0.0:  # the terrain: one more static obstacle
         d, gx, gy, gz = _point_distance(
             x, y, z, p[_EXACT_BELOW] + r_uav, heights, cell_max, p[_TERRAIN_X0],
@@ -216,25 +191,13 @@ def _evaluate(
         )
         if math.isnan(d):
             return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        rho = d - r_uav
-        if rho < static_min:
-            static_min = rho
-        if rho < rho0:
-            r = rho if rho > floor else floor
-            inv = 1.0 / r - 1.0 / rho0
-            u = 0.5 * beta * inv * inv
-            du = -beta * inv / (r * r)
-            s_u += u
-            sgx += du * gx
-            sgy += du * gy
-            sgz += du * gz
+        static_min, s_u, sgx, sgy, sgz = _add_obstacle(
+            d - r_uav, gx, gy, gz, static_min, s_u, sgx, sgy, sgz, rho0, beta, floor
+        )
     if p[_FLOOR_M] > 0.0:  # the floor plane
         rho = z - p[_FLOOR_M]
         if rho < rho0:
-            r = rho if rho > floor else floor
-            inv = 1.0 / r - 1.0 / rho0
-            u = 0.5 * beta * inv * inv
-            du = -beta * inv / (r * r)
+            u, du = classic_repulsion_kernel(rho if rho > floor else floor, beta, rho0)
             s_u += u
             sgz += du
     vx = p[_GOAL_X] - x
@@ -466,10 +429,15 @@ def _build() -> Any:
     hypot = jit(cpython_hypot)
     if not _is_cpythons_hypot(hypot):
         return None
-    cylinder = jit(rebound(_cylinder_gradient, {"cpython_hypot": hypot}))
-    evaluate = jit(rebound(
-        _evaluate, {"_cylinder_gradient": cylinder, "_point_distance": terrain[3]}
-    ))
+    cylinder = jit(rebound(cylinder_distance_gradient_scalar, {"hypot": hypot}))
+    repulsion = jit(classic_repulsion_kernel)
+    add = jit(rebound(_add_obstacle, {"classic_repulsion_kernel": repulsion}))
+    evaluate = jit(rebound(_evaluate, {
+        "cylinder_distance_gradient_scalar": cylinder,
+        "sphere_distance_gradient_scalar": jit(sphere_distance_gradient_scalar),
+        "_point_distance": terrain[3], "_add_obstacle": add,
+        "classic_repulsion_kernel": repulsion,
+    }))
     near = jit(_near_center)
     steps = jit(rebound(_plain_steps, {"_evaluate": evaluate, "_near_center": near}))
     return steps, hypot, cylinder
