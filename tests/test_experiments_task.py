@@ -253,3 +253,42 @@ def test_preparing_a_scene_changes_no_answer() -> None:
     assert prepare(scene) is scene
     again = make_planner("apfsa", scene).plan(0)
     np.testing.assert_array_equal(again.waypoints, fresh.waypoints)
+
+
+def test_no_earlier_garbage_is_left_for_a_planners_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Garbage in cycles from before a task is collected before its planner starts.
+
+    A full collection with a flown mountain scene in memory takes ~0.1 s, against plans
+    of 0.03-0.05 s: left to fall inside a plan, it made that plan's time 3-5x its median.
+    """
+    import gc
+    import weakref
+
+    class Node:
+        def __init__(self) -> None:
+            self.other: Node = self
+
+    scene = get_scene("paper-local-minimum")
+    runner = TaskRunner({"lm": scene})
+    runner.run(Task("lm", "apfsa", 0, "h", {}, False, False))  # the planner is kept
+    planner = next(iter(runner.planners.values()))
+    alive_at_start: list[bool] = []
+    real_plan = planner.plan
+
+    def plan(seed: int = 0) -> Any:
+        alive_at_start.append(garbage() is not None)
+        return real_plan(seed)
+
+    monkeypatch.setattr(planner, "plan", plan)
+    was_enabled = gc.isenabled()
+    gc.disable()  # so that only the runner can collect the cycle
+    try:
+        node = Node()
+        garbage = weakref.ref(node)
+        del node  # unreachable now, but a cycle: only the collector frees it
+        assert garbage() is not None
+        row, _ = runner.run(Task("lm", "apfsa", 0, "h", {}, False, False))
+    finally:
+        if was_enabled:
+            gc.enable()
+    assert row["success"] == "1" and alive_at_start == [False]

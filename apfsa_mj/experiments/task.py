@@ -24,6 +24,7 @@ An exception in a run becomes a row whose ``reason`` starts with ``"error:"``.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import math
 import traceback
 from collections.abc import Mapping
@@ -211,6 +212,10 @@ class TaskRunner:
                 self.prepared.add(task.scenario)
             planner = make_planner(task.planner, view, task.overrides)
             self.planners[key] = planner
+        # The garbage of earlier tasks (a flight's log, another plan) is collected here,
+        # not by a full collection on this planner's clock (~0.1 s with a flown
+        # mountain scene in memory, against plans of 0.03-0.05 s).
+        gc.collect()
         result: PlanResult = planner.plan(seed=task.seed)
         check = check_path(scene, result.waypoints)
         static_success = check.ok and _reaches(result.waypoints, scene.goal_array)
