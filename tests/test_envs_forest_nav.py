@@ -23,6 +23,7 @@ from apfsa_mj.exceptions import ConfigError, OutputError, UnknownNameError
 from apfsa_mj.geometry import free_distance
 from apfsa_mj.scene import Cylinder, Scene, Sphere
 from apfsa_mj.sim.lidar import LidarConfig
+from controllers.vehicle import STATE_BODY_RATES, STATE_POSITION, STATE_QUATERNION, STATE_VELOCITY
 from tests.flight import corridor
 
 TREE = Cylinder(center=(30.0, 10.0), radius=1.5, height=10.0)
@@ -166,6 +167,26 @@ def test_observation_parts_and_dict_agree_with_the_flat_layout() -> None:
     assert np.array_equal(info["position"], scene.start)
     near, _ = ForestNavEnv(scene, nearest_obstacles=3, observation="dict").reset(seed=0)
     assert near["obstacles"][:, 4].tolist() == [1.0, 0.0, 0.0]  # the sphere is 33 m away
+
+
+def test_each_state_part_of_the_observation_is_the_measured_states_in_flight() -> None:
+    """Velocity, attitude and body rates, non-zero in flight, each in its own slice."""
+    env = ForestNavEnv(corridor(), lidar=LEVEL)
+    obs, _ = env.reset(seed=0)
+    for _ in range(15):
+        obs, *_ = env.step(np.array([2.0, 0.5, 0.3, 0.4]))
+    assert env.flight is not None
+    seen = np.array(env.flight.measurement())
+    layout = env.layout
+    expected = {
+        "position_error": seen[STATE_POSITION] - env.scene.goal_array,
+        "velocity": seen[STATE_VELOCITY],
+        "attitude": seen[STATE_QUATERNION],
+        "body_rates": seen[STATE_BODY_RATES],
+    }
+    for name, value in expected.items():
+        assert np.abs(value).max() > 1e-3, name  # moving: a misplaced part would show
+        np.testing.assert_array_equal(obs[layout[name]], value.astype(np.float32), name)
 
 
 # ---------------------------------------------------------------- the ends

@@ -401,16 +401,16 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             raise ConfigError(f"action: expected {size} numbers, got shape {np.shape(action)}")
         command = self._command
         if isinstance(command, VelocityCommand):
+            values = a.tolist()
             stop = None
             if size == 7:
                 bound = self.config.stop_offset_max_m
-                stop = np.clip(a[4:7], -bound, bound)
-            command.command(a[:3], float(a[3]), stop)
+                stop = [min(max(v, -bound), bound) for v in values[4:7]]
+            command.command(values[:3], values[3], stop)
         elif command is not None:
             command.command(a)
-        with captured_warnings() as warnings:
+        with captured_warnings(self._warnings):
             reason = flight.advance(self._ticks)
-        self._warnings += warnings
         self._steps += 1
         state = flight.state
         position = state[STATE_POSITION]

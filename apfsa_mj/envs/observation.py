@@ -181,10 +181,12 @@ def flat_observation(
     size = max(part.stop for part in layout.values())
     out = np.empty(size, dtype=_DTYPE)
     x, y, z = seen[STATE_POSITION]
-    out[layout["position_error"]] = (x - goal[0], y - goal[1], z - goal[2])
-    out[layout["velocity"]] = seen[STATE_VELOCITY]
-    out[layout["attitude"]] = seen[STATE_QUATERNION]
-    out[layout["body_rates"]] = seen[STATE_BODY_RATES]
+    # The state parts lead the layout, in STATE_PARTS' order (observation_layout): one
+    # assignment from one list (this runs at every environment step).
+    out[: layout["body_rates"].stop] = [
+        x - goal[0], y - goal[1], z - goal[2], *seen[STATE_VELOCITY],
+        *seen[STATE_QUATERNION], *seen[STATE_BODY_RATES],
+    ]
     out[layout["lidar"]] = lidar
     if obstacles is not None:
         out[layout["obstacles"]] = obstacles.reshape(-1)

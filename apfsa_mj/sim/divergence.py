@@ -12,30 +12,42 @@ texts out of the terminal and out of ``MUJOCO_LOG.TXT``.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 
 from apfsa_mj.sim._mujoco import mujoco
 
-__all__ = ["DivergenceDetector", "captured_warnings"]
+__all__ = ["DivergenceDetector", "WarningCapture", "captured_warnings"]
 
 
-@contextmanager
-def captured_warnings() -> Iterator[list[str]]:
+class WarningCapture:
+    """The block of :func:`captured_warnings`: MuJoCo's warning texts go to :attr:`texts`."""
+
+    __slots__ = ("_previous", "texts")
+
+    def __init__(self, texts: list[str]) -> None:
+        self.texts = texts
+        self._previous: Callable[[str], None] | None = None
+
+    def __enter__(self) -> list[str]:
+        self._previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self.texts.append)
+        return self.texts
+
+    def __exit__(self, *exc: object) -> None:
+        mujoco.set_mju_user_warning(self._previous)
+
+
+def captured_warnings(into: list[str] | None = None) -> WarningCapture:
     """Collect MuJoCo's warning texts in a list instead of printing and logging them.
 
     By default MuJoCo prints a warning (e.g. ``Nan, Inf or huge value in QACC``) to the
     terminal and appends it to ``MUJOCO_LOG.TXT`` in the working directory. Inside this
-    block it is only appended to the yielded list; the previous handler comes back at
-    the end. The handler is process-wide: use it around one flight at a time.
+    block (``with captured_warnings() as texts:``) it is only appended to the list
+    (``into``, or a new one); the previous handler comes back at the end. The handler
+    is process-wide: use it around one flight at a time. A class rather than a
+    generator: an environment enters it at every step.
     """
-    texts: list[str] = []
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(texts.append)
-    try:
-        yield texts
-    finally:
-        mujoco.set_mju_user_warning(previous)
+    return WarningCapture([] if into is None else into)
 
 
 class DivergenceDetector:
