@@ -75,6 +75,24 @@ from apfsa_mj.scene import Scene, Vec3
 _BOUND_SLACK = 1e-9
 
 
+def _slots(names: Sequence[str], first: str, last: str) -> slice:
+    """The slots ``first..last`` of ``names``, which must be consecutive."""
+    return slice(names.index(first), names.index(last) + 1)
+
+
+# Where plain_run reads and writes the compiled plain steps' vectors (plain_steps).
+_P_CENTER = _slots(PARAMETERS, "center_x", "center_z")
+_S_HERE = _slots(STATE, "x", "z")
+_S_T = STATE.index("t")
+_S_TRAVELLED = STATE.index("travelled")
+_S_LAST = _slots(STATE, "last_x", "last_z")
+_S_HAS_LAST = STATE.index("has_last")
+_S_PREVIOUS = _slots(STATE, "previous_x", "previous_z")
+_S_HAS_PREVIOUS = STATE.index("has_previous")
+_S_STEPS = STATE.index("steps")
+_S_SAMPLES = STATE.index("samples")
+
+
 @dataclass(frozen=True)
 class PotentialFieldParams:
     """Parameters shared by potential-field planners. Units in brackets.
@@ -353,19 +371,20 @@ class PotentialFieldStepper:
         if plain is None or center is None or ev.mover_ids or not self._plain_ready():
             return 0
         kernel, p, state, samples, heights, cell_max = plain
-        p[-3:] = center
-        state[0:4] = (here[0], here[1], here[2], t)
-        state[4] = self.travelled
+        p[_P_CENTER] = center
+        state[_S_HERE] = here
+        state[_S_T] = t
+        state[_S_TRAVELLED] = self.travelled
         last, previous = self._last, self._previous
-        state[8] = 0.0 if last is None else 1.0
+        state[_S_HAS_LAST] = 0.0 if last is None else 1.0
         if last is not None:
-            state[5:8] = last
-        state[12] = 0.0 if previous is None else 1.0
+            state[_S_LAST] = last
+        state[_S_HAS_PREVIOUS] = 0.0 if previous is None else 1.0
         if previous is not None:
-            state[9:12] = previous
-        state[13] = self.steps
+            state[_S_PREVIOUS] = previous
+        state[_S_STEPS] = self.steps
         window = self._samples
-        state[14] = len(window)
+        state[_S_SAMPLES] = len(window)
         if window:
             samples[: len(window)] = window
         n = int(kernel(state, samples, p, ev.cylinder_array, ev.sphere_array, heights,
@@ -373,12 +392,14 @@ class PotentialFieldStepper:
         if n == 0:
             return 0
         s = state.tolist()
-        self.travelled = s[4]
-        self._last = (s[5], s[6], s[7])
-        self._previous = (s[9], s[10], s[11])
-        self.steps = int(s[13])
+        self.travelled = s[_S_TRAVELLED]
+        lx, ly, lz = s[_S_LAST]
+        qx, qy, qz = s[_S_PREVIOUS]
+        self._last = (lx, ly, lz)
+        self._previous = (qx, qy, qz)
+        self.steps = int(s[_S_STEPS])
         window.clear()
-        window.extend(map(tuple, samples[: int(s[14])].tolist()))
+        window.extend(map(tuple, samples[: int(s[_S_SAMPLES])].tolist()))
         self._cache = None
         return n
 
