@@ -9,10 +9,12 @@
    environment with the expert at 0.8x or more of the fly loop.
 2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
    as environment steps per second summed over the environments (constant actions,
-   episodes reset automatically). The target is 1.6x or more for ``AsyncVectorEnv`` of
-   2 on a 2-core machine. Measured at the default guidance rate (25 Hz: the issue's
-   setting) and at 5 Hz, whose steps are 5x as long: what the per-step cost of
-   Gymnasium's pipes and info merging weighs against the step.
+   episodes reset automatically), and :func:`apfsa_mj.envs.make_vector_env` (an
+   ``AsyncVectorEnv`` whose workers each keep to one core) with lean step infos. The
+   target is 1.6x or more for ``AsyncVectorEnv`` of 2 on a 2-core machine. Measured
+   at the default guidance rate (25 Hz: the issue's setting) and at 5 Hz, whose steps
+   are 5x as long: what the per-step cost of Gymnasium's pipes and info merging weighs
+   against the step.
 
 Part 1 counts CPU time of the process (``time.process_time``), which other programs on
 a shared machine disturb far less than the wall clock; part 2 needs the wall clock
@@ -150,6 +152,9 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
         "AsyncVectorEnv of 2, lean info": lambda: gymnasium.vector.AsyncVectorEnv(
             [make_lean] * 2
         ),
+        "make_vector_env(2), lean, pinned": lambda: apfsa_mj.envs.make_vector_env(
+            2, scene=scene, flight=flight, config={"step_info": "lean"}
+        ),
     }
     rates: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(rounds):
@@ -161,7 +166,7 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
           f"(environment steps per second, median of {rounds})")
     for label, values in rates.items():
         rate = statistics.median(values)
-        print(f"{label:<32} {rate:8.0f}  {rate / one:5.2f}x")
+        print(f"{label:<34} {rate:8.0f}  {rate / one:5.2f}x")
 
 
 if __name__ == "__main__":

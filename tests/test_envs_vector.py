@@ -74,3 +74,45 @@ def test_lean_step_info_gives_async_vector_envs_the_same_episodes() -> None:
         np.testing.assert_array_equal(a, b)
     assert a_ends == b_ends and len(a_ends) == 1
     assert set(info) == {"end_reason", "_end_reason"}
+
+
+def test_make_vector_env_pins_each_worker_and_gives_the_same_episodes() -> None:
+    """Worker k keeps to the k-th usable core; the episodes are the unpinned ones."""
+    import os
+
+    import pytest
+
+    from apfsa_mj.envs.vector import make_vector_env, worker_cores
+    from apfsa_mj.exceptions import ConfigError
+
+    kwargs: dict[str, Any] = {"scene": corridor(), "flight": {"time_limit_s": 2.0}}
+    calling = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    pinned = make_vector_env(2, **kwargs)
+    free = make_vector_env(2, pin_workers=False, **kwargs)
+    try:
+        seen = [sorted(c) for c in _affinities(pinned)]
+        unpinned = [sorted(c) for c in _affinities(free)]
+        a_obs, a_ends = rollout(pinned, 60)
+        b_obs, b_ends = rollout(free, 60)
+    finally:
+        pinned.close()
+        free.close()
+    expected = worker_cores(2)
+    if hasattr(os, "sched_setaffinity"):
+        assert seen == [[core] for core in expected]
+        assert unpinned == [sorted(os.sched_getaffinity(0))] * 2
+        assert os.sched_getaffinity(0) == calling  # the calling process is not pinned
+    for a, b in zip(a_obs, b_obs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert a_ends == b_ends and len(a_ends) == 1
+    with pytest.raises(ConfigError, match="num_envs"):
+        make_vector_env(0, **kwargs)
+
+
+def _affinities(envs: gymnasium.vector.AsyncVectorEnv) -> list[set[int]]:
+    """The cores each worker process may run on (empty sets without the call)."""
+    import os
+
+    if not hasattr(os, "sched_getaffinity"):
+        return [set() for _ in envs.processes]
+    return [os.sched_getaffinity(process.pid) for process in envs.processes]

@@ -18,7 +18,9 @@ One concept per module:
 * :mod:`~apfsa_mj.envs.forest_nav`: :class:`ForestNavEnv`;
 * :mod:`~apfsa_mj.envs.expert`: :class:`GuidancePolicy`, APF-SA as a policy;
 * :mod:`~apfsa_mj.envs.evaluate`: :func:`evaluate_policy`, episodes of any policy
-  summarised with the bench's statistics (``apfsa-mj evaluate-policy``).
+  summarised with the bench's statistics (``apfsa-mj evaluate-policy``);
+* :mod:`~apfsa_mj.envs.vector`: :func:`make_vector_env`, an ``AsyncVectorEnv`` whose
+  workers each keep to one core.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import gymnasium
 from apfsa_mj.envs.config import EnvConfig, ObservationConfig, RewardConfig
 from apfsa_mj.envs.expert import GuidancePolicy
 from apfsa_mj.envs.forest_nav import ENV_ID, ForestNavEnv
+from apfsa_mj.envs.vector import make_vector_env
 
 __all__ = [
     "ENV_ID",
@@ -36,6 +39,7 @@ __all__ = [
     "GuidancePolicy",
     "ObservationConfig",
     "RewardConfig",
+    "make_vector_env",
 ]
 
 if ENV_ID not in gymnasium.registry:
