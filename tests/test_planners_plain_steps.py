@@ -211,3 +211,13 @@ def test_load_plain_steps_loads_the_kernel_before_any_plan() -> None:
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           check=True, timeout=300, env={**os.environ, "APFSA_MJ_JIT": "1"})
     assert done.stdout.split() == ["0", "1"]
+
+
+def test_the_kernels_slot_numbers_are_the_named_slots() -> None:
+    """numba reads the slots as module integers: each must be its name's position."""
+    from apfsa_mj.planners import plain_steps
+
+    for k, name in enumerate(plain_steps.PARAMETERS):
+        assert getattr(plain_steps, f"_{name.upper()}") == k, name
+    for k, name in enumerate(plain_steps.STATE):
+        assert getattr(plain_steps, f"_S_{name.upper()}") == k, name

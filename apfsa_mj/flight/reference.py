@@ -449,8 +449,8 @@ class HeadingReference:
         self._t0 = 0.0
         self._rest = float(yaw)  # unwrapped heading at rest
         self._moving = False
-        self._last: tuple[float, float] | None = None  # (t, unwrapped target) of the last tick
-        self._last_yaw = math.nan  # the heading asked at the last tick [rad]
+        # (t, unwrapped target, heading asked) of the last tick.
+        self._last: tuple[float, float, float] | None = None
         self.failures = 0
 
     def _unwrapped_state(self, t: float) -> tuple[float, float, float]:
@@ -468,21 +468,20 @@ class HeadingReference:
         """Turn towards heading ``yaw`` [rad] from ``t`` [s] on."""
         psi, rate, accel = self._unwrapped_state(t)
         yaw = float(yaw)
-        if self._last is not None and yaw == self._last_yaw:
+        if self._last is not None and yaw == self._last[2]:
             # The same heading asked again: the same unwrapped goal. Unwrapped anew from a
             # heading that has moved, it would differ in its last bits, and that rounding
             # read as a moving target would keep the reference from ever settling.
             goal = self._last[1]
         else:
             goal = psi + math.remainder(yaw - psi, math.tau)
-        self._last_yaw = yaw
         target_rate = 0.0
         if self._last is not None and t > self._last[0]:
-            last_t, last_goal = self._last
+            last_t, last_goal, _ = self._last
             moved = math.remainder(goal - last_goal, math.tau)
             limit = self.config.max_yaw_rate
             target_rate = min(max(moved / (t - last_t), -limit), limit)
-        self._last = (t, goal)
+        self._last = (t, goal, yaw)
         if not self._moving and goal == psi and target_rate == 0.0:
             return  # at rest on the heading asked for
         inp = self._input

@@ -89,7 +89,7 @@ from apfsa_mj.planners.escape_plus import (
     grid_route,
 )
 from apfsa_mj.planners.fields import Evaluation, PotentialField
-from apfsa_mj.planners.potential import PotentialFieldStepper, _Raw, step_diagnostics
+from apfsa_mj.planners.potential import PotentialFieldStepper, _Raw
 from apfsa_mj.planners.shortening import (
     TimedSegmentTest,
     chord_point,
@@ -666,13 +666,13 @@ class ApfsaPlusPlanner(ApfsaPlanner):
         )
         if not (self.params.smooth and result.success and len(result.waypoints) > 2):
             if result.diagnostics is None:
-                result = replace(result, diagnostics=step_diagnostics(self.last_steps))
+                result = replace(result, diagnostics=self.last_steps.diagnostics())
             result = timed_verdict(self.scene, result)  # the one rule (planners.base)
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         short, times = self._shorten(result.waypoints)
         extra["smoothed"] = short is not None
         if short is None or times is None:  # keep the flown track, verified step by step
-            result = replace(result, diagnostics=step_diagnostics(self.last_steps))
+            result = replace(result, diagnostics=self.last_steps.diagnostics())
             result = timed_verdict(self.scene, result)
             return replace(result, extra=extra, planning_time_s=time.perf_counter() - started)
         return replace(

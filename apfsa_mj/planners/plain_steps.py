@@ -24,6 +24,7 @@ every step runs in Python.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ from apfsa_mj.geometry.primitives import (
 )
 from apfsa_mj.geometry.terrain_kernels import terrain_kernels
 from apfsa_mj.planners.fields import classic_repulsion_kernel
+from apfsa_mj.scene import Vec3
 from controllers.compiled import cpython_hypot
 
 __all__ = [
@@ -44,6 +46,9 @@ __all__ = [
     "load_plain_steps",
     "plain_step_kernel",
     "read_only",
+    "read_state",
+    "set_center",
+    "write_state",
 ]
 
 _CACHE: dict[str, Any] = {}
@@ -472,6 +477,48 @@ def load_plain_steps() -> None:
     grid = read_only(np.zeros((2, 2)))
     kernel[0](np.zeros(len(STATE)), np.zeros((2, 4)), np.zeros(len(PARAMETERS)),
               np.zeros((0, 4)), np.zeros((0, 4)), grid, grid, np.zeros((0, len(ROW))))
+
+
+def set_center(params: np.ndarray, center: Vec3) -> None:
+    """Put the neighbour list's centre [m] into the parameter vector."""
+    params[_CENTER_X], params[_CENTER_Y], params[_CENTER_Z] = center
+
+
+def write_state(
+    state: np.ndarray, samples: np.ndarray, here: Vec3, t: float, travelled: float,
+    last: Vec3 | None, previous: Vec3 | None, steps: int,
+    window: Sequence[tuple[float, float, float, float]],
+) -> None:
+    """Fill the state vector and the progress window from a stepper's state.
+
+    ``last``: the position of the last recorded step (None before the first);
+    ``previous``: the unit direction of the last regular step (None after an escape);
+    ``window``: the progress window's samples ``(x, y, z, travelled)``, oldest first.
+    """
+    state[_S_X], state[_S_Y], state[_S_Z] = here
+    state[_S_T] = t
+    state[_S_TRAVELLED] = travelled
+    state[_S_HAS_LAST] = 0.0 if last is None else 1.0
+    if last is not None:
+        state[_S_LAST_X], state[_S_LAST_Y], state[_S_LAST_Z] = last
+    state[_S_HAS_PREVIOUS] = 0.0 if previous is None else 1.0
+    if previous is not None:
+        state[_S_PREVIOUS_X], state[_S_PREVIOUS_Y], state[_S_PREVIOUS_Z] = previous
+    state[_S_STEPS] = steps
+    state[_S_SAMPLES] = len(window)
+    if window:
+        samples[: len(window)] = window
+
+
+def read_state(
+    state: np.ndarray, samples: np.ndarray
+) -> tuple[float, Vec3, Vec3, int, list[tuple[float, float, float, float]]]:
+    """``(travelled, last, previous, steps, window)`` after at least one plain step."""
+    s = state.tolist()
+    last = (s[_S_LAST_X], s[_S_LAST_Y], s[_S_LAST_Z])
+    previous = (s[_S_PREVIOUS_X], s[_S_PREVIOUS_Y], s[_S_PREVIOUS_Z])
+    window = [(x, y, z, d) for x, y, z, d in samples[: int(s[_S_SAMPLES])].tolist()]
+    return s[_S_TRAVELLED], last, previous, int(s[_S_STEPS]), window
 
 
 def read_only(array: np.ndarray) -> np.ndarray:

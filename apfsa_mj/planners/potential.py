@@ -68,29 +68,22 @@ from apfsa_mj.planners.fields import (
     ModifiedField,
     PotentialField,
 )
-from apfsa_mj.planners.plain_steps import PARAMETERS, ROW, STATE, plain_step_kernel, read_only
+from apfsa_mj.planners.plain_steps import (
+    PARAMETERS,
+    ROW,
+    STATE,
+    plain_step_kernel,
+    read_only,
+    read_state,
+    set_center,
+    write_state,
+)
 from apfsa_mj.scene import Scene, Vec3
 
 # Numerical slack [m] of the collision checks (a rounding guard, not a tunable).
 _BOUND_SLACK = 1e-9
 
 
-def _slots(names: Sequence[str], first: str, last: str) -> slice:
-    """The slots ``first..last`` of ``names``, which must be consecutive."""
-    return slice(names.index(first), names.index(last) + 1)
-
-
-# Where plain_run reads and writes the compiled plain steps' vectors (plain_steps).
-_P_CENTER = _slots(PARAMETERS, "center_x", "center_z")
-_S_HERE = _slots(STATE, "x", "z")
-_S_T = STATE.index("t")
-_S_TRAVELLED = STATE.index("travelled")
-_S_LAST = _slots(STATE, "last_x", "last_z")
-_S_HAS_LAST = STATE.index("has_last")
-_S_PREVIOUS = _slots(STATE, "previous_x", "previous_z")
-_S_HAS_PREVIOUS = STATE.index("has_previous")
-_S_STEPS = STATE.index("steps")
-_S_SAMPLES = STATE.index("samples")
 
 
 @dataclass(frozen=True)
@@ -371,35 +364,19 @@ class PotentialFieldStepper:
         if plain is None or center is None or ev.mover_ids or not self._plain_ready():
             return 0
         kernel, p, state, samples, heights, cell_max = plain
-        p[_P_CENTER] = center
-        state[_S_HERE] = here
-        state[_S_T] = t
-        state[_S_TRAVELLED] = self.travelled
-        last, previous = self._last, self._previous
-        state[_S_HAS_LAST] = 0.0 if last is None else 1.0
-        if last is not None:
-            state[_S_LAST] = last
-        state[_S_HAS_PREVIOUS] = 0.0 if previous is None else 1.0
-        if previous is not None:
-            state[_S_PREVIOUS] = previous
-        state[_S_STEPS] = self.steps
+        set_center(p, center)
         window = self._samples
-        state[_S_SAMPLES] = len(window)
-        if window:
-            samples[: len(window)] = window
+        write_state(state, samples, here, t, self.travelled, self._last, self._previous,
+                    self.steps, window)
         n = int(kernel(state, samples, p, ev.cylinder_array, ev.sphere_array, heights,
                        cell_max, rows))
         if n == 0:
             return 0
-        s = state.tolist()
-        self.travelled = s[_S_TRAVELLED]
-        lx, ly, lz = s[_S_LAST]
-        qx, qy, qz = s[_S_PREVIOUS]
-        self._last = (lx, ly, lz)
-        self._previous = (qx, qy, qz)
-        self.steps = int(s[_S_STEPS])
+        self.travelled, self._last, self._previous, self.steps, rows_left = read_state(
+            state, samples
+        )
         window.clear()
-        window.extend(map(tuple, samples[: int(s[_S_SAMPLES])].tolist()))
+        window.extend(rows_left)
         self._cache = None
         return n
 
@@ -740,16 +717,6 @@ class StepLog:
         )
 
 
-def step_diagnostics(rows: StepLog | Sequence[_Raw]) -> StepDiagnostics:
-    """The per-step forces, temperature and SA counts of a stepped track, as arrays."""
-    if isinstance(rows, StepLog):
-        return rows.diagnostics()
-    log = StepLog()
-    for raw in rows:
-        log.append(raw)
-    return log.diagnostics()
-
-
 class PotentialFieldPlanner:
     """Base of the potential-field planners: ``plan(seed)`` loops over ``stepper(seed)``.
 
@@ -804,7 +771,7 @@ class PotentialFieldPlanner:
         For a planner that turns the track into another path and checks that one (APF-SA+
         shortens it); ``planning_time_s`` is the stepping's. With ``diagnostics=False``
         the result has none (a planner that returns another path needs none), and the
-        steps are kept in :attr:`last_steps` for :func:`step_diagnostics`.
+        steps are kept in :attr:`last_steps` (:meth:`StepLog.diagnostics`).
         """
         started = time.perf_counter()
         stepper = self.stepper(seed)
@@ -853,7 +820,7 @@ class PotentialFieldPlanner:
             energy_j=path_energy(self.scene, waypoints),
             sa_escapes=stepper.escapes,
             seed=seed,
-            diagnostics=step_diagnostics(rows) if diagnostics else None,
+            diagnostics=rows.diagnostics() if diagnostics else None,
             extra={
                 "steps": stepper.steps,
                 "sa_accepted": stepper.sa_accepted,
