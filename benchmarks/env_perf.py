@@ -10,11 +10,17 @@
 2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
    as environment steps per second summed over the environments (constant actions,
    episodes reset automatically), and :func:`apfsa_mj.envs.make_vector_env` (an
-   ``AsyncVectorEnv`` whose workers each keep to one core) with lean step infos. The
-   target is 1.6x or more for ``AsyncVectorEnv`` of 2 on a 2-core machine. Measured
-   at the default guidance rate (25 Hz: the issue's setting) and at 5 Hz, whose steps
-   are 5x as long: what the per-step cost of Gymnasium's pipes and info merging weighs
-   against the step.
+   ``AsyncVectorEnv`` whose workers each keep to one core and whose waits spin before
+   they block; also with ``spin_s=0``, blocking waits) with lean step infos; and, as the
+   machine's ceiling, two independent processes stepping one environment each with no
+   message between them. The target is 1.6x or more for ``AsyncVectorEnv`` of 2 on a
+   2-core machine. Measured at the default guidance rate (25 Hz: the issue's setting)
+   and at 5 Hz, whose steps are 5x as long: what the per-step cost of Gymnasium's pipes
+   and info merging weighs against the step.
+3. **Pipe round trip.** One small message to a process on the other core and back, with
+   the waits blocking (Gymnasium's) and spinning (:class:`apfsa_mj.envs.vector.
+   SpinWaitConnection`), right after each other and after the echoing side has been
+   idle for 0.3 ms (as a worker is while the other steps).
 
 Part 1 counts CPU time of the process (``time.process_time``), which other programs on
 a shared machine disturb far less than the wall clock; part 2 needs the wall clock
@@ -26,11 +32,13 @@ absolute figures depend on the machine and its load (printed first).
 Usage::
 
     python benchmarks/env_perf.py [--scenes forest:0,demo] [--rounds 3] [--steps 1500]
+        [--parts 1,2,3]
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import statistics
 import time
@@ -41,6 +49,7 @@ import numpy as np
 
 import apfsa_mj.envs
 from apfsa_mj.envs import ForestNavEnv, GuidancePolicy
+from apfsa_mj.envs.vector import SpinningAsyncVectorEnv, SpinWaitConnection, worker_cores
 from apfsa_mj.flight.loop import Flight
 from apfsa_mj.flight.view import planning_view
 from apfsa_mj.planners import make_planner
@@ -91,12 +100,13 @@ def constant_steps_per_s(name: str, steps: int) -> float:
     return steps / elapsed
 
 
-def vector_steps_per_s(make: Callable[[], gymnasium.vector.VectorEnv], steps: int) -> float:
+def vector_steps_per_s(make: Callable[[], gymnasium.vector.VectorEnv], steps: int,
+                       action: np.ndarray = CRUISE) -> float:
     """Environment steps per second summed over a vector env (autoreset, constant action)."""
     envs = make()
     try:
         envs.reset(seed=0)
-        actions = np.tile(CRUISE, (envs.num_envs, 1)).astype(np.float32)
+        actions = np.tile(action, (envs.num_envs, 1)).astype(np.float32)
         envs.step(actions)  # the first step starts the workers' loops
         start = time.perf_counter()
         for _ in range(steps):
@@ -112,26 +122,36 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=1500,
                         help="environment steps of the constant-action and vector runs")
+    parser.add_argument("--parts", default="1,2,3", help="which parts to run, e.g. 2,3")
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
+    if "1" in parts:
+        environment_vs_fly(args.scenes.split(","), args.rounds, args.steps)
+    scene = args.scenes.split(",")[0]
+    if "2" in parts:
+        for hz in (25.0, 5.0):  # the default guidance rate, and steps 5x as long
+            vectorised(scene, hz, args.steps if hz == 25.0 else args.steps // 5, args.rounds)
+    if "3" in parts:
+        round_trips()
+
+
+def environment_vs_fly(names: list[str], rounds: int, steps: int) -> None:
+    """Part 1: the environment flown by the expert, and alone, against the fly loop."""
     print("1. environment vs the fly loop (steps or guidance ticks per CPU second, "
-          f"median of {args.rounds})")
+          f"median of {rounds})")
     print(f"{'scene':<10} {'fly loop':>9} {'env+expert':>11} {'ratio':>6} "
           f"{'+stop expert':>13} {'ratio':>6} {'env const':>10}")
-    for name in args.scenes.split(","):
+    for name in names:
         fly_s, expert_s, stop_s, const_s = [], [], [], []
-        for _ in range(args.rounds):
+        for _ in range(rounds):
             fly_s.append(fly_ticks_per_s(name))
             expert_s.append(expert_steps_per_s(name))
             stop_s.append(expert_steps_per_s(name, "velocity_stop"))
-            const_s.append(constant_steps_per_s(name, args.steps))
+            const_s.append(constant_steps_per_s(name, steps))
         f, e, st, c = (statistics.median(v) for v in (fly_s, expert_s, stop_s, const_s))
         print(f"{name:<10} {f:9.0f} {e:11.0f} {e / f:6.2f} {st:13.0f} {st / f:6.2f} {c:10.0f}")
-
-    scene = args.scenes.split(",")[0]
-    for hz in (25.0, 5.0):  # the default guidance rate, and steps 5x as long
-        vectorised(scene, hz, args.steps if hz == 25.0 else args.steps // 5, args.rounds)
 
 
 def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
@@ -145,28 +165,143 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
         return gymnasium.make(apfsa_mj.envs.ENV_ID, scene=scene, flight=flight,
                               config={"step_info": "lean"})
 
-    variants: dict[str, Callable[[], gymnasium.vector.VectorEnv]] = {
-        "one env (SyncVectorEnv of 1)": lambda: gymnasium.vector.SyncVectorEnv([make_env]),
-        "SyncVectorEnv of 2": lambda: gymnasium.vector.SyncVectorEnv([make_env] * 2),
-        "AsyncVectorEnv of 2": lambda: gymnasium.vector.AsyncVectorEnv([make_env] * 2),
-        "AsyncVectorEnv of 2, lean info": lambda: gymnasium.vector.AsyncVectorEnv(
-            [make_lean] * 2
-        ),
-        "make_vector_env(2), lean, pinned": lambda: apfsa_mj.envs.make_vector_env(
-            2, scene=scene, flight=flight, config={"step_info": "lean"}
-        ),
+    lean = {"scene": scene, "flight": flight, "config": {"step_info": "lean"}}
+    variants: dict[str, Callable[[], float]] = {
+        "one env (SyncVectorEnv of 1)": lambda: vector_steps_per_s(
+            lambda: gymnasium.vector.SyncVectorEnv([make_env]), steps),
+        "one env, lean info": lambda: vector_steps_per_s(
+            lambda: gymnasium.vector.SyncVectorEnv([make_lean]), steps),
+        "SyncVectorEnv of 2": lambda: vector_steps_per_s(
+            lambda: gymnasium.vector.SyncVectorEnv([make_env] * 2), steps),
+        "AsyncVectorEnv of 2": lambda: vector_steps_per_s(
+            lambda: gymnasium.vector.AsyncVectorEnv([make_env] * 2), steps),
+        "AsyncVectorEnv of 2, lean info": lambda: vector_steps_per_s(
+            lambda: gymnasium.vector.AsyncVectorEnv([make_lean] * 2), steps),
+        "make_vector_env(2, spin_s=0), lean": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, spin_s=0.0, **lean), steps),
+        "make_vector_env(2), lean": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, **lean), steps),
+        "make_vector_env(2), full info": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, scene=scene, flight=flight), steps),
+        "2 independent processes, lean": lambda: independent_steps_per_s(lean, steps),
     }
     rates: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(rounds):
-        for label, make in variants.items():
-            rates[label].append(vector_steps_per_s(make, steps))
+        for label, measure in variants.items():
+            rates[label].append(measure())
     one = statistics.median(rates["one env (SyncVectorEnv of 1)"])
+    one_lean = statistics.median(rates["one env, lean info"])
     print(f"\n2. vectorised, {scene}, guidance {guidance_hz:g} Hz (a step is "
           f"{1000.0 / one:.2f} ms in one process), constant action, {steps} steps "
-          f"(environment steps per second, median of {rounds})")
+          f"(environment steps per second, median of {rounds}; against one env with "
+          "the same info)")
     for label, values in rates.items():
         rate = statistics.median(values)
-        print(f"{label:<34} {rate:8.0f}  {rate / one:5.2f}x")
+        base = one_lean if "lean" in label else one
+        print(f"{label:<36} {rate:8.0f}  {rate / base:5.2f}x")
+
+
+def _independent(kwargs: dict[str, object], core: int | None, steps: int,
+                 barrier: object, results: object) -> None:
+    """One of :func:`independent_steps_per_s`'s processes."""
+    if core is not None:
+        os.sched_setaffinity(0, {core})
+    env = gymnasium.make(apfsa_mj.envs.ENV_ID, **kwargs)
+    env.reset(seed=0)
+    env.step(CRUISE)
+    barrier.wait()  # type: ignore[attr-defined]
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(CRUISE)
+        if terminated or truncated:
+            env.reset()
+    results.put(time.perf_counter() - start)  # type: ignore[attr-defined]
+
+
+def independent_steps_per_s(kwargs: dict[str, object], steps: int) -> float:
+    """Steps per second of two processes, one per core, each stepping its own environment.
+
+    No message passes between them while they step: what the machine gives two
+    environments, the ceiling of any vector environment of 2.
+    """
+    context = multiprocessing.get_context()
+    barrier, results = context.Barrier(2), context.Queue()
+    processes = [
+        context.Process(target=_independent, args=(kwargs, core, steps, barrier, results))
+        for core in worker_cores(2)
+    ]
+    for process in processes:
+        process.start()
+    walls = [results.get() for _ in processes]
+    for process in processes:
+        process.join()
+    return 2 * steps / max(walls)
+
+
+def _echo(connection: object, spin: bool, core: int | None) -> None:
+    """Send every message back until None (:func:`round_trips`'s other side)."""
+    if core is not None:
+        os.sched_setaffinity(0, {core})
+    pipe = SpinWaitConnection(connection, 0.01) if spin else connection  # type: ignore[arg-type]
+    while (message := pipe.recv()) is not None:  # type: ignore[attr-defined]
+        pipe.send(message)  # type: ignore[attr-defined]
+
+
+def round_trips(count: int = 2000) -> None:
+    """Part 3: a pipe round trip to a process on the other core, blocking and spinning."""
+    print("\n3. pipe round trip to a process on another core (median of "
+          f"{count}, microseconds)")
+    cores = worker_cores(2)
+    calling = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if calling is not None and cores[0] is not None:
+        os.sched_setaffinity(0, {cores[0]})  # this side on the first core, the echo on the other
+    for spin in (False, True):
+        context = multiprocessing.get_context()
+        mine, theirs = context.Pipe()
+        echo = context.Process(target=_echo, args=(theirs, spin, cores[1]))
+        echo.start()
+        pipe = SpinWaitConnection(mine, 0.01) if spin else mine
+        back_to_back, after_idle = [], []
+        for k in range(2 * count):
+            if k % 2:  # the other side idle for 0.3 ms before the message
+                end = time.perf_counter() + 3e-4
+                while time.perf_counter() < end:
+                    pass
+            began = time.perf_counter()
+            pipe.send(k)
+            pipe.recv()
+            (after_idle if k % 2 else back_to_back).append(time.perf_counter() - began)
+        pipe.send(None)
+        echo.join()
+        label = "spinning waits (SpinWaitConnection)" if spin else "blocking waits (Gymnasium's)"
+        print(f"{label:<36} back to back {statistics.median(back_to_back) * 1e6:6.0f}, "
+              f"after 0.3 ms idle {statistics.median(after_idle) * 1e6:6.0f}")
+    if calling is not None:
+        os.sched_setaffinity(0, calling)
+    print("a vector step of two environments whose step does nothing (microseconds, "
+          f"mean of {count}): the protocol's own cost")
+    for label, make in (
+        ("AsyncVectorEnv of 2", lambda: gymnasium.vector.AsyncVectorEnv([_Idle] * 2)),
+        ("SpinningAsyncVectorEnv of 2 (make_vector_env's)",
+         lambda: SpinningAsyncVectorEnv([_Idle] * 2)),
+    ):
+        print(f"{label:<48} {1e6 * 2 / vector_steps_per_s(make, count, _Idle.ACTION):6.0f}")
+
+
+class _Idle(gymnasium.Env[np.ndarray, np.ndarray]):
+    """An environment with the forest environment's spaces' sizes whose step does nothing."""
+
+    observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (61,), np.float32)
+    action_space = gymnasium.spaces.Box(-10.0, 10.0, (4,), np.float32)
+    ACTION = np.zeros(4)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, object] | None = None
+              ) -> tuple[np.ndarray, dict[str, object]]:
+        super().reset(seed=seed)
+        return np.zeros(61, dtype=np.float32), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, object]]:
+        return np.zeros(61, dtype=np.float32), 0.0, False, False, {"end_reason": None}
 
 
 if __name__ == "__main__":

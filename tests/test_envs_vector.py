@@ -116,3 +116,99 @@ def _affinities(envs: gymnasium.vector.AsyncVectorEnv) -> list[set[int]]:
     if not hasattr(os, "sched_getaffinity"):
         return [set() for _ in envs.processes]
     return [os.sched_getaffinity(process.pid) for process in envs.processes]
+
+
+def test_spin_wait_connection_reads_what_comes_before_during_and_after_its_spin() -> None:
+    """A message already there, one sent while the read spins, one sent after the spin
+    window (the read then blocks): each is read, in order; poll keeps its timeout."""
+    import multiprocessing
+    import threading
+    import time
+
+    import pytest
+
+    from apfsa_mj.envs.vector import SpinWaitConnection
+    from apfsa_mj.exceptions import ConfigError
+
+    mine, theirs = multiprocessing.Pipe()
+    pipe = SpinWaitConnection(mine, 0.05)
+    theirs.send("ready")
+    assert pipe.recv() == "ready"
+    for delay in (0.01, 0.2):  # within the 0.05 s spin, and after it (a blocking read)
+        sender = threading.Timer(delay, theirs.send, args=(delay,))
+        sender.start()
+        began = time.perf_counter()
+        assert pipe.recv() == delay
+        assert time.perf_counter() - began >= 0.9 * delay
+        sender.join()
+    began = time.perf_counter()
+    assert not pipe.poll(0.1)  # nothing comes: False after the timeout, not before
+    assert time.perf_counter() - began >= 0.09
+    theirs.send(1)
+    assert pipe.poll(None) and pipe.recv() == 1
+    theirs.close()
+    with pytest.raises(EOFError):  # the other end gone: an error, not a hang
+        pipe.recv()
+    pipe.close()
+    assert pipe.closed
+    with pytest.raises(ConfigError, match="spin_s"):
+        SpinWaitConnection(theirs, -1.0)
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU time [s] (user + system) process ``pid`` has used, from ``/proc``."""
+    import os
+    from pathlib import Path
+
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_vector_env_workers_spin_while_waiting_then_sleep() -> None:
+    """Between two steps a worker of make_vector_env polls for ``spin_s`` (it uses CPU
+    while the caller is away), then blocks (an idle vector env does not burn its
+    cores); with ``spin_s=0`` it blocks at once. The episodes are Gymnasium's."""
+    import os
+    import time
+
+    import pytest
+
+    from apfsa_mj.envs.vector import SpinningAsyncVectorEnv, make_vector_env
+    from apfsa_mj.exceptions import ConfigError
+
+    if not os.path.exists(f"/proc/{os.getpid()}/stat"):
+        pytest.skip("needs /proc to read a worker's CPU time")
+    kwargs: dict[str, Any] = {"scene": corridor(), "flight": {"time_limit_s": 2.0}}
+    used = {}
+    for spin_s in (0.3, 0.0):
+        envs = make_vector_env(2, spin_s=spin_s, **kwargs)
+        try:
+            assert isinstance(envs, gymnasium.vector.AsyncVectorEnv)
+            envs.reset(seed=[0, 1])
+            envs.step(np.zeros((2, 4), dtype=np.float32))
+            time.sleep(0.05)  # the worker's own step done; its wait has begun
+            pid = envs.processes[0].pid
+            before = _cpu_s(pid)
+            time.sleep(1.2)  # four times the spin
+            used[spin_s] = _cpu_s(pid) - before
+        finally:
+            envs.close()
+    assert 0.02 <= used[0.3] <= 0.7, used  # spun (~0.25 s left of its 0.3 s), then slept
+    assert used[0.0] <= 0.02, used
+    spinning = make_vector_env(2, **kwargs)
+    try:
+        a_obs, a_ends = rollout(spinning, 60)
+    finally:
+        spinning.close()
+    blocking = gymnasium.vector.AsyncVectorEnv([make, make])
+    try:
+        b_obs, b_ends = rollout(blocking, 60)
+    finally:
+        blocking.close()
+    for a, b in zip(a_obs, b_obs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert a_ends == b_ends and len(a_ends) == 1
+    with pytest.raises(ConfigError, match="spin_s"):
+        make_vector_env(2, spin_s=float("nan"), **kwargs)
+    with pytest.raises(ConfigError, match="worker"):
+        SpinningAsyncVectorEnv([make], worker=print)

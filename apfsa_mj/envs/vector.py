@@ -1,28 +1,165 @@
-"""``AsyncVectorEnv`` of the forest environment with each worker kept on its own core.
+"""``AsyncVectorEnv`` of the forest environment: workers on their own cores, waits that spin.
 
 Gymnasium's :class:`~gymnasium.vector.AsyncVectorEnv` runs each environment in a worker
-process that sleeps on a pipe between steps. Woken for every step, a worker left to the
-scheduler may resume on another core than its last step's, with cold caches: on this
-project's 2-core machine one environment step of forest:0 cost 0.44-0.48 ms of CPU in
-such a worker against 0.28 ms in one process. :func:`make_vector_env` pins worker ``k``
-to the ``k``-th core the calling process may use (round robin), which keeps its caches
-warm; the environments and their episodes are the same as without pinning (tested).
+process and exchanges one message per step over a pipe in each direction; between two
+messages each side sleeps in a blocking read. On a virtual machine like this project's
+2-core one, a core whose only process sleeps goes idle, and waking it costs more than
+the message: a pipe round trip between two processes took 127 us blocking against 25 us
+with the reader polling, and 555 us when the echoing side had been idle for 0.3 ms
+(``benchmarks/env_perf.py`` part 3 measures it). Worse, the woken worker runs slow: the
+same environment step (forest:0, 25 Hz) took a median 534 us of CPU in a worker of an
+``AsyncVectorEnv`` of one against 203 us in one process, and 264 us when the worker
+polled instead of sleeping.
+
+:func:`make_vector_env` therefore builds a :class:`SpinningAsyncVectorEnv`:
+
+* worker ``k`` keeps to the ``k``-th core the calling process may use (round robin);
+* every wait for a message, in the workers and in the calling process, first *spins* for
+  up to ``spin_s`` seconds: it polls the pipe and yields the core
+  (``os.sched_yield``) between polls, so a process that has work on the same core runs
+  at once and the core never idles; only then does it block. A wait that spins too
+  long (the caller training between steps) costs ``spin_s`` of polling and then sleeps
+  as before, so an idle vector environment does not burn its cores.
+
+The environments, their episodes and the protocol are Gymnasium's own (the worker is
+Gymnasium's, reading through a :class:`SpinWaitConnection`); only the waiting differs.
 On a system without ``os.sched_setaffinity`` the workers are not pinned.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 import multiprocessing
 import os
+import select
+import time
+from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection
 from typing import Any
 
 import gymnasium
+from gymnasium.vector.async_vector_env import _async_worker
 
 from apfsa_mj.envs.forest_nav import ENV_ID
 from apfsa_mj.exceptions import ConfigError
 
-__all__ = ["make_vector_env", "worker_cores"]
+__all__ = [
+    "DEFAULT_SPIN_S",
+    "SpinWaitConnection",
+    "SpinningAsyncVectorEnv",
+    "make_vector_env",
+    "worker_cores",
+]
+
+DEFAULT_SPIN_S = 0.002
+"""How long a wait of :func:`make_vector_env` polls before it blocks [s] (0.002 s:
+several environment steps at 25 Hz, so a lock-step rollout never sleeps)."""
+
+
+def check_spin_s(spin_s: float) -> float:
+    """``spin_s`` as a float, or ConfigError for a negative or non-finite number."""
+    if isinstance(spin_s, bool) or not isinstance(spin_s, int | float):
+        raise ConfigError(f"spin_s: {spin_s!r} must be a number of seconds >= 0")
+    if not (math.isfinite(spin_s) and spin_s >= 0.0):
+        raise ConfigError(f"spin_s: {spin_s!r} must be a finite number of seconds >= 0")
+    return float(spin_s)
+
+
+class SpinWaitConnection:
+    """A pipe end whose reads poll (yielding the core) for up to ``spin_s`` before blocking.
+
+    Everything but :meth:`recv` and :meth:`poll` is the wrapped
+    :class:`~multiprocessing.connection.Connection`'s own.
+
+    Args:
+        connection: The pipe end.
+        spin_s: Longest time a wait polls before it blocks [s] (0: block at once).
+    """
+
+    def __init__(self, connection: Connection, spin_s: float) -> None:
+        self.connection = connection
+        self.spin_s = check_spin_s(spin_s)
+        # A poll of the pipe's descriptor: a few us, where Connection.poll(0) builds a
+        # selector at every call (about 10 us). Elsewhere, Connection.poll(0) itself.
+        self._ready: Callable[[], bool] = functools.partial(connection.poll, 0)
+        if hasattr(select, "poll"):
+            poller = select.poll()
+            poller.register(connection.fileno(), select.POLLIN)
+            self._ready = functools.partial(_any_event, poller)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.connection, name)
+
+    def _spin(self, limit_s: float) -> bool:
+        """Poll for up to ``limit_s`` [s], yielding the core between polls; True: data."""
+        ready = self._ready
+        if ready():
+            return True
+        if limit_s <= 0.0:
+            return False
+        end = time.perf_counter() + limit_s
+        while time.perf_counter() < end:
+            os.sched_yield()
+            if ready():
+                return True
+        return False
+
+    def poll(self, timeout: float | None = 0.0) -> bool:
+        """Whether there is data to read, waiting up to ``timeout`` [s] (None: forever)."""
+        limit = self.spin_s if timeout is None else min(self.spin_s, max(timeout, 0.0))
+        began = time.perf_counter()
+        if self._spin(limit):
+            return True
+        if timeout is None:
+            return self.connection.poll(None)
+        return self.connection.poll(max(timeout - (time.perf_counter() - began), 0.0))
+
+    def recv(self) -> Any:
+        """The next message: polled for up to ``spin_s``, then a blocking read."""
+        self._spin(self.spin_s)
+        return self.connection.recv()
+
+
+def _any_event(poller: Any) -> bool:
+    """Whether ``poller`` (a ``select.poll``) reports an event now (data, or a hang-up)."""
+    return bool(poller.poll(0))
+
+
+def _spinning_worker(index: int, env_fn: Callable[[], Any], pipe: Connection, *rest: Any,
+                     spin_s: float) -> None:
+    """Gymnasium's worker, reading its commands through a :class:`SpinWaitConnection`."""
+    _async_worker(index, env_fn, SpinWaitConnection(pipe, spin_s), *rest)  # type: ignore[arg-type]
+
+
+class SpinningAsyncVectorEnv(gymnasium.vector.AsyncVectorEnv):
+    """Gymnasium's ``AsyncVectorEnv`` whose waits, on both sides of each pipe, spin first.
+
+    Args:
+        env_fns: Makers of the environments, one per worker process.
+        spin_s: Longest time a wait polls before it blocks [s] (see the module
+            docstring); 0 is Gymnasium's blocking ``AsyncVectorEnv``.
+        **kwargs: ``AsyncVectorEnv``'s other arguments (not ``worker``).
+
+    Raises:
+        ConfigError: For a negative or non-finite ``spin_s``, or a ``worker`` argument.
+    """
+
+    def __init__(
+        self, env_fns: Sequence[Callable[[], gymnasium.Env[Any, Any]]],
+        spin_s: float = DEFAULT_SPIN_S, **kwargs: Any,
+    ) -> None:
+        spin_s = check_spin_s(spin_s)
+        if "worker" in kwargs:
+            raise ConfigError("SpinningAsyncVectorEnv brings its own worker")
+        self.spin_s = spin_s
+        super().__init__(
+            env_fns, worker=functools.partial(_spinning_worker, spin_s=spin_s), **kwargs
+        )
+        # Gymnasium reads and writes its pipes through these (a Connection's interface).
+        self.parent_pipes = [  # type: ignore[misc]
+            SpinWaitConnection(pipe, spin_s) for pipe in self.parent_pipes
+        ]
 
 
 def worker_cores(num_envs: int) -> list[int | None]:
@@ -45,23 +182,30 @@ def _pinned_env(core: int | None, kwargs: dict[str, Any]) -> gymnasium.Env[Any, 
 
 
 def make_vector_env(
-    num_envs: int, *, pin_workers: bool = True, **env_kwargs: Any
-) -> gymnasium.vector.AsyncVectorEnv:
+    num_envs: int,
+    *,
+    pin_workers: bool = True,
+    spin_s: float = DEFAULT_SPIN_S,
+    **env_kwargs: Any,
+) -> SpinningAsyncVectorEnv:
     """An ``AsyncVectorEnv`` of ``num_envs`` forest environments, one worker per core.
 
     Args:
         num_envs: Number of environments (>= 1), each in its own worker process.
         pin_workers: Pin worker ``k`` to the ``k``-th usable core (see the module
             docstring); False leaves them to the scheduler.
+        spin_s: Longest time each wait for a message polls before it blocks [s]
+            (:class:`SpinningAsyncVectorEnv`); 0 waits as Gymnasium's own.
         **env_kwargs: The environment's arguments (``scene=...``, ``config=...``, as for
             ``gymnasium.make("apfsa_mj/ForestNav-v0", ...)``). For training,
             ``config={"step_info": "lean"}`` also shortens what each step sends back.
 
     Raises:
-        ConfigError: For ``num_envs`` below 1.
+        ConfigError: For ``num_envs`` below 1 or a bad ``spin_s``.
     """
     if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
         raise ConfigError(f"num_envs: {num_envs!r} must be an integer >= 1")
+    spin_s = check_spin_s(spin_s)
     cores = worker_cores(num_envs) if pin_workers else [None] * num_envs
     makers = [functools.partial(_pinned_env, core, dict(env_kwargs)) for core in cores]
-    return gymnasium.vector.AsyncVectorEnv(makers)
+    return SpinningAsyncVectorEnv(makers, spin_s=spin_s)
