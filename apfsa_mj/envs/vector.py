@@ -36,7 +36,7 @@ import select
 import time
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, cast
 
 import gymnasium
 from gymnasium.vector.async_vector_env import _async_worker
@@ -157,8 +157,8 @@ class SpinningAsyncVectorEnv(gymnasium.vector.AsyncVectorEnv):
             env_fns, worker=functools.partial(_spinning_worker, spin_s=spin_s), **kwargs
         )
         # Gymnasium reads and writes its pipes through these (a Connection's interface).
-        self.parent_pipes = [  # type: ignore[misc]
-            SpinWaitConnection(pipe, spin_s) for pipe in self.parent_pipes
+        self.parent_pipes = [
+            cast(Connection, SpinWaitConnection(pipe, spin_s)) for pipe in self.parent_pipes
         ]
 
 
