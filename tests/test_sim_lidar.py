@@ -140,3 +140,55 @@ def test_a_culled_world_reads_as_the_full_one_if_it_holds_the_range_else_refuses
         rng = np.random.default_rng(2)  # the same positions for both worlds
     assert (readings[0] < cfg.max_range_m).any()  # the beams hit something
     np.testing.assert_allclose(readings[0], readings[1], atol=1e-9)
+
+
+def test_compiled_lidar_kernels_are_the_numpy_forms_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The compiled beam turn and hit-to-range kernels against the numpy forms (which run
+    without numba or with ``APFSA_MJ_JIT=0``): the same readings and directions, to the
+    bit, in a forest at random positions and headings; and each kernel, run as plain
+    Python, against its numpy twin on edge values (no hit, hits beyond the range)."""
+    from apfsa_mj.sim import lidar as lidar_module
+
+    kernels = lidar_module.lidar_kernels()
+    if kernels is None:
+        pytest.skip("numba not available (or APFSA_MJ_JIT=0)")
+    scene = make_forest(3, ForestConfig(trees=40))
+    sim = full_world(scene)
+    cfg = LidarConfig(azimuths=24, elevations_deg=(-20.0, 0.0, 15.0), max_range_m=18.0)
+    compiled = Lidar(sim, cfg)
+    with monkeypatch.context() as patch:
+        patch.setenv("APFSA_MJ_JIT", "0")
+        reference = Lidar(sim, cfg)
+    assert compiled._turn is not None and reference._turn is None
+    rng = np.random.default_rng(0)
+    readings = []
+    for _ in range(50):
+        position = [*rng.uniform(20.0, 180.0, 2), rng.uniform(1.0, 12.0)]
+        yaw = rng.uniform(-math.pi, math.pi)
+        quaternion = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        a = compiled.read(position, quaternion)
+        directions = compiled.world_directions(quaternion)
+        b = reference.read(position, quaternion)
+        readings.append(a)
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(directions, reference.world_directions(quaternion))
+    seen = np.concatenate(readings)  # hits and misses both compared
+    assert np.sum(seen < cfg.max_range_m) > 50 and np.any(seen == cfg.max_range_m)
+    dist = np.array([-1.0, 0.0, 3.5, 18.0, 18.5, np.nan, 7.0])
+    geom = np.array([-1, 4, 4, 7, 7, 2, -1], dtype=np.int32)
+    for ranges in (kernels[1], lidar_module.ranges_of_hits):
+        out = np.empty(len(dist))
+        ranges(dist, geom, 18.0, out)
+        expected = np.minimum(dist, 18.0)
+        expected[geom < 0] = 18.0
+        np.testing.assert_array_equal(out, expected)
+    x, y = rng.normal(size=9), rng.normal(size=9)
+    c, s = math.cos(0.7), math.sin(0.7)
+    for turn in (kernels[0], lidar_module.turn_by_heading):
+        dirs = np.full((9, 3), 5.0)
+        turn(x, y, c, s, dirs)
+        np.testing.assert_array_equal(dirs[:, 0], x * c - y * s)
+        np.testing.assert_array_equal(dirs[:, 1], x * s + y * c)
+        assert np.all(dirs[:, 2] == 5.0)

@@ -12,6 +12,11 @@ reading ``i * azimuths + j`` is layer ``i``, azimuth ``j``. They turn with the U
 heading (``frame="heading"``: a gimballed sensor, level whatever the tilt), with its
 full attitude (``"body"``: a strapped-down one) or not at all (``"world"``: azimuth 0
 is world ``+x``).
+
+The beams' turn by the heading and the readings from MuJoCo's hits run at every
+environment step: :func:`lidar_kernels` compiles them with numba (the same
+floating-point operations as the numpy forms, which stay the reference: the tests
+compare them bit for bit); without numba, or with ``APFSA_MJ_JIT=0``, the numpy forms run.
 """
 
 from __future__ import annotations
@@ -19,19 +24,21 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from apfsa_mj import constants
 from apfsa_mj.config import require
 from apfsa_mj.exceptions import ConfigError
+from apfsa_mj.geometry.compiled import built_once
 from apfsa_mj.sim._mujoco import mujoco
 from apfsa_mj.sim.simulation import Simulation
 from apfsa_mj.sim.world import uav_name
 from controllers.vehicle import STATE_POSITION, STATE_QUATERNION
 
-__all__ = ["LIDAR_FRAMES", "Lidar", "LidarConfig"]
+__all__ = ["LIDAR_FRAMES", "Lidar", "LidarConfig", "lidar_kernels", "ranges_of_hits",
+           "turn_by_heading"]
 
 LIDAR_FRAMES = ("heading", "body", "world")
 
@@ -112,6 +119,52 @@ def _yaw(quaternion: Sequence[float]) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def turn_by_heading(
+    local_x: np.ndarray, local_y: np.ndarray, c: float, s: float, dirs: np.ndarray
+) -> None:
+    """Turn the beams by the heading ``psi`` (``c = cos psi``, ``s = sin psi``), in place.
+
+    ``dirs[i, 0] = c x_i - s y_i`` and ``dirs[i, 1] = s x_i + c y_i`` for the beams'
+    sensor-frame components ``(x_i, y_i)``; ``dirs[i, 2]`` (the elevation) is left as it is.
+    """
+    for i in range(local_x.shape[0]):
+        x = local_x[i]
+        y = local_y[i]
+        dirs[i, 0] = c * x - s * y
+        dirs[i, 1] = s * x + c * y
+
+
+def ranges_of_hits(dist: np.ndarray, geom: np.ndarray, max_range: float, out: np.ndarray) -> None:
+    """The readings from ``mj_multiRay``'s hits, into ``out``.
+
+    ``min(dist, max_range)``, and ``max_range`` where no geom was hit (MuJoCo reads
+    geom -1 there).
+    """
+    for i in range(dist.shape[0]):
+        d = dist[i]
+        if geom[i] < 0 or d > max_range:
+            out[i] = max_range
+        else:
+            out[i] = d
+
+
+_CACHE: dict[str, Any] = {}
+
+
+def _build() -> Any:
+    try:
+        import numba
+    except ImportError:
+        return None
+    jit = numba.njit(cache=True)
+    return jit(turn_by_heading), jit(ranges_of_hits)
+
+
+def lidar_kernels() -> Any:
+    """``(turn_by_heading, ranges_of_hits)`` compiled, or None (no numba, ``APFSA_MJ_JIT=0``)."""
+    return built_once(_CACHE, _build)
+
+
 class Lidar:
     """Range readings of the UAV in a :class:`~apfsa_mj.sim.simulation.Simulation`.
 
@@ -143,7 +196,7 @@ class Lidar:
             groups[constants.NO_FLY_GROUP] = groups[constants.NO_FLY_SLOT_GROUP] = 1
         self._groups = groups
         self._n = n = cfg.beams
-        self._range = cfg.max_range_m
+        self._range = float(cfg.max_range_m)
         self._geom = np.zeros(n, dtype=np.int32)
         self._dist = np.zeros(n, dtype=np.float64)
         self._origin = np.zeros(3)
@@ -153,6 +206,11 @@ class Lidar:
         self._local_y = self._local[:, 1].copy()
         self._scratch = (np.empty(n), np.empty(n))
         self._no_hit = np.empty(n, dtype=bool)
+        compiled = lidar_kernels()
+        self._turn: Any = None  # the compiled kernels, or None for the numpy forms
+        self._ranges: Any = None
+        if compiled is not None:
+            self._turn, self._ranges = compiled
 
     @property
     def beams(self) -> int:
@@ -177,6 +235,9 @@ class Lidar:
             yaw = _yaw(q)
             c, s = math.cos(yaw), math.sin(yaw)
             x, y = self._local_x, self._local_y
+            if self._turn is not None:
+                self._turn(x, y, c, s, dirs)
+                return dirs
             # dirs[:, 0] = c x - s y and dirs[:, 1] = s x + c y, without temporaries.
             a, b = self._scratch
             np.multiply(x, c, out=a)
@@ -228,6 +289,10 @@ class Lidar:
             self._n,
             self._range,
         )
+        if self._ranges is not None:
+            out = np.empty(self._n)
+            self._ranges(self._dist, self._geom, self._range, out)
+            return out
         out = np.minimum(self._dist, self._range)
         np.less(self._geom, 0, out=self._no_hit)
         out[self._no_hit] = self._range  # no hit (MuJoCo reads -1)
