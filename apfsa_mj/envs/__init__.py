@@ -20,7 +20,7 @@ One concept per module:
 * :mod:`~apfsa_mj.envs.evaluate`: :func:`evaluate_policy`, episodes of any policy
   summarised with the bench's statistics (``apfsa-mj evaluate-policy``);
 * :mod:`~apfsa_mj.envs.vector`: :func:`make_vector_env`, an ``AsyncVectorEnv`` whose
-  workers each keep to one core.
+  workers each keep to one core and whose waits poll before they block.
 """
 
 from __future__ import annotations
