@@ -6,7 +6,9 @@
    velocity action per guidance tick, lidar and observations included), as environment
    steps per second, with ``action="velocity"`` and ``"velocity_stop"`` (the expert's
    stop points too); and the environment alone with a constant action. The target is an
-   environment with the expert at 0.8x or more of the fly loop.
+   environment with the expert at 0.8x or more of the fly loop. Then the time of a
+   ``reset``: of a fixed scene (its world reset, not rebuilt) and of a family's next
+   member (a world built and compiled).
 2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
    as environment steps per second summed over the environments (constant actions,
    episodes reset automatically), and :func:`apfsa_mj.envs.make_vector_env` (an
@@ -152,6 +154,24 @@ def environment_vs_fly(names: list[str], rounds: int, steps: int) -> None:
             const_s.append(constant_steps_per_s(name, steps))
         f, e, st, c = (statistics.median(v) for v in (fly_s, expert_s, stop_s, const_s))
         print(f"{name:<10} {f:9.0f} {e:11.0f} {e / f:6.2f} {st:13.0f} {st / f:6.2f} {c:10.0f}")
+    print("reset, median of 20 (ms): the same scene again (its world reset) / a new "
+          "family member each time (a world built and compiled)")
+    for name in names:
+        family = name.split(":")[0] if ":" in name else None
+        fresh = f"{reset_ms(family, fresh=True):6.2f}" if family is not None else "     -"
+        print(f"{name:<10} {reset_ms(name):6.2f} / {fresh}")
+
+
+def reset_ms(name: str, fresh: bool = False, count: int = 20) -> float:
+    """Median wall time [ms] of ``reset``: the same episode seed's scene, or a new one each."""
+    env = ForestNavEnv(name)
+    env.reset(seed=0)
+    times = []
+    for k in range(count):
+        start = time.perf_counter()
+        env.reset(seed=k + 1 if fresh else 0)
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
 
 
 def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:

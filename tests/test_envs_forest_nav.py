@@ -104,6 +104,39 @@ def test_same_seed_and_actions_give_identical_rollouts_with_disturbances() -> No
     assert not np.array_equal(first[1], other[1])
 
 
+def test_a_fixed_scene_reuses_its_world_and_flies_as_in_a_new_one() -> None:
+    """Episodes of a fixed scene fly in the world of the first one, reset rather than
+    rebuilt, and give what a new environment gives: after an episode that ended in a
+    tree, with a moving sphere, gusts, noise, a motor fault and a motor lag. A family's
+    next member gets its own world."""
+    from apfsa_mj.scene import MovingSphere, SinusoidMotion
+
+    mover = MovingSphere(center=(20.0, 12.0, 4.0), radius=1.0,
+                         motion=SinusoidMotion(direction=(1.0, 0.0, 0.0), amplitude=2.0,
+                                               omega=0.5))
+    scene = corridor(cylinders=(TREE,), moving_spheres=(mover,))
+    disturbances = {**GUSTY, "motor_faults": [{"motor": 1, "thrust_scale": 0.9}],
+                    "motor_lag": 0.02}
+    into_tree = np.tile([2.5, 0.0, 0.0, 0.0], (400, 1))
+    rng = np.random.default_rng(3)
+    wander = rng.uniform(-1.5, 1.5, (80, 4))
+    env = ForestNavEnv(scene, disturbances=disturbances)
+    crash = roll(env, 5, into_tree)
+    assert crash[-1] == outcomes.COLLISION  # the first episode ends in the tree
+    world = env.flight.sim if env.flight is not None else None
+    again = roll(env, 6, wander)
+    assert env.flight is not None and env.flight.sim is world  # reused, not rebuilt
+    fresh = roll(ForestNavEnv(scene, disturbances=disturbances), 6, wander)
+    assert len(again) == len(fresh) > 40
+    for a, b in zip(again, fresh, strict=True):
+        np.testing.assert_array_equal(a, b)
+    family = ForestNavEnv("forest")
+    family.reset(seed=0)
+    first = family.flight.sim if family.flight is not None else None
+    family.reset(seed=1)
+    assert family.flight is not None and family.flight.sim is not first
+
+
 def test_different_seeds_draw_different_forests_and_the_same_seed_the_same() -> None:
     env = ForestNavEnv("forest")
     obs0, info0 = env.reset(seed=0)

@@ -455,3 +455,24 @@ def test_online_the_step_budget_is_the_flights_time_limit_not_the_planning_budge
     flight = Flight(scene, planner, make_planner(planner, scene).plan(0), long)
     assert isinstance(flight.guidance, FieldGuidance)
     assert flight.guidance.stepper.params.max_steps == 50_001  # type: ignore[attr-defined]
+
+
+def test_a_flight_reuses_a_matching_simulation_and_flies_as_in_a_new_one() -> None:
+    """``reuse=``: the earlier flight's simulation when it was built from the same scene
+    object with the same settings (reset, the same flight as in a new one), else a new one."""
+    scene = corridor(cylinders=(TREE,))
+    plan = straight_plan(scene)
+    first = Flight(scene, "apfsa", plan, TRACK)
+    assert first.run() == outcomes.COLLISION  # straight into the tree: a used world
+    again = Flight(scene, "apfsa", plan, TRACK, reuse=first.sim)
+    assert again.sim is first.sim
+    new = Flight(scene, "apfsa", plan, TRACK)
+    assert again.run() == new.run() == outcomes.COLLISION
+    a, b = again.finish(), new.finish()
+    np.testing.assert_array_equal(a.log.position, b.log.position)
+    assert a.metrics["contacts"] == b.metrics["contacts"]
+    # Another scene object (even an equal one), other world settings: a world of its own.
+    assert Flight(corridor(cylinders=(TREE,)), "apfsa", plan, TRACK, reuse=first.sim).sim \
+        is not first.sim
+    finer = dataclasses.replace(TRACK, timestep=0.0025)
+    assert Flight(scene, "apfsa", plan, finer, reuse=first.sim).sim is not first.sim

@@ -335,7 +335,17 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         episode_seed = seed if seed is not None else int(self.np_random.integers(0, _MAX_SEED))
         self.episode_seed = episode_seed
         scene = self._fixed if self._fixed is not None else self._family_member(episode_seed)
-        self.run_spec = spec = self._spec(scene, episode_seed)
+        spec = self._spec(scene, episode_seed)
+        previous = self.flight
+        if (
+            self._fixed is not None
+            and previous is not None
+            and spec.scene.disturbances == previous.scene.disturbances
+        ):
+            # The fixed scene with the same disturbances as the last episode's: that
+            # episode's scene object, whose world the flight then resets, not rebuilds.
+            spec = dataclasses.replace(spec, scene=previous.scene)
+        self.run_spec = spec
         self._ticks = self._ticks_of(spec)
         self.scene = scene = spec.scene
         self._goal_list = [float(v) for v in scene.goal]
@@ -375,6 +385,8 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
                 controller=controller,
                 # the lidar casts in MuJoCo: a culled world holds what it can see
                 sensed_range_m=self.config.observe.lidar.max_range_m,
+                # the same scene again (a fixed one): its world, reset, not rebuilt
+                reuse=previous.sim if previous is not None else None,
             )
         guidance.yaw = flight.reference[2]
         self._warnings = list(warnings)

@@ -149,6 +149,21 @@ def online_planner(
     return make_reactive_planner(planner, scene, merged)
 
 
+def reusable(
+    sim: Simulation, scene: Scene, world_config: WorldConfig, disturbances: Any
+) -> bool:
+    """Whether ``sim`` is the simulation a flight of ``scene`` would build.
+
+    True when it was built from this very scene object (identity: a cheap test that
+    never takes two scenes for one), with equal world settings and disturbances.
+    """
+    return (
+        sim.scene is scene
+        and sim.world.config == world_config
+        and sim.disturbances == disturbances
+    )
+
+
 class Flight:
     """One closed-loop flight of ``scene``: build it, :meth:`run` it, :meth:`finish` it.
 
@@ -176,6 +191,12 @@ class Flight:
             cast in MuJoCo (the environment's lidar) needs its range, since a culled
             world (:mod:`apfsa_mj.sim.pool`) holds only the obstacles near the UAV (those
             beyond its reach in sight slots: seen by rays, no collision, no sensor).
+        reuse: The simulation of an earlier flight, to fly in again instead of building
+            and compiling a new world (an environment's next episode): used when it was
+            built from this very ``scene`` object with the same world settings and
+            disturbances (:func:`reusable`), else a new one is built. It is reset
+            (:meth:`~apfsa_mj.sim.simulation.Simulation.reset`), and the flight is the
+            one a new simulation would give (tested); the earlier flight must be over.
 
     Attributes:
         sim: The simulation.
@@ -202,6 +223,7 @@ class Flight:
         guidance: Guidance | None = None,
         controller: Callable[[VehicleParams], Controller] | None = None,
         sensed_range_m: float = 0.0,
+        reuse: Simulation | None = None,
     ) -> None:
         cfg = config
         self.scene = scene
@@ -218,7 +240,10 @@ class Flight:
             sensed_range=sensed_range_m,
         )
         disturbances = scene.disturbances
-        self.sim = sim = Simulation.from_scene(scene, world_config, disturbances)
+        if reuse is not None and reusable(reuse, scene, world_config, disturbances):
+            self.sim = sim = reuse  # reset below, as a new one would be
+        else:
+            self.sim = sim = Simulation.from_scene(scene, world_config, disturbances)
         self.disturbance_generator = generator = DisturbanceGenerator(
             disturbances, seed, dt=1.0 / cfg.control_rate_hz
         )
