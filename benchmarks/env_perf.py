@@ -13,7 +13,9 @@
    as environment steps per second summed over the environments (constant actions,
    episodes reset automatically), and :func:`apfsa_mj.envs.make_vector_env` (an
    ``AsyncVectorEnv`` whose workers each keep to one core and whose waits spin before
-   they block; also with ``spin_s=0``, blocking waits) with lean step infos; and, as the
+   they block; also with ``spin_s=0``, blocking waits) with lean step infos,
+   ``make_vector_env(2, in_caller=1)`` (one environment in this process, one in a
+   worker); and, as the
    machine's ceiling, two independent processes stepping one environment each with no
    message between them. The target is 1.6x or more for ``AsyncVectorEnv`` of 2 on a
    2-core machine. Measured at the default guidance rate (25 Hz: the issue's setting)
@@ -203,6 +205,11 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
             lambda: apfsa_mj.envs.make_vector_env(2, **lean), steps),
         "make_vector_env(2), full info": lambda: vector_steps_per_s(
             lambda: apfsa_mj.envs.make_vector_env(2, scene=scene, flight=flight), steps),
+        "make_vector_env(2, in_caller=1), lean": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, **lean), steps),
+        "make_vector_env(2, in_caller=1), full": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, scene=scene, flight=flight),
+            steps),
         "2 independent processes, lean": lambda: independent_steps_per_s(lean, steps),
     }
     rates: dict[str, list[float]] = {k: [] for k in variants}

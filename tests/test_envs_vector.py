@@ -212,3 +212,77 @@ def test_vector_env_workers_spin_while_waiting_then_sleep() -> None:
         make_vector_env(2, spin_s=float("nan"), **kwargs)
     with pytest.raises(ConfigError, match="worker"):
         SpinningAsyncVectorEnv([make], worker=print)
+
+
+def test_caller_vector_env_gives_the_episodes_of_one_vector_env_of_all() -> None:
+    """``make_vector_env(2, in_caller=1)``: environment 0 steps in this process, 1 in a
+    worker pinned to another core; observations, rewards, ends and final infos (the
+    metrics, merged with their masks) are SyncVectorEnv's over both, full and lean."""
+    import os
+
+    import pytest
+
+    from apfsa_mj.envs.vector import CallerVectorEnv, make_vector_env, worker_cores
+    from apfsa_mj.exceptions import ConfigError
+
+    kwargs: dict[str, Any] = {"scene": corridor(), "flight": {"time_limit_s": 2.0}}
+    hybrid = make_vector_env(2, in_caller=1, **kwargs)
+    sync = gymnasium.vector.SyncVectorEnv([make, make])
+    try:
+        assert isinstance(hybrid, CallerVectorEnv)
+        assert hybrid.num_envs == 2 and hybrid.observation_space == sync.observation_space
+        if hasattr(os, "sched_setaffinity"):
+            worker = hybrid.in_workers.processes[0].pid
+            assert os.sched_getaffinity(worker) == {worker_cores(2)[1]}  # not the first core
+        a_obs, a_ends = rollout(hybrid, 60)
+        b_obs, b_ends = rollout(sync, 60)
+        hybrid.reset(seed=0)  # one seed: s + i for environment i, as Gymnasium's
+        sync.reset(seed=0)
+        step = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]], dtype=np.float32)
+        h, s = hybrid.step(step), sync.step(step)
+    finally:
+        hybrid.close()
+        sync.close()
+    for a, b in zip(a_obs, b_obs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert a_ends == b_ends and len(a_ends) == 1
+    np.testing.assert_array_equal(h[0], s[0])
+    np.testing.assert_array_equal(h[1], s[1])
+    assert set(h[4]) == set(s[4])
+    for key in ("position", "_position", "distance_to_goal_m", "seed", "end_reason"):
+        np.testing.assert_array_equal(h[4][key], s[4][key])
+    assert h[4]["reward_terms"].keys() == s[4]["reward_terms"].keys()
+    with pytest.raises(ConfigError, match="in_caller"):
+        make_vector_env(2, in_caller=2, **kwargs)  # nothing left for a worker
+
+
+def test_merged_infos_are_those_of_add_info_over_all_environments() -> None:
+    """Keys on one side only, nested dicts and objects: the merge of two batches is what
+    ``VectorEnv._add_info`` builds when it adds every environment's info in turn."""
+    from apfsa_mj.envs.vector import merged_infos
+
+    envs = [{"a": 1.5, "n": {"x": 2}}, {"a": 2.5, "o": "end"}, {"b": np.ones(2)},
+            {"a": 0.5, "n": {"x": 7, "y": True}, "o": None}]
+    whole = gymnasium.vector.SyncVectorEnv.__new__(gymnasium.vector.SyncVectorEnv)
+    whole.num_envs = 4
+    expected: dict[str, Any] = {}
+    for k, info in enumerate(envs):
+        expected = whole._add_info(expected, info, k)
+    first, second = dict[str, Any](), dict[str, Any]()
+    whole.num_envs = 1
+    first = whole._add_info(first, envs[0], 0)
+    whole.num_envs = 3
+    for k, info in enumerate(envs[1:]):
+        second = whole._add_info(second, info, k)
+    merged = merged_infos(first, 1, second, 3)
+
+    def same(a: dict[str, Any], b: dict[str, Any]) -> None:
+        assert list(a) == list(b) or set(a) == set(b)
+        for key in a:
+            if isinstance(a[key], dict):
+                same(a[key], b[key])
+            else:
+                assert a[key].dtype == b[key].dtype, key
+                np.testing.assert_array_equal(a[key], b[key])
+
+    same(merged, expected)

@@ -24,6 +24,15 @@ polled instead of sleeping.
 The environments, their episodes and the protocol are Gymnasium's own (the worker is
 Gymnasium's, reading through a :class:`SpinWaitConnection`); only the waiting differs.
 On a system without ``os.sched_setaffinity`` the workers are not pinned.
+
+Lock step still leaves the calling process without a core of its own: it shares one
+with a worker while the workers step. ``make_vector_env(n, in_caller=k)`` builds a
+:class:`CallerVectorEnv` instead: the first ``k`` environments are stepped in the
+calling process (a ``SyncVectorEnv``) while the other ``n - k`` step in workers (a
+:class:`SpinningAsyncVectorEnv`, pinned to the cores after the first), so that on a
+2-core machine ``make_vector_env(2, in_caller=1)`` has one process per core and one
+message pair per step. Its batches, seeds, autoreset and infos are those of a vector
+environment of all ``n`` (tested against ``SyncVectorEnv``).
 """
 
 from __future__ import annotations
@@ -39,16 +48,20 @@ from multiprocessing.connection import Connection
 from typing import Any, cast
 
 import gymnasium
+import numpy as np
 from gymnasium.vector.async_vector_env import _async_worker
+from gymnasium.vector.utils import batch_space, concatenate, create_empty_array, iterate
 
 from apfsa_mj.envs.forest_nav import ENV_ID
 from apfsa_mj.exceptions import ConfigError
 
 __all__ = [
     "DEFAULT_SPIN_S",
+    "CallerVectorEnv",
     "SpinWaitConnection",
     "SpinningAsyncVectorEnv",
     "make_vector_env",
+    "merged_infos",
     "worker_cores",
 ]
 
@@ -162,6 +175,146 @@ class SpinningAsyncVectorEnv(gymnasium.vector.AsyncVectorEnv):
         ]
 
 
+def _batched(space: gymnasium.spaces.Space[Any], items: list[Any]) -> Any:
+    """``items`` (elements of ``space``) as one new batch."""
+    out: Any = create_empty_array(space, n=len(items), fn=np.zeros)
+    return concatenate(space, items, out)
+
+
+def _filler(like: np.ndarray, n: int) -> np.ndarray:
+    """``n`` rows of nothing shaped and typed like ``like``'s (None for objects)."""
+    if like.dtype == object:
+        return np.full((n, *like.shape[1:]), None, dtype=object)
+    return np.zeros((n, *like.shape[1:]), dtype=like.dtype)
+
+
+def merged_infos(
+    first: dict[str, Any], n_first: int, second: dict[str, Any], n_second: int
+) -> dict[str, Any]:
+    """Two vector environments' batched ``infos`` as those of one of ``n_first + n_second``.
+
+    Each key's values and ``_key`` mask are the first batch's followed by the second's;
+    a key that only one side has gets empty rows (and a false mask) for the other,
+    nested dicts the same way: what ``VectorEnv._add_info`` builds for all of them.
+    """
+    out: dict[str, Any] = {}
+    for key in dict.fromkeys([*first, *second]):
+        if key.startswith("_"):
+            continue
+        a, b = first.get(key), second.get(key)
+        if isinstance(a, dict) or isinstance(b, dict):
+            out[key] = merged_infos(a or {}, n_first, b or {}, n_second)
+        else:
+            like = a if a is not None else b
+            assert like is not None  # the key came from one side
+            a_rows = a if a is not None else _filler(like, n_first)
+            b_rows = b if b is not None else _filler(like, n_second)
+            out[key] = np.concatenate([a_rows, b_rows])
+        out[f"_{key}"] = np.concatenate([
+            first.get(f"_{key}", np.zeros(n_first, dtype=np.bool_)),
+            second.get(f"_{key}", np.zeros(n_second, dtype=np.bool_)),
+        ])
+    return out
+
+
+class CallerVectorEnv(gymnasium.vector.VectorEnv):
+    """A vector environment whose first environments step in the calling process.
+
+    The other environments step meanwhile in a :class:`SpinningAsyncVectorEnv`'s
+    workers: :meth:`step` sends them their actions, steps the caller's own, then
+    collects the workers' results. Batches, seeds (``reset(seed=s)`` gives environment
+    ``i`` the seed ``s + i``), autoreset (Gymnasium's default, the next step) and infos
+    are those of one vector environment of all of them.
+
+    Args:
+        in_caller: The environments stepped in this process (a ``SyncVectorEnv``), >= 1.
+        in_workers: The workers' vector environment, >= 1 environment.
+
+    Raises:
+        ConfigError: When the two have different spaces.
+    """
+
+    def __init__(
+        self,
+        in_caller: gymnasium.vector.SyncVectorEnv,
+        in_workers: SpinningAsyncVectorEnv,
+    ) -> None:
+        super().__init__()
+        if (
+            in_caller.single_observation_space != in_workers.single_observation_space
+            or in_caller.single_action_space != in_workers.single_action_space
+        ):
+            in_caller.close()
+            in_workers.close()
+            raise ConfigError("in_caller and in_workers must have the same spaces")
+        self.in_caller = in_caller
+        self.in_workers = in_workers
+        self._split = in_caller.num_envs
+        self.num_envs = in_caller.num_envs + in_workers.num_envs
+        self.metadata = dict(in_caller.metadata)
+        self.render_mode = in_caller.render_mode
+        self.single_observation_space = in_caller.single_observation_space
+        self.single_action_space = in_caller.single_action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+    def _merged(self, mine: Any, theirs: Any) -> Any:
+        """The two observation batches as one (a new array, or tree of arrays)."""
+        items = [*iterate(self.in_caller.observation_space, mine),
+                 *iterate(self.in_workers.observation_space, theirs)]
+        return _batched(self.single_observation_space, items)
+
+    def _infos(self, mine: dict[str, Any], theirs: dict[str, Any]) -> dict[str, Any]:
+        return merged_infos(mine, self.in_caller.num_envs, theirs, self.in_workers.num_envs)
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset every environment (``seed``: one for all, ``s + i`` for environment ``i``)."""
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ConfigError(f"seed: {len(seeds)} seeds for {self.num_envs} environments")
+        split = self._split
+        self.in_workers.reset_async(seed=seeds[split:], options=options)
+        mine, my_infos = self.in_caller.reset(seed=seeds[:split], options=options)
+        theirs, their_infos = self.in_workers.reset_wait()
+        return self._merged(mine, theirs), self._infos(my_infos, their_infos)
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every environment: the workers' while the caller's own steps."""
+        items = list(iterate(self.action_space, actions))
+        split = self._split
+        self.in_workers.step_async(_batched(self.single_action_space, items[split:]))
+        mine = self.in_caller.step(_batched(self.single_action_space, items[:split]))
+        theirs = self.in_workers.step_wait()
+        return (
+            self._merged(mine[0], theirs[0]),
+            np.concatenate([mine[1], theirs[1]]),
+            np.concatenate([mine[2], theirs[2]]),
+            np.concatenate([mine[3], theirs[3]]),
+            self._infos(mine[4], theirs[4]),
+        )
+
+    def render(self) -> tuple[Any, ...] | None:
+        """Every environment's render, the caller's first."""
+        mine = self.in_caller.render()
+        theirs = self.in_workers.render()
+        if mine is None or theirs is None:
+            return None
+        return (*mine, *theirs)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close both parts (the workers' processes too)."""
+        self.in_caller.close()
+        self.in_workers.close(**kwargs)
+
+
 def worker_cores(num_envs: int) -> list[int | None]:
     """The core each of ``num_envs`` workers is pinned to (None: no pinning here)."""
     if not hasattr(os, "sched_setaffinity"):
@@ -186,8 +339,9 @@ def make_vector_env(
     *,
     pin_workers: bool = True,
     spin_s: float = DEFAULT_SPIN_S,
+    in_caller: int = 0,
     **env_kwargs: Any,
-) -> SpinningAsyncVectorEnv:
+) -> SpinningAsyncVectorEnv | CallerVectorEnv:
     """An ``AsyncVectorEnv`` of ``num_envs`` forest environments, one worker per core.
 
     Args:
@@ -196,16 +350,39 @@ def make_vector_env(
             docstring); False leaves them to the scheduler.
         spin_s: Longest time each wait for a message polls before it blocks [s]
             (:class:`SpinningAsyncVectorEnv`); 0 waits as Gymnasium's own.
+        in_caller: How many environments step in the calling process, while the
+            others step in workers (:class:`CallerVectorEnv`; the workers then keep to
+            the cores after the first); 0, the default, steps all in workers. On a
+            2-core machine, ``make_vector_env(2, in_caller=1)`` is one process per core.
         **env_kwargs: The environment's arguments (``scene=...``, ``config=...``, as for
             ``gymnasium.make("apfsa_mj/ForestNav-v0", ...)``). For training,
             ``config={"step_info": "lean"}`` also shortens what each step sends back.
 
     Raises:
-        ConfigError: For ``num_envs`` below 1 or a bad ``spin_s``.
+        ConfigError: For ``num_envs`` below 1, a bad ``spin_s``, or an ``in_caller``
+            that leaves no environment to the workers.
     """
     if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
         raise ConfigError(f"num_envs: {num_envs!r} must be an integer >= 1")
     spin_s = check_spin_s(spin_s)
-    cores = worker_cores(num_envs) if pin_workers else [None] * num_envs
+    if (
+        not isinstance(in_caller, int) or isinstance(in_caller, bool)
+        or not 0 <= in_caller < num_envs
+    ):
+        raise ConfigError(
+            f"in_caller: {in_caller!r} must be an integer in [0, num_envs - 1] = "
+            f"[0, {num_envs - 1}]"
+        )
+    workers = num_envs - in_caller
+    if not pin_workers:
+        cores: list[int | None] = [None] * workers
+    else:  # with environments in the caller, the workers leave the first core to it
+        cores = worker_cores(workers + (1 if in_caller else 0))[1 if in_caller else 0:]
     makers = [functools.partial(_pinned_env, core, dict(env_kwargs)) for core in cores]
-    return SpinningAsyncVectorEnv(makers, spin_s=spin_s)
+    remote = SpinningAsyncVectorEnv(makers, spin_s=spin_s)
+    if not in_caller:
+        return remote
+    local = gymnasium.vector.SyncVectorEnv(
+        [functools.partial(gymnasium.make, ENV_ID, **env_kwargs)] * in_caller
+    )
+    return CallerVectorEnv(local, remote)
