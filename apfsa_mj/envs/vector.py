@@ -260,9 +260,21 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
 
     def _merged(self, mine: Any, theirs: Any) -> Any:
         """The two observation batches as one (a new array, or tree of arrays)."""
+        if isinstance(mine, np.ndarray):  # a Box's batches: one concatenation
+            return np.concatenate([mine, theirs])
         items = [*iterate(self.in_caller.observation_space, mine),
                  *iterate(self.in_workers.observation_space, theirs)]
         return _batched(self.single_observation_space, items)
+
+    def _parts(self, actions: Any) -> tuple[Any, Any]:
+        """The caller's and the workers' actions out of the batch ``actions``."""
+        split = self._split
+        if isinstance(self.single_action_space, gymnasium.spaces.Box):
+            batch = np.asarray(actions, dtype=self.single_action_space.dtype)
+            return batch[:split], batch[split:]
+        items = list(iterate(self.action_space, actions))
+        return (_batched(self.single_action_space, items[:split]),
+                _batched(self.single_action_space, items[split:]))
 
     def _infos(self, mine: dict[str, Any], theirs: dict[str, Any]) -> dict[str, Any]:
         return merged_infos(mine, self.in_caller.num_envs, theirs, self.in_workers.num_envs)
@@ -288,10 +300,9 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every environment: the workers' while the caller's own steps."""
-        items = list(iterate(self.action_space, actions))
-        split = self._split
-        self.in_workers.step_async(_batched(self.single_action_space, items[split:]))
-        mine = self.in_caller.step(_batched(self.single_action_space, items[:split]))
+        my_actions, their_actions = self._parts(actions)
+        self.in_workers.step_async(their_actions)
+        mine = self.in_caller.step(my_actions)
         theirs = self.in_workers.step_wait()
         return (
             self._merged(mine[0], theirs[0]),
