@@ -390,10 +390,15 @@ def make_vector_env(
     else:  # with environments in the caller, the workers leave the first core to it
         cores = worker_cores(workers + (1 if in_caller else 0))[1 if in_caller else 0:]
     makers = [functools.partial(_pinned_env, core, dict(env_kwargs)) for core in cores]
-    remote = SpinningAsyncVectorEnv(makers, spin_s=spin_s)
     if not in_caller:
-        return remote
+        return SpinningAsyncVectorEnv(makers, spin_s=spin_s)
+    # The caller's environments first: a bad argument fails here, before any worker starts.
     local = gymnasium.vector.SyncVectorEnv(
         [functools.partial(gymnasium.make, ENV_ID, **env_kwargs)] * in_caller
     )
+    try:
+        remote = SpinningAsyncVectorEnv(makers, spin_s=spin_s)
+    except BaseException:
+        local.close()
+        raise
     return CallerVectorEnv(local, remote)
