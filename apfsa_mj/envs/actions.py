@@ -75,7 +75,7 @@ class VelocityCommand:
         next tick (None: no stop point, a velocity target).
         """
         self._stop_offset = None if stop_offset is None else [float(v) for v in stop_offset]
-        vx, vy, vz = (float(v) for v in velocity)
+        vx, vy, vz = float(velocity[0]), float(velocity[1]), float(velocity[2])
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if speed > self.max_speed:
             scale = self.max_speed / speed
@@ -86,7 +86,7 @@ class VelocityCommand:
     def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
         """The reference at the guidance tick ``t`` [s] of the UAV measured at ``position``."""
         del velocity  # the reference follows the action, not the measured velocity
-        px, py, pz = (float(v) for v in position)
+        px, py, pz = np.asarray(position, dtype=float).tolist()
         last = self._ref
         if last is None or self.leash_m <= 0.0:
             ref = [px, py, pz]

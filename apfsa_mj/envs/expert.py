@@ -99,6 +99,7 @@ class GuidancePolicy:
         self.approach_gain = float(approach_gain)
         self.status: str | None = None
         self._guidance: FieldGuidance | None = None
+        self._period = 0.0  # the episode step [s]: set at each episode start (_start)
 
     @property
     def escapes(self) -> int:
@@ -123,6 +124,7 @@ class GuidancePolicy:
         )
         assert isinstance(guidance, FieldGuidance)
         self.status = None
+        self._period = env.step_period_s  # the episode's step [s], read at every call
         return guidance
 
     def __call__(self, obs: Any, info: Mapping[str, Any]) -> np.ndarray:
@@ -149,7 +151,7 @@ class GuidancePolicy:
                 velocity *= top / speed
         else:
             velocity = g.velocity
-        period = self.env.step_period_s
+        period = self._period
         yaw_rate = math.remainder(g.yaw - float(info["reference_yaw"]), math.tau) / period
         vx, vy, vz = np.asarray(velocity, dtype=float).tolist()
         if self.env.config.action != "velocity_stop":
