@@ -6,7 +6,10 @@
    velocity action per guidance tick, lidar and observations included), as environment
    steps per second, with ``action="velocity"`` and ``"velocity_stop"`` (the expert's
    stop points too); and the environment alone with a constant action. The target is an
-   environment with the expert at 0.8x or more of the fly loop. Then the time of a
+   environment with the expert at 0.8x or more of the fly loop. Since this machine's
+   speed drifts by tens of percent over seconds, the ratio is also measured with the
+   two loops side by side in one process, in turns of 50 guidance periods
+   (:func:`interleaved_ratio`). Then the time of a
    ``reset``: of a fixed scene (its world reset, not rebuilt) and of a family's next
    member (a world built and compiled).
 2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
@@ -73,6 +76,52 @@ def fly_ticks_per_s(name: str) -> float:
     flight.run()
     cpu = time.process_time() - start
     return flight.control_steps / spec.flight.control_per_guidance / cpu
+
+
+def interleaved_ratio(name: str, chunk: int = 50, episodes: int = 2) -> tuple[float, float, float]:
+    """Env + expert steps and fly guidance ticks per CPU second, measured side by side.
+
+    The two loops run in this process in turns of ``chunk`` guidance periods (a fly
+    flight advanced ``chunk`` ticks, then ``chunk`` environment steps with the expert),
+    each loop's episodes started again as they end, until each has flown ``episodes``
+    whole ones: a machine whose speed drifts over seconds slows both alike. Returns
+    (fly ticks per s, env steps per s, their ratio).
+    """
+    spec = RunSpec.build(get_scene(name), "apfsa", seed=0)
+    view = planning_view(spec.scene, spec.flight)
+    plan = make_planner("apfsa", view).plan(0)
+    per_tick = spec.flight.control_per_guidance
+
+    def new_flight() -> Flight:
+        return Flight(spec.scene, "apfsa", plan, spec.flight, seed=0, planning_scene=view)
+
+    env = ForestNavEnv(name)
+    policy = GuidancePolicy(env)
+    flight = new_flight()
+    obs, info = env.reset(seed=0)
+    fly_cpu = env_cpu = 0.0
+    ticks = steps = fly_done = env_done = 0
+    while fly_done < episodes or env_done < episodes:
+        began = time.process_time()
+        before = flight.control_steps
+        ended = flight.advance(chunk * per_tick) is not None
+        fly_cpu += time.process_time() - began
+        ticks += (flight.control_steps - before) // per_tick
+        if ended:
+            fly_done += 1
+            flight = new_flight()
+        began = time.process_time()
+        for _ in range(chunk):
+            obs, _, terminated, truncated, info = env.step(policy(obs, info))
+            steps += 1
+            if terminated or truncated:
+                env_done += 1
+                env_cpu += time.process_time() - began
+                obs, info = env.reset(seed=0)
+                began = time.process_time()
+        env_cpu += time.process_time() - began
+    fly_rate, env_rate = ticks / fly_cpu, steps / env_cpu
+    return fly_rate, env_rate, env_rate / fly_rate
 
 
 def expert_steps_per_s(name: str, action: str = "velocity") -> float:
@@ -156,6 +205,13 @@ def environment_vs_fly(names: list[str], rounds: int, steps: int) -> None:
             const_s.append(constant_steps_per_s(name, steps))
         f, e, st, c = (statistics.median(v) for v in (fly_s, expert_s, stop_s, const_s))
         print(f"{name:<10} {f:9.0f} {e:11.0f} {e / f:6.2f} {st:13.0f} {st / f:6.2f} {c:10.0f}")
+    print(f"side by side in turns of 50 guidance periods (interleaved_ratio), median of {rounds}:")
+    for name in names:
+        runs = [interleaved_ratio(name) for _ in range(rounds)]
+        ratios = sorted(r[2] for r in runs)
+        print(f"{name:<10} fly {statistics.median(r[0] for r in runs):6.0f}  env+expert "
+              f"{statistics.median(r[1] for r in runs):6.0f}  ratio "
+              f"{statistics.median(ratios):.3f} (rounds {ratios[0]:.2f}-{ratios[-1]:.2f})")
     print("reset, median of 20 (ms): the same scene again (its world reset) / a new "
           "family member each time (a world built and compiled)")
     for name in names:
