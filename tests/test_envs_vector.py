@@ -30,6 +30,14 @@ def rollout(envs: gymnasium.vector.VectorEnv, steps: int) -> tuple[list[np.ndarr
     return seen, ends
 
 
+def assert_same_episodes(a: tuple[list[np.ndarray], list[Any]],
+                         b: tuple[list[np.ndarray], list[Any]]) -> None:
+    """Two :func:`rollout` results: the same observations, and the same one end."""
+    for x, y in zip(a[0], b[0], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert a[1] == b[1] and len(a[1]) == 1
+
+
 def test_sync_and_async_vector_envs_give_the_same_episodes() -> None:
     sync = gymnasium.vector.SyncVectorEnv([make, make])
     asynchronous = gymnasium.vector.AsyncVectorEnv([make, make])
@@ -70,9 +78,7 @@ def test_lean_step_info_gives_async_vector_envs_the_same_episodes() -> None:
     finally:
         full.close()
         lean.close()
-    for a, b in zip(a_obs, b_obs, strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert a_ends == b_ends and len(a_ends) == 1
+    assert_same_episodes((a_obs, a_ends), (b_obs, b_ends))
     assert set(info) == {"end_reason", "_end_reason"}
 
 
@@ -102,9 +108,7 @@ def test_make_vector_env_pins_each_worker_and_gives_the_same_episodes() -> None:
         assert seen == [[core] for core in expected]
         assert unpinned == [sorted(os.sched_getaffinity(0))] * 2
         assert os.sched_getaffinity(0) == calling  # the calling process is not pinned
-    for a, b in zip(a_obs, b_obs, strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert a_ends == b_ends and len(a_ends) == 1
+    assert_same_episodes((a_obs, a_ends), (b_obs, b_ends))
     with pytest.raises(ConfigError, match="num_envs"):
         make_vector_env(0, **kwargs)
 
@@ -205,9 +209,7 @@ def test_vector_env_workers_spin_while_waiting_then_sleep() -> None:
         b_obs, b_ends = rollout(blocking, 60)
     finally:
         blocking.close()
-    for a, b in zip(a_obs, b_obs, strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert a_ends == b_ends and len(a_ends) == 1
+    assert_same_episodes((a_obs, a_ends), (b_obs, b_ends))
     with pytest.raises(ConfigError, match="spin_s"):
         make_vector_env(2, spin_s=float("nan"), **kwargs)
     with pytest.raises(ConfigError, match="worker"):
@@ -243,9 +245,7 @@ def test_caller_vector_env_gives_the_episodes_of_one_vector_env_of_all() -> None
     finally:
         hybrid.close()
         sync.close()
-    for a, b in zip(a_obs, b_obs, strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert a_ends == b_ends and len(a_ends) == 1
+    assert_same_episodes((a_obs, a_ends), (b_obs, b_ends))
     np.testing.assert_array_equal(h[0], s[0])
     np.testing.assert_array_equal(h[1], s[1])
     assert set(h[4]) == set(s[4])
