@@ -6,6 +6,7 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+import pytest
 
 import apfsa_mj.envs
 from tests.flight import corridor
@@ -159,46 +160,87 @@ def test_spin_wait_connection_reads_what_comes_before_during_and_after_its_spin(
         SpinWaitConnection(theirs, -1.0)
 
 
-def _cpu_s(pid: int) -> float:
-    """CPU time [s] (user + system) process ``pid`` has used, from ``/proc``."""
+class _YieldClock:
+    """Counts ``os.sched_yield`` calls (monkeypatched in) and when the last one was."""
+
+    def __init__(self) -> None:
+        import time
+
+        self.calls = 0
+        self.last = 0.0
+        self._clock = time.perf_counter
+
+    def __call__(self) -> None:
+        self.calls += 1
+        self.last = self._clock()
+
+
+def test_a_wait_spins_for_spin_s_then_blocks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A read with nothing to read polls and yields the core for ``spin_s``, then blocks
+    until the message comes (no yield after the spin window); ``spin_s=0`` blocks at once."""
+    import multiprocessing
     import os
-    from pathlib import Path
-
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def test_vector_env_workers_spin_while_waiting_then_sleep() -> None:
-    """Between two steps a worker of make_vector_env polls for ``spin_s`` (it uses CPU
-    while the caller is away), then blocks (an idle vector env does not burn its
-    cores); with ``spin_s=0`` it blocks at once. The episodes are Gymnasium's."""
-    import os
+    import threading
     import time
 
-    import pytest
+    from apfsa_mj.envs.vector import SpinWaitConnection
 
-    from apfsa_mj.envs.vector import SpinningAsyncVectorEnv, make_vector_env
+    for spin_s in (0.05, 0.0):
+        clock = _YieldClock()
+        monkeypatch.setattr(os, "sched_yield", clock)
+        mine, theirs = multiprocessing.Pipe()
+        sender = threading.Timer(0.3, theirs.send, args=("late",))
+        began = time.perf_counter()
+        sender.start()
+        assert SpinWaitConnection(mine, spin_s).recv() == "late"
+        sender.join()
+        if spin_s:
+            assert clock.calls > 10  # it polled, yielding between polls
+            assert clock.last - began <= spin_s + 0.05  # and stopped spinning in time
+        else:
+            assert clock.calls == 0
+        mine.close()
+        theirs.close()
+
+
+def test_the_workers_wait_through_a_spinning_connection(monkeypatch: pytest.MonkeyPatch) -> None:
+    """make_vector_env's worker is Gymnasium's, reading its commands through a
+    SpinWaitConnection: run in a thread, it yields the core while it waits for the next
+    command, and with ``spin_s=0`` it does not. Its replies are Gymnasium's."""
+    import functools
+    import multiprocessing
+    import os
+    import queue
+    import threading
+
+    from gymnasium.vector import AutoresetMode
+
+    from apfsa_mj.envs.vector import SpinningAsyncVectorEnv, _spinning_worker, make_vector_env
     from apfsa_mj.exceptions import ConfigError
 
-    if not os.path.exists(f"/proc/{os.getpid()}/stat"):
-        pytest.skip("needs /proc to read a worker's CPU time")
+    for spin_s in (0.5, 0.0):
+        clock = _YieldClock()
+        monkeypatch.setattr(os, "sched_yield", clock)
+        mine, theirs = multiprocessing.Pipe()
+        spare, _ = multiprocessing.Pipe()
+        worker = threading.Thread(target=functools.partial(
+            _spinning_worker, 0, make, theirs, spare, None, queue.Queue(),
+            AutoresetMode.NEXT_STEP, None, spin_s=spin_s))
+        worker.start()
+        mine.send(("reset", {"seed": 0}))
+        (obs, _), ok = mine.recv()
+        assert ok and obs.shape == (61,)
+        threading.Event().wait(0.2)  # the worker waits for the next command
+        mine.send(("step", np.zeros(4, dtype=np.float32)))
+        (_, reward, terminated, truncated, info), ok = mine.recv()
+        assert isinstance(reward, float)
+        assert ok and not terminated and not truncated and info["end_reason"] is None
+        mine.send(("close", None))
+        assert mine.recv() == (None, True)
+        worker.join(5.0)
+        assert not worker.is_alive()
+        assert (clock.calls > 10) if spin_s else (clock.calls == 0), clock.calls
     kwargs: dict[str, Any] = {"scene": corridor(), "flight": {"time_limit_s": 2.0}}
-    used = {}
-    for spin_s in (0.3, 0.0):
-        envs = make_vector_env(2, spin_s=spin_s, **kwargs)
-        try:
-            assert isinstance(envs, gymnasium.vector.AsyncVectorEnv)
-            envs.reset(seed=[0, 1])
-            envs.step(np.zeros((2, 4), dtype=np.float32))
-            time.sleep(0.05)  # the worker's own step done; its wait has begun
-            pid = envs.processes[0].pid
-            before = _cpu_s(pid)
-            time.sleep(1.2)  # four times the spin
-            used[spin_s] = _cpu_s(pid) - before
-        finally:
-            envs.close()
-    assert 0.02 <= used[0.3] <= 0.7, used  # spun (~0.25 s left of its 0.3 s), then slept
-    assert used[0.0] <= 0.02, used
     spinning = make_vector_env(2, **kwargs)
     try:
         a_obs, a_ends = rollout(spinning, 60)
@@ -254,6 +296,16 @@ def test_caller_vector_env_gives_the_episodes_of_one_vector_env_of_all() -> None
     assert h[4]["reward_terms"].keys() == s[4]["reward_terms"].keys()
     with pytest.raises(ConfigError, match="in_caller"):
         make_vector_env(2, in_caller=2, **kwargs)  # nothing left for a worker
+    hybrid = make_vector_env(2, in_caller=1, **kwargs)
+    try:
+        _, info = hybrid.reset(seed=np.int64(3))
+        assert info["seed"].tolist() == [3, 4]
+        with pytest.raises(ConfigError, match="actions: expected shape"):
+            hybrid.step(np.zeros((2, 5), dtype=np.float32))
+        _, reward, _, _, _ = hybrid.step(step)  # refused before dispatch: still usable
+        assert reward.shape == (2,)
+    finally:
+        hybrid.close()
 
 
 def test_merged_infos_are_those_of_add_info_over_all_environments() -> None:

@@ -271,6 +271,10 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
         split = self._split
         if isinstance(self.single_action_space, gymnasium.spaces.Box):
             batch = np.asarray(actions, dtype=self.single_action_space.dtype)
+            if batch.shape != self.action_space.shape:  # refused before any env steps
+                raise ConfigError(
+                    f"actions: expected shape {self.action_space.shape}, got {batch.shape}"
+                )
             return batch[:split], batch[split:]
         items = list(iterate(self.action_space, actions))
         return (_batched(self.single_action_space, items[:split]),
@@ -286,8 +290,8 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
         """Reset every environment (``seed``: one for all, ``s + i`` for environment ``i``)."""
         if seed is None:
             seeds: list[int | None] = [None] * self.num_envs
-        elif isinstance(seed, int):
-            seeds = [seed + i for i in range(self.num_envs)]
+        elif isinstance(seed, int | np.integer):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
         else:
             seeds = list(seed)
             if len(seeds) != self.num_envs:
@@ -302,8 +306,10 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
         """Step every environment: the workers' while the caller's own steps."""
         my_actions, their_actions = self._parts(actions)
         self.in_workers.step_async(their_actions)
-        mine = self.in_caller.step(my_actions)
-        theirs = self.in_workers.step_wait()
+        try:
+            mine = self.in_caller.step(my_actions)
+        finally:  # collect the workers' step even when the caller's raised
+            theirs = self.in_workers.step_wait()
         return (
             self._merged(mine[0], theirs[0]),
             np.concatenate([mine[1], theirs[1]]),
