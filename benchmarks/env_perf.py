@@ -27,7 +27,9 @@
 3. **Pipe round trip.** One small message to a process on the other core and back, with
    the waits blocking (Gymnasium's) and spinning (:class:`apfsa_mj.envs.vector.
    SpinWaitConnection`), right after each other and after the echoing side has been
-   idle for 0.3 ms (as a worker is while the other steps).
+   idle for 0.3 ms (as a worker is while the other steps); one environment's speed
+   with the other core idle, spinning (as a waiting worker does) or computing; and the
+   protocol's own cost.
 
 Part 1 counts CPU time of the process (``time.process_time``), which other programs on
 a shared machine disturb far less than the wall clock; part 2 needs the wall clock
@@ -47,6 +49,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import select
 import statistics
 import time
 from collections.abc import Callable
@@ -361,6 +364,7 @@ def round_trips(count: int = 2000) -> None:
               f"after 0.3 ms idle {statistics.median(after_idle) * 1e6:6.0f}")
     if calling is not None:
         os.sched_setaffinity(0, calling)
+    neighbours(cores)
     print("a vector step of two environments whose step does nothing (microseconds, "
           f"mean of {count}): the protocol's own cost")
     for label, make in (
@@ -369,6 +373,63 @@ def round_trips(count: int = 2000) -> None:
          lambda: SpinningAsyncVectorEnv([_Idle] * 2)),
     ):
         print(f"{label:<48} {1e6 * 2 / vector_steps_per_s(make, count, _Idle.ACTION):6.0f}")
+
+
+def _neighbour(kind: str, core: int | None, stop: object) -> None:
+    """Keep ``core`` busy until ``stop`` is set: polling and yielding, or computing."""
+    if core is not None:
+        os.sched_setaffinity(0, {core})
+    reader, _ = os.pipe()
+    poller = select.poll()
+    poller.register(reader, select.POLLIN)
+    while not stop.is_set():  # type: ignore[attr-defined]
+        if kind == "spinning":
+            os.sched_yield()
+            poller.poll(0)
+        else:
+            total = 0
+            for i in range(1000):
+                total += i
+
+
+def neighbours(cores: list[int | None], rounds: int = 3, steps: int = 2000) -> None:
+    """One environment's speed with the other core idle, spinning, or computing.
+
+    What a worker's spinning wait and a second environment cost the one beside it: the
+    ceiling of two environments side by side on this machine.
+    """
+    calling = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if calling is not None and cores[0] is not None:
+        os.sched_setaffinity(0, {cores[0]})
+    env = gymnasium.make(apfsa_mj.envs.ENV_ID, scene="forest:0", config={"step_info": "lean"})
+    env.reset(seed=0)
+    rates: dict[str, list[float]] = {"idle": [], "spinning": [], "computing": []}
+    context = multiprocessing.get_context()
+    for _ in range(rounds):
+        for kind, values in rates.items():
+            stop = context.Event()
+            other = None
+            if kind != "idle":
+                other = context.Process(target=_neighbour, args=(kind, cores[1], stop))
+                other.start()
+                time.sleep(0.05)
+            start = time.process_time()
+            for _ in range(steps):
+                _, _, terminated, truncated, _ = env.step(CRUISE)
+                if terminated or truncated:
+                    env.reset(seed=0)
+            values.append(steps / (time.process_time() - start))
+            stop.set()
+            if other is not None:
+                other.join()
+    env.close()
+    if calling is not None:
+        os.sched_setaffinity(0, calling)
+    idle = statistics.median(rates["idle"])
+    print(f"one environment (forest:0, lean, steps per CPU second, median of {rounds}) with "
+          "the other core " + ", ".join(
+              f"{kind} {statistics.median(v):.0f} ({statistics.median(v) / idle:.2f}x)"
+              for kind, v in rates.items()))
 
 
 class _Idle(gymnasium.Env[np.ndarray, np.ndarray]):
