@@ -311,7 +311,7 @@ def test_caller_vector_env_gives_the_episodes_of_one_vector_env_of_all() -> None
 def test_merged_infos_are_those_of_add_info_over_all_environments() -> None:
     """Keys on one side only, nested dicts and objects: the merge of two batches is what
     ``VectorEnv._add_info`` builds when it adds every environment's info in turn."""
-    from apfsa_mj.envs.vector import merged_infos
+    from apfsa_mj.envs.batching import merged_infos
 
     envs = [{"a": 1.5, "n": {"x": 2}}, {"a": 2.5, "o": "end"}, {"b": np.ones(2)},
             {"a": 0.5, "n": {"x": 7, "y": True}, "o": None}]

@@ -20,7 +20,10 @@ One concept per module:
 * :mod:`~apfsa_mj.envs.evaluate`: :func:`evaluate_policy`, episodes of any policy
   summarised with the bench's statistics (``apfsa-mj evaluate-policy``);
 * :mod:`~apfsa_mj.envs.vector`: :func:`make_vector_env`, an ``AsyncVectorEnv`` whose
-  workers each keep to one core and whose waits poll before they block.
+  workers each keep to one core and whose waits poll before they block, or some of
+  the environments in the calling process (``in_caller=``);
+* :mod:`~apfsa_mj.envs.spin`: the waits that poll (``SpinWaitConnection``);
+* :mod:`~apfsa_mj.envs.batching`: joining vector environments' batches and infos.
 """
 
 from __future__ import annotations

@@ -38,11 +38,8 @@ environment of all ``n`` (tested against ``SyncVectorEnv``).
 from __future__ import annotations
 
 import functools
-import math
 import multiprocessing
 import os
-import select
-import time
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection
 from typing import Any, cast
@@ -50,9 +47,11 @@ from typing import Any, cast
 import gymnasium
 import numpy as np
 from gymnasium.vector.async_vector_env import _async_worker
-from gymnasium.vector.utils import batch_space, concatenate, create_empty_array, iterate
+from gymnasium.vector.utils import batch_space, iterate
 
+from apfsa_mj.envs.batching import batched, merged_infos
 from apfsa_mj.envs.forest_nav import ENV_ID
+from apfsa_mj.envs.spin import DEFAULT_SPIN_S, SpinWaitConnection, check_spin_s
 from apfsa_mj.exceptions import ConfigError
 
 __all__ = [
@@ -64,80 +63,6 @@ __all__ = [
     "merged_infos",
     "worker_cores",
 ]
-
-DEFAULT_SPIN_S = 0.002
-"""How long a wait of :func:`make_vector_env` polls before it blocks [s] (0.002 s:
-several environment steps at 25 Hz, so a lock-step rollout never sleeps)."""
-
-
-def check_spin_s(spin_s: float) -> float:
-    """``spin_s`` as a float, or ConfigError for a negative or non-finite number."""
-    if isinstance(spin_s, bool) or not isinstance(spin_s, int | float):
-        raise ConfigError(f"spin_s: {spin_s!r} must be a number of seconds >= 0")
-    if not (math.isfinite(spin_s) and spin_s >= 0.0):
-        raise ConfigError(f"spin_s: {spin_s!r} must be a finite number of seconds >= 0")
-    return float(spin_s)
-
-
-class SpinWaitConnection:
-    """A pipe end whose reads poll (yielding the core) for up to ``spin_s`` before blocking.
-
-    Everything but :meth:`recv` and :meth:`poll` is the wrapped
-    :class:`~multiprocessing.connection.Connection`'s own.
-
-    Args:
-        connection: The pipe end.
-        spin_s: Longest time a wait polls before it blocks [s] (0: block at once).
-    """
-
-    def __init__(self, connection: Connection, spin_s: float) -> None:
-        self.connection = connection
-        self.spin_s = check_spin_s(spin_s)
-        # A poll of the pipe's descriptor: a few us, where Connection.poll(0) builds a
-        # selector at every call (about 10 us). Elsewhere, Connection.poll(0) itself.
-        self._ready: Callable[[], bool] = functools.partial(connection.poll, 0)
-        if hasattr(select, "poll"):
-            poller = select.poll()
-            poller.register(connection.fileno(), select.POLLIN)
-            self._ready = functools.partial(_any_event, poller)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.connection, name)
-
-    def _spin(self, limit_s: float) -> bool:
-        """Poll for up to ``limit_s`` [s], yielding the core between polls; True: data."""
-        ready = self._ready
-        if ready():
-            return True
-        if limit_s <= 0.0:
-            return False
-        end = time.perf_counter() + limit_s
-        while time.perf_counter() < end:
-            os.sched_yield()
-            if ready():
-                return True
-        return False
-
-    def poll(self, timeout: float | None = 0.0) -> bool:
-        """Whether there is data to read, waiting up to ``timeout`` [s] (None: forever)."""
-        limit = self.spin_s if timeout is None else min(self.spin_s, max(timeout, 0.0))
-        began = time.perf_counter()
-        if self._spin(limit):
-            return True
-        if timeout is None:
-            return self.connection.poll(None)
-        return self.connection.poll(max(timeout - (time.perf_counter() - began), 0.0))
-
-    def recv(self) -> Any:
-        """The next message: polled for up to ``spin_s``, then a blocking read."""
-        self._spin(self.spin_s)
-        return self.connection.recv()
-
-
-def _any_event(poller: Any) -> bool:
-    """Whether ``poller`` (a ``select.poll``) reports an event now (data, or a hang-up)."""
-    return bool(poller.poll(0))
-
 
 def _spinning_worker(index: int, env_fn: Callable[[], Any], pipe: Connection, *rest: Any,
                      spin_s: float) -> None:
@@ -173,48 +98,6 @@ class SpinningAsyncVectorEnv(gymnasium.vector.AsyncVectorEnv):
         self.parent_pipes = [
             cast(Connection, SpinWaitConnection(pipe, spin_s)) for pipe in self.parent_pipes
         ]
-
-
-def _batched(space: gymnasium.spaces.Space[Any], items: list[Any]) -> Any:
-    """``items`` (elements of ``space``) as one new batch."""
-    out: Any = create_empty_array(space, n=len(items), fn=np.zeros)
-    return concatenate(space, items, out)
-
-
-def _filler(like: np.ndarray, n: int) -> np.ndarray:
-    """``n`` rows of nothing shaped and typed like ``like``'s (None for objects)."""
-    if like.dtype == object:
-        return np.full((n, *like.shape[1:]), None, dtype=object)
-    return np.zeros((n, *like.shape[1:]), dtype=like.dtype)
-
-
-def merged_infos(
-    first: dict[str, Any], n_first: int, second: dict[str, Any], n_second: int
-) -> dict[str, Any]:
-    """Two vector environments' batched ``infos`` as those of one of ``n_first + n_second``.
-
-    Each key's values and ``_key`` mask are the first batch's followed by the second's;
-    a key that only one side has gets empty rows (and a false mask) for the other,
-    nested dicts the same way: what ``VectorEnv._add_info`` builds for all of them.
-    """
-    out: dict[str, Any] = {}
-    for key in dict.fromkeys([*first, *second]):
-        if key.startswith("_"):
-            continue
-        a, b = first.get(key), second.get(key)
-        if isinstance(a, dict) or isinstance(b, dict):
-            out[key] = merged_infos(a or {}, n_first, b or {}, n_second)
-        else:
-            like = a if a is not None else b
-            assert like is not None  # the key came from one side
-            a_rows = a if a is not None else _filler(like, n_first)
-            b_rows = b if b is not None else _filler(like, n_second)
-            out[key] = np.concatenate([a_rows, b_rows])
-        out[f"_{key}"] = np.concatenate([
-            first.get(f"_{key}", np.zeros(n_first, dtype=np.bool_)),
-            second.get(f"_{key}", np.zeros(n_second, dtype=np.bool_)),
-        ])
-    return out
 
 
 class CallerVectorEnv(gymnasium.vector.VectorEnv):
@@ -264,7 +147,7 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
             return np.concatenate([mine, theirs])
         items = [*iterate(self.in_caller.observation_space, mine),
                  *iterate(self.in_workers.observation_space, theirs)]
-        return _batched(self.single_observation_space, items)
+        return batched(self.single_observation_space, items)
 
     def _parts(self, actions: Any) -> tuple[Any, Any]:
         """The caller's and the workers' actions out of the batch ``actions``."""
@@ -277,8 +160,8 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
                 )
             return batch[:split], batch[split:]
         items = list(iterate(self.action_space, actions))
-        return (_batched(self.single_action_space, items[:split]),
-                _batched(self.single_action_space, items[split:]))
+        return (batched(self.single_action_space, items[:split]),
+                batched(self.single_action_space, items[split:]))
 
     def _infos(self, mine: dict[str, Any], theirs: dict[str, Any]) -> dict[str, Any]:
         return merged_infos(mine, self.in_caller.num_envs, theirs, self.in_workers.num_envs)
