@@ -69,16 +69,26 @@ from apfsa_mj.scenarios import get_scene
 CRUISE = np.array([2.0, 0.0, 0.0, 0.0])  # 2 m/s along +x, no turn
 
 
-def fly_ticks_per_s(name: str) -> float:
-    """Guidance ticks per CPU second of fly's flight loop (``Flight.run``, no files)."""
+def fly_flights(name: str) -> tuple[Callable[[], Flight], int]:
+    """A maker of ``fly``'s flight of ``name`` (APF-SA, seed 0), and its control steps per tick."""
     spec = RunSpec.build(get_scene(name), "apfsa", seed=0)
     view = planning_view(spec.scene, spec.flight)
     plan = make_planner("apfsa", view).plan(0)
-    flight = Flight(spec.scene, "apfsa", plan, spec.flight, seed=0, planning_scene=view)
+
+    def new_flight() -> Flight:
+        return Flight(spec.scene, "apfsa", plan, spec.flight, seed=0, planning_scene=view)
+
+    return new_flight, spec.flight.control_per_guidance
+
+
+def fly_ticks_per_s(name: str) -> float:
+    """Guidance ticks per CPU second of fly's flight loop (``Flight.run``, no files)."""
+    new_flight, per_tick = fly_flights(name)
+    flight = new_flight()
     start = time.process_time()
     flight.run()
     cpu = time.process_time() - start
-    return flight.control_steps / spec.flight.control_per_guidance / cpu
+    return flight.control_steps / per_tick / cpu
 
 
 def interleaved_ratio(name: str, chunk: int = 50, episodes: int = 2) -> tuple[float, float, float]:
@@ -90,14 +100,7 @@ def interleaved_ratio(name: str, chunk: int = 50, episodes: int = 2) -> tuple[fl
     whole ones: a machine whose speed drifts over seconds slows both alike. Returns
     (fly ticks per s, env steps per s, their ratio).
     """
-    spec = RunSpec.build(get_scene(name), "apfsa", seed=0)
-    view = planning_view(spec.scene, spec.flight)
-    plan = make_planner("apfsa", view).plan(0)
-    per_tick = spec.flight.control_per_guidance
-
-    def new_flight() -> Flight:
-        return Flight(spec.scene, "apfsa", plan, spec.flight, seed=0, planning_scene=view)
-
+    new_flight, per_tick = fly_flights(name)
     env = ForestNavEnv(name)
     policy = GuidancePolicy(env)
     flight = new_flight()
