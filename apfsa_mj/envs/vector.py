@@ -64,6 +64,7 @@ __all__ = [
     "worker_cores",
 ]
 
+
 def _spinning_worker(index: int, env_fn: Callable[[], Any], pipe: Connection, *rest: Any,
                      spin_s: float) -> None:
     """Gymnasium's worker, reading its commands through a :class:`SpinWaitConnection`."""
@@ -132,7 +133,6 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
             raise ConfigError("in_caller and in_workers must have the same spaces")
         self.in_caller = in_caller
         self.in_workers = in_workers
-        self._split = in_caller.num_envs
         self.num_envs = in_caller.num_envs + in_workers.num_envs
         self.metadata = dict(in_caller.metadata)
         self.render_mode = in_caller.render_mode
@@ -151,7 +151,7 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
 
     def _parts(self, actions: Any) -> tuple[Any, Any]:
         """The caller's and the workers' actions out of the batch ``actions``."""
-        split = self._split
+        split = self.in_caller.num_envs
         if isinstance(self.single_action_space, gymnasium.spaces.Box):
             batch = np.asarray(actions, dtype=self.single_action_space.dtype)
             if batch.shape != self.action_space.shape:  # refused before any env steps
@@ -179,7 +179,7 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ConfigError(f"seed: {len(seeds)} seeds for {self.num_envs} environments")
-        split = self._split
+        split = self.in_caller.num_envs
         self.in_workers.reset_async(seed=seeds[split:], options=options)
         mine, my_infos = self.in_caller.reset(seed=seeds[:split], options=options)
         theirs, their_infos = self.in_workers.reset_wait()
