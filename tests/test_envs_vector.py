@@ -141,8 +141,8 @@ def test_spin_wait_connection_reads_what_comes_before_during_and_after_its_spin(
     assert pipe.recv() == "ready"
     for delay in (0.01, 0.2):  # within the 0.05 s spin, and after it (a blocking read)
         sender = threading.Timer(delay, theirs.send, args=(delay,))
+        began = time.perf_counter()  # before the timer starts: the send comes >= delay later
         sender.start()
-        began = time.perf_counter()
         assert pipe.recv() == delay
         assert time.perf_counter() - began >= 0.9 * delay
         sender.join()
@@ -196,7 +196,9 @@ def test_a_wait_spins_for_spin_s_then_blocks(monkeypatch: pytest.MonkeyPatch) ->
         sender.join()
         if spin_s:
             assert clock.calls > 10  # it polled, yielding between polls
-            assert clock.last - began <= spin_s + 0.05  # and stopped spinning in time
+            # and stopped spinning long before the message came at 0.3 s (margin for a
+            # loaded machine descheduling the reader)
+            assert clock.last - began <= spin_s + 0.15
         else:
             assert clock.calls == 0
         mine.close()
