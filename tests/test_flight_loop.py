@@ -34,13 +34,15 @@ TREE = Cylinder(center=(30.0, 10.5), radius=1.5, height=10.0)
 
 
 def flight(
-    scene: Scene, planner: str, config: FlightConfig, plan: PlanResult | None = None
+    scene: Scene, planner: str, config: FlightConfig, plan: PlanResult | None = None,
+    *, compiled_control: bool = True,
 ) -> Flight:
     """A flight of ``scene`` (planned by ``planner`` in the planning view unless given)."""
     view = planning_view(scene, config)
     if plan is None:
         plan = make_planner(planner, view).plan(0)
-    return Flight(scene, planner, plan, config, planning_scene=view)
+    return Flight(scene, planner, plan, config, planning_scene=view,
+                  compiled_control=compiled_control)
 
 
 def flown(
@@ -208,9 +210,14 @@ def test_the_time_limit_ends_the_flight_and_the_log_ends_with_the_final_state() 
     np.testing.assert_array_equal(result.log.position[-1], f.sim.position)
 
 
-def test_a_stop_request_interrupts_the_flight_on_the_next_step() -> None:
+@pytest.mark.parametrize("compiled_control", [False, True])
+def test_a_stop_request_interrupts_the_flight_at_the_next_poll(compiled_control: bool) -> None:
+    """Polled after every control step in Python; after every compiled run of control
+    steps (up to the next guidance tick) otherwise: the flight ends at the poll that
+    sees the request."""
     scene = corridor()
-    f = flight(scene, "astar", TRACK, straight_plan(scene))
+    f = flight(scene, "astar", TRACK, straight_plan(scene), compiled_control=compiled_control)
+    assert (f.segment is not None) == compiled_control
     polls = [0]
 
     def stop_requests() -> int:
@@ -218,7 +225,8 @@ def test_a_stop_request_interrupts_the_flight_on_the_next_step() -> None:
         return int(polls[0] >= 40)
 
     assert f.run(stop_requests=stop_requests) == outcomes.INTERRUPTED
-    assert f.control_steps == 40 and polls[0] == 40
+    per_poll = TRACK.control_per_guidance if compiled_control else 1
+    assert polls[0] == 40 and f.control_steps == 40 * per_poll
 
 
 def test_track_mode_refuses_to_fly_without_a_plan() -> None:

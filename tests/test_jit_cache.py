@@ -4,7 +4,8 @@ A kernel that closes over other compiled functions gets a new cache key in every
 process (numba pickles the closure's dispatchers, and their pickles differ), so each
 process compiled the PD, the tree queries and the terrain queries again: about 1.8 s
 before the first flight, in every bench worker, Ray worker and vector-env worker. The
-planners' compiled plain steps are checked the same way.
+planners' compiled plain steps are checked the same way, and the compiled control steps
+(they call MuJoCo at addresses passed as arguments, so the cached code holds none).
 """
 
 from __future__ import annotations
@@ -56,12 +57,19 @@ from apfsa_mj.sim.simulation import Simulation
 from apfsa_mj.sim.world import WorldConfig
 # The beams' turn and the readings, compiled:
 Lidar(Simulation.from_scene(forest, WorldConfig(obstacle_pool=False))).read()
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.loop import Flight
+from apfsa_mj.sim.control_segment import control_segment_kernel
+from tests.flight import corridor, straight_plan
+scene = corridor()  # the compiled control steps
+Flight(scene, "astar", straight_plan(scene), FlightConfig(mode="track")).advance(8)
 t = terrain_kernels()
 dispatchers = {"pd": pd_kernel(), "nearest_tree": kernels()[0], "ray_trees": kernels()[1],
                "trees_segment": kernels()[2], "plain_steps": plain_step_kernel()[0],
                "lidar_turn": lidar_kernels()[0], "lidar_ranges": lidar_kernels()[1],
                "terrain_cells": t[0], "terrain_segment": t[1], "terrain_height": t[2],
-               "terrain_point": t[3], "terrain_ray": t[4], "terrain_segment_whole": t[5]}
+               "terrain_point": t[3], "terrain_ray": t[4], "terrain_segment_whole": t[5],
+               "control_segment": control_segment_kernel()}
 print(json.dumps({name: [sum(d.stats.cache_misses.values()), sum(d.stats.cache_hits.values())]
                   for name, d in dispatchers.items()}))
 """

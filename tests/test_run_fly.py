@@ -18,6 +18,7 @@ import pytest
 from apfsa_mj import outcomes
 from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.loop import Flight
 from apfsa_mj.flight.metrics import reproducible_view
 from apfsa_mj.flight.result import Progress
 from apfsa_mj.outputs.video import configure_ffmpeg
@@ -28,7 +29,6 @@ from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder, EnergyModel, Scene
 from apfsa_mj.scene.disturbances import Disturbances, MotorFault, SensorNoiseConfig, WindConfig
 from apfsa_mj.sim.rendering import VideoConfig
-from apfsa_mj.sim.simulation import Simulation
 from tests.flight import corridor, straight_plan
 
 TRACK = FlightConfig(mode="track")
@@ -95,9 +95,9 @@ def test_the_hooks_see_progress_stop_the_flight_and_count_frames(tmp_path: Path)
     frames: list[tuple[int, int]] = []
     polls = [0]
 
-    def stop_requests() -> int:
+    def stop_requests() -> int:  # asked to stop once the second report (5 s) came
         polls[0] += 1
-        return int(polls[0] > 600)  # after 600 control steps
+        return int(len(reports) >= 2)
 
     hooks = RunHooks(
         progress=reports.append,
@@ -116,7 +116,11 @@ def test_the_hooks_see_progress_stop_the_flight_and_count_frames(tmp_path: Path)
     )
     m = result.metrics
     assert m["end_reason"] == outcomes.INTERRUPTED
-    assert m["control_steps"] == 601 + 1  # 601 steps, then the final state
+    # Stopped at the next poll after the 500th control step: the next step in Python, or
+    # the end of the next compiled run of steps (at most to the next guidance tick).
+    steps = m["control_steps"] - 1  # the log's rows: the steps, then the final state
+    assert 500 < steps <= 500 + TRACK.control_per_guidance
+    assert polls[0] >= 2 * 250 // TRACK.control_per_guidance
     # A report every 250 control steps, while the UAV closes in on the goal.
     assert [round(p.sim_time, 6) for p in reports] == [2.5, 5.0]
     assert all(p.time_limit == TRACK.time_limit(corridor()) for p in reports)
@@ -225,14 +229,14 @@ def test_a_nan_in_the_state_ends_the_run_as_diverged_with_finite_files(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    real_step = Simulation.step
+    real_tick = Flight._guidance_tick
 
-    def poisoned(self: Simulation, n: int = 1) -> Any:
-        if self.time > 1.0:
-            self.data.qvel[0] = math.nan  # as a NaN from a broken model would
-        return real_step(self, n)
+    def poisoned(self: Flight, seen: list[float], t: float) -> Any:
+        if t > 1.0:  # the physics gets a NaN, as from a broken model, whichever path steps
+            self.sim.data.qvel[0] = math.nan
+        return real_tick(self, seen, t)
 
-    monkeypatch.setattr(Simulation, "step", poisoned)
+    monkeypatch.setattr(Flight, "_guidance_tick", poisoned)
     out = tmp_path / "run"
     fly(
         RunSpec.build(

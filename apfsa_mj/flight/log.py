@@ -237,6 +237,19 @@ class FlightRecorder:
         if len(self._control) >= self.block:
             self._pack()
 
+    def control_rows(self, rows: np.ndarray, qpos: np.ndarray, movers: np.ndarray) -> None:
+        """Append several control steps at once (copied).
+
+        ``rows`` in the 30 columns of :meth:`control_step`'s row; ``qpos`` and the
+        movers' centres one row each.
+        """
+        self._control.extend(rows.tolist())
+        self._qpos.extend(np.array(qpos, dtype=float))
+        self._movers.extend(np.array(movers, dtype=float).reshape(len(rows), self.n_movers, 3))
+        self._rows += len(rows)
+        if len(self._control) >= self.block:
+            self._pack()
+
     def guidance_tick(
         self,
         t: float,

@@ -72,6 +72,22 @@ from apfsa_mj.planners.base import PlanResult, ReactivePlanner
 from apfsa_mj.planners.potential import PotentialFieldParams
 from apfsa_mj.scene import Scene, with_margin
 from apfsa_mj.scene.disturbances import DisturbanceGenerator
+from apfsa_mj.sim.control_segment import END_MARGIN as _END_MARGIN
+from apfsa_mj.sim.control_segment import (
+    UNDONE,
+    W_FLOOR,
+    W_FLOWN,
+    W_GOAL,
+    W_GOAL_TOL2,
+    W_LIMIT,
+    W_MAX,
+    W_PER_M,
+    W_START,
+    WATCH,
+    ControlSegment,
+    control_segment_kernel,
+)
+from apfsa_mj.sim.monitor import step_status
 from apfsa_mj.sim.simulation import Simulation, StepStatus
 from apfsa_mj.sim.world import WorldConfig
 from controllers import CascadedPD, Controller
@@ -84,6 +100,7 @@ from controllers.vehicle import (
 )
 
 _NO_FLAGS = (0, 0, 0, 0, 0)
+_QUIET = step_status(0, diverged=False)  # a physics step that raised nothing
 
 
 def make_guidance(
@@ -197,6 +214,12 @@ class Flight:
             disturbances (:func:`reusable`), else a new one is built. It is reset
             (:meth:`~apfsa_mj.sim.simulation.Simulation.reset`), and the flight is the
             one a new simulation would give (tested); the earlier flight must be over.
+        compiled_control: Run the control steps between two guidance ticks in one
+            compiled call while nothing happens
+            (:class:`~apfsa_mj.sim.control_segment.ControlSegment`: the same flight, bit
+            for bit, several times cheaper per step) where it applies: the cascaded PD,
+            no sensor noise, no wind, no terrain, numba present and ``APFSA_MJ_JIT`` not
+            ``0``. False: every control step in Python.
 
     Attributes:
         sim: The simulation.
@@ -224,6 +247,7 @@ class Flight:
         controller: Callable[[VehicleParams], Controller] | None = None,
         sensed_range_m: float = 0.0,
         reuse: Simulation | None = None,
+        compiled_control: bool = True,
     ) -> None:
         cfg = config
         self.scene = scene
@@ -298,6 +322,8 @@ class Flight:
         )
         self._ref_velocity = [0.0, 0.0, 0.0]
         self._ref_yaw = yaw
+        self._timestep = sim.timestep
+        self._has_movers = bool(scene.moving_spheres)
         self._last_position: list[float] = start.tolist()
         self.control_steps = 0
         self._sim_start = sim.time
@@ -305,6 +331,32 @@ class Flight:
         self.state: list[float] = sim.state_flat()
         self._seen: list[float] | None = None  # a measurement drawn ahead (measurement())
         self.loop_wall_s = 0.0
+        #: The compiled control steps, or None where they do not apply (every step in Python).
+        self.segment = self._control_segment() if compiled_control else None
+
+    def _control_segment(self) -> ControlSegment | None:
+        """The compiled control steps of this flight, where they fly it as Python does."""
+        if (
+            self._noisy
+            or self._windy
+            or self.scene.terrain is not None
+            or type(self.controller) is not CascadedPD
+            or not self.controller.compiled
+            or control_segment_kernel() is None
+        ):
+            return None
+        segment = ControlSegment(
+            self.sim, self.controller, self._physics_per_control, self._control_per_guidance
+        )
+        watch = segment.watch  # the end tests, with a margin: Python's exact test decides
+        watch[W_FLOOR] = self._floor_end
+        watch[W_GOAL:W_GOAL + 3] = self._goal
+        watch[W_GOAL_TOL2] = self._goal_tolerance2 * (1.0 + _END_MARGIN) + _END_MARGIN
+        watch[W_PER_M] = self._w_per_m
+        watch[W_MAX] = self._w_max * (1.0 - _END_MARGIN)
+        watch[W_START] = self._sim_start
+        watch[W_LIMIT] = self.time_limit * (1.0 - _END_MARGIN)
+        return segment
 
     # ---------------------------------------------------------------- the named steps
     def control_tick(self) -> str | None:
@@ -317,38 +369,46 @@ class Flight:
             An end reason when the control ends the flight here (the online planner
             stopped, or the PD gave a non-finite motor command), else None.
         """
-        sim = self.sim
-        state = self.state
-        t = sim.time
-        end_reason = None
+        t = self.sim.time
         # What the guidance and the PD see: the true state, or a noisy measurement of it
         # (drawn ahead when measurement() was asked for it).
         seen = self._seen
         if seen is None:
-            seen = self.disturbance_generator.measure(state) if self._noisy else state
+            seen = self.disturbance_generator.measure(self.state) if self._noisy else self.state
         else:
             self._seen = None
+        end_reason = None
         if self.control_steps % self._control_per_guidance == 0:
-            g = self.guidance.update(
-                np.array(seen[STATE_POSITION]), np.array(seen[STATE_VELOCITY]), t
-            )
-            self.recorder.guidance_tick(
-                t, g.attractive, g.repulsive, g.resultant, g.temperature, g.escape
-            )
-            finite = (
-                math.isfinite(g.yaw)
-                and np.isfinite(g.position).all()
-                and np.isfinite(g.velocity).all()
-                and all(math.isfinite(v) for v in seen[STATE_POSITION])
-            )
-            if finite:
-                self.reference_generator.retarget(t, g, seen[STATE_POSITION])
-                self.reference_generator.retarget_yaw(t, g.yaw)
-            else:  # a policy's NaN action, a diverged state: the loop has come apart
-                self._control_fault = f"non-finite guidance target at t = {t:.3f} s"
-                end_reason = outcomes.DIVERGED
-            if g.status is not None:
-                end_reason = outcomes.planner_stopped(g.status)
+            end_reason = self._guidance_tick(seen, t)
+        return self._control(seen, t, end_reason)
+
+    def _guidance_tick(self, seen: list[float], t: float) -> str | None:
+        """The guidance's new target for the reference generator; an end reason or None."""
+        end_reason = None
+        g = self.guidance.update(np.array(seen[STATE_POSITION]), np.array(seen[STATE_VELOCITY]), t)
+        self.recorder.guidance_tick(
+            t, g.attractive, g.repulsive, g.resultant, g.temperature, g.escape
+        )
+        finite = (
+            math.isfinite(g.yaw)
+            and np.isfinite(g.position).all()
+            and np.isfinite(g.velocity).all()
+            and all(math.isfinite(v) for v in seen[STATE_POSITION])
+        )
+        if finite:
+            self.reference_generator.retarget(t, g, seen[STATE_POSITION])
+            self.reference_generator.retarget_yaw(t, g.yaw)
+        else:  # a policy's NaN action, a diverged state: the loop has come apart
+            self._control_fault = f"non-finite guidance target at t = {t:.3f} s"
+            end_reason = outcomes.DIVERGED
+        if g.status is not None:
+            end_reason = outcomes.planner_stopped(g.status)
+        return end_reason
+
+    def _control(self, seen: list[float], t: float, end_reason: str | None) -> str | None:
+        """The reference at ``t``, the PD, the motors, the wind and the log row."""
+        sim = self.sim
+        state = self.state
         ref_p, ref_v, ref_a = self.reference_generator.sample(t)
         ref_yaw, ref_yaw_rate, ref_yaw_accel = self.reference_generator.sample_yaw(t)
         self._ref_yaw = ref_yaw
@@ -464,6 +524,93 @@ class Flight:
             return outcomes.INTERRUPTED
         return None
 
+    # ---------------------------------------------------------------- compiled steps
+    def _can_segment(self) -> bool:
+        """Whether the next control steps may be compiled.
+
+        A segment, a quiet state, and the controller's own ``update_flat`` (not one set
+        on the instance, e.g. a wrapper).
+        """
+        segment = self.segment
+        return (
+            segment is not None
+            and segment.available()
+            and "update_flat" not in vars(self.controller)
+        )
+
+    def _segment_steps(
+        self, limit: int, stop_requests: Callable[[], int] | None = None
+    ) -> str | None:
+        """At most ``limit`` (>= 1) control steps, compiled while they are quiet.
+
+        The guidance tick (when one is due) and the reference run here in Python; the
+        compiled call flies the control steps up to the next tick; a step it undid runs
+        through the Python path. Ends as the Python loop would (the end reason, the
+        final state logged), else None.
+        """
+        segment = self.segment
+        assert segment is not None
+        sim = self.sim
+        t = sim.time
+        state = self.state
+        self._seen = None  # no noise here: a measurement drawn ahead is the state
+        per_guidance = self._control_per_guidance
+        into = self.control_steps % per_guidance
+        if into == 0:
+            end_reason = self._guidance_tick(state, t)
+            if end_reason is not None:  # the tick's row, and no step (as control_tick)
+                return self._control(state, t, end_reason)
+        count = min(per_guidance - into, limit)
+        per_control, dt = self._physics_per_control, self._timestep
+        times = [t]
+        for _ in range(count * per_control):  # data.time as MuJoCo adds it up
+            times.append(times[-1] + dt)
+        generator = self.reference_generator
+        references = []
+        for k in range(count):
+            tk = times[k * per_control]
+            p, v, a = generator.sample(tk)
+            yaw, yaw_rate, yaw_accel = generator.sample_yaw(tk)
+            references.append(
+                [*p, *v, *(a if a is not None else (0.0, 0.0, 0.0)),
+                 0.0 if a is None else 1.0, yaw, yaw_rate, yaw_accel]
+            )
+        movers = (
+            np.array([self.scene.mover_centers(x) for x in times[1:]])
+            if self._has_movers
+            else None
+        )
+        segment.watch[W_FLOWN] = self.flown_m
+        kept, code = segment.run(np.array(times), np.array(references), self._flags, movers)
+        if kept:
+            self.recorder.control_rows(
+                segment.rows[:kept], segment.qpos_rows[:kept], segment.mover_rows[:kept]
+            )
+            flown, last = self.flown_m, self._last_position
+            for position in segment.positions[:kept].tolist():
+                flown += math.dist(position, last)
+                last = position
+            self.flown_m, self._last_position = flown, last
+            ref = references[kept - 1]
+            self._ref_position, self._ref_velocity, self._ref_yaw = ref[0:3], ref[3:6], ref[10]
+            self.control_steps += kept
+            self.state = sim.state_flat()
+            self._flags = _NO_FLAGS
+            self._terrain_flag = False
+        end_reason = None
+        if code == WATCH:
+            end_reason = self.termination(_QUIET, stop_requests)
+        elif code == UNDONE:  # that step through the Python path
+            end_reason = self._control(self.state, sim.time, None)
+            if end_reason is not None:
+                return end_reason
+            end_reason = self.termination(self.step(), stop_requests)
+        elif stop_requests is not None and stop_requests() > 0:
+            end_reason = outcomes.INTERRUPTED
+        if end_reason is not None:
+            self._record_final_state()
+        return end_reason
+
     # ---------------------------------------------------------------- the loop
     def run(
         self,
@@ -484,7 +631,17 @@ class Flight:
         loop_start = time.perf_counter()
         control_tick, step, termination = self.control_tick, self.step, self.termination
         end_reason = self.end_reason
+        can_segment, segment_steps = self._can_segment, self._segment_steps
         while end_reason is None:
+            if can_segment():
+                before = self.control_steps
+                end_reason = segment_steps(
+                    progress_every - before % progress_every, stop_requests
+                )
+                if (progress is not None and self.control_steps != before
+                        and self.control_steps % progress_every == 0):
+                    progress(self.progress())
+                continue
             end_reason = control_tick()
             if end_reason is not None:
                 break
@@ -508,9 +665,14 @@ class Flight:
         """
         start = time.perf_counter()
         end_reason = self.end_reason
-        for _ in range(control_steps):
-            if end_reason is not None:
-                break
+        remaining = control_steps
+        while remaining > 0 and end_reason is None:
+            if self._can_segment():
+                before = self.control_steps
+                end_reason = self._segment_steps(remaining)
+                remaining -= self.control_steps - before
+                continue
+            remaining -= 1
             end_reason = self.control_tick()
             if end_reason is not None:
                 break

@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import numpy as np
+
 from apfsa_mj.sim._mujoco import mujoco
 
 __all__ = ["DivergenceDetector", "WarningCapture", "captured_warnings"]
@@ -65,11 +67,14 @@ class DivergenceDetector:
         self._warning_numbers = data.warning.number  # a live view
         self.reason = ""
         self._warnings: list[int] = self._warning_numbers.tolist()
+        #: The warning counts at the last reset, as an array (compiled code compares them).
+        self.baseline = np.array(self._warnings, dtype=np.int64)
 
     def reset(self) -> None:
         """Forget the reason; warnings counted so far are the new baseline."""
         self.reason = ""
         self._warnings = self._warning_numbers.tolist()
+        self.baseline = np.array(self._warnings, dtype=np.int64)
 
     def check(self) -> bool:
         """Whether the physics diverged since the last :meth:`reset`; remember why.

@@ -224,6 +224,13 @@ class ContactMonitor:
         # Views into mjData, valid for the lifetime of data (cached: observe() runs
         # after every physics step).
         self._sensordata = data.sensordata
+        self._contact_adr = np.array(
+            [*range(tree_span.start, tree_span.stop), self._ground_adr,
+             *([self._terrain_adr] if self._terrain_adr >= 0 else []),
+             *range(mover_span.start, mover_span.stop)],
+            dtype=np.int64,
+        )
+        self._nofly_adr = np.arange(nofly_span.start, nofly_span.stop, dtype=np.int64)
         self._tree_sensors = self._sensordata[tree_span]
         self._mover_sensors = self._sensordata[mover_span]
         self._nofly_sensors = self._sensordata[nofly_span]
@@ -271,6 +278,25 @@ class ContactMonitor:
         self._steps = 0
 
     # ------------------------------------------------------------------ per step
+    @property
+    def quiet(self) -> bool:
+        """Whether the last step raised nothing and left nothing to clear.
+
+        No contact, no no-fly violation and inside the bounds: then a step whose contact
+        sensors all read zero, whose no-fly distances are all non-negative and whose UAV
+        centre is inside the bounds changes nothing here but the step count (what
+        :class:`~apfsa_mj.sim.control_segment.ControlSegment` relies on).
+        """
+        return not (self._in_contact or self._in_nofly or self._out_prev)
+
+    def quiet_sensor_addresses(self) -> tuple[np.ndarray, np.ndarray]:
+        """``sensordata`` addresses of every contact sensor and every no-fly distance."""
+        return self._contact_adr, self._nofly_adr
+
+    def count_quiet_steps(self, n: int) -> None:
+        """Count ``n`` physics steps that were quiet (see :attr:`quiet`) without observing them."""
+        self._steps += n
+
     def observe(self) -> int:
         """Count the physics step that just ran; return its flag bits (0: nothing).
 

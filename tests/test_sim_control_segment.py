@@ -1,0 +1,211 @@
+"""The compiled control steps (``apfsa_mj.sim.control_segment``) fly the Python loop's flight.
+
+Every flight here is flown twice, with ``compiled_control`` on and off, and must be the
+same bit for bit: the end reason, the control steps, the length flown, every column of
+the log, the per-obstacle counts and MuJoCo's final state. The cases end in every way a
+quiet step can stop being quiet (a tree, a no-fly sphere, a moving sphere, the bounds,
+the floor) and in the end tests the compiled code only watches (energy, time, goal),
+through a culled world that the pool re-fills on the way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from apfsa_mj import outcomes
+from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.loop import Flight
+from apfsa_mj.flight.metrics import reproducible_view
+from apfsa_mj.flight.view import planning_view
+from apfsa_mj.planners import make_planner
+from apfsa_mj.planners.base import PlanResult
+from apfsa_mj.scenarios.forest import ForestConfig, make_forest
+from apfsa_mj.scene import (
+    Cylinder,
+    EnergyModel,
+    MovingSphere,
+    Scene,
+    SinusoidMotion,
+    Sphere,
+)
+from apfsa_mj.scene.disturbances import Disturbances, SensorNoiseConfig, WindConfig
+from apfsa_mj.sim.control_segment import control_segment_kernel
+from tests.flight import corridor, straight_plan
+
+pytestmark = pytest.mark.skipif(
+    control_segment_kernel() is None, reason="numba is not installed or APFSA_MJ_JIT=0"
+)
+
+TRACK = FlightConfig(mode="track")
+GUIDE = FlightConfig(mode="guide")
+
+
+def _small_forest() -> Scene:
+    return make_forest(
+        4, ForestConfig(size=(80.0, 80.0, 20.0), goal=(72.0, 72.0, 6.0), trees=60, no_fly=2)
+    )
+
+
+def _mover_across() -> Scene:
+    """A sphere swinging across the corridor where the UAV passes (a mover contact)."""
+    mover = MovingSphere(center=(30.0, 10.0, 3.0), radius=1.5,
+                         motion=SinusoidMotion(direction=(0.0, 1.0, 0.0), amplitude=3.0,
+                                               omega=2.0))
+    return corridor(moving_spheres=(mover,))
+
+
+# name -> (scene, planner, config, plan or None (planned), expected end reason)
+CASES: dict[str, tuple[Callable[[], Scene], str, FlightConfig, bool, str]] = {
+    "tree": (lambda: corridor(cylinders=(Cylinder(center=(30.0, 10.0), radius=1.0,
+                                                  height=10.0),)),
+             "astar", TRACK, True, outcomes.COLLISION),
+    "no-fly": (lambda: corridor(spheres=(Sphere(center=(30.0, 10.0, 3.0), radius=3.0),)),
+               "astar", TRACK, True, outcomes.NO_FLY),
+    "mover": (_mover_across, "astar", TRACK, True, outcomes.COLLISION),
+    "floor": (lambda: dataclasses.replace(
+        corridor(), disturbances=Disturbances(payload_mass_error=3.0)),
+              "astar", TRACK, True, outcomes.BELOW_FLOOR),
+    "energy": (lambda: corridor(energy=EnergyModel(w_per_m=40.0, w_max=400.0)),
+               "astar", TRACK, True, outcomes.ENERGY_EXCEEDED),
+    "time": (corridor, "astar", dataclasses.replace(TRACK, time_limit_s=2.0), True,
+             outcomes.TIME_LIMIT),
+    "goal": (corridor, "apfsa", GUIDE, False, outcomes.REACHED),
+    "forest": (_small_forest, "apfsa", GUIDE, False, outcomes.REACHED),
+    "forest, plus": (_small_forest, "apfsa-plus", GUIDE, False, outcomes.REACHED),
+}
+
+
+def _plan(scene: Scene, planner: str, config: FlightConfig, straight: bool) -> PlanResult:
+    if straight:
+        return straight_plan(scene)
+    return make_planner(planner, planning_view(scene, config)).plan(0)
+
+
+def _flights(name: str) -> tuple[Flight, Flight]:
+    make_scene, planner, config, straight, _ = CASES[name]
+    scene = make_scene()
+    plan = _plan(scene, planner, config, straight)
+    view = planning_view(scene, config)
+    return tuple(  # type: ignore[return-value]
+        Flight(scene, planner, plan, config, planning_scene=view, compiled_control=compiled)
+        for compiled in (True, False)
+    )
+
+
+def _kept_steps(flight: Flight) -> list[int]:
+    """Counts the control steps the compiled calls of ``flight`` keep (patched in)."""
+    kept = [0]
+    segment = flight.segment
+    assert segment is not None
+    run = segment.run
+
+    def counted(*args: Any) -> tuple[int, int]:
+        result = run(*args)
+        kept[0] += result[0]
+        return result
+
+    segment.run = counted  # type: ignore[method-assign]
+    return kept
+
+
+def assert_same_flight(compiled: Flight, python: Flight) -> None:
+    """The two flights are one: end, steps, length, log, counts, MuJoCo's state."""
+    assert compiled.end_reason == python.end_reason
+    assert compiled.control_steps == python.control_steps
+    assert compiled.flown_m == python.flown_m
+    a, b = compiled.recorder.finish(), python.recorder.finish()
+    for field in dataclasses.fields(a):
+        np.testing.assert_array_equal(getattr(a, field.name), getattr(b, field.name),
+                                      err_msg=field.name)
+    ca, cb = compiled.sim.counts(), python.sim.counts()
+    for field in dataclasses.fields(ca):
+        np.testing.assert_array_equal(getattr(ca, field.name), getattr(cb, field.name),
+                                      err_msg=field.name)
+    for array in ("qpos", "qvel", "ctrl", "mocap_pos", "act"):
+        np.testing.assert_array_equal(getattr(compiled.sim.data, array),
+                                      getattr(python.sim.data, array), err_msg=array)
+    assert compiled.sim.time == python.sim.time
+    assert compiled.controller.integral_accel_z == python.controller.integral_accel_z
+    assert compiled.controller.integral_angular_accel == python.controller.integral_angular_accel
+    assert reproducible_view(compiled.finish().metrics) == \
+        reproducible_view(python.finish().metrics)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_a_compiled_flight_is_the_python_flight_bit_for_bit(name: str) -> None:
+    compiled, python = _flights(name)
+    assert compiled.segment is not None and python.segment is None
+    kept = _kept_steps(compiled)
+    compiled.run()
+    python.run()
+    assert compiled.end_reason == CASES[name][4]
+    assert_same_flight(compiled, python)
+    # Most control steps ran compiled: the quiet ones (an event's step through Python).
+    assert 0.7 * compiled.control_steps <= kept[0] <= compiled.control_steps
+
+
+def test_the_culled_world_is_refilled_on_the_way_and_the_compiled_steps_give_way() -> None:
+    """The forest's flight crosses the pool's skin many times: each time the step
+    before which the pool fills is undone and runs in Python, which fills it."""
+    compiled, python = _flights("forest")
+    assert compiled.sim.pool is not None
+    compiled.run()
+    python.run()
+    assert compiled.sim.pool.fills == python.sim.pool.fills >= 5
+    assert_same_flight(compiled, python)
+
+
+def test_advancing_in_chunks_and_progress_reports_are_those_of_the_python_loop() -> None:
+    compiled, python = _flights("goal")
+    reports: dict[bool, list[Any]] = {True: [], False: []}
+    for flight in (compiled, python):
+        for _ in range(40):  # a caller stepping from outside, 7 control steps at a time
+            flight.advance(7)
+        flight.run(progress=reports[flight.segment is not None].append, progress_every=33)
+    assert reports[True] == reports[False] and len(reports[True]) >= 10
+    assert_same_flight(compiled, python)
+
+
+def test_the_compiled_steps_apply_only_where_they_fly_as_python_does(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Noise, wind and another controller keep every step in Python; so does
+    ``APFSA_MJ_JIT=0``."""
+    scene = corridor()
+    plan = straight_plan(scene)
+    assert Flight(scene, "astar", plan, TRACK).segment is not None
+    noisy = dataclasses.replace(scene, disturbances=Disturbances(
+        noise=SensorNoiseConfig(position=0.05)))
+    assert Flight(noisy, "astar", plan, TRACK).segment is None
+    windy = dataclasses.replace(scene, disturbances=Disturbances(
+        wind=WindConfig(mean=(2.0, 0.0, 0.0))))
+    assert Flight(windy, "astar", plan, TRACK).segment is None
+    from apfsa_mj.envs.actions import MotorCommand
+
+    outside = Flight(scene, "astar", plan, TRACK, controller=lambda v: MotorCommand(v, 0.01))
+    assert outside.segment is None
+    monkeypatch.setenv("APFSA_MJ_JIT", "0")
+    assert Flight(scene, "astar", plan, TRACK).segment is None
+
+
+def test_a_non_finite_command_in_a_compiled_step_ends_the_flight_as_diverged(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A reference that turns to NaN: the compiled PD's command is not finite, the step
+    is handed to Python, whose motors refuse it: ``simulation diverged``, as in Python."""
+    compiled, python = _flights("goal")
+    for flight in (compiled, python):
+        sample = flight.reference_generator.sample
+
+        def broken(t: float, sample: Any = sample) -> Any:
+            p, v, a = sample(t)
+            return ([float("nan"), *p[1:]], v, a) if t > 1.0 else (p, v, a)
+
+        monkeypatch.setattr(flight.reference_generator, "sample", broken)
+        assert flight.run() == outcomes.DIVERGED
+    assert_same_flight(compiled, python)
