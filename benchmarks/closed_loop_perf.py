@@ -4,6 +4,10 @@
    ``fly(RunSpec.build(scene, "apfsa", flight=FlightConfig(mode="guide")))`` on the
    120-tree forests and the paper's complex scenario; the figure is simulated flight
    time over the wall time of the control loop (``metrics["real_time_factor"]``).
+   Then the same loop with the compiled control steps
+   (:mod:`apfsa_mj.sim.control_segment`, the default) against every control step in
+   Python (``Flight(compiled_control=False)``), the two flown in turns in this process
+   (CPU time, best of ``--rounds``), and their ratio.
 2. Rendering speed of the video (``apfsa_mj.sim.rendering.flight_frames`` encoded by
    ``apfsa_mj.outputs.video.write_video``) at 640x480 per camera, for the chase camera
    alone and for the default side-by-side layout (two renders a frame).
@@ -13,7 +17,7 @@
 Usage::
 
     python benchmarks/closed_loop_perf.py [--scenes forest:0,forest:1,paper-complex]
-        [--skip-default]
+        [--rounds 3] [--skip-default] [--skip-video]
 """
 
 from __future__ import annotations
@@ -29,7 +33,10 @@ from pathlib import Path
 import numpy as np
 
 from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.loop import Flight
+from apfsa_mj.flight.view import planning_view
 from apfsa_mj.outputs.video import write_video
+from apfsa_mj.planners import make_planner
 from apfsa_mj.run.fly import fly
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
@@ -56,6 +63,34 @@ def loop_speed(names: list[str]) -> None:
         print(f"{name:<16} {m['reached']!s:>7} {m['sim_time_s']:7.1f} "
               f"{m['loop_wall_time_s']:11.3f} {m['real_time_factor']:7.0f}")
     print(f"median real-time factor: {float(np.median(rtfs)):.0f}x\n")
+
+
+def compiled_vs_python(names: list[str], rounds: int) -> None:
+    """RTF of the loop with the compiled control steps and with every step in Python."""
+    print("closed loop: compiled control steps against every control step in Python")
+    print(f"{'scene':<16} {'compiled RTF':>12} {'Python RTF':>10} {'ratio':>6}  same flight")
+    ratios = []
+    for name in names:
+        scene = get_scene(name)
+        cfg = FlightConfig(mode="guide")
+        view = planning_view(scene, cfg)
+        plan = make_planner("apfsa", view).plan(0)
+        best = {True: 0.0, False: 0.0}
+        ends: dict[bool, tuple[object, ...]] = {}
+        for _ in range(rounds):
+            for compiled in (True, False):
+                flight = Flight(scene, "apfsa", plan, cfg, planning_scene=view,
+                                compiled_control=compiled)
+                began = time.process_time()
+                flight.run()
+                cpu = time.process_time() - began
+                best[compiled] = max(best[compiled], flight.sim.time / cpu)
+                ends[compiled] = (flight.end_reason, flight.control_steps, flight.flown_m)
+        ratio = best[True] / best[False]
+        ratios.append(ratio)
+        print(f"{name:<16} {best[True]:12.0f} {best[False]:10.0f} {ratio:6.2f}  "
+              f"{ends[True] == ends[False]}")
+    print(f"median ratio: {float(np.median(ratios)):.2f}x\n")
 
 
 def render_speed() -> None:
@@ -96,11 +131,15 @@ def main() -> None:
     """Print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", default="forest:0,forest:1,forest:2,paper-complex,demo")
+    parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--skip-default", action="store_true")
+    parser.add_argument("--skip-video", action="store_true")
     args = parser.parse_args()
     print(f"pinned to {pin_to_one_core()}\n")
     loop_speed(args.scenes.split(","))
-    render_speed()
+    compiled_vs_python(args.scenes.split(","), args.rounds)
+    if not args.skip_video:
+        render_speed()
     if not args.skip_default:
         default_fly()
 
