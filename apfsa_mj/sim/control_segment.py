@@ -86,21 +86,43 @@ END_MARGIN = 1e-6
 _CACHE: dict[str, Any] = {}
 
 
-def mujoco_functions() -> tuple[int, int, int]:
+def mujoco_functions() -> tuple[int, int, int] | None:
     """Addresses of ``mj_step``, ``mj_getState`` and ``mj_setState`` in the loaded MuJoCo.
 
     The shared library in the ``mujoco`` package's folder is the one its bindings load
-    (``dlopen`` of the same file returns the loaded library).
+    (``dlopen`` of the same file returns the loaded library). None when there is no such
+    file, or when the process has mapped another MuJoCo library besides it (read from
+    ``/proc/self/maps`` where there is one): the compiled steps must call the very
+    library whose warning handler and data the bindings use.
     """
+    if "functions" in _CACHE:
+        cached: tuple[int, int, int] | None = _CACHE["functions"]
+        return cached
     folder = os.path.dirname(mujoco.__file__)
-    names = [n for n in os.listdir(folder) if n.startswith("libmujoco.so")]
-    if not names:
-        raise OSError(f"no libmujoco.so in {folder}")
-    library = ctypes.CDLL(os.path.join(folder, sorted(names)[-1]))
-    return tuple(  # type: ignore[return-value]
-        int(ctypes.cast(getattr(library, name), ctypes.c_void_p).value or 0)
-        for name in ("mj_step", "mj_getState", "mj_setState")
-    )
+    names = sorted(n for n in os.listdir(folder) if n.startswith("libmujoco.so"))
+    found: tuple[int, int, int] | None = None
+    if names:
+        path = os.path.join(folder, names[-1])
+        library = ctypes.CDLL(path)
+        loaded = _mapped_mujoco_libraries()
+        if loaded is None or loaded == {os.path.realpath(path)}:
+            found = tuple(  # type: ignore[assignment]
+                int(ctypes.cast(getattr(library, name), ctypes.c_void_p).value or 0)
+                for name in ("mj_step", "mj_getState", "mj_setState")
+            )
+    _CACHE["functions"] = found
+    return found
+
+
+def _mapped_mujoco_libraries() -> set[str] | None:
+    """The MuJoCo shared libraries this process has mapped (None: cannot tell)."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as maps:
+            lines = maps.read().splitlines()
+    except OSError:
+        return None
+    paths = (fields[5] for fields in (line.split(None, 5) for line in lines) if len(fields) == 6)
+    return {os.path.realpath(p) for p in paths if os.path.basename(p).startswith("libmujoco.so")}
 
 
 def _compiled_only(*args: Any) -> Any:
@@ -295,8 +317,12 @@ def _build() -> Any:
 
 
 def control_segment_kernel() -> Any:
-    """The compiled segment loop, or None (no numba, ``APFSA_MJ_JIT=0``, no PD kernel)."""
-    if os.environ.get("APFSA_MJ_JIT", "1") == "0":
+    """The compiled segment loop, or None.
+
+    None without numba, with ``APFSA_MJ_JIT=0``, without the PD kernel, or when MuJoCo's
+    library is not found as :func:`mujoco_functions` requires.
+    """
+    if os.environ.get("APFSA_MJ_JIT", "1") == "0" or mujoco_functions() is None:
         return None
     if "kernel" not in _CACHE:
         _CACHE["kernel"] = _build()
@@ -328,7 +354,9 @@ class ControlSegment:
         self.per_control = per_control
         self.max_steps = max_steps
         model, data = sim.model, sim.data
-        self._fns = np.array(mujoco_functions(), dtype=np.int64)
+        functions = mujoco_functions()
+        assert functions is not None  # control_segment_kernel() checked it
+        self._fns = np.array(functions, dtype=np.int64)
         self._handles = np.array([model._address, data._address], dtype=np.int64)
         sig = int(mujoco.mjtState.mjSTATE_INTEGRATION)
         self._snapshot = np.zeros(mujoco.mj_stateSize(model, sig))
