@@ -30,6 +30,11 @@
    idle for 0.3 ms (as a worker is while the other steps); one environment's speed
    with the other core idle, spinning (as a waiting worker does) or computing; and the
    protocol's own cost.
+4. **Compiled control steps.** One environment, ``make_vector_env(2)`` and
+   ``make_vector_env(2, in_caller=1)`` (lean, constant action) with the flights'
+   compiled control steps (:mod:`apfsa_mj.sim.control_segment`, the default) and with
+   every control step in Python (``Flight(compiled_control=False)``, set for the
+   workers too, which are forked from this process), in turns, at 25 Hz and 5 Hz.
 
 Part 1 counts CPU time of the process (``time.process_time``), which other programs on
 a shared machine disturb far less than the wall clock; part 2 needs the wall clock
@@ -41,7 +46,7 @@ absolute figures depend on the machine and its load (printed first).
 Usage::
 
     python benchmarks/env_perf.py [--scenes forest:0,demo] [--rounds 3] [--steps 1500]
-        [--parts 1,2,3]
+        [--parts 1,2,3,4]
 """
 
 from __future__ import annotations
@@ -194,6 +199,62 @@ def main() -> None:
             vectorised(scene, hz, args.steps if hz == 25.0 else args.steps // 5, args.rounds)
     if "3" in parts:
         round_trips()
+    if "4" in parts:
+        for hz in (25.0, 5.0):
+            compiled_against_python(scene, hz, args.steps if hz == 25.0 else args.steps // 5,
+                                    args.rounds)
+
+
+def python_control_steps(python: bool) -> None:
+    """Make every new flight of this process (and of workers forked after) fly its control
+    steps in Python (``python=True``) or compiled where they apply (the default)."""
+    init = getattr(Flight, "_benchmark_original_init", Flight.__init__)
+    Flight._benchmark_original_init = init  # type: ignore[attr-defined]
+    if not python:
+        Flight.__init__ = init  # type: ignore[method-assign]
+        return
+
+    def in_python(self: Flight, *args: object, **kwargs: object) -> None:
+        kwargs["compiled_control"] = False
+        init(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    Flight.__init__ = in_python  # type: ignore[method-assign]
+
+
+def compiled_against_python(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
+    """Part 4: the environment's speed with and without the compiled control steps."""
+    lean = {"scene": scene, "flight": {"guidance_rate_hz": guidance_hz},
+            "config": {"step_info": "lean"}}
+
+    def one() -> gymnasium.vector.VectorEnv:
+        return gymnasium.vector.SyncVectorEnv(
+            [lambda: gymnasium.make(apfsa_mj.envs.ENV_ID, **lean)])
+
+    variants: dict[str, Callable[[], gymnasium.vector.VectorEnv]] = {
+        "one env": one,
+        "make_vector_env(2)": lambda: apfsa_mj.envs.make_vector_env(2, **lean),
+        "make_vector_env(2, in_caller=1)":
+            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, **lean),
+    }
+    rates: dict[tuple[bool, str], list[float]] = {}
+    try:
+        for _ in range(rounds):
+            for python in (False, True):
+                python_control_steps(python)
+                for label, make in variants.items():
+                    rates.setdefault((python, label), []).append(
+                        vector_steps_per_s(make, steps))
+    finally:
+        python_control_steps(False)
+    print(f"\n4. compiled control steps against every control step in Python, {scene}, "
+          f"guidance {guidance_hz:g} Hz, lean, constant action, {steps} steps (steps per "
+          f"second, median of {rounds}; ratios against one env of the same loop)")
+    for python in (False, True):
+        base = statistics.median(rates[(python, "one env")])
+        loop = "Python " if python else "compiled"
+        for label in variants:
+            rate = statistics.median(rates[(python, label)])
+            print(f"{loop} {label:<34} {rate:7.0f}   {rate / base:5.2f}x")
 
 
 def environment_vs_fly(names: list[str], rounds: int, steps: int) -> None:
