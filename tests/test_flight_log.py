@@ -159,11 +159,12 @@ def test_blocks_of_rows_freeze_and_write_the_same_log_as_one_block(tmp_path: Pat
     small = _recorded(block=3, rows=20, ticks=7)
     whole = _recorded(block=10_000, rows=20, ticks=7)
     assert len(small) == len(whole) == 20
+    # Six full blocks of three rows kept as they are; two rows in the seventh.
+    assert len(small._packed) == 6 and small._fill == 2
     a, b = small.finish(), whole.finish()
     for name in ("t", "position", "motor", "tree_contact", "mover_positions", "qpos",
                  "guidance_t", "resultant", "escape"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
-    assert len(small._control) < 3  # at most one block waits as Python rows
     a.write_csv(str(tmp_path / "a.csv"), block=4)
     b.write_csv(str(tmp_path / "b.csv"))
     text = (tmp_path / "a.csv").read_text()
@@ -196,3 +197,32 @@ def test_over_terrain_the_csv_adds_height_above_ground_and_the_terrain_flag(
     )
     # Without terrain the columns are as they always were.
     assert three_rows().columns == CSV_COLUMNS
+
+
+def test_rows_appended_in_runs_are_the_rows_appended_one_by_one() -> None:
+    """``control_rows`` (the compiled control steps' runs of rows) across block
+    boundaries, between single rows, and after a ``finish``: the same log."""
+    one = _recorded(block=3, rows=20, ticks=0)
+    log = one.finish()
+    rows = np.column_stack([
+        log.t, log.position, log.velocity, log.quaternion, log.angular_velocity, log.motor,
+        log.ref_position, log.ref_velocity, log.ref_yaw, log.tree_contact,
+        log.ground_contact, log.mover_contact, log.no_fly_violation, log.out_of_bounds,
+    ])
+    runs = FlightRecorder(nq=7, n_movers=2, block=3)
+    for start, stop in ((0, 1), (1, 6), (6, 7), (7, 20)):
+        if stop - start == 1:  # a single row, as the Python loop logs it
+            r = rows[start]
+            runs.control_step(r[0], r[1:4], r[4:7], r[7:11], r[11:14], r[14:18], r[18:21],
+                              r[21:24], r[24], tuple(int(v) for v in r[25:30]),
+                              log.mover_positions[start], log.qpos[start])
+        else:
+            runs.control_rows(rows[start:stop], log.qpos[start:stop],
+                              log.mover_positions[start:stop])
+        if start == 6:
+            runs.finish()  # the recorder stays usable
+    assert len(runs) == 20
+    again = runs.finish()
+    for name in ("t", "position", "motor", "ref_yaw", "out_of_bounds", "mover_positions",
+                 "qpos"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(log, name))

@@ -191,8 +191,9 @@ _GUIDANCE_WIDTH = 12  # floats of one guidance tick
 class FlightRecorder:
     """Collects rows during a flight; cheap to append to in the control loop.
 
-    Rows wait as Python lists until ``block`` of them have come, then are packed into
-    numpy arrays, so a long flight keeps about 300 bytes per control step.
+    Control rows are written into numpy blocks of ``block`` rows (allocated as they are
+    needed), so a long flight keeps about 300 bytes per control step and no Python
+    object per row; guidance ticks wait as Python lists until ``block`` of them came.
 
     Args:
         nq: Size of MuJoCo's ``qpos``.
@@ -203,13 +204,24 @@ class FlightRecorder:
     nq: int
     n_movers: int
     block: int = 4096
-    _control: list[list[float]] = field(default_factory=list)
-    _qpos: list[np.ndarray] = field(default_factory=list)
-    _movers: list[np.ndarray] = field(default_factory=list)
     _guidance: list[list[float]] = field(default_factory=list)
     _packed: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
     _packed_guidance: list[np.ndarray] = field(default_factory=list)
     _rows: int = 0
+    _fill: int = 0  # rows written in the current block
+    _current: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def _block(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The block being written (a new one when there is none)."""
+        current = self._current
+        if current is None:
+            n = self.block
+            current = self._current = (
+                np.empty((n, _CONTROL_WIDTH)),
+                np.empty((n, self.nq)),
+                np.empty((n, self.n_movers, 3)),
+            )
+        return current
 
     def control_step(
         self,
@@ -227,14 +239,15 @@ class FlightRecorder:
         qpos: np.ndarray,
     ) -> None:
         """Append one control step (arrays are copied)."""
-        self._control.append(
-            [t, *position, *velocity, *quaternion, *angular_velocity, *motor,
-             *ref_position, *ref_velocity, ref_yaw, *flags]
-        )
-        self._qpos.append(np.array(qpos, dtype=float))
-        self._movers.append(np.array(mover_positions, dtype=float).reshape(self.n_movers, 3))
+        control, qpos_rows, mover_rows = self._block()
+        i = self._fill
+        control[i] = [t, *position, *velocity, *quaternion, *angular_velocity, *motor,
+                      *ref_position, *ref_velocity, ref_yaw, *flags]
+        qpos_rows[i] = qpos
+        mover_rows[i] = np.reshape(mover_positions, (self.n_movers, 3))
+        self._fill = i + 1
         self._rows += 1
-        if len(self._control) >= self.block:
+        if self._fill == self.block:
             self._pack()
 
     def control_rows(self, rows: np.ndarray, qpos: np.ndarray, movers: np.ndarray) -> None:
@@ -243,12 +256,19 @@ class FlightRecorder:
         ``rows`` in the 30 columns of :meth:`control_step`'s row; ``qpos`` and the
         movers' centres one row each.
         """
-        self._control.extend(rows.tolist())
-        self._qpos.extend(np.array(qpos, dtype=float))
-        self._movers.extend(np.array(movers, dtype=float).reshape(len(rows), self.n_movers, 3))
-        self._rows += len(rows)
-        if len(self._control) >= self.block:
-            self._pack()
+        done, count = 0, len(rows)
+        while done < count:
+            control, qpos_rows, mover_rows = self._block()
+            i = self._fill
+            take = min(count - done, self.block - i)
+            control[i:i + take] = rows[done:done + take]
+            qpos_rows[i:i + take] = qpos[done:done + take]
+            mover_rows[i:i + take] = movers[done:done + take]
+            self._fill = i + take
+            done += take
+            if self._fill == self.block:
+                self._pack()
+        self._rows += count
 
     def guidance_tick(
         self,
@@ -273,17 +293,16 @@ class FlightRecorder:
         return self._rows
 
     def _pack(self) -> None:
-        """Move the waiting control rows into numpy arrays."""
-        if not self._control:
+        """Keep the rows written so far in the current block; the next rows go to a new one."""
+        current, fill = self._current, self._fill
+        if current is None or fill == 0:
             return
-        self._packed.append(
-            (
-                np.array(self._control, dtype=float).reshape(-1, _CONTROL_WIDTH),
-                np.array(self._qpos, dtype=float).reshape(len(self._qpos), self.nq),
-                np.array(self._movers, dtype=float).reshape(len(self._movers), self.n_movers, 3),
-            )
-        )
-        self._control, self._qpos, self._movers = [], [], []
+        if fill == self.block:  # a full block is kept as it is
+            self._packed.append(current)
+        else:
+            self._packed.append((current[0][:fill].copy(), current[1][:fill].copy(),
+                                 current[2][:fill].copy()))
+        self._current, self._fill = None, 0
 
     def finish(self) -> FlightLog:
         """Freeze what was recorded into a :class:`FlightLog` (the recorder stays usable)."""
