@@ -18,9 +18,10 @@ keeps, on the paper scenarios, ``demo`` and ``forest:0-4``, with every planner:
 
 Wall-clock fields (planning, solve, verify and loop times, the real-time factor, file
 modification times) are removed before hashing; everything else, to the last bit of
-every float, must match; the ``performance__*.png`` figures, which plot planning times,
-are left out. RRT* and Informed RRT* run on an iteration budget
-(``max_iterations=1500`` with a 100 s clock) so that they are reproducible.
+every float, must match; the ``performance__*`` and ``length_time*`` figures, which plot
+planning times, are left out, and so are the planning times in the summaries' cells.
+RRT* and Informed RRT* run on an iteration budget (``max_iterations=1500`` with a 100 s
+clock) so that they are reproducible.
 
 It writes ``fingerprint.json`` (item -> SHA-256) and the normalised outputs under
 ``--out``; with ``--compare`` it prints every item whose hash differs and exits 1 if any.
@@ -66,7 +67,7 @@ TIMING_KEYS = frozenset({
 
 SIMULATED_TIMES = frozenset({"flight_time_s", "sim_time_s"})
 # Figures that plot wall-clock planning times (they differ from run to run).
-WALL_CLOCK_FIGURES = ("performance__",)
+WALL_CLOCK_FIGURES = ("performance__", "length_time")
 REUSE = {"raw": False}
 EXITS: dict[str, int] = {}  # exit status of each command (by its arguments), kept in raw/
 
@@ -120,6 +121,8 @@ def normalise_markdown(path: Path) -> str:
             if not drop and any("time" in c for c in cells):
                 drop = [i for i, c in enumerate(cells) if "time" in c and "flight" not in c]
             line = "|".join(c for i, c in enumerate(cells) if i not in drop)
+            # the length-time table's cells: "1.0112 [1.0112, 1.0112] at 0.012 s"
+            line = re.sub(r" at [0-9.]+ s\b", " at (time) s", line)
         else:
             drop = []
         out.append(line)
@@ -186,7 +189,7 @@ def folder_items(prefix: str, folder: Path) -> dict[str, str]:
             items[f"{prefix}/{rel}"] = normalise_json(path)
         elif path.suffix == ".md":
             items[f"{prefix}/{rel}"] = normalise_markdown(path)
-        elif path.suffix == ".png":
+        elif path.suffix in (".png", ".svg"):
             if not path.name.startswith(WALL_CLOCK_FIGURES):
                 items[f"{prefix}/{rel}"] = hashlib.sha256(path.read_bytes()).hexdigest()
         else:
