@@ -21,6 +21,7 @@ from apfsa_mj import outcomes
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.loop import Flight
 from apfsa_mj.flight.metrics import reproducible_view
+from apfsa_mj.flight.reference import ReferenceConfig
 from apfsa_mj.flight.view import planning_view
 from apfsa_mj.planners import make_planner
 from apfsa_mj.planners.base import PlanResult
@@ -33,7 +34,12 @@ from apfsa_mj.scene import (
     SinusoidMotion,
     Sphere,
 )
-from apfsa_mj.scene.disturbances import Disturbances, SensorNoiseConfig, WindConfig
+from apfsa_mj.scene.disturbances import (
+    Disturbances,
+    MotorFault,
+    SensorNoiseConfig,
+    WindConfig,
+)
 from apfsa_mj.sim.control_segment import control_segment_kernel
 from tests.flight import corridor, straight_plan
 
@@ -75,6 +81,14 @@ CASES: dict[str, tuple[Callable[[], Scene], str, FlightConfig, bool, str]] = {
     "time": (corridor, "astar", dataclasses.replace(TRACK, time_limit_s=2.0), True,
              outcomes.TIME_LIMIT),
     "goal": (corridor, "apfsa", GUIDE, False, outcomes.REACHED),
+    # Lagging and weakened motors (actuator states in MuJoCo's integration state).
+    "motor lag, fault": (lambda: dataclasses.replace(corridor(), disturbances=Disturbances(
+        motor_lag=0.05, motor_faults=(MotorFault(motor=1, thrust_scale=0.8),))),
+                         "apfsa", GUIDE, False, outcomes.REACHED),
+    # The guidance's target as it is (no feed-forward acceleration); other rates.
+    "direct, 50 Hz, 2.5 ms": (corridor, "apfsa", dataclasses.replace(
+        GUIDE, reference=ReferenceConfig(mode="direct"), timestep=0.0025,
+        control_rate_hz=50.0, guidance_rate_hz=10.0), False, outcomes.REACHED),
     "forest": (_small_forest, "apfsa", GUIDE, False, outcomes.REACHED),
     "forest, plus": (_small_forest, "apfsa-plus", GUIDE, False, outcomes.REACHED),
 }
