@@ -257,3 +257,28 @@ def test_new_vehicle_settings_are_off_by_default_and_absent_from_old_files() -> 
     assert disturbances_from_dict({"wind": {"dryden": {"intensity": "severe"}}}).wind.dryden == (
         DrydenConfig.of("severe")
     )
+
+
+@pytest.mark.parametrize("wind", [
+    WindConfig(mean=(1.0, 2.0, 0.0), gust=1.0),
+    WindConfig(mean=(3.0, 0.0, 0.0), dryden=DrydenConfig()),
+    WindConfig(mean=(2.0, 0.0, 0.0)),
+], ids=["gauss-markov", "dryden", "steady"])
+def test_the_gusts_read_ahead_are_those_the_next_wind_forces_use(wind: WindConfig) -> None:
+    """``gusts_ahead(n)`` draws nothing and gives, bit for bit, the gust of each of the
+    next ``n`` ``wind_force`` calls; None where a new block of normals would be drawn."""
+    generator = DisturbanceGenerator(Disturbances(wind=wind), 3, 0.01, block=7)
+    missing = 0
+    for _ in range(30):
+        ahead = generator.gusts_ahead(4)
+        if ahead is None:
+            missing += 1
+            generator.wind_force([0.5, 0.0, 0.0])
+            continue
+        assert generator.gusts_ahead(4) == ahead  # nothing was drawn
+        used = []
+        for _ in range(4):
+            used.append(list(generator._gust))
+            generator.wind_force([0.5, 0.0, 0.0])
+        assert ahead == used
+    assert missing > 0 if wind.gust > 0.0 or wind.dryden is not None else missing == 0

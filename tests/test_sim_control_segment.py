@@ -36,6 +36,7 @@ from apfsa_mj.scene import (
 )
 from apfsa_mj.scene.disturbances import (
     Disturbances,
+    DrydenConfig,
     MotorFault,
     SensorNoiseConfig,
     WindConfig,
@@ -89,6 +90,16 @@ CASES: dict[str, tuple[Callable[[], Scene], str, FlightConfig, bool, str]] = {
     "direct, 50 Hz, 2.5 ms": (corridor, "apfsa", dataclasses.replace(
         GUIDE, reference=ReferenceConfig(mode="direct"), timestep=0.0025,
         control_rate_hz=50.0, guidance_rate_hz=10.0), False, outcomes.REACHED),
+    # Wind: a mean and Gauss-Markov gusts (more control steps than one block of drawn
+    # normals: the steps before a new block run in Python), Dryden turbulence, drag.
+    "wind, gusts": (lambda: dataclasses.replace(corridor(), disturbances=Disturbances(
+        wind=WindConfig(mean=(2.0, 1.0, 0.0), gust=1.5))),
+                    "apfsa", GUIDE, False, outcomes.REACHED),
+    "dryden": (lambda: dataclasses.replace(corridor(), disturbances=Disturbances(
+        wind=WindConfig(mean=(3.0, 0.0, 0.0), dryden=DrydenConfig()))),
+               "apfsa", GUIDE, False, outcomes.REACHED),
+    "linear drag": (lambda: dataclasses.replace(corridor(), disturbances=Disturbances(
+        linear_drag=0.3)), "apfsa", GUIDE, False, outcomes.REACHED),
     "forest": (_small_forest, "apfsa", GUIDE, False, outcomes.REACHED),
     "forest, plus": (_small_forest, "apfsa-plus", GUIDE, False, outcomes.REACHED),
 }
@@ -146,6 +157,10 @@ def assert_same_flight(compiled: Flight, python: Flight) -> None:
     assert compiled.sim.time == python.sim.time
     assert compiled.controller.integral_accel_z == python.controller.integral_accel_z
     assert compiled.controller.integral_angular_accel == python.controller.integral_angular_accel
+    ga, gb = compiled.disturbance_generator, python.disturbance_generator
+    assert (ga.wind_force_max, ga.wind_speed_sum, ga.wind_samples) == \
+        (gb.wind_force_max, gb.wind_speed_sum, gb.wind_samples)
+    assert ga.gusts_ahead(3) == gb.gusts_ahead(3)
     assert reproducible_view(compiled.finish().metrics) == \
         reproducible_view(python.finish().metrics)
 
@@ -188,8 +203,8 @@ def test_advancing_in_chunks_and_progress_reports_are_those_of_the_python_loop()
 def test_the_compiled_steps_apply_only_where_they_fly_as_python_does(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """Noise, wind and another controller keep every step in Python; so does
-    ``APFSA_MJ_JIT=0``."""
+    """Noise, a terrain and another controller keep every step in Python; so does
+    ``APFSA_MJ_JIT=0``. A wind does not."""
     scene = corridor()
     plan = straight_plan(scene)
     assert Flight(scene, "astar", plan, TRACK).segment is not None
@@ -198,7 +213,11 @@ def test_the_compiled_steps_apply_only_where_they_fly_as_python_does(
     assert Flight(noisy, "astar", plan, TRACK).segment is None
     windy = dataclasses.replace(scene, disturbances=Disturbances(
         wind=WindConfig(mean=(2.0, 0.0, 0.0))))
-    assert Flight(windy, "astar", plan, TRACK).segment is None
+    assert Flight(windy, "astar", plan, TRACK).segment is not None
+    from tests.terrain import ridge_scene
+
+    ridge = ridge_scene()
+    assert Flight(ridge, "astar", straight_plan(ridge), TRACK).segment is None
     from apfsa_mj.envs.actions import MotorCommand
 
     outside = Flight(scene, "astar", plan, TRACK, controller=lambda v: MotorCommand(v, 0.01))
@@ -244,3 +263,27 @@ def test_the_compiled_steps_call_only_the_mujoco_library_of_the_bindings(
         assert Flight(scene, "astar", straight_plan(scene), TRACK).segment is None
     finally:
         module._CACHE["functions"] = real
+
+
+def test_where_the_next_gusts_are_not_drawn_yet_the_step_runs_in_python() -> None:
+    """The gusts of a compiled run are read ahead from the normals already drawn; when
+    a new block would be drawn within the run, that step runs in Python (which draws
+    it) and the flight is still the Python loop's."""
+    compiled, python = _flights("wind, gusts")
+    for flight in (compiled, python):  # 1021 normals left: not a multiple of a run's 4
+        flight.disturbance_generator._wind_normals()
+        flight.disturbance_generator._wind_normals()
+    generator = compiled.disturbance_generator
+    ahead = generator.gusts_ahead
+    missing = [0]
+
+    def counted(count: int) -> Any:
+        gusts = ahead(count)
+        missing[0] += gusts is None
+        return gusts
+
+    generator.gusts_ahead = counted  # type: ignore[method-assign]
+    compiled.run()
+    python.run()
+    assert missing[0] >= 1
+    assert_same_flight(compiled, python)

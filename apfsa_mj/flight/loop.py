@@ -217,9 +217,9 @@ class Flight:
         compiled_control: Run the control steps between two guidance ticks in one
             compiled call while nothing happens
             (:class:`~apfsa_mj.sim.control_segment.ControlSegment`: the same flight, bit
-            for bit, several times cheaper per step) where it applies: the cascaded PD,
-            no sensor noise, no wind, no terrain, numba present and ``APFSA_MJ_JIT`` not
-            ``0``. False: every control step in Python.
+            for bit, cheaper per step) where it applies: the cascaded PD, no sensor
+            noise, no terrain, numba present and ``APFSA_MJ_JIT`` not ``0``. False:
+            every control step in Python.
 
     Attributes:
         sim: The simulation.
@@ -338,7 +338,6 @@ class Flight:
         """The compiled control steps of this flight, where they fly it as Python does."""
         if (
             self._noisy
-            or self._windy
             or self.scene.terrain is not None
             or type(self.controller) is not CascadedPD
             or not self.controller.compiled
@@ -356,6 +355,8 @@ class Flight:
         watch[W_MAX] = self._w_max * (1.0 - _END_MARGIN)
         watch[W_START] = self._sim_start
         watch[W_LIMIT] = self.time_limit * (1.0 - _END_MARGIN)
+        if self._windy:
+            segment.set_wind(*self.disturbance_generator.wind_constants())
         return segment
 
     # ---------------------------------------------------------------- the named steps
@@ -556,11 +557,22 @@ class Flight:
         self._seen = None  # no noise here: a measurement drawn ahead is the state
         per_guidance = self._control_per_guidance
         into = self.control_steps % per_guidance
+        count = min(per_guidance - into, limit)
+        gusts = None
+        if self._windy:
+            gusts = self.disturbance_generator.gusts_ahead(count)
+            if gusts is None:  # the gusts' next normal variates are not drawn yet
+                end_reason = self.control_tick()
+                if end_reason is not None:
+                    return end_reason
+                end_reason = self.termination(self.step(), stop_requests)
+                if end_reason is not None:
+                    self._record_final_state()
+                return end_reason
         if into == 0:
             end_reason = self._guidance_tick(state, t)
             if end_reason is not None:  # the tick's row, and no step (as control_tick)
                 return self._control(state, t, end_reason)
-        count = min(per_guidance - into, limit)
         per_control, dt = self._physics_per_control, self._timestep
         times = [t]
         for _ in range(count * per_control):  # data.time as MuJoCo adds it up
@@ -581,11 +593,17 @@ class Flight:
             else None
         )
         segment.watch[W_FLOWN] = self.flown_m
-        kept, code = segment.run(np.array(times), np.array(references), self._flags, movers)
+        kept, code = segment.run(
+            np.array(times), np.array(references), self._flags, movers,
+            None if gusts is None else np.array(gusts),
+        )
         if kept:
-            self.recorder.control_rows(
-                segment.rows[:kept], segment.qpos_rows[:kept], segment.mover_rows[:kept]
-            )
+            rows = segment.rows[:kept]
+            self.recorder.control_rows(rows, segment.qpos_rows[:kept], segment.mover_rows[:kept])
+            if gusts is not None:  # the gusts move on, and their statistics, as in Python
+                wind_force = self.disturbance_generator.wind_force
+                for velocity in rows[:, 4:7].tolist():
+                    wind_force(velocity)
             flown, last = self.flown_m, self._last_position
             for position in segment.positions[:kept].tolist():
                 flown += math.dist(position, last)

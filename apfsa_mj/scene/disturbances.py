@@ -573,15 +573,35 @@ class DrydenGusts:
 
     def step(self) -> list[float]:
         """Advance by ``dt``; return the new gust (world frame) [m/s]."""
-        n = self._normals()
-        self._u = self._a_u * self._u + self._b_u * n[0]
-        for state, (f11, f21, f22, l11, l21, l22), k in ((self._v, self._fv, 1),
-                                                         (self._w, self._fw, 3)):
-            x1, x2 = state
-            state[0] = f11 * x1 + l11 * n[k]
-            state[1] = f21 * x1 + f22 * x2 + l21 * n[k] + l22 * n[k + 1]
+        self._u, self._v, self._w = self._advanced(self._u, self._v, self._w, self._normals())
         self.gust = self._world()
         return self.gust
+
+    def _advanced(
+        self, u: float, v: list[float], w: list[float], n: list[float]
+    ) -> tuple[float, list[float], list[float]]:
+        """The filters' states ``(u, v, w)`` one ``dt`` on, driven by the normals ``n``."""
+        u = self._a_u * u + self._b_u * n[0]
+        out = []
+        for (x1, x2), (f11, f21, f22, l11, l21, l22), k in ((v, self._fv, 1), (w, self._fw, 3)):
+            out.append([f11 * x1 + l11 * n[k], f21 * x1 + f22 * x2 + l21 * n[k] + l22 * n[k + 1]])
+        return u, out[0], out[1]
+
+    def gusts_ahead(self, normals: list[list[float]]) -> list[list[float]]:
+        """The gusts after each of ``len(normals)`` steps driven by ``normals``.
+
+        Nothing is stepped: these are what :meth:`step` would return, bit for bit.
+        """
+        u, v, w = self._u, self._v, self._w
+        su, sv, sw, hx, hy = self._su, self._sv, self._sw, self._hx, self._hy
+        gusts = []
+        for n in normals:
+            u, v, w = self._advanced(u, v, w, n)
+            cu = su * u
+            cv = sv * (_SQRT3 * v[0] + (1.0 - _SQRT3) * v[1])
+            cw = sw * (_SQRT3 * w[0] + (1.0 - _SQRT3) * w[1])
+            gusts.append([cu * hx - cv * hy, cu * hy + cv * hx, cw])
+        return gusts
 
 
 class DisturbanceGenerator:
@@ -672,6 +692,40 @@ class DisturbanceGenerator:
         return self._noise_buf.pop()
 
     # ------------------------------------------------------------------ wind
+    def wind_constants(self) -> tuple[list[float], float, float]:
+        """``(w_mean, 0.5 rho CdA, c)``: the constants of :meth:`wind_force`'s drag law.
+
+        The quadratic coefficient is 0 without a wind, the linear one 0 without linear
+        drag.
+        """
+        return list(self._mean), self._k_drag, self._linear
+
+    def gusts_ahead(self, count: int) -> list[list[float]] | None:
+        """The gust each of the next ``count`` :meth:`wind_force` calls will use [m/s].
+
+        Nothing is drawn or advanced: the numbers are those the calls will use, bit for
+        bit, read from the normal variates already drawn. None when those do not reach
+        (a new block is drawn within the next ``count - 1`` calls).
+        """
+        gust = list(self._gust)
+        if not self._gust_on and self.dryden is None:
+            return [gust] * count
+        buf = self._wind_buf if self._gust_on else self._dryden_buf
+        if len(buf) < count - 1:
+            return None
+        normals = [buf[-1 - k] for k in range(count - 1)]  # popped from the end
+        if not self._gust_on:  # (wind_force's order: the Gauss-Markov gusts first)
+            assert self.dryden is not None
+            return [gust, *self.dryden.gusts_ahead(normals)]
+        a, b = self._a_w, self._b_w
+        s0, s1, s2 = self._sigma_w
+        gusts = [gust]
+        for n in normals:
+            g = gusts[-1]
+            gusts.append([a * g[0] + b * s0 * n[0], a * g[1] + b * s1 * n[1],
+                          a * g[2] + b * s2 * n[2]])
+        return gusts
+
     def wind_velocity(self) -> list[float]:
         """The air velocity now, ``w_mean + g`` [m/s] (world frame)."""
         return [m + g for m, g in zip(self._mean, self._gust, strict=True)]

@@ -12,7 +12,10 @@ numba call: for each control step ``k`` it
    sample ``k`` (:func:`controllers.compiled.pd_kernel`: the same floating-point
    operations as the reference ``CascadedPD._solve``) and clips them to the motors'
    ``ctrlrange`` as :meth:`~apfsa_mj.sim.simulation.Simulation.set_motors` does;
-3. runs ``physics_per_control`` steps of MuJoCo's own ``mj_step`` (the C function of
+3. applies the wind's drag force for the gust the caller gives (with a wind), as
+   :meth:`~apfsa_mj.scene.disturbances.DisturbanceGenerator.wind_force` computes it
+   from the true velocity;
+4. runs ``physics_per_control`` steps of MuJoCo's own ``mj_step`` (the C function of
    the library the Python bindings load, called from the compiled code), moving the
    movers to their given centres after each, and after each step checks that it was
    *quiet*: every contact sensor of the UAV reads zero, every no-fly distance sensor
@@ -150,12 +153,14 @@ def _segment(
     nofly_adr: Any, warnings0: Any, watch: Any, times: Any, references: Any,
     mover_centres: Any, flags0: Any, snapshot: Any,
     rows: Any, qpos_rows: Any, mover_rows: Any, positions: Any,
+    xfrc: Any, wind: Any, gusts: Any,
 ) -> tuple[int, int]:
     """The compiled loop (see the module docstring). Returns (steps kept, code)."""
     step_fn, get_fn, set_fn = fns[0], fns[1], fns[2]
     m, d = handles[0], handles[1]
     per_control, count, sig = ints[0], ints[1], ints[2]
     ip, iv = ints[3], ints[4]  # qpos address of the position, qvel of the velocity
+    body, windy = ints[5], ints[6] != 0
     n_movers = len(mover_ids)
     nq = len(qpos)
     flown = watch[W_FLOWN]
@@ -200,6 +205,18 @@ def _segment(
         ctrl[motor_ids[3]] = _clip(c3, ctrl_lo[3], ctrl_hi[3])
         for i in range(4):
             row[14 + i] = ctrl[motor_ids[i]]
+        if windy:  # DisturbanceGenerator.wind_force's drag at the gust given for step k
+            g = gusts[k]
+            rx = wind[0] + g[0] - qvel[iv]
+            ry = wind[1] + g[1] - qvel[iv + 1]
+            rz = wind[2] + g[2] - qvel[iv + 2]
+            speed = math.sqrt(rx * rx + ry * ry + rz * rz)
+            drag = wind[3] * speed
+            if wind[4] > 0.0:
+                drag += wind[4]
+            xfrc[body, 0] = drag * rx
+            xfrc[body, 1] = drag * ry
+            xfrc[body, 2] = drag * rz
         # 3. the physics, each step quiet or the control step undone
         quiet = True
         for s in range(per_control):
@@ -361,8 +378,11 @@ class ControlSegment:
         sig = int(mujoco.mjtState.mjSTATE_INTEGRATION)
         self._snapshot = np.zeros(mujoco.mj_stateSize(model, sig))
         self._ints = np.array(
-            [per_control, 0, sig, sim._position.start, sim._velocity.start], dtype=np.int64
+            [per_control, 0, sig, sim._position.start, sim._velocity.start, sim._body_id, 0],
+            dtype=np.int64,
         )
+        self._wind = np.zeros(5)  # w_mean (3), 0.5 rho CdA, linear drag
+        self._no_gusts = np.zeros((max_steps, 3))
         motor_ids = sim._motor_ids
         self._motor_ids = (
             np.arange(motor_ids.start, motor_ids.stop, dtype=np.int64)
@@ -401,6 +421,7 @@ class ControlSegment:
         references: np.ndarray,
         flags: tuple[int, ...],
         mover_centres: np.ndarray | None,
+        gusts: np.ndarray | None = None,
     ) -> tuple[int, int]:
         """Run ``len(references)`` control steps at most; return (steps kept, code).
 
@@ -413,12 +434,15 @@ class ControlSegment:
             flags: The flags of the step before (logged in the first row).
             mover_centres: The movers' centres after each physics step, shape
                 ``(len(times) - 1, n_movers, 3)`` [m] (None without movers).
+            gusts: The gust [m/s] of each control step (``len(references)`` rows), with
+                the drag law set by :meth:`set_wind`; None: no wind force is applied.
 
         The :attr:`watch` vector must hold the end tests' values (``W_*`` slots); the
         kept steps' rows are :attr:`rows` and the arrays beside it.
         """
         count = len(references)
         self._ints[1] = count
+        self._ints[6] = gusts is not None
         sim, pd = self.sim, self.controller
         pool = sim.pool
         watch = self.watch
@@ -438,12 +462,22 @@ class ControlSegment:
             references, self._no_movers if mover_centres is None else mover_centres,
             np.asarray(flags, dtype=float), self._snapshot,
             self._rows, self._qpos_rows, self._mover_rows, self._positions,
+            sim._xfrc, self._wind, self._no_gusts if gusts is None else gusts,
         )
         if kept:
             pd.integral_accel_z = float(state[0])
             pd.integral_angular_accel = (float(state[1]), float(state[2]), float(state[3]))
             sim.monitor.count_quiet_steps(kept * self.per_control)
         return int(kept), int(code)
+
+    def set_wind(self, mean: list[float], quadratic: float, linear: float) -> None:
+        """The drag law of the wind force: ``k |v_rel| v_rel + c v_rel``.
+
+        ``v_rel = mean + gust - v``, as
+        :meth:`~apfsa_mj.scene.disturbances.DisturbanceGenerator.wind_force` has it.
+        """
+        self._wind[:3] = mean
+        self._wind[3], self._wind[4] = quadratic, linear
 
     @property
     def rows(self) -> np.ndarray:
