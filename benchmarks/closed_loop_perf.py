@@ -7,7 +7,8 @@
    Then the same loop with the compiled control steps
    (:mod:`apfsa_mj.sim.control_segment`, the default) against every control step in
    Python (``Flight(compiled_control=False)``), the two flown in turns in this process
-   (CPU time, best of ``--rounds``), and their ratio.
+   (CPU time, best of ``--rounds``), and their ratio; also for the ``--windy`` scenes in
+   a 4 m/s crosswind with 1.5 m/s gusts.
 2. Rendering speed of the video (``apfsa_mj.sim.rendering.flight_frames`` encoded by
    ``apfsa_mj.outputs.video.write_video``) at 640x480 per camera, for the chase camera
    alone and for the default side-by-side layout (two renders a frame).
@@ -23,6 +24,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import subprocess
 import sys
@@ -40,6 +42,7 @@ from apfsa_mj.planners import make_planner
 from apfsa_mj.run.fly import fly
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
+from apfsa_mj.scene.disturbances import Disturbances, WindConfig
 from apfsa_mj.sim.rendering import VideoConfig, flight_frames, frame_indices
 from apfsa_mj.sim.simulation import Simulation
 
@@ -65,13 +68,21 @@ def loop_speed(names: list[str]) -> None:
     print(f"median real-time factor: {float(np.median(rtfs)):.0f}x\n")
 
 
-def compiled_vs_python(names: list[str], rounds: int) -> None:
-    """RTF of the loop with the compiled control steps and with every step in Python."""
+WIND = Disturbances(wind=WindConfig(mean=(4.0, 0.0, 0.0), gust=1.5))
+
+
+def compiled_vs_python(names: list[str], rounds: int, windy: list[str]) -> None:
+    """RTF of the loop with the compiled control steps and with every step in Python.
+
+    The scenes of ``windy`` are flown again in a 4 m/s crosswind with 1.5 m/s gusts.
+    """
     print("closed loop: compiled control steps against every control step in Python")
-    print(f"{'scene':<16} {'compiled RTF':>12} {'Python RTF':>10} {'ratio':>6}  same flight")
+    print(f"{'scene':<22} {'compiled RTF':>12} {'Python RTF':>10} {'ratio':>6}  same flight")
     ratios = []
-    for name in names:
-        scene = get_scene(name)
+    for name in [*names, *(f"{n}+wind" for n in windy if n)]:
+        scene = get_scene(name.removesuffix("+wind"))
+        if name.endswith("+wind"):
+            scene = dataclasses.replace(scene, disturbances=WIND)
         cfg = FlightConfig(mode="guide")
         view = planning_view(scene, cfg)
         plan = make_planner("apfsa", view).plan(0)
@@ -88,7 +99,7 @@ def compiled_vs_python(names: list[str], rounds: int) -> None:
                 ends[compiled] = (flight.end_reason, flight.control_steps, flight.flown_m)
         ratio = best[True] / best[False]
         ratios.append(ratio)
-        print(f"{name:<16} {best[True]:12.0f} {best[False]:10.0f} {ratio:6.2f}  "
+        print(f"{name:<22} {best[True]:12.0f} {best[False]:10.0f} {ratio:6.2f}  "
               f"{ends[True] == ends[False]}")
     print(f"median ratio: {float(np.median(ratios)):.2f}x\n")
 
@@ -132,12 +143,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", default="forest:0,forest:1,forest:2,paper-complex,demo")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--windy", default="forest:0,demo",
+                        help="scenes flown again in a gusty crosswind in the comparison")
     parser.add_argument("--skip-default", action="store_true")
     parser.add_argument("--skip-video", action="store_true")
     args = parser.parse_args()
     print(f"pinned to {pin_to_one_core()}\n")
     loop_speed(args.scenes.split(","))
-    compiled_vs_python(args.scenes.split(","), args.rounds)
+    compiled_vs_python(args.scenes.split(","), args.rounds, args.windy.split(","))
     if not args.skip_video:
         render_speed()
     if not args.skip_default:
