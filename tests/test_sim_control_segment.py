@@ -43,6 +43,7 @@ from apfsa_mj.scene.disturbances import (
 )
 from apfsa_mj.sim.control_segment import control_segment_kernel
 from tests.flight import corridor, straight_plan
+from tests.terrain import ridge_scene
 
 pytestmark = pytest.mark.skipif(
     control_segment_kernel() is None, reason="numba is not installed or APFSA_MJ_JIT=0"
@@ -100,6 +101,12 @@ CASES: dict[str, tuple[Callable[[], Scene], str, FlightConfig, bool, str]] = {
                "apfsa", GUIDE, False, outcomes.REACHED),
     "linear drag": (lambda: dataclasses.replace(corridor(), disturbances=Disturbances(
         linear_drag=0.3)), "apfsa", GUIDE, False, outcomes.REACHED),
+    # Over a terrain: into the slope (its contact sensor), below the floor above it.
+    "terrain": (ridge_scene, "astar", dataclasses.replace(TRACK, min_agl_m=0.0), True,
+                outcomes.TERRAIN_COLLISION),
+    "terrain floor": (ridge_scene, "astar", dataclasses.replace(TRACK, min_agl_m=2.0), True,
+                      outcomes.BELOW_FLOOR),
+    "terrain, guided": (ridge_scene, "apfsa", GUIDE, False, outcomes.REACHED),
     "forest": (_small_forest, "apfsa", GUIDE, False, outcomes.REACHED),
     "forest, plus": (_small_forest, "apfsa-plus", GUIDE, False, outcomes.REACHED),
 }
@@ -203,8 +210,8 @@ def test_advancing_in_chunks_and_progress_reports_are_those_of_the_python_loop()
 def test_the_compiled_steps_apply_only_where_they_fly_as_python_does(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """Noise, a terrain and another controller keep every step in Python; so does
-    ``APFSA_MJ_JIT=0``. A wind does not."""
+    """Noise and another controller keep every step in Python; so does
+    ``APFSA_MJ_JIT=0``. A wind and a terrain do not."""
     scene = corridor()
     plan = straight_plan(scene)
     assert Flight(scene, "astar", plan, TRACK).segment is not None
@@ -214,10 +221,8 @@ def test_the_compiled_steps_apply_only_where_they_fly_as_python_does(
     windy = dataclasses.replace(scene, disturbances=Disturbances(
         wind=WindConfig(mean=(2.0, 0.0, 0.0))))
     assert Flight(windy, "astar", plan, TRACK).segment is not None
-    from tests.terrain import ridge_scene
-
     ridge = ridge_scene()
-    assert Flight(ridge, "astar", straight_plan(ridge), TRACK).segment is None
+    assert Flight(ridge, "astar", straight_plan(ridge), TRACK).segment is not None
     from apfsa_mj.envs.actions import MotorCommand
 
     outside = Flight(scene, "astar", plan, TRACK, controller=lambda v: MotorCommand(v, 0.01))

@@ -218,8 +218,8 @@ class Flight:
             compiled call while nothing happens
             (:class:`~apfsa_mj.sim.control_segment.ControlSegment`: the same flight, bit
             for bit, cheaper per step) where it applies: the cascaded PD, no sensor
-            noise, no terrain, numba present and ``APFSA_MJ_JIT`` not ``0``. False:
-            every control step in Python.
+            noise, numba present and ``APFSA_MJ_JIT`` not ``0``. False: every control
+            step in Python.
 
     Attributes:
         sim: The simulation.
@@ -338,7 +338,6 @@ class Flight:
         """The compiled control steps of this flight, where they fly it as Python does."""
         if (
             self._noisy
-            or self.scene.terrain is not None
             or type(self.controller) is not CascadedPD
             or not self.controller.compiled
             or control_segment_kernel() is None
@@ -357,6 +356,10 @@ class Flight:
         watch[W_LIMIT] = self.time_limit * (1.0 - _END_MARGIN)
         if self._windy:
             segment.set_wind(*self.disturbance_generator.wind_constants())
+        terrain = self._terrain
+        if terrain is not None and self._agl_floor_end > -math.inf:
+            segment.set_terrain(terrain.heights_array, terrain.grid_origin_cell,
+                                self._agl_floor_end + _END_MARGIN)
         return segment
 
     # ---------------------------------------------------------------- the named steps

@@ -32,12 +32,13 @@ caller then runs that control step through its Python path, which does whatever 
 event asks (contact counts, no-fly counts, re-filling the pool, the end reason). So a
 flight flown with segments is the flight the Python loop flies, bit for bit (tested).
 
-A control step after which the flight *might* end (below ``floor_end``, within the
-goal's tolerance, the energy budget or the time limit within a margin) is kept and the
-call returns, so that the caller's exact end test decides. What the compiled code
-cannot know is the caller's: the guidance, the reference (sampled by the caller at the
-steps' times, given as ``references``), the length flown (``math.dist``, summed by the
-caller from the returned positions), progress reports and stop requests.
+A control step after which the flight *might* end (below ``floor_end`` or too low above
+a terrain, within the goal's tolerance, the energy budget or the time limit within a
+margin) is kept and the call returns, so that the caller's exact end test decides.
+What the compiled code cannot know is the caller's: the guidance, the reference
+(sampled by the caller at the steps' times, given as ``references``), the gusts of a
+wind (read ahead by the caller), the length flown (``math.dist``, summed by the caller
+from the returned positions), progress reports and stop requests.
 
 Without numba, or with ``APFSA_MJ_JIT=0``, :func:`control_segment_kernel` is None and
 flights use the Python loop.
@@ -53,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from apfsa_mj.geometry.compiled import rebound
+from apfsa_mj.geometry.terrain_kernels import terrain_kernels
 from apfsa_mj.sim._mujoco import mujoco
 from controllers.compiled import pd_kernel
 
@@ -81,7 +83,9 @@ W_GOAL = 10  # three
 W_GOAL_TOL2 = 13
 W_FLOWN, W_PER_M, W_MAX = 14, 15, 16
 W_START, W_LIMIT = 17, 18
-WATCH_WIDTH = 19
+W_TERRAIN = 19  # x0, y0, cell [m] of the terrain's sample grid (three)
+W_AGL_FLOOR = 22  # the lowest height above the terrain [m] (-inf: none)
+WATCH_WIDTH = 23
 
 #: Relative margin of the approximate end tests (energy, goal, time).
 END_MARGIN = 1e-6
@@ -133,8 +137,9 @@ def _compiled_only(*args: Any) -> Any:
     raise NotImplementedError("the control segment runs compiled only")
 
 
-# Bound in the compiled loop to the PD kernel and to the calls into MuJoCo.
-solve = call_step = get_state = set_state = _compiled_only
+# Bound in the compiled loop to the PD kernel, the terrain's height and the calls into
+# MuJoCo.
+solve = terrain_height = call_step = get_state = set_state = _compiled_only
 
 
 def _clip(value: float, lo: float, hi: float) -> float:
@@ -153,14 +158,14 @@ def _segment(
     nofly_adr: Any, warnings0: Any, watch: Any, times: Any, references: Any,
     mover_centres: Any, flags0: Any, snapshot: Any,
     rows: Any, qpos_rows: Any, mover_rows: Any, positions: Any,
-    xfrc: Any, wind: Any, gusts: Any,
+    xfrc: Any, wind: Any, gusts: Any, heights: Any,
 ) -> tuple[int, int]:
     """The compiled loop (see the module docstring). Returns (steps kept, code)."""
     step_fn, get_fn, set_fn = fns[0], fns[1], fns[2]
     m, d = handles[0], handles[1]
     per_control, count, sig = ints[0], ints[1], ints[2]
     ip, iv = ints[3], ints[4]  # qpos address of the position, qvel of the velocity
-    body, windy = ints[5], ints[6] != 0
+    body, windy, terrain = ints[5], ints[6] != 0, ints[7] != 0
     n_movers = len(mover_ids)
     nq = len(qpos)
     flown = watch[W_FLOWN]
@@ -267,6 +272,9 @@ def _segment(
                 or flown * watch[W_PER_M] > watch[W_MAX]
                 or times[(k + 1) * per_control] - watch[W_START] >= watch[W_LIMIT]):
             return k + 1, WATCH
+        if terrain and z - terrain_height(heights, watch[W_TERRAIN], watch[W_TERRAIN + 1],
+                                          watch[W_TERRAIN + 2], x, y) < watch[W_AGL_FLOOR]:
+            return k + 1, WATCH
     return count, QUIET
 
 
@@ -326,10 +334,12 @@ def _build() -> Any:
     except ImportError:
         return None
     solve = pd_kernel()
-    if solve is None or _INTRINSICS is None:
+    terrain = terrain_kernels()
+    if solve is None or terrain is None or _INTRINSICS is None:
         return None
     jit = numba.njit(cache=True)
-    helpers = {"solve": solve, "_clip": jit(_clip), **_INTRINSICS}
+    helpers = {"solve": solve, "terrain_height": terrain[2], "_clip": jit(_clip),
+               **_INTRINSICS}
     return jit(rebound(_segment, helpers))
 
 
@@ -378,9 +388,11 @@ class ControlSegment:
         sig = int(mujoco.mjtState.mjSTATE_INTEGRATION)
         self._snapshot = np.zeros(mujoco.mj_stateSize(model, sig))
         self._ints = np.array(
-            [per_control, 0, sig, sim._position.start, sim._velocity.start, sim._body_id, 0],
+            [per_control, 0, sig, sim._position.start, sim._velocity.start, sim._body_id, 0,
+             0],
             dtype=np.int64,
         )
+        self._heights = np.zeros((1, 1))
         self._wind = np.zeros(5)  # w_mean (3), 0.5 rho CdA, linear drag
         self._no_gusts = np.zeros((max_steps, 3))
         motor_ids = sim._motor_ids
@@ -462,13 +474,30 @@ class ControlSegment:
             references, self._no_movers if mover_centres is None else mover_centres,
             np.asarray(flags, dtype=float), self._snapshot,
             self._rows, self._qpos_rows, self._mover_rows, self._positions,
-            sim._xfrc, self._wind, self._no_gusts if gusts is None else gusts,
+            sim._xfrc, self._wind, self._no_gusts if gusts is None else gusts, self._heights,
         )
         if kept:
             pd.integral_accel_z = float(state[0])
             pd.integral_angular_accel = (float(state[1]), float(state[2]), float(state[3]))
             sim.monitor.count_quiet_steps(kept * self.per_control)
         return int(kept), int(code)
+
+    def set_terrain(self, heights: np.ndarray, grid: tuple[float, float, float],
+                    agl_floor: float) -> None:
+        """Watch the height above a terrain.
+
+        A step that ends below ``agl_floor`` [m] above the ground returns :data:`WATCH`.
+
+        Args:
+            heights: The terrain's samples [m], ``(rows, cols)`` (as
+                :class:`~apfsa_mj.geometry.terrain.TerrainIndex` holds them).
+            grid: ``(x0, y0, cell)`` [m] of the sample grid.
+            agl_floor: The height above the ground below which the flight may end [m].
+        """
+        self._heights = np.ascontiguousarray(heights, dtype=float)
+        self.watch[W_TERRAIN:W_TERRAIN + 3] = grid
+        self.watch[W_AGL_FLOOR] = agl_floor
+        self._ints[7] = 1
 
     def set_wind(self, mean: list[float], quadratic: float, linear: float) -> None:
         """The drag law of the wind force: ``k |v_rel| v_rel + c v_rel``.
