@@ -282,3 +282,30 @@ def test_the_gusts_read_ahead_are_those_the_next_wind_forces_use(wind: WindConfi
             generator.wind_force([0.5, 0.0, 0.0])
         assert ahead == used
     assert missing > 0 if wind.gust > 0.0 or wind.dryden is not None else missing == 0
+
+
+@pytest.mark.parametrize("noise", [
+    SensorNoiseConfig(position=0.05, velocity=0.02, attitude=0.01, rate=0.03),
+    SensorNoiseConfig(position=0.1, correlation_time=0.5),
+], ids=["white", "correlated"])
+def test_the_sensor_errors_read_ahead_are_those_the_next_measurements_add(
+    noise: SensorNoiseConfig,
+) -> None:
+    """``noise_ahead(n)`` draws nothing and gives, bit for bit, the error each of the
+    next ``n`` ``measure`` calls adds; None where a new block would be drawn."""
+    generator = DisturbanceGenerator(Disturbances(noise=noise), 4, DT, block=9)
+    zero = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    missing = 0
+    for _ in range(30):
+        ahead = generator.noise_ahead(3)
+        if ahead is None:
+            missing += 1
+            generator.measure(zero)
+            continue
+        assert generator.noise_ahead(3) == ahead  # nothing was drawn
+        for e in ahead:
+            seen = generator.measure(zero)
+            assert seen[0:3] == e[0:3] and seen[7:13] == [*e[3:6], *e[9:12]]
+            if noise.attitude == 0.0:
+                assert seen[3:7] == zero[3:7]
+    assert missing > 0

@@ -107,6 +107,17 @@ CASES: dict[str, tuple[Callable[[], Scene], str, FlightConfig, bool, str]] = {
     "terrain floor": (ridge_scene, "astar", dataclasses.replace(TRACK, min_agl_m=2.0), True,
                       outcomes.BELOW_FLOOR),
     "terrain, guided": (ridge_scene, "apfsa", GUIDE, False, outcomes.REACHED),
+    # Sensor noise: white with attitude errors (the quaternion turned), correlated; with
+    # a gusty wind too. The guidance and the PD see the measured state.
+    "noise, white": (lambda: dataclasses.replace(corridor(), disturbances=Disturbances(
+        noise=SensorNoiseConfig(position=0.05, velocity=0.05, attitude=0.01, rate=0.02))),
+                     "apfsa", GUIDE, False, outcomes.REACHED),
+    "noise, correlated, wind": (lambda: dataclasses.replace(
+        corridor(cylinders=(Cylinder(center=(30.0, 12.0), radius=1.0, height=10.0),)),
+        disturbances=Disturbances(
+            noise=SensorNoiseConfig(position=0.1, velocity=0.05, correlation_time=0.5),
+            wind=WindConfig(mean=(0.0, 2.0, 0.0), gust=1.0))),
+                                "apfsa", GUIDE, False, outcomes.REACHED),
     "forest": (_small_forest, "apfsa", GUIDE, False, outcomes.REACHED),
     "forest, plus": (_small_forest, "apfsa-plus", GUIDE, False, outcomes.REACHED),
 }
@@ -168,6 +179,9 @@ def assert_same_flight(compiled: Flight, python: Flight) -> None:
     assert (ga.wind_force_max, ga.wind_speed_sum, ga.wind_samples) == \
         (gb.wind_force_max, gb.wind_speed_sum, gb.wind_samples)
     assert ga.gusts_ahead(3) == gb.gusts_ahead(3)
+    assert (ga.position_error_sq_sum, ga.measurements) == \
+        (gb.position_error_sq_sum, gb.measurements)
+    assert ga.noise_ahead(3) == gb.noise_ahead(3)
     assert reproducible_view(compiled.finish().metrics) == \
         reproducible_view(python.finish().metrics)
 
@@ -196,11 +210,18 @@ def test_the_culled_world_is_refilled_on_the_way_and_the_compiled_steps_give_way
     assert_same_flight(compiled, python)
 
 
-def test_advancing_in_chunks_and_progress_reports_are_those_of_the_python_loop() -> None:
-    compiled, python = _flights("goal")
+@pytest.mark.parametrize("name", ["goal", "noise, white"])
+def test_advancing_in_chunks_and_progress_reports_are_those_of_the_python_loop(
+    name: str,
+) -> None:
+    """A caller stepping from outside, asking for the next measurement ahead each time
+    (as the environment does for its observation), then running to the end with
+    progress reports: the Python loop's flight and reports."""
+    compiled, python = _flights(name)
     reports: dict[bool, list[Any]] = {True: [], False: []}
     for flight in (compiled, python):
         for _ in range(40):  # a caller stepping from outside, 7 control steps at a time
+            flight.measurement()
             flight.advance(7)
         flight.run(progress=reports[flight.segment is not None].append, progress_every=33)
     assert reports[True] == reports[False] and len(reports[True]) >= 10
@@ -210,14 +231,14 @@ def test_advancing_in_chunks_and_progress_reports_are_those_of_the_python_loop()
 def test_the_compiled_steps_apply_only_where_they_fly_as_python_does(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """Noise and another controller keep every step in Python; so does
-    ``APFSA_MJ_JIT=0``. A wind and a terrain do not."""
+    """Another controller keeps every step in Python; so does ``APFSA_MJ_JIT=0``.
+    Noise, a wind and a terrain do not."""
     scene = corridor()
     plan = straight_plan(scene)
     assert Flight(scene, "astar", plan, TRACK).segment is not None
     noisy = dataclasses.replace(scene, disturbances=Disturbances(
         noise=SensorNoiseConfig(position=0.05)))
-    assert Flight(noisy, "astar", plan, TRACK).segment is None
+    assert Flight(noisy, "astar", plan, TRACK).segment is not None
     windy = dataclasses.replace(scene, disturbances=Disturbances(
         wind=WindConfig(mean=(2.0, 0.0, 0.0))))
     assert Flight(windy, "astar", plan, TRACK).segment is not None
@@ -288,6 +309,29 @@ def test_where_the_next_gusts_are_not_drawn_yet_the_step_runs_in_python() -> Non
         return gusts
 
     generator.gusts_ahead = counted  # type: ignore[method-assign]
+    compiled.run()
+    python.run()
+    assert missing[0] >= 1
+    assert_same_flight(compiled, python)
+
+
+def test_where_the_next_sensor_errors_are_not_drawn_yet_the_step_runs_in_python() -> None:
+    """As for the gusts: the errors of the compiled steps are read ahead; before a new
+    block of normals, the step runs in Python with the measurement already drawn."""
+    compiled, python = _flights("noise, white")
+    for flight in (compiled, python):  # 1022 normals left
+        flight.disturbance_generator._noise_normals()
+        flight.disturbance_generator._noise_normals()
+    generator = compiled.disturbance_generator
+    ahead = generator.noise_ahead
+    missing = [0]
+
+    def counted(count: int) -> Any:
+        errors = ahead(count)
+        missing[0] += errors is None
+        return errors
+
+    generator.noise_ahead = counted  # type: ignore[method-assign]
     compiled.run()
     python.run()
     assert missing[0] >= 1

@@ -217,9 +217,8 @@ class Flight:
         compiled_control: Run the control steps between two guidance ticks in one
             compiled call while nothing happens
             (:class:`~apfsa_mj.sim.control_segment.ControlSegment`: the same flight, bit
-            for bit, cheaper per step) where it applies: the cascaded PD, no sensor
-            noise, numba present and ``APFSA_MJ_JIT`` not ``0``. False: every control
-            step in Python.
+            for bit, cheaper per step) where it applies: the cascaded PD, numba present
+            and ``APFSA_MJ_JIT`` not ``0``. False: every control step in Python.
 
     Attributes:
         sim: The simulation.
@@ -337,8 +336,7 @@ class Flight:
     def _control_segment(self) -> ControlSegment | None:
         """The compiled control steps of this flight, where they fly it as Python does."""
         if (
-            self._noisy
-            or type(self.controller) is not CascadedPD
+            type(self.controller) is not CascadedPD
             or not self.controller.compiled
             or control_segment_kernel() is None
         ):
@@ -356,6 +354,8 @@ class Flight:
         watch[W_LIMIT] = self.time_limit * (1.0 - _END_MARGIN)
         if self._windy:
             segment.set_wind(*self.disturbance_generator.wind_constants())
+        if self._noisy:
+            segment.set_attitude_noise(*self.disturbance_generator.noise_constants())
         terrain = self._terrain
         if terrain is not None and self._agl_floor_end > -math.inf:
             segment.set_terrain(terrain.heights_array, terrain.grid_origin_cell,
@@ -557,35 +557,44 @@ class Flight:
         sim = self.sim
         t = sim.time
         state = self.state
-        self._seen = None  # no noise here: a measurement drawn ahead is the state
+        generator = self.disturbance_generator
         per_guidance = self._control_per_guidance
         into = self.control_steps % per_guidance
         count = min(per_guidance - into, limit)
-        gusts = None
-        if self._windy:
-            gusts = self.disturbance_generator.gusts_ahead(count)
-            if gusts is None:  # the gusts' next normal variates are not drawn yet
-                end_reason = self.control_tick()
-                if end_reason is not None:
-                    return end_reason
-                end_reason = self.termination(self.step(), stop_requests)
-                if end_reason is not None:
-                    self._record_final_state()
+        # What guidance and the PD see now: the true state, or its measurement (drawn
+        # ahead by measurement(), or now); the next steps' sensor errors and gusts are
+        # read ahead from the random numbers already drawn.
+        seen = state
+        if self._noisy:
+            seen = self._seen if self._seen is not None else generator.measure(state)
+        self._seen = None
+        errors = generator.noise_ahead(count - 1) if self._noisy else []
+        gusts = generator.gusts_ahead(count) if self._windy else None
+        if errors is None or (self._windy and gusts is None):
+            # A new block of random numbers is drawn within these steps: this one in
+            # Python, seeing what it would have seen.
+            self._seen = seen if self._noisy else None
+            end_reason = self.control_tick()
+            if end_reason is not None:
                 return end_reason
+            end_reason = self.termination(self.step(), stop_requests)
+            if end_reason is not None:
+                self._record_final_state()
+            return end_reason
         if into == 0:
-            end_reason = self._guidance_tick(state, t)
+            end_reason = self._guidance_tick(seen, t)
             if end_reason is not None:  # the tick's row, and no step (as control_tick)
-                return self._control(state, t, end_reason)
+                return self._control(seen, t, end_reason)
         per_control, dt = self._physics_per_control, self._timestep
         times = [t]
         for _ in range(count * per_control):  # data.time as MuJoCo adds it up
             times.append(times[-1] + dt)
-        generator = self.reference_generator
+        reference = self.reference_generator
         references = []
         for k in range(count):
             tk = times[k * per_control]
-            p, v, a = generator.sample(tk)
-            yaw, yaw_rate, yaw_accel = generator.sample_yaw(tk)
+            p, v, a = reference.sample(tk)
+            yaw, yaw_rate, yaw_accel = reference.sample_yaw(tk)
             references.append(
                 [*p, *v, *(a if a is not None else (0.0, 0.0, 0.0)),
                  0.0 if a is None else 1.0, yaw, yaw_rate, yaw_accel]
@@ -599,14 +608,21 @@ class Flight:
         kept, code = segment.run(
             np.array(times), np.array(references), self._flags, movers,
             None if gusts is None else np.array(gusts),
+            np.array([[0.0] * 12, *errors]) if self._noisy else None,
+            seen if self._noisy else None,
         )
         if kept:
             rows = segment.rows[:kept]
             self.recorder.control_rows(rows, segment.qpos_rows[:kept], segment.mover_rows[:kept])
-            if gusts is not None:  # the gusts move on, and their statistics, as in Python
-                wind_force = self.disturbance_generator.wind_force
+            # The random processes move on, and their statistics, as in Python.
+            if gusts is not None:
+                wind_force = generator.wind_force
                 for velocity in rows[:, 4:7].tolist():
                     wind_force(velocity)
+            if self._noisy:  # steps 1.. of the run were measured in the compiled call
+                measure = generator.measure
+                for r in rows[1:].tolist():
+                    measure([*r[1:4], *r[7:11], *r[4:7], *r[11:14]])
             flown, last = self.flown_m, self._last_position
             for position in segment.positions[:kept].tolist():
                 flown += math.dist(position, last)
@@ -622,7 +638,12 @@ class Flight:
         if code == WATCH:
             end_reason = self.termination(_QUIET, stop_requests)
         elif code == UNDONE:  # that step through the Python path
-            end_reason = self._control(self.state, sim.time, None)
+            # (with noise: the first step's measurement was drawn, the others not)
+            if not self._noisy:
+                seen = self.state
+            elif kept:
+                seen = generator.measure(self.state)
+            end_reason = self._control(seen, sim.time, None)
             if end_reason is not None:
                 return end_reason
             end_reason = self.termination(self.step(), stop_requests)

@@ -820,6 +820,36 @@ class DisturbanceGenerator:
             out[_QZ] = w * dz + x * dy - y * dx + z * dw
         return out
 
+    def noise_ahead(self, count: int) -> list[list[float]] | None:
+        """The errors the next ``count`` :meth:`measure` calls will add; nothing is drawn.
+
+        12 numbers each (position, velocity, attitude, rates), bit for bit those the
+        calls use. None when the normal variates drawn so far do not reach (a new block would be
+        drawn within the next ``count`` calls). Without noise, zeros.
+        """
+        if not self.noise_active:
+            return [[0.0] * 12 for _ in range(count)]
+        buf = self._noise_buf
+        if len(buf) < count:
+            return None
+        s = self._sigma_n
+        errors: list[list[float]] = []
+        e0 = self._noise
+        for k in range(count):
+            n = buf[-1 - k]  # popped from the end
+            if self._white:
+                e = [s[i] * n[i] for i in range(12)]
+            else:
+                a, b = self._a_n, self._b_n
+                e = [a * e0[i] + b * s[i] * n[i] for i in range(12)]
+                e0 = e
+            errors.append(e)
+        return errors
+
+    def noise_constants(self) -> tuple[bool]:
+        """``(attitude,)``: whether the attitude is disturbed (its error turns the quaternion)."""
+        return (self._sigma_n[6] > 0.0,)
+
     def stats(self) -> dict[str, float | None]:
         """What the disturbances did so far (None for what is not configured).
 

@@ -8,7 +8,8 @@ numba call: for each control step ``k`` it
 
 1. logs the step's row (time, true state, motors, reference, flags, ``qpos``, movers),
    as :meth:`Flight.control_tick <apfsa_mj.flight.loop.Flight.control_tick>` does;
-2. computes the cascaded PD's motor commands from the true state and the reference
+2. computes the cascaded PD's motor commands from the true state (or, with sensor noise,
+   the state measured with the errors the caller gives) and the reference
    sample ``k`` (:func:`controllers.compiled.pd_kernel`: the same floating-point
    operations as the reference ``CascadedPD._solve``) and clips them to the motors'
    ``ctrlrange`` as :meth:`~apfsa_mj.sim.simulation.Simulation.set_motors` does;
@@ -158,7 +159,7 @@ def _segment(
     nofly_adr: Any, warnings0: Any, watch: Any, times: Any, references: Any,
     mover_centres: Any, flags0: Any, snapshot: Any,
     rows: Any, qpos_rows: Any, mover_rows: Any, positions: Any,
-    xfrc: Any, wind: Any, gusts: Any, heights: Any,
+    xfrc: Any, wind: Any, gusts: Any, heights: Any, noise: Any, seen0: Any,
 ) -> tuple[int, int]:
     """The compiled loop (see the module docstring). Returns (steps kept, code)."""
     step_fn, get_fn, set_fn = fns[0], fns[1], fns[2]
@@ -166,6 +167,7 @@ def _segment(
     per_control, count, sig = ints[0], ints[1], ints[2]
     ip, iv = ints[3], ints[4]  # qpos address of the position, qvel of the velocity
     body, windy, terrain = ints[5], ints[6] != 0, ints[7] != 0
+    noisy, attitude_noise = ints[8] != 0, ints[9] != 0
     n_movers = len(mover_ids)
     nq = len(qpos)
     flown = watch[W_FLOWN]
@@ -190,13 +192,35 @@ def _segment(
         for j in range(n_movers):
             for i in range(3):
                 mover_rows[k, j, i] = mocap_pos[mover_ids[j], i]
-        # 2. the PD and the motors
+        # 2. the PD (on the true state, or on the measured one) and the motors
+        px, py, pz = qpos[ip], qpos[ip + 1], qpos[ip + 2]
+        qw, qx, qy, qz = qpos[ip + 3], qpos[ip + 4], qpos[ip + 5], qpos[ip + 6]
+        vx, vy, vz = qvel[iv], qvel[iv + 1], qvel[iv + 2]
+        wx, wy, wz = qvel[iv + 3], qvel[iv + 4], qvel[iv + 5]
+        if noisy and k == 0:  # measured by the caller (its guidance saw it)
+            px, py, pz = seen0[0], seen0[1], seen0[2]
+            qw, qx, qy, qz = seen0[3], seen0[4], seen0[5], seen0[6]
+            vx, vy, vz = seen0[7], seen0[8], seen0[9]
+            wx, wy, wz = seen0[10], seen0[11], seen0[12]
+        elif noisy:  # DisturbanceGenerator.measure with the error given for step k
+            e = noise[k]
+            px, py, pz = px + e[0], py + e[1], pz + e[2]
+            vx, vy, vz = vx + e[3], vy + e[4], vz + e[5]
+            wx, wy, wz = wx + e[9], wy + e[10], wz + e[11]
+            if attitude_noise:
+                hx, hy, hz = 0.5 * e[6], 0.5 * e[7], 0.5 * e[8]
+                half = math.sqrt(hx * hx + hy * hy + hz * hz)
+                c = math.cos(half)
+                s_half = math.sin(half) / half if half > 1e-12 else 1.0
+                dw, dx, dy, dz = c, s_half * hx, s_half * hy, s_half * hz
+                tw, tx, ty, tz = qw, qx, qy, qz
+                qw = tw * dw - tx * dx - ty * dy - tz * dz
+                qx = tw * dx + tx * dw + ty * dz - tz * dy
+                qy = tw * dy - tx * dz + ty * dw + tz * dx
+                qz = tw * dz + tx * dy - ty * dx + tz * dw
         c0, c1, c2, c3, integral, ix, iy, iz = solve(
             pd_k, pd_state[0], pd_state[1], pd_state[2], pd_state[3],
-            qpos[ip], qpos[ip + 1], qpos[ip + 2],
-            qpos[ip + 3], qpos[ip + 4], qpos[ip + 5], qpos[ip + 6],
-            qvel[iv], qvel[iv + 1], qvel[iv + 2],
-            qvel[iv + 3], qvel[iv + 4], qvel[iv + 5],
+            px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz,
             ref[0], ref[1], ref[2], ref[3], ref[4], ref[5],
             ref[10], ref[9] != 0.0, ref[6], ref[7], ref[8], ref[11], ref[12],
         )
@@ -389,10 +413,12 @@ class ControlSegment:
         self._snapshot = np.zeros(mujoco.mj_stateSize(model, sig))
         self._ints = np.array(
             [per_control, 0, sig, sim._position.start, sim._velocity.start, sim._body_id, 0,
-             0],
+             0, 0, 0],
             dtype=np.int64,
         )
         self._heights = np.zeros((1, 1))
+        self._no_noise = np.zeros((max_steps, 12))
+        self._seen0 = np.zeros(13)
         self._wind = np.zeros(5)  # w_mean (3), 0.5 rho CdA, linear drag
         self._no_gusts = np.zeros((max_steps, 3))
         motor_ids = sim._motor_ids
@@ -434,6 +460,8 @@ class ControlSegment:
         flags: tuple[int, ...],
         mover_centres: np.ndarray | None,
         gusts: np.ndarray | None = None,
+        noise: np.ndarray | None = None,
+        seen: list[float] | None = None,
     ) -> tuple[int, int]:
         """Run ``len(references)`` control steps at most; return (steps kept, code).
 
@@ -448,6 +476,11 @@ class ControlSegment:
                 ``(len(times) - 1, n_movers, 3)`` [m] (None without movers).
             gusts: The gust [m/s] of each control step (``len(references)`` rows), with
                 the drag law set by :meth:`set_wind`; None: no wind force is applied.
+            noise: The sensor error of each control step (12 numbers a row, the layout
+                of :meth:`~apfsa_mj.scene.disturbances.DisturbanceGenerator.noise_ahead`);
+                the PD then sees the measured state. None: the true state.
+            seen: With ``noise``, what the PD sees at the first step (13 floats, the
+                flat state's layout; its row of ``noise`` is not used).
 
         The :attr:`watch` vector must hold the end tests' values (``W_*`` slots); the
         kept steps' rows are :attr:`rows` and the arrays beside it.
@@ -455,6 +488,9 @@ class ControlSegment:
         count = len(references)
         self._ints[1] = count
         self._ints[6] = gusts is not None
+        self._ints[8] = noise is not None
+        if seen is not None:
+            self._seen0[:] = seen
         sim, pd = self.sim, self.controller
         pool = sim.pool
         watch = self.watch
@@ -475,6 +511,7 @@ class ControlSegment:
             np.asarray(flags, dtype=float), self._snapshot,
             self._rows, self._qpos_rows, self._mover_rows, self._positions,
             sim._xfrc, self._wind, self._no_gusts if gusts is None else gusts, self._heights,
+            self._no_noise if noise is None else noise, self._seen0,
         )
         if kept:
             pd.integral_accel_z = float(state[0])
@@ -498,6 +535,10 @@ class ControlSegment:
         self.watch[W_TERRAIN:W_TERRAIN + 3] = grid
         self.watch[W_AGL_FLOOR] = agl_floor
         self._ints[7] = 1
+
+    def set_attitude_noise(self, on: bool) -> None:
+        """Whether the sensor errors turn the measured attitude (errors 6-8)."""
+        self._ints[9] = int(on)
 
     def set_wind(self, mean: list[float], quadratic: float, linear: float) -> None:
         """The drag law of the wind force: ``k |v_rel| v_rel + c v_rel``.
