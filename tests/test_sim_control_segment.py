@@ -231,8 +231,8 @@ def test_advancing_in_chunks_and_progress_reports_are_those_of_the_python_loop(
 def test_the_compiled_steps_apply_only_where_they_fly_as_python_does(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """Another controller keeps every step in Python; so does ``APFSA_MJ_JIT=0``.
-    Noise, a wind and a terrain do not."""
+    """Another controller (or one overriding the PD's commands) keeps every step in
+    Python; so does ``APFSA_MJ_JIT=0``. Noise, a wind and a terrain do not."""
     scene = corridor()
     plan = straight_plan(scene)
     assert Flight(scene, "astar", plan, TRACK).segment is not None
@@ -248,6 +248,17 @@ def test_the_compiled_steps_apply_only_where_they_fly_as_python_does(
 
     outside = Flight(scene, "astar", plan, TRACK, controller=lambda v: MotorCommand(v, 0.01))
     assert outside.segment is None
+    from controllers import CascadedPD
+
+    class Recording(CascadedPD):  # its own commands: every step through them
+        def update_flat(self, *args: Any, **kwargs: Any) -> list[float]:
+            return super().update_flat(*args, **kwargs)
+
+    class Renamed(CascadedPD):  # the PD's commands
+        pass
+
+    assert Flight(scene, "astar", plan, TRACK, controller=Recording).segment is None
+    assert Flight(scene, "astar", plan, TRACK, controller=Renamed).segment is not None
     monkeypatch.setenv("APFSA_MJ_JIT", "0")
     assert Flight(scene, "astar", plan, TRACK).segment is None
 

@@ -90,7 +90,7 @@ from apfsa_mj.sim.control_segment import (
 from apfsa_mj.sim.monitor import step_status
 from apfsa_mj.sim.simulation import Simulation, StepStatus
 from apfsa_mj.sim.world import WorldConfig
-from controllers import CascadedPD, Controller
+from controllers import CascadedPD, Controller, cascaded_pd
 from controllers.vehicle import (
     STATE_BODY_RATES,
     STATE_POSITION,
@@ -335,9 +335,12 @@ class Flight:
 
     def _control_segment(self) -> ControlSegment | None:
         """The compiled control steps of this flight, where they fly it as Python does."""
+        controller = self.controller
         if (
-            type(self.controller) is not CascadedPD
-            or not self.controller.compiled
+            # the cascaded PD's own commands (not a subclass's or a wrapper's)
+            not isinstance(controller, cascaded_pd.CascadedPD)
+            or type(controller).update_flat is not cascaded_pd.CascadedPD.update_flat
+            or not controller.compiled
             or control_segment_kernel() is None
         ):
             return None
