@@ -8,7 +8,7 @@
    (:mod:`apfsa_mj.sim.control_segment`, the default) against every control step in
    Python (``Flight(compiled_control=False)``), the two flown in turns in this process
    (CPU time, best of ``--rounds``), and their ratio; also for the ``--windy`` scenes in
-   a 4 m/s crosswind with 1.5 m/s gusts.
+   a 4 m/s crosswind with 1.5 m/s gusts and the ``--noisy`` scenes with sensor noise.
 2. Rendering speed of the video (``apfsa_mj.sim.rendering.flight_frames`` encoded by
    ``apfsa_mj.outputs.video.write_video``) at 640x480 per camera, for the chase camera
    alone and for the default side-by-side layout (two renders a frame).
@@ -42,7 +42,7 @@ from apfsa_mj.planners import make_planner
 from apfsa_mj.run.fly import fly
 from apfsa_mj.run.spec import RunSpec
 from apfsa_mj.scenarios import get_scene
-from apfsa_mj.scene.disturbances import Disturbances, WindConfig
+from apfsa_mj.scene.disturbances import Disturbances, SensorNoiseConfig, WindConfig
 from apfsa_mj.sim.rendering import VideoConfig, flight_frames, frame_indices
 from apfsa_mj.sim.simulation import Simulation
 
@@ -69,20 +69,27 @@ def loop_speed(names: list[str]) -> None:
 
 
 WIND = Disturbances(wind=WindConfig(mean=(4.0, 0.0, 0.0), gust=1.5))
+NOISE = Disturbances(noise=SensorNoiseConfig(position=0.1, velocity=0.1, attitude=0.01,
+                                             rate=0.02))
 
 
-def compiled_vs_python(names: list[str], rounds: int, windy: list[str]) -> None:
+def compiled_vs_python(names: list[str], rounds: int, windy: list[str],
+                       noisy: list[str]) -> None:
     """RTF of the loop with the compiled control steps and with every step in Python.
 
-    The scenes of ``windy`` are flown again in a 4 m/s crosswind with 1.5 m/s gusts.
+    The scenes of ``windy`` are flown again in a 4 m/s crosswind with 1.5 m/s gusts, those
+    of ``noisy`` with sensor noise (0.1 m, 0.1 m/s, 0.01 rad, 0.02 rad/s).
     """
     print("closed loop: compiled control steps against every control step in Python")
     print(f"{'scene':<22} {'compiled RTF':>12} {'Python RTF':>10} {'ratio':>6}  same flight")
     ratios = []
-    for name in [*names, *(f"{n}+wind" for n in windy if n)]:
-        scene = get_scene(name.removesuffix("+wind"))
+    for name in [*names, *(f"{n}+wind" for n in windy if n),
+                 *(f"{n}+noise" for n in noisy if n)]:
+        scene = get_scene(name.removesuffix("+wind").removesuffix("+noise"))
         if name.endswith("+wind"):
             scene = dataclasses.replace(scene, disturbances=WIND)
+        if name.endswith("+noise"):
+            scene = dataclasses.replace(scene, disturbances=NOISE)
         cfg = FlightConfig(mode="guide")
         view = planning_view(scene, cfg)
         plan = make_planner("apfsa", view).plan(0)
@@ -145,12 +152,15 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--windy", default="forest:0,demo",
                         help="scenes flown again in a gusty crosswind in the comparison")
+    parser.add_argument("--noisy", default="forest:0,demo",
+                        help="scenes flown again with sensor noise in the comparison")
     parser.add_argument("--skip-default", action="store_true")
     parser.add_argument("--skip-video", action="store_true")
     args = parser.parse_args()
     print(f"pinned to {pin_to_one_core()}\n")
     loop_speed(args.scenes.split(","))
-    compiled_vs_python(args.scenes.split(","), args.rounds, args.windy.split(","))
+    compiled_vs_python(args.scenes.split(","), args.rounds, args.windy.split(","),
+                       args.noisy.split(","))
     if not args.skip_video:
         render_speed()
     if not args.skip_default:
