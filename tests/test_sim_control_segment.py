@@ -302,47 +302,31 @@ def test_the_compiled_steps_call_only_the_mujoco_library_of_the_bindings(
         module._CACHE["functions"] = real
 
 
-def test_where_the_next_gusts_are_not_drawn_yet_the_step_runs_in_python() -> None:
-    """The gusts of a compiled run are read ahead from the normals already drawn; when
-    a new block would be drawn within the run, that step runs in Python (which draws
-    it) and the flight is still the Python loop's."""
-    compiled, python = _flights("wind, gusts")
-    for flight in (compiled, python):  # 1021 normals left: not a multiple of a run's 4
-        flight.disturbance_generator._wind_normals()
-        flight.disturbance_generator._wind_normals()
+@pytest.mark.parametrize(("name", "draw", "ahead"), [
+    ("wind, gusts", "_wind_normals", "gusts_ahead"),
+    ("noise, white", "_noise_normals", "noise_ahead"),
+])
+def test_where_the_next_random_numbers_are_not_drawn_yet_the_step_runs_in_python(
+    name: str, draw: str, ahead: str,
+) -> None:
+    """The gusts and sensor errors of a compiled run are read ahead from the normals
+    already drawn; when a new block would be drawn within the run, that step runs in
+    Python (which draws it, with the measurement already drawn) and the flight is still
+    the Python loop's."""
+    compiled, python = _flights(name)
+    for flight in (compiled, python):  # two normals fewer: not a multiple of a run's 4
+        getattr(flight.disturbance_generator, draw)()
+        getattr(flight.disturbance_generator, draw)()
     generator = compiled.disturbance_generator
-    ahead = generator.gusts_ahead
+    read_ahead = getattr(generator, ahead)
     missing = [0]
 
     def counted(count: int) -> Any:
-        gusts = ahead(count)
-        missing[0] += gusts is None
-        return gusts
+        numbers = read_ahead(count)
+        missing[0] += numbers is None
+        return numbers
 
-    generator.gusts_ahead = counted  # type: ignore[method-assign]
-    compiled.run()
-    python.run()
-    assert missing[0] >= 1
-    assert_same_flight(compiled, python)
-
-
-def test_where_the_next_sensor_errors_are_not_drawn_yet_the_step_runs_in_python() -> None:
-    """As for the gusts: the errors of the compiled steps are read ahead; before a new
-    block of normals, the step runs in Python with the measurement already drawn."""
-    compiled, python = _flights("noise, white")
-    for flight in (compiled, python):  # 1022 normals left
-        flight.disturbance_generator._noise_normals()
-        flight.disturbance_generator._noise_normals()
-    generator = compiled.disturbance_generator
-    ahead = generator.noise_ahead
-    missing = [0]
-
-    def counted(count: int) -> Any:
-        errors = ahead(count)
-        missing[0] += errors is None
-        return errors
-
-    generator.noise_ahead = counted  # type: ignore[method-assign]
+    setattr(generator, ahead, counted)
     compiled.run()
     python.run()
     assert missing[0] >= 1
