@@ -41,6 +41,12 @@ What the compiled code cannot know is the caller's: the guidance, the reference
 wind (read ahead by the caller), the length flown (``math.dist``, summed by the caller
 from the returned positions), progress reports and stop requests.
 
+A MuJoCo warning counted during the call (a non-finite state, a full constraint arena)
+undoes the step like any other event, and the Python path then reports the divergence.
+Running short of arena memory within a step is such a warning, not an error (checked:
+20 free spheres piled up with ``<size memory="16K"/>`` count ``mjWARN_CNSTRFULL`` every
+step, with ``mj_step`` called from Python and from the compiled code alike).
+
 Without numba, or with ``APFSA_MJ_JIT=0``, :func:`control_segment_kernel` is None and
 flights use the Python loop.
 """
