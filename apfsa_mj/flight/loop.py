@@ -669,8 +669,10 @@ class Flight:
         Args:
             progress: Called with a :class:`~apfsa_mj.flight.result.Progress` every
                 ``progress_every`` control steps.
-            stop_requests: Returns how many times the user asked to stop; polled every
-                control step, the first request ends the flight as ``interrupted``.
+            stop_requests: Returns how many times the user asked to stop; polled after
+                every control step in Python and after every compiled run of them (at
+                most one guidance period), the first request ends the flight as
+                ``interrupted``.
             progress_every: Control steps between two progress reports (>= 1).
         """
         loop_start = time.perf_counter()

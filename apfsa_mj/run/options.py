@@ -39,7 +39,8 @@ class RunHooks:
         progress: Called with a :class:`~apfsa_mj.flight.result.Progress` now and then
             during the flight.
         stop_requests: Returns how many times the user asked to stop (Ctrl-C,
-            SIGTERM); polled every control step. The first request ends the flight as
+            SIGTERM); polled at least once per guidance period (every control step in
+            Python, after every compiled run of them). The first request ends the flight as
             ``interrupted`` and the files of what ran are still written; a further
             request while the video renders closes it with the frames so far.
         video_progress: Called as ``(frames done, frames total)`` while rendering.
