@@ -183,6 +183,11 @@ def with_terrain(log: FlightLog, terrain: Terrain, contact_rows: Sequence[int]) 
     return dataclasses.replace(log, agl=agl, terrain_contact=flag)
 
 
+def _floats(values: Vector) -> Vector:
+    """``values`` as Python floats when they are a numpy array (unpacked faster)."""
+    return values.tolist() if isinstance(values, np.ndarray) else values
+
+
 _CONTROL_WIDTH = 30  # floats of one control row (the CSV columns)
 _GUIDANCE_WIDTH = 12  # floats of one guidance tick
 
@@ -281,7 +286,8 @@ class FlightRecorder:
     ) -> None:
         """Append one guidance tick."""
         self._guidance.append(
-            [t, *attractive, *repulsive, *resultant, temperature, float(escape)]
+            [t, *_floats(attractive), *_floats(repulsive), *_floats(resultant),
+             temperature, float(escape)]
         )
         if len(self._guidance) >= self.block:
             self._packed_guidance.append(

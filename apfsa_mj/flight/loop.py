@@ -398,9 +398,9 @@ class Flight:
         )
         finite = (
             math.isfinite(g.yaw)
-            and np.isfinite(g.position).all()
-            and np.isfinite(g.velocity).all()
-            and all(math.isfinite(v) for v in seen[STATE_POSITION])
+            and all(map(math.isfinite, np.asarray(g.position, dtype=float).tolist()))
+            and all(map(math.isfinite, np.asarray(g.velocity, dtype=float).tolist()))
+            and all(map(math.isfinite, seen[STATE_POSITION]))
         )
         if finite:
             self.reference_generator.retarget(t, g, seen[STATE_POSITION])
