@@ -331,3 +331,47 @@ def test_where_the_next_random_numbers_are_not_drawn_yet_the_step_runs_in_python
     python.run()
     assert missing[0] >= 1
     assert_same_flight(compiled, python)
+
+
+def test_an_environment_s_episodes_are_those_of_the_python_loop(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The Gymnasium environment (velocity actions from the expert, the measurement
+    asked ahead for every observation, gusts and sensor noise): the same observations,
+    rewards, ends and final infos with the compiled control steps as without."""
+    import functools
+
+    import apfsa_mj.envs.forest_nav as forest_nav
+    from apfsa_mj.envs import ForestNavEnv, GuidancePolicy
+
+    disturbances = {"wind": {"mean": [1.0, 0.5, 0.0], "gust": 1.5},
+                    "noise": {"position": 0.05, "velocity": 0.05}}
+
+    def episode() -> tuple[list[np.ndarray], list[float], dict[str, Any], int]:
+        env = ForestNavEnv(corridor(cylinders=(Cylinder(center=(30.0, 12.0), radius=1.0,
+                                                        height=10.0),)),
+                           disturbances=disturbances)
+        policy = GuidancePolicy(env)
+        obs, info = env.reset(seed=3)
+        observations, rewards = [obs], []
+        while True:
+            obs, reward, terminated, truncated, info = env.step(policy(obs, info))
+            observations.append(obs)
+            rewards.append(reward)
+            if terminated or truncated:
+                assert env.flight is not None
+                compiled = env.flight.segment is not None
+                return observations, rewards, info, compiled
+
+    compiled = episode()
+    monkeypatch.setattr(forest_nav, "Flight",
+                        functools.partial(forest_nav.Flight, compiled_control=False))
+    python = episode()
+    assert compiled[3] and not python[3]
+    assert compiled[2]["end_reason"] == python[2]["end_reason"] == outcomes.REACHED
+    np.testing.assert_array_equal(np.array(compiled[0]), np.array(python[0]))
+    assert compiled[1] == python[1]
+    a, b = reproducible_view(compiled[2]), reproducible_view(python[2])
+    assert a.keys() == b.keys()
+    for key in a:
+        np.testing.assert_equal(a[key], b[key], err_msg=key)
