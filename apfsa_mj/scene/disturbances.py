@@ -559,17 +559,26 @@ class DrydenGusts:
 
     def components(self) -> tuple[float, float, float]:
         """``(u, v, w)`` now [m/s]: along the heading, across it, vertical."""
-        v, w = self._v, self._w
+        return self._components_of(self._u, self._v, self._w)
+
+    def _components_of(
+        self, u: float, v: list[float], w: list[float]
+    ) -> tuple[float, float, float]:
+        """The gust's ``(u, v, w)`` [m/s] of the filters' states ``u``, ``v``, ``w``."""
         return (
-            self._su * self._u,
+            self._su * u,
             self._sv * (_SQRT3 * v[0] + (1.0 - _SQRT3) * v[1]),
             self._sw * (_SQRT3 * w[0] + (1.0 - _SQRT3) * w[1]),
         )
 
     def _world(self) -> list[float]:
-        u, v, w = self.components()
+        return self._world_of(self._u, self._v, self._w)
+
+    def _world_of(self, u: float, v: list[float], w: list[float]) -> list[float]:
+        """The gust in the world frame [m/s] of the filters' states."""
+        cu, cv, cw = self._components_of(u, v, w)
         hx, hy = self._hx, self._hy
-        return [u * hx - v * hy, u * hy + v * hx, w]
+        return [cu * hx - cv * hy, cu * hy + cv * hx, cw]
 
     def step(self) -> list[float]:
         """Advance by ``dt``; return the new gust (world frame) [m/s]."""
@@ -593,14 +602,10 @@ class DrydenGusts:
         Nothing is stepped: these are what :meth:`step` would return, bit for bit.
         """
         u, v, w = self._u, self._v, self._w
-        su, sv, sw, hx, hy = self._su, self._sv, self._sw, self._hx, self._hy
         gusts = []
         for n in normals:
             u, v, w = self._advanced(u, v, w, n)
-            cu = su * u
-            cv = sv * (_SQRT3 * v[0] + (1.0 - _SQRT3) * v[1])
-            cw = sw * (_SQRT3 * w[0] + (1.0 - _SQRT3) * w[1])
-            gusts.append([cu * hx - cv * hy, cu * hy + cv * hx, cw])
+            gusts.append(self._world_of(u, v, w))
         return gusts
 
 
@@ -717,14 +722,16 @@ class DisturbanceGenerator:
         if not self._gust_on:  # (wind_force's order: the Gauss-Markov gusts first)
             assert self.dryden is not None
             return [gust, *self.dryden.gusts_ahead(normals)]
-        a, b = self._a_w, self._b_w
-        s0, s1, s2 = self._sigma_w
         gusts = [gust]
         for n in normals:
-            g = gusts[-1]
-            gusts.append([a * g[0] + b * s0 * n[0], a * g[1] + b * s1 * n[1],
-                          a * g[2] + b * s2 * n[2]])
+            gusts.append(self._next_gust(gusts[-1], n))
         return gusts
+
+    def _next_gust(self, g: list[float], n: list[float]) -> list[float]:
+        """The Gauss-Markov gust ``dt`` after ``g`` [m/s], driven by the normals ``n``."""
+        a, b, s = self._a_w, self._b_w, self._sigma_w
+        return [a * g[0] + b * s[0] * n[0], a * g[1] + b * s[1] * n[1],
+                a * g[2] + b * s[2] * n[2]]
 
     def wind_velocity(self) -> list[float]:
         """The air velocity now, ``w_mean + g`` [m/s] (world frame)."""
@@ -759,11 +766,7 @@ class DisturbanceGenerator:
         self.wind_speed_sum += math.sqrt(wx * wx + wy * wy + wz * wz)
         self.wind_samples += 1
         if self._gust_on:
-            a, b = self._a_w, self._b_w
-            n = self._wind_normals()
-            s = self._sigma_w
-            self._gust = [a * g[0] + b * s[0] * n[0], a * g[1] + b * s[1] * n[1],
-                          a * g[2] + b * s[2] * n[2]]
+            self._gust = self._next_gust(g, self._wind_normals())
         elif self.dryden is not None:
             self._gust = self.dryden.step()
         return force
@@ -788,11 +791,8 @@ class DisturbanceGenerator:
         buffered = self._noise_buf
         n = buffered.pop() if buffered else self._noise_normals()
         s = self._sigma_n
-        if self._white:
-            e = [s[i] * n[i] for i in range(12)]
-        else:
-            a, b, e0 = self._a_n, self._b_n, self._noise
-            e = [a * e0[i] + b * s[i] * n[i] for i in range(12)]
+        e = self._next_error(self._noise, n)
+        if not self._white:
             self._noise = e
         self.position_error_sq_sum += e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
         self.measurements += 1
@@ -824,31 +824,33 @@ class DisturbanceGenerator:
         """The errors the next ``count`` :meth:`measure` calls will add; nothing is drawn.
 
         12 numbers each (position, velocity, attitude, rates), bit for bit those the
-        calls use. None when the normal variates drawn so far do not reach (a new block would be
-        drawn within the next ``count`` calls). Without noise, zeros.
+        calls use. None when the normal variates drawn so far do not reach (a new block
+        would be drawn within the next ``count`` calls). Without noise, zeros.
         """
         if not self.noise_active:
             return [[0.0] * 12 for _ in range(count)]
         buf = self._noise_buf
         if len(buf) < count:
             return None
-        s = self._sigma_n
         errors: list[list[float]] = []
-        e0 = self._noise
+        e = self._noise
         for k in range(count):
-            n = buf[-1 - k]  # popped from the end
-            if self._white:
-                e = [s[i] * n[i] for i in range(12)]
-            else:
-                a, b = self._a_n, self._b_n
-                e = [a * e0[i] + b * s[i] * n[i] for i in range(12)]
-                e0 = e
+            e = self._next_error(e, buf[-1 - k])  # the normals are popped from the end
             errors.append(e)
         return errors
 
-    def noise_constants(self) -> tuple[bool]:
-        """``(attitude,)``: whether the attitude is disturbed (its error turns the quaternion)."""
-        return (self._sigma_n[6] > 0.0,)
+    def _next_error(self, e: list[float], n: list[float]) -> list[float]:
+        """The sensor error after ``e`` driven by the normals ``n`` (white: ``sigma n``)."""
+        s = self._sigma_n
+        if self._white:
+            return [s[i] * n[i] for i in range(12)]
+        a, b = self._a_n, self._b_n
+        return [a * e[i] + b * s[i] * n[i] for i in range(12)]
+
+    @property
+    def attitude_noise(self) -> bool:
+        """Whether the attitude is disturbed (its error turns the measured quaternion)."""
+        return self._sigma_n[6] > 0.0
 
     def stats(self) -> dict[str, float | None]:
         """What the disturbances did so far (None for what is not configured).
