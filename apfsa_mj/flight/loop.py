@@ -358,7 +358,7 @@ class Flight:
         if self._windy:
             segment.set_wind(*self.disturbance_generator.wind_constants())
         if self._noisy:
-            segment.set_attitude_noise(*self.disturbance_generator.noise_constants())
+            segment.set_attitude_noise(self.disturbance_generator.attitude_noise)
         terrain = self._terrain
         if terrain is not None and self._agl_floor_end > -math.inf:
             segment.set_terrain(terrain.heights_array, terrain.grid_origin_cell,
@@ -531,6 +531,21 @@ class Flight:
             return outcomes.INTERRUPTED
         return None
 
+    def _stepped(
+        self, control_end: str | None, stop_requests: Callable[[], int] | None
+    ) -> str | None:
+        """The physics step and the end test after a control tick that ended with ``control_end``.
+
+        The final state is logged when the flight ends; nothing is stepped when the
+        control ended it.
+        """
+        if control_end is not None:
+            return control_end
+        end_reason = self.termination(self.step(), stop_requests)
+        if end_reason is not None:
+            self._record_final_state()
+        return end_reason
+
     # ---------------------------------------------------------------- compiled steps
     def _can_segment(self) -> bool:
         """Whether the next control steps may be compiled.
@@ -577,13 +592,7 @@ class Flight:
             # A new block of random numbers is drawn within these steps: this one in
             # Python, seeing what it would have seen.
             self._seen = seen if self._noisy else None
-            end_reason = self.control_tick()
-            if end_reason is not None:
-                return end_reason
-            end_reason = self.termination(self.step(), stop_requests)
-            if end_reason is not None:
-                self._record_final_state()
-            return end_reason
+            return self._stepped(self.control_tick(), stop_requests)
         if into == 0:
             end_reason = self._guidance_tick(seen, t)
             if end_reason is not None:  # the tick's row, and no step (as control_tick)
@@ -646,10 +655,7 @@ class Flight:
                 seen = self.state
             elif kept:
                 seen = generator.measure(self.state)
-            end_reason = self._control(seen, sim.time, None)
-            if end_reason is not None:
-                return end_reason
-            end_reason = self.termination(self.step(), stop_requests)
+            return self._stepped(self._control(seen, sim.time, None), stop_requests)
         elif stop_requests is not None and stop_requests() > 0:
             end_reason = outcomes.INTERRUPTED
         if end_reason is not None:
@@ -676,27 +682,19 @@ class Flight:
             progress_every: Control steps between two progress reports (>= 1).
         """
         loop_start = time.perf_counter()
-        control_tick, step, termination = self.control_tick, self.step, self.termination
         end_reason = self.end_reason
         can_segment, segment_steps = self._can_segment, self._segment_steps
+        control_tick, stepped = self.control_tick, self._stepped
         while end_reason is None:
+            before = self.control_steps
             if can_segment():
-                before = self.control_steps
-                end_reason = segment_steps(
-                    progress_every - before % progress_every, stop_requests
-                )
-                if (progress is not None and self.control_steps != before
-                        and self.control_steps % progress_every == 0):
-                    progress(self.progress())
-                continue
-            end_reason = control_tick()
-            if end_reason is not None:
-                break
-            end_reason = termination(step(), stop_requests)
-            if progress is not None and self.control_steps % progress_every == 0:
+                end_reason = segment_steps(progress_every - before % progress_every,
+                                           stop_requests)
+            else:
+                end_reason = stepped(control_tick(), stop_requests)
+            if (progress is not None and self.control_steps != before
+                    and self.control_steps % progress_every == 0):
                 progress(self.progress())
-            if end_reason is not None:
-                self._record_final_state()
         self.end_reason = end_reason
         self.loop_wall_s = time.perf_counter() - loop_start
         return end_reason
@@ -714,18 +712,12 @@ class Flight:
         end_reason = self.end_reason
         remaining = control_steps
         while remaining > 0 and end_reason is None:
+            before = self.control_steps
             if self._can_segment():
-                before = self.control_steps
                 end_reason = self._segment_steps(remaining)
-                remaining -= self.control_steps - before
-                continue
-            remaining -= 1
-            end_reason = self.control_tick()
-            if end_reason is not None:
-                break
-            end_reason = self.termination(self.step())
-            if end_reason is not None:
-                self._record_final_state()
+            else:
+                end_reason = self._stepped(self.control_tick(), None)
+            remaining -= self.control_steps - before  # 0 only when the flight ended
         self.end_reason = end_reason
         self.loop_wall_s += time.perf_counter() - start
         return end_reason
