@@ -80,7 +80,6 @@ WATCH = 1  # the last step ran, and the flight may end after it: test it exactly
 UNDONE = 2  # the next step was not quiet (or its command not finite): undone
 
 ROW_WIDTH = 30  # floats of a control row (FlightRecorder's layout)
-REF_WIDTH = 13  # position 3, velocity 3, acceleration 3, has acceleration, yaw, rate, accel
 
 # The watch vector's slots (float64).
 W_POOL_X, W_POOL_Y, W_SKIN2 = 0, 1, 2
@@ -441,10 +440,15 @@ class ControlSegment:
         self._warnings = data.warning.number  # a live view
         self._pd_state = np.zeros(4)
         n_movers = len(self._mover_ids)
-        self._rows = np.zeros((max_steps, ROW_WIDTH))
-        self._qpos_rows = np.zeros((max_steps, model.nq))
-        self._mover_rows = np.zeros((max_steps, n_movers, 3))
-        self._positions = np.zeros((max_steps, 3))
+        # What a call writes (its first ``kept`` rows are the steps it kept):
+        #: The control rows (``FlightRecorder``'s 30 columns).
+        self.rows = np.zeros((max_steps, ROW_WIDTH))
+        #: ``qpos`` at the start of each control step.
+        self.qpos_rows = np.zeros((max_steps, model.nq))
+        #: The movers' centres at the start of each control step [m].
+        self.mover_rows = np.zeros((max_steps, n_movers, 3))
+        #: The UAV's position after each control step [m].
+        self.positions = np.zeros((max_steps, 3))
         self._no_movers = np.zeros((max_steps * per_control, n_movers, 3))
         self.watch = np.zeros(WATCH_WIDTH)
         self.watch[W_LOWER:W_LOWER + 3] = sim.scene.lower
@@ -474,7 +478,7 @@ class ControlSegment:
         Args:
             times: ``data.time`` before each physics step and after the last, as MuJoCo
                 will compute them: ``len(references) * per_control + 1`` values [s].
-            references: One row per control step (``REF_WIDTH`` floats: position [m],
+            references: One row per control step (13 floats: position [m],
                 velocity [m/s], acceleration [m/s^2], 1.0 when it is given, yaw [rad],
                 yaw rate [rad/s], yaw acceleration [rad/s^2]).
             flags: The flags of the step before (logged in the first row).
@@ -489,7 +493,7 @@ class ControlSegment:
                 flat state's layout; its row of ``noise`` is not used).
 
         The :attr:`watch` vector must hold the end tests' values (``W_*`` slots); the
-        kept steps' rows are :attr:`rows` and the arrays beside it.
+        kept steps' rows are the first rows of :attr:`rows` and the arrays beside it.
         """
         count = len(references)
         self._ints[1] = count
@@ -515,7 +519,7 @@ class ControlSegment:
             self._contact_adr, self._nofly_adr, sim._divergence.baseline, watch, times,
             references, self._no_movers if mover_centres is None else mover_centres,
             np.asarray(flags, dtype=float), self._snapshot,
-            self._rows, self._qpos_rows, self._mover_rows, self._positions,
+            self.rows, self.qpos_rows, self.mover_rows, self.positions,
             sim._xfrc, self._wind, self._no_gusts if gusts is None else gusts, self._heights,
             self._no_noise if noise is None else noise, self._seen0,
         )
@@ -554,23 +558,3 @@ class ControlSegment:
         """
         self._wind[:3] = mean
         self._wind[3], self._wind[4] = quadratic, linear
-
-    @property
-    def rows(self) -> np.ndarray:
-        """The control rows of the last call (``FlightRecorder``'s 30 columns)."""
-        return self._rows
-
-    @property
-    def qpos_rows(self) -> np.ndarray:
-        """``qpos`` at the start of each control step of the last call."""
-        return self._qpos_rows
-
-    @property
-    def mover_rows(self) -> np.ndarray:
-        """The movers' centres at the start of each control step of the last call."""
-        return self._mover_rows
-
-    @property
-    def positions(self) -> np.ndarray:
-        """The UAV's position after each control step of the last call [m]."""
-        return self._positions
