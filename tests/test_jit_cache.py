@@ -52,11 +52,14 @@ index.segment_distance(np.array([10.0, 10.0, 20.0]), np.array([14.0, 12.0, 18.0]
 from apfsa_mj.planners import make_planner
 from apfsa_mj.planners.plain_steps import plain_step_kernel
 make_planner("apfsa", forest).plan(0)  # the plain steps, compiled
-from apfsa_mj.sim.lidar import Lidar, lidar_kernels
+from apfsa_mj.sim.lidar import Lidar, cast_kernel, lidar_kernels
 from apfsa_mj.sim.simulation import Simulation
 from apfsa_mj.sim.world import WorldConfig
-# The beams' turn and the readings, compiled:
-Lidar(Simulation.from_scene(forest, WorldConfig(obstacle_pool=False))).read()
+# A reading in one compiled call, and the beams' turn and the readings alone:
+lidar = Lidar(Simulation.from_scene(forest, WorldConfig(obstacle_pool=False)))
+lidar.read()
+lidar._cast = None
+lidar.read()
 from apfsa_mj.flight.config import FlightConfig
 from apfsa_mj.flight.loop import Flight
 from apfsa_mj.sim.control_segment import control_segment_kernel
@@ -67,6 +70,7 @@ t = terrain_kernels()
 dispatchers = {"pd": pd_kernel(), "nearest_tree": kernels()[0], "ray_trees": kernels()[1],
                "trees_segment": kernels()[2], "plain_steps": plain_step_kernel()[0],
                "lidar_turn": lidar_kernels()[0], "lidar_ranges": lidar_kernels()[1],
+               "lidar_cast": cast_kernel(),
                "terrain_cells": t[0], "terrain_segment": t[1], "terrain_height": t[2],
                "terrain_point": t[3], "terrain_ray": t[4], "terrain_segment_whole": t[5],
                "control_segment": control_segment_kernel()}

@@ -287,19 +287,22 @@ def test_the_compiled_steps_call_only_the_mujoco_library_of_the_bindings(
     """With another MuJoCo library mapped in the process beside the package's, the
     compiled steps are not used (whose warnings and data would they be?)."""
     import apfsa_mj.sim.control_segment as module
+    from apfsa_mj.sim import native
 
     real = module.mujoco_functions()
     assert real is not None and all(address > 0 for address in real)
     two = {"/opt/a/libmujoco.so.4.1.0", "/opt/b/libmujoco.so.3.3.0"}
-    monkeypatch.setattr(module, "_mapped_mujoco_libraries", lambda: two)
-    module._CACHE.pop("functions")
+    monkeypatch.setattr(native, "_mapped_mujoco_libraries", lambda: two)
+    native.forget()
     try:
         assert module.mujoco_functions() is None
         assert module.control_segment_kernel() is None
         scene = corridor()
         assert Flight(scene, "astar", straight_plan(scene), TRACK).segment is None
     finally:
-        module._CACHE["functions"] = real
+        monkeypatch.undo()
+        native.forget()
+    assert module.mujoco_functions() == real
 
 
 @pytest.mark.parametrize(("name", "draw", "ahead"), [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -192,3 +193,60 @@ def test_compiled_lidar_kernels_are_the_numpy_forms_bit_for_bit(
         np.testing.assert_array_equal(dirs[:, 0], x * c - y * s)
         np.testing.assert_array_equal(dirs[:, 1], x * s + y * c)
         assert np.all(dirs[:, 2] == 5.0)
+
+
+@pytest.mark.parametrize("frame", ["heading", "body", "world"])
+def test_the_one_call_compiled_reading_is_the_numpy_reading_bit_for_bit(
+    frame: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The compiled reading (the turn, MuJoCo's ``mj_multiRay`` called from numba and the
+    ranges, in one call) against the numpy forms with the bindings' ``mj_multiRay``:
+    the same readings and hit geoms, to the bit, in a culled forest and with the
+    no-fly spheres seen, in each frame, into a new array, a float64 ``out`` and a
+    float32 ``out`` (an observation's slice); and the reading falls back to the numpy
+    forms where MuJoCo's library may not be called from compiled code."""
+    from apfsa_mj.sim import lidar as lidar_module
+    from apfsa_mj.sim import native
+
+    if lidar_module.cast_kernel() is None:
+        pytest.skip("numba not available (or APFSA_MJ_JIT=0)")
+    scene = make_forest(4, ForestConfig(trees=60))
+    scene = dataclasses.replace(scene, spheres=(Sphere(center=(100.0, 100.0, 6.0), radius=5.0),))
+    sim = Simulation.from_scene(scene, WorldConfig(sensed_range=18.0))
+    cfg = LidarConfig(azimuths=20, elevations_deg=(-25.0, 0.0, 10.0), max_range_m=18.0,
+                      frame=frame, see_no_fly=True)
+    compiled = Lidar(sim, cfg)
+    with monkeypatch.context() as patch:
+        patch.setenv("APFSA_MJ_JIT", "0")
+        reference = Lidar(sim, cfg)
+    assert compiled._cast is not None and reference._cast is None
+    rng = np.random.default_rng(1)
+    hits = 0
+    into64, into32 = np.full(cfg.beams, -1.0), np.zeros(2 * cfg.beams, dtype=np.float32)
+    for _ in range(40):
+        position = (*rng.uniform(60.0, 140.0, 2), rng.uniform(1.0, 12.0))
+        sim.reset(position=tuple(float(v) for v in position))
+        q = rng.normal(size=4) * (0.1, 0.05, 0.05, 1.0) + (1.0, 0.0, 0.0, 0.0)
+        quaternion = (q / np.linalg.norm(q)).tolist()
+        expected = reference.read(position, quaternion)
+        geoms = reference.hit_geoms()
+        np.testing.assert_array_equal(compiled.read(position, quaternion), expected)
+        np.testing.assert_array_equal(compiled.hit_geoms(), geoms)
+        assert compiled.read(position, quaternion, out=into64) is into64
+        np.testing.assert_array_equal(into64, expected)
+        compiled.read(position, quaternion, out=into32[cfg.beams:])
+        np.testing.assert_array_equal(into32[cfg.beams:], expected.astype(np.float32))
+        assert not into32[:cfg.beams].any()  # only the slice given was written
+        hits += int(np.sum(expected < cfg.max_range_m))
+    assert hits > 100
+    monkeypatch.setattr(native, "_mapped_mujoco_libraries", lambda: {"/a/libmujoco.so", "/b/x"})
+    native.forget()
+    try:
+        assert lidar_module.cast_kernel() is None
+        fallback = Lidar(sim, cfg)
+        assert fallback._cast is None
+        np.testing.assert_array_equal(fallback.read(position, quaternion),
+                                      reference.read(position, quaternion))
+    finally:
+        monkeypatch.undo()
+        native.forget()

@@ -53,7 +53,6 @@ flights use the Python loop.
 
 from __future__ import annotations
 
-import ctypes
 import math
 import os
 from typing import Any
@@ -63,6 +62,7 @@ import numpy as np
 from apfsa_mj.geometry.compiled import rebound
 from apfsa_mj.geometry.terrain_kernels import terrain_kernels
 from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.native import function_addresses, intrinsics
 from controllers.compiled import pd_kernel
 
 __all__ = [
@@ -99,43 +99,12 @@ END_MARGIN = 1e-6
 _CACHE: dict[str, Any] = {}
 
 
-def mujoco_functions() -> tuple[int, int, int] | None:
+def mujoco_functions() -> tuple[int, ...] | None:
     """Addresses of ``mj_step``, ``mj_getState`` and ``mj_setState`` in the loaded MuJoCo.
 
-    The shared library in the ``mujoco`` package's folder is the one its bindings load
-    (``dlopen`` of the same file returns the loaded library). None when there is no such
-    file, or when the process has mapped another MuJoCo library besides it (read from
-    ``/proc/self/maps`` where there is one): the compiled steps must call the very
-    library whose warning handler and data the bindings use.
+    None where compiled code may not call it (:func:`apfsa_mj.sim.native.function_addresses`).
     """
-    if "functions" in _CACHE:
-        cached: tuple[int, int, int] | None = _CACHE["functions"]
-        return cached
-    folder = os.path.dirname(mujoco.__file__)
-    names = sorted(n for n in os.listdir(folder) if n.startswith("libmujoco.so"))
-    found: tuple[int, int, int] | None = None
-    if names:
-        path = os.path.join(folder, names[-1])
-        library = ctypes.CDLL(path)
-        loaded = _mapped_mujoco_libraries()
-        if loaded is None or loaded == {os.path.realpath(path)}:
-            found = tuple(  # type: ignore[assignment]
-                int(ctypes.cast(getattr(library, name), ctypes.c_void_p).value or 0)
-                for name in ("mj_step", "mj_getState", "mj_setState")
-            )
-    _CACHE["functions"] = found
-    return found
-
-
-def _mapped_mujoco_libraries() -> set[str] | None:
-    """The MuJoCo shared libraries this process has mapped (None: cannot tell)."""
-    try:
-        with open("/proc/self/maps", encoding="utf-8") as maps:
-            lines = maps.read().splitlines()
-    except OSError:
-        return None
-    paths = (fields[5] for fields in (line.split(None, 5) for line in lines) if len(fields) == 6)
-    return {os.path.realpath(p) for p in paths if os.path.basename(p).startswith("libmujoco.so")}
+    return function_addresses("mj_step", "mj_getState", "mj_setState")
 
 
 def _compiled_only(*args: Any) -> Any:
@@ -307,56 +276,6 @@ def _segment(
     return count, QUIET
 
 
-def _intrinsics() -> dict[str, Any] | None:
-    """Numba intrinsics that call a C function of MuJoCo at an address.
-
-    The addresses are arguments, not constants: the kernel stays in numba's on-disk
-    cache from one process to the next (a ctypes function would be a dynamic global).
-    """
-    try:
-        from llvmlite import ir
-        from numba import types
-        from numba.extending import intrinsic
-    except ImportError:
-        return None
-    pointer = ir.IntType(8).as_pointer()
-    double = ir.DoubleType().as_pointer()
-
-    @intrinsic
-    def call_step(typingctx: Any, fn: Any, m: Any, d: Any) -> Any:
-        """``mj_step(m, d)`` at address ``fn``."""
-        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-            function = ir.FunctionType(ir.VoidType(), [pointer, pointer])
-            target = builder.inttoptr(args[0], function.as_pointer())
-            builder.call(target, [builder.inttoptr(args[1], pointer),
-                                  builder.inttoptr(args[2], pointer)])
-            return context.get_dummy_value()
-
-        return types.void(types.int64, types.int64, types.int64), codegen
-
-    @intrinsic
-    def call_state(typingctx: Any, fn: Any, m: Any, d: Any, state: Any, sig: Any) -> Any:
-        """``mj_getState(m, d, state, sig)`` or ``mj_setState`` (the same C signature)."""
-        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-            function = ir.FunctionType(ir.VoidType(), [pointer, pointer, double, ir.IntType(32)])
-            target = builder.inttoptr(args[0], function.as_pointer())
-            array = context.make_array(signature.args[3])(context, builder, args[3])
-            builder.call(target, [
-                builder.inttoptr(args[1], pointer),
-                builder.inttoptr(args[2], pointer),
-                builder.bitcast(array.data, double),
-                builder.trunc(args[4], ir.IntType(32)),
-            ])
-            return context.get_dummy_value()
-
-        return types.void(types.int64, types.int64, types.int64, state, types.int64), codegen
-
-    return {"call_step": call_step, "get_state": call_state, "set_state": call_state}
-
-
-_INTRINSICS = _intrinsics()
-
-
 def _build() -> Any:
     try:
         import numba
@@ -364,11 +283,12 @@ def _build() -> Any:
         return None
     solve = pd_kernel()
     terrain = terrain_kernels()
-    if solve is None or terrain is None or _INTRINSICS is None:
+    calls = intrinsics()
+    if solve is None or terrain is None or calls is None:
         return None
     jit = numba.njit(cache=True)
     helpers = {"solve": solve, "terrain_height": terrain[2], "_clip": jit(_clip),
-               **_INTRINSICS}
+               **calls}
     return jit(rebound(_segment, helpers))
 
 

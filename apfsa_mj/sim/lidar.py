@@ -13,10 +13,14 @@ heading (``frame="heading"``: a gimballed sensor, level whatever the tilt), with
 full attitude (``"body"``: a strapped-down one) or not at all (``"world"``: azimuth 0
 is world ``+x``).
 
-The beams' turn by the heading and the readings from MuJoCo's hits run at every
-environment step: :func:`lidar_kernels` compiles them with numba (the same
-floating-point operations as the numpy forms, which stay the reference: the tests
-compare them bit for bit); without numba, or with ``APFSA_MJ_JIT=0``, the numpy forms run.
+A reading runs at every environment step. With numba it is one compiled call
+(:func:`cast_kernel`): the beams' turn by the heading, MuJoCo's own ``mj_multiRay``
+(the C function of the library the bindings load, :mod:`apfsa_mj.sim.native`) and the
+readings from its hits. :func:`lidar_kernels` compiles the turn and the readings alone
+(used where MuJoCo's library may not be called from compiled code). All are the same
+floating-point operations as the numpy forms, which stay the reference (the tests
+compare them bit for bit); without numba, or with ``APFSA_MJ_JIT=0``, the numpy forms
+and the bindings' ``mj_multiRay`` run.
 """
 
 from __future__ import annotations
@@ -31,14 +35,15 @@ import numpy as np
 from apfsa_mj import constants
 from apfsa_mj.config import require
 from apfsa_mj.exceptions import ConfigError
-from apfsa_mj.geometry.compiled import built_once
+from apfsa_mj.geometry.compiled import built_once, rebound
 from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.native import function_addresses, intrinsics
 from apfsa_mj.sim.simulation import Simulation
 from apfsa_mj.sim.world import uav_name
 from controllers.vehicle import STATE_POSITION, STATE_QUATERNION
 
-__all__ = ["LIDAR_FRAMES", "Lidar", "LidarConfig", "lidar_kernels", "ranges_of_hits",
-           "turn_by_heading"]
+__all__ = ["LIDAR_FRAMES", "Lidar", "LidarConfig", "cast_beams", "cast_kernel",
+           "lidar_kernels", "ranges_of_hits", "turn_by_heading"]
 
 LIDAR_FRAMES = ("heading", "body", "world")
 
@@ -148,6 +153,32 @@ def ranges_of_hits(dist: np.ndarray, geom: np.ndarray, max_range: float, out: np
             out[i] = d
 
 
+def cast_beams(
+    fn: int, m: int, d: int, origin: np.ndarray, turn: bool, local_x: np.ndarray,
+    local_y: np.ndarray, c: float, s: float, dirs: np.ndarray, groups: np.ndarray,
+    body: int, geom: np.ndarray, dist: np.ndarray, max_range: float, out: np.ndarray,
+) -> None:
+    """One reading of every beam, compiled: the turn, MuJoCo's ``mj_multiRay``, the ranges.
+
+    :func:`turn_by_heading` of ``dirs`` (when ``turn``), then ``mj_multiRay`` (at address
+    ``fn``, of the ``mjModel*`` ``m`` and ``mjData*`` ``d``) from ``origin`` along the
+    rows of ``dirs`` against the geom ``groups``, excluding ``body``, into ``geom`` and
+    ``dist``, then :func:`ranges_of_hits` into ``out``: what :meth:`Lidar.read` does
+    with three calls from Python, in one.
+    """
+    if turn:
+        turn_by_heading(local_x, local_y, c, s, dirs)
+    call_multiray(fn, m, d, origin, dirs, groups, body, geom, dist, dist.shape[0], max_range)
+    ranges_of_hits(dist, geom, max_range, out)
+
+
+def _compiled_only(*args: Any) -> Any:
+    """A name :func:`cast_beams` binds to a compiled function (:func:`_build`)."""
+    raise NotImplementedError("cast_beams runs compiled only")
+
+
+call_multiray = _compiled_only
+
 _CACHE: dict[str, Any] = {}
 
 
@@ -157,12 +188,31 @@ def _build() -> Any:
     except ImportError:
         return None
     jit = numba.njit(cache=True)
-    return jit(turn_by_heading), jit(ranges_of_hits)
+    turn, ranges = jit(turn_by_heading), jit(ranges_of_hits)
+    calls = intrinsics()
+    cast = None
+    if calls is not None:
+        cast = jit(rebound(cast_beams, {"turn_by_heading": turn, "ranges_of_hits": ranges,
+                                        "call_multiray": calls["call_multiray"]}))
+    return turn, ranges, cast
 
 
 def lidar_kernels() -> Any:
     """``(turn_by_heading, ranges_of_hits)`` compiled, or None (no numba, ``APFSA_MJ_JIT=0``)."""
-    return built_once(_CACHE, _build)
+    built = built_once(_CACHE, _build)
+    return None if built is None else built[:2]
+
+
+def cast_kernel() -> Any:
+    """:func:`cast_beams` compiled, or None.
+
+    None without numba, with ``APFSA_MJ_JIT=0``, or where compiled code may not call
+    MuJoCo (:func:`apfsa_mj.sim.native.function_addresses`).
+    """
+    built = built_once(_CACHE, _build)
+    if built is None or built[2] is None or function_addresses("mj_multiRay") is None:
+        return None
+    return built[2]
 
 
 class Lidar:
@@ -211,6 +261,13 @@ class Lidar:
         self._ranges: Any = None
         if compiled is not None:
             self._turn, self._ranges = compiled
+        # The whole reading in one compiled call (MuJoCo's ray casting called from it).
+        self._cast: Any = cast_kernel()
+        if self._cast is not None:
+            functions = function_addresses("mj_multiRay")
+            assert functions is not None  # cast_kernel() checked it
+            self._multiray = functions[0]
+            self._addresses = (int(sim.model._address), int(sim.data._address))
 
     @property
     def beams(self) -> int:
@@ -257,6 +314,7 @@ class Lidar:
         self,
         position: Sequence[float] | None = None,
         quaternion: Sequence[float] | None = None,
+        out: np.ndarray | None = None,
     ) -> np.ndarray:
         """Range along each beam [m], shape (beams,), in ``[0, max_range_m]``.
 
@@ -264,16 +322,37 @@ class Lidar:
             position: Origin of the rays [m]; None: the UAV's body origin now.
             quaternion: Attitude that turns the beams (``frame`` "heading" or "body");
                 None: the UAV's attitude now.
+            out: Where to write the readings (a float64 or float32 array of shape
+                (beams,), e.g. a slice of an observation); None: a new float64 array.
+
+        Returns:
+            ``out``, or the new array.
 
         The geoms are where the last physics step put them: the static ones exactly, a
         moving sphere where it was at the start of that step (at most one timestep
-        behind its motion law).
+        behind its motion law). With numba, the beams' turn, MuJoCo's ``mj_multiRay``
+        and the readings run in one compiled call (:func:`cast_beams`); otherwise as
+        three steps from Python, the same operations.
         """
         if position is None or quaternion is None:
             state = self._sim.state_flat()
             position = state[STATE_POSITION] if position is None else position
             quaternion = state[STATE_QUATERNION] if quaternion is None else quaternion
         self._origin[:] = position
+        readings = np.empty(self._n) if out is None else out
+        if self._cast is not None:
+            frame = self.config.frame
+            c = s = 0.0
+            if frame == "heading":
+                yaw = _yaw(list(quaternion))
+                c, s = math.cos(yaw), math.sin(yaw)
+            elif frame == "body":
+                self._turned(quaternion)
+            m, d = self._addresses
+            self._cast(self._multiray, m, d, self._origin, frame == "heading",
+                       self._local_x, self._local_y, c, s, self._dirs3, self._groups,
+                       self._body, self._geom, self._dist, self._range, readings)
+            return readings
         self._turned(quaternion)
         mujoco.mj_multiRay(
             self._model,
@@ -290,13 +369,13 @@ class Lidar:
             self._range,
         )
         if self._ranges is not None:
-            out = np.empty(self._n)
-            self._ranges(self._dist, self._geom, self._range, out)
-            return out
-        out = np.minimum(self._dist, self._range)
+            self._ranges(self._dist, self._geom, self._range, readings)
+            return readings
+        ranges = np.minimum(self._dist, self._range)
         np.less(self._geom, 0, out=self._no_hit)
-        out[self._no_hit] = self._range  # no hit (MuJoCo reads -1)
-        return out
+        ranges[self._no_hit] = self._range  # no hit (MuJoCo reads -1)
+        readings[:] = ranges
+        return readings
 
     def hit_geoms(self) -> np.ndarray:
         """MuJoCo geom id each beam of the last :meth:`read` hit (-1: none), shape (beams,)."""
