@@ -158,6 +158,14 @@ class ReferenceConfig:
         return (xy, xy, self.max_jerk_z)
 
 
+def _floats3(vector: Sequence[float] | np.ndarray) -> list[float]:
+    """The three components of ``vector`` as Python floats."""
+    if isinstance(vector, np.ndarray):
+        values: list[float] = vector.astype(float, copy=False).reshape(3).tolist()
+        return values
+    return [float(vector[0]), float(vector[1]), float(vector[2])]
+
+
 def stopping_distance(speed: float, accel: float, jerk: float | None = None) -> float:
     """Distance [m] to stop from ``speed`` [m/s] at zero acceleration.
 
@@ -307,18 +315,25 @@ class JerkLimitedReference:
     def velocity_target(
         self, position: np.ndarray, velocity: np.ndarray, measured: Sequence[float]
     ) -> list[float]:
-        """``v_g + k_p (p_g - p)``, scaled (direction kept) into the speed limits [m/s]."""
+        """``v_g + k_p (p_g - p)``, scaled (direction kept) into the speed limits [m/s].
+
+        In Python floats: the same operations, component by component, as numpy's on
+        the three-vectors, at a fraction of the cost (this runs at every guidance tick
+        of a velocity target).
+        """
         cfg = self.config
-        target = np.asarray(velocity, dtype=float) + cfg.position_gain * (
-            np.asarray(position, dtype=float) - np.asarray(measured, dtype=float)
-        )
-        horizontal = math.hypot(float(target[0]), float(target[1]))
+        k = cfg.position_gain
+        px, py, pz = _floats3(position)
+        vx, vy, vz = _floats3(velocity)
+        mx, my, mz = _floats3(measured)
+        tx, ty, tz = vx + k * (px - mx), vy + k * (py - my), vz + k * (pz - mz)
+        horizontal = math.hypot(tx, ty)
         scale = 1.0
         if horizontal > cfg.max_speed_xy:
             scale = cfg.max_speed_xy / horizontal
-        if abs(float(target[2])) * scale > cfg.max_speed_z:
-            scale = cfg.max_speed_z / abs(float(target[2]))
-        return (target * scale).tolist()
+        if abs(tz) * scale > cfg.max_speed_z:
+            scale = cfg.max_speed_z / abs(tz)
+        return [tx * scale, ty * scale, tz * scale]
 
     def retarget(self, t: float, target: Target, measured: Sequence[float]) -> None:
         """Plan the jerk-limited motion from the reference's state at ``t`` to ``target``.
