@@ -145,6 +145,35 @@ def test_a_world_for_a_range_sensor_holds_what_it_sees_in_sight_slots_without_se
     assert seen_any > 200  # the sight slots were used
 
 
+def test_a_refill_that_writes_only_the_changed_slots_leaves_the_world_a_full_write_gives() -> None:
+    """A refill writes only the slots whose obstacle changed; along a walk with small
+    steps (most slots keep theirs) the slots' poses, sizes, bounding spheres and boxes
+    in the model and the mocap poses are at every refill what writing every slot of
+    the pool afresh gives."""
+    scene = small_forest()
+    sim = Simulation.from_scene(scene, WorldConfig(sensed_range=15.0))
+    pool = sim.pool
+    assert pool is not None
+    geoms = np.flatnonzero(np.isin(sim.model.geom_group,
+                                   [constants.TREE_SLOT_GROUP, constants.NO_FLY_SLOT_GROUP]))
+    assert len(geoms) > 20
+    names = ("geom_pos", "geom_size", "geom_rbound", "geom_aabb")
+    changed = 0
+    x, y = 5.0, 5.0
+    for _ in range(120):
+        x, y = x + 0.45, y + 0.4
+        before = sim.model.geom_pos[geoms].copy()
+        pool.fill(x, y)
+        changed += int(np.any(sim.model.geom_pos[geoms] != before))
+        written = [getattr(sim.model, name)[geoms].copy() for name in names]
+        mocap = sim.data.mocap_pos.copy()
+        pool._write()  # every slot
+        for name, value in zip(names, written, strict=True):
+            np.testing.assert_array_equal(value, getattr(sim.model, name)[geoms], name)
+        np.testing.assert_array_equal(mocap, sim.data.mocap_pos)
+    assert changed > 20  # the walk moved obstacles into and out of the slots
+
+
 def _scripted_runs(
     scene: Scene, config: WorldConfig, starts: np.ndarray, velocities: np.ndarray, steps: int
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, object]]:

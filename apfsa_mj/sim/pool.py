@@ -209,6 +209,8 @@ class ObstaclePool:
     def fill(self, x: float, y: float) -> None:
         """Hold every obstacle within the pool radius of ``(x, y)`` [m] (in the slots)."""
         radius = self._radius
+        before = (self.tree_of_slot.copy(), self.tree_of_sight.copy(),
+                  self.nofly_of_slot.copy(), self.nofly_of_sight.copy())
         trees = self._trees.within(x, y, radius)
         _assign(self.tree_of_slot, trees, "tree")
         spheres = self._spheres.within(x, y, radius)
@@ -220,7 +222,7 @@ class ObstaclePool:
         if len(self.nofly_of_sight):
             _assign(self.nofly_of_sight, _beyond(self._spheres.within(x, y, sight), spheres),
                     "no-fly (sight)")
-        self._write()
+        self._write(before)
         self.center = (x, y)
         self.fills += 1
 
@@ -234,12 +236,30 @@ class ObstaclePool:
         self.center = (math.inf, math.inf)
 
     # ------------------------------------------------------------------ internals
-    def _write(self) -> None:
-        """Write every slot's obstacle (or parking place) into the model and data."""
-        self._write_trees(self.tree_of_slot, self._tree_geoms, self._tree_mocap)
-        self._write_trees(self.tree_of_sight, self._sight_tree_geoms, None)
-        self._write_spheres(self.nofly_of_slot, self._nofly_geoms)
-        self._write_spheres(self.nofly_of_sight, self._sight_nofly_geoms)
+    def _write(self, before: tuple[np.ndarray, ...] | None = None) -> None:
+        """Write the slots' obstacles (or parking places) into the model and data.
+
+        Every slot, or with ``before`` (what the tree, tree sight, no-fly and no-fly
+        sight slots held before) only the slots whose obstacle changed: the others
+        hold what was written for them.
+        """
+        groups = (
+            (self.tree_of_slot, self._tree_geoms, self._tree_mocap),
+            (self.tree_of_sight, self._sight_tree_geoms, None),
+            (self.nofly_of_slot, self._nofly_geoms, None),
+            (self.nofly_of_sight, self._sight_nofly_geoms, None),
+        )
+        for k, (held, geoms, mocap) in enumerate(groups):
+            if before is not None:
+                changed = held != before[k]
+                if not changed.any():
+                    continue
+                held, geoms = held[changed], geoms[changed]
+                mocap = None if mocap is None else mocap[changed]
+            if k < 2:
+                self._write_trees(held, geoms, mocap)
+            else:
+                self._write_spheres(held, geoms)
 
     def _write_trees(
         self, held: np.ndarray, geoms: np.ndarray, mocap: np.ndarray | None
