@@ -222,6 +222,39 @@ def test_each_state_part_of_the_observation_is_the_measured_states_in_flight() -
         np.testing.assert_array_equal(obs[layout[name]], value.astype(np.float32), name)
 
 
+@pytest.mark.parametrize("jit", ["1", "0"], ids=["compiled-lidar", "numpy-lidar"])
+def test_the_observation_is_the_plain_assembly_of_its_parts_in_a_gusty_forest(
+    jit: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The environment writes the lidar's readings straight into its observation; the
+    plain assembly (``flat_observation`` of the measured state, a separate lidar reading
+    and the nearest obstacles) gives the same observation, to the bit, at every step of
+    an episode with sensor noise, a gusty wind and obstacles in sight."""
+    from apfsa_mj.envs.observation import flat_observation, nearest_obstacles
+
+    monkeypatch.setenv("APFSA_MJ_JIT", jit)
+    env = ForestNavEnv("forest:1", nearest_obstacles=2, disturbances=GUSTY)
+    obs, _ = env.reset(seed=3)
+    assert env.lidar is not None and (env.lidar._cast is not None) == (jit == "1")
+    seen_hits = 0
+    for step in range(60):
+        flight = env.flight
+        assert flight is not None
+        state = flight.state
+        ranges = env.lidar.read(state[STATE_POSITION], state[STATE_QUATERNION])
+        obstacles = nearest_obstacles(env.scene, np.array(state[STATE_POSITION]),
+                                      flight.sim.mover_positions(), 2,
+                                      env.config.observe.obstacle_range_m)
+        expected = flat_observation(flight.measurement(), list(env.scene.goal), ranges,
+                                    obstacles, env.layout)
+        np.testing.assert_array_equal(obs, expected, f"step {step}")
+        seen_hits += int(np.sum(ranges < env.config.observe.lidar.max_range_m))
+        obs, _, terminated, truncated, _ = env.step(np.array([2.0, 0.3, 0.0, 0.1]))
+        if terminated or truncated:
+            break
+    assert seen_hits > 50  # the beams saw trees: the readings were compared, not only misses
+
+
 # ---------------------------------------------------------------- the ends
 def test_flying_into_a_tree_ends_in_a_collision_with_the_lidar_closing_in() -> None:
     scene = corridor(cylinders=(TREE,))

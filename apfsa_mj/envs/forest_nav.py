@@ -68,11 +68,11 @@ from apfsa_mj.envs.actions import HoldGuidance, MotorCommand, VelocityCommand
 from apfsa_mj.envs.config import VELOCITY_ACTIONS, EnvConfig, ObservationConfig, RewardConfig
 from apfsa_mj.envs.observation import (
     action_space,
-    flat_observation,
     nearest_obstacles,
     observation_dict,
     observation_layout,
     observation_space,
+    write_state_part,
 )
 from apfsa_mj.exceptions import ApfsaError, ConfigError
 from apfsa_mj.flight.loop import Flight
@@ -248,6 +248,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         self.action_space = action_space(self.config, prototype.speed.max, guidance.max_yaw_rate)
         self.observation_space = observation_space(self.config)
         self.layout = observation_layout(self.config)
+        self._observation_size = next(reversed(self.layout.values())).stop
         self.flight: Flight | None = None
         self.lidar: Lidar | None = None
         self.episode_seed = 0
@@ -470,23 +471,22 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         flight, lidar = self.flight, self.lidar
         assert flight is not None and lidar is not None
         state = flight.state
-        seen = flight.measurement()
-        ranges = lidar.read(state[STATE_POSITION], state[STATE_QUATERNION])
+        layout = self.layout
+        flat = np.empty(self._observation_size, dtype=np.float32)
+        write_state_part(flat, flight.measurement(), self._goal_list)
+        # The lidar's readings straight into their part of the observation.
+        lidar.read(state[STATE_POSITION], state[STATE_QUATERNION], out=flat[layout["lidar"]])
         k = self.config.observe.nearest_obstacles
-        obstacles = (
-            nearest_obstacles(
+        if k:
+            flat[layout["obstacles"]] = nearest_obstacles(
                 self.scene,
                 np.array(state[STATE_POSITION]),
                 flight.sim.mover_positions(),
                 k,
                 self.config.observe.obstacle_range_m,
-            )
-            if k
-            else None
-        )
-        flat = flat_observation(seen, self._goal_list, ranges, obstacles, self.layout)
+            ).reshape(-1)
         if self.config.observation == "dict":
-            return observation_dict(flat, self.layout, k)
+            return observation_dict(flat, layout, k)
         return flat
 
     def _reward_terms(

@@ -49,6 +49,7 @@ __all__ = [
     "observation_dict",
     "observation_layout",
     "observation_space",
+    "write_state_part",
 ]
 
 # The state part of an observation: (name, size).
@@ -61,6 +62,7 @@ STATE_PARTS: tuple[tuple[str, int], ...] = (
 OBSTACLE_FIELDS = ("dx", "dy", "dz", "radius", "present")
 
 _DTYPE = np.float32
+_STATE_SIZE = sum(size for _, size in STATE_PARTS)
 
 
 def observation_layout(config: EnvConfig) -> dict[str, slice]:
@@ -177,20 +179,30 @@ def flat_observation(
     obstacles: np.ndarray | None,
     layout: Mapping[str, slice],
 ) -> np.ndarray:
-    """The flat observation (float32, the parts in ``layout``) from the measured flat state."""
-    size = max(part.stop for part in layout.values())
-    out = np.empty(size, dtype=_DTYPE)
-    x, y, z = seen[STATE_POSITION]
-    # The state parts lead the layout, in STATE_PARTS' order (observation_layout): one
-    # assignment from one list (this runs at every environment step).
-    out[: layout["body_rates"].stop] = [
-        x - goal[0], y - goal[1], z - goal[2], *seen[STATE_VELOCITY],
-        *seen[STATE_QUATERNION], *seen[STATE_BODY_RATES],
-    ]
+    """The flat observation (float32, the parts in ``layout``) from the measured flat state.
+
+    The plain assembly of the parts (the environment writes the lidar's readings
+    straight into its observation instead; the tests compare the two).
+    """
+    out = np.empty(max(part.stop for part in layout.values()), dtype=_DTYPE)
+    write_state_part(out, seen, goal)
     out[layout["lidar"]] = lidar
     if obstacles is not None:
         out[layout["obstacles"]] = obstacles.reshape(-1)
     return out
+
+
+def write_state_part(out: np.ndarray, seen: list[float], goal: list[float]) -> None:
+    """The state parts of a flat observation into its first 13 entries.
+
+    They lead the layout in ``STATE_PARTS``' order (:func:`observation_layout`): one
+    assignment from one list (this runs at every environment step).
+    """
+    x, y, z = seen[STATE_POSITION]
+    out[:_STATE_SIZE] = [
+        x - goal[0], y - goal[1], z - goal[2], *seen[STATE_VELOCITY],
+        *seen[STATE_QUATERNION], *seen[STATE_BODY_RATES],
+    ]
 
 
 def observation_dict(

@@ -39,9 +39,16 @@ from apfsa_mj.outcomes import REACHED
 from apfsa_mj.planners.base import Stepper
 from apfsa_mj.scene import Scene
 
+_NO_FORCE = np.zeros(3)
+_NO_FORCE.flags.writeable = False
+
 
 def _zeros3() -> np.ndarray:
-    return np.zeros(3)
+    """The force of a tick without fields: one read-only zero vector for every such tick.
+
+    (A new array per tick cost as much as the rest of a velocity action's tick.)
+    """
+    return _NO_FORCE
 
 
 @dataclass(frozen=True)
