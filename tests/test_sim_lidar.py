@@ -237,6 +237,9 @@ def test_the_one_call_compiled_reading_is_the_numpy_reading_bit_for_bit(
         compiled.read(position, quaternion, out=into32[cfg.beams:])
         np.testing.assert_array_equal(into32[cfg.beams:], expected.astype(np.float32))
         assert not into32[:cfg.beams].any()  # only the slice given was written
+        for bad in (into32, into64[:-1], np.zeros(cfg.beams, dtype=int), list(into64)):
+            with pytest.raises(ValueError, match="out: expected"):  # never written past
+                compiled.read(position, quaternion, out=bad)  # type: ignore[arg-type]
         hits += int(np.sum(expected < cfg.max_range_m))
     assert hits > 100
     monkeypatch.setattr(native, "_mapped_mujoco_libraries", lambda: {"/a/libmujoco.so", "/b/x"})

@@ -339,7 +339,20 @@ class Lidar:
             position = state[STATE_POSITION] if position is None else position
             quaternion = state[STATE_QUATERNION] if quaternion is None else quaternion
         self._origin[:] = position
-        readings = np.empty(self._n) if out is None else out
+        if out is None:
+            readings = np.empty(self._n)
+        elif (
+            not isinstance(out, np.ndarray)
+            or out.shape != (self._n,)
+            or out.dtype not in (np.float32, np.float64)
+        ):
+            # (the compiled reading writes n values, unchecked)
+            raise ValueError(
+                f"out: expected a float32 or float64 array of shape ({self._n},), got "
+                f"{getattr(out, 'dtype', type(out).__name__)} {np.shape(out)}"
+            )
+        else:
+            readings = out
         if self._cast is not None:
             frame = self.config.frame
             c = s = 0.0
