@@ -143,6 +143,16 @@ def test_a_culled_world_reads_as_the_full_one_if_it_holds_the_range_else_refuses
     np.testing.assert_allclose(readings[0], readings[1], atol=1e-9)
 
 
+def compiled_and_numpy(
+    sim: Simulation, cfg: LidarConfig, monkeypatch: pytest.MonkeyPatch
+) -> tuple[Lidar, Lidar]:
+    """A lidar of ``sim`` with the compiled forms, and one with the numpy forms."""
+    compiled = Lidar(sim, cfg)
+    with monkeypatch.context() as patch:
+        patch.setenv("APFSA_MJ_JIT", "0")
+        return compiled, Lidar(sim, cfg)
+
+
 def test_compiled_lidar_kernels_are_the_numpy_forms_bit_for_bit(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -158,10 +168,7 @@ def test_compiled_lidar_kernels_are_the_numpy_forms_bit_for_bit(
     scene = make_forest(3, ForestConfig(trees=40))
     sim = full_world(scene)
     cfg = LidarConfig(azimuths=24, elevations_deg=(-20.0, 0.0, 15.0), max_range_m=18.0)
-    compiled = Lidar(sim, cfg)
-    with monkeypatch.context() as patch:
-        patch.setenv("APFSA_MJ_JIT", "0")
-        reference = Lidar(sim, cfg)
+    compiled, reference = compiled_and_numpy(sim, cfg, monkeypatch)
     assert compiled._turn is not None and reference._turn is None
     rng = np.random.default_rng(0)
     readings = []
@@ -215,10 +222,7 @@ def test_the_one_call_compiled_reading_is_the_numpy_reading_bit_for_bit(
     sim = Simulation.from_scene(scene, WorldConfig(sensed_range=18.0))
     cfg = LidarConfig(azimuths=20, elevations_deg=(-25.0, 0.0, 10.0), max_range_m=18.0,
                       frame=frame, see_no_fly=True)
-    compiled = Lidar(sim, cfg)
-    with monkeypatch.context() as patch:
-        patch.setenv("APFSA_MJ_JIT", "0")
-        reference = Lidar(sim, cfg)
+    compiled, reference = compiled_and_numpy(sim, cfg, monkeypatch)
     assert compiled._cast is not None and reference._cast is None
     rng = np.random.default_rng(1)
     hits = 0
