@@ -207,7 +207,12 @@ class ObstaclePool:
         return True
 
     def fill(self, x: float, y: float) -> None:
-        """Hold every obstacle within the pool radius of ``(x, y)`` [m] (in the slots)."""
+        """Hold every obstacle within the pool radius of ``(x, y)`` [m] (in the slots).
+
+        Only the slots whose obstacle changes are written: the model and data must hold
+        what the pool wrote last (a reset of the data goes with :meth:`reset`, which
+        writes every slot, as ``Simulation.reset`` does).
+        """
         radius = self._radius
         before = (self.tree_of_slot.copy(), self.tree_of_sight.copy(),
                   self.nofly_of_slot.copy(), self.nofly_of_sight.copy())
