@@ -506,11 +506,14 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         flight = self.flight
         assert flight is not None
         seen = flight.measurement() if reason is None else flight.state
+        command = self._command
         return {
             "t": flight.sim.time,
             "position": np.array(seen[STATE_POSITION]),
             "velocity": np.array(seen[STATE_VELOCITY]),
-            "reference_yaw": float(getattr(self._command, "yaw", flight.reference[2])),
+            "reference_yaw": float(
+                command.yaw if isinstance(command, VelocityCommand) else flight.reference[2]
+            ),
             "distance_to_goal_m": self._distance,
             "scene": self.scene.name,
             "seed": self.episode_seed,

@@ -357,7 +357,7 @@ class Lidar:
             frame = self.config.frame
             c = s = 0.0
             if frame == "heading":
-                yaw = _yaw(list(quaternion))
+                yaw = _yaw(quaternion)
                 c, s = math.cos(yaw), math.sin(yaw)
             elif frame == "body":
                 self._turned(quaternion)
