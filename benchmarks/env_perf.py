@@ -18,7 +18,8 @@
    ``AsyncVectorEnv`` whose workers each keep to one core and whose waits spin before
    they block; also with ``spin_s=0``, blocking waits) with lean step infos,
    ``make_vector_env(2, in_caller=1)`` (one environment in this process, one in a
-   worker); and, as the
+   worker), both also with ``exchange="shared_memory"`` (the steps through shared
+   memory, :mod:`apfsa_mj.envs.shared_step`); and, as the
    machine's ceiling, two independent processes stepping one environment each with no
    message between them. The target is 1.6x or more for ``AsyncVectorEnv`` of 2 on a
    2-core machine. Measured at the default guidance rate (25 Hz: the issue's setting)
@@ -333,6 +334,11 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
         "make_vector_env(2, in_caller=1), full": lambda: vector_steps_per_s(
             lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, scene=scene, flight=flight),
             steps),
+        "make_vector_env(2), shared memory, lean": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, exchange="shared_memory", **lean), steps),
+        "make_vector_env(2, in_caller=1), shared memory, lean": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, exchange="shared_memory",
+                                                  **lean), steps),
         "2 independent processes, lean": lambda: independent_steps_per_s(lean, steps),
     }
     rates: dict[str, list[float]] = {k: [] for k in variants}
@@ -348,7 +354,7 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
     for label, values in rates.items():
         rate = statistics.median(values)
         base = one_lean if "lean" in label else one
-        print(f"{label:<36} {rate:8.0f}  {rate / base:5.2f}x")
+        print(f"{label:<52} {rate:8.0f}  {rate / base:5.2f}x")
 
 
 def _independent(kwargs: dict[str, object], core: int | None, steps: int,

@@ -21,8 +21,11 @@ One concept per module:
   summarised with the bench's statistics (``apfsa-mj evaluate-policy``);
 * :mod:`~apfsa_mj.envs.vector`: :func:`make_vector_env`, an ``AsyncVectorEnv`` whose
   workers each keep to one core and whose waits poll before they block, or some of
-  the environments in the calling process (``in_caller=``);
+  the environments in the calling process (``in_caller=``), its lock steps through
+  pipes or shared memory (``exchange=``);
 * :mod:`~apfsa_mj.envs.spin`: the waits that poll (``SpinWaitConnection``);
+* :mod:`~apfsa_mj.envs.shared_step`: lock steps through shared memory
+  (``SharedStepVectorEnv``);
 * :mod:`~apfsa_mj.envs.batching`: joining vector environments' batches and infos.
 """
 

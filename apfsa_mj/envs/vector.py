@@ -33,6 +33,11 @@ calling process (a ``SyncVectorEnv``) while the other ``n - k`` step in workers 
 2-core machine ``make_vector_env(2, in_caller=1)`` has one process per core and one
 message pair per step. Its batches, seeds, autoreset and infos are those of a vector
 environment of all ``n`` (tested against ``SyncVectorEnv``).
+
+``make_vector_env(n, exchange="shared_memory")`` (with or without ``in_caller``) builds
+the workers as a :class:`~apfsa_mj.envs.shared_step.SharedStepVectorEnv`: a step's
+action and result pass through shared memory, without a system call, and everything
+else through the pipes as before.
 """
 
 from __future__ import annotations
@@ -51,11 +56,13 @@ from gymnasium.vector.utils import batch_space, iterate
 
 from apfsa_mj.envs.batching import batched, merged_infos
 from apfsa_mj.envs.forest_nav import ENV_ID
+from apfsa_mj.envs.shared_step import SharedStepVectorEnv, shared_steps_supported
 from apfsa_mj.envs.spin import DEFAULT_SPIN_S, SpinWaitConnection, check_spin_s
 from apfsa_mj.exceptions import ConfigError
 
 __all__ = [
     "DEFAULT_SPIN_S",
+    "EXCHANGES",
     "CallerVectorEnv",
     "SpinWaitConnection",
     "SpinningAsyncVectorEnv",
@@ -63,6 +70,9 @@ __all__ = [
     "merged_infos",
     "worker_cores",
 ]
+
+
+EXCHANGES = ("pipes", "shared_memory")
 
 
 def _spinning_worker(index: int, env_fn: Callable[[], Any], pipe: Connection, *rest: Any,
@@ -121,7 +131,7 @@ class CallerVectorEnv(gymnasium.vector.VectorEnv):
     def __init__(
         self,
         in_caller: gymnasium.vector.SyncVectorEnv,
-        in_workers: SpinningAsyncVectorEnv,
+        in_workers: gymnasium.vector.AsyncVectorEnv,
     ) -> None:
         super().__init__()
         if (
@@ -240,8 +250,9 @@ def make_vector_env(
     pin_workers: bool = True,
     spin_s: float = DEFAULT_SPIN_S,
     in_caller: int = 0,
+    exchange: str = "pipes",
     **env_kwargs: Any,
-) -> SpinningAsyncVectorEnv | CallerVectorEnv:
+) -> gymnasium.vector.AsyncVectorEnv | CallerVectorEnv:
     """An ``AsyncVectorEnv`` of ``num_envs`` forest environments, one worker per core.
 
     Args:
@@ -254,13 +265,19 @@ def make_vector_env(
             others step in workers (:class:`CallerVectorEnv`; the workers then keep to
             the cores after the first); 0, the default, steps all in workers. On a
             2-core machine, ``make_vector_env(2, in_caller=1)`` is one process per core.
+        exchange: How a lock step reaches the workers: ``"pipes"`` (Gymnasium's
+            messages, through :class:`SpinningAsyncVectorEnv`) or ``"shared_memory"``
+            (the steps' actions and results through shared memory, everything else
+            through the pipes: :class:`~apfsa_mj.envs.shared_step.SharedStepVectorEnv`;
+            x86 only).
         **env_kwargs: The environment's arguments (``scene=...``, ``config=...``, as for
             ``gymnasium.make("apfsa_mj/ForestNav-v0", ...)``). For training,
             ``config={"step_info": "lean"}`` also shortens what each step sends back.
 
     Raises:
-        ConfigError: For ``num_envs`` below 1, a bad ``spin_s``, or an ``in_caller``
-            that leaves no environment to the workers.
+        ConfigError: For ``num_envs`` below 1, a bad ``spin_s``, an ``in_caller``
+            that leaves no environment to the workers, or an unknown ``exchange`` (or
+            ``"shared_memory"`` on a processor that is not x86).
     """
     if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
         raise ConfigError(f"num_envs: {num_envs!r} must be an integer >= 1")
@@ -273,20 +290,27 @@ def make_vector_env(
             f"in_caller: {in_caller!r} must be an integer in [0, num_envs - 1] = "
             f"[0, {num_envs - 1}]"
         )
+    if exchange not in EXCHANGES:
+        raise ConfigError(f"exchange: {exchange!r} must be one of {', '.join(EXCHANGES)}")
+    if exchange == "shared_memory" and not shared_steps_supported():
+        raise ConfigError(
+            "exchange: 'shared_memory' needs an x86 processor; use exchange='pipes'"
+        )
     workers = num_envs - in_caller
     if not pin_workers:
         cores: list[int | None] = [None] * workers
     else:  # with environments in the caller, the workers leave the first core to it
         cores = worker_cores(workers + (1 if in_caller else 0))[1 if in_caller else 0:]
     makers = [functools.partial(_pinned_env, core, dict(env_kwargs)) for core in cores]
+    kind = SharedStepVectorEnv if exchange == "shared_memory" else SpinningAsyncVectorEnv
     if not in_caller:
-        return SpinningAsyncVectorEnv(makers, spin_s=spin_s)
+        return kind(makers, spin_s=spin_s)
     # The caller's environments first: a bad argument fails here, before any worker starts.
     local = gymnasium.vector.SyncVectorEnv(
         [functools.partial(gymnasium.make, ENV_ID, **env_kwargs)] * in_caller
     )
     try:
-        remote = SpinningAsyncVectorEnv(makers, spin_s=spin_s)
+        remote = kind(makers, spin_s=spin_s)
     except BaseException:
         local.close()
         raise

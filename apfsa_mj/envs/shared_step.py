@@ -1,0 +1,348 @@
+"""Lock steps without system calls: a step's action and result through shared memory.
+
+Each lock step of a :class:`~apfsa_mj.envs.vector.SpinningAsyncVectorEnv` still costs two
+pipe messages per worker (the action, then the result, pickled), about 130 us on this
+project's 2-core machine for two environments whose step does nothing, against a step
+of 0.12-0.14 ms (``benchmarks/env_perf.py`` part 3). :class:`SharedStepVectorEnv` keeps
+Gymnasium's ``AsyncVectorEnv`` and its worker (reset, autoreset, errors, ``call``,
+``close``: all unchanged) and exchanges the *steps* through a small block of shared
+memory per worker instead:
+
+* the caller writes the action (a ``Box`` of float32) into the block and then bumps
+  the block's step counter; the worker, which spins on that counter, reads the action;
+* the worker writes the observation (a flat float32 ``Box``), the reward and the end
+  flags, then sets its reply counter to the step's; the caller spins on it.
+
+A step whose result does not fit (an observation of another space, or an ``info`` other
+than the lean ``{"end_reason": None}`` of an episode under way, e.g. the final step's
+metrics) and every other command go through the pipe as before. Both sides spin for up
+to ``spin_s`` and then sleep in growing naps (up to ``MAX_NAP_S``) between looks, so an
+idle vector environment does not burn its cores, and the waits look at the other
+process's liveness (a worker killed mid-step raises, it does not hang).
+
+The exchange relies on the processor keeping the order of stores and of loads
+(x86's total store order): the payload is written before the counter that announces
+it. :func:`shared_steps_supported` says whether this machine is one; elsewhere
+:func:`~apfsa_mj.envs.vector.make_vector_env` refuses ``exchange="shared_memory"``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import multiprocessing
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection
+from typing import Any, cast
+
+import gymnasium
+import numpy as np
+from gymnasium.vector.async_vector_env import AsyncState, _async_worker
+
+from apfsa_mj.envs.spin import DEFAULT_SPIN_S, SpinWaitConnection, check_spin_s
+from apfsa_mj.exceptions import ConfigError
+
+__all__ = ["MAX_NAP_S", "SharedStepBlock", "SharedStepVectorEnv", "shared_steps_supported"]
+
+MAX_NAP_S = 0.002
+"""The longest nap between two looks of a wait that has spun for ``spin_s`` [s]."""
+
+_FIRST_NAP_S = 5e-5
+_LOOKS_PER_PIPE_POLL = 8  # a worker's spin looks at its pipe every this many looks
+_LOOKS_PER_LIVENESS = 512  # the caller's spin asks whether the worker lives
+
+# The control words of a block: the caller's step count, the worker's reply count, and
+# how the reply went (through the block, or the pipe).
+_STEP, _DONE, _REPLY = 0, 1, 2
+_IN_BLOCK, _IN_PIPE = 1, 2
+_LEAN_INFO = {"end_reason": None}
+
+
+def _no_yield() -> None:
+    """Where there is no ``os.sched_yield``."""
+
+
+_yield: Callable[[], None] = getattr(os, "sched_yield", _no_yield)
+
+
+def shared_steps_supported() -> bool:
+    """Whether this processor keeps stores and loads in order (x86), as the blocks need."""
+    return platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
+
+
+class SharedStepBlock:
+    """The shared memory of one worker: control words, the action, the step's result.
+
+    Args:
+        action_size: Numbers of a flat action (0: actions go through the pipe).
+        observation_size: Floats of a flat observation (float32; 0: observations go
+            through the pipe).
+    """
+
+    def __init__(self, action_size: int, observation_size: int) -> None:
+        self.control = multiprocessing.RawArray(ctypes.c_int64, 3)
+        # float64: a float32 or float64 action arrives as the value it was
+        self._action = multiprocessing.RawArray(ctypes.c_double, max(action_size, 1))
+        self._observation = multiprocessing.RawArray(ctypes.c_float, max(observation_size, 1))
+        self._result = multiprocessing.RawArray(ctypes.c_double, 3)  # reward, ends
+        self.action_size = action_size
+        self.observation_size = observation_size
+        self._views()
+
+    def _views(self) -> None:
+        self.action = np.frombuffer(cast(Any, self._action), dtype=np.float64)[: self.action_size]
+        self.observation = np.frombuffer(cast(Any, self._observation), dtype=np.float32)[
+            : self.observation_size
+        ]
+        self.result = np.frombuffer(cast(Any, self._result), dtype=np.float64)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        for view in ("action", "observation", "result"):
+            del state[view]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._views()
+
+
+def _wait(ready: Callable[[], bool], spin_s: float, check: Callable[[], None]) -> None:
+    """Until ``ready()``: spin for ``spin_s``, then nap (growing) between looks.
+
+    ``check()`` runs every ``_LOOKS_PER_LIVENESS`` spinning looks and at every nap (it
+    raises to end the wait).
+    """
+    looks = 0
+    end = time.perf_counter() + spin_s
+    while not ready():
+        _yield()  # a process with work on this core runs now
+        looks += 1
+        if looks % _LOOKS_PER_LIVENESS == 0:
+            check()
+            if time.perf_counter() > end:
+                break
+    else:
+        return
+    nap = _FIRST_NAP_S
+    while not ready():
+        check()
+        time.sleep(nap)
+        nap = min(2.0 * nap, MAX_NAP_S)
+
+
+class _WorkerConnection:
+    """The worker's pipe end: a step arrives through the block, everything else the pipe."""
+
+    def __init__(self, pipe: Connection, block: SharedStepBlock, spin_s: float) -> None:
+        self._pipe = pipe
+        self._block = block
+        self._spin_s = spin_s
+        self._seen = int(block.control[_STEP])
+        self._replying = False
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._pipe, name)
+
+    def recv(self) -> Any:
+        """A step from the block, or the pipe's next message (whichever comes first)."""
+        control, pipe = self._block.control, self._pipe
+        looks = 0
+        end = time.perf_counter() + self._spin_s
+        nap = 0.0
+        while True:
+            step = control[_STEP]
+            if step != self._seen:
+                self._seen = step
+                self._replying = True
+                return "step", self._block.action.copy()
+            _yield()
+            looks += 1
+            if nap or looks % _LOOKS_PER_PIPE_POLL == 0:
+                if pipe.poll(0):  # a command, or the caller's end of the pipe closed
+                    return pipe.recv()
+                if nap:
+                    time.sleep(nap)
+                    nap = min(2.0 * nap, MAX_NAP_S)
+                elif time.perf_counter() > end:
+                    nap = _FIRST_NAP_S
+
+    def send(self, message: Any) -> None:
+        """A step's result into the block when it fits; anything else through the pipe."""
+        if not self._replying:
+            self._pipe.send(message)
+            return
+        self._replying = False
+        block = self._block
+        payload, success = message
+        info = payload[4] if success else None
+        if (
+            success
+            and isinstance(payload[0], np.ndarray)
+            and payload[0].shape == (block.observation_size,)
+            and payload[0].dtype == np.float32
+            and type(info) is dict
+            and len(info) == 1
+            and "end_reason" in info
+            and info["end_reason"] is None
+        ):
+            block.observation[:] = payload[0]
+            block.result[0] = payload[1]
+            block.result[1] = bool(payload[2])
+            block.result[2] = bool(payload[3])
+            block.control[_REPLY] = _IN_BLOCK
+        else:
+            self._pipe.send(message)
+            block.control[_REPLY] = _IN_PIPE
+        block.control[_DONE] = self._seen  # last: the reply is complete
+
+
+class _CallerConnection:
+    """The caller's pipe end of one worker: steps through the block, the rest the pipe."""
+
+    def __init__(self, pipe: SpinWaitConnection, block: SharedStepBlock,
+                 process: multiprocessing.process.BaseProcess, index: int,
+                 spin_s: float) -> None:
+        self._pipe = pipe
+        self._block = block
+        self._process = process
+        self._index = index
+        self._spin_s = spin_s
+        self._pending = False
+        #: Steps whose result came back through the block (the others: the pipe).
+        self.block_replies = 0
+        #: Whether the worker was found dead while a step waited for it.
+        self.dead = False
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._pipe, name)
+
+    def send(self, message: Any) -> None:
+        """``("step", action)`` into the block when the action fits; else the pipe."""
+        block = self._block
+        if (
+            isinstance(message, tuple) and len(message) == 2 and message[0] == "step"
+            and isinstance(message[1], np.ndarray)
+            and message[1].shape == (block.action_size,)
+            and message[1].dtype in (np.float32, np.float64)
+        ):
+            block.action[:] = message[1]
+            block.control[_STEP] += 1  # last: the action is in place
+            self._pending = True
+            return
+        self._pipe.send(message)
+
+    def _replied(self) -> bool:
+        control = self._block.control
+        return bool(control[_DONE] == control[_STEP])
+
+    def _alive(self) -> None:
+        if self.dead or not self._process.is_alive():
+            self.dead = True
+            raise RuntimeError(
+                f"worker {self._index} of the vector environment ended during a step "
+                f"(exit code {self._process.exitcode})"
+            )
+
+    def poll(self, timeout: float | None = 0.0) -> bool:
+        """Whether the reply is there, waiting up to ``timeout`` [s] (None: until it is)."""
+        if not self._pending:
+            return bool(self._pipe.poll(timeout))
+        if timeout is None:
+            _wait(self._replied, self._spin_s, self._alive)
+            return True
+        end = time.perf_counter() + max(timeout, 0.0)
+        while not self._replied():
+            if time.perf_counter() > end:
+                return False
+            self._alive()
+            time.sleep(_FIRST_NAP_S)
+        return True
+
+    def recv(self) -> Any:
+        """The step's result from the block (or the pipe), or the pipe's next message."""
+        if not self._pending:
+            return self._pipe.recv()
+        _wait(self._replied, self._spin_s, self._alive)
+        self._pending = False
+        block = self._block
+        if block.control[_REPLY] == _IN_PIPE:
+            return self._pipe.recv()
+        reward, terminated, truncated = block.result.tolist()
+        self.block_replies += 1
+        return (block.observation.copy(), reward, bool(terminated), bool(truncated),
+                dict(_LEAN_INFO)), True
+
+
+def _shared_step_worker(index: int, env_fn: Callable[[], Any], pipe: Connection, *rest: Any,
+                        blocks: Sequence[SharedStepBlock], spin_s: float) -> None:
+    """Gymnasium's worker, its steps through shared memory (:class:`_WorkerConnection`)."""
+    _async_worker(index, env_fn, _WorkerConnection(pipe, blocks[index], spin_s),  # type: ignore[arg-type]
+                  *rest)
+
+
+def _flat_size(space: gymnasium.Space[Any]) -> int:
+    """Floats of a flat float32 ``Box`` (0 for any other space)."""
+    if isinstance(space, gymnasium.spaces.Box) and space.dtype == np.float32 \
+            and len(space.shape) == 1:
+        return int(space.shape[0])
+    return 0
+
+
+class SharedStepVectorEnv(gymnasium.vector.AsyncVectorEnv):
+    """Gymnasium's ``AsyncVectorEnv`` whose steps go through shared memory.
+
+    Args:
+        env_fns: Makers of the environments, one per worker process.
+        spin_s: Longest time a wait spins before it naps [s].
+        **kwargs: ``AsyncVectorEnv``'s other arguments (not ``worker`` nor
+            ``shared_memory``).
+
+    Raises:
+        ConfigError: On a processor that may reorder stores and loads, for a bad
+            ``spin_s``, or a ``worker`` or ``shared_memory`` argument.
+    """
+
+    def __init__(
+        self, env_fns: Sequence[Callable[[], gymnasium.Env[Any, Any]]],
+        spin_s: float = DEFAULT_SPIN_S, **kwargs: Any,
+    ) -> None:
+        if not shared_steps_supported():
+            raise ConfigError(
+                f"exchange='shared_memory' needs an x86 processor (this one is "
+                f"{platform.machine()!r}); use exchange='pipes'"
+            )
+        spin_s = check_spin_s(spin_s)
+        for name in ("worker", "shared_memory"):
+            if name in kwargs:
+                raise ConfigError(f"SharedStepVectorEnv sets {name} itself")
+        probe = env_fns[0]()
+        try:
+            sizes = (_flat_size(probe.action_space), _flat_size(probe.observation_space))
+        finally:
+            probe.close()
+        self.spin_s = spin_s
+        self.blocks = [SharedStepBlock(*sizes) for _ in env_fns]
+        super().__init__(
+            env_fns,
+            worker=functools.partial(_shared_step_worker, blocks=self.blocks, spin_s=spin_s),
+            shared_memory=False,  # observations come back through the blocks instead
+            **kwargs,
+        )
+        self.parent_pipes = [
+            cast(Connection, _CallerConnection(SpinWaitConnection(pipe, spin_s), block,
+                                               process, k, spin_s))
+            for k, (pipe, block, process) in enumerate(
+                zip(self.parent_pipes, self.blocks, self.processes, strict=True))
+        ]
+
+    def close_extras(self, timeout: float | None = None, terminate: bool = False) -> None:
+        """Close the workers (terminated, without waiting for a step, if one was found dead)."""
+        pipes = cast(list[Any], self.parent_pipes)
+        if any(isinstance(pipe, _CallerConnection) and pipe.dead for pipe in pipes):
+            self._state = AsyncState.DEFAULT
+            terminate = True
+        super().close_extras(timeout=timeout, terminate=terminate)

@@ -1,0 +1,166 @@
+"""Lock steps through shared memory (``apfsa_mj.envs.shared_step``): the same episodes as
+``SyncVectorEnv``, errors and dead workers raised, idle workers asleep."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from typing import Any
+
+import gymnasium
+import numpy as np
+import pytest
+
+import apfsa_mj.envs
+from apfsa_mj.envs import shared_step
+from apfsa_mj.envs.vector import CallerVectorEnv, make_vector_env
+from apfsa_mj.exceptions import ConfigError
+from tests.flight import corridor
+
+pytestmark = pytest.mark.skipif(not shared_step.shared_steps_supported(),
+                                reason="shared-memory steps need an x86 processor")
+
+KWARGS: dict[str, Any] = {"scene": corridor(), "flight": {"time_limit_s": 2.0}}
+ACTIONS = np.array([[2.0, 0.0, 0.0, 0.0], [1.0, 0.5, 0.0, 0.2]], dtype=np.float32)
+
+
+def steps(envs: gymnasium.vector.VectorEnv, count: int) -> list[Any]:
+    """Everything ``count`` steps from ``reset(seed=[0, 1])`` give back (through an end)."""
+    obs, info = envs.reset(seed=[0, 1])
+    out: list[Any] = [obs.copy(), _plain(info)]
+    for _ in range(count):
+        obs, reward, terminated, truncated, info = envs.step(ACTIONS)
+        out.append((obs.copy(), reward.tolist(), terminated.tolist(), truncated.tolist(),
+                    _plain(info)))
+    return out
+
+
+# The final info's clock readings differ from run to run.
+CLOCKS = {"wall_time_s", "loop_wall_time_s", "real_time_factor"}
+
+
+def _plain(value: Any) -> Any:
+    """An info with its arrays as lists, at every depth (comparable with ``==``), less
+    the clock readings."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items() if k.lstrip("_") not in CLOCKS}
+    return value.tolist() if isinstance(value, np.ndarray) else value
+
+
+def _workers(envs: Any) -> Any:
+    return envs.in_workers if isinstance(envs, CallerVectorEnv) else envs
+
+
+def _block_replies(envs: Any) -> int:
+    return sum(pipe.block_replies for pipe in _workers(envs).parent_pipes)
+
+
+@pytest.mark.parametrize("in_caller", [0, 1], ids=["all-in-workers", "one-in-caller"])
+@pytest.mark.parametrize("step_info", ["lean", "full"])
+def test_shared_memory_steps_give_the_episodes_of_a_sync_vector_env(
+    in_caller: int, step_info: str
+) -> None:
+    """Observations, rewards, end flags and infos at every step, through an episode end
+    and Gymnasium's autoreset, are those of ``SyncVectorEnv``; with lean infos the steps
+    under way came back through the shared block (the final step and the reset after it
+    through the pipe), with full infos every step came through the pipe."""
+    kwargs = {**KWARGS, "config": {"step_info": step_info}}
+
+    def make() -> gymnasium.Env[Any, Any]:
+        return gymnasium.make(apfsa_mj.envs.ENV_ID, **kwargs)
+
+    sync = gymnasium.vector.SyncVectorEnv([make, make])
+    shared = make_vector_env(2, in_caller=in_caller, exchange="shared_memory", **kwargs)
+    try:
+        expected = steps(sync, 60)
+        seen = steps(shared, 60)
+        replies = _block_replies(shared)
+    finally:
+        sync.close()
+        shared.close()
+    assert len(seen) == len(expected)
+    for k, (a, b) in enumerate(zip(seen, expected, strict=True)):
+        if isinstance(a, tuple):
+            np.testing.assert_array_equal(a[0], b[0], f"step {k}")
+            assert a[1:] == b[1:], f"step {k}"
+        elif isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b  # the reset's infos
+    ends = [k for k, s in enumerate(seen) if isinstance(s, tuple) and any(s[3])]
+    # The 2 s time limit: both episodes end once, and the next step resets them.
+    assert len(ends) == 1 and ends[0] < len(seen) - 1
+    worker_steps = 60 * (2 - in_caller)
+    if step_info == "lean":
+        assert replies == worker_steps - 2 * (2 - in_caller)  # the final step, the reset
+    else:
+        assert replies == 0
+
+
+def test_a_worker_s_error_in_a_step_is_raised_in_the_caller() -> None:
+    """An exception inside a worker's step (here a broken setting) comes back as that
+    exception from ``step``, as with Gymnasium's pipes, not as a hang."""
+    envs = make_vector_env(2, exchange="shared_memory", config={"step_info": "lean"}, **KWARGS)
+    try:
+        envs.reset(seed=0)
+        envs.step(ACTIONS)
+        envs.set_attr("_ticks", "four")  # the next step compares "four" with an int
+        with pytest.raises(TypeError):
+            envs.step(ACTIONS)
+    finally:
+        envs.close(terminate=True)
+
+
+def test_a_worker_killed_before_its_step_ends_it_with_an_error_not_a_hang() -> None:
+    envs = make_vector_env(2, in_caller=1, exchange="shared_memory",
+                           config={"step_info": "lean"}, **KWARGS)
+    try:
+        envs.reset(seed=0)
+        envs.step(ACTIONS)
+        process = envs.in_workers.processes[0]
+        os.kill(process.pid, signal.SIGKILL)
+        process.join(5.0)
+        began = time.perf_counter()
+        with pytest.raises(RuntimeError, match=r"worker 0 .* ended during a step"):
+            envs.step(ACTIONS)
+        assert time.perf_counter() - began < 5.0
+    finally:
+        envs.close(terminate=True)
+
+
+def _cpu_s(pid: int) -> float:
+    """User and system CPU time of process ``pid`` [s] (from /proc)."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as stat:
+        fields = stat.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="needs /proc")
+def test_an_idle_worker_naps_instead_of_spinning() -> None:
+    """While the caller does something else for a second, a worker waiting for its next
+    step spins for ``spin_s`` and then naps: it uses a small part of its core."""
+    envs = make_vector_env(2, exchange="shared_memory", spin_s=0.002,
+                           config={"step_info": "lean"}, **KWARGS)
+    try:
+        envs.reset(seed=0)
+        envs.step(ACTIONS)
+        pids = [process.pid for process in envs.processes]
+        before = [_cpu_s(pid) for pid in pids]
+        time.sleep(1.0)
+        used = [_cpu_s(pid) - b for pid, b in zip(pids, before, strict=True)]
+        obs, *_ = envs.step(ACTIONS)  # and wakes up for the next step
+    finally:
+        envs.close()
+    assert obs.shape == (2, 61)
+    assert max(used) < 0.25, used  # a spinning worker would use about 1 s
+
+
+def test_bad_exchange_settings_are_config_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(ConfigError, match="exchange"):
+        make_vector_env(2, exchange="carrier pigeon", **KWARGS)
+    monkeypatch.setattr(shared_step.platform, "machine", lambda: "aarch64")
+    with pytest.raises(ConfigError, match="x86"):
+        make_vector_env(2, exchange="shared_memory", **KWARGS)
+    with pytest.raises(ConfigError, match="x86"):
+        shared_step.SharedStepVectorEnv([lambda: gymnasium.make(apfsa_mj.envs.ENV_ID, **KWARGS)])
