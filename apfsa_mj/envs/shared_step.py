@@ -262,6 +262,28 @@ class _CallerConnection:
             time.sleep(_FIRST_NAP_S)
         return True
 
+    @property
+    def pending(self) -> bool:
+        """Whether a step sent through the block waits for its reply."""
+        return self._pending
+
+    def wait_in_block(self) -> bool:
+        """Wait for the pending step's reply; whether it is in the block (not the pipe).
+
+        A reply in the block is then read with :meth:`block_reply`; one in the pipe
+        with :meth:`recv`.
+        """
+        _wait(self._replied, self._spin_s, self._alive)
+        return bool(self._block.control[_REPLY] == _IN_BLOCK)
+
+    def block_reply(self) -> tuple[np.ndarray, float, bool, bool]:
+        """The pending step's reply from the block: observation (a view), reward, ends."""
+        self._pending = False
+        self.block_replies += 1
+        block = self._block
+        reward, terminated, truncated = block.result.tolist()
+        return block.observation, reward, bool(terminated), bool(truncated)
+
     def recv(self) -> Any:
         """The step's result from the block (or the pipe), or the pipe's next message."""
         if not self._pending:
@@ -332,12 +354,51 @@ class SharedStepVectorEnv(gymnasium.vector.AsyncVectorEnv):
             shared_memory=False,  # observations come back through the blocks instead
             **kwargs,
         )
+        self._lean_infos: dict[str, Any] | None = None
         self.parent_pipes = [
             cast(Connection, _CallerConnection(SpinWaitConnection(pipe, spin_s), block,
                                                process, k, spin_s))
             for k, (pipe, block, process) in enumerate(
                 zip(self.parent_pipes, self.blocks, self.processes, strict=True))
         ]
+
+    def step_wait(
+        self, timeout: float | None = None
+    ) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Gymnasium's ``step_wait``, or the same batch faster when every reply is in the blocks.
+
+        Then the observations are copied from the blocks and the lean infos are the
+        ones Gymnasium's per-environment merge gave the first time (tested against
+        ``SyncVectorEnv``).
+        """
+        pipes = cast(list[Any], self.parent_pipes)
+        if (
+            timeout is not None
+            or self._state != AsyncState.WAITING_STEP
+            or not all(isinstance(pipe, _CallerConnection) and pipe.pending for pipe in pipes)
+            or not all([pipe.wait_in_block() for pipe in pipes])  # every worker waited for
+        ):
+            return super().step_wait(timeout)
+        n = self.num_envs
+        rewards = np.zeros(n, dtype=np.float64)
+        terminations = np.zeros(n, dtype=np.bool_)
+        truncations = np.zeros(n, dtype=np.bool_)
+        observations = self.observations
+        for k, pipe in enumerate(pipes):
+            observations[k], rewards[k], terminations[k], truncations[k] = pipe.block_reply()
+        if self._lean_infos is None:  # Gymnasium's merge of the lean info, once
+            infos: dict[str, Any] = {}
+            for k in range(n):
+                infos = self._add_info(infos, dict(_LEAN_INFO), k)
+            self._lean_infos = infos
+        self._state = AsyncState.DEFAULT
+        return (
+            observations.copy() if self.copy else observations,
+            rewards,
+            terminations,
+            truncations,
+            {key: value.copy() for key, value in self._lean_infos.items()},
+        )
 
     def close_extras(self, timeout: float | None = None, terminate: bool = False) -> None:
         """Close the workers (terminated, without waiting for a step, if one was found dead)."""
