@@ -25,12 +25,13 @@ KWARGS: dict[str, Any] = {"scene": corridor(), "flight": {"time_limit_s": 2.0}}
 ACTIONS = np.array([[2.0, 0.0, 0.0, 0.0], [1.0, 0.5, 0.0, 0.2]], dtype=np.float32)
 
 
-def steps(envs: gymnasium.vector.VectorEnv, count: int) -> list[Any]:
+def steps(envs: gymnasium.vector.VectorEnv, count: int,
+          actions: np.ndarray = ACTIONS) -> list[Any]:
     """Everything ``count`` steps from ``reset(seed=[0, 1])`` give back (through an end)."""
     obs, info = envs.reset(seed=[0, 1])
     out: list[Any] = [obs.copy(), _plain(info)]
     for _ in range(count):
-        obs, reward, terminated, truncated, info = envs.step(ACTIONS)
+        obs, reward, terminated, truncated, info = envs.step(actions)
         out.append((obs.copy(), reward.tolist(), terminated.tolist(), truncated.tolist(),
                     _plain(info)))
     return out
@@ -79,15 +80,7 @@ def test_shared_memory_steps_give_the_episodes_of_a_sync_vector_env(
     finally:
         sync.close()
         shared.close()
-    assert len(seen) == len(expected)
-    for k, (a, b) in enumerate(zip(seen, expected, strict=True)):
-        if isinstance(a, tuple):
-            np.testing.assert_array_equal(a[0], b[0], f"step {k}")
-            assert a[1:] == b[1:], f"step {k}"
-        elif isinstance(a, np.ndarray):
-            np.testing.assert_array_equal(a, b)
-        else:
-            assert a == b  # the reset's infos
+    assert_same_steps(seen, expected)
     ends = [k for k, s in enumerate(seen) if isinstance(s, tuple) and any(s[3])]
     # The 2 s time limit: both episodes end once, and the next step resets them.
     assert len(ends) == 1 and ends[0] < len(seen) - 1
@@ -96,6 +89,49 @@ def test_shared_memory_steps_give_the_episodes_of_a_sync_vector_env(
         assert replies == worker_steps - 2 * (2 - in_caller)  # the final step, the reset
     else:
         assert replies == 0
+
+
+def assert_same_steps(seen: list[Any], expected: list[Any]) -> None:
+    """Two :func:`steps` results, step by step (the reset's infos too)."""
+    assert len(seen) == len(expected)
+    for k, (a, b) in enumerate(zip(seen, expected, strict=True)):
+        if isinstance(a, tuple):
+            np.testing.assert_array_equal(a[0], b[0], f"step {k}")
+            assert a[1:] == b[1:], f"step {k}"
+        elif isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b
+
+
+@pytest.mark.parametrize("in_caller", [0, 1], ids=["all-in-workers", "one-in-caller"])
+def test_episodes_that_end_at_different_steps_are_those_of_a_sync_vector_env(
+    in_caller: int,
+) -> None:
+    """One environment climbs out of a low corridor while the other flies on to its
+    time limit: the steps where one reply comes through the block and the other
+    through the pipe (its final info, then its reset) batch as ``SyncVectorEnv``'s."""
+    kwargs = {"scene": corridor(bounds=((0.0, 0.0, 0.0), (60.0, 20.0, 5.0))),
+              "flight": {"time_limit_s": 2.0}, "config": {"step_info": "lean"}}
+    actions = np.array([[0.0, 0.0, 3.0, 0.0], [1.0, 0.5, 0.0, 0.2]], dtype=np.float32)
+
+    def make() -> gymnasium.Env[Any, Any]:
+        return gymnasium.make(apfsa_mj.envs.ENV_ID, **kwargs)
+
+    sync = gymnasium.vector.SyncVectorEnv([make, make])
+    shared = make_vector_env(2, in_caller=in_caller, exchange="shared_memory", **kwargs)
+    try:
+        expected = steps(sync, 70, actions)
+        seen = steps(shared, 70, actions)
+        replies = _block_replies(shared)
+    finally:
+        sync.close()
+        shared.close()
+    assert_same_steps(seen, expected)
+    left = [k for k, s in enumerate(seen) if isinstance(s, tuple) and s[2][0]]
+    timed_out = [k for k, s in enumerate(seen) if isinstance(s, tuple) and s[3][1]]
+    assert len(left) >= 1 and len(timed_out) == 1 and left[0] < timed_out[0]
+    assert replies > 50 * (2 - in_caller)
 
 
 def test_a_worker_s_error_in_a_step_is_raised_in_the_caller() -> None:
