@@ -18,8 +18,9 @@
    ``AsyncVectorEnv`` whose workers each keep to one core and whose waits spin before
    they block; also with ``spin_s=0``, blocking waits) with lean step infos,
    ``make_vector_env(2, in_caller=1)`` (one environment in this process, one in a
-   worker), both also with ``exchange="shared_memory"`` (the steps through shared
-   memory, :mod:`apfsa_mj.envs.shared_step`); and, as the
+   worker), each with ``exchange="pipes"`` (every message through Gymnasium's pipes) and
+   ``exchange="shared_memory"`` (the steps through shared memory,
+   :mod:`apfsa_mj.envs.shared_step`; the default on x86); and, as the
    machine's ceiling, two independent processes stepping one environment each with no
    message between them. The target is 1.6x or more for ``AsyncVectorEnv`` of 2 on a
    2-core machine. Measured at the default guidance rate (25 Hz: the issue's setting)
@@ -32,9 +33,9 @@
    with the other core idle, spinning (as a waiting worker does) or computing; and the
    protocol's own cost.
 4. **Compiled control steps.** One environment, ``make_vector_env(2)`` and
-   ``make_vector_env(2, in_caller=1)`` (lean, constant action) with the flights'
-   compiled control steps (:mod:`apfsa_mj.sim.control_segment`, the default) and with
-   every control step in Python (``Flight(compiled_control=False)``, set for the
+   ``make_vector_env(2, in_caller=1)`` (the default exchange; lean, constant action)
+   with the flights' compiled control steps (:mod:`apfsa_mj.sim.control_segment`, the
+   default) and with every control step in Python (``Flight(compiled_control=False)``, set for the
    workers too, which are forked from this process), in turns, at 25 Hz and 5 Hz.
 
 Part 1 counts CPU time of the process (``time.process_time``), which other programs on
@@ -65,6 +66,7 @@ import numpy as np
 
 import apfsa_mj.envs
 from apfsa_mj.envs import ForestNavEnv, GuidancePolicy
+from apfsa_mj.envs.shared_step import SharedStepVectorEnv
 from apfsa_mj.envs.vector import SpinningAsyncVectorEnv, SpinWaitConnection, worker_cores
 from apfsa_mj.flight.loop import Flight
 from apfsa_mj.flight.view import planning_view
@@ -323,19 +325,26 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
             lambda: gymnasium.vector.AsyncVectorEnv([make_env] * 2), steps),
         "AsyncVectorEnv of 2, lean info": lambda: vector_steps_per_s(
             lambda: gymnasium.vector.AsyncVectorEnv([make_lean] * 2), steps),
-        "make_vector_env(2, spin_s=0), lean": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, spin_s=0.0, **lean), steps),
-        "make_vector_env(2), lean": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, **lean), steps),
-        "make_vector_env(2), full info": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, scene=scene, flight=flight), steps),
-        "make_vector_env(2, in_caller=1), lean": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, **lean), steps),
-        "make_vector_env(2, in_caller=1), full": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, scene=scene, flight=flight),
+        "make_vector_env(2, spin_s=0), pipes, lean": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, spin_s=0.0, exchange="pipes", **lean),
+            steps),
+        "make_vector_env(2), pipes, lean": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, exchange="pipes", **lean), steps),
+        "make_vector_env(2), pipes, full info": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, exchange="pipes", scene=scene,
+                                                  flight=flight), steps),
+        "make_vector_env(2, in_caller=1), pipes, lean": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, exchange="pipes", **lean),
+            steps),
+        "make_vector_env(2, in_caller=1), pipes, full": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, exchange="pipes",
+                                                  scene=scene, flight=flight),
             steps),
         "make_vector_env(2), shared memory, lean": lambda: vector_steps_per_s(
             lambda: apfsa_mj.envs.make_vector_env(2, exchange="shared_memory", **lean), steps),
+        "make_vector_env(2), shared memory, full info": lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, exchange="shared_memory", scene=scene,
+                                                  flight=flight), steps),
         "make_vector_env(2, in_caller=1), shared memory, lean": lambda: vector_steps_per_s(
             lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, exchange="shared_memory",
                                                   **lean), steps),
@@ -439,10 +448,12 @@ def round_trips(count: int = 2000) -> None:
           f"mean of {count}): the protocol's own cost")
     for label, make in (
         ("AsyncVectorEnv of 2", lambda: gymnasium.vector.AsyncVectorEnv([_Idle] * 2)),
-        ("SpinningAsyncVectorEnv of 2 (make_vector_env's)",
+        ("SpinningAsyncVectorEnv of 2 (exchange='pipes')",
          lambda: SpinningAsyncVectorEnv([_Idle] * 2)),
+        ("SharedStepVectorEnv of 2 (exchange='shared_memory')",
+         lambda: SharedStepVectorEnv([_Idle] * 2)),
     ):
-        print(f"{label:<48} {1e6 * 2 / vector_steps_per_s(make, count, _Idle.ACTION):6.0f}")
+        print(f"{label:<52} {1e6 * 2 / vector_steps_per_s(make, count, _Idle.ACTION):6.0f}")
 
 
 def _neighbour(kind: str, core: int | None, stop: object) -> None:

@@ -34,10 +34,11 @@ calling process (a ``SyncVectorEnv``) while the other ``n - k`` step in workers 
 message pair per step. Its batches, seeds, autoreset and infos are those of a vector
 environment of all ``n`` (tested against ``SyncVectorEnv``).
 
-``make_vector_env(n, exchange="shared_memory")`` (with or without ``in_caller``) builds
-the workers as a :class:`~apfsa_mj.envs.shared_step.SharedStepVectorEnv`: a step's
-action and result pass through shared memory, without a system call, and everything
-else through the pipes as before.
+On x86, by default (``exchange="auto"``, or ``"shared_memory"``), with or without
+``in_caller``, the workers are a :class:`~apfsa_mj.envs.shared_step.SharedStepVectorEnv`:
+a step's action and result pass through shared memory, without a system call, and
+everything else through the pipes as before. ``exchange="pipes"`` keeps every message
+in the pipes (:class:`SpinningAsyncVectorEnv`).
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ __all__ = [
 ]
 
 
-EXCHANGES = ("pipes", "shared_memory")
+EXCHANGES = ("auto", "pipes", "shared_memory")
 
 
 def _spinning_worker(index: int, env_fn: Callable[[], Any], pipe: Connection, *rest: Any,
@@ -250,7 +251,7 @@ def make_vector_env(
     pin_workers: bool = True,
     spin_s: float = DEFAULT_SPIN_S,
     in_caller: int = 0,
-    exchange: str = "pipes",
+    exchange: str = "auto",
     **env_kwargs: Any,
 ) -> gymnasium.vector.AsyncVectorEnv | CallerVectorEnv:
     """An ``AsyncVectorEnv`` of ``num_envs`` forest environments, one worker per core.
@@ -266,10 +267,10 @@ def make_vector_env(
             the cores after the first); 0, the default, steps all in workers. On a
             2-core machine, ``make_vector_env(2, in_caller=1)`` is one process per core.
         exchange: How a lock step reaches the workers: ``"pipes"`` (Gymnasium's
-            messages, through :class:`SpinningAsyncVectorEnv`) or ``"shared_memory"``
+            messages, through :class:`SpinningAsyncVectorEnv`), ``"shared_memory"``
             (the steps' actions and results through shared memory, everything else
             through the pipes: :class:`~apfsa_mj.envs.shared_step.SharedStepVectorEnv`;
-            x86 only).
+            x86 only), or ``"auto"`` (the default: shared memory on x86, else pipes).
         **env_kwargs: The environment's arguments (``scene=...``, ``config=...``, as for
             ``gymnasium.make("apfsa_mj/ForestNav-v0", ...)``). For training,
             ``config={"step_info": "lean"}`` also shortens what each step sends back.
@@ -292,6 +293,8 @@ def make_vector_env(
         )
     if exchange not in EXCHANGES:
         raise ConfigError(f"exchange: {exchange!r} must be one of {', '.join(EXCHANGES)}")
+    if exchange == "auto":
+        exchange = "shared_memory" if shared_steps_supported() else "pipes"
     if exchange == "shared_memory" and not shared_steps_supported():
         raise ConfigError(
             "exchange: 'shared_memory' needs an x86 processor; use exchange='pipes'"
