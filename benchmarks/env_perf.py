@@ -314,6 +314,13 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
                               config={"step_info": "lean"})
 
     lean = {"scene": scene, "flight": flight, "config": {"step_info": "lean"}}
+    full = {"scene": scene, "flight": flight}
+
+    def made(**kwargs: object) -> Callable[[], float]:
+        """The measurement of ``make_vector_env(2, **kwargs)``."""
+        return lambda: vector_steps_per_s(
+            lambda: apfsa_mj.envs.make_vector_env(2, **kwargs), steps)
+
     variants: dict[str, Callable[[], float]] = {
         "one env (SyncVectorEnv of 1)": lambda: vector_steps_per_s(
             lambda: gymnasium.vector.SyncVectorEnv([make_env]), steps),
@@ -325,29 +332,17 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
             lambda: gymnasium.vector.AsyncVectorEnv([make_env] * 2), steps),
         "AsyncVectorEnv of 2, lean info": lambda: vector_steps_per_s(
             lambda: gymnasium.vector.AsyncVectorEnv([make_lean] * 2), steps),
-        "make_vector_env(2, spin_s=0), pipes, lean": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, spin_s=0.0, exchange="pipes", **lean),
-            steps),
-        "make_vector_env(2), pipes, lean": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, exchange="pipes", **lean), steps),
-        "make_vector_env(2), pipes, full info": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, exchange="pipes", scene=scene,
-                                                  flight=flight), steps),
-        "make_vector_env(2, in_caller=1), pipes, lean": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, exchange="pipes", **lean),
-            steps),
-        "make_vector_env(2, in_caller=1), pipes, full": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, exchange="pipes",
-                                                  scene=scene, flight=flight),
-            steps),
-        "make_vector_env(2), shared memory, lean": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, exchange="shared_memory", **lean), steps),
-        "make_vector_env(2), shared memory, full info": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, exchange="shared_memory", scene=scene,
-                                                  flight=flight), steps),
-        "make_vector_env(2, in_caller=1), shared memory, lean": lambda: vector_steps_per_s(
-            lambda: apfsa_mj.envs.make_vector_env(2, in_caller=1, exchange="shared_memory",
-                                                  **lean), steps),
+        "make_vector_env(2, spin_s=0), pipes, lean": made(spin_s=0.0, exchange="pipes", **lean),
+        "make_vector_env(2), pipes, lean": made(exchange="pipes", **lean),
+        "make_vector_env(2), pipes, full info": made(exchange="pipes", **full),
+        "make_vector_env(2, in_caller=1), pipes, lean": made(in_caller=1, exchange="pipes",
+                                                             **lean),
+        "make_vector_env(2, in_caller=1), pipes, full": made(in_caller=1, exchange="pipes",
+                                                             **full),
+        "make_vector_env(2), shared memory, lean": made(exchange="shared_memory", **lean),
+        "make_vector_env(2), shared memory, full info": made(exchange="shared_memory", **full),
+        "make_vector_env(2, in_caller=1), shared memory, lean": made(
+            in_caller=1, exchange="shared_memory", **lean),
         "2 independent processes, lean": lambda: independent_steps_per_s(lean, steps),
     }
     rates: dict[str, list[float]] = {k: [] for k in variants}
