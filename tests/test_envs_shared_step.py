@@ -29,16 +29,21 @@ def steps(envs: gymnasium.vector.VectorEnv, count: int,
           actions: np.ndarray = ACTIONS) -> list[Any]:
     """Everything ``count`` steps from ``reset(seed=[0, 1])`` give back (through an end)."""
     obs, info = envs.reset(seed=[0, 1])
-    out: list[Any] = [obs.copy(), _plain(info)]
+    out: list[Any] = [_copied(obs), _plain(info)]
     for _ in range(count):
         obs, reward, terminated, truncated, info = envs.step(actions)
-        out.append((obs.copy(), reward.tolist(), terminated.tolist(), truncated.tolist(),
+        out.append((_copied(obs), reward.tolist(), terminated.tolist(), truncated.tolist(),
                     _plain(info)))
     return out
 
 
 # The final info's clock readings differ from run to run.
 CLOCKS = {"wall_time_s", "loop_wall_time_s", "real_time_factor"}
+
+
+def _copied(obs: Any) -> Any:
+    """A batch of observations, copied (a flat array or a dict of arrays)."""
+    return {k: v.copy() for k, v in obs.items()} if isinstance(obs, dict) else obs.copy()
 
 
 def _plain(value: Any) -> Any:
@@ -132,6 +137,32 @@ def test_episodes_that_end_at_different_steps_are_those_of_a_sync_vector_env(
     timed_out = [k for k, s in enumerate(seen) if isinstance(s, tuple) and s[3][1]]
     assert len(left) >= 1 and len(timed_out) == 1 and left[0] < timed_out[0]
     assert replies > 50 * (2 - in_caller)
+
+
+def test_dict_observations_go_through_the_pipe_and_batch_as_sync_vector_env_s() -> None:
+    """A ``Dict`` observation does not fit a block: every reply comes through the pipe,
+    and the batches are ``SyncVectorEnv``'s."""
+    kwargs = {**KWARGS, "observation": "dict", "config": {"step_info": "lean"}}
+
+    def make() -> gymnasium.Env[Any, Any]:
+        return gymnasium.make(apfsa_mj.envs.ENV_ID, **kwargs)
+
+    sync = gymnasium.vector.SyncVectorEnv([make, make])
+    shared = make_vector_env(2, exchange="shared_memory", **kwargs)
+    try:
+        expected = steps(sync, 20)
+        seen = steps(shared, 20)
+        replies = _block_replies(shared)
+    finally:
+        sync.close()
+        shared.close()
+    assert replies == 0
+    for a, b in zip(seen, expected, strict=True):
+        if isinstance(a, tuple):
+            assert a[0].keys() == b[0].keys()
+            for key in a[0]:
+                np.testing.assert_array_equal(a[0][key], b[0][key])
+            assert a[1:] == b[1:]
 
 
 def test_a_worker_s_error_in_a_step_is_raised_in_the_caller() -> None:
