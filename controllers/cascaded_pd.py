@@ -85,7 +85,7 @@ from controllers.vehicle import (
     VehicleState,
 )
 
-__all__ = ["CascadedPD", "ControlOutput", "PDGains", "Reference"]
+__all__ = ["CascadedPD", "ControlOutput", "PDGains", "Reference", "as_floats"]
 
 
 @dataclass(frozen=True)
@@ -257,7 +257,8 @@ class ControlOutput:
     mix: MixResult
 
 
-def _as_floats(value: Iterable[float] | np.ndarray) -> list[float]:
+def as_floats(value: Iterable[float] | np.ndarray) -> list[float]:
+    """``value``'s components as Python floats (a numpy array's by ``tolist``)."""
     if isinstance(value, np.ndarray):
         out: list[float] = value.tolist()
         return out
@@ -356,14 +357,14 @@ class CascadedPD:
         """Actuator commands [ctrl units] for ``state`` and ``reference``, shape (4,)."""
         return np.array(
             self._solve(
-                _as_floats(state.position),
-                _as_floats(state.velocity),
-                _as_floats(state.quaternion),
-                _as_floats(state.angular_velocity),
-                _as_floats(reference.position),
-                _as_floats(reference.velocity),
+                as_floats(state.position),
+                as_floats(state.velocity),
+                as_floats(state.quaternion),
+                as_floats(state.angular_velocity),
+                as_floats(reference.position),
+                as_floats(reference.velocity),
                 float(reference.yaw),
-                None if reference.acceleration is None else _as_floats(reference.acceleration),
+                None if reference.acceleration is None else as_floats(reference.acceleration),
                 float(reference.yaw_rate),
                 float(reference.yaw_acceleration),
             )[0]
@@ -427,14 +428,14 @@ class CascadedPD:
     def compute(self, state: VehicleState, reference: Reference) -> ControlOutput:
         """Run one update and return every intermediate quantity."""
         return self.compute_flat(
-            _as_floats(state.position),
-            _as_floats(state.velocity),
-            _as_floats(state.quaternion),
-            _as_floats(state.angular_velocity),
-            _as_floats(reference.position),
-            _as_floats(reference.velocity),
+            as_floats(state.position),
+            as_floats(state.velocity),
+            as_floats(state.quaternion),
+            as_floats(state.angular_velocity),
+            as_floats(reference.position),
+            as_floats(reference.velocity),
             float(reference.yaw),
-            None if reference.acceleration is None else _as_floats(reference.acceleration),
+            None if reference.acceleration is None else as_floats(reference.acceleration),
             float(reference.yaw_rate),
             float(reference.yaw_acceleration),
         )

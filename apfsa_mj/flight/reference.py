@@ -55,6 +55,7 @@ from ruckig import (
 )
 
 from apfsa_mj.config import require
+from controllers.cascaded_pd import as_floats
 
 MODES = ("jerk", "direct")
 # Speed [m/s] an axis may still creep at towards a stop point (Ruckig needs a limit > 0).
@@ -156,14 +157,6 @@ class ReferenceConfig:
         """Per-axis jerk limits [m/s^3] (horizontal ones over sqrt 2)."""
         xy = self.max_jerk_xy / math.sqrt(2.0)
         return (xy, xy, self.max_jerk_z)
-
-
-def _floats3(vector: Sequence[float] | np.ndarray) -> list[float]:
-    """The three components of ``vector`` as Python floats."""
-    if isinstance(vector, np.ndarray):
-        values: list[float] = vector.astype(float, copy=False).reshape(3).tolist()
-        return values
-    return [float(vector[0]), float(vector[1]), float(vector[2])]
 
 
 def stopping_distance(speed: float, accel: float, jerk: float | None = None) -> float:
@@ -323,9 +316,9 @@ class JerkLimitedReference:
         """
         cfg = self.config
         k = cfg.position_gain
-        px, py, pz = _floats3(position)
-        vx, vy, vz = _floats3(velocity)
-        mx, my, mz = _floats3(measured)
+        px, py, pz = as_floats(position)
+        vx, vy, vz = as_floats(velocity)
+        mx, my, mz = as_floats(measured)
         tx, ty, tz = vx + k * (px - mx), vy + k * (py - my), vz + k * (pz - mz)
         horizontal = math.hypot(tx, ty)
         scale = 1.0
