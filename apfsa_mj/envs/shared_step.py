@@ -110,28 +110,30 @@ class SharedStepBlock:
         self._views()
 
 
-def _wait(ready: Callable[[], bool], spin_s: float, check: Callable[[], None]) -> None:
-    """Until ``ready()``: spin for ``spin_s``, then nap (growing) between looks.
+def _wait(ready: Callable[[], bool], spin_s: float, interrupt: Callable[[], bool],
+          every: int) -> bool:
+    """Until ``ready()`` (True) or ``interrupt()`` (False); the waits of both sides.
 
-    ``check()`` runs every ``_LOOKS_PER_LIVENESS`` spinning looks and at every nap (it
-    raises to end the wait).
+    ``ready()`` is looked at each time round, yielding the core in between; after
+    ``spin_s`` [s] the looks are naps that grow to ``MAX_NAP_S``. ``interrupt()`` (which
+    may also raise) runs every ``every`` spinning looks and before every nap.
     """
     looks = 0
     end = time.perf_counter() + spin_s
+    nap = 0.0
     while not ready():
-        _yield()  # a process with work on this core runs now
         looks += 1
-        if looks % _LOOKS_PER_LIVENESS == 0:
-            check()
+        if nap or looks % every == 0:
+            if interrupt():
+                return False
+            if nap:
+                time.sleep(nap)
+                nap = min(2.0 * nap, MAX_NAP_S)
+                continue
             if time.perf_counter() > end:
-                break
-    else:
-        return
-    nap = _FIRST_NAP_S
-    while not ready():
-        check()
-        time.sleep(nap)
-        nap = min(2.0 * nap, MAX_NAP_S)
+                nap = _FIRST_NAP_S
+        _yield()  # a process with work on this core runs now
+    return True
 
 
 class _WorkerConnection:
@@ -147,28 +149,21 @@ class _WorkerConnection:
     def __getattr__(self, name: str) -> Any:
         return getattr(self._pipe, name)
 
+    def _arrived(self) -> bool:
+        return bool(self._block.control[_STEP] != self._seen)
+
     def recv(self) -> Any:
-        """A step from the block, or the pipe's next message (whichever comes first)."""
-        control, pipe = self._block.control, self._pipe
-        looks = 0
-        end = time.perf_counter() + self._spin_s
-        nap = 0.0
-        while True:
-            step = control[_STEP]
-            if step != self._seen:
-                self._seen = step
-                self._replying = True
-                return "step", self._block.action.copy()
-            _yield()
-            looks += 1
-            if nap or looks % _LOOKS_PER_PIPE_POLL == 0:
-                if pipe.poll(0):  # a command, or the caller's end of the pipe closed
-                    return pipe.recv()
-                if nap:
-                    time.sleep(nap)
-                    nap = min(2.0 * nap, MAX_NAP_S)
-                elif time.perf_counter() > end:
-                    nap = _FIRST_NAP_S
+        """A step from the block, or the pipe's next message (whichever comes first).
+
+        The pipe (a command, or the caller's end closed) is looked at every
+        ``_LOOKS_PER_PIPE_POLL`` looks.
+        """
+        if not _wait(self._arrived, self._spin_s, functools.partial(self._pipe.poll, 0),
+                     _LOOKS_PER_PIPE_POLL):
+            return self._pipe.recv()
+        self._seen = self._block.control[_STEP]
+        self._replying = True
+        return "step", self._block.action.copy()
 
     def send(self, message: Any) -> None:
         """A step's result into the block when it fits; anything else through the pipe."""
@@ -239,28 +234,30 @@ class _CallerConnection:
         control = self._block.control
         return bool(control[_DONE] == control[_STEP])
 
-    def _alive(self) -> None:
+    def _alive(self) -> bool:
+        """False while the worker lives (a wait's ``interrupt``); else it raises."""
         if self.dead or not self._process.is_alive():
             self.dead = True
             raise RuntimeError(
                 f"worker {self._index} of the vector environment ended during a step "
                 f"(exit code {self._process.exitcode})"
             )
+        return False
+
+    def _reply(self) -> None:
+        """Wait for the pending step's reply (raising if the worker died)."""
+        _wait(self._replied, self._spin_s, self._alive, _LOOKS_PER_LIVENESS)
 
     def poll(self, timeout: float | None = 0.0) -> bool:
         """Whether the reply is there, waiting up to ``timeout`` [s] (None: until it is)."""
         if not self._pending:
             return bool(self._pipe.poll(timeout))
         if timeout is None:
-            _wait(self._replied, self._spin_s, self._alive)
+            self._reply()
             return True
         end = time.perf_counter() + max(timeout, 0.0)
-        while not self._replied():
-            if time.perf_counter() > end:
-                return False
-            self._alive()
-            time.sleep(_FIRST_NAP_S)
-        return True
+        return _wait(self._replied, min(self._spin_s, max(timeout, 0.0)),
+                     lambda: self._alive() or time.perf_counter() > end, 1)
 
     @property
     def pending(self) -> bool:
@@ -273,7 +270,7 @@ class _CallerConnection:
         A reply in the block is then read with :meth:`block_reply`; one in the pipe
         with :meth:`recv`.
         """
-        _wait(self._replied, self._spin_s, self._alive)
+        self._reply()
         return bool(self._block.control[_REPLY] == _IN_BLOCK)
 
     def block_reply(self) -> tuple[np.ndarray, float, bool, bool]:
@@ -288,15 +285,11 @@ class _CallerConnection:
         """The step's result from the block (or the pipe), or the pipe's next message."""
         if not self._pending:
             return self._pipe.recv()
-        _wait(self._replied, self._spin_s, self._alive)
-        self._pending = False
-        block = self._block
-        if block.control[_REPLY] == _IN_PIPE:
+        if not self.wait_in_block():
+            self._pending = False
             return self._pipe.recv()
-        reward, terminated, truncated = block.result.tolist()
-        self.block_replies += 1
-        return (block.observation.copy(), reward, bool(terminated), bool(truncated),
-                dict(_LEAN_INFO)), True
+        observation, reward, terminated, truncated = self.block_reply()
+        return (observation.copy(), reward, terminated, truncated, dict(_LEAN_INFO)), True
 
 
 def _shared_step_worker(index: int, env_fn: Callable[[], Any], pipe: Connection, *rest: Any,
