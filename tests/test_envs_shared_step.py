@@ -62,6 +62,48 @@ def _block_replies(envs: Any) -> int:
     return sum(pipe.block_replies for pipe in _workers(envs).parent_pipes)
 
 
+def both_ways(kwargs: dict[str, Any], count: int, actions: np.ndarray = ACTIONS,
+              in_caller: int = 0) -> tuple[list[Any], list[Any], int]:
+    """:func:`steps` of ``SyncVectorEnv`` and of the shared-memory ``make_vector_env`` of
+    two environments of ``kwargs``; and how many replies came through the blocks."""
+
+    def make() -> gymnasium.Env[Any, Any]:
+        return gymnasium.make(apfsa_mj.envs.ENV_ID, **kwargs)
+
+    sync = gymnasium.vector.SyncVectorEnv([make, make])
+    shared = make_vector_env(2, in_caller=in_caller, exchange="shared_memory", **kwargs)
+    try:
+        expected = steps(sync, count, actions)
+        seen = steps(shared, count, actions)
+        replies = _block_replies(shared)
+    finally:
+        sync.close()
+        shared.close()
+    return seen, expected, replies
+
+
+def assert_same_steps(seen: list[Any], expected: list[Any]) -> None:
+    """Two :func:`steps` results, step by step (the reset's infos too)."""
+    assert len(seen) == len(expected)
+    for k, (a, b) in enumerate(zip(seen, expected, strict=True)):
+        if isinstance(a, tuple):
+            _assert_same_observations(a[0], b[0], f"step {k}")
+            assert a[1:] == b[1:], f"step {k}"
+        elif k == 0:  # the reset's observations
+            _assert_same_observations(a, b, "reset")
+        else:
+            assert a == b
+
+
+def _assert_same_observations(a: Any, b: Any, where: str) -> None:
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], where)
+    else:
+        np.testing.assert_array_equal(a, b, where)
+
+
 @pytest.mark.parametrize("in_caller", [0, 1], ids=["all-in-workers", "one-in-caller"])
 @pytest.mark.parametrize("step_info", ["lean", "full"])
 def test_shared_memory_steps_give_the_episodes_of_a_sync_vector_env(
@@ -71,20 +113,8 @@ def test_shared_memory_steps_give_the_episodes_of_a_sync_vector_env(
     and Gymnasium's autoreset, are those of ``SyncVectorEnv``; with lean infos the steps
     under way came back through the shared block (the final step and the reset after it
     through the pipe), with full infos every step came through the pipe."""
-    kwargs = {**KWARGS, "config": {"step_info": step_info}}
-
-    def make() -> gymnasium.Env[Any, Any]:
-        return gymnasium.make(apfsa_mj.envs.ENV_ID, **kwargs)
-
-    sync = gymnasium.vector.SyncVectorEnv([make, make])
-    shared = make_vector_env(2, in_caller=in_caller, exchange="shared_memory", **kwargs)
-    try:
-        expected = steps(sync, 60)
-        seen = steps(shared, 60)
-        replies = _block_replies(shared)
-    finally:
-        sync.close()
-        shared.close()
+    seen, expected, replies = both_ways({**KWARGS, "config": {"step_info": step_info}}, 60,
+                                        in_caller=in_caller)
     assert_same_steps(seen, expected)
     ends = [k for k, s in enumerate(seen) if isinstance(s, tuple) and any(s[3])]
     # The 2 s time limit: both episodes end once, and the next step resets them.
@@ -94,19 +124,6 @@ def test_shared_memory_steps_give_the_episodes_of_a_sync_vector_env(
         assert replies == worker_steps - 2 * (2 - in_caller)  # the final step, the reset
     else:
         assert replies == 0
-
-
-def assert_same_steps(seen: list[Any], expected: list[Any]) -> None:
-    """Two :func:`steps` results, step by step (the reset's infos too)."""
-    assert len(seen) == len(expected)
-    for k, (a, b) in enumerate(zip(seen, expected, strict=True)):
-        if isinstance(a, tuple):
-            np.testing.assert_array_equal(a[0], b[0], f"step {k}")
-            assert a[1:] == b[1:], f"step {k}"
-        elif isinstance(a, np.ndarray):
-            np.testing.assert_array_equal(a, b)
-        else:
-            assert a == b
 
 
 @pytest.mark.parametrize("in_caller", [0, 1], ids=["all-in-workers", "one-in-caller"])
@@ -119,19 +136,7 @@ def test_episodes_that_end_at_different_steps_are_those_of_a_sync_vector_env(
     kwargs = {"scene": corridor(bounds=((0.0, 0.0, 0.0), (60.0, 20.0, 5.0))),
               "flight": {"time_limit_s": 2.0}, "config": {"step_info": "lean"}}
     actions = np.array([[0.0, 0.0, 3.0, 0.0], [1.0, 0.5, 0.0, 0.2]], dtype=np.float32)
-
-    def make() -> gymnasium.Env[Any, Any]:
-        return gymnasium.make(apfsa_mj.envs.ENV_ID, **kwargs)
-
-    sync = gymnasium.vector.SyncVectorEnv([make, make])
-    shared = make_vector_env(2, in_caller=in_caller, exchange="shared_memory", **kwargs)
-    try:
-        expected = steps(sync, 70, actions)
-        seen = steps(shared, 70, actions)
-        replies = _block_replies(shared)
-    finally:
-        sync.close()
-        shared.close()
+    seen, expected, replies = both_ways(kwargs, 70, actions, in_caller)
     assert_same_steps(seen, expected)
     left = [k for k, s in enumerate(seen) if isinstance(s, tuple) and s[2][0]]
     timed_out = [k for k, s in enumerate(seen) if isinstance(s, tuple) and s[3][1]]
@@ -142,27 +147,10 @@ def test_episodes_that_end_at_different_steps_are_those_of_a_sync_vector_env(
 def test_dict_observations_go_through_the_pipe_and_batch_as_sync_vector_env_s() -> None:
     """A ``Dict`` observation does not fit a block: every reply comes through the pipe,
     and the batches are ``SyncVectorEnv``'s."""
-    kwargs = {**KWARGS, "observation": "dict", "config": {"step_info": "lean"}}
-
-    def make() -> gymnasium.Env[Any, Any]:
-        return gymnasium.make(apfsa_mj.envs.ENV_ID, **kwargs)
-
-    sync = gymnasium.vector.SyncVectorEnv([make, make])
-    shared = make_vector_env(2, exchange="shared_memory", **kwargs)
-    try:
-        expected = steps(sync, 20)
-        seen = steps(shared, 20)
-        replies = _block_replies(shared)
-    finally:
-        sync.close()
-        shared.close()
+    seen, expected, replies = both_ways(
+        {**KWARGS, "observation": "dict", "config": {"step_info": "lean"}}, 20)
     assert replies == 0
-    for a, b in zip(seen, expected, strict=True):
-        if isinstance(a, tuple):
-            assert a[0].keys() == b[0].keys()
-            for key in a[0]:
-                np.testing.assert_array_equal(a[0][key], b[0][key])
-            assert a[1:] == b[1:]
+    assert_same_steps(seen, expected)
 
 
 def test_a_worker_s_error_in_a_step_is_raised_in_the_caller() -> None:
