@@ -265,6 +265,22 @@ def as_floats(value: Iterable[float] | np.ndarray) -> list[float]:
     return [float(v) for v in value]
 
 
+def _flat_arguments(state: VehicleState, reference: Reference) -> tuple[Any, ...]:
+    """``state`` and ``reference`` as the flat arguments of ``compute_flat`` and ``_solve``."""
+    return (
+        as_floats(state.position),
+        as_floats(state.velocity),
+        as_floats(state.quaternion),
+        as_floats(state.angular_velocity),
+        as_floats(reference.position),
+        as_floats(reference.velocity),
+        float(reference.yaw),
+        None if reference.acceleration is None else as_floats(reference.acceleration),
+        float(reference.yaw_rate),
+        float(reference.yaw_acceleration),
+    )
+
+
 class CascadedPD:
     """Cascaded PD position and geometric attitude controller (see the module docstring).
 
@@ -355,20 +371,7 @@ class CascadedPD:
 
     def update(self, state: VehicleState, reference: Reference) -> np.ndarray:
         """Actuator commands [ctrl units] for ``state`` and ``reference``, shape (4,)."""
-        return np.array(
-            self._solve(
-                as_floats(state.position),
-                as_floats(state.velocity),
-                as_floats(state.quaternion),
-                as_floats(state.angular_velocity),
-                as_floats(reference.position),
-                as_floats(reference.velocity),
-                float(reference.yaw),
-                None if reference.acceleration is None else as_floats(reference.acceleration),
-                float(reference.yaw_rate),
-                float(reference.yaw_acceleration),
-            )[0]
-        )
+        return np.array(self._solve(*_flat_arguments(state, reference))[0])
 
     def update_flat(
         self,
@@ -427,18 +430,7 @@ class CascadedPD:
 
     def compute(self, state: VehicleState, reference: Reference) -> ControlOutput:
         """Run one update and return every intermediate quantity."""
-        return self.compute_flat(
-            as_floats(state.position),
-            as_floats(state.velocity),
-            as_floats(state.quaternion),
-            as_floats(state.angular_velocity),
-            as_floats(reference.position),
-            as_floats(reference.velocity),
-            float(reference.yaw),
-            None if reference.acceleration is None else as_floats(reference.acceleration),
-            float(reference.yaw_rate),
-            float(reference.yaw_acceleration),
-        )
+        return self.compute_flat(*_flat_arguments(state, reference))
 
     def compute_flat(
         self,
