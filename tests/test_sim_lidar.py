@@ -143,6 +143,45 @@ def test_a_culled_world_reads_as_the_full_one_if_it_holds_the_range_else_refuses
     np.testing.assert_allclose(readings[0], readings[1], atol=1e-9)
 
 
+def test_the_sight_world_sees_the_movers_and_the_terrain_where_the_stepped_world_has_them(
+) -> None:
+    """In a culled world for the lidar's range the rays are cast in the sight world:
+    with two moving spheres crossing the beams over a ridge of terrain (and trees on
+    it), every reading along a run equals the full world's, where everything is in the
+    stepped model, and the beams see the movers, the terrain and the trees."""
+    from apfsa_mj.scene import MovingSphere, SinusoidMotion
+    from tests.terrain import ridge_scene
+
+    movers = tuple(
+        MovingSphere(center=(15.0, 20.0 + dy, 6.0), radius=1.2,
+                     motion=SinusoidMotion(direction=(0.0, 1.0, 0.0), amplitude=4.0,
+                                           omega=2.0))
+        for dy in (-3.0, 3.0)
+    )
+    trees = (Cylinder(center=(10.0, 26.0), radius=0.8, height=14.0),
+             Cylinder(center=(40.0, 14.0), radius=1.0, height=20.0))  # fmt: skip
+    scene = ridge_scene(start=[5.0, 20.0, 6.0])
+    scene = dataclasses.replace(scene, moving_spheres=movers, cylinders=trees)
+    cfg = LidarConfig(azimuths=36, elevations_deg=(-30.0, 0.0, 10.0), max_range_m=30.0)
+    culled = Simulation.from_scene(scene, WorldConfig(sensed_range=30.0))
+    full = full_world(scene)
+    assert culled.pool is not None and culled.pool.sight_model is not None
+    lidars = [Lidar(culled, cfg), Lidar(full, cfg)]
+    assert lidars[0].ray_model is culled.pool.sight_model and lidars[1].ray_model is full.model
+    seen: set[str] = set()
+    for sim in (culled, full):
+        sim.reset()
+        sim.set_motors(np.full(4, sim.vehicle.hover_thrust))
+    for _ in range(60):
+        readings = []
+        for sim, lidar in zip((culled, full), lidars, strict=True):
+            sim.step(4)
+            readings.append(lidar.read())
+        np.testing.assert_allclose(readings[0], readings[1], atol=1e-9)
+        seen |= {name.split("_")[0] for name in lidars[1].geom_names() if name}
+    assert {"mover", "terrain", "tree"} <= seen
+
+
 def compiled_and_numpy(
     sim: Simulation, cfg: LidarConfig, monkeypatch: pytest.MonkeyPatch
 ) -> tuple[Lidar, Lidar]:

@@ -92,29 +92,35 @@ def test_the_pool_holds_every_tree_and_sphere_within_reach_wherever_the_uav_goes
         assert near_s <= set(held_s[held_s >= 0].tolist())
 
 
-def test_a_world_for_a_range_sensor_holds_what_it_sees_in_sight_slots_without_sensors() -> None:
-    """``sensed_range``: the obstacles the beams can reach are in the world, beyond the
-    UAV's reach in sight slots that neither collide nor carry a sensor, so the physics
-    step has the sensors of the plain culled world; each obstacle is in one slot."""
+def test_a_world_for_a_range_sensor_holds_what_it_sees_in_a_sight_world_never_stepped() -> None:
+    """``sensed_range``: the obstacles the beams can reach are in the sight world (the
+    rays' model), beyond the UAV's reach in sight slots; the stepped model is the plain
+    culled world's (no geom, body or sensor more); the sight world mirrors every slot of
+    the pool, each obstacle is in one slot, and its geoms are where the fill put them."""
     scene = small_forest()
     sensed = WorldConfig(sensed_range=15.0)
     sim = Simulation.from_scene(scene, sensed)
     plain = build_world(scene, CULLED)
     pool = sim.pool
-    assert pool is not None and plain.pool is not None
+    assert pool is not None and plain.pool is not None and plain.sight_model is None
     size = pool.size
     assert size.sight_trees > size.trees and size.sight_no_fly >= 1
     assert (size.trees, size.no_fly) == (plain.pool.trees, plain.pool.no_fly)
     model = sim.model
-    assert model.nsensor == plain.model.nsensor  # no sensor for what is only seen
-    assert model.nbody == plain.model.nbody  # nor a body
+    for count in ("ngeom", "nbody", "nsensor", "nmocap"):  # the physics pays for no sight slot
+        assert getattr(model, count) == getattr(plain.model, count), count
+    sight, seen_data = pool.sight_model, pool.sight_data
+    assert sight is not None and seen_data is not None
+    assert sight.nbody == 1 and sight.nsensor == 0 and sight.nu == 0  # world geoms only
+    colliding = np.flatnonzero(sight.geom_contype | sight.geom_conaffinity)
+    assert colliding.tolist() == [sight.geom(constants.GROUND_GEOM).id]
+    assert sight.body_bvhadr[0] >= 0  # so that mj_multiRay culls far geoms and by angle
     for prefix, count in ((constants.TREE_SIGHT_PREFIX, size.sight_trees),
-                          (constants.NO_FLY_SIGHT_PREFIX, size.sight_no_fly)):  # fmt: skip
+                          (constants.NO_FLY_SIGHT_PREFIX, size.sight_no_fly),
+                          (constants.TREE_SLOT_PREFIX, size.trees),
+                          (constants.NO_FLY_SLOT_PREFIX, size.no_fly)):  # fmt: skip
         for k in range(count):
-            geom = model.geom(f"{prefix}{k}")
-            assert geom.contype[0] == 0 and geom.conaffinity[0] == 0
-            assert geom.bodyid[0] == 0  # a world geom: no body to step
-            assert geom.group[0] >= 3  # hidden, like the slots
+            assert sight.geom(f"{prefix}{k}").group[0] >= 3  # hidden, like the slots
     rng = np.random.default_rng(4)
     centers, radii = scene.cylinder_centers, scene.cylinder_radii
     sc, sr = scene.sphere_centers, scene.sphere_radii
@@ -125,18 +131,29 @@ def test_a_world_for_a_range_sensor_holds_what_it_sees_in_sight_slots_without_se
         pool.fill(float(x), float(y))
         gap = np.hypot(centers[:, 0] - x, centers[:, 1] - y) - radii
         contact = set(pool.tree_of_slot[pool.tree_of_slot >= 0].tolist())
-        sight = set(pool.tree_of_sight[pool.tree_of_sight >= 0].tolist())
-        assert not contact & sight  # each obstacle in one slot
+        in_sight = set(pool.tree_of_sight[pool.tree_of_sight >= 0].tolist())
+        assert not contact & in_sight  # each obstacle in one slot
         assert set(np.flatnonzero(gap <= size.radius).tolist()) == contact
-        assert set(np.flatnonzero(gap <= size.sight_radius).tolist()) == contact | sight
-        seen_any += len(sight)
+        assert set(np.flatnonzero(gap <= size.sight_radius).tolist()) == contact | in_sight
+        seen_any += len(in_sight)
         for k, tree in enumerate(pool.tree_of_sight.tolist()):
-            geom = model.geom(f"{constants.TREE_SIGHT_PREFIX}{k}")
+            geom = sight.geom(f"{constants.TREE_SIGHT_PREFIX}{k}")
+            np.testing.assert_array_equal(seen_data.geom_xpos[geom.id], geom.pos)  # placed
             if tree >= 0:
                 np.testing.assert_array_equal(geom.pos, [*centers[tree], halves[tree]])
                 np.testing.assert_array_equal(geom.size[:2], [radii[tree], halves[tree]])
             else:
                 assert geom.pos[2] <= -PARK_DEPTH + 1.0
+        for k in range(size.trees):  # a tree slot's mirror holds what the slot holds
+            slot = model.body(f"{constants.TREE_SLOT_PREFIX}{k}")
+            mirror = sight.geom(f"{constants.TREE_SLOT_PREFIX}{k}")
+            np.testing.assert_array_equal(seen_data.geom_xpos[mirror.id],
+                                          sim.data.mocap_pos[slot.mocapid[0]])
+            np.testing.assert_array_equal(mirror.size, model.geom(slot.name).size)
+        for k in range(size.no_fly):
+            name = f"{constants.NO_FLY_SLOT_PREFIX}{k}"
+            np.testing.assert_array_equal(sight.geom(name).pos, model.geom(name).pos)
+            np.testing.assert_array_equal(sight.geom(name).size, model.geom(name).size)
         gap_s = np.hypot(sc[:, 0] - x, sc[:, 1] - y) - sr
         held_s = set(pool.nofly_of_slot[pool.nofly_of_slot >= 0].tolist())
         seen_s = set(pool.nofly_of_sight[pool.nofly_of_sight >= 0].tolist())
@@ -148,29 +165,35 @@ def test_a_world_for_a_range_sensor_holds_what_it_sees_in_sight_slots_without_se
 def test_a_refill_that_writes_only_the_changed_slots_leaves_the_world_a_full_write_gives() -> None:
     """A refill writes only the slots whose obstacle changed; along a walk with small
     steps (most slots keep theirs) the slots' poses, sizes, bounding spheres and boxes
-    in the model and the mocap poses are at every refill what writing every slot of
-    the pool afresh gives."""
+    in the model and in the sight world, the mocap poses and the sight world's placed
+    geoms are at every refill what writing every slot of the pool afresh gives."""
     scene = small_forest()
     sim = Simulation.from_scene(scene, WorldConfig(sensed_range=15.0))
     pool = sim.pool
-    assert pool is not None
-    geoms = np.flatnonzero(np.isin(sim.model.geom_group,
-                                   [constants.TREE_SLOT_GROUP, constants.NO_FLY_SLOT_GROUP]))
-    assert len(geoms) > 20
+    assert pool is not None and pool.sight_model is not None and pool.sight_data is not None
+    slot_groups = [constants.TREE_SLOT_GROUP, constants.NO_FLY_SLOT_GROUP]
+    models = (sim.model, pool.sight_model)
+    geoms = [np.flatnonzero(np.isin(m.geom_group, slot_groups)) for m in models]
+    assert len(geoms[1]) > 20
     names = ("geom_pos", "geom_size", "geom_rbound", "geom_aabb")
+
+    def written() -> list[np.ndarray]:
+        out = [getattr(m, name)[g].copy() for m, g in zip(models, geoms, strict=True)
+               for name in names]
+        assert pool.sight_data is not None
+        return [*out, sim.data.mocap_pos.copy(), pool.sight_data.geom_xpos.copy()]
+
     changed = 0
     x, y = 5.0, 5.0
     for _ in range(120):
         x, y = x + 0.45, y + 0.4
-        before = sim.model.geom_pos[geoms].copy()
+        before = pool.sight_model.geom_pos[geoms[1]].copy()
         pool.fill(x, y)
-        changed += int(np.any(sim.model.geom_pos[geoms] != before))
-        written = [getattr(sim.model, name)[geoms].copy() for name in names]
-        mocap = sim.data.mocap_pos.copy()
+        changed += int(np.any(pool.sight_model.geom_pos[geoms[1]] != before))
+        refilled = written()
         pool._write()  # every slot
-        for name, value in zip(names, written, strict=True):
-            np.testing.assert_array_equal(value, getattr(sim.model, name)[geoms], name)
-        np.testing.assert_array_equal(mocap, sim.data.mocap_pos)
+        for value, fresh in zip(refilled, written(), strict=True):
+            np.testing.assert_array_equal(value, fresh)
     assert changed > 20  # the walk moved obstacles into and out of the slots
 
 

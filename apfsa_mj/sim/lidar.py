@@ -4,7 +4,11 @@
 against the geoms of the compiled world: the trees, the ground and the moving spheres
 (geom group 0; the no-fly spheres, group 1, are measured only on request, since a real
 sensor would not see them) and never the UAV itself. A ray that hits nothing within
-``max_range_m`` reads ``max_range_m``.
+``max_range_m`` reads ``max_range_m``. In a culled world built for the sensor's range
+(``WorldConfig(sensed_range=...)``) the rays are cast in its *sight world*
+(:func:`~apfsa_mj.sim.world.build_sight_spec`: the ground, the terrain, the pool's
+slots and the sight slots beyond the UAV's reach, which the physics never steps), with
+each moving sphere put first where the stepped world has it.
 
 The beams are a grid of ``azimuths`` evenly spaced around the vertical axis (the first
 one straight ahead) times ``elevations_deg`` layers, laid out elevation-major:
@@ -46,6 +50,8 @@ __all__ = ["LIDAR_FRAMES", "Lidar", "LidarConfig", "cast_beams", "cast_kernel",
            "lidar_kernels", "ranges_of_hits", "turn_by_heading"]
 
 LIDAR_FRAMES = ("heading", "body", "world")
+
+_FLOAT32, _FLOAT64 = np.dtype(np.float32), np.dtype(np.float64)  # the readings' types
 
 # Geom groups the rays see (apfsa_mj.constants): the trees (with the ground and the
 # movers) and, on request, the no-fly spheres, of the full world or the culled world's
@@ -215,6 +221,13 @@ def cast_kernel() -> Any:
     return built[2]
 
 
+def _rows(ids: list[int]) -> slice | np.ndarray:
+    """``ids`` as a slice when they are consecutive (cheaper to copy through), else an array."""
+    if ids == list(range(ids[0], ids[0] + len(ids))):
+        return slice(ids[0], ids[0] + len(ids))
+    return np.array(ids)
+
+
 class Lidar:
     """Range readings of the UAV in a :class:`~apfsa_mj.sim.simulation.Simulation`.
 
@@ -235,10 +248,23 @@ class Lidar:
                 f"{held:g} m around the UAV that this culled world holds; build it with "
                 "WorldConfig(sensed_range=the range) or obstacle_pool=False"
             )
+        self._sim = sim
         self._model = sim.model
         self._data = sim.data
-        self._sim = sim
         self._body = int(sim.model.body(uav_name(constants.UAV_BODY)).id)
+        # The movers' geom positions to copy from the stepped world before each cast in
+        # a sight world: (geom_xpos there, its rows, the stepped world's, its rows).
+        self._movers: tuple[np.ndarray, Any, np.ndarray, Any] | None = None
+        if pool is not None and pool.sight_model is not None:
+            self._model, self._data = pool.sight_model, pool.sight_data
+            self._body = -1  # no UAV there
+            movers = len(sim.scene.moving_spheres)
+            if movers:
+                names = [f"{constants.MOVER_PREFIX}{i}" for i in range(movers)]
+                source = [int(sim.model.geom(n).id) for n in names]
+                target = [int(self._model.geom(n).id) for n in names]
+                self._movers = (self._data.geom_xpos, _rows(target),
+                                sim.data.geom_xpos, _rows(source))
         self._local = cfg.directions()
         groups = np.zeros(6, dtype=np.uint8)
         groups[constants.TREE_GROUP] = groups[constants.TREE_SLOT_GROUP] = 1
@@ -246,6 +272,7 @@ class Lidar:
             groups[constants.NO_FLY_GROUP] = groups[constants.NO_FLY_SLOT_GROUP] = 1
         self._groups = groups
         self._n = n = cfg.beams
+        self._heading = cfg.frame == "heading"
         self._range = float(cfg.max_range_m)
         self._geom = np.zeros(n, dtype=np.int32)
         self._dist = np.zeros(n, dtype=np.float64)
@@ -267,12 +294,20 @@ class Lidar:
             functions = function_addresses("mj_multiRay")
             assert functions is not None  # cast_kernel() checked it
             self._multiray = functions[0]
-            self._addresses = (int(sim.model._address), int(sim.data._address))
+            self._addresses = (int(self._model._address), int(self._data._address))
 
     @property
     def beams(self) -> int:
         """Number of readings."""
         return self._n
+
+    @property
+    def ray_model(self) -> mujoco.MjModel:
+        """The model the rays are cast in (the sight world's, or the simulation's).
+
+        :meth:`hit_geoms` are geom ids of this model.
+        """
+        return self._model
 
     def world_directions(self, quaternion: Sequence[float] | None = None) -> np.ndarray:
         """Beam directions in the world frame for the attitude ``quaternion`` (w, x, y, z).
@@ -344,7 +379,8 @@ class Lidar:
         elif (
             not isinstance(out, np.ndarray)
             or out.shape != (self._n,)
-            or out.dtype not in (np.float32, np.float64)
+            or (out.dtype is not _FLOAT32 and out.dtype is not _FLOAT64  # (the quick test)
+                and out.dtype not in (np.float32, np.float64))
         ):
             # (the compiled reading writes n values, unchecked)
             raise ValueError(
@@ -353,16 +389,19 @@ class Lidar:
             )
         else:
             readings = out
+        if self._movers is not None:
+            into, rows, source, source_rows = self._movers
+            into[rows] = source[source_rows]  # the moving spheres as the stepped world has them
         if self._cast is not None:
-            frame = self.config.frame
+            heading = self._heading
             c = s = 0.0
-            if frame == "heading":
+            if heading:
                 yaw = _yaw(quaternion)
                 c, s = math.cos(yaw), math.sin(yaw)
-            elif frame == "body":
+            elif self.config.frame == "body":
                 self._turned(quaternion)
             m, d = self._addresses
-            self._cast(self._multiray, m, d, self._origin, frame == "heading",
+            self._cast(self._multiray, m, d, self._origin, heading,
                        self._local_x, self._local_y, c, s, self._dirs3, self._groups,
                        self._body, self._geom, self._dist, self._range, readings)
             return readings
@@ -391,13 +430,17 @@ class Lidar:
         return readings
 
     def hit_geoms(self) -> np.ndarray:
-        """MuJoCo geom id each beam of the last :meth:`read` hit (-1: none), shape (beams,)."""
+        """Geom id (of :attr:`ray_model`) each beam of the last :meth:`read` hit (-1: none).
+
+        Shape (beams,).
+        """
         return self._geom.copy()
 
     def geom_names(self) -> list[str]:
         """Name of the geom each beam of the last :meth:`read` hit (``""``: none).
 
-        In a culled world a tree or no-fly zone is named by the slot holding it.
+        In a culled world a tree or no-fly zone is named by the slot holding it
+        (``tree_slot_<k>``, or ``tree_sight_<k>`` beyond the UAV's reach).
         """
         model = self._model
         return [model.geom(int(g)).name if g >= 0 else "" for g in self._geom]

@@ -31,18 +31,22 @@ from the scene (the most obstacles any such disc can hold, :meth:`FootprintGrid.
 
 A world built for a range sensor (``WorldConfig.sensed_range``, e.g. the environment's
 lidar) must also hold what the beams can see, farther than the UAV can reach. Those
-obstacles go in *sight slots* (``tree_sight_<k>``, ``nofly_sight_<k>``): world geoms
-with no collision bits and no sensor (moved by ``model.geom_pos``, like a no-fly slot),
-which MuJoCo's ray casts hit (``mj_ray`` ignores collision bits) but its collision and
-sensor stages skip, so a lidar of 20 m adds hidden geoms, not a body and a contact
-sensor each to every physics step. An obstacle in reach of the
-UAV is always in a slot with its sensor; a sight slot never holds it.
+obstacles go in *sight slots* (``tree_sight_<k>``, ``nofly_sight_<k>``) of a second
+model, the *sight world* (:func:`apfsa_mj.sim.world.build_sight_spec`): the ground, the
+terrain, the movers and every slot, tree and no-fly, pool and sight, as world geoms. Its
+rays are cast there and no physics is stepped in it, so a lidar of 20 m adds nothing to
+the physics step (a geom in the stepped model costs its kinematics at every physics
+step, even one that collides with nothing). The pool fills the slots of both models
+alike; the sight world's geoms are placed by ``mj_kinematics`` after each refill. An
+obstacle in reach of the UAV is always in a slot with its sensor; a sight slot never
+holds it.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -85,6 +89,11 @@ class PoolSize:
     sight_radius: float = 0.0
 
     @property
+    def sensed(self) -> bool:
+        """Whether the pool holds obstacles for a range sensor beyond the UAV's reach."""
+        return self.sight_radius > self.radius
+
+    @property
     def held_radius(self) -> float:
         """Every obstacle within this [m] of the centre is in some slot."""
         return max(self.radius, self.sight_radius)
@@ -121,6 +130,7 @@ class ObstaclePool:
         size: Its :class:`PoolSize`.
         uav_reach: What ``size`` assumed of the UAV's extent [m].
         uav_body: Body id of the UAV.
+        sight: The sight world's model and data (its slots are written too), or None.
 
     Raises:
         ValueError: When a slot is missing or the UAV's geoms reach farther than
@@ -130,6 +140,8 @@ class ObstaclePool:
         tree_of_slot: Tree index held by each tree slot, -1 when parked, shape (K,).
         nofly_of_slot: No-fly sphere index held by each no-fly slot, -1 when parked.
         fills: How many times the slots were filled (since the pool was made).
+        sight_model: The sight world's model (None without one).
+        sight_data: Its data: the geoms where the last fill put them.
     """
 
     def __init__(
@@ -140,6 +152,7 @@ class ObstaclePool:
         size: PoolSize,
         uav_reach: float,
         uav_body: int,
+        sight: tuple[mujoco.MjModel, mujoco.MjData] | None = None,
     ) -> None:
         extent = uav_extent(model, uav_body)
         if extent > uav_reach:
@@ -176,16 +189,22 @@ class ObstaclePool:
             [model.geom(f"{constants.NO_FLY_SLOT_PREFIX}{k}").id for k in range(size.no_fly)],
             dtype=np.int64,
         )
-        self._sight_tree_geoms = np.array(
-            [model.geom(f"{constants.TREE_SIGHT_PREFIX}{k}").id for k in range(size.sight_trees)],
-            dtype=np.int64,
-        )
-        self._sight_nofly_geoms = np.array(
-            [
-                model.geom(f"{constants.NO_FLY_SIGHT_PREFIX}{k}").id
-                for k in range(size.sight_no_fly)
-            ],
-            dtype=np.int64,
+        self.sight_model: mujoco.MjModel | None = None if sight is None else sight[0]
+        self.sight_data: mujoco.MjData | None = None if sight is None else sight[1]
+        self._sight_tree_geoms = self._sight_ids(constants.TREE_SIGHT_PREFIX, size.sight_trees)
+        self._sight_nofly_geoms = self._sight_ids(constants.NO_FLY_SIGHT_PREFIX,
+                                                  size.sight_no_fly)
+        # Each slot kind: (the obstacles it holds, [(model, geoms, mocap or None), ...]).
+        here, there = (model, data), (self.sight_model, self.sight_data)
+        mirrors = [] if sight is None else [
+            (there, self._sight_ids(constants.TREE_SLOT_PREFIX, size.trees), None),
+            (there, self._sight_ids(constants.NO_FLY_SLOT_PREFIX, size.no_fly), None),
+        ]
+        self._targets: tuple[list[tuple[Any, np.ndarray, np.ndarray | None]], ...] = (
+            [(here, self._tree_geoms, self._tree_mocap), *mirrors[:1]],
+            [(there, self._sight_tree_geoms, None)] if sight is not None else [],
+            [(here, self._nofly_geoms, None), *mirrors[1:]],
+            [(there, self._sight_nofly_geoms, None)] if sight is not None else [],
         )
         self.tree_of_slot = np.full(size.trees, -1, dtype=np.int64)
         self.nofly_of_slot = np.full(size.no_fly, -1, dtype=np.int64)
@@ -193,6 +212,15 @@ class ObstaclePool:
         self.nofly_of_sight = np.full(size.sight_no_fly, -1, dtype=np.int64)
         self.center = (math.inf, math.inf)
         self.fills = 0
+
+    def _sight_ids(self, prefix: str, count: int) -> np.ndarray:
+        """Geom ids of ``<prefix><k>`` in the sight world (empty without one)."""
+        model = self.sight_model
+        if model is None:
+            if count and prefix in (constants.TREE_SIGHT_PREFIX, constants.NO_FLY_SIGHT_PREFIX):
+                raise ValueError("a pool with sight slots needs the sight world")
+            return np.zeros(0, dtype=np.int64)
+        return np.array([model.geom(f"{prefix}{k}").id for k in range(count)], dtype=np.int64)
 
     # ------------------------------------------------------------------ per step
     def ensure(self, x: float, y: float) -> bool:
@@ -246,37 +274,47 @@ class ObstaclePool:
 
         Every slot, or with ``before`` (what the tree, tree sight, no-fly and no-fly
         sight slots held before) only the slots whose obstacle changed: the others
-        hold what was written for them.
+        hold what was written for them. The sight world's slots (the mirrors of the
+        tree and no-fly slots, and the sight slots) are written as the world's, and
+        its geoms placed again by ``mj_kinematics`` (no physics step does it there).
         """
-        groups = (
-            (self.tree_of_slot, self._tree_geoms, self._tree_mocap),
-            (self.tree_of_sight, self._sight_tree_geoms, None),
-            (self.nofly_of_slot, self._nofly_geoms, None),
-            (self.nofly_of_sight, self._sight_nofly_geoms, None),
-        )
-        for k, (held, geoms, mocap) in enumerate(groups):
+        held_by_kind = (self.tree_of_slot, self.tree_of_sight,
+                        self.nofly_of_slot, self.nofly_of_sight)
+        sight_written = False
+        for k, (held, targets) in enumerate(zip(held_by_kind, self._targets, strict=True)):
+            changed = None
             if before is not None:
                 changed = held != before[k]
                 if not changed.any():
                     continue
-                held, geoms = held[changed], geoms[changed]
-                mocap = None if mocap is None else mocap[changed]
-            if k < 2:
-                self._write_trees(held, geoms, mocap)
-            else:
-                self._write_spheres(held, geoms)
+                held = held[changed]
+            for (model, data), geoms, mocap in targets:
+                if changed is not None:
+                    geoms = geoms[changed]
+                    mocap = None if mocap is None else mocap[changed]
+                if k < 2:
+                    self._write_trees(model, data, held, geoms, mocap)
+                else:
+                    self._write_spheres(model, held, geoms)
+                sight_written |= model is self.sight_model
+        if sight_written:
+            mujoco.mj_kinematics(self.sight_model, self.sight_data)
 
     def _write_trees(
-        self, held: np.ndarray, geoms: np.ndarray, mocap: np.ndarray | None
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        held: np.ndarray,
+        geoms: np.ndarray,
+        mocap: np.ndarray | None,
     ) -> None:
-        """Tree slots ``geoms`` hold trees ``held`` (-1: parked).
+        """Tree slots ``geoms`` of ``model`` hold trees ``held`` (-1: parked).
 
-        A slot is moved by its mocap body (``mocap``), or, for world geoms (None), by
-        its ``geom_pos``.
+        A slot is moved by its mocap body (``mocap``, in ``data``), or, for world geoms
+        (None), by its ``geom_pos``.
         """
         if not len(held):
             return
-        model, data = self._model, self._data
         used = held >= 0
         ids = held[used]
         r = np.full(len(held), _PARK_SIZE)
@@ -299,11 +337,10 @@ class ObstaclePool:
         model.geom_aabb[geoms, 4] = r
         model.geom_aabb[geoms, 5] = half
 
-    def _write_spheres(self, held: np.ndarray, geoms: np.ndarray) -> None:
-        """No-fly slots ``geoms`` hold spheres ``held`` (-1: parked)."""
+    def _write_spheres(self, model: mujoco.MjModel, held: np.ndarray, geoms: np.ndarray) -> None:
+        """No-fly slots ``geoms`` of ``model`` hold spheres ``held`` (-1: parked)."""
         if not len(held):
             return
-        model = self._model
         used = held >= 0
         ids = held[used]
         r = np.full(len(held), _PARK_SIZE)

@@ -143,6 +143,11 @@ class Simulation:
         act_adr = [int(model.actuator_actadr[i]) for i in motor_ids]
         self._motor_act = np.array(act_adr, dtype=int) if min(act_adr) >= 0 else None
 
+        sight = None
+        if world.sight_model is not None:  # the pool writes its slots there too
+            sight_model = copy.deepcopy(world.sight_model)
+            sight = (sight_model, mujoco.MjData(sight_model))
+            mujoco.mj_kinematics(*sight)
         self.pool: ObstaclePool | None = (
             ObstaclePool(
                 model,
@@ -151,6 +156,7 @@ class Simulation:
                 world.pool,
                 world.config.uav_reach,
                 self._body_id,
+                sight,
             )
             if world.pool is not None
             else None

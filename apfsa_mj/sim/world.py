@@ -51,6 +51,7 @@ from apfsa_mj.sim.pool import PARK_DEPTH, PoolSize, pool_size
 __all__ = [
     "World",
     "WorldConfig",
+    "build_sight_spec",
     "build_spec",
     "build_world",
     "compile_spec",
@@ -102,8 +103,9 @@ class WorldConfig:
         sensed_range: A culled world also holds the obstacles within ``pool_skin +
             sensed_range`` [m] of the pool centre (>= 0), for range sensors cast in
             MuJoCo (a lidar of this range): beyond ``uav_reach`` they sit in *sight
-            slots*, geoms that rays hit but that neither collide nor carry a sensor, so
-            they cost the physics step (almost) nothing. 0: none.
+            slots* of a second model, the sight world (:func:`build_sight_spec`), in
+            which the rays are cast and no physics is stepped, so they cost the physics
+            step nothing. 0: none.
 
     """
 
@@ -194,6 +196,9 @@ class World:
         spec: The spec it was compiled from (keep it to recompile after edits).
         model: The compiled model.
         pool: The slots of a culled world (None for the full world).
+        sight_model: The sight world of a culled world built for a range sensor, in
+            which rays are cast and no physics is stepped (:func:`build_sight_spec`);
+            None otherwise.
 
     """
 
@@ -202,6 +207,7 @@ class World:
     spec: mujoco.MjSpec = field(repr=False)
     model: mujoco.MjModel = field(repr=False)
     pool: PoolSize | None = None
+    sight_model: mujoco.MjModel | None = field(default=None, repr=False)
 
 
 def uav_name(name: str) -> str:
@@ -256,13 +262,7 @@ def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> 
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
 
     ground = spec.geom(constants.GROUND_GEOM)
-    half_x = 0.5 * float(size[0]) + config.ground_margin
-    half_y = 0.5 * float(size[1]) + config.ground_margin
-    ground.size = [half_x, half_y, config.ground_tile]
-    # Under a terrain the plane sits a little lower, so that the two never draw at the
-    # same depth (flat ground at z = 0 flickered); the bounds lie over the terrain.
-    ground.pos = [float(center[0]), float(center[1]),
-                  -TERRAIN_PLANE_DROP if scene.terrain is not None else 0.0]
+    ground.size, ground.pos = _ground_plane(scene, config)
     ground.contype = constants.COLLISION_STATIC_BIT
     ground.conaffinity = constants.COLLISION_STATIC_BIT
     spec.material(ground.material).texrepeat = [
@@ -293,6 +293,20 @@ def _configure_arena(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> 
     spec.visual.quality.shadowsize = config.shadowsize
     spec.visual.global_.offwidth = config.render_width
     spec.visual.global_.offheight = config.render_height
+
+
+def _ground_plane(scene: Scene, config: WorldConfig) -> tuple[list[float], list[float]]:
+    """The ground plane's MuJoCo ``size`` and ``pos`` [m] under ``scene``.
+
+    Under a terrain the plane sits a little lower, so that the two never draw at the
+    same depth (flat ground at z = 0 flickered); the bounds lie over the terrain.
+    """
+    lo, hi = scene.lower, scene.upper
+    half_x = 0.5 * float(hi[0] - lo[0]) + config.ground_margin
+    half_y = 0.5 * float(hi[1] - lo[1]) + config.ground_margin
+    center = 0.5 * (lo + hi)
+    z = -TERRAIN_PLANE_DROP if scene.terrain is not None else 0.0
+    return [half_x, half_y, config.ground_tile], [float(center[0]), float(center[1]), z]
 
 
 def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
@@ -344,12 +358,13 @@ def terrain_texture(terrain: Terrain, max_size: int = 1024) -> np.ndarray:
     return out
 
 
-def _add_terrain(spec: mujoco.MjSpec, scene: Scene) -> None:
+def _add_terrain(spec: mujoco.MjSpec, scene: Scene, textured: bool = True) -> None:
     """The terrain as an hfield geom ``terrain`` (static) with a height-coloured texture.
 
     The geom sits at the grid's centre and the terrain's lowest sample; MuJoCo's
     ``size`` is (half the grid's x and y extent, the height span, a base reaching
     below ``z = 0``). Row ``i`` of the hfield is row ``i`` of the elevation (along +y).
+    ``textured=False`` (the sight world): no texture, no material, no collision bits.
     """
     terrain = scene.terrain
     if terrain is None:
@@ -363,6 +378,12 @@ def _add_terrain(spec: mujoco.MjSpec, scene: Scene) -> None:
         size=[half_x, half_y, terrain.span, terrain.base_z + 1.0],
         userdata=np.ascontiguousarray(terrain.normalized.ravel()),
     )
+    pos = [terrain.origin[0] + half_x, terrain.origin[1] + half_y, terrain.base_z]
+    if not textured:
+        spec.worldbody.add_geom(name=constants.TERRAIN_GEOM, type=mujoco.mjtGeom.mjGEOM_HFIELD,
+                                hfieldname=constants.TERRAIN_GEOM, pos=pos,
+                                contype=0, conaffinity=0)
+        return
     texture = terrain_texture(terrain)
     # A 2D texture's first row is drawn at the far (+y) side: flip so row 0 lies at -y.
     image = np.ascontiguousarray(texture[::-1])
@@ -380,7 +401,7 @@ def _add_terrain(spec: mujoco.MjSpec, scene: Scene) -> None:
         name=constants.TERRAIN_GEOM,
         type=mujoco.mjtGeom.mjGEOM_HFIELD,
         hfieldname=constants.TERRAIN_GEOM,
-        pos=[terrain.origin[0] + half_x, terrain.origin[1] + half_y, terrain.base_z],
+        pos=pos,
         material=constants.TERRAIN_MATERIAL,
         contype=constants.COLLISION_STATIC_BIT,
         conaffinity=constants.COLLISION_STATIC_BIT,
@@ -409,13 +430,11 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
 
     A tree slot is a mocap body with one cylinder geom, compiled at the largest tree's
     size; a no-fly slot is a non-colliding world sphere. Both are hidden (groups
-    ``TREE_SLOT_GROUP`` and ``NO_FLY_SLOT_GROUP``). The sight slots (``tree_sight_<k>``,
-    ``nofly_sight_<k>``) are world geoms without collision bits (no body each: a body
-    costs every physics step, a geom that collides with nothing next to nothing).
+    ``TREE_SLOT_GROUP`` and ``NO_FLY_SLOT_GROUP``). The sight slots are not here: they
+    are in the sight world (:func:`build_sight_spec`), which only rays meet.
     """
     world = spec.worldbody
-    r_max = float(scene.cylinder_radii.max()) if len(scene.cylinders) else 1.0
-    half_max = 0.5 * float(scene.cylinder_heights.max()) if len(scene.cylinders) else 1.0
+    r_max, half_max, s_max = _slot_sizes(scene)
     for k in range(size.trees):
         body = world.add_body(
             name=f"{constants.TREE_SLOT_PREFIX}{k}", mocap=True, pos=[0.0, 0.0, -PARK_DEPTH]
@@ -429,33 +448,101 @@ def _add_pool(spec: mujoco.MjSpec, scene: Scene, size: PoolSize) -> None:
             conaffinity=constants.COLLISION_STATIC_BIT,
             group=constants.TREE_SLOT_GROUP,
         )
-    for k in range(size.sight_trees):  # seen by rays only: no collision, no sensor
-        world.add_geom(
-            name=f"{constants.TREE_SIGHT_PREFIX}{k}",
-            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-            size=[r_max, half_max, 0.0],
+    _add_slot_spheres(spec, constants.NO_FLY_SLOT_PREFIX, size.no_fly, s_max)
+
+
+def _slot_sizes(scene: Scene) -> tuple[float, float, float]:
+    """A slot's compiled size [m]: the largest tree's radius and half height, sphere radius."""
+    r_max = float(scene.cylinder_radii.max()) if len(scene.cylinders) else 1.0
+    half_max = 0.5 * float(scene.cylinder_heights.max()) if len(scene.cylinders) else 1.0
+    s_max = float(scene.sphere_radii.max()) if len(scene.spheres) else 1.0
+    return r_max, half_max, s_max
+
+
+def _add_slot_spheres(
+    spec: mujoco.MjSpec, prefix: str, count: int, radius: float, material: bool = True
+) -> None:
+    """``count`` parked, hidden, non-colliding world spheres ``<prefix><k>``.
+
+    With the no-fly material, or (``material=False``, the sight world) none.
+    """
+    for k in range(count):
+        geom = spec.worldbody.add_geom(
+            name=f"{prefix}{k}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[radius, 0.0, 0.0],
             pos=[0.0, 0.0, -PARK_DEPTH],
-            material=constants.TREE_MATERIAL,
             contype=0,
             conaffinity=0,
-            group=constants.TREE_SLOT_GROUP,
+            group=constants.NO_FLY_SLOT_GROUP,
         )
-    s_max = float(scene.sphere_radii.max()) if len(scene.spheres) else 1.0
+        if material:
+            geom.material = constants.NO_FLY_MATERIAL
+
+
+def build_sight_spec(
+    scene: Scene, config: WorldConfig | None = None
+) -> mujoco.MjSpec | None:
+    """The spec of the *sight world* of ``scene``'s culled world, or None if it has none.
+
+    A culled world built for a range sensor (``config.sensed_range`` beyond
+    ``uav_reach``) comes with a second, small model in which the sensor's rays are cast
+    (:class:`~apfsa_mj.sim.lidar.Lidar`) and no physics is stepped: the ground and the
+    terrain as in the world, every slot of the pool (``tree_slot_<k>``,
+    ``nofly_slot_<k>``) and the sight slots (``tree_sight_<k>``, ``nofly_sight_<k>``,
+    the obstacles beyond the UAV's reach and within the sensor's) as world geoms of the
+    same types and groups (no materials: the rays see every geom that is not fully
+    transparent, and none here is), and each mover as a world sphere ``mover_<i>``
+    (placed where the world's mover is before each cast). No UAV, no sensor, and
+    nothing but the ground with collision bits. The pool fills its slots in both
+    models; the physics step pays for none of the sight slots (a geom of the stepped
+    model costs its kinematics at every physics step, 8 per lidar reading at the
+    defaults).
+    """
+    config = config or WorldConfig()
+    size = world_pool(scene, config)
+    if size is None or not size.sensed:
+        return None
+    spec = mujoco.MjSpec()  # no textures, materials, lights or cameras: quick to compile
+    spec.modelname = _model_name(scene.name) + "_sight"
+    world = spec.worldbody
+    plane_size, plane_pos = _ground_plane(scene, config)
+    # The ground keeps its collision bits (nothing is stepped here): MuJoCo gives the
+    # world body a bounding volume only when one of its geoms collides, and without one
+    # mj_multiRay neither drops far geoms nor culls by angle (every ray tests every geom).
+    world.add_geom(name=constants.GROUND_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE,
+                   size=plane_size, pos=plane_pos, contype=constants.COLLISION_STATIC_BIT,
+                   conaffinity=constants.COLLISION_STATIC_BIT)
+    _add_terrain(spec, scene, textured=False)
+    rest = scene.mover_centers(0.0)
+    for i, mover in enumerate(scene.moving_spheres):
+        world.add_geom(
+            name=f"{constants.MOVER_PREFIX}{i}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[mover.radius, 0.0, 0.0],
+            pos=rest[i].tolist(),
+            contype=0,
+            conaffinity=0,
+        )
+    r_max, half_max, s_max = _slot_sizes(scene)
     for prefix, count in (
-        (constants.NO_FLY_SLOT_PREFIX, size.no_fly),
-        (constants.NO_FLY_SIGHT_PREFIX, size.sight_no_fly),
+        (constants.TREE_SLOT_PREFIX, size.trees),
+        (constants.TREE_SIGHT_PREFIX, size.sight_trees),
     ):
         for k in range(count):
             world.add_geom(
                 name=f"{prefix}{k}",
-                type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                size=[s_max, 0.0, 0.0],
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                size=[r_max, half_max, 0.0],
                 pos=[0.0, 0.0, -PARK_DEPTH],
-                material=constants.NO_FLY_MATERIAL,
                 contype=0,
                 conaffinity=0,
-                group=constants.NO_FLY_SLOT_GROUP,
+                group=constants.TREE_SLOT_GROUP,
             )
+    _add_slot_spheres(spec, constants.NO_FLY_SLOT_PREFIX, size.no_fly, s_max, material=False)
+    _add_slot_spheres(spec, constants.NO_FLY_SIGHT_PREFIX, size.sight_no_fly, s_max,
+                      material=False)
+    return spec
 
 
 def _attach_uav(spec: mujoco.MjSpec, scene: Scene, config: WorldConfig) -> None:
@@ -605,12 +692,14 @@ def _model_name(name: str) -> str:
 def compile_spec(scene: Scene, spec: mujoco.MjSpec, config: WorldConfig | None = None) -> World:
     """Compile ``spec`` (built by :func:`build_spec` for ``scene``) into a :class:`World`."""
     config = config or WorldConfig()
+    sight = build_sight_spec(scene, config)
     return World(
         scene=scene,
         config=config,
         spec=spec,
         model=spec.compile(),
         pool=world_pool(scene, config),
+        sight_model=None if sight is None else sight.compile(),
     )
 
 
