@@ -9,7 +9,11 @@
    environment with the expert at 0.8x or more of the fly loop. Since this machine's
    speed drifts by tens of percent over seconds, the ratio is also measured with the
    two loops side by side in one process, in turns of 50 guidance periods
-   (:func:`interleaved_ratio`). Then the time of a
+   (:func:`interleaved_ratio`). Both loops end an episode alike: the environment's last
+   step computes the flight's metrics (its final info carries them), and fly's flight
+   computes them too (``Flight.finish``, what ``apfsa-mj fly`` writes to
+   ``metrics.json``), inside its timing; the side-by-side line also gives the ratio with
+   fly's metrics left out (the measure before 2026-12-17). Then the time of a
    ``reset``: of a fixed scene (its world reset, not rebuilt) and of a family's next
    member (a world built and compiled).
 2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
@@ -90,35 +94,50 @@ def fly_flights(name: str) -> tuple[Callable[[], Flight], int]:
 
 
 def fly_ticks_per_s(name: str) -> float:
-    """Guidance ticks per CPU second of fly's flight loop (``Flight.run``, no files)."""
+    """Guidance ticks per CPU second of fly's flight loop (``Flight.run``, then its metrics).
+
+    The flight's end, ``Flight.finish`` (the metrics ``apfsa-mj fly`` writes to
+    ``metrics.json``; no files), is timed with it: the environment's last step does the
+    same for its final info.
+    """
     new_flight, per_tick = fly_flights(name)
     flight = new_flight()
     start = time.process_time()
     flight.run()
+    flight.finish([])
     cpu = time.process_time() - start
     return flight.control_steps / per_tick / cpu
 
 
-def interleaved_ratio(name: str, chunk: int = 50, episodes: int = 2) -> tuple[float, float, float]:
+def interleaved_ratio(
+    name: str, chunk: int = 50, episodes: int = 2
+) -> tuple[float, float, float, float]:
     """Env + expert steps and fly guidance ticks per CPU second, measured side by side.
 
     The two loops run in this process in turns of ``chunk`` guidance periods (a fly
     flight advanced ``chunk`` ticks, then ``chunk`` environment steps with the expert),
     each loop's episodes started again as they end, until each has flown ``episodes``
-    whole ones: a machine whose speed drifts over seconds slows both alike. Returns
-    (fly ticks per s, env steps per s, their ratio).
+    whole ones: a machine whose speed drifts over seconds slows both alike. Each loop
+    ends its episodes alike: the environment's last step computes the flight's metrics
+    for its final info, and fly's flight computes them too (``Flight.finish``, what
+    ``apfsa-mj fly`` writes to ``metrics.json``), timed with its loop. Returns (fly
+    ticks per s, env steps per s, their ratio, the ratio with fly's metrics left out).
     """
     new_flight, per_tick = fly_flights(name)
     env = ForestNavEnv(name)
     policy = GuidancePolicy(env)
     flight = new_flight()
     obs, info = env.reset(seed=0)
-    fly_cpu = env_cpu = 0.0
+    fly_cpu = env_cpu = finish_cpu = 0.0
     ticks = steps = fly_done = env_done = 0
     while fly_done < episodes or env_done < episodes:
         began = time.process_time()
         before = flight.control_steps
         ended = flight.advance(chunk * per_tick) is not None
+        if ended:
+            finishing = time.process_time()
+            flight.finish([])
+            finish_cpu += time.process_time() - finishing
         fly_cpu += time.process_time() - began
         ticks += (flight.control_steps - before) // per_tick
         if ended:
@@ -135,7 +154,7 @@ def interleaved_ratio(name: str, chunk: int = 50, episodes: int = 2) -> tuple[fl
                 began = time.process_time()
         env_cpu += time.process_time() - began
     fly_rate, env_rate = ticks / fly_cpu, steps / env_cpu
-    return fly_rate, env_rate, env_rate / fly_rate
+    return fly_rate, env_rate, env_rate / fly_rate, env_rate * (fly_cpu - finish_cpu) / ticks
 
 
 def expert_steps_per_s(name: str, action: str = "velocity") -> float:
@@ -281,7 +300,8 @@ def environment_vs_fly(names: list[str], rounds: int, steps: int) -> None:
         ratios = sorted(r[2] for r in runs)
         print(f"{name:<10} fly {statistics.median(r[0] for r in runs):6.0f}  env+expert "
               f"{statistics.median(r[1] for r in runs):6.0f}  ratio "
-              f"{statistics.median(ratios):.3f} (rounds {ratios[0]:.2f}-{ratios[-1]:.2f})")
+              f"{statistics.median(ratios):.3f} (rounds {ratios[0]:.2f}-{ratios[-1]:.2f}); "
+              f"with fly's metrics left out {statistics.median(r[3] for r in runs):.3f}")
     print("reset, median of 20 (ms): the same scene again (its world reset) / a new "
           "family member each time (a world built and compiled)")
     for name in names:

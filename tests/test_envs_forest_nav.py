@@ -527,3 +527,30 @@ def test_lean_step_info_is_the_end_reason_until_the_final_step_on_the_same_episo
     assert last["flown_length_m"] == infos_full[-1]["flown_length_m"]
     with pytest.raises(ConfigError, match="step_info: 'none' must be one of full, lean"):
         ForestNavEnv(corridor(), config={"step_info": "none"})
+
+
+def test_mujoco_s_warnings_in_a_step_are_captured_for_the_episode_s_end_not_printed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """A MuJoCo warning raised inside a step (a non-finite velocity: ``mj_step``'s own
+    check) goes into the episode's end, in the final info's ``divergence``, in every
+    episode; nothing is printed or logged to ``MUJOCO_LOG.TXT``, and the handler that
+    was installed before is back after each step."""
+    import mujoco
+
+    monkeypatch.chdir(tmp_path)
+    env = ForestNavEnv(corridor(cylinders=(TREE,)))
+    before = mujoco.get_mju_user_warning()
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        env.step(np.zeros(4))
+        assert mujoco.get_mju_user_warning() is before
+        assert env.flight is not None
+        env.flight.sim.data.qvel[0] = np.nan
+        _, _, terminated, _, info = env.step(np.zeros(4))
+        assert terminated and info["end_reason"] == outcomes.DIVERGED
+        assert "QVEL" in info["divergence"]  # MuJoCo's own text, captured in this episode
+        assert mujoco.get_mju_user_warning() is before
+    out, err = capfd.readouterr()
+    assert "QVEL" not in out + err
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

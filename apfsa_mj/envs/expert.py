@@ -97,6 +97,7 @@ class GuidancePolicy:
         self.planner = planner
         self.overrides = dict(overrides or {})
         self.approach_gain = float(approach_gain)
+        self._with_stop = base.config.action == "velocity_stop"
         self.status: str | None = None
         self._guidance: FieldGuidance | None = None
         self._period = 0.0  # the episode step [s]: set at each episode start (_start)
@@ -154,8 +155,8 @@ class GuidancePolicy:
         period = self._period
         yaw_rate = math.remainder(g.yaw - float(info["reference_yaw"]), math.tau) / period
         vx, vy, vz = np.asarray(velocity, dtype=float).tolist()
-        if self.env.config.action != "velocity_stop":
-            return np.array([vx, vy, vz, yaw_rate], dtype=float)
+        if not self._with_stop:
+            return np.array([vx, vy, vz, yaw_rate])  # Python floats: float64
         if guidance.holding:
             stop = self.env.scene.goal_array
         elif g.stop_point is not None:
@@ -163,4 +164,4 @@ class GuidancePolicy:
         else:
             stop = position
         sx, sy, sz = (stop - position).tolist()
-        return np.array([vx, vy, vz, yaw_rate, sx, sy, sz], dtype=float)
+        return np.array([vx, vy, vz, yaw_rate, sx, sy, sz])

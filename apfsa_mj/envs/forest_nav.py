@@ -249,6 +249,11 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         self.observation_space = observation_space(self.config)
         self.layout = observation_layout(self.config)
         self._observation_size = next(reversed(self.layout.values())).stop
+        # Read at every step: the action's length, the lidar's and obstacles' parts.
+        self._action_size = 7 if self.config.action == "velocity_stop" else 4
+        self._lidar_part = self.layout["lidar"]
+        self._nearest = self.config.observe.nearest_obstacles
+        self._as_dict = self.config.observation == "dict"
         self.flight: Flight | None = None
         self.lidar: Lidar | None = None
         self.episode_seed = 0
@@ -259,6 +264,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         self._steps = 0
         self._flown: list[list[float]] = []
         self._warnings: list[str] = []
+        self._capture = captured_warnings(self._warnings)
         self._started = 0.0
         self._distance = 0.0
         self._flown_m = 0.0
@@ -391,6 +397,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             )
         guidance.yaw = flight.reference[2]
         self._warnings = list(warnings)
+        self._capture = captured_warnings(self._warnings)  # entered at every step
         self._started = started
         self.lidar = Lidar(flight.sim, self.config.observe.lidar)
         self.result = None
@@ -409,7 +416,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         if flight.end_reason is not None:
             raise ConfigError("step() after the episode ended: call reset()")
         a = np.asarray(action, dtype=float).reshape(-1)
-        size = 7 if self.config.action == "velocity_stop" else 4
+        size = self._action_size
         if a.shape != (size,):
             raise ConfigError(f"action: expected {size} numbers, got shape {np.shape(action)}")
         command = self._command
@@ -422,7 +429,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             command.command(values[:3], values[3], stop)
         elif command is not None:
             command.command(a)
-        with captured_warnings(self._warnings):
+        with self._capture:
             reason = flight.advance(self._ticks)
         self._steps += 1
         state = flight.state
@@ -471,22 +478,21 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         flight, lidar = self.flight, self.lidar
         assert flight is not None and lidar is not None
         state = flight.state
-        layout = self.layout
         flat = np.empty(self._observation_size, dtype=np.float32)
         write_state_part(flat, flight.measurement(), self._goal_list)
         # The lidar's readings straight into their part of the observation.
-        lidar.read(state[STATE_POSITION], state[STATE_QUATERNION], out=flat[layout["lidar"]])
-        k = self.config.observe.nearest_obstacles
+        lidar.read(state[STATE_POSITION], state[STATE_QUATERNION], out=flat[self._lidar_part])
+        k = self._nearest
         if k:
-            flat[layout["obstacles"]] = nearest_obstacles(
+            flat[self.layout["obstacles"]] = nearest_obstacles(
                 self.scene,
                 np.array(state[STATE_POSITION]),
                 flight.sim.mover_positions(),
                 k,
                 self.config.observe.obstacle_range_m,
             ).reshape(-1)
-        if self.config.observation == "dict":
-            return observation_dict(flat, layout, k)
+        if self._as_dict:
+            return observation_dict(flat, self.layout, k)
         return flat
 
     def _reward_terms(
@@ -519,7 +525,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
             "seed": self.episode_seed,
             "step": self._steps,
             "end_reason": reason,
-            "reward_terms": dict(terms),
+            "reward_terms": terms,  # made for this step
         }
 
     def _record(self, result: FlightResult) -> None:
