@@ -363,6 +363,8 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
         "make_vector_env(2), shared memory, full info": made(exchange="shared_memory", **full),
         "make_vector_env(2, in_caller=1), shared memory, lean": made(
             in_caller=1, exchange="shared_memory", **lean),
+        "make_vector_env(2, in_caller=1), shared memory, full": made(
+            in_caller=1, exchange="shared_memory", **full),
         "2 independent processes, lean": lambda: independent_steps_per_s(lean, steps),
     }
     rates: dict[str, list[float]] = {k: [] for k in variants}

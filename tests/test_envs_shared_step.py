@@ -47,11 +47,13 @@ def _copied(obs: Any) -> Any:
 
 
 def _plain(value: Any) -> Any:
-    """An info with its arrays as lists, at every depth (comparable with ``==``), less
-    the clock readings."""
+    """An info with its arrays as their dtype, shape and values, at every depth
+    (comparable with ``==``), less the clock readings."""
     if isinstance(value, dict):
         return {k: _plain(v) for k, v in value.items() if k.lstrip("_") not in CLOCKS}
-    return value.tolist() if isinstance(value, np.ndarray) else value
+    if isinstance(value, np.ndarray):
+        return value.dtype.str, value.shape, value.tolist()
+    return value
 
 
 def _workers(envs: Any) -> Any:
@@ -110,9 +112,12 @@ def test_shared_memory_steps_give_the_episodes_of_a_sync_vector_env(
     in_caller: int, step_info: str
 ) -> None:
     """Observations, rewards, end flags and infos at every step, through an episode end
-    and Gymnasium's autoreset, are those of ``SyncVectorEnv``; with lean infos the steps
-    under way came back through the shared block (the final step and the reset after it
-    through the pipe), with full infos every step came through the pipe."""
+    and Gymnasium's autoreset, are those of ``SyncVectorEnv`` (the infos' arrays with
+    their dtypes); with lean infos the steps under way came back through the shared
+    block (the final step and the reset after it through the pipe), with full infos too,
+    their numbers (through the pipe: the first step, whose layout the block's infos then
+    follow, the final step, the reset after it and the step after that, of new
+    layouts)."""
     seen, expected, replies = both_ways({**KWARGS, "config": {"step_info": step_info}}, 60,
                                         in_caller=in_caller)
     assert_same_steps(seen, expected)
@@ -123,7 +128,7 @@ def test_shared_memory_steps_give_the_episodes_of_a_sync_vector_env(
     if step_info == "lean":
         assert replies == worker_steps - 2 * (2 - in_caller)  # the final step, the reset
     else:
-        assert replies == 0
+        assert replies == worker_steps - 4 * (2 - in_caller)
 
 
 @pytest.mark.parametrize("in_caller", [0, 1], ids=["all-in-workers", "one-in-caller"])
@@ -219,3 +224,55 @@ def test_bad_exchange_settings_are_config_errors(monkeypatch: pytest.MonkeyPatch
         make_vector_env(2, exchange="shared_memory", **KWARGS)
     with pytest.raises(ConfigError, match="x86"):
         shared_step.SharedStepVectorEnv([lambda: gymnasium.make(apfsa_mj.envs.ENV_ID, **KWARGS)])
+
+
+def _info(step: int, t: float, scene: str = "forest:3") -> dict[str, Any]:
+    """An info shaped as ForestNavEnv's full step info, with these numbers."""
+    return {"t": t, "position": np.array([t, -t, 2.0]), "velocity": np.array([1.0, t, 0.0]),
+            "reference_yaw": -t, "distance_to_goal_m": 10.0 - t, "scene": scene, "seed": 7,
+            "step": step, "end_reason": None,
+            "reward_terms": {"progress": 0.5 * t, "energy": -t, "goal": 0.0}}
+
+
+def test_an_info_s_layout_carries_its_numbers_and_rebuilds_it_and_gymnasium_s_merge() -> None:
+    """An info of floats, ints, float64 vectors, None, strings and dicts of them has a
+    layout; its numbers and the layout rebuild it, and the infos of one layout merge
+    as Gymnasium's ``_add_info`` merges them (arrays, dtypes, masks); anything else
+    (bools, lists, numpy scalars, float32 or 2-D arrays, huge ints) has no layout, and
+    a new string is a new layout."""
+    infos = [_info(3, 0.25), _info(4, 1.5)]
+    rows = []
+    for info in infos:
+        numbers: list[float] = []
+        layout = shared_step.info_layout(info, numbers)
+        assert layout is not None and len(numbers) == 14
+        rebuilt = shared_step.info_of(layout, numbers)
+        assert _plain(rebuilt) == _plain(info)
+        assert type(rebuilt["step"]) is int and type(rebuilt["t"]) is float
+        rows.append(numbers)
+    vector = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make("CartPole-v1")] * 2)
+    expected: dict[str, Any] = {}
+    for k, info in enumerate(infos):
+        expected = vector._add_info(expected, info, k)
+    vector.close()
+    merged = shared_step.merged_infos(layout, np.array(rows))
+    assert list(merged) == list(expected)  # the keys and masks in Gymnasium's order
+    assert _plain(merged) == _plain(expected)
+    for bad in (True, [1.0], np.float64(1.0), np.zeros(3, np.float32), np.zeros((2, 2)),
+                2**60):
+        assert shared_step.info_layout({**infos[0], "extra": bad}, []) is None, bad
+    assert shared_step.info_layout({"a": {"b": [1]}}, []) is None
+    assert shared_step.info_layout(_info(3, 0.25, "forest:4"), []) != layout
+
+
+def test_full_infos_of_different_layouts_in_the_blocks_merge_as_gymnasium_s() -> None:
+    """Two members of a family (their infos name different scenes: two layouts) step
+    with full infos: the infos that both come through the blocks, of two layouts, are
+    merged as ``SyncVectorEnv`` merges them."""
+    kwargs = {"scene": "forest", "flight": {"time_limit_s": 1.0},
+              "config": {"step_info": "full"}}
+    seen, expected, replies = both_ways(kwargs, 30)
+    assert_same_steps(seen, expected)
+    assert replies >= 2 * 30 - 2 * 4
+    scenes = seen[3][4]["scene"][2]  # (dtype, shape, values) of the step's infos
+    assert scenes[0] != scenes[1] and scenes[0].startswith("forest:")

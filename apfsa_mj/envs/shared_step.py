@@ -13,9 +13,15 @@ memory per worker instead:
 * the worker writes the observation (a flat float32 ``Box``), the reward and the end
   flags, then sets its reply counter to the step's; the caller spins on it.
 
-A step whose result does not fit (an observation of another space, or an ``info`` other
-than the lean ``{"end_reason": None}`` of an episode under way, e.g. the final step's
-metrics) and every other command go through the pipe as before. Both sides spin for up
+A step's ``info`` travels in the block too when it is the lean ``{"end_reason": None}``
+of an episode under way, or when its numbers can be laid out as those of the last step
+info that came through the pipe (:func:`info_layout`: the same keys, with floats, ints,
+float64 vectors and nested dicts of them in the same places, and the same strings and
+Nones, such as the scene's name): then only its numbers are written, and the caller
+rebuilds the info, and the batch's infos as Gymnasium merges them, from the layout it
+kept of that pipe reply. A step whose result does not fit (an observation of another
+space, an info of a new layout, e.g. the final step's metrics) and every other command
+go through the pipe as before. Both sides spin for up
 to ``spin_s`` and then sleep in growing naps (up to ``MAX_NAP_S``) between looks, so an
 idle vector environment does not burn its cores, and the waits look at the other
 process's liveness (a worker killed mid-step raises, it does not hang).
@@ -45,7 +51,8 @@ from gymnasium.vector.async_vector_env import AsyncState, _async_worker
 from apfsa_mj.envs.spin import DEFAULT_SPIN_S, SpinWaitConnection, check_spin_s
 from apfsa_mj.exceptions import ConfigError
 
-__all__ = ["MAX_NAP_S", "SharedStepBlock", "SharedStepVectorEnv", "shared_steps_supported"]
+__all__ = ["INFO_NUMBERS", "MAX_NAP_S", "SharedStepBlock", "SharedStepVectorEnv", "info_layout",
+           "info_of", "merged_infos", "shared_steps_supported"]
 
 MAX_NAP_S = 0.002
 """The longest nap between two looks of a wait that has spun for ``spin_s`` [s]."""
@@ -57,8 +64,11 @@ _LOOKS_PER_LIVENESS = 512  # the caller's spin asks whether the worker lives
 # The control words of a block: the caller's step count, the worker's reply count, and
 # how the reply went (through the block, or the pipe).
 _STEP, _DONE, _REPLY = 0, 1, 2
-_IN_BLOCK, _IN_PIPE = 1, 2
+_IN_BLOCK, _IN_PIPE, _IN_BLOCK_NUMBERS = 1, 2, 3  # the last: an info's numbers in the block
 _LEAN_INFO = {"end_reason": None}
+INFO_NUMBERS = 64
+"""The most numbers of a step's info that a block carries (more: the pipe)."""
+_EXACT_INT = 2**53  # ints up to this size are exact in float64
 
 
 def _no_yield() -> None:
@@ -71,6 +81,103 @@ _yield: Callable[[], None] = getattr(os, "sched_yield", _no_yield)
 def shared_steps_supported() -> bool:
     """Whether this processor keeps stores and loads in order (x86), as the blocks need."""
     return platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
+
+
+def info_layout(info: Any, numbers: list[float]) -> tuple[Any, ...] | None:
+    """The layout of ``info`` (None if it has none), its numbers appended to ``numbers``.
+
+    A layout is a tuple of ``(key, kind)`` in the dict's order: ``"f"`` for a Python
+    float, ``"i"`` for a Python int (not a bool; at most 2**53 in size, exact in
+    float64), ``("a", n)`` for a float64 vector of ``n``, ``("d", layout)`` for a dict
+    of those, and ``("c", value)`` for None or a string (the value itself: two infos of
+    one layout differ only in their numbers). Anything else has no layout.
+    """
+    if type(info) is not dict:
+        return None
+    items: list[tuple[Any, Any]] = []
+    for key, value in info.items():
+        kind = type(value)
+        if kind is float:
+            numbers.append(value)
+            items.append((key, "f"))
+        elif kind is int and -_EXACT_INT <= value <= _EXACT_INT:
+            numbers.append(value)
+            items.append((key, "i"))
+        elif kind is np.ndarray and value.dtype == np.float64 and value.ndim == 1:
+            numbers.extend(value.tolist())
+            items.append((key, ("a", value.shape[0])))
+        elif value is None or kind is str:
+            items.append((key, ("c", value)))
+        elif kind is dict:
+            inner = info_layout(value, numbers)
+            if inner is None:
+                return None
+            items.append((key, ("d", inner)))
+        else:
+            return None
+    return tuple(items)
+
+
+def merged_infos(layout: tuple[Any, ...], numbers: np.ndarray) -> dict[str, Any]:
+    """The batch's infos, merged as Gymnasium's ``VectorEnv._add_info`` merges them.
+
+    Of infos of ``layout`` whose numbers are the rows of ``numbers`` (one per
+    environment): each key gets an array over the environments (float64, int64, ``(n, k)`` float64,
+    or objects) and a mask ``_key`` of all True, a dict key a merged dict.
+    """
+    n = numbers.shape[0]
+    merged, _ = _merged_part(layout, numbers, 0, n)
+    return merged
+
+
+def _merged_part(layout: tuple[Any, ...], numbers: np.ndarray, at: int,
+                 n: int) -> tuple[dict[str, Any], int]:
+    out: dict[str, Any] = {}
+    for key, kind in layout:
+        value: Any
+        if kind == "f":
+            value = numbers[:, at].copy()
+            at += 1
+        elif kind == "i":
+            value = numbers[:, at].astype(np.int64)
+            at += 1
+        elif kind[0] == "a":
+            value = numbers[:, at:at + kind[1]].copy()
+            at += kind[1]
+        elif kind[0] == "c":
+            value = np.full(n, fill_value=None, dtype=object)
+            value[:] = [kind[1]] * n
+        else:
+            value, at = _merged_part(kind[1], numbers, at, n)
+        out[key] = value
+        out[f"_{key}"] = np.ones(n, dtype=np.bool_)
+    return out, at
+
+
+def info_of(layout: tuple[Any, ...], numbers: Sequence[float]) -> dict[str, Any]:
+    """The info of ``layout`` with ``numbers`` (:func:`info_layout`'s, in order)."""
+    info, _ = _info_part(layout, numbers, 0)
+    return info
+
+
+def _info_part(layout: tuple[Any, ...], numbers: Sequence[float],
+               at: int) -> tuple[dict[str, Any], int]:
+    out: dict[str, Any] = {}
+    for key, kind in layout:
+        if kind == "f":
+            out[key] = float(numbers[at])
+            at += 1
+        elif kind == "i":
+            out[key] = int(numbers[at])
+            at += 1
+        elif kind[0] == "a":
+            out[key] = np.array(numbers[at:at + kind[1]], dtype=np.float64)
+            at += kind[1]
+        elif kind[0] == "c":
+            out[key] = kind[1]
+        else:
+            out[key], at = _info_part(kind[1], numbers, at)
+    return out, at
 
 
 class SharedStepBlock:
@@ -88,6 +195,7 @@ class SharedStepBlock:
         self._action = multiprocessing.RawArray(ctypes.c_double, max(action_size, 1))
         self._observation = multiprocessing.RawArray(ctypes.c_float, max(observation_size, 1))
         self._result = multiprocessing.RawArray(ctypes.c_double, 3)  # reward, ends
+        self._info = multiprocessing.RawArray(ctypes.c_double, INFO_NUMBERS + 1)  # count first
         self.action_size = action_size
         self.observation_size = observation_size
         self._views()
@@ -98,10 +206,11 @@ class SharedStepBlock:
             : self.observation_size
         ]
         self.result = np.frombuffer(cast(Any, self._result), dtype=np.float64)
+        self.info = np.frombuffer(cast(Any, self._info), dtype=np.float64)
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
-        for view in ("action", "observation", "result"):
+        for view in ("action", "observation", "result", "info"):
             del state[view]
         return state
 
@@ -136,6 +245,20 @@ def _wait(ready: Callable[[], bool], spin_s: float, interrupt: Callable[[], bool
     return True
 
 
+def _pipe_layout(message: Any) -> tuple[Any, ...] | None:
+    """The layout both sides keep of a step's reply that went through the pipe.
+
+    Worked out alike by the worker (sending it) and the caller (receiving it), so the
+    numbers of the next infos of that layout can come through the block.
+    """
+    payload, success = message
+    if not success or not isinstance(payload, tuple) or len(payload) != 5:
+        return None
+    numbers: list[float] = []
+    layout = info_layout(payload[4], numbers)
+    return layout if len(numbers) <= INFO_NUMBERS else None
+
+
 class _WorkerConnection:
     """The worker's pipe end: a step arrives through the block, everything else the pipe."""
 
@@ -145,6 +268,7 @@ class _WorkerConnection:
         self._spin_s = spin_s
         self._seen = int(block.control[_STEP])
         self._replying = False
+        self._layout: tuple[Any, ...] | None = None  # of the last step reply in the pipe
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._pipe, name)
@@ -173,25 +297,31 @@ class _WorkerConnection:
         self._replying = False
         block = self._block
         payload, success = message
-        info = payload[4] if success else None
+        reply = _IN_PIPE
         if (
             success
             and isinstance(payload[0], np.ndarray)
             and payload[0].shape == (block.observation_size,)
             and payload[0].dtype == np.float32
-            and type(info) is dict
-            and len(info) == 1
-            and "end_reason" in info
-            and info["end_reason"] is None
         ):
+            info = payload[4]
+            if type(info) is dict and len(info) == 1 and info.get("end_reason", 0) is None:
+                reply = _IN_BLOCK
+            elif self._layout is not None:
+                numbers: list[float] = []
+                if info_layout(info, numbers) == self._layout:
+                    block.info[0] = len(numbers)
+                    block.info[1:1 + len(numbers)] = numbers
+                    reply = _IN_BLOCK_NUMBERS
+        if reply == _IN_PIPE:
+            self._pipe.send(message)
+            self._layout = _pipe_layout(message)
+        else:
             block.observation[:] = payload[0]
             block.result[0] = payload[1]
             block.result[1] = bool(payload[2])
             block.result[2] = bool(payload[3])
-            block.control[_REPLY] = _IN_BLOCK
-        else:
-            self._pipe.send(message)
-            block.control[_REPLY] = _IN_PIPE
+        block.control[_REPLY] = reply
         block.control[_DONE] = self._seen  # last: the reply is complete
 
 
@@ -211,6 +341,8 @@ class _CallerConnection:
         self.block_replies = 0
         #: Whether the worker was found dead while a step waited for it.
         self.dead = False
+        #: The layout of the last step reply that came through the pipe (the worker's too).
+        self.layout: tuple[Any, ...] | None = None
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._pipe, name)
@@ -271,15 +403,22 @@ class _CallerConnection:
         with :meth:`recv`.
         """
         self._reply()
-        return bool(self._block.control[_REPLY] == _IN_BLOCK)
+        return bool(self._block.control[_REPLY] != _IN_PIPE)
 
-    def block_reply(self) -> tuple[np.ndarray, float, bool, bool]:
-        """The pending step's reply from the block: observation (a view), reward, ends."""
+    def block_reply(self) -> tuple[np.ndarray, float, bool, bool, np.ndarray | None]:
+        """The pending step's reply from the block.
+
+        Observation (a view), reward, ends, and the info's numbers (a view; the info is
+        of :attr:`layout`), or None for the lean info.
+        """
         self._pending = False
         self.block_replies += 1
         block = self._block
         reward, terminated, truncated = block.result.tolist()
-        return block.observation, reward, bool(terminated), bool(truncated)
+        numbers = None
+        if block.control[_REPLY] == _IN_BLOCK_NUMBERS:
+            numbers = block.info[1:1 + int(block.info[0])]
+        return block.observation, reward, bool(terminated), bool(truncated), numbers
 
     def recv(self) -> Any:
         """The step's result from the block (or the pipe), or the pipe's next message."""
@@ -287,9 +426,19 @@ class _CallerConnection:
             return self._pipe.recv()
         if not self.wait_in_block():
             self._pending = False
-            return self._pipe.recv()
-        observation, reward, terminated, truncated = self.block_reply()
-        return (observation.copy(), reward, terminated, truncated, dict(_LEAN_INFO)), True
+            message = self._pipe.recv()
+            self.layout = _pipe_layout(message)
+            return message
+        observation, reward, terminated, truncated, numbers = self.block_reply()
+        return (observation.copy(), reward, terminated, truncated,
+                self.info_of(numbers)), True
+
+    def info_of(self, numbers: np.ndarray | None) -> dict[str, Any]:
+        """The info of a block reply whose numbers are ``numbers`` (None: the lean one)."""
+        if numbers is None:
+            return dict(_LEAN_INFO)
+        assert self.layout is not None  # the worker wrote numbers of its layout
+        return info_of(self.layout, numbers.tolist())
 
 
 def _shared_step_worker(index: int, env_fn: Callable[[], Any], pipe: Connection, *rest: Any,
@@ -377,21 +526,42 @@ class SharedStepVectorEnv(gymnasium.vector.AsyncVectorEnv):
         terminations = np.zeros(n, dtype=np.bool_)
         truncations = np.zeros(n, dtype=np.bool_)
         observations = self.observations
+        numbers: list[np.ndarray | None] = []
         for k, pipe in enumerate(pipes):
-            observations[k], rewards[k], terminations[k], truncations[k] = pipe.block_reply()
-        if self._lean_infos is None:  # Gymnasium's merge of the lean info, once
-            infos: dict[str, Any] = {}
-            for k in range(n):
-                infos = self._add_info(infos, dict(_LEAN_INFO), k)
-            self._lean_infos = infos
+            observations[k], rewards[k], terminations[k], truncations[k], row = (
+                pipe.block_reply())
+            numbers.append(None if row is None else row.copy())
         self._state = AsyncState.DEFAULT
         return (
             observations.copy() if self.copy else observations,
             rewards,
             terminations,
             truncations,
-            {key: value.copy() for key, value in self._lean_infos.items()},
+            self._block_infos(pipes, numbers),
         )
+
+    def _block_infos(self, pipes: list[Any], numbers: list[np.ndarray | None]) -> dict[str, Any]:
+        """The batch's infos of replies that all came through the blocks.
+
+        All lean: the merge Gymnasium gave the first time, copied. All numbers of one
+        layout: merged column by column (:func:`merged_infos`). Otherwise each info
+        rebuilt and merged by Gymnasium.
+        """
+        if all(row is None for row in numbers):
+            if self._lean_infos is None:  # Gymnasium's merge of the lean info, once
+                lean: dict[str, Any] = {}
+                for k in range(self.num_envs):
+                    lean = self._add_info(lean, dict(_LEAN_INFO), k)
+                self._lean_infos = lean
+            return {key: value.copy() for key, value in self._lean_infos.items()}
+        layout = pipes[0].layout
+        if all(row is not None for row in numbers) and all(
+                pipe.layout == layout for pipe in pipes):
+            return merged_infos(layout, np.stack(cast(list[np.ndarray], numbers)))
+        infos: dict[str, Any] = {}
+        for k, (pipe, row) in enumerate(zip(pipes, numbers, strict=True)):
+            infos = self._add_info(infos, pipe.info_of(row), k)
+        return infos
 
     def close_extras(self, timeout: float | None = None, terminate: bool = False) -> None:
         """Close the workers (terminated, without waiting for a step, if one was found dead)."""
