@@ -122,36 +122,47 @@ def merged_infos(layout: tuple[Any, ...], numbers: np.ndarray) -> dict[str, Any]
     """The batch's infos, merged as Gymnasium's ``VectorEnv._add_info`` merges them.
 
     Of infos of ``layout`` whose numbers are the rows of ``numbers`` (one per
-    environment): each key gets an array over the environments (float64, int64, ``(n, k)`` float64,
-    or objects) and a mask ``_key`` of all True, a dict key a merged dict.
+    environment): each key gets an array over the environments (float64, int64, ``(n,
+    k)`` float64, or objects) and a mask ``_key`` of all True, a dict key a merged dict.
+    The float arrays are views of one fresh array (the numbers by column), the masks of
+    another: new at every call, as Gymnasium's.
     """
     n = numbers.shape[0]
-    merged, _ = _merged_part(layout, numbers, 0, n)
+    columns = np.ascontiguousarray(numbers.T)
+    masks = np.ones((_count_keys(layout), n), dtype=np.bool_)
+    merged, _, _ = _merged_part(layout, numbers, columns, 0, masks, 0)
     return merged
 
 
-def _merged_part(layout: tuple[Any, ...], numbers: np.ndarray, at: int,
-                 n: int) -> tuple[dict[str, Any], int]:
+def _count_keys(layout: tuple[Any, ...]) -> int:
+    """Keys of ``layout`` at every depth (one mask each)."""
+    return sum(1 + (_count_keys(kind[1]) if kind[0] == "d" else 0) for _, kind in layout)
+
+
+def _merged_part(layout: tuple[Any, ...], numbers: np.ndarray, columns: np.ndarray, at: int,
+                 masks: np.ndarray, mask: int) -> tuple[dict[str, Any], int, int]:
+    """The merged dict of ``layout`` from number ``at`` and mask ``mask`` on; the next ones."""
     out: dict[str, Any] = {}
     for key, kind in layout:
+        own = mask  # this key's mask
+        mask += 1
         value: Any
         if kind == "f":
-            value = numbers[:, at].copy()
+            value = columns[at]
             at += 1
         elif kind == "i":
-            value = numbers[:, at].astype(np.int64)
+            value = columns[at].astype(np.int64)
             at += 1
         elif kind[0] == "a":
-            value = numbers[:, at:at + kind[1]].copy()
+            value = np.ascontiguousarray(numbers[:, at:at + kind[1]])
             at += kind[1]
         elif kind[0] == "c":
-            value = np.full(n, fill_value=None, dtype=object)
-            value[:] = [kind[1]] * n
+            value = np.empty(numbers.shape[0], dtype=object)
+            value.fill(kind[1])
         else:
-            value, at = _merged_part(kind[1], numbers, at, n)
-        out[key] = value
-        out[f"_{key}"] = np.ones(n, dtype=np.bool_)
-    return out, at
+            value, at, mask = _merged_part(kind[1], numbers, columns, at, masks, mask)
+        out[key], out[f"_{key}"] = value, masks[own]
+    return out, at, mask
 
 
 def info_of(layout: tuple[Any, ...], numbers: Sequence[float]) -> dict[str, Any]:
