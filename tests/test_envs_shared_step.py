@@ -262,6 +262,13 @@ def test_an_info_s_layout_carries_its_numbers_and_rebuilds_it_and_gymnasium_s_me
                 2**60):
         assert shared_step.info_layout({**infos[0], "extra": bad}, []) is None, bad
     assert shared_step.info_layout({"a": {"b": [1]}}, []) is None
+    # More numbers than a block holds: no layout is kept, so such infos take the pipe.
+    obs = np.zeros(3, dtype=np.float32)
+    big = {"v": np.zeros(shared_step.INFO_NUMBERS + 1)}
+    assert shared_step.info_layout(big, []) is not None
+    assert shared_step._pipe_layout(((obs, 0.0, False, False, big), True)) is None
+    fits = {"v": np.zeros(shared_step.INFO_NUMBERS)}
+    assert shared_step._pipe_layout(((obs, 0.0, False, False, fits), True)) is not None
     assert shared_step.info_layout(_info(3, 0.25, "forest:4"), []) != layout
 
 
