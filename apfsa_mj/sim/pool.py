@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import NamedTuple
 
 import numpy as np
 
@@ -118,6 +118,15 @@ def pool_size(
     sight_no_fly = min(len(scene.spheres), sphere_grid(scene).max_in_disc(sight))
     return PoolSize(trees=trees, no_fly=no_fly, radius=radius, skin=skin,
                     sight_trees=sight_trees, sight_no_fly=sight_no_fly, sight_radius=sight)
+
+
+class _Target(NamedTuple):
+    """Slots of one kind in one model: their geoms, and their mocap bodies (or None)."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    geoms: np.ndarray
+    mocap: np.ndarray | None
 
 
 class ObstaclePool:
@@ -194,18 +203,20 @@ class ObstaclePool:
         self._sight_tree_geoms = self._sight_ids(constants.TREE_SIGHT_PREFIX, size.sight_trees)
         self._sight_nofly_geoms = self._sight_ids(constants.NO_FLY_SIGHT_PREFIX,
                                                   size.sight_no_fly)
-        # Each slot kind: (the obstacles it holds, [(model, geoms, mocap or None), ...]).
-        here, there = (model, data), (self.sight_model, self.sight_data)
-        mirrors = [] if sight is None else [
-            (there, self._sight_ids(constants.TREE_SLOT_PREFIX, size.trees), None),
-            (there, self._sight_ids(constants.NO_FLY_SLOT_PREFIX, size.no_fly), None),
-        ]
-        self._targets: tuple[list[tuple[Any, np.ndarray, np.ndarray | None]], ...] = (
-            [(here, self._tree_geoms, self._tree_mocap), *mirrors[:1]],
-            [(there, self._sight_tree_geoms, None)] if sight is not None else [],
-            [(here, self._nofly_geoms, None), *mirrors[1:]],
-            [(there, self._sight_nofly_geoms, None)] if sight is not None else [],
-        )
+        # Where each slot kind (tree, tree sight, no-fly, no-fly sight) is written.
+        trees = [_Target(model, data, self._tree_geoms, self._tree_mocap)]
+        no_fly = [_Target(model, data, self._nofly_geoms, None)]
+        tree_sight: list[_Target] = []
+        nofly_sight: list[_Target] = []
+        if self.sight_model is not None and self.sight_data is not None:
+            there = (self.sight_model, self.sight_data)
+            trees.append(_Target(*there, self._sight_ids(constants.TREE_SLOT_PREFIX,
+                                                         size.trees), None))
+            no_fly.append(_Target(*there, self._sight_ids(constants.NO_FLY_SLOT_PREFIX,
+                                                          size.no_fly), None))
+            tree_sight.append(_Target(*there, self._sight_tree_geoms, None))
+            nofly_sight.append(_Target(*there, self._sight_nofly_geoms, None))
+        self._targets = (trees, tree_sight, no_fly, nofly_sight)
         self.tree_of_slot = np.full(size.trees, -1, dtype=np.int64)
         self.nofly_of_slot = np.full(size.no_fly, -1, dtype=np.int64)
         self.tree_of_sight = np.full(size.sight_trees, -1, dtype=np.int64)
@@ -288,15 +299,16 @@ class ObstaclePool:
                 if not changed.any():
                     continue
                 held = held[changed]
-            for (model, data), geoms, mocap in targets:
+            for target in targets:
+                geoms, mocap = target.geoms, target.mocap
                 if changed is not None:
                     geoms = geoms[changed]
                     mocap = None if mocap is None else mocap[changed]
                 if k < 2:
-                    self._write_trees(model, data, held, geoms, mocap)
+                    self._write_trees(target.model, target.data, held, geoms, mocap)
                 else:
-                    self._write_spheres(model, held, geoms)
-                sight_written |= model is self.sight_model
+                    self._write_spheres(target.model, held, geoms)
+                sight_written |= target.model is self.sight_model
         if sight_written:
             mujoco.mj_kinematics(self.sight_model, self.sight_data)
 
