@@ -376,11 +376,15 @@ def vectorised(scene: str, guidance_hz: float, steps: int, rounds: int) -> None:
     print(f"\n2. vectorised, {scene}, guidance {guidance_hz:g} Hz (a step is "
           f"{1000.0 / one:.2f} ms in one process), constant action, {steps} steps "
           f"(environment steps per second, median of {rounds}; against one env with "
-          "the same info)")
+          "the same info: the medians' ratio, then the median of each round's ratio "
+          "to that round's one env, which the machine's drift between rounds moves less)")
     for label, values in rates.items():
         rate = statistics.median(values)
+        base_label = "one env, lean info" if "lean" in label else "one env (SyncVectorEnv of 1)"
         base = one_lean if "lean" in label else one
-        print(f"{label:<52} {rate:8.0f}  {rate / base:5.2f}x")
+        per_round = statistics.median(
+            v / b for v, b in zip(values, rates[base_label], strict=True))
+        print(f"{label:<52} {rate:8.0f}  {rate / base:5.2f}x  {per_round:5.2f}x")
 
 
 def _independent(kwargs: dict[str, object], core: int | None, steps: int,
