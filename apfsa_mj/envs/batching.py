@@ -37,22 +37,29 @@ def merged_infos(
     Each key's values and ``_key`` mask are the first batch's followed by the second's;
     a key that only one side has gets empty rows (and a false mask) for the other,
     nested dicts the same way: what ``VectorEnv._add_info`` builds for all of them.
+    (It runs at every step of a vector environment with environments in the caller:
+    nothing is allocated but the joined arrays and a missing side's rows.)
     """
     out: dict[str, Any] = {}
-    for key in dict.fromkeys([*first, *second]):
+    order = first if first.keys() == second.keys() else dict.fromkeys([*first, *second])
+    for key in order:
         if key.startswith("_"):
             continue
         a, b = first.get(key), second.get(key)
         if isinstance(a, dict) or isinstance(b, dict):
             out[key] = merged_infos(a or {}, n_first, b or {}, n_second)
+        elif a is not None and b is not None:
+            out[key] = np.concatenate((a, b))
         else:
             like = a if a is not None else b
             assert like is not None  # the key came from one side
             a_rows = a if a is not None else _filler(like, n_first)
             b_rows = b if b is not None else _filler(like, n_second)
-            out[key] = np.concatenate([a_rows, b_rows])
-        out[f"_{key}"] = np.concatenate([
-            first.get(f"_{key}", np.zeros(n_first, dtype=np.bool_)),
-            second.get(f"_{key}", np.zeros(n_second, dtype=np.bool_)),
-        ])
+            out[key] = np.concatenate((a_rows, b_rows))
+        mask = f"_{key}"
+        a_mask, b_mask = first.get(mask), second.get(mask)
+        out[mask] = np.concatenate((
+            a_mask if a_mask is not None else np.zeros(n_first, dtype=np.bool_),
+            b_mask if b_mask is not None else np.zeros(n_second, dtype=np.bool_),
+        ))
     return out
