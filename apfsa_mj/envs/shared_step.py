@@ -52,7 +52,7 @@ from apfsa_mj.envs.spin import DEFAULT_SPIN_S, SpinWaitConnection, check_spin_s
 from apfsa_mj.exceptions import ConfigError
 
 __all__ = ["INFO_NUMBERS", "MAX_NAP_S", "SharedStepBlock", "SharedStepVectorEnv", "info_layout",
-           "info_of", "merged_infos", "shared_steps_supported"]
+           "info_of", "merged_infos", "require_shared_steps", "shared_steps_supported"]
 
 MAX_NAP_S = 0.002
 """The longest nap between two looks of a wait that has spun for ``spin_s`` [s]."""
@@ -81,6 +81,15 @@ _yield: Callable[[], None] = getattr(os, "sched_yield", _no_yield)
 def shared_steps_supported() -> bool:
     """Whether this processor keeps stores and loads in order (x86), as the blocks need."""
     return platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
+
+
+def require_shared_steps() -> None:
+    """A ConfigError (one line) where :func:`shared_steps_supported` is false."""
+    if not shared_steps_supported():
+        raise ConfigError(
+            f"exchange='shared_memory' needs an x86 processor (this one is "
+            f"{platform.machine()!r}); use exchange='pipes'"
+        )
 
 
 def info_layout(info: Any, numbers: list[float]) -> tuple[Any, ...] | None:
@@ -485,11 +494,7 @@ class SharedStepVectorEnv(gymnasium.vector.AsyncVectorEnv):
         self, env_fns: Sequence[Callable[[], gymnasium.Env[Any, Any]]],
         spin_s: float = DEFAULT_SPIN_S, **kwargs: Any,
     ) -> None:
-        if not shared_steps_supported():
-            raise ConfigError(
-                f"exchange='shared_memory' needs an x86 processor (this one is "
-                f"{platform.machine()!r}); use exchange='pipes'"
-            )
+        require_shared_steps()
         spin_s = check_spin_s(spin_s)
         for name in ("worker", "shared_memory"):
             if name in kwargs:

@@ -57,7 +57,11 @@ from gymnasium.vector.utils import batch_space, iterate
 
 from apfsa_mj.envs.batching import batched, merged_infos
 from apfsa_mj.envs.forest_nav import ENV_ID
-from apfsa_mj.envs.shared_step import SharedStepVectorEnv, shared_steps_supported
+from apfsa_mj.envs.shared_step import (
+    SharedStepVectorEnv,
+    require_shared_steps,
+    shared_steps_supported,
+)
 from apfsa_mj.envs.spin import DEFAULT_SPIN_S, SpinWaitConnection, check_spin_s
 from apfsa_mj.exceptions import ConfigError
 
@@ -295,10 +299,8 @@ def make_vector_env(
         raise ConfigError(f"exchange: {exchange!r} must be one of {', '.join(EXCHANGES)}")
     if exchange == "auto":
         exchange = "shared_memory" if shared_steps_supported() else "pipes"
-    if exchange == "shared_memory" and not shared_steps_supported():
-        raise ConfigError(
-            "exchange: 'shared_memory' needs an x86 processor; use exchange='pipes'"
-        )
+    if exchange == "shared_memory":
+        require_shared_steps()  # before any environment is built
     workers = num_envs - in_caller
     if not pin_workers:
         cores: list[int | None] = [None] * workers

@@ -22,6 +22,7 @@ import numpy as np
 
 from apfsa_mj.io import atomic_write_chunks
 from apfsa_mj.scene.terrain import Terrain
+from controllers.cascaded_pd import as_floats
 
 Vector = Sequence[float] | np.ndarray
 
@@ -183,11 +184,6 @@ def with_terrain(log: FlightLog, terrain: Terrain, contact_rows: Sequence[int]) 
     return dataclasses.replace(log, agl=agl, terrain_contact=flag)
 
 
-def _floats(values: Vector) -> Vector:
-    """``values`` as Python floats when they are a numpy array (unpacked faster)."""
-    return values.tolist() if isinstance(values, np.ndarray) else values
-
-
 _CONTROL_WIDTH = 30  # floats of one control row (the CSV columns)
 _GUIDANCE_WIDTH = 12  # floats of one guidance tick
 
@@ -286,7 +282,7 @@ class FlightRecorder:
     ) -> None:
         """Append one guidance tick."""
         self._guidance.append(
-            [t, *_floats(attractive), *_floats(repulsive), *_floats(resultant),
+            [t, *as_floats(attractive), *as_floats(repulsive), *as_floats(resultant),
              temperature, float(escape)]
         )
         if len(self._guidance) >= self.block:
