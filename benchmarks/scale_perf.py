@@ -13,10 +13,17 @@ For each size it prints:
 * **closed-loop RTF**: simulated over wall time of physics + PD + APF-SA guidance
   (:class:`~apfsa_mj.flight.loop.Flight`, no video, no files) on a 250 m route;
 * **plan / 100 m**: APF-SA+ and APF-SA planning time per 100 m of that route;
-* **.rrd**: size and write time of ``run.rrd`` for that flight.
+* **.rrd**: size and write time of ``run.rrd`` for that flight;
+* **video**: frames per second of that flight's video, rendered (the default
+  side-by-side layout, 640x480 per camera; encoding not included).
 
-The closed loop is the best of ``--repeats`` flights, like every other timing. Then the
-load (parse and validate) time of a 40,000-tree scene file, wall and CPU.
+The closed loop is the best of ``--repeats`` flights, like every other timing. Then,
+at 120 trees, where a guidance period (8 physics steps) of that loop goes: the same
+flight again with its guidance's outputs replayed (bit for bit the same flight, with no
+guidance computed: the ceiling any faster guidance could reach), and within it the
+jerk-limited reference (Ruckig) and the compiled control steps (physics + PD), against
+8 bare steps of the minimal world. Then the load (parse and validate) time of a
+40,000-tree scene file, wall and CPU.
 
 Then the peak memory (``ru_maxrss`` of a child process running ``apfsa-mj fly ...
 --no-video`` to the end, files included) of a 400 m flight through the 40,000-tree
@@ -34,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -46,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from apfsa_mj.flight.config import FlightConfig
+from apfsa_mj.flight.guidance import GuidanceOutput
 from apfsa_mj.flight.loop import Flight
 from apfsa_mj.flight.view import planning_view
 from apfsa_mj.geometry import static_clearance
@@ -55,6 +64,7 @@ from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scenarios.forest import ForestConfig, make_forest
 from apfsa_mj.scene import Scene, load_scene
 from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.rendering import VideoConfig, flight_frames
 from apfsa_mj.sim.simulation import Simulation
 from controllers.cascaded_pd import CascadedPD
 
@@ -188,6 +198,90 @@ def closed_loop(scene: Scene, repeats: int) -> tuple[float, Flight]:
     return best, kept
 
 
+class ReplayedGuidance:
+    """The outputs of an earlier flight's guidance, handed back in order: no computation.
+
+    Flown from the same start with the same settings, the flight is the same one, bit
+    for bit (checked by :func:`loop_breakdown`).
+    """
+
+    def __init__(self, outputs: list[GuidanceOutput], escapes: int) -> None:
+        self._outputs = iter(outputs)
+        self.escapes = escapes
+
+    def update(self, position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
+        return next(self._outputs)
+
+
+def timed(owner: object, name: str, totals: dict[str, float], key: str) -> None:
+    """Replace the method ``name`` of ``owner`` by one adding its wall time to ``totals[key]``."""
+    method = getattr(owner, name)
+
+    def wrapper(*args: object) -> object:
+        began = time.perf_counter()
+        result = method(*args)
+        totals[key] = totals.get(key, 0.0) + time.perf_counter() - began
+        return result
+
+    setattr(owner, name, wrapper)
+
+
+def loop_breakdown(scene: Scene, repeats: int) -> dict[str, float]:
+    """Microseconds per guidance period of the closed loop on ``scene`` and of its parts.
+
+    ``full``: the closed loop; ``replayed``: the same flight with the guidance's outputs
+    replayed (no guidance computed; best of ``repeats`` each); ``reference`` and
+    ``segment``: the jerk-limited reference's calls and the compiled control steps'
+    within a replayed flight (timed in a separate run: the timers cost a little).
+    """
+    cfg = FlightConfig()
+    view = planning_view(scene, cfg)
+    plan = make_planner("apfsa", view).plan(0)
+    first = Flight(scene, "apfsa", plan, cfg, planning_scene=view)
+    outputs: list[GuidanceOutput] = []
+    update = first.guidance.update
+
+    def recording(position: np.ndarray, velocity: np.ndarray, t: float) -> GuidanceOutput:
+        output = update(position, velocity, t)
+        outputs.append(output)
+        return output
+
+    first.guidance.update = recording  # type: ignore[method-assign]
+    first.run()
+    periods = first.control_steps / cfg.control_per_guidance
+
+    def replayed() -> Flight:
+        flight = Flight(scene, "apfsa", plan, cfg, planning_scene=view,
+                        guidance=ReplayedGuidance(outputs, first.guidance.escapes))
+        return flight
+
+    full = replay = math.inf
+    for _ in range(repeats):
+        flight = Flight(scene, "apfsa", plan, cfg, planning_scene=view)
+        flight.run()
+        full = min(full, flight.loop_wall_s)
+        again = replayed()
+        again.run()
+        if (again.end_reason, again.sim.time, again.state) != (
+            first.end_reason, first.sim.time, first.state
+        ):
+            raise SystemExit("the replayed flight is not the flight it replays")
+        replay = min(replay, again.loop_wall_s)
+    totals: dict[str, float] = {}
+    probe = replayed()
+    for name in ("retarget", "retarget_yaw", "sample", "sample_yaw"):
+        timed(probe.reference_generator, name, totals, "reference")
+    if probe.segment is not None:
+        timed(probe.segment, "run", totals, "segment")
+    probe.run()
+    per = 1e6 / periods
+    return {
+        "full": full * per, "replayed": replay * per,
+        "reference": totals.get("reference", 0.0) * per,
+        "segment": totals.get("segment", 0.0) * per,
+    }
+
+
 def load_and_validate_s(scene: Scene, repeats: int) -> tuple[float, float]:
     """Best wall and CPU time [s] of ``load_scene`` (parse and validate) of ``scene``'s file."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -224,6 +318,21 @@ def rrd(scene: Scene, flight: Flight) -> tuple[float, float]:
                         series={"speed": (log.t, log.speed)})
         wall = time.perf_counter() - began
         return path.stat().st_size / 1e6, wall
+
+
+def video_fps(scene: Scene, flight: Flight, frames: int = 50) -> float:
+    """Frames per second rendering ``flight``'s video (default layout, no encoding)."""
+    log = flight.recorder.finish()
+    sim = flight.sim
+    replay = flight_frames(sim.model, log, VideoConfig(), sim.mover_mocap_ids,
+                           flight.plan.waypoints, scene=scene)
+    try:
+        next(replay)  # the renderer is made on the first frame
+        began = time.perf_counter()
+        rendered = sum(1 for _ in itertools.islice(replay, frames))
+        return rendered / (time.perf_counter() - began)
+    finally:
+        replay.close()
 
 
 def peak_memory_mb(scene: Scene) -> tuple[float, str, float]:
@@ -270,7 +379,8 @@ def main() -> None:
     where = pin_to_one_core()
     print(f"scale_perf: {where}, MuJoCo {mujoco.__version__}, best of {args.repeats}")
     header = (f"{'trees':>7} {'bare mj_step':>13} {'physics step':>13} {'loop RTF':>9} "
-              f"{'APF-SA+/100m':>13} {'APF-SA/100m':>12} {'.rrd MB':>8} {'.rrd s':>7}")
+              f"{'APF-SA+/100m':>13} {'APF-SA/100m':>12} {'.rrd MB':>8} {'.rrd s':>7} "
+              f"{'video':>9}")
     print(header)
     rows: dict[str, dict[str, float]] = {}
     for label, scene in scales():
@@ -282,13 +392,28 @@ def main() -> None:
         plus, plus_ok = planning_per_100m(flown, "apfsa-plus", args.repeats)
         paper, paper_ok = planning_per_100m(flown, "apfsa", args.repeats)
         size, wall = rrd(flown, flight)
-        rows[label] = {"bare": bare, "step": step, "rtf": rtf, "plus": plus, "paper": paper}
+        fps = video_fps(flown, flight)
+        rows[label] = {"bare": bare, "step": step, "rtf": rtf, "plus": plus, "paper": paper,
+                       "fps": fps}
         print(f"{label:>7} {bare:10.1f} us {step:10.1f} us {rtf:8.0f}x {plus:10.2f} ms "
-              f"{paper:9.2f} ms {size:8.2f} {wall:7.2f}"
+              f"{paper:9.2f} ms {size:8.2f} {wall:7.2f} {fps:5.1f} fps"
               f"   ({flight.end_reason}{'' if plus_ok and paper_ok else ', a plan failed'}"
               f"{f', {touching} steps in contact while timing' if touching else ''})")
     bare_rtf = 0.005 / (rows["120"]["bare"] * 1e-6)
     print(f"\nbare mj_step at 120 trees: {bare_rtf:.0f}x real time (minimal world, dt 5 ms)")
+
+    period = FlightConfig().control_per_guidance * FlightConfig().physics_per_control
+    bare_period = period * rows["120"]["bare"]
+    parts = loop_breakdown(route(scales()[0][1], ROUTE_M, far=False), args.repeats)
+    print(f"a guidance period at 120 trees ({period} physics steps), us, and bare / it:")
+    for key, what in (
+        ("full", "closed loop (guidance, reference, physics + PD, log)"),
+        ("replayed", "the same flight, guidance replayed (no guidance computed)"),
+        ("reference", "  of which the jerk-limited reference (Ruckig calls)"),
+        ("segment", "  of which the compiled control steps (physics + PD)"),
+    ):
+        print(f"  {what:<58} {parts[key]:7.1f} us  {bare_period / parts[key]:5.2f}")
+    print(f"  {'bare mj_step of the minimal world':<58} {bare_period:7.1f} us")
 
     wall, cpu = load_and_validate_s(get_scene("region:0"), args.repeats)
     print(f"load and validate a 40,000-tree scene file: {wall:.2f} s wall, {cpu:.2f} s CPU")
@@ -324,6 +449,10 @@ def main() -> None:
         ratio = rows[label]["rtf"] / base
         print(f"  closed-loop RTF at {label} trees / at 120: {ratio:.2f} (>= 0.5) "
               f"{verdict(ratio >= 0.5)}")
+    for label in ("10,000", "40,000"):
+        ratio = rows[label]["fps"] / rows["120"]["fps"]
+        print(f"  video frame rate at {label} trees / at 120: {ratio:.2f} (the same: >= 0.9) "
+              f"{verdict(ratio >= 0.9)}")
     ratio = base / bare_rtf
     print(f"  closed loop at 120 trees / bare mj_step of the minimal world: {ratio:.2f} (>= 0.4) "
           f"{verdict(ratio >= 0.4)}")

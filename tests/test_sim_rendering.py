@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import mediapy
@@ -331,3 +332,90 @@ def test_the_terrain_is_drawn_textured_by_height() -> None:
     _, cols = np.nonzero(pale)
     assert pale.sum() > 20
     assert cols.mean() < 70
+
+
+def _drawn_geoms(
+    camera: str, config: VideoConfig
+) -> tuple[list[tuple[int, float, float, np.ndarray]], float]:
+    """The geoms ``draw_obstacles`` adds for ``camera`` over a wide forest's culled world.
+
+    Each as (type, distance to the camera [m], tree radius [m], size); and the pixels
+    across the image per metre at 1 m from the camera.
+    """
+    import mujoco
+
+    from apfsa_mj.scenarios.forest import ForestConfig, make_forest
+    from apfsa_mj.sim.rendering import draw_obstacles
+    from apfsa_mj.sim.world import build_world
+
+    scene = make_forest(2, ForestConfig(size=(600.0, 600.0, 20.0), goal=(590.0, 590.0, 6.0),
+                                        trees=900, no_fly=0))
+    world = build_world(scene)
+    model = world.model
+    data = mujoco.MjData(model)
+    joint = model.joint(constants.UAV_PREFIX + constants.UAV_FREEJOINT)
+    data.qpos[int(joint.qposadr[0]) : int(joint.qposadr[0]) + 3] = [300.0, 300.0, 5.0]
+    mujoco.mj_forward(model, data)
+    renderer = mujoco.Renderer(model, height=config.height, width=config.width)
+    try:
+        renderer.update_scene(data, camera=camera)
+        first = renderer.scene.ngeom
+        drawn = draw_obstacles(renderer.scene, model, data, scene, camera,
+                               config.width / config.height, config)
+        eye = data.cam_xpos[model.camera(camera).id]
+        geoms = []
+        for g in range(first, renderer.scene.ngeom):
+            geom = renderer.scene.geoms[g]
+            geoms.append((int(geom.type), float(np.linalg.norm(geom.pos - eye)),
+                          float(geom.size[0]), np.array(geom.size)))
+        assert len(geoms) == drawn > 0
+    finally:
+        renderer.close()
+    fovy = math.radians(float(model.cam_fovy[model.camera(camera).id]))
+    return geoms, config.height / (2.0 * math.tan(0.5 * fovy))
+
+
+@pytest.mark.parametrize("camera", [constants.CHASE_CAMERA, constants.OVERVIEW_CAMERA])
+def test_trees_narrower_than_the_threshold_in_the_image_are_drawn_as_boxes_of_their_size(
+    camera: str,
+) -> None:
+    import mujoco
+
+    box, cylinder = int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_CYLINDER)
+    config = VideoConfig(layout="side-by-side", box_below_px=3.0)
+    geoms, pixels_per_m = _drawn_geoms(camera, config)
+    kinds = set()
+    for kind, distance, radius, size in geoms:
+        narrow = 2.0 * radius * pixels_per_m / distance < config.box_below_px
+        assert kind == (box if narrow else cylinder)
+        kinds.add(kind)
+        if kind == box:  # the tree's own footprint and height: (r, r, h / 2)
+            assert size[1] == size[0] and size[2] > 0.0
+    if camera == constants.CHASE_CAMERA:
+        assert kinds == {box, cylinder}  # near trees as cylinders, far ones as boxes
+    else:
+        assert box in kinds
+    everything, _ = _drawn_geoms(camera, dataclasses.replace(config, box_below_px=0.0))
+    assert {kind for kind, *_ in everything} == {cylinder}
+    assert len(everything) == len(geoms)  # the same trees, only drawn differently
+
+
+def test_a_video_frame_with_far_trees_as_boxes_looks_like_one_with_cylinders() -> None:
+    from apfsa_mj.scenarios.forest import ForestConfig, make_forest
+
+    scene = make_forest(2, ForestConfig(size=(600.0, 600.0, 20.0), goal=(590.0, 590.0, 6.0),
+                                        trees=900, no_fly=0))
+    sim = Simulation.from_scene(scene)
+    log = line_log(sim, (300.0, 300.0, 5.0), (1.0, 1.0, 0.0), rows=2)
+    frames = {}
+    for px in (0.0, 3.0):
+        config = VideoConfig(width=160, height=120, fps=1, box_below_px=px)
+        frames[px] = next(iter(flight_frames(sim.model, log, config, (), None, scene=scene)))
+    diff = np.abs(frames[0.0].astype(float) - frames[3.0].astype(float))
+    assert 0.0 < diff.mean() < 1.5  # boxes drawn, and the frame hardly changed
+
+
+@pytest.mark.parametrize("value", [-1.0, math.nan, math.inf])
+def test_video_config_rejects_a_bad_box_threshold(value: float) -> None:
+    with pytest.raises(ConfigError, match="box_below_px"):
+        VideoConfig(box_below_px=value)

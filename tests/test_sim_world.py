@@ -273,6 +273,9 @@ def test_world_config_rejects_bad_values() -> None:
         ("near_clip", math.inf),
         ("no_fly_cutoff", math.nan),
         ("max_render_size", 0),
+        ("ground_grid", 0),
+        ("ground_grid", 2.5),
+        ("ground_grid", True),
     ],
 )
 def test_world_config_rejects_values_that_would_build_a_broken_world(
@@ -319,3 +322,23 @@ def test_the_hfield_surface_is_the_projects_terrain_to_1e_6_m() -> None:
         dist = mujoco.mj_ray(model, data, np.array([xi, yi, 100.0]), down, groups, 1, -1, hit)
         assert hit[0] == hfield
         assert abs((100.0 - dist) - zi) < 1e-6
+
+
+def test_the_ground_is_drawn_in_a_bounded_grid_that_does_not_change_its_pixels() -> None:
+    """A 200 m scene keeps its 5 m cells; a 2 km area gets wider ones; the image stays."""
+    from apfsa_mj.sim.rendering import render_still
+
+    def cell(scene_name: str, config: WorldConfig) -> float:
+        model = build_world(get_scene(scene_name), config).model
+        return float(model.geom(constants.GROUND_GEOM).size[2])
+
+    config = WorldConfig()
+    assert cell("demo", config) == config.ground_tile  # 120 m half-width / 24 = 5 m
+    area = get_scene("area:0")
+    half = 0.5 * float(max(area.size[0], area.size[1])) + config.ground_margin
+    assert cell("area:0", config) == pytest.approx(half / config.ground_grid)
+    fine = render_still(get_scene("demo"), width=160, height=120)
+    coarse = render_still(get_scene("demo"), width=160, height=120,
+                          config=WorldConfig(ground_grid=1))  # one 120 m cell
+    diff = np.abs(fine.astype(int) - coarse.astype(int))
+    assert diff.max() <= 1 and np.count_nonzero(diff) <= 0.001 * diff.size  # rounding only

@@ -116,8 +116,9 @@ def render_still(
     try:
         renderer.update_scene(data, camera=camera)
         if world.pool is not None:
+            # A still is drawn once: every tree as a cylinder, as the full world draws it.
             draw_obstacles(renderer.scene, model, data, scene, camera, width / height,
-                           VideoConfig())
+                           VideoConfig(box_below_px=0.0))
         image: np.ndarray = renderer.render().copy()
     finally:
         renderer.close()
@@ -146,6 +147,11 @@ class VideoConfig:
         max_drawn_obstacles: ... and at most this many per camera, the nearest first.
         overview_span_m: A scene wider than this [m] gets an overview that follows the
             UAV, framing this span around it.
+        box_below_px: In a culled world a tree that spans fewer pixels than this across
+            the image is drawn as a box of its size (12 triangles, where MuJoCo's
+            cylinder at its default quality has about 900): the cost of a frame then
+            follows the number of near trees, not of all the trees in view. 0 draws
+            every tree as a cylinder.
     """
 
     width: int = 640
@@ -158,6 +164,7 @@ class VideoConfig:
     draw_distance_m: float = 250.0
     max_drawn_obstacles: int = 3000
     overview_span_m: float = 400.0
+    box_below_px: float = 3.0
 
     def __post_init__(self) -> None:
         require(self.width >= 16 and self.height >= 16, "video: width and height must be >= 16")
@@ -168,6 +175,10 @@ class VideoConfig:
         require(self.draw_distance_m > 0, "video: draw_distance_m must be > 0")
         require(self.max_drawn_obstacles >= 0, "video: max_drawn_obstacles must be >= 0")
         require(self.overview_span_m > 0, "video: overview_span_m must be > 0")
+        require(
+            math.isfinite(self.box_below_px) and self.box_below_px >= 0,
+            "video: box_below_px must be a finite number >= 0",
+        )
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -382,18 +393,26 @@ def draw_obstacles(
     camera: str,
     aspect: float,
     config: VideoConfig,
+    image_height: int | None = None,
 ) -> int:
     """Add the trees and no-fly zones ``camera`` sees to ``scn``; return how many.
 
     Candidates come from the scene's spatial grid around the camera (within the draw
     distance, or everything for the fixed overview of a narrow scene), are culled to the
     view pyramid and drawn nearest first, at most ``config.max_drawn_obstacles`` (and
-    while ``scn`` has room), with the trees' and no-fly zones' materials.
+    while ``scn`` has room), with the trees' and no-fly zones' materials. A tree whose
+    diameter ``2 r`` at distance ``d`` spans fewer than ``config.box_below_px`` pixels,
+    ``2 r H / (2 d tan(fovy / 2)) < box_below_px`` for an image ``H = image_height``
+    pixels high (default ``config.height``), is drawn as a box of its size.
     """
     cam = model.camera(camera).id
     eye = data.cam_xpos[cam].copy()
     rotation = data.cam_xmat[cam].reshape(3, 3)
     fovy = math.radians(float(model.cam_fovy[cam]))
+    # Pixels across the image per metre at 1 m from the camera.
+    pixels_per_m = (config.height if image_height is None else image_height) / (
+        2.0 * math.tan(0.5 * fovy)
+    )
     narrow = float(max(scene.size[0], scene.size[1])) <= config.overview_span_m
     if camera != constants.OVERVIEW_CAMERA:
         far = config.draw_distance_m
@@ -423,14 +442,23 @@ def draw_obstacles(
         if not len(r) or drawn >= budget:
             continue
         seen = np.flatnonzero(visible(centers, bound, eye, rotation, fovy, aspect, far))
-        order = seen[np.argsort(np.linalg.norm(centers[seen] - eye, axis=1), kind="stable")]
+        distance = np.linalg.norm(centers[seen] - eye, axis=1)
+        ranked = np.argsort(distance, kind="stable")[: budget - drawn]
+        order = seen[ranked]
+        box = np.zeros(len(order), dtype=bool)
+        if geom_type == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            box = 2.0 * r[order] * pixels_per_m < config.box_below_px * distance[ranked]
         mat = model.material(material).id
         rgba = model.mat_rgba[mat].astype(np.float32)
-        for k in order[: budget - drawn].tolist():
+        for k, as_box in zip(order.tolist(), box.tolist(), strict=True):
             geom = scn.geoms[scn.ngeom]
-            mujoco.mjv_initGeom(
-                geom, geom_type, np.array([r[k], half[k], 0.0]), centers[k], identity, rgba
-            )
+            if as_box:
+                size = np.array([r[k], r[k], half[k]])
+                mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_BOX, size, centers[k],
+                                    identity, rgba)
+            else:
+                size = np.array([r[k], half[k], 0.0])
+                mujoco.mjv_initGeom(geom, geom_type, size, centers[k], identity, rgba)
             geom.matid = mat
             scn.ngeom += 1
             drawn += 1

@@ -85,6 +85,11 @@ class WorldConfig:
             the sign, a small cutoff makes far spheres cheap.
         ground_margin: The ground plane extends this far beyond ``bounds`` [m].
         ground_tile: Edge length of one ground checker tile [m].
+        ground_grid: The ground plane is drawn as a grid of cells (MuJoCo's plane
+            ``size[2]``) ``ground_tile`` wide, or wider where the plane's half-width
+            would hold more than this many: the texture's tiles do not depend on it
+            (the same image, but for rounding in a pixel or two), and a 2 km area drawn
+            in 5 m cells cost about 5 ms a frame more (640x480, this machine's CPU GL).
         overview_fovy: Vertical field of view of the overview camera [rad].
         overview_elevation: Angle of the overview camera above the horizon [rad].
         near_clip: Near clipping distance of every camera [m].
@@ -118,6 +123,7 @@ class WorldConfig:
     no_fly_cutoff: float = 10.0
     ground_margin: float = 20.0
     ground_tile: float = 5.0
+    ground_grid: int = 24
     overview_fovy: float = math.radians(45.0)
     overview_elevation: float = math.radians(55.0)
     near_clip: float = 0.05
@@ -149,6 +155,10 @@ class WorldConfig:
         require(
             self.ground_tile > 0.0 and finite(self.ground_tile),
             f"ground_tile: {self.ground_tile} must be a finite number > 0",
+        )
+        require(
+            type(self.ground_grid) is int and self.ground_grid >= 1,
+            f"ground_grid: {self.ground_grid!r} must be an integer >= 1",
         )
         require(
             0.0 < self.overview_fovy < math.pi,
@@ -306,7 +316,8 @@ def _ground_plane(scene: Scene, config: WorldConfig) -> tuple[list[float], list[
     half_y = 0.5 * float(hi[1] - lo[1]) + config.ground_margin
     center = 0.5 * (lo + hi)
     z = -TERRAIN_PLANE_DROP if scene.terrain is not None else 0.0
-    return [half_x, half_y, config.ground_tile], [float(center[0]), float(center[1]), z]
+    cell = max(config.ground_tile, max(half_x, half_y) / config.ground_grid)
+    return [half_x, half_y, cell], [float(center[0]), float(center[1]), z]
 
 
 def _add_obstacles(spec: mujoco.MjSpec, scene: Scene) -> None:
