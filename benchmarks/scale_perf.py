@@ -321,11 +321,11 @@ def rrd(scene: Scene, flight: Flight) -> tuple[float, float]:
 
 
 def video_fps(scene: Scene, flight: Flight, frames: int = 50) -> float:
-    """Frames per second rendering ``flight``'s video (default layout, no encoding)."""
+    """Frames per second of ``flight``'s video rendered as ``fly`` renders it (no encoding)."""
     log = flight.recorder.finish()
     sim = flight.sim
     replay = flight_frames(sim.model, log, VideoConfig(), sim.mover_mocap_ids,
-                           flight.plan.waypoints, scene=scene)
+                           flight.plan.waypoints, scene=scene, spec=sim.world.spec)
     try:
         next(replay)  # the renderer is made on the first frame
         began = time.perf_counter()

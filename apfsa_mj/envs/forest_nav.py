@@ -463,7 +463,8 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         if flight is None:
             raise ConfigError("render() before reset()")
         if self._renderer is None:
-            self._renderer = FrameRenderer(flight.sim.model, self.video_config, self.scene)
+            self._renderer = FrameRenderer(flight.sim.model, self.video_config, self.scene,
+                                           spec=flight.sim.world.spec)
         return self._renderer.render(flight.sim.data, np.array(self._flown))
 
     def close(self) -> None:

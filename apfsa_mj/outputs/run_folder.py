@@ -426,7 +426,8 @@ def write_outputs(
                 video_progress(done, total)
 
         replay = flight_frames(
-            sim.model, result.log, cfg, sim.mover_mocap_ids, result.plan.waypoints, scene=scene
+            sim.model, result.log, cfg, sim.mover_mocap_ids, result.plan.waypoints, scene=scene,
+            spec=sim.world.spec,
         )
         with contextlib.closing(replay):
             files["video"] = write_video(

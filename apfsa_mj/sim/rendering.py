@@ -14,9 +14,12 @@ In a culled world (:mod:`apfsa_mj.sim.pool`) the obstacle slots are hidden, and 
 camera draws the scene's trees and no-fly zones itself: only those in its view (inside
 its field of view and within ``VideoConfig.draw_distance_m``, at most
 ``max_drawn_obstacles``, nearest first), found through the scene's spatial grid, so a
-frame of a 40,000-tree area costs what a frame of the paper's forest does. When the
-scene is wider than ``VideoConfig.overview_span_m``, the overview camera follows the UAV
-and frames that span around it instead of the whole area.
+frame of a 40,000-tree area costs what a frame of the paper's forest does. A tree
+narrower than ``VideoConfig.box_below_px`` in the image is drawn as a box, and with the
+flight's spec the frames are rendered in a copy of its model that holds the forest in
+tiles (:mod:`apfsa_mj.sim.tree_tiles`): a tile of trees all that narrow is one mesh, one
+draw call. When the scene is wider than ``VideoConfig.overview_span_m``, the overview
+camera follows the UAV and frames that span around it instead of the whole area.
 
 MuJoCo is imported through :mod:`apfsa_mj.sim._mujoco`, which selects EGL unless
 ``MUJOCO_GL`` is already set.
@@ -39,6 +42,7 @@ from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.geometry.spatial import sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim._mujoco import mujoco
+from apfsa_mj.sim.tree_tiles import TreeTiles, far_tiles, tiled_render_model
 from apfsa_mj.sim.world import WorldConfig, build_world, overview_pose
 
 __all__ = [
@@ -152,6 +156,10 @@ class VideoConfig:
             cylinder at its default quality has about 900): the cost of a frame then
             follows the number of near trees, not of all the trees in view. 0 draws
             every tree as a cylinder.
+        tile_m: Side of the square tiles [m] in which the frames of a flight (given its
+            spec) hold the forest: a tile whose widest tree spans fewer than
+            ``box_below_px`` pixels at the tile's nearest point is drawn as one mesh of
+            boxes (:mod:`apfsa_mj.sim.tree_tiles`). 0: every tree on its own.
     """
 
     width: int = 640
@@ -165,6 +173,7 @@ class VideoConfig:
     max_drawn_obstacles: int = 3000
     overview_span_m: float = 400.0
     box_below_px: float = 3.0
+    tile_m: float = 100.0
 
     def __post_init__(self) -> None:
         require(self.width >= 16 and self.height >= 16, "video: width and height must be >= 16")
@@ -178,6 +187,10 @@ class VideoConfig:
         require(
             math.isfinite(self.box_below_px) and self.box_below_px >= 0,
             "video: box_below_px must be a finite number >= 0",
+        )
+        require(
+            math.isfinite(self.tile_m) and self.tile_m >= 0,
+            "video: tile_m must be a finite number >= 0",
         )
 
     @property
@@ -275,6 +288,7 @@ def flight_frames(
     mover_mocap_ids: Sequence[int] = (),
     planned_path: np.ndarray | None = None,
     scene: Scene | None = None,
+    spec: mujoco.MjSpec | None = None,
 ) -> Generator[np.ndarray, None, None]:
     """Render the frames of ``log``'s video with ``model``'s cameras.
 
@@ -297,11 +311,16 @@ def flight_frames(
         scene: The scene flown; needed to draw the trees and no-fly zones of a culled
             world (whose slots are hidden) and for the overview that follows the UAV
             over a wide scene.
+        spec: The spec ``model`` was compiled from (the flight's ``world.spec``): the
+            frames of a culled world are then rendered in a copy of it that also holds
+            the forest in tiles (``config.tile_m``; :mod:`apfsa_mj.sim.tree_tiles`).
 
     Yields:
         RGB frames, shape ``config.frame_size + (3,)``, ``uint8``.
     """
     cfg = config or VideoConfig()
+    culled = scene is not None and _is_culled(model)
+    model, tiles = _render_model(model, scene if culled else None, spec, cfg)
     data = mujoco.MjData(model)
     rows = frame_indices(log.t, cfg.fps)
     renderer = mujoco.Renderer(model, height=cfg.height, width=cfg.width)
@@ -312,7 +331,6 @@ def flight_frames(
     )
     yellow = np.array(PLANNED_PATH_RGBA, dtype=np.float32)
     blue = np.array(FLOWN_PATH_RGBA, dtype=np.float32)
-    culled = scene is not None and _is_culled(model)
     follow = scene is not None and float(max(scene.size[0], scene.size[1])) > cfg.overview_span_m
     overview_id = model.camera(constants.OVERVIEW_CAMERA).id
     fixed_overview = model.cam_pos[overview_id].copy()
@@ -331,23 +349,38 @@ def flight_frames(
                     log.position[row], cfg.overview_span_m, overview_fovy, overview_forward
                 )
             mujoco.mj_forward(model, data)
-            tiles = []
+            images = []
             flown = _decimate(log.position[: row + 1], cfg.max_path_points)
             for camera in cfg.cameras:
                 renderer.update_scene(data, camera=camera)
                 if culled and scene is not None:
-                    draw_obstacles(renderer.scene, model, data, scene, camera, aspect, cfg)
+                    draw_obstacles(renderer.scene, model, data, scene, camera, aspect, cfg,
+                                   tiles=tiles)
                 if camera == constants.OVERVIEW_CAMERA:  # the chase camera flies on the path
                     if planned is not None:
                         _add_polyline(renderer.scene, planned, yellow, 0.6 * cfg.path_px)
                     if len(flown) > 1:
                         _add_polyline(renderer.scene, flown, blue, cfg.path_px)
                     _add_marker(renderer.scene, log.position[row], blue, cfg.marker_radius)
-                tiles.append(renderer.render())
-            yield np.concatenate(tiles, axis=1)
+                images.append(renderer.render())
+            yield np.concatenate(images, axis=1)
     finally:
         model.cam_pos[overview_id] = fixed_overview
         renderer.close()
+
+
+def _render_model(
+    model: mujoco.MjModel, scene: Scene | None, spec: mujoco.MjSpec | None, config: VideoConfig
+) -> tuple[mujoco.MjModel, TreeTiles | None]:
+    """The model to render a culled world's frames in, with its tiles; else ``model`` itself.
+
+    Tiles need the culled world's ``scene`` with trees, its ``spec``, ``config.tile_m``
+    and ``config.box_below_px`` above 0.
+    """
+    if (scene is None or spec is None or not scene.cylinders or config.tile_m <= 0.0
+            or config.box_below_px <= 0.0):
+        return model, None
+    return tiled_render_model(spec, scene, config.tile_m)
 
 
 def _is_culled(model: mujoco.MjModel) -> bool:
@@ -394,16 +427,20 @@ def draw_obstacles(
     aspect: float,
     config: VideoConfig,
     image_height: int | None = None,
+    tiles: TreeTiles | None = None,
 ) -> int:
-    """Add the trees and no-fly zones ``camera`` sees to ``scn``; return how many.
+    """Add the trees and no-fly zones ``camera`` sees to ``scn``; return how many geoms.
 
     Candidates come from the scene's spatial grid around the camera (within the draw
     distance, or everything for the fixed overview of a narrow scene), are culled to the
-    view pyramid and drawn nearest first, at most ``config.max_drawn_obstacles`` (and
-    while ``scn`` has room), with the trees' and no-fly zones' materials. A tree whose
-    diameter ``2 r`` at distance ``d`` spans fewer than ``config.box_below_px`` pixels,
-    ``2 r H / (2 d tan(fovy / 2)) < box_below_px`` for an image ``H = image_height``
-    pixels high (default ``config.height``), is drawn as a box of its size.
+    view pyramid and drawn nearest first, at most ``config.max_drawn_obstacles`` geoms
+    (and while ``scn`` has room), with the trees' and no-fly zones' materials. A tree
+    whose diameter ``2 r`` at distance ``d`` spans fewer than ``config.box_below_px``
+    pixels, ``2 r H / (2 d tan(fovy / 2)) < box_below_px`` for an image ``H =
+    image_height`` pixels high (default ``config.height``), is drawn as a box of its
+    size. With ``tiles`` (the render model's, :func:`~apfsa_mj.sim.tree_tiles.tiled_render_model`),
+    a tile whose widest tree passes that test at the tile's nearest point is drawn as
+    its one mesh instead of tree by tree (after the single trees and the no-fly zones).
     """
     cam = model.camera(camera).id
     eye = data.cam_xpos[cam].copy()
@@ -425,8 +462,13 @@ def draw_obstacles(
     budget = min(config.max_drawn_obstacles, scn.maxgeom - scn.ngeom)
     drawn = 0
     kinds = []
+    in_tiles = None  # which tiles are drawn as one mesh
+    if tiles is not None and scene.cylinders and config.box_below_px > 0.0:
+        in_tiles = far_tiles(tiles, eye, pixels_per_m, config.box_below_px)
     if scene.cylinders:
         idx = tree_grid(scene).within(float(eye[0]), float(eye[1]), reach)
+        if in_tiles is not None and tiles is not None:  # a tile drawn whole: not its trees
+            idx = idx[~in_tiles[tiles.tile_of_tree[idx]]]
         half = 0.5 * scene.cylinder_heights[idx]
         r = scene.cylinder_radii[idx]
         centers = np.column_stack([scene.cylinder_centers[idx], half])
@@ -462,7 +504,35 @@ def draw_obstacles(
             geom.matid = mat
             scn.ngeom += 1
             drawn += 1
+    if tiles is not None and in_tiles is not None and drawn < budget:
+        drawn += _draw_tiles(scn, model, tiles, in_tiles, eye, rotation, fovy, aspect, far,
+                             reach, budget - drawn)
     return drawn
+
+
+def _draw_tiles(
+    scn: mujoco.MjvScene, model: mujoco.MjModel, tiles: TreeTiles, in_tiles: np.ndarray,
+    eye: np.ndarray, rotation: np.ndarray, fovy: float, aspect: float, far: float,
+    reach: float, budget: int,
+) -> int:
+    """Add the meshes of the tiles ``in_tiles`` in view (nearest first, at most ``budget``)."""
+    horizontal = np.hypot(tiles.centers[:, 0] - eye[0], tiles.centers[:, 1] - eye[1])
+    candidates = np.flatnonzero(in_tiles & (horizontal - tiles.bounds <= reach))
+    seen = candidates[visible(tiles.centers[candidates], tiles.bounds[candidates], eye,
+                              rotation, fovy, aspect, far)]
+    order = seen[np.argsort(np.linalg.norm(tiles.centers[seen] - eye, axis=1),
+                            kind="stable")][:budget]
+    mat = model.material(constants.TREE_MATERIAL).id
+    rgba = model.mat_rgba[mat].astype(np.float32)
+    no_size = np.zeros(3)
+    for k in order.tolist():
+        geom = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_MESH, no_size, tiles.positions[k],
+                            tiles.rotations[k], rgba)
+        geom.dataid = 2 * int(tiles.mesh_ids[k])  # MuJoCo's: 2 x the mesh (+1: its hull)
+        geom.matid = mat
+        scn.ngeom += 1
+    return len(order)
 
 
 class FrameRenderer:
@@ -477,15 +547,22 @@ class FrameRenderer:
         config: Camera layout and size.
         scene: The scene of a culled world (whose obstacle slots are hidden): each
             camera then draws the trees and no-fly zones it sees (:func:`draw_obstacles`).
+        spec: The spec ``model`` was compiled from: the frames of a culled world are then
+            rendered in a copy of it holding the forest in tiles, as in
+            :func:`flight_frames` (each frame copies the positions of the data into it).
     """
 
     def __init__(
-        self, model: mujoco.MjModel, config: VideoConfig | None = None, scene: Scene | None = None
+        self, model: mujoco.MjModel, config: VideoConfig | None = None,
+        scene: Scene | None = None, spec: mujoco.MjSpec | None = None,
     ) -> None:
         self.config = cfg = config or VideoConfig()
-        self._model = model
         self._scene = scene if scene is not None and _is_culled(model) else None
-        self._renderer = mujoco.Renderer(model, height=cfg.height, width=cfg.width)
+        self._model, self._tiles = _render_model(model, self._scene, spec, cfg)
+        # Where the frames are drawn from: the simulation's data, or a copy of its
+        # positions in the render model's own.
+        self._data = None if self._model is model else mujoco.MjData(self._model)
+        self._renderer = mujoco.Renderer(self._model, height=cfg.height, width=cfg.width)
         self._blue = np.array(FLOWN_PATH_RGBA, dtype=np.float32)
 
     def render(self, data: mujoco.MjData, flown: np.ndarray | None = None) -> np.ndarray:
@@ -499,18 +576,27 @@ class FrameRenderer:
         renderer = self._renderer
         path = _decimate(np.asarray(flown, dtype=float), cfg.max_path_points) if flown is not None \
             and len(flown) else None
-        tiles = []
+        if self._data is not None:  # the positions into the render model, placed
+            mine = self._data
+            mine.qpos[:] = data.qpos
+            mine.mocap_pos[:] = data.mocap_pos
+            mine.mocap_quat[:] = data.mocap_quat
+            mujoco.mj_kinematics(self._model, mine)
+            mujoco.mj_comPos(self._model, mine)  # a camera may track the centre of mass
+            mujoco.mj_camlight(self._model, mine)
+            data = mine
+        images = []
         for camera in cfg.cameras:
             renderer.update_scene(data, camera=camera)
             if self._scene is not None:
                 draw_obstacles(renderer.scene, self._model, data, self._scene, camera,
-                               cfg.width / cfg.height, cfg)  # fmt: skip
+                               cfg.width / cfg.height, cfg, tiles=self._tiles)
             if camera == constants.OVERVIEW_CAMERA and path is not None:
                 if len(path) > 1:
                     _add_polyline(renderer.scene, path, self._blue, cfg.path_px)
                 _add_marker(renderer.scene, path[-1], self._blue, cfg.marker_radius)
-            tiles.append(renderer.render())
-        return np.concatenate(tiles, axis=1)
+            images.append(renderer.render())
+        return np.concatenate(images, axis=1)
 
     def close(self) -> None:
         """Free the renderer."""
