@@ -17,7 +17,9 @@ For each size it prints:
 * **video**: frames per second of that flight's video, rendered (the default
   side-by-side layout, 640x480 per camera; encoding not included).
 
-The closed loop is the best of ``--repeats`` flights, like every other timing. Then,
+Every timing is the best of ``--repeats``; the bare step, the closed loop and the
+video, which the targets compare across sizes, are taken in rounds over the four sizes
+(a slow spell of the machine slows one round of each, not all repeats of one). Then,
 at 120 trees, where a guidance period (8 physics steps) of that loop goes: the same
 flight again with its guidance's outputs replayed (bit for bit the same flight, with no
 guidance computed: the ceiling any faster guidance could reach), and within it the
@@ -383,16 +385,29 @@ def main() -> None:
               f"{'video':>9}")
     print(header)
     rows: dict[str, dict[str, float]] = {}
-    for label, scene in scales():
-        far = label != "120"
-        flown = route(scene, ROUTE_M, far)
-        bare = minimal_world_step_us(scene, args.steps, args.repeats)
-        rtf, flight = closed_loop(flown, args.repeats)
+    sized = [(label, scene, route(scene, ROUTE_M, label != "120")) for label, scene in scales()]
+    # What the targets compare across sizes (bare step, closed loop, video) is timed in
+    # rounds over the sizes: a slow spell of the machine then slows one round of every
+    # size, not every repeat of one size.
+    best: dict[str, dict[str, float]] = {
+        label: {"bare": math.inf, "rtf": 0.0, "fps": 0.0} for label, _, _ in sized
+    }
+    flights: dict[str, Flight] = {}
+    for _ in range(args.repeats):
+        for label, scene, flown in sized:
+            kept = best[label]
+            kept["bare"] = min(kept["bare"], minimal_world_step_us(scene, args.steps, 1))
+            rtf, flight = closed_loop(flown, 1)
+            if label not in flights or rtf > kept["rtf"]:
+                kept["rtf"], flights[label] = rtf, flight
+            kept["fps"] = max(kept["fps"], video_fps(flown, flight))
+    for label, _, flown in sized:
+        bare, rtf, fps = best[label]["bare"], best[label]["rtf"], best[label]["fps"]
+        flight = flights[label]
         step, touching = project_step_us(flown, flight.plan.waypoints, args.steps, args.repeats)
         plus, plus_ok = planning_per_100m(flown, "apfsa-plus", args.repeats)
         paper, paper_ok = planning_per_100m(flown, "apfsa", args.repeats)
         size, wall = rrd(flown, flight)
-        fps = video_fps(flown, flight)
         rows[label] = {"bare": bare, "step": step, "rtf": rtf, "plus": plus, "paper": paper,
                        "fps": fps}
         print(f"{label:>7} {bare:10.1f} us {step:10.1f} us {rtf:8.0f}x {plus:10.2f} ms "
