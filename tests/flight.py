@@ -160,3 +160,49 @@ def line_log(
             sim.qpos(),
         )
     return recorder.finish()
+
+
+def wide_forest() -> Scene:
+    """A 600 m forest of 900 trees: wider than a video's overview span (it follows the UAV)."""
+    from apfsa_mj.scenarios.forest import ForestConfig, make_forest
+
+    return make_forest(2, ForestConfig(size=(600.0, 600.0, 20.0), goal=(590.0, 590.0, 6.0),
+                                       trees=900, no_fly=0))
+
+
+DrawnGeom = tuple[int, np.ndarray, np.ndarray, int]  # type, pos, size, dataid
+
+
+def drawn_obstacles(
+    scene: Scene, model: Any, camera: str, config: Any, tiles: Any = None,
+    at: Sequence[float] = (300.0, 300.0, 5.0),
+) -> tuple[list[DrawnGeom], np.ndarray, float]:
+    """What ``draw_obstacles`` adds for ``camera`` of ``model`` (a culled world's, or its
+    render model with ``tiles``) with the UAV at ``at``: each geom's type, position,
+    size and data id; the camera's position; the pixels across the image per metre at
+    1 m from it (``config``: a ``VideoConfig``)."""
+    import math
+
+    import mujoco
+
+    from apfsa_mj import constants
+    from apfsa_mj.sim.rendering import draw_obstacles
+
+    data = mujoco.MjData(model)
+    joint = model.joint(constants.UAV_PREFIX + constants.UAV_FREEJOINT)
+    data.qpos[int(joint.qposadr[0]) : int(joint.qposadr[0]) + 3] = at
+    mujoco.mj_forward(model, data)
+    renderer = mujoco.Renderer(model, height=config.height, width=config.width)
+    try:
+        renderer.update_scene(data, camera=camera)
+        first = renderer.scene.ngeom
+        drawn = draw_obstacles(renderer.scene, model, data, scene, camera,
+                               config.width / config.height, config, tiles=tiles)
+        geoms = [renderer.scene.geoms[g] for g in range(first, renderer.scene.ngeom)]
+        found = [(int(g.type), np.array(g.pos), np.array(g.size), int(g.dataid)) for g in geoms]
+        assert len(found) == drawn
+    finally:
+        renderer.close()
+    cam = model.camera(camera).id
+    fovy = math.radians(float(model.cam_fovy[cam]))
+    return found, data.cam_xpos[cam].copy(), config.height / (2.0 * math.tan(0.5 * fovy))

@@ -19,7 +19,7 @@ from apfsa_mj.scenarios import get_scene
 from apfsa_mj.scene import Cylinder
 from apfsa_mj.sim.rendering import VideoConfig, flight_frames, frame_indices, render_still
 from apfsa_mj.sim.simulation import Simulation
-from tests.flight import line_log, open_scene
+from tests.flight import drawn_obstacles, line_log, open_scene, wide_forest
 
 
 def render(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -342,37 +342,13 @@ def _drawn_geoms(
     Each as (type, distance to the camera [m], tree radius [m], size); and the pixels
     across the image per metre at 1 m from the camera.
     """
-    import mujoco
-
-    from apfsa_mj.scenarios.forest import ForestConfig, make_forest
-    from apfsa_mj.sim.rendering import draw_obstacles
     from apfsa_mj.sim.world import build_world
 
-    scene = make_forest(2, ForestConfig(size=(600.0, 600.0, 20.0), goal=(590.0, 590.0, 6.0),
-                                        trees=900, no_fly=0))
-    world = build_world(scene)
-    model = world.model
-    data = mujoco.MjData(model)
-    joint = model.joint(constants.UAV_PREFIX + constants.UAV_FREEJOINT)
-    data.qpos[int(joint.qposadr[0]) : int(joint.qposadr[0]) + 3] = [300.0, 300.0, 5.0]
-    mujoco.mj_forward(model, data)
-    renderer = mujoco.Renderer(model, height=config.height, width=config.width)
-    try:
-        renderer.update_scene(data, camera=camera)
-        first = renderer.scene.ngeom
-        drawn = draw_obstacles(renderer.scene, model, data, scene, camera,
-                               config.width / config.height, config)
-        eye = data.cam_xpos[model.camera(camera).id]
-        geoms = []
-        for g in range(first, renderer.scene.ngeom):
-            geom = renderer.scene.geoms[g]
-            geoms.append((int(geom.type), float(np.linalg.norm(geom.pos - eye)),
-                          float(geom.size[0]), np.array(geom.size)))
-        assert len(geoms) == drawn > 0
-    finally:
-        renderer.close()
-    fovy = math.radians(float(model.cam_fovy[model.camera(camera).id]))
-    return geoms, config.height / (2.0 * math.tan(0.5 * fovy))
+    scene = wide_forest()
+    geoms, eye, pixels_per_m = drawn_obstacles(scene, build_world(scene).model, camera, config)
+    assert geoms
+    return [(kind, float(np.linalg.norm(pos - eye)), float(size[0]), size)
+            for kind, pos, size, _ in geoms], pixels_per_m
 
 
 @pytest.mark.parametrize("camera", [constants.CHASE_CAMERA, constants.OVERVIEW_CAMERA])
@@ -401,10 +377,7 @@ def test_trees_narrower_than_the_threshold_in_the_image_are_drawn_as_boxes_of_th
 
 
 def test_a_video_frame_with_far_trees_as_boxes_looks_like_one_with_cylinders() -> None:
-    from apfsa_mj.scenarios.forest import ForestConfig, make_forest
-
-    scene = make_forest(2, ForestConfig(size=(600.0, 600.0, 20.0), goal=(590.0, 590.0, 6.0),
-                                        trees=900, no_fly=0))
+    scene = wide_forest()
     sim = Simulation.from_scene(scene)
     log = line_log(sim, (300.0, 300.0, 5.0), (1.0, 1.0, 0.0), rows=2)
     frames = {}

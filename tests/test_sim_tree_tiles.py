@@ -7,20 +7,17 @@ import numpy as np
 import pytest
 
 from apfsa_mj import constants
-from apfsa_mj.scenarios.forest import ForestConfig, make_forest
 from apfsa_mj.scene import Scene
-from apfsa_mj.sim.rendering import VideoConfig, draw_obstacles, flight_frames
+from apfsa_mj.sim.rendering import VideoConfig, flight_frames
 from apfsa_mj.sim.simulation import Simulation
 from apfsa_mj.sim.tree_tiles import TreeTiles, far_tiles, tiled_render_model, tree_tiles
 from apfsa_mj.sim.world import build_world
-from tests.flight import line_log
+from tests.flight import DrawnGeom, drawn_obstacles, line_log, wide_forest
 
 
 @pytest.fixture(scope="module")
 def wide() -> Scene:
-    """A 600 m forest of 900 trees: wider than the overview's span, so it follows the UAV."""
-    return make_forest(2, ForestConfig(size=(600.0, 600.0, 20.0), goal=(590.0, 590.0, 6.0),
-                                       trees=900, no_fly=0))
+    return wide_forest()
 
 
 def test_every_tree_is_in_the_one_tile_whose_square_holds_it(wide: Scene) -> None:
@@ -64,30 +61,12 @@ def test_the_render_model_is_the_flight_s_model_with_the_tiles_as_meshes(wide: S
 
 
 def _drawn(scene: Scene, camera: str, config: VideoConfig, with_tiles: bool) -> tuple[
-        list[tuple[int, np.ndarray, np.ndarray, int]], np.ndarray, float, TreeTiles]:
-    """What ``camera`` draws of the UAV at (300, 300, 5) m: (type, pos, size, dataid) of
-    each geom, the eye, the pixels across the image per metre at 1 m, and the tiles."""
-    world = build_world(scene)
-    model, tiles = tiled_render_model(world.spec, scene, config.tile_m)
-    data = mujoco.MjData(model)
-    joint = model.joint(constants.UAV_PREFIX + constants.UAV_FREEJOINT)
-    data.qpos[int(joint.qposadr[0]) : int(joint.qposadr[0]) + 3] = [300.0, 300.0, 5.0]
-    mujoco.mj_forward(model, data)
-    renderer = mujoco.Renderer(model, height=config.height, width=config.width)
-    try:
-        renderer.update_scene(data, camera=camera)
-        first = renderer.scene.ngeom
-        drawn = draw_obstacles(renderer.scene, model, data, scene, camera,
-                               config.width / config.height, config,
-                               tiles=tiles if with_tiles else None)
-        geoms = [renderer.scene.geoms[g] for g in range(first, renderer.scene.ngeom)]
-        geoms = [(int(g.type), np.array(g.pos), np.array(g.size), int(g.dataid)) for g in geoms]
-        assert len(geoms) == drawn
-    finally:
-        renderer.close()
-    cam = model.camera(camera).id
-    fovy = np.radians(float(model.cam_fovy[cam]))
-    return geoms, data.cam_xpos[cam].copy(), config.height / (2.0 * np.tan(0.5 * fovy)), tiles
+        list[DrawnGeom], np.ndarray, float, TreeTiles]:
+    """What ``camera`` draws in the tiled render model (its tiles used or not), and the tiles."""
+    model, tiles = tiled_render_model(build_world(scene).spec, scene, config.tile_m)
+    geoms, eye, pixels_per_m = drawn_obstacles(scene, model, camera, config,
+                                               tiles if with_tiles else None)
+    return geoms, eye, pixels_per_m, tiles
 
 
 @pytest.mark.parametrize("camera", [constants.CHASE_CAMERA, constants.OVERVIEW_CAMERA])
