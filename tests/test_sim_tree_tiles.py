@@ -141,7 +141,7 @@ def test_an_environment_frame_with_tiles_is_drawn_from_the_simulation_s_state(
         tiled.close()
 
 
-@pytest.mark.parametrize("value", [-1.0, float("nan"), float("inf")])
+@pytest.mark.parametrize("value", [-1.0, 5.0, 20_000.0, float("nan"), float("inf")])
 def test_video_config_rejects_a_bad_tile_size(value: float) -> None:
     from apfsa_mj.exceptions import ConfigError
 

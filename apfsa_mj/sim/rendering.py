@@ -159,7 +159,8 @@ class VideoConfig:
         tile_m: Side of the square tiles [m] in which the frames of a flight (given its
             spec) hold the forest: a tile whose widest tree spans fewer than
             ``box_below_px`` pixels at the tile's nearest point is drawn as one mesh of
-            boxes (:mod:`apfsa_mj.sim.tree_tiles`). 0: every tree on its own.
+            boxes (:mod:`apfsa_mj.sim.tree_tiles`). 0: every tree on its own; else at
+            least 10 m (smaller tiles would make a mesh of almost every tree).
     """
 
     width: int = 640
@@ -189,8 +190,8 @@ class VideoConfig:
             "video: box_below_px must be a finite number >= 0",
         )
         require(
-            math.isfinite(self.tile_m) and self.tile_m >= 0,
-            "video: tile_m must be a finite number >= 0",
+            self.tile_m == 0 or 10.0 <= self.tile_m <= 10_000.0,
+            f"video: tile_m: {self.tile_m} must be 0 (no tiles) or in [10, 10000] m",
         )
 
     @property
