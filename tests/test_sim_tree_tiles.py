@@ -10,7 +10,7 @@ from apfsa_mj import constants
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim.rendering import VideoConfig, flight_frames
 from apfsa_mj.sim.simulation import Simulation
-from apfsa_mj.sim.tree_tiles import TreeTiles, far_tiles, tiled_render_model, tree_tiles
+from apfsa_mj.sim.tree_tiles import SHAPES, TreeTiles, tile_levels, tiled_render_model, tree_tiles
 from apfsa_mj.sim.world import build_world
 from tests.flight import DrawnGeom, drawn_obstacles, line_log, wide_forest
 
@@ -41,23 +41,33 @@ def test_the_render_model_is_the_flight_s_model_with_the_tiles_as_meshes(wide: S
     np.testing.assert_array_equal(model.geom_type, flown.geom_type)
     np.testing.assert_array_equal(model.geom_size, flown.geom_size)
     np.testing.assert_array_equal(model.cam_pos, flown.cam_pos)
-    assert model.nmesh == flown.nmesh + len(tiles.mesh_ids)
+    assert model.nmesh == flown.nmesh + tiles.mesh_ids.size
+    assert tiles.mesh_ids.shape[1] == len(SHAPES) == 2
     _, members = tree_tiles(wide, 100.0)
     r, h, c = wide.cylinder_radii, wide.cylinder_heights, wide.cylinder_centers
     for k, trees in enumerate(members):
-        mesh = int(tiles.mesh_ids[k])
-        first, count = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
-        local = model.mesh_vert[first:first + count].astype(float)
-        placed = local @ tiles.rotations[k].reshape(3, 3).T + tiles.positions[k]
-        # The mesh, put where the geom draws it, spans its trees' boxes (float32 vertices).
-        low = np.array([(c[trees, 0] - r[trees]).min(), (c[trees, 1] - r[trees]).min(), 0.0])
-        high = np.array([(c[trees, 0] + r[trees]).max(), (c[trees, 1] + r[trees]).max(),
-                         h[trees].max()])
-        np.testing.assert_allclose(placed.min(axis=0), low, atol=1e-3)
-        np.testing.assert_allclose(placed.max(axis=0), high, atol=1e-3)
-        assert count == 8 * len(trees)
+        for level, shape in enumerate(SHAPES):
+            mesh = int(tiles.mesh_ids[k, level])
+            first, count = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
+            local = model.mesh_vert[first:first + count].astype(float)
+            placed = (local @ tiles.rotations[k, level].reshape(3, 3).T
+                      + tiles.positions[k, level])
+            # The mesh, put where the geom draws it, is its trees (float32 vertices):
+            # every vertex on its tree's square (box) or circle (prism), at the ground
+            # or at the tree's top.
+            per_tree = placed.reshape(len(trees), -1, 3)
+            assert per_tree.shape[1] == (8 if shape == "box" else 16)
+            offset = per_tree[:, :, :2] - c[trees][:, None, :]
+            extent = (np.abs(offset).max(axis=2) if shape == "box"
+                      else np.linalg.norm(offset, axis=2))
+            np.testing.assert_allclose(extent, np.repeat(r[trees][:, None], extent.shape[1], 1),
+                                       atol=1e-3)
+            heights = np.unique(np.round(per_tree[:, :, 2], 3), axis=1)
+            assert heights.shape[1] == 2 and np.allclose(heights[:, 0], 0.0, atol=1e-3)
+            np.testing.assert_allclose(heights[:, 1], h[trees], atol=1e-3)
+            assert (np.linalg.norm(placed - tiles.centers[k], axis=1)
+                    <= tiles.bounds[k] + 1e-3).all()
         assert tiles.widest[k] == r[trees].max()
-        assert (np.linalg.norm(placed - tiles.centers[k], axis=1) <= tiles.bounds[k] + 1e-3).all()
 
 
 def _drawn(scene: Scene, camera: str, config: VideoConfig, with_tiles: bool) -> tuple[
@@ -73,23 +83,26 @@ def _drawn(scene: Scene, camera: str, config: VideoConfig, with_tiles: bool) -> 
 def test_far_tiles_are_drawn_as_their_meshes_and_their_trees_not_again(
     wide: Scene, camera: str
 ) -> None:
-    # 120 px high: a tree of 1 m radius is under 3 px beyond about 70 m.
+    # 120 px high: a tree of 1 m radius is under 3 px beyond about 70 m (the chase's
+    # 60 degrees), under 12 px beyond about 17 m.
     config = VideoConfig(width=160, height=120)
     mesh_type = int(mujoco.mjtGeom.mjGEOM_MESH)
     geoms, eye, pixels_per_m, tiles = _drawn(wide, camera, config, with_tiles=True)
     plain, _, _, _ = _drawn(wide, camera, config, with_tiles=False)
-    far = far_tiles(tiles, eye, pixels_per_m, config.box_below_px)
-    if camera == constants.CHASE_CAMERA:
-        assert far.any() and not far.all()  # near trees one by one, far tiles whole
+    levels = tile_levels(tiles, eye, pixels_per_m,
+                         (config.box_below_px, config.prism_below_px))
+    whole = levels >= 0
+    if camera == constants.CHASE_CAMERA:  # near trees one by one, the others in tiles
+        assert set(levels.tolist()) == {-1, 0, 1}
     else:
-        assert far.all()  # the whole area from high above
+        assert whole.all()  # the whole area from high above
     drawn_tiles = [g for g in geoms if g[0] == mesh_type]
     assert drawn_tiles and len(geoms) < len(plain)  # fewer draw calls
-    by_mesh = {int(m): k for k, m in enumerate(tiles.mesh_ids)}
+    by_mesh = {int(m): (k, level) for (k, level), m in np.ndenumerate(tiles.mesh_ids)}
     for _, pos, _, dataid in drawn_tiles:
-        k = by_mesh[dataid // 2]
-        assert far[k]
-        np.testing.assert_allclose(pos, tiles.positions[k])
+        k, level = by_mesh[dataid // 2]
+        assert level == levels[k]  # the tile's shape from this eye
+        np.testing.assert_allclose(pos, tiles.positions[k, level])
     # Each tree drawn on its own stands in a tile not drawn whole, and every tree of the
     # plain frame is in the tiled one, on its own or in its tile's mesh.
     centers = wide.cylinder_centers
@@ -97,11 +110,27 @@ def test_far_tiles_are_drawn_as_their_meshes_and_their_trees_not_again(
     def tree_at(pos: np.ndarray) -> int:
         return int(np.argmin(np.linalg.norm(centers - pos[:2], axis=1)))
     singles = {tree_at(pos) for kind, pos, _, _ in geoms if kind != mesh_type}
-    assert not any(far[tiles.tile_of_tree[t]] for t in singles)
-    meshed = {by_mesh[d // 2] for kind, _, _, d in geoms if kind == mesh_type}
+    assert not any(whole[tiles.tile_of_tree[t]] for t in singles)
+    meshed = {by_mesh[d // 2][0] for kind, _, _, d in geoms if kind == mesh_type}
     for _, pos, _, _ in plain:
         t = tree_at(pos)
         assert t in singles or tiles.tile_of_tree[t] in meshed
+
+
+def test_a_tile_takes_the_coarsest_shape_its_widest_tree_fits() -> None:
+    tiles = TreeTiles(
+        mesh_ids=np.zeros((4, 2), dtype=np.int64), positions=np.zeros((4, 2, 3)),
+        rotations=np.zeros((4, 2, 9)),
+        centers=np.array([[10.0, 0.0, 0.0], [50.0, 0.0, 0.0], [200.0, 0.0, 0.0],
+                          [1000.0, 0.0, 0.0]]),
+        bounds=np.full(4, 5.0), widest=np.full(4, 0.5), tile_of_tree=np.zeros(0, dtype=np.int64),
+    )
+    # 1 m at 100 px per metre spans 100 px at 1 m: the widest tree spans 100 / d px at
+    # the nearest points d = 5, 45, 195, 995 m: 20, 2.2, 0.51, 0.10 px.
+    levels = tile_levels(tiles, np.zeros(3), 100.0, (1.0, 3.0))
+    assert levels.tolist() == [-1, 1, 0, 0]
+    assert tile_levels(tiles, np.zeros(3), 100.0, (0.0, 3.0)).tolist() == [-1, 1, 1, 1]
+    assert tile_levels(tiles, np.zeros(3), 100.0, (1.0, 0.0)).tolist() == [-1, -1, 0, 0]
 
 
 def test_a_frame_with_tiles_looks_like_one_drawn_tree_by_tree(wide: Scene) -> None:

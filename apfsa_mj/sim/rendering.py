@@ -42,7 +42,7 @@ from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.geometry.spatial import sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim._mujoco import mujoco
-from apfsa_mj.sim.tree_tiles import TreeTiles, far_tiles, tiled_render_model
+from apfsa_mj.sim.tree_tiles import TreeTiles, tile_levels, tiled_render_model
 from apfsa_mj.sim.world import WorldConfig, build_world, overview_pose
 
 __all__ = [
@@ -159,8 +159,10 @@ class VideoConfig:
         tile_m: Side of the square tiles [m] in which the frames of a flight (given its
             spec) hold the forest: a tile whose widest tree spans fewer than
             ``box_below_px`` pixels at the tile's nearest point is drawn as one mesh of
-            boxes (:mod:`apfsa_mj.sim.tree_tiles`). 0: every tree on its own; else at
-            least 10 m (smaller tiles would make a mesh of almost every tree).
+            boxes, one under ``prism_below_px`` as one mesh of octagonal prisms
+            (:mod:`apfsa_mj.sim.tree_tiles`). 0: every tree on its own; else at least
+            10 m (smaller tiles would make a mesh of almost every tree).
+        prism_below_px: ... (0: no prisms; tiles of boxes only).
     """
 
     width: int = 640
@@ -175,6 +177,7 @@ class VideoConfig:
     overview_span_m: float = 400.0
     box_below_px: float = 3.0
     tile_m: float = 100.0
+    prism_below_px: float = 12.0
 
     def __post_init__(self) -> None:
         require(self.width >= 16 and self.height >= 16, "video: width and height must be >= 16")
@@ -188,6 +191,10 @@ class VideoConfig:
         require(
             math.isfinite(self.box_below_px) and self.box_below_px >= 0,
             "video: box_below_px must be a finite number >= 0",
+        )
+        require(
+            math.isfinite(self.prism_below_px) and self.prism_below_px >= 0,
+            "video: prism_below_px must be a finite number >= 0",
         )
         require(
             self.tile_m == 0 or 10.0 <= self.tile_m <= 10_000.0,
@@ -376,10 +383,10 @@ def _render_model(
     """The model to render a culled world's frames in, with its tiles; else ``model`` itself.
 
     Tiles need the culled world's ``scene`` with trees, its ``spec``, ``config.tile_m``
-    and ``config.box_below_px`` above 0.
+    and ``config.box_below_px`` or ``config.prism_below_px`` above 0.
     """
     if (scene is None or spec is None or not scene.cylinders or config.tile_m <= 0.0
-            or config.box_below_px <= 0.0):
+            or max(config.box_below_px, config.prism_below_px) <= 0.0):
         return model, None
     return tiled_render_model(spec, scene, config.tile_m)
 
@@ -440,8 +447,9 @@ def draw_obstacles(
     pixels, ``2 r H / (2 d tan(fovy / 2)) < box_below_px`` for an image ``H =
     image_height`` pixels high (default ``config.height``), is drawn as a box of its
     size. With ``tiles`` (the render model's, :func:`~apfsa_mj.sim.tree_tiles.tiled_render_model`),
-    a tile whose widest tree passes that test at the tile's nearest point is drawn as
-    its one mesh instead of tree by tree (after the single trees and the no-fly zones).
+    a tile whose widest tree passes that test, or the one of ``config.prism_below_px``,
+    at the tile's nearest point is drawn as its one mesh of boxes, or of prisms, instead
+    of tree by tree (after the single trees and the no-fly zones).
     """
     cam = model.camera(camera).id
     eye = data.cam_xpos[cam].copy()
@@ -463,9 +471,11 @@ def draw_obstacles(
     budget = min(config.max_drawn_obstacles, scn.maxgeom - scn.ngeom)
     drawn = 0
     kinds = []
-    in_tiles = None  # which tiles are drawn as one mesh
-    if tiles is not None and scene.cylinders and config.box_below_px > 0.0:
-        in_tiles = far_tiles(tiles, eye, pixels_per_m, config.box_below_px)
+    levels = in_tiles = None  # the shape each tile is drawn as; which are drawn whole
+    if tiles is not None and scene.cylinders:
+        levels = tile_levels(tiles, eye, pixels_per_m,
+                             (config.box_below_px, config.prism_below_px))
+        in_tiles = levels >= 0
     if scene.cylinders:
         idx = tree_grid(scene).within(float(eye[0]), float(eye[1]), reach)
         if in_tiles is not None and tiles is not None:  # a tile drawn whole: not its trees
@@ -505,20 +515,23 @@ def draw_obstacles(
             geom.matid = mat
             scn.ngeom += 1
             drawn += 1
-    if tiles is not None and in_tiles is not None and drawn < budget:
-        drawn += _draw_tiles(scn, model, tiles, in_tiles, eye, rotation, fovy, aspect, far,
+    if tiles is not None and levels is not None and drawn < budget:
+        drawn += _draw_tiles(scn, model, tiles, levels, eye, rotation, fovy, aspect, far,
                              reach, budget - drawn)
     return drawn
 
 
 def _draw_tiles(
-    scn: mujoco.MjvScene, model: mujoco.MjModel, tiles: TreeTiles, in_tiles: np.ndarray,
+    scn: mujoco.MjvScene, model: mujoco.MjModel, tiles: TreeTiles, levels: np.ndarray,
     eye: np.ndarray, rotation: np.ndarray, fovy: float, aspect: float, far: float,
     reach: float, budget: int,
 ) -> int:
-    """Add the meshes of the tiles ``in_tiles`` in view (nearest first, at most ``budget``)."""
+    """Add the meshes of the tiles drawn whole that are in view, nearest first.
+
+    ``levels`` >= 0: the shape each is drawn as; at most ``budget`` meshes.
+    """
     horizontal = np.hypot(tiles.centers[:, 0] - eye[0], tiles.centers[:, 1] - eye[1])
-    candidates = np.flatnonzero(in_tiles & (horizontal - tiles.bounds <= reach))
+    candidates = np.flatnonzero((levels >= 0) & (horizontal - tiles.bounds <= reach))
     seen = candidates[visible(tiles.centers[candidates], tiles.bounds[candidates], eye,
                               rotation, fovy, aspect, far)]
     order = seen[np.argsort(np.linalg.norm(tiles.centers[seen] - eye, axis=1),
@@ -527,10 +540,11 @@ def _draw_tiles(
     rgba = model.mat_rgba[mat].astype(np.float32)
     no_size = np.zeros(3)
     for k in order.tolist():
+        level = int(levels[k])
         geom = scn.geoms[scn.ngeom]
-        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_MESH, no_size, tiles.positions[k],
-                            tiles.rotations[k], rgba)
-        geom.dataid = 2 * int(tiles.mesh_ids[k])  # MuJoCo's: 2 x the mesh (+1: its hull)
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_MESH, no_size,
+                            tiles.positions[k, level], tiles.rotations[k, level], rgba)
+        geom.dataid = 2 * int(tiles.mesh_ids[k, level])  # MuJoCo's: 2 x the mesh (+1: hull)
         geom.matid = mat
         scn.ngeom += 1
     return len(order)

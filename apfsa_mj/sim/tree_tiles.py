@@ -1,13 +1,16 @@
 """Tree tiles: a forest's far trees as a few meshes, for the frames of a culled world.
 
 A camera over a wide area sees a thousand trees or more. Drawn one by one, each is a
-draw call (about 20 us on this machine's CPU GL, box or not), so a frame would cost
+draw call (about 20 us on this machine's CPU GL, box or not), and a cylinder at
+MuJoCo's default quality about 900 triangles (about 100 us), so a frame would cost
 more the more trees are in view. The render model of a culled world therefore holds
 the forest cut into square tiles (``VideoConfig.tile_m`` on a side), each tile's trees
-as boxes of their size in one mesh asset (no geom: the physics never sees it). A
-camera draws a tile as one mesh when even the widest tree in it spans fewer than
-``VideoConfig.box_below_px`` pixels at the tile's nearest point (where a single tree
-would be drawn as a box anyway); nearer trees are drawn one by one
+twice, in two mesh assets (no geoms: the physics never sees them): as boxes of their
+size (12 triangles a tree) and as octagonal prisms (22). A camera draws a tile as one
+mesh when even the widest tree in it spans fewer pixels at the tile's nearest point
+than ``VideoConfig.box_below_px`` (the boxes: where a single tree would be drawn as a
+box anyway) or ``VideoConfig.prism_below_px`` (the prisms, whose facets are then under
+a pixel); nearer trees are drawn one by one
 (:func:`~apfsa_mj.sim.rendering.draw_obstacles`).
 
 The tiles live in a copy of the flight's spec, compiled for rendering only
@@ -25,9 +28,10 @@ import numpy as np
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim._mujoco import mujoco
 
-__all__ = ["TreeTiles", "far_tiles", "tiled_render_model", "tree_tiles"]
+__all__ = ["SHAPES", "TreeTiles", "tile_levels", "tiled_render_model", "tree_tiles"]
 
-# A box of half-width 1 and height 1 standing on z = 0: its corners and its faces.
+# The shapes a tile draws its trees as, each of radius 1 and height 1 standing on z = 0:
+# a box (its corners and faces), and an octagonal prism, its top closed.
 _CORNERS = np.array(
     [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0],
      [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]],
@@ -38,19 +42,33 @@ _FACES = np.array(
      [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]],
     dtype=np.int64,
 )
+_SIDES = 8
+_ANGLES = 2.0 * np.pi * np.arange(_SIDES) / _SIDES
+_RING = np.column_stack([np.cos(_ANGLES), np.sin(_ANGLES), np.zeros(_SIDES)])
+_PRISM = np.vstack([_RING, _RING + np.array([0.0, 0.0, 1.0])])  # bottom ring, then top
+_PRISM_FACES = np.array(
+    [face for i in range(_SIDES)
+     for face in ([i, (i + 1) % _SIDES, _SIDES + (i + 1) % _SIDES],
+                  [i, _SIDES + (i + 1) % _SIDES, _SIDES + i])]
+    + [[_SIDES, _SIDES + i, _SIDES + i + 1] for i in range(1, _SIDES - 1)],
+    dtype=np.int64,
+)
+SHAPES = ("box", "prism")
+"""The levels of a tile, coarsest first: its trees as boxes, or as octagonal prisms."""
+_SHAPE_MESHES = {"box": (_CORNERS, _FACES), "prism": (_PRISM, _PRISM_FACES)}
 _MESH_PREFIX = "tree_tile_"
 
 
 @dataclass(frozen=True)
 class TreeTiles:
-    """The tiles of a render model (``T`` tiles of ``N`` trees).
+    """The tiles of a render model (``T`` tiles of ``N`` trees, ``S`` shapes: :data:`SHAPES`).
 
     Attributes:
-        mesh_ids: Each tile's mesh in the render model, ``(T,)``.
-        positions: Where MuJoCo put each mesh's frame (``mesh_pos``) [m], ``(T, 3)``;
+        mesh_ids: Each tile's mesh of each shape in the render model, ``(T, S)``.
+        positions: Where MuJoCo put each mesh's frame (``mesh_pos``) [m], ``(T, S, 3)``;
             a geom drawing the mesh there, with ``rotations``, puts its trees where
             they stand.
-        rotations: Each mesh frame's rotation matrix, row-major, ``(T, 9)``.
+        rotations: Each mesh frame's rotation matrix, row-major, ``(T, S, 9)``.
         centers: Centre of each tile's bounding sphere [m], ``(T, 3)``.
         bounds: Radius of each tile's bounding sphere [m], ``(T,)`` (all its trees in it).
         widest: The largest tree radius in each tile [m], ``(T,)``.
@@ -92,38 +110,45 @@ def tiled_render_model(
 ) -> tuple[mujoco.MjModel, TreeTiles]:
     """A copy of ``spec`` with ``scene``'s trees as tile meshes, compiled; and its tiles.
 
-    Each tree is a box of half-width ``r`` and height ``h`` (its cylinder's footprint
-    and height), all of a tile's in one mesh asset. ``spec`` itself is not changed.
+    Each tree is a box of half-width ``r`` and an octagonal prism of radius ``r`` (its
+    corners on the trunk's circle), both of height ``h`` (its cylinder's top); a tile's
+    trees make one mesh asset of each shape. ``spec`` itself is not changed.
     """
     copy = spec.copy()
     tile_of_tree, members = tree_tiles(scene, tile_m)
     xy = scene.cylinder_centers
     radius, height = scene.cylinder_radii, scene.cylinder_heights
-    centers = np.zeros((len(members), 3))
-    bounds = np.zeros(len(members))
-    widest = np.zeros(len(members))
+    count = len(members)
+    centers = np.zeros((count, 3))
+    bounds = np.zeros(count)
+    widest = np.zeros(count)
     for k, trees in enumerate(members):
         scale = np.stack([radius[trees], radius[trees], height[trees]], axis=1)
         base = np.column_stack([xy[trees], np.zeros(len(trees))])
-        vertices = (_CORNERS[None, :, :] * scale[:, None, :] + base[:, None, :]).reshape(-1, 3)
-        faces = (_FACES[None, :, :] + 8 * np.arange(len(trees))[:, None, None]).reshape(-1)
-        mesh = copy.add_mesh(name=f"{_MESH_PREFIX}{k}")
-        mesh.uservert = vertices.ravel().tolist()
-        mesh.userface = faces.tolist()
-        mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-        low, high = vertices.min(axis=0), vertices.max(axis=0)
-        centers[k] = 0.5 * (low + high)
-        bounds[k] = 0.5 * float(np.linalg.norm(high - low))
+        for shape in SHAPES:
+            unit, unit_faces = _SHAPE_MESHES[shape]
+            vertices = (unit[None, :, :] * scale[:, None, :] + base[:, None, :]).reshape(-1, 3)
+            faces = unit_faces[None, :, :] + len(unit) * np.arange(len(trees))[:, None, None]
+            mesh = copy.add_mesh(name=f"{_MESH_PREFIX}{shape}_{k}")
+            mesh.uservert = vertices.ravel().tolist()
+            mesh.userface = faces.reshape(-1).tolist()
+            mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+            if shape == "box":  # the largest: its bounds hold the prisms too
+                low, high = vertices.min(axis=0), vertices.max(axis=0)
+                centers[k] = 0.5 * (low + high)
+                bounds[k] = 0.5 * float(np.linalg.norm(high - low))
         widest[k] = float(radius[trees].max())
     model = copy.compile()
-    ids = np.array([model.mesh(f"{_MESH_PREFIX}{k}").id for k in range(len(members))],
-                   dtype=np.int64)
-    rotations = np.zeros((len(members), 9))
-    for k, mesh_id in enumerate(ids.tolist()):
-        mujoco.mju_quat2Mat(rotations[k], model.mesh_quat[mesh_id])
+    ids = np.array(
+        [[model.mesh(f"{_MESH_PREFIX}{shape}_{k}").id for shape in SHAPES] for k in range(count)],
+        dtype=np.int64,
+    ).reshape(count, len(SHAPES))
+    rotations = np.zeros((count, len(SHAPES), 9))
+    for (k, level), mesh_id in np.ndenumerate(ids):
+        mujoco.mju_quat2Mat(rotations[k, level], model.mesh_quat[mesh_id])
     tiles = TreeTiles(
         mesh_ids=ids,
-        positions=model.mesh_pos[ids].copy() if len(ids) else np.zeros((0, 3)),
+        positions=model.mesh_pos[ids].copy() if count else np.zeros((0, len(SHAPES), 3)),
         rotations=rotations,
         centers=centers,
         bounds=bounds,
@@ -133,15 +158,19 @@ def tiled_render_model(
     return model, tiles
 
 
-def far_tiles(
-    tiles: TreeTiles, eye: np.ndarray, pixels_per_m: float, box_below_px: float
+def tile_levels(
+    tiles: TreeTiles, eye: np.ndarray, pixels_per_m: float, below_px: tuple[float, ...]
 ) -> np.ndarray:
-    """Which tiles are far enough from ``eye`` [m] to be drawn as one mesh, ``(T,)`` bool.
+    """The shape each tile is drawn as from ``eye`` [m], ``(T,)``.
 
-    A tile is far when its widest tree, at the tile's nearest possible point (its
-    bounding sphere's), spans fewer than ``box_below_px`` pixels:
-    ``2 r_max pixels_per_m < box_below_px (|c - eye| - R)``.
+    An index into :data:`SHAPES`, or -1 for a tile whose trees are drawn one by one.
+    With ``p = 2 r_max pixels_per_m / d``, the pixels its widest tree spans at the
+    tile's nearest possible point (at ``d = |c - eye| - R`` of its bounding sphere), a
+    tile takes the first shape ``s`` with ``p < below_px[s]`` (0 turns a shape off).
     """
-    near = np.linalg.norm(tiles.centers - eye, axis=1) - tiles.bounds
-    far: np.ndarray = 2.0 * tiles.widest * pixels_per_m < box_below_px * np.maximum(near, 0.0)
-    return far
+    near = np.maximum(np.linalg.norm(tiles.centers - eye, axis=1) - tiles.bounds, 0.0)
+    span = 2.0 * tiles.widest * pixels_per_m  # pixels x metres
+    levels = np.full(len(tiles.widest), -1, dtype=np.int64)
+    for level in range(len(below_px) - 1, -1, -1):  # the coarsest that fits wins
+        levels[span < below_px[level] * near] = level
+    return levels
