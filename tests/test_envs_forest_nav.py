@@ -395,6 +395,35 @@ def test_render_gives_the_project_cameras() -> None:
     assert ForestNavEnv(corridor()).render() is None
 
 
+def test_a_reset_of_the_same_world_keeps_its_renderer_and_draws_the_new_episode() -> None:
+    def made() -> ForestNavEnv:
+        return ForestNavEnv(corridor(cylinders=(TREE,)), render_mode="rgb_array",
+                            camera="side-by-side", render_size=(96, 64))
+
+    env, fresh = made(), made()
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.array([2.0, 0.0, 0.0, 0.0]))
+    first = env.render()
+    renderer, sim = env._renderer, env.flight.sim
+    env.reset(seed=1)
+    fresh.reset(seed=1)
+    assert env.flight.sim is sim and env._renderer is renderer  # the world reset, not rebuilt
+    again = env.render()
+    assert not np.array_equal(again, first)  # the new episode's start, not the old state
+    np.testing.assert_array_equal(again, fresh.render())
+    env.close()
+    fresh.close()
+    family = ForestNavEnv("forest", render_mode="rgb_array", render_size=(96, 64))
+    family.reset(seed=0)
+    family.render()
+    renderer = family._renderer
+    family.reset(seed=1)  # another forest: another world, another renderer
+    assert family._renderer is None and family.render() is not None
+    assert family._renderer is not renderer
+    family.close()
+
+
 def test_record_dir_writes_a_run_folder_like_fly(tmp_path: Path) -> None:
     env = ForestNavEnv(corridor(), record_dir=tmp_path / "episodes", flight={"time_limit_s": 1.0})
     env.reset(seed=2)

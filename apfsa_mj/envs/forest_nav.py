@@ -357,9 +357,6 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         self.scene = scene = spec.scene
         self._goal_list = [float(v) for v in scene.goal]
         cfg = spec.flight
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
         guidance: VelocityCommand | HoldGuidance
         controller = None
         if self.config.action in VELOCITY_ACTIONS:
@@ -396,6 +393,11 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
                 reuse=previous.sim if previous is not None else None,
             )
         guidance.yaw = flight.reference[2]
+        if self._renderer is not None and (previous is None or flight.sim is not previous.sim):
+            # A new world: a new renderer at the next render(). The same world, reset,
+            # keeps its renderer (and the forest's tiles it built: 2.5 s for region:0).
+            self._renderer.close()
+            self._renderer = None
         self._warnings = list(warnings)
         self._capture = captured_warnings(self._warnings)  # entered at every step
         self._started = started
