@@ -121,8 +121,9 @@ def render_speed() -> None:
             cfg = VideoConfig(layout=layout)
             frames = [len(frame_indices(result.log.t, cfg.fps))]
             t0 = time.perf_counter()
+            # As fly renders it: the culled world's trees drawn from the scene, in tiles.
             replay = flight_frames(sim.model, result.log, cfg, sim.mover_mocap_ids,
-                                   result.plan.waypoints)
+                                   result.plan.waypoints, scene=scene, spec=sim.world.spec)
             write_video(replay, Path(tmp) / f"{layout}.mp4", shape=cfg.frame_size, fps=cfg.fps,
                         total=frames[0])
             wall = time.perf_counter() - t0
