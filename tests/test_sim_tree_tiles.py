@@ -10,7 +10,15 @@ from apfsa_mj import constants
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim.rendering import VideoConfig, flight_frames
 from apfsa_mj.sim.simulation import Simulation
-from apfsa_mj.sim.tree_tiles import SHAPES, TreeTiles, tile_levels, tiled_render_model, tree_tiles
+from apfsa_mj.sim.tree_tiles import (
+    BYTES_PER_MESH_VERTEX,
+    SHAPES,
+    TreeTiles,
+    tile_levels,
+    tiled_render_model,
+    tiles_near,
+    tree_tiles,
+)
 from apfsa_mj.sim.world import build_world
 from tests.flight import DrawnGeom, drawn_obstacles, line_log, wide_forest
 
@@ -33,7 +41,9 @@ def test_every_tree_is_in_the_one_tile_whose_square_holds_it(wide: Scene) -> Non
 def test_the_render_model_is_the_flight_s_model_with_the_tiles_as_meshes(wide: Scene) -> None:
     world = build_world(wide)
     meshes_before = len(world.spec.meshes)
-    model, tiles = tiled_render_model(world.spec, wide, 100.0)
+    tiled = tiled_render_model(world.spec, wide, 100.0)
+    assert tiled is not None
+    model, tiles = tiled
     assert len(world.spec.meshes) == meshes_before  # the flight's spec is left as it is
     flown = world.model
     assert (model.nq, model.nmocap, model.ngeom, model.ncam) == (
@@ -73,7 +83,9 @@ def test_the_render_model_is_the_flight_s_model_with_the_tiles_as_meshes(wide: S
 def _drawn(scene: Scene, camera: str, config: VideoConfig, with_tiles: bool) -> tuple[
         list[DrawnGeom], np.ndarray, float, TreeTiles]:
     """What ``camera`` draws in the tiled render model (its tiles used or not), and the tiles."""
-    model, tiles = tiled_render_model(build_world(scene).spec, scene, config.tile_m)
+    tiled = tiled_render_model(build_world(scene).spec, scene, config.tile_m)
+    assert tiled is not None
+    model, tiles = tiled
     geoms, eye, pixels_per_m = drawn_obstacles(scene, model, camera, config,
                                                tiles if with_tiles else None)
     return geoms, eye, pixels_per_m, tiles
@@ -131,6 +143,72 @@ def test_a_tile_takes_the_coarsest_shape_its_widest_tree_fits() -> None:
     assert levels.tolist() == [-1, 1, 0, 0]
     assert tile_levels(tiles, np.zeros(3), 100.0, (0.0, 3.0)).tolist() == [-1, 1, 1, 1]
     assert tile_levels(tiles, np.zeros(3), 100.0, (1.0, 0.0)).tolist() == [-1, -1, 0, 0]
+
+
+def test_the_tiles_are_built_within_their_memory_budget_and_where_wanted(wide: Scene) -> None:
+    spec = build_world(wide).spec
+    trees = len(wide.cylinders)
+    boxes_only = trees * 8 * BYTES_PER_MESH_VERTEX  # room for the boxes, not the prisms
+    tiled = tiled_render_model(spec, wide, 100.0, budget_bytes=boxes_only)
+    assert tiled is not None
+    model, tiles = tiled
+    assert (tiles.mesh_ids[:, 0] >= 0).all() and (tiles.mesh_ids[:, 1] == -1).all()
+    assert model.nmeshvert == 8 * trees
+    eye = np.array([300.0, 300.0, 5.0])
+    assert set(tile_levels(tiles, eye, 415.0, (3.0, 12.0)).tolist()) <= {-1, 0}  # no prisms
+    assert tiled_render_model(spec, wide, 100.0, budget_bytes=boxes_only - 1.0) is None
+    _, members = tree_tiles(wide, 100.0)
+    wanted = np.zeros(len(members), dtype=bool)
+    wanted[[0, 3]] = True
+    tiled = tiled_render_model(spec, wide, 100.0, wanted=wanted)
+    assert tiled is not None
+    model, tiles = tiled
+    assert ((tiles.mesh_ids >= 0).all(axis=1) == wanted).all()
+    assert model.nmeshvert == 24 * (len(members[0]) + len(members[3]))
+    far_away = np.array([5000.0, 5000.0, 500.0])  # every tile would be boxes from here
+    assert (tile_levels(tiles, far_away, 415.0, (3.0, 12.0)) >= 0).tolist() == wanted.tolist()
+
+
+def test_the_tiles_near_points_are_those_with_a_tree_within_reach(wide: Scene) -> None:
+    tile_of_tree, members = tree_tiles(wide, 100.0)
+    points = np.array([[120.0, 80.0, 5.0], [480.0, 520.0, 5.0]])
+    reach = np.array([60.0, 25.0])
+    near = tiles_near(wide, 100.0, points, reach)
+    gap = np.linalg.norm(wide.cylinder_centers[:, None, :] - points[None, :, :2], axis=2)
+    expected = np.zeros(len(members), dtype=bool)
+    expected[tile_of_tree[(gap <= reach).any(axis=1)]] = True
+    assert near.tolist() == expected.tolist() and 0 < near.sum() < len(members)
+
+
+def test_a_video_builds_the_tiles_its_cameras_can_reach_along_the_flight(wide: Scene) -> None:
+    import apfsa_mj.sim.rendering as rendering
+
+    built: list[np.ndarray | None] = []
+    real = rendering.tiled_render_model
+
+    def spy(spec: object, scene: Scene, tile_m: float, wanted: np.ndarray | None = None
+            ) -> object:
+        built.append(wanted)
+        return real(spec, scene, tile_m, wanted)
+
+    sim = Simulation.from_scene(wide)
+    log = line_log(sim, (40.0, 40.0, 5.0), (1.0, 0.0, 0.0), rows=2)  # near a corner
+    config = VideoConfig(width=160, height=120, fps=1, overview_span_m=100.0,
+                         draw_distance_m=60.0)
+    rendering.tiled_render_model = spy  # type: ignore[assignment]
+    try:
+        frames = list(flight_frames(sim.model, log, config, (), None, scene=wide,
+                                    spec=sim.world.spec))
+    finally:
+        rendering.tiled_render_model = real
+    assert len(frames) == 1 and len(built) == 1 and built[0] is not None
+    wanted = built[0]
+    assert 0 < wanted.sum() < len(wanted)  # the tiles around the corner, not the far ones
+    _, members = tree_tiles(wide, 100.0)
+    for k, trees in enumerate(members):
+        if wanted[k]:
+            continue  # an unbuilt tile: all its trees beyond every camera's reach
+        assert (np.linalg.norm(wide.cylinder_centers[trees] - [40.0, 40.0], axis=1) > 70.0).all()
 
 
 def test_a_frame_with_tiles_looks_like_one_drawn_tree_by_tree(wide: Scene) -> None:

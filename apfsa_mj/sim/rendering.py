@@ -42,7 +42,7 @@ from apfsa_mj.exceptions import ConfigError
 from apfsa_mj.geometry.spatial import sphere_grid, tree_grid
 from apfsa_mj.scene import Scene
 from apfsa_mj.sim._mujoco import mujoco
-from apfsa_mj.sim.tree_tiles import TreeTiles, tile_levels, tiled_render_model
+from apfsa_mj.sim.tree_tiles import TreeTiles, tile_levels, tiled_render_model, tiles_near
 from apfsa_mj.sim.world import WorldConfig, build_world, overview_pose
 
 __all__ = [
@@ -328,9 +328,10 @@ def flight_frames(
     """
     cfg = config or VideoConfig()
     culled = scene is not None and _is_culled(model)
-    model, tiles = _render_model(model, scene if culled else None, spec, cfg)
-    data = mujoco.MjData(model)
     rows = frame_indices(log.t, cfg.fps)
+    model, tiles = _render_model(model, scene if culled else None, spec, cfg,
+                                 log.position[rows])
+    data = mujoco.MjData(model)
     renderer = mujoco.Renderer(model, height=cfg.height, width=cfg.width)
     planned = (
         _decimate(np.asarray(planned_path, dtype=float), cfg.max_path_points)
@@ -378,17 +379,57 @@ def flight_frames(
 
 
 def _render_model(
-    model: mujoco.MjModel, scene: Scene | None, spec: mujoco.MjSpec | None, config: VideoConfig
+    model: mujoco.MjModel, scene: Scene | None, spec: mujoco.MjSpec | None,
+    config: VideoConfig, positions: np.ndarray | None = None,
 ) -> tuple[mujoco.MjModel, TreeTiles | None]:
     """The model to render a culled world's frames in, with its tiles; else ``model`` itself.
 
-    Tiles need the culled world's ``scene`` with trees, its ``spec``, ``config.tile_m``
-    and ``config.box_below_px`` or ``config.prism_below_px`` above 0.
+    Tiles need the culled world's ``scene`` with trees, its ``spec``, ``config.tile_m``,
+    ``config.box_below_px`` or ``config.prism_below_px`` above 0, and the memory to build
+    them (:func:`~apfsa_mj.sim.tree_tiles.tiled_render_model`). With the UAV's
+    ``positions`` in the frames to come, only the tiles its cameras can reach from them
+    are built (:func:`_reachable_tiles`); None: every tile.
     """
     if (scene is None or spec is None or not scene.cylinders or config.tile_m <= 0.0
             or max(config.box_below_px, config.prism_below_px) <= 0.0):
         return model, None
-    return tiled_render_model(spec, scene, config.tile_m)
+    wanted = None if positions is None else _reachable_tiles(model, scene, positions, config)
+    tiled = tiled_render_model(spec, scene, config.tile_m, wanted)
+    return (model, None) if tiled is None else tiled
+
+
+def _reachable_tiles(
+    model: mujoco.MjModel, scene: Scene, positions: np.ndarray, config: VideoConfig
+) -> np.ndarray | None:
+    """The tiles a video's cameras can draw while the UAV is at ``positions`` (its frames').
+
+    The chase camera draws within ``config.draw_distance_m`` of the UAV; the overview
+    that follows the UAV over a wide scene within its reach around its own position
+    (as :func:`draw_obstacles` has them). None (all tiles) for a narrow scene, whose
+    fixed overview sees everything. The positions are taken every 10 m of the flight,
+    and the reaches are 10 m longer.
+    """
+    if float(max(scene.size[0], scene.size[1])) <= config.overview_span_m or not len(positions):
+        return None
+    step = 10.0
+    kept = [positions[0]]
+    for p in positions[1:]:
+        if float(np.linalg.norm(p[:2] - kept[-1][:2])) >= step:
+            kept.append(p)
+    kept.append(positions[-1])
+    points = np.array(kept)
+    overview = model.camera(constants.OVERVIEW_CAMERA).id
+    fovy = math.radians(float(model.cam_fovy[overview]))
+    rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(rotation, model.cam_quat[overview])
+    forward = -rotation.reshape(3, 3)[:, 2]
+    eyes = np.array([overview_pose(p, config.overview_span_m, fovy, forward) for p in points])
+    down = max(-float(forward[2]), 1e-6)
+    far = eyes[:, 2] / down + config.overview_span_m  # the overview's reach, as it draws
+    return tiles_near(
+        scene, config.tile_m, np.vstack([points, eyes]),
+        np.concatenate([np.full(len(points), config.draw_distance_m + step), far + step]),
+    )
 
 
 def _is_culled(model: mujoco.MjModel) -> bool:

@@ -13,6 +13,12 @@ box anyway) or ``VideoConfig.prism_below_px`` (the prisms, whose facets are then
 a pixel); nearer trees are drawn one by one
 (:func:`~apfsa_mj.sim.rendering.draw_obstacles`).
 
+MuJoCo's compiler peaks at about 1 kB per mesh vertex (measured: 79 MB for 80,000
+vertices; a tree is 8 vertices as a box, 16 as a prism), so only the tiles a video's
+cameras can reach along its flight are built (``wanted``), and only within a memory
+budget: without room for both shapes the prisms are left out, without room for the
+boxes no tile is built (every tree is then drawn on its own, as before the tiles).
+
 The tiles live in a copy of the flight's spec, compiled for rendering only
 (:func:`tiled_render_model`): the same bodies, joints, mocap bodies, geoms and cameras
 in the same order, so a log's ``qpos`` and the movers' positions apply to it as they
@@ -26,9 +32,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from apfsa_mj.scene import Scene
+from apfsa_mj.scene.capacity import available_memory
 from apfsa_mj.sim._mujoco import mujoco
 
-__all__ = ["SHAPES", "TreeTiles", "tile_levels", "tiled_render_model", "tree_tiles"]
+__all__ = [
+    "BYTES_PER_MESH_VERTEX",
+    "SHAPES",
+    "TILE_MEMORY_CAP",
+    "TILE_MEMORY_SHARE",
+    "TreeTiles",
+    "tile_levels",
+    "tiled_render_model",
+    "tiles_near",
+    "tree_tiles",
+]
 
 # The shapes a tile draws its trees as, each of radius 1 and height 1 standing on z = 0:
 # a box (its corners and faces), and an octagonal prism, its top closed.
@@ -57,6 +74,14 @@ SHAPES = ("box", "prism")
 """The levels of a tile, coarsest first: its trees as boxes, or as octagonal prisms."""
 _SHAPE_MESHES = {"box": (_CORNERS, _FACES), "prism": (_PRISM, _PRISM_FACES)}
 _MESH_PREFIX = "tree_tile_"
+BYTES_PER_MESH_VERTEX = 1100
+"""Upper estimate of MuJoCo's compiler's peak memory per mesh vertex [bytes] (measured:
+79 MB for 80,000 vertices of 400 meshes, ``ru_maxrss`` of a process compiling them)."""
+TILE_MEMORY_SHARE = 0.25
+"""The tiles may take at most this share of the memory available when they are built ..."""
+TILE_MEMORY_CAP = 512e6
+"""... and at most this much [bytes] (about 465,000 vertices: the boxes of 58,000 trees,
+or both shapes of 19,000)."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +89,8 @@ class TreeTiles:
     """The tiles of a render model (``T`` tiles of ``N`` trees, ``S`` shapes: :data:`SHAPES`).
 
     Attributes:
-        mesh_ids: Each tile's mesh of each shape in the render model, ``(T, S)``.
+        mesh_ids: Each tile's mesh of each shape in the render model, ``(T, S)``; -1
+            for a tile or shape that was not built (never drawn whole).
         positions: Where MuJoCo put each mesh's frame (``mesh_pos``) [m], ``(T, S, 3)``;
             a geom drawing the mesh there, with ``rotations``, puts its trees where
             they stand.
@@ -106,49 +132,79 @@ def tree_tiles(scene: Scene, tile_m: float) -> tuple[np.ndarray, list[np.ndarray
 
 
 def tiled_render_model(
-    spec: mujoco.MjSpec, scene: Scene, tile_m: float
-) -> tuple[mujoco.MjModel, TreeTiles]:
+    spec: mujoco.MjSpec, scene: Scene, tile_m: float, wanted: np.ndarray | None = None,
+    budget_bytes: float | None = None,
+) -> tuple[mujoco.MjModel, TreeTiles] | None:
     """A copy of ``spec`` with ``scene``'s trees as tile meshes, compiled; and its tiles.
 
     Each tree is a box of half-width ``r`` and an octagonal prism of radius ``r`` (its
     corners on the trunk's circle), both of height ``h`` (its cylinder's top); a tile's
     trees make one mesh asset of each shape. ``spec`` itself is not changed.
+
+    Args:
+        spec: The flight's spec.
+        scene: Its scene.
+        tile_m: Side of a tile [m].
+        wanted: Which tiles to build, by :func:`tree_tiles`' numbering (None: all).
+        budget_bytes: Memory the compilation may take [bytes] (None: the smaller of
+            ``TILE_MEMORY_CAP`` and ``TILE_MEMORY_SHARE`` of
+            :func:`~apfsa_mj.scene.capacity.available_memory`), at
+            ``BYTES_PER_MESH_VERTEX``: without room for both shapes the prisms are left
+            out.
+
+    Returns:
+        The render model and its tiles, or None when not even the boxes fit.
     """
-    copy = spec.copy()
     tile_of_tree, members = tree_tiles(scene, tile_m)
+    count = len(members)
+    built = np.ones(count, dtype=bool) if wanted is None else np.asarray(wanted, dtype=bool)
+    if budget_bytes is None:
+        budget_bytes = min(TILE_MEMORY_CAP, TILE_MEMORY_SHARE * available_memory())
+    trees_built = sum(len(members[k]) for k in np.flatnonzero(built).tolist())
+    shapes = [shape for shape in SHAPES
+              if shape == "box"
+              or trees_built * (len(_CORNERS) + len(_PRISM)) * BYTES_PER_MESH_VERTEX
+              <= budget_bytes]
+    if trees_built * len(_CORNERS) * BYTES_PER_MESH_VERTEX > budget_bytes:
+        return None
+    copy = spec.copy()
     xy = scene.cylinder_centers
     radius, height = scene.cylinder_radii, scene.cylinder_heights
-    count = len(members)
     centers = np.zeros((count, 3))
     bounds = np.zeros(count)
     widest = np.zeros(count)
     for k, trees in enumerate(members):
         scale = np.stack([radius[trees], radius[trees], height[trees]], axis=1)
         base = np.column_stack([xy[trees], np.zeros(len(trees))])
-        for shape in SHAPES:
+        corners = (_CORNERS[None, :, :] * scale[:, None, :] + base[:, None, :]).reshape(-1, 3)
+        low, high = corners.min(axis=0), corners.max(axis=0)  # the boxes hold the prisms
+        centers[k] = 0.5 * (low + high)
+        bounds[k] = 0.5 * float(np.linalg.norm(high - low))
+        widest[k] = float(radius[trees].max())
+        if not built[k]:
+            continue
+        for shape in shapes:
             unit, unit_faces = _SHAPE_MESHES[shape]
             vertices = (unit[None, :, :] * scale[:, None, :] + base[:, None, :]).reshape(-1, 3)
             faces = unit_faces[None, :, :] + len(unit) * np.arange(len(trees))[:, None, None]
             mesh = copy.add_mesh(name=f"{_MESH_PREFIX}{shape}_{k}")
-            mesh.uservert = vertices.ravel().tolist()
-            mesh.userface = faces.reshape(-1).tolist()
+            mesh.uservert = vertices.ravel()  # arrays, not lists: no Python float per value
+            mesh.userface = faces.reshape(-1).astype(np.int32)
             mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-            if shape == "box":  # the largest: its bounds hold the prisms too
-                low, high = vertices.min(axis=0), vertices.max(axis=0)
-                centers[k] = 0.5 * (low + high)
-                bounds[k] = 0.5 * float(np.linalg.norm(high - low))
-        widest[k] = float(radius[trees].max())
     model = copy.compile()
-    ids = np.array(
-        [[model.mesh(f"{_MESH_PREFIX}{shape}_{k}").id for shape in SHAPES] for k in range(count)],
-        dtype=np.int64,
-    ).reshape(count, len(SHAPES))
+    ids = np.full((count, len(SHAPES)), -1, dtype=np.int64)
+    positions = np.zeros((count, len(SHAPES), 3))
     rotations = np.zeros((count, len(SHAPES), 9))
-    for (k, level), mesh_id in np.ndenumerate(ids):
-        mujoco.mju_quat2Mat(rotations[k, level], model.mesh_quat[mesh_id])
+    for k in np.flatnonzero(built).tolist():
+        for level, shape in enumerate(SHAPES):
+            if shape in shapes:
+                mesh_id = model.mesh(f"{_MESH_PREFIX}{shape}_{k}").id
+                ids[k, level] = mesh_id
+                positions[k, level] = model.mesh_pos[mesh_id]
+                mujoco.mju_quat2Mat(rotations[k, level], model.mesh_quat[mesh_id])
     tiles = TreeTiles(
         mesh_ids=ids,
-        positions=model.mesh_pos[ids].copy() if count else np.zeros((0, len(SHAPES), 3)),
+        positions=positions,
         rotations=rotations,
         centers=centers,
         bounds=bounds,
@@ -156,6 +212,26 @@ def tiled_render_model(
         tile_of_tree=tile_of_tree,
     )
     return model, tiles
+
+
+def tiles_near(
+    scene: Scene, tile_m: float, points: np.ndarray, reach: np.ndarray
+) -> np.ndarray:
+    """Which tiles have a tree within ``reach[i]`` [m] of some ``points[i]`` [m], ``(T,)``.
+
+    Horizontally; tiles by :func:`tree_tiles`' numbering: what cameras there can draw.
+    """
+    tile_of_tree, members = tree_tiles(scene, tile_m)
+    near = np.zeros(len(members), dtype=bool)
+    xy = scene.cylinder_centers
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)[:, :2]
+    reach = np.broadcast_to(np.asarray(reach, dtype=float), (len(pts),))
+    for start in range(0, len(xy), 4096):  # trees in chunks: bounded memory
+        block = xy[start:start + 4096]
+        gap = np.linalg.norm(block[:, None, :] - pts[None, :, :], axis=2)
+        hit = (gap <= reach[None, :]).any(axis=1)
+        near[np.unique(tile_of_tree[start:start + 4096][hit])] = True
+    return near
 
 
 def tile_levels(
@@ -166,11 +242,12 @@ def tile_levels(
     An index into :data:`SHAPES`, or -1 for a tile whose trees are drawn one by one.
     With ``p = 2 r_max pixels_per_m / d``, the pixels its widest tree spans at the
     tile's nearest possible point (at ``d = |c - eye| - R`` of its bounding sphere), a
-    tile takes the first shape ``s`` with ``p < below_px[s]`` (0 turns a shape off).
+    tile takes the first shape ``s`` with ``p < below_px[s]`` (0 turns a shape off)
+    that was built for it.
     """
     near = np.maximum(np.linalg.norm(tiles.centers - eye, axis=1) - tiles.bounds, 0.0)
     span = 2.0 * tiles.widest * pixels_per_m  # pixels x metres
     levels = np.full(len(tiles.widest), -1, dtype=np.int64)
     for level in range(len(below_px) - 1, -1, -1):  # the coarsest that fits wins
-        levels[span < below_px[level] * near] = level
+        levels[(span < below_px[level] * near) & (tiles.mesh_ids[:, level] >= 0)] = level
     return levels
