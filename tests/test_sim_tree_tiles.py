@@ -186,10 +186,11 @@ def test_a_video_builds_the_tiles_its_cameras_can_reach_along_the_flight(wide: S
     built: list[np.ndarray | None] = []
     real = rendering.tiled_render_model
 
-    def spy(spec: object, scene: Scene, tile_m: float, wanted: np.ndarray | None = None
-            ) -> object:
+    def spy(spec: object, scene: Scene, tile_m: float, wanted: np.ndarray | None = None,
+            budget_bytes: float | None = None) -> object:
         built.append(wanted)
-        return real(spec, scene, tile_m, wanted)
+        assert budget_bytes == config.tile_memory_mb * 1e6  # the video's budget
+        return real(spec, scene, tile_m, wanted, budget_bytes)
 
     sim = Simulation.from_scene(wide)
     log = line_log(sim, (40.0, 40.0, 5.0), (1.0, 0.0, 0.0), rows=2)  # near a corner
@@ -246,6 +247,14 @@ def test_an_environment_frame_with_tiles_is_drawn_from_the_simulation_s_state(
     finally:
         plain.close()
         tiled.close()
+
+
+def test_video_config_rejects_a_bad_tile_memory() -> None:
+    from apfsa_mj.exceptions import ConfigError
+
+    for value in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="tile_memory_mb"):
+            VideoConfig(tile_memory_mb=value)
 
 
 @pytest.mark.parametrize("value", [-1.0, 5.0, 20_000.0, float("nan"), float("inf")])

@@ -163,6 +163,10 @@ class VideoConfig:
             (:mod:`apfsa_mj.sim.tree_tiles`). 0: every tree on its own; else at least
             10 m (smaller tiles would make a mesh of almost every tree).
         prism_below_px: ... (0: no prisms; tiles of boxes only).
+        tile_memory_mb: The most memory building the tiles may take [MB] (MuJoCo's
+            compiler takes about 1 kB a mesh vertex; 512 MB: the boxes of about 58,000
+            trees, or both shapes of 19,000): the prisms are left out first, then every
+            tile. Never more than a quarter of the free memory.
     """
 
     width: int = 640
@@ -178,6 +182,7 @@ class VideoConfig:
     box_below_px: float = 3.0
     tile_m: float = 100.0
     prism_below_px: float = 12.0
+    tile_memory_mb: float = 512.0
 
     def __post_init__(self) -> None:
         require(self.width >= 16 and self.height >= 16, "video: width and height must be >= 16")
@@ -195,6 +200,10 @@ class VideoConfig:
         require(
             math.isfinite(self.prism_below_px) and self.prism_below_px >= 0,
             "video: prism_below_px must be a finite number >= 0",
+        )
+        require(
+            math.isfinite(self.tile_memory_mb) and self.tile_memory_mb >= 0,
+            "video: tile_memory_mb must be a finite number >= 0",
         )
         require(
             self.tile_m == 0 or 10.0 <= self.tile_m <= 10_000.0,
@@ -394,7 +403,8 @@ def _render_model(
             or max(config.box_below_px, config.prism_below_px) <= 0.0):
         return model, None
     wanted = None if positions is None else _reachable_tiles(model, scene, positions, config)
-    tiled = tiled_render_model(spec, scene, config.tile_m, wanted)
+    tiled = tiled_render_model(spec, scene, config.tile_m, wanted,
+                               budget_bytes=config.tile_memory_mb * 1e6)
     return (model, None) if tiled is None else tiled
 
 

@@ -38,7 +38,6 @@ from apfsa_mj.sim._mujoco import mujoco
 __all__ = [
     "BYTES_PER_MESH_VERTEX",
     "SHAPES",
-    "TILE_MEMORY_CAP",
     "TILE_MEMORY_SHARE",
     "TreeTiles",
     "tile_levels",
@@ -78,10 +77,8 @@ BYTES_PER_MESH_VERTEX = 1100
 """Upper estimate of MuJoCo's compiler's peak memory per mesh vertex [bytes] (measured:
 79 MB for 80,000 vertices of 400 meshes, ``ru_maxrss`` of a process compiling them)."""
 TILE_MEMORY_SHARE = 0.25
-"""The tiles may take at most this share of the memory available when they are built ..."""
-TILE_MEMORY_CAP = 512e6
-"""... and at most this much [bytes] (about 465,000 vertices: the boxes of 58,000 trees,
-or both shapes of 19,000)."""
+"""The tiles never take more than this share of the memory available when they are built
+(besides the budget they are given, ``VideoConfig.tile_memory_mb``)."""
 
 
 @dataclass(frozen=True)
@@ -146,11 +143,10 @@ def tiled_render_model(
         scene: Its scene.
         tile_m: Side of a tile [m].
         wanted: Which tiles to build, by :func:`tree_tiles`' numbering (None: all).
-        budget_bytes: Memory the compilation may take [bytes] (None: the smaller of
-            ``TILE_MEMORY_CAP`` and ``TILE_MEMORY_SHARE`` of
-            :func:`~apfsa_mj.scene.capacity.available_memory`), at
-            ``BYTES_PER_MESH_VERTEX``: without room for both shapes the prisms are left
-            out.
+        budget_bytes: Memory the compilation may take [bytes] (None: no bound but
+            ``TILE_MEMORY_SHARE`` of :func:`~apfsa_mj.scene.capacity.available_memory`,
+            which also bounds a given budget), at ``BYTES_PER_MESH_VERTEX``: without
+            room for both shapes the prisms are left out.
 
     Returns:
         The render model and its tiles, or None when not even the boxes fit.
@@ -158,8 +154,8 @@ def tiled_render_model(
     tile_of_tree, members = tree_tiles(scene, tile_m)
     count = len(members)
     built = np.ones(count, dtype=bool) if wanted is None else np.asarray(wanted, dtype=bool)
-    if budget_bytes is None:
-        budget_bytes = min(TILE_MEMORY_CAP, TILE_MEMORY_SHARE * available_memory())
+    free_share = TILE_MEMORY_SHARE * available_memory()
+    budget_bytes = free_share if budget_bytes is None else min(budget_bytes, free_share)
     trees_built = sum(len(members[k]) for k in np.flatnonzero(built).tolist())
     shapes = [shape for shape in SHAPES
               if shape == "box"
