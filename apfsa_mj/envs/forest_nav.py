@@ -395,7 +395,7 @@ class ForestNavEnv(gymnasium.Env[Any, np.ndarray]):
         guidance.yaw = flight.reference[2]
         if self._renderer is not None and (previous is None or flight.sim is not previous.sim):
             # A new world: a new renderer at the next render(). The same world, reset,
-            # keeps its renderer (and the forest's tiles it built: 2.5 s for region:0).
+            # keeps its renderer (and the forest's tiles it built: about 1 s for region:0).
             self._renderer.close()
             self._renderer = None
         self._warnings = list(warnings)
