@@ -352,10 +352,7 @@ def flight_frames(
     follow = scene is not None and float(max(scene.size[0], scene.size[1])) > cfg.overview_span_m
     overview_id = model.camera(constants.OVERVIEW_CAMERA).id
     fixed_overview = model.cam_pos[overview_id].copy()
-    overview_fovy = math.radians(float(model.cam_fovy[overview_id]))
-    rotation = np.zeros(9)
-    mujoco.mju_quat2Mat(rotation, model.cam_quat[overview_id])
-    overview_forward = -rotation.reshape(3, 3)[:, 2]  # a camera looks along its -z
+    overview_fovy, overview_forward = _overview_look(model)
     aspect = cfg.width / cfg.height
     try:
         for row in rows:
@@ -428,18 +425,32 @@ def _reachable_tiles(
             kept.append(p)
     kept.append(positions[-1])
     points = np.array(kept)
-    overview = model.camera(constants.OVERVIEW_CAMERA).id
-    fovy = math.radians(float(model.cam_fovy[overview]))
-    rotation = np.zeros(9)
-    mujoco.mju_quat2Mat(rotation, model.cam_quat[overview])
-    forward = -rotation.reshape(3, 3)[:, 2]
+    fovy, forward = _overview_look(model)
     eyes = np.array([overview_pose(p, config.overview_span_m, fovy, forward) for p in points])
-    down = max(-float(forward[2]), 1e-6)
-    far = eyes[:, 2] / down + config.overview_span_m  # the overview's reach, as it draws
+    far = np.array([_overview_reach(float(eye[2]), -float(forward[2]), config.overview_span_m)
+                    for eye in eyes])
     return tiles_near(
         scene, config.tile_m, np.vstack([points, eyes]),
         np.concatenate([np.full(len(points), config.draw_distance_m + step), far + step]),
     )
+
+
+def _overview_look(model: mujoco.MjModel) -> tuple[float, np.ndarray]:
+    """The overview camera's vertical field of view [rad] and unit viewing direction."""
+    overview = model.camera(constants.OVERVIEW_CAMERA).id
+    rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(rotation, model.cam_quat[overview])
+    forward: np.ndarray = -rotation.reshape(3, 3)[:, 2]  # a camera looks along its -z
+    return math.radians(float(model.cam_fovy[overview])), forward
+
+
+def _overview_reach(eye_height: float, down: float, span: float) -> float:
+    """How far [m] the overview that follows the UAV draws from its eye.
+
+    Its line of sight meets the ground ``eye_height / down`` away (``down``: the
+    downward component of its unit viewing direction), and it draws ``span`` beyond.
+    """
+    return eye_height / max(down, 1e-6) + span
 
 
 def _is_culled(model: mujoco.MjModel) -> bool:
@@ -516,21 +527,20 @@ def draw_obstacles(
     elif narrow:
         far = math.inf
     else:  # the following overview: what lies within its span around the point it aims at
-        down = max(float(rotation[2, 2]), 1e-6)  # -forward_z: a camera looks along its -z
-        far = float(eye[2]) / down + config.overview_span_m
+        # rotation[2, 2]: -forward_z, as a camera looks along its -z
+        far = _overview_reach(float(eye[2]), float(rotation[2, 2]), config.overview_span_m)
     reach = far if math.isfinite(far) else 2.0 * float(np.linalg.norm(scene.size)) + 1e3
     budget = min(config.max_drawn_obstacles, scn.maxgeom - scn.ngeom)
     drawn = 0
     kinds = []
-    levels = in_tiles = None  # the shape each tile is drawn as; which are drawn whole
+    levels = None  # the shape each tile is drawn as (-1: tree by tree)
     if tiles is not None and scene.cylinders:
         levels = tile_levels(tiles, eye, pixels_per_m,
                              (config.box_below_px, config.prism_below_px))
-        in_tiles = levels >= 0
     if scene.cylinders:
         idx = tree_grid(scene).within(float(eye[0]), float(eye[1]), reach)
-        if in_tiles is not None and tiles is not None:  # a tile drawn whole: not its trees
-            idx = idx[~in_tiles[tiles.tile_of_tree[idx]]]
+        if tiles is not None and levels is not None:  # a tile drawn whole: not its trees
+            idx = idx[levels[tiles.tile_of_tree[idx]] < 0]
         half = 0.5 * scene.cylinder_heights[idx]
         r = scene.cylinder_radii[idx]
         centers = np.column_stack([scene.cylinder_centers[idx], half])

@@ -157,11 +157,14 @@ def tiled_render_model(
     free_share = TILE_MEMORY_SHARE * available_memory()
     budget_bytes = free_share if budget_bytes is None else min(budget_bytes, free_share)
     trees_built = sum(len(members[k]) for k in np.flatnonzero(built).tolist())
-    shapes = [shape for shape in SHAPES
-              if shape == "box"
-              or trees_built * (len(_CORNERS) + len(_PRISM)) * BYTES_PER_MESH_VERTEX
-              <= budget_bytes]
-    if trees_built * len(_CORNERS) * BYTES_PER_MESH_VERTEX > budget_bytes:
+    shapes: list[str] = []  # the coarsest first, while the memory lasts
+    need = 0.0
+    for shape in SHAPES:
+        need += trees_built * len(_SHAPE_MESHES[shape][0]) * BYTES_PER_MESH_VERTEX
+        if need > budget_bytes:
+            break
+        shapes.append(shape)
+    if not shapes:
         return None
     copy = spec.copy()
     xy = scene.cylinder_centers
