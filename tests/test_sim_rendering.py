@@ -389,6 +389,7 @@ def test_a_video_frame_with_far_trees_as_boxes_looks_like_one_with_cylinders() -
 
 
 @pytest.mark.parametrize("value", [-1.0, math.nan, math.inf])
-def test_video_config_rejects_a_bad_box_threshold(value: float) -> None:
-    with pytest.raises(ConfigError, match="box_below_px"):
-        VideoConfig(box_below_px=value)
+@pytest.mark.parametrize("name", ["box_below_px", "prism_below_px", "fine_prism_below_px"])
+def test_video_config_rejects_a_bad_tile_threshold(name: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=name):
+        VideoConfig(**{name: value})

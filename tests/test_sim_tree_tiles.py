@@ -38,6 +38,9 @@ def test_every_tree_is_in_the_one_tile_whose_square_holds_it(wide: Scene) -> Non
     assert len(members) == len({tuple(s) for s in np.floor(wide.cylinder_centers / 100.0)})
 
 
+SIDES = {"box": 4, "prism": 8, "fine_prism": 16}  # each shape's sides, as documented
+
+
 def test_the_render_model_is_the_flight_s_model_with_the_tiles_as_meshes(wide: Scene) -> None:
     world = build_world(wide)
     meshes_before = len(world.spec.meshes)
@@ -52,7 +55,7 @@ def test_the_render_model_is_the_flight_s_model_with_the_tiles_as_meshes(wide: S
     np.testing.assert_array_equal(model.geom_size, flown.geom_size)
     np.testing.assert_array_equal(model.cam_pos, flown.cam_pos)
     assert model.nmesh == flown.nmesh + tiles.mesh_ids.size
-    assert tiles.mesh_ids.shape[1] == len(SHAPES) == 2
+    assert tiles.mesh_ids.shape[1] == len(SHAPES) == 3
     _, members = tree_tiles(wide, 100.0)
     r, h, c = wide.cylinder_radii, wide.cylinder_heights, wide.cylinder_centers
     for k, trees in enumerate(members):
@@ -66,10 +69,21 @@ def test_the_render_model_is_the_flight_s_model_with_the_tiles_as_meshes(wide: S
             # every vertex on its tree's square (box) or circle (prism), at the ground
             # or at the tree's top.
             per_tree = placed.reshape(len(trees), -1, 3)
-            assert per_tree.shape[1] == (8 if shape == "box" else 16)
+            sides = SIDES[shape]
+            assert per_tree.shape[1] == (8 if shape == "box" else 2 * sides)
+            # Its faces: a box's five, a prism's sides and top; none on the ground,
+            # where no camera sees it (every face has a corner at its tree's top).
+            faces = model.mesh_face[int(model.mesh_faceadr[mesh]):][
+                :int(model.mesh_facenum[mesh])]
+            assert len(faces) == (10 if shape == "box" else 3 * sides - 2) * len(trees)
+            assert (placed[faces][:, :, 2].max(axis=1) > 0.5 * h[trees].min()).all()
             offset = per_tree[:, :, :2] - c[trees][:, None, :]
             extent = (np.abs(offset).max(axis=2) if shape == "box"
                       else np.linalg.norm(offset, axis=2))
+            if shape != "box":  # its corners evenly around the circle: its sides
+                turn = np.arctan2(offset[:, :sides, 1], offset[:, :sides, 0])
+                np.testing.assert_allclose(np.diff(np.unwrap(turn, axis=1), axis=1),
+                                           2.0 * np.pi / sides, atol=1e-3)
             np.testing.assert_allclose(extent, np.repeat(r[trees][:, None], extent.shape[1], 1),
                                        atol=1e-3)
             heights = np.unique(np.round(per_tree[:, :, 2], 3), axis=1)
@@ -96,16 +110,15 @@ def test_far_tiles_are_drawn_as_their_meshes_and_their_trees_not_again(
     wide: Scene, camera: str
 ) -> None:
     # 120 px high: a tree of 1 m radius is under 3 px beyond about 70 m (the chase's
-    # 60 degrees), under 12 px beyond about 17 m.
-    config = VideoConfig(width=160, height=120)
+    # 60 degrees), under 12 px beyond about 17 m, under 48 px beyond about 4 m.
+    config = VideoConfig(width=160, height=120, fine_prism_below_px=48.0)
     mesh_type = int(mujoco.mjtGeom.mjGEOM_MESH)
     geoms, eye, pixels_per_m, tiles = _drawn(wide, camera, config, with_tiles=True)
     plain, _, _, _ = _drawn(wide, camera, config, with_tiles=False)
-    levels = tile_levels(tiles, eye, pixels_per_m,
-                         (config.box_below_px, config.prism_below_px))
+    levels = tile_levels(tiles, eye, pixels_per_m, config.tile_thresholds_px)
     whole = levels >= 0
     if camera == constants.CHASE_CAMERA:  # near trees one by one, the others in tiles
-        assert set(levels.tolist()) == {-1, 0, 1}
+        assert set(levels.tolist()) == {-1, 0, 1, 2}
     else:
         assert whole.all()  # the whole area from high above
     drawn_tiles = [g for g in geoms if g[0] == mesh_type]
@@ -131,8 +144,8 @@ def test_far_tiles_are_drawn_as_their_meshes_and_their_trees_not_again(
 
 def test_a_tile_takes_the_coarsest_shape_its_widest_tree_fits() -> None:
     tiles = TreeTiles(
-        mesh_ids=np.zeros((4, 2), dtype=np.int64), positions=np.zeros((4, 2, 3)),
-        rotations=np.zeros((4, 2, 9)),
+        mesh_ids=np.zeros((4, 3), dtype=np.int64), positions=np.zeros((4, 3, 3)),
+        rotations=np.zeros((4, 3, 9)),
         centers=np.array([[10.0, 0.0, 0.0], [50.0, 0.0, 0.0], [200.0, 0.0, 0.0],
                           [1000.0, 0.0, 0.0]]),
         bounds=np.full(4, 5.0), widest=np.full(4, 0.5), tile_of_tree=np.zeros(0, dtype=np.int64),
@@ -143,6 +156,11 @@ def test_a_tile_takes_the_coarsest_shape_its_widest_tree_fits() -> None:
     assert levels.tolist() == [-1, 1, 0, 0]
     assert tile_levels(tiles, np.zeros(3), 100.0, (0.0, 3.0)).tolist() == [-1, 1, 1, 1]
     assert tile_levels(tiles, np.zeros(3), 100.0, (1.0, 0.0)).tolist() == [-1, -1, 0, 0]
+    # Three levels: under 1, 3 and 25 px.
+    assert tile_levels(tiles, np.zeros(3), 100.0, (1.0, 3.0, 25.0)).tolist() == [2, 1, 0, 0]
+    assert tile_levels(tiles, np.zeros(3), 100.0, (1.0, 3.0, 20.0)).tolist() == [-1, 1, 0, 0]
+    tiles.mesh_ids[1, 1] = -1  # a shape not built: the next finer one that was
+    assert tile_levels(tiles, np.zeros(3), 100.0, (1.0, 3.0, 25.0)).tolist() == [2, 2, 0, 0]
 
 
 def test_the_tiles_are_built_within_their_memory_budget_and_where_wanted(wide: Scene) -> None:
@@ -155,8 +173,15 @@ def test_the_tiles_are_built_within_their_memory_budget_and_where_wanted(wide: S
     assert (tiles.mesh_ids[:, 0] >= 0).all() and (tiles.mesh_ids[:, 1] == -1).all()
     assert model.nmeshvert == 8 * trees
     eye = np.array([300.0, 300.0, 5.0])
-    assert set(tile_levels(tiles, eye, 415.0, (3.0, 12.0)).tolist()) <= {-1, 0}  # no prisms
+    assert set(tile_levels(tiles, eye, 415.0, (3.0, 12.0, 24.0)).tolist()) <= {-1, 0}
     assert tiled_render_model(spec, wide, 100.0, budget_bytes=boxes_only - 1.0) is None
+    coarse_two = trees * (8 + 16) * BYTES_PER_MESH_VERTEX  # not the prisms of 16 sides
+    tiled = tiled_render_model(spec, wide, 100.0, budget_bytes=coarse_two)
+    assert tiled is not None
+    model, tiles = tiled
+    assert (tiles.mesh_ids[:, :2] >= 0).all() and (tiles.mesh_ids[:, 2] == -1).all()
+    assert model.nmeshvert == (8 + 16) * trees
+    assert set(tile_levels(tiles, eye, 415.0, (3.0, 12.0, 24.0)).tolist()) <= {-1, 0, 1}
     _, members = tree_tiles(wide, 100.0)
     wanted = np.zeros(len(members), dtype=bool)
     wanted[[0, 3]] = True
@@ -164,7 +189,7 @@ def test_the_tiles_are_built_within_their_memory_budget_and_where_wanted(wide: S
     assert tiled is not None
     model, tiles = tiled
     assert ((tiles.mesh_ids >= 0).all(axis=1) == wanted).all()
-    assert model.nmeshvert == 24 * (len(members[0]) + len(members[3]))
+    assert model.nmeshvert == (8 + 16 + 32) * (len(members[0]) + len(members[3]))
     far_away = np.array([5000.0, 5000.0, 500.0])  # every tile would be boxes from here
     assert (tile_levels(tiles, far_away, 415.0, (3.0, 12.0)) >= 0).tolist() == wanted.tolist()
 

@@ -159,14 +159,17 @@ class VideoConfig:
         tile_m: Side of the square tiles [m] in which the frames of a flight (given its
             spec) hold the forest: a tile whose widest tree spans fewer than
             ``box_below_px`` pixels at the tile's nearest point is drawn as one mesh of
-            boxes, one under ``prism_below_px`` as one mesh of octagonal prisms
+            boxes, one under ``prism_below_px`` as one mesh of octagonal prisms, one
+            under ``fine_prism_below_px`` as one mesh of prisms of 16 sides
             (:mod:`apfsa_mj.sim.tree_tiles`). 0: every tree on its own; else at least
             10 m (smaller tiles would make a mesh of almost every tree).
-        prism_below_px: ... (0: no prisms; tiles of boxes only).
+        prism_below_px: ... (0: no octagonal prisms).
+        fine_prism_below_px: ... (0: no prisms of 16 sides).
         tile_memory_mb: The most memory building the tiles may take [MB] (MuJoCo's
             compiler takes about 1 kB a mesh vertex; 512 MB: the boxes of about 58,000
-            trees, or both shapes of 19,000): the prisms are left out first, then every
-            tile. Never more than a quarter of the free memory.
+            trees, or all three shapes of 8,300): the finest shape is left out first,
+            then the next, then every tile. Never more than a quarter of the free
+            memory.
     """
 
     width: int = 640
@@ -182,6 +185,7 @@ class VideoConfig:
     box_below_px: float = 3.0
     tile_m: float = 100.0
     prism_below_px: float = 12.0
+    fine_prism_below_px: float = 24.0
     tile_memory_mb: float = 512.0
 
     def __post_init__(self) -> None:
@@ -197,10 +201,10 @@ class VideoConfig:
             math.isfinite(self.box_below_px) and self.box_below_px >= 0,
             "video: box_below_px must be a finite number >= 0",
         )
-        require(
-            math.isfinite(self.prism_below_px) and self.prism_below_px >= 0,
-            "video: prism_below_px must be a finite number >= 0",
-        )
+        for name in ("prism_below_px", "fine_prism_below_px"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0,
+                    f"video: {name} must be a finite number >= 0")
         require(
             math.isfinite(self.tile_memory_mb) and self.tile_memory_mb >= 0,
             "video: tile_memory_mb must be a finite number >= 0",
@@ -209,6 +213,11 @@ class VideoConfig:
             self.tile_m == 0 or 10.0 <= self.tile_m <= 10_000.0,
             f"video: tile_m: {self.tile_m} must be 0 (no tiles) or in [10, 10000] m",
         )
+
+    @property
+    def tile_thresholds_px(self) -> tuple[float, float, float]:
+        """Pixels below which a tile is drawn as each of :data:`~apfsa_mj.sim.tree_tiles.SHAPES`."""
+        return (self.box_below_px, self.prism_below_px, self.fine_prism_below_px)
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -397,7 +406,7 @@ def _render_model(
     are built (:func:`_reachable_tiles`); None: every tile.
     """
     if (scene is None or spec is None or not scene.cylinders or config.tile_m <= 0.0
-            or max(config.box_below_px, config.prism_below_px) <= 0.0):
+            or max(config.tile_thresholds_px) <= 0.0):
         return model, None
     wanted = None if positions is None else _reachable_tiles(model, scene, positions, config)
     tiled = tiled_render_model(spec, scene, config.tile_m, wanted,
@@ -536,7 +545,7 @@ def draw_obstacles(
     levels = None  # the shape each tile is drawn as (-1: tree by tree)
     if tiles is not None and scene.cylinders:
         levels = tile_levels(tiles, eye, pixels_per_m,
-                             (config.box_below_px, config.prism_below_px))
+                             config.tile_thresholds_px)
     if scene.cylinders:
         idx = tree_grid(scene).within(float(eye[0]), float(eye[1]), reach)
         if tiles is not None and levels is not None:  # a tile drawn whole: not its trees

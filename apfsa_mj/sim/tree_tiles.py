@@ -5,18 +5,21 @@ draw call (about 20 us on this machine's CPU GL, box or not), and a cylinder at
 MuJoCo's default quality about 900 triangles (about 100 us), so a frame would cost
 more the more trees are in view. The render model of a culled world therefore holds
 the forest cut into square tiles (``VideoConfig.tile_m`` on a side), each tile's trees
-twice, in two mesh assets (no geoms: the physics never sees them): as boxes of their
-size (12 triangles a tree) and as octagonal prisms (22). A camera draws a tile as one
-mesh when even the widest tree in it spans fewer pixels at the tile's nearest point
-than ``VideoConfig.box_below_px`` (the boxes: where a single tree would be drawn as a
-box anyway) or ``VideoConfig.prism_below_px`` (the prisms, whose facets are then under
-a pixel); nearer trees are drawn one by one
-(:func:`~apfsa_mj.sim.rendering.draw_obstacles`).
+three times, in three mesh assets (no geoms: the physics never sees them): as boxes of
+their size (10 triangles a tree: no face on the ground), as octagonal prisms (22) and
+as prisms of 16 sides (46). A camera draws a tile as one mesh when even the widest tree
+in it spans fewer pixels at the tile's nearest point than ``VideoConfig.box_below_px``
+(the boxes: where a single tree would be drawn as a box anyway),
+``VideoConfig.prism_below_px`` or ``VideoConfig.fine_prism_below_px`` (the prisms, whose
+outlines are then within half a pixel of the circle's); nearer trees are drawn one by
+one (:func:`~apfsa_mj.sim.rendering.draw_obstacles`). The finer shapes cost more
+vertices, and vertices are what a CPU GL pays for, so each tile takes the coarsest
+shape that is fine enough.
 
 MuJoCo's compiler peaks at about 1 kB per mesh vertex (measured: 79 MB for 80,000
-vertices; a tree is 8 vertices as a box, 16 as a prism), so only the tiles a video's
-cameras can reach along its flight are built (``wanted``), and only within a memory
-budget: without room for both shapes the prisms are left out, without room for the
+vertices; a tree is 8 vertices as a box, 16 and 32 as the prisms), so only the tiles a
+video's cameras can reach along its flight are built (``wanted``), and only within a
+memory budget: the finest shape is left out first, then the next; without room for the
 boxes no tile is built (every tree is then drawn on its own, as before the tiles).
 
 The tiles live in a copy of the flight's spec, compiled for rendering only
@@ -40,38 +43,51 @@ __all__ = [
     "SHAPES",
     "TILE_MEMORY_SHARE",
     "TreeTiles",
+    "prism_mesh",
     "tile_levels",
     "tiled_render_model",
     "tiles_near",
     "tree_tiles",
 ]
 
-# The shapes a tile draws its trees as, each of radius 1 and height 1 standing on z = 0:
-# a box (its corners and faces), and an octagonal prism, its top closed.
+# The shapes a tile draws its trees as, each of radius 1 and height 1 standing on z = 0,
+# without the faces on the ground (a tree stands on it: no camera sees them): a box (its
+# corners and five faces), and prisms, their tops closed.
 _CORNERS = np.array(
     [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0],
      [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]],
     dtype=float,
 )
 _FACES = np.array(
-    [[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
+    [[4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
      [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]],
     dtype=np.int64,
 )
-_SIDES = 8
-_ANGLES = 2.0 * np.pi * np.arange(_SIDES) / _SIDES
-_RING = np.column_stack([np.cos(_ANGLES), np.sin(_ANGLES), np.zeros(_SIDES)])
-_PRISM = np.vstack([_RING, _RING + np.array([0.0, 0.0, 1.0])])  # bottom ring, then top
-_PRISM_FACES = np.array(
-    [face for i in range(_SIDES)
-     for face in ([i, (i + 1) % _SIDES, _SIDES + (i + 1) % _SIDES],
-                  [i, _SIDES + (i + 1) % _SIDES, _SIDES + i])]
-    + [[_SIDES, _SIDES + i, _SIDES + i + 1] for i in range(1, _SIDES - 1)],
-    dtype=np.int64,
-)
-SHAPES = ("box", "prism")
-"""The levels of a tile, coarsest first: its trees as boxes, or as octagonal prisms."""
-_SHAPE_MESHES = {"box": (_CORNERS, _FACES), "prism": (_PRISM, _PRISM_FACES)}
+
+
+def prism_mesh(sides: int) -> tuple[np.ndarray, np.ndarray]:
+    """A prism of ``sides`` sides, radius 1 (its corners on the circle), height 1, top closed.
+
+    Returns ``(vertices (2 sides, 3), faces (3 sides - 2, 3))``: the bottom ring, then
+    the top ring; two triangles a side and a fan over the top. Drawn ``p`` pixels wide,
+    its outline strays from the circle's by at most ``p / 2 (1 - cos(pi / sides))``
+    pixels.
+    """
+    angles = 2.0 * np.pi * np.arange(sides) / sides
+    ring = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(sides)])
+    vertices = np.vstack([ring, ring + np.array([0.0, 0.0, 1.0])])
+    faces = [face for i in range(sides)
+             for face in ([i, (i + 1) % sides, sides + (i + 1) % sides],
+                          [i, sides + (i + 1) % sides, sides + i])]
+    faces += [[sides, sides + i, sides + i + 1] for i in range(1, sides - 1)]
+    return vertices, np.array(faces, dtype=np.int64)
+
+
+SHAPES = ("box", "prism", "fine_prism")
+"""The levels of a tile, coarsest first: its trees as boxes, as octagonal prisms (their
+outline within 0.46 px of the circle's at 12 px, ``VideoConfig.prism_below_px``), or
+as prisms of 16 sides (0.23 px at 24 px, ``VideoConfig.fine_prism_below_px``)."""
+_SHAPE_MESHES = {"box": (_CORNERS, _FACES), "prism": prism_mesh(8), "fine_prism": prism_mesh(16)}
 _MESH_PREFIX = "tree_tile_"
 BYTES_PER_MESH_VERTEX = 1100
 """Upper estimate of MuJoCo's compiler's peak memory per mesh vertex [bytes] (measured:
@@ -134,9 +150,9 @@ def tiled_render_model(
 ) -> tuple[mujoco.MjModel, TreeTiles] | None:
     """A copy of ``spec`` with ``scene``'s trees as tile meshes, compiled; and its tiles.
 
-    Each tree is a box of half-width ``r`` and an octagonal prism of radius ``r`` (its
-    corners on the trunk's circle), both of height ``h`` (its cylinder's top); a tile's
-    trees make one mesh asset of each shape. ``spec`` itself is not changed.
+    Each tree is a box of half-width ``r`` and prisms of radius ``r`` (their corners
+    on the trunk's circle), all of height ``h`` (its cylinder's top); a tile's trees
+    make one mesh asset of each shape of :data:`SHAPES`. ``spec`` itself is not changed.
 
     Args:
         spec: The flight's spec.
@@ -145,8 +161,8 @@ def tiled_render_model(
         wanted: Which tiles to build, by :func:`tree_tiles`' numbering (None: all).
         budget_bytes: Memory the compilation may take [bytes] (None: no bound but
             ``TILE_MEMORY_SHARE`` of :func:`~apfsa_mj.scene.capacity.available_memory`,
-            which also bounds a given budget), at ``BYTES_PER_MESH_VERTEX``: without
-            room for both shapes the prisms are left out.
+            which also bounds a given budget), at ``BYTES_PER_MESH_VERTEX``: the shapes
+            are taken coarsest first while they fit.
 
     Returns:
         The render model and its tiles, or None when not even the boxes fit.
