@@ -266,3 +266,41 @@ def test_the_compiled_queries_hold_for_queries_beside_and_outside_the_grid(
     monkeypatch.setenv("APFSA_MJ_JIT", "0")
     assert compiled.kernels() is None
     assert with_kernels == answers()
+
+
+@pytest.mark.parametrize("trees", [1, 7, 3000])
+def test_the_compiled_nearest_trees_of_many_points_equal_numpy_s(
+    forest: Scene, trees: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A flight's clearance series, compiled point by point: the same values as the
+    chunks of numpy, for points inside, beside and far outside the grid (a one-cell
+    grid included)."""
+    from apfsa_mj.geometry import compiled
+
+    if compiled.kernels() is None:
+        pytest.skip("numba is not installed")
+    scene = forest if trees == 3000 else Scene(
+        name="few", bounds=((0.0, 0.0, 0.0), (50.0, 40.0, 20.0)), uav_radius=0.3,
+        start=(2.0, 2.0, 3.0), goal=(45.0, 35.0, 5.0),
+        cylinders=tuple(Cylinder(center=(20.0 + 3.0 * k, 20.0 + 2.0 * (k % 3)), radius=1.5,
+                                 height=12.0) for k in range(trees)),
+    )
+    points = random_points(scene, 500, 5)
+    points[:5] = [[-5000.0, 20.0, 3.0], [1e6, 1e6, 1e3], [20.0, 20.0, 500.0],
+                  [20.0, 20.0, 3.0], [-3.0, -3.0, -2.0]]
+    c, rr, hh = scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+    with_kernels = nearest_tree_distance(scene, points)
+    everything = cylinder_distance(points, c, rr, hh).min(axis=1)
+    np.testing.assert_array_equal(with_kernels, everything)
+    monkeypatch.setenv("APFSA_MJ_JIT", "0")
+    assert compiled.kernels() is None
+    np.testing.assert_array_equal(with_kernels, nearest_tree_distance(scene, points))
+    np.testing.assert_array_equal(with_kernels, nearest_tree_distance(scene, points, 2.0))
+
+
+def test_few_spheres_all_pairs_equal_the_sphere_grid_s_minimum(forest: Scene) -> None:
+    points = random_points(forest, 5000, 6)  # more than one block of all pairs
+    all_pairs = nearest_sphere_distance(forest, points)  # 40 spheres: all pairs
+    from_grid = nearest_sphere_distance(forest, points, all_pairs_below=0)
+    np.testing.assert_array_equal(all_pairs, from_grid)
+    assert np.isfinite(all_pairs).all()

@@ -38,6 +38,8 @@ from tests.vehicles import x_quad
 forest = make_forest(1, ForestConfig(size=(60.0, 60.0, 20.0), goal=(55.0, 55.0, 5.0), trees=30))
 free_distance(forest, np.array([5.0, 5.0, 4.0]), np.array([1.0, 1.0, 0.0]), 6.0)
 static_clearance_within(forest, np.array([5.0, 5.0, 4.0]), 7.0)
+from apfsa_mj.geometry import nearest_tree_distance
+nearest_tree_distance(forest, np.array([[5.0, 5.0, 4.0], [50.0, 5.0, 4.0]]))
 clearance_index(forest).segment_is_free_xyz(1.0, 1.0, 4.0, 59.0, 59.0, 4.0, 0.0)  # many trees
 CascadedPD(x_quad()).update_flat([0.0, 0.0, 1.0, 1.0] + [0.0] * 9, [1.0, 0.0, 1.0],
                                  [0.0, 0.0, 0.0], 0.0)
@@ -68,7 +70,8 @@ scene = corridor()  # the compiled control steps
 Flight(scene, "astar", straight_plan(scene), FlightConfig(mode="track")).advance(8)
 t = terrain_kernels()
 dispatchers = {"pd": pd_kernel(), "nearest_tree": kernels()[0], "ray_trees": kernels()[1],
-               "trees_segment": kernels()[2], "plain_steps": plain_step_kernel()[0],
+               "trees_segment": kernels()[2], "nearest_trees": kernels()[3],
+               "plain_steps": plain_step_kernel()[0],
                "lidar_turn": lidar_kernels()[0], "lidar_ranges": lidar_kernels()[1],
                "lidar_cast": cast_kernel(),
                "terrain_cells": t[0], "terrain_segment": t[1], "terrain_height": t[2],

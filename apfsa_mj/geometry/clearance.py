@@ -154,35 +154,67 @@ def static_clearance_within(scene: Scene, point: np.ndarray, horizon: float) -> 
     return min(best - scene.uav_radius, horizon)
 
 
-def nearest_tree_distance(scene: Scene, points: np.ndarray) -> np.ndarray:
+def nearest_tree_distance(
+    scene: Scene, points: np.ndarray, first_reach: float = 16.0
+) -> np.ndarray:
     """Signed distance [m] of each point ``(N, 3)`` to the nearest tree, ``(N,)``.
 
     The same values as ``cylinder_distance(points, ...).min(axis=1)`` over every tree
-    (``inf`` without trees), computed from the trees near each chunk of points
-    (:func:`~apfsa_mj.geometry.spatial.exact_minimum`).
+    (``inf`` without trees), computed from the trees near each point: compiled, point
+    by point (:mod:`apfsa_mj.geometry.compiled`), or else from the trees near each
+    chunk of points (:func:`~apfsa_mj.geometry.spatial.exact_minimum`); a point that is
+    not finite always takes the latter. Both look ``first_reach`` [m] around first,
+    then four times as far while the nearest tree found lies beyond the reach.
     """
     p = np.atleast_2d(np.asarray(points, dtype=float))
     if not scene.cylinders:
         return np.full(len(p), math.inf)
     c, rr, hh = scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
+    compiled = kernels()
+    rest = np.arange(len(p))
+    out = np.full(len(p), math.inf)
+    if compiled is not None:
+        finite = np.isfinite(p).all(axis=1)
+        rows = np.flatnonzero(finite)
+        q = p[rows]
+        found = np.empty(len(rows))
+        compiled[3](
+            np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1]),
+            np.ascontiguousarray(q[:, 2]), float(first_reach), c[:, 0], c[:, 1], rr, hh,
+            *tree_grid(scene).cells(), found,
+        )
+        out[rows] = found
+        rest = np.flatnonzero(~finite)
+    if len(rest):
 
-    def evaluate(rows: np.ndarray, trees: np.ndarray) -> np.ndarray:
-        d: np.ndarray = cylinder_distance(p[rows], c[trees], rr[trees], hh[trees]).min(axis=1)
-        return d
+        def evaluate(rows: np.ndarray, trees: np.ndarray) -> np.ndarray:
+            d: np.ndarray = cylinder_distance(
+                p[rest][rows], c[trees], rr[trees], hh[trees]).min(axis=1)
+            return d
 
-    return exact_minimum(tree_grid(scene), p[:, :2], p[:, :2], evaluate)
+        out[rest] = exact_minimum(tree_grid(scene), p[rest, :2], p[rest, :2], evaluate,
+                                  radius=first_reach)
+    return out
 
 
-def nearest_sphere_distance(scene: Scene, points: np.ndarray) -> np.ndarray:
+def nearest_sphere_distance(
+    scene: Scene, points: np.ndarray, all_pairs_below: int = 64
+) -> np.ndarray:
     """Signed distance [m] of each point to the nearest static no-fly sphere, ``(N,)``.
 
     The same values as ``sphere_distance(points, ...).min(axis=1)`` (``inf`` without
-    spheres), from the spheres near each chunk of points.
+    spheres): for fewer than ``all_pairs_below`` spheres exactly that, a few thousand
+    points at a time; else from the spheres near each chunk of points.
     """
     p = np.atleast_2d(np.asarray(points, dtype=float))
     if not scene.spheres:
         return np.full(len(p), math.inf)
     c, rr = scene.sphere_centers, scene.sphere_radii
+    if len(rr) < all_pairs_below:
+        out = np.empty(len(p))
+        for start in range(0, len(p), 4096):  # bounded memory for a long flight
+            out[start:start + 4096] = sphere_distance(p[start:start + 4096], c, rr).min(axis=1)
+        return out
 
     def evaluate(rows: np.ndarray, spheres: np.ndarray) -> np.ndarray:
         d: np.ndarray = sphere_distance(p[rows], c[spheres], rr[spheres]).min(axis=1)

@@ -2,13 +2,15 @@
 
 Online guidance asks, 25 times a simulated second, how far it is to the nearest tree
 and how far it can fly ahead (:func:`~apfsa_mj.geometry.clearance.static_clearance_within`,
-:func:`~apfsa_mj.geometry.raycast.free_distance`). Their numpy forms stay the reference;
-the kernels here walk the cells of the scene's :class:`~apfsa_mj.geometry.spatial.FootprintGrid`
-around the query and evaluate each tree with the same floating-point operations in the
-same order as the numpy expressions (elementwise arithmetic, ``np.hypot`` being the C
-library's ``hypot`` in both), so the minimum over the trees is bit-for-bit the same;
-the tests compare them. Without numba, or with ``APFSA_MJ_JIT=0``, :func:`kernels`
-returns None and the numpy forms run.
+:func:`~apfsa_mj.geometry.raycast.free_distance`); a flight's metrics ask the nearest
+tree of every logged point (:func:`~apfsa_mj.geometry.clearance.nearest_tree_distance`).
+Their numpy forms stay the reference; the kernels here walk the cells of the scene's
+:class:`~apfsa_mj.geometry.spatial.FootprintGrid` around the query and evaluate each
+tree with the same floating-point operations in the same order as the numpy
+expressions (elementwise arithmetic, ``np.hypot`` being the C library's ``hypot`` in
+both), so the minimum over the trees is bit-for-bit the same; the tests compare them.
+Without numba, or with ``APFSA_MJ_JIT=0``, :func:`kernels` returns None and the numpy
+forms run.
 """
 
 from __future__ import annotations
@@ -61,6 +63,34 @@ def _nearest_tree(  # checked against numpy by the tests
             if d < best:
                 best = d
     return best
+
+
+def _nearest_trees(  # checked against numpy by the tests
+    px: Any, py: Any, pz: Any, first_reach: float,
+    cx: Any, cy: Any, radius: Any, height: Any,
+    order: Any, start: Any, x0: float, y0: float, cell: float, nx: int, ny: int,
+    max_radius: float, out: Any,
+) -> None:
+    """``out[n]``: the signed distance from point ``n`` to the nearest tree of all.
+
+    Per point, :func:`_nearest_tree` within ``first_reach``, then four times as far,
+    until the nearest tree found lies within the reach (no other can be nearer) or
+    the reach spans every cell of the grid. The points must be finite.
+    """
+    for n in range(len(px)):
+        reach = first_reach
+        while True:
+            best = _nearest_tree(px[n], py[n], pz[n], reach, cx, cy, radius, height,
+                                 order, start, x0, y0, cell, nx, ny, max_radius)
+            if best <= reach:
+                break
+            pad = reach + max_radius
+            i0, i1 = _cell_range(px[n] - pad, px[n] + pad, x0, cell, nx)
+            j0, j1 = _cell_range(py[n] - pad, py[n] + pad, y0, cell, ny)
+            if i0 == 0 and i1 == nx - 1 and j0 == 0 and j1 == ny - 1:
+                break  # every cell, every tree
+            reach *= 4.0
+        out[n] = best
 
 
 def _ray_trees(  # checked against numpy by the tests
@@ -184,7 +214,9 @@ def _build() -> Any:
     helpers = {"_cell_range": jit(_cell_range)}
     distance = {"cylinder_distance_scalar": jit(cylinder_distance_scalar)}
     segment = jit(rebound(trees_segment_free, distance))
-    return jit(rebound(_nearest_tree, helpers)), jit(rebound(_ray_trees, helpers)), segment
+    nearest = jit(rebound(_nearest_tree, helpers))
+    many = jit(rebound(_nearest_trees, {**helpers, "_nearest_tree": nearest}))
+    return nearest, jit(rebound(_ray_trees, helpers)), segment, many
 
 
 def rebound(fn: Any, helpers: dict[str, Any]) -> Any:
@@ -210,7 +242,7 @@ def built_once(cache: dict[str, Any], build: Any) -> Any:
 
 
 def kernels() -> Any:
-    """``(nearest_tree, ray_trees, trees_segment_free)`` compiled, or None.
+    """``(nearest_tree, ray_trees, trees_segment_free, nearest_trees)`` compiled, or None.
 
     None when numba is missing or switched off (``APFSA_MJ_JIT=0``).
     """
