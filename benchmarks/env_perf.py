@@ -15,7 +15,8 @@
    ``metrics.json``), inside its timing; the side-by-side line also gives the ratio with
    fly's metrics left out (the measure before 2026-12-17). Then the time of a
    ``reset``: of a fixed scene (its world reset, not rebuilt) and of a family's next
-   member (a world built and compiled).
+   member (a world built and compiled); and of an episode's end, its final step and the
+   reset after it, which the other environment of a lock step waits for.
 2. **Vectorised.** ``SyncVectorEnv`` and ``AsyncVectorEnv`` of 2 environments against one,
    as environment steps per second summed over the environments (constant actions,
    episodes reset automatically), and :func:`apfsa_mj.envs.make_vector_env` (an
@@ -308,6 +309,34 @@ def environment_vs_fly(names: list[str], rounds: int, steps: int) -> None:
         family = name.split(":")[0] if ":" in name else None
         fresh = f"{reset_ms(family, fresh=True):6.2f}" if family is not None else "     -"
         print(f"{name:<10} {reset_ms(name):6.2f} / {fresh}")
+    print("an episode's end with the constant action, median of 10 (ms): its final step "
+          "(the flight's metrics computed for its info) / the reset after it")
+    for name in names:
+        final, reset, length = episode_end_ms(name)
+        print(f"{name:<10} {final:6.2f} / {reset:6.2f}   ({length} steps an episode)")
+
+
+def episode_end_ms(name: str, episodes: int = 10) -> tuple[float, float, int]:
+    """Median wall times [ms] of an episode's final step and of the reset after it.
+
+    The constant action flies each episode to its end (the final step computes the
+    flight's metrics for its info); returns ``(final step, reset, steps an episode)``.
+    """
+    env = ForestNavEnv(name)
+    env.reset(seed=0)
+    finals, resets, steps = [], [], 0
+    while len(finals) < episodes:
+        start = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(CRUISE)
+        elapsed = time.perf_counter() - start
+        steps += 1
+        if terminated or truncated:
+            finals.append(elapsed)
+            start = time.perf_counter()
+            env.reset(seed=0)
+            resets.append(time.perf_counter() - start)
+    return (1e3 * statistics.median(finals), 1e3 * statistics.median(resets),
+            steps // episodes)
 
 
 def reset_ms(name: str, fresh: bool = False, count: int = 20) -> float:
