@@ -171,29 +171,27 @@ def nearest_tree_distance(
         return np.full(len(p), math.inf)
     c, rr, hh = scene.cylinder_centers, scene.cylinder_radii, scene.cylinder_heights
     compiled = kernels()
-    rest = np.arange(len(p))
     out = np.full(len(p), math.inf)
-    if compiled is not None:
-        finite = np.isfinite(p).all(axis=1)
-        rows = np.flatnonzero(finite)
-        q = p[rows]
-        found = np.empty(len(rows))
+    # The rows the kernel takes (finite ones, when it is there); numpy the rest.
+    fast = np.isfinite(p).all(axis=1) if compiled is not None else np.zeros(len(p), bool)
+    if fast.any():
+        q = p[fast]
+        found = np.empty(len(q))
         compiled[3](
             np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1]),
             np.ascontiguousarray(q[:, 2]), float(first_reach), c[:, 0], c[:, 1], rr, hh,
             *tree_grid(scene).cells(), found,
         )
-        out[rows] = found
-        rest = np.flatnonzero(~finite)
+        out[fast] = found
+    rest = p[~fast]
     if len(rest):
 
         def evaluate(rows: np.ndarray, trees: np.ndarray) -> np.ndarray:
-            d: np.ndarray = cylinder_distance(
-                p[rest][rows], c[trees], rr[trees], hh[trees]).min(axis=1)
-            return d
+            d: np.ndarray = cylinder_distance(rest[rows], c[trees], rr[trees], hh[trees])
+            return d.min(axis=1)
 
-        out[rest] = exact_minimum(tree_grid(scene), p[rest, :2], p[rest, :2], evaluate,
-                                  radius=first_reach)
+        out[~fast] = exact_minimum(tree_grid(scene), rest[:, :2], rest[:, :2], evaluate,
+                                   radius=first_reach)
     return out
 
 

@@ -400,7 +400,7 @@ def _render_model(
     """The model to render a culled world's frames in, with its tiles; else ``model`` itself.
 
     Tiles need the culled world's ``scene`` with trees, its ``spec``, ``config.tile_m``,
-    ``config.box_below_px`` or ``config.prism_below_px`` above 0, and the memory to build
+    one of ``config.tile_thresholds_px`` above 0, and the memory to build
     them (:func:`~apfsa_mj.sim.tree_tiles.tiled_render_model`). With the UAV's
     ``positions`` in the frames to come, only the tiles its cameras can reach from them
     are built (:func:`_reachable_tiles`); None: every tile.
@@ -518,9 +518,10 @@ def draw_obstacles(
     pixels, ``2 r H / (2 d tan(fovy / 2)) < box_below_px`` for an image ``H =
     image_height`` pixels high (default ``config.height``), is drawn as a box of its
     size. With ``tiles`` (the render model's, :func:`~apfsa_mj.sim.tree_tiles.tiled_render_model`),
-    a tile whose widest tree passes that test, or the one of ``config.prism_below_px``,
-    at the tile's nearest point is drawn as its one mesh of boxes, or of prisms, instead
-    of tree by tree (after the single trees and the no-fly zones).
+    a tile whose widest tree passes that test, or the one of ``config.prism_below_px``
+    or ``config.fine_prism_below_px``, at the tile's nearest point is drawn as its one
+    mesh of boxes or of prisms (``config.tile_thresholds_px``, the coarsest that passes)
+    instead of tree by tree (after the single trees and the no-fly zones).
     """
     cam = model.camera(camera).id
     eye = data.cam_xpos[cam].copy()
@@ -544,8 +545,7 @@ def draw_obstacles(
     kinds = []
     levels = None  # the shape each tile is drawn as (-1: tree by tree)
     if tiles is not None and scene.cylinders:
-        levels = tile_levels(tiles, eye, pixels_per_m,
-                             config.tile_thresholds_px)
+        levels = tile_levels(tiles, eye, pixels_per_m, config.tile_thresholds_px)
     if scene.cylinders:
         idx = tree_grid(scene).within(float(eye[0]), float(eye[1]), reach)
         if tiles is not None and levels is not None:  # a tile drawn whole: not its trees
